@@ -1,0 +1,39 @@
+//! # maglev-plant: the self-bearing cone machine as a library
+//!
+//! The plant model of maglev-rt, after J. Ögren, *Simulation of a Self-bearing
+//! Cone-shaped Lorentz-type Electrical Machine* (Uppsala, 2013):
+//!
+//! - [`coefficients`]: strand and phase force/torque coefficients, derived from the
+//!   geometry by numerical integration (Tables 5-8);
+//! - [`stator`]: control, axial and motoring currents → forces and torques, with an
+//!   optional plant-side coefficient mismatch;
+//! - [`rigid_body`]: the 6-DOF rotor with full gyroscopic coupling, fixed-step RK4;
+//! - [`plant`]: sensors (Eqs. 21-22), disturbances and noise (section 4.5), the speed
+//!   drive, stepped one control period at a time without allocating;
+//! - [`config`]: every parameter with its unit and default.
+//!
+//! The plant exchanges the wire types of `maglev-types`, so the same code runs in one
+//! process (`maglev simulate`) and behind iceoryx2 (the plant service).
+
+pub mod coefficients;
+pub mod config;
+pub mod noise;
+pub mod plant;
+pub mod rigid_body;
+pub mod stator;
+
+pub use coefficients::{Coefficients, MachineCoefficients};
+pub use config::PlantConfig;
+pub use plant::{Plant, rpm_to_rad_s};
+pub use stator::Stator;
+
+/// Errors of the plant model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// The machine geometry cannot be integrated.
+    #[error("invalid machine geometry: {0}")]
+    InvalidGeometry(&'static str),
+    /// A configuration value is out of range.
+    #[error("invalid plant configuration: {0}")]
+    InvalidConfig(&'static str),
+}

@@ -1,0 +1,433 @@
+//! The plant: stator, rigid body, sensors, disturbances and noise, stepped one control
+//! period at a time. Nothing here allocates after [`Plant::new`].
+
+use maglev_types::{
+    ActuatorCommand, PLANT_FLAG_OUT_OF_LIMITS, PLANT_FLAG_SAFE_STATE, PlantTruth, SensorFrame,
+};
+use nalgebra::{Quaternion, Vector3, Vector6};
+
+use crate::ModelError;
+use crate::config::PlantConfig;
+use crate::noise::{BandLimited, streams};
+use crate::rigid_body::{BodyState, RigidBody, rotation, tilt, tilted};
+use crate::stator::Stator;
+
+/// Number of disturbed axes: Fx, Fy, Fz, τx, τy.
+const DISTURBED_AXES: usize = 5;
+/// Number of position sensors.
+const SENSORS: usize = 5;
+/// Number of noisy current channels: six lateral and ΔI_P.
+const CURRENT_CHANNELS: usize = 7;
+
+/// Converts rpm to rad/s.
+pub fn rpm_to_rad_s(rpm: f64) -> f64 {
+    rpm * std::f64::consts::PI / 30.0
+}
+
+/// The simulated machine.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    cfg: PlantConfig,
+    body: RigidBody,
+    state: BodyState,
+    stator: Stator,
+    tick: u64,
+    period_s: f64,
+    substep_s: f64,
+    speed_ref: f64,
+    current_limit_a: f64,
+    // Inputs held over the current period (zero-order hold).
+    di: Vector6<f64>,
+    dip: f64,
+    im: f64,
+    stator_force: Vector3<f64>,
+    stator_torque: Vector3<f64>,
+    disturbance: [f64; DISTURBED_AXES],
+    command_tick: u64,
+    stale_ticks: u64,
+    flags: u32,
+    sensor_noise: [[BandLimited; 2]; SENSORS],
+    disturbance_src: [[BandLimited; 2]; DISTURBED_AXES],
+    disturbance_amp: [f64; DISTURBED_AXES],
+    disturbance_frac: f64,
+    current_noise: [BandLimited; CURRENT_CHANNELS],
+}
+
+impl Plant {
+    /// A plant at tick 0 in its configured initial state, all random sources seeded
+    /// from `seed`.
+    pub fn new(cfg: &PlantConfig, seed: u64) -> Result<Self, ModelError> {
+        if !(cfg.control_rate_hz > 0.0 && cfg.control_rate_hz.is_finite()) {
+            return Err(ModelError::InvalidConfig("control_rate_hz must be > 0"));
+        }
+        if cfg.substeps == 0 {
+            return Err(ModelError::InvalidConfig("substeps must be ≥ 1"));
+        }
+        if !(cfg.rotor.mass_kg > 0.0 && cfg.rotor.inertia_kg_m2.iter().all(|i| *i > 0.0)) {
+            return Err(ModelError::InvalidConfig("mass and inertia must be > 0"));
+        }
+        let stator = Stator::nominal(&cfg.geometry)?.with_mismatch(&cfg.mismatch, seed);
+        let body = RigidBody::new(cfg.rotor.mass_kg, cfg.rotor.inertia_kg_m2);
+        let speed_ref = rpm_to_rad_s(cfg.drive.speed_rpm);
+        let q: Quaternion<f64> = tilted(cfg.initial.tilt_rad);
+        let ez = rotation(&q).column(2).into_owned();
+        let omega = ez * speed_ref
+            + Vector3::new(cfg.initial.tilt_rate_rad_s[0], cfg.initial.tilt_rate_rad_s[1], 0.0);
+        let state = BodyState {
+            x: Vector3::from(cfg.initial.position_m),
+            q,
+            p: Vector3::from(cfg.initial.velocity_m_s) * cfg.rotor.mass_kg,
+            l: body.momentum_for(&q, &omega),
+        };
+        let n = &cfg.sensor_noise;
+        let sensor_noise = std::array::from_fn(|c| {
+            let base = streams::SENSOR_BASE + 2 * c as u64;
+            [
+                BandLimited::new(seed, base, n.low_amplitude_m, n.low_frequency_hz),
+                BandLimited::new(seed, base + 1, n.high_amplitude_m, n.high_frequency_hz),
+            ]
+        });
+        let d = &cfg.disturbance;
+        let disturbance_src = std::array::from_fn(|a| {
+            let base = streams::DISTURBANCE_BASE + 2 * a as u64;
+            [
+                BandLimited::new(seed, base, 1.0, d.fundamental_hz),
+                BandLimited::new(seed, base + 1, 1.0, d.variation_hz),
+            ]
+        });
+        let disturbance_amp = [
+            d.force_amplitude_n,
+            d.force_amplitude_n,
+            d.force_amplitude_n,
+            d.torque_amplitude_nm,
+            d.torque_amplitude_nm,
+        ];
+        let c = &cfg.current_noise;
+        let current_noise = std::array::from_fn(|ch| {
+            BandLimited::new(
+                seed,
+                streams::CURRENT_BASE + ch as u64,
+                c.amplitude_a,
+                c.frequency_hz,
+            )
+        });
+        let period_s = cfg.period_s();
+        Ok(Plant {
+            cfg: *cfg,
+            body,
+            state,
+            stator,
+            tick: 0,
+            period_s,
+            substep_s: period_s / f64::from(cfg.substeps),
+            speed_ref,
+            current_limit_a: cfg.geometry.thermal_current_limit_a(),
+            di: Vector6::zeros(),
+            dip: 0.0,
+            im: 0.0,
+            stator_force: Vector3::zeros(),
+            stator_torque: Vector3::zeros(),
+            disturbance: [0.0; DISTURBED_AXES],
+            command_tick: u64::MAX,
+            stale_ticks: 0,
+            flags: 0,
+            sensor_noise,
+            disturbance_src,
+            disturbance_amp,
+            disturbance_frac: d.variation_fraction.clamp(0.0, 1.0),
+            current_noise,
+        })
+    }
+
+    /// The configuration this plant runs.
+    pub fn config(&self) -> &PlantConfig {
+        &self.cfg
+    }
+
+    /// The current control tick `k` (the state is at `k · period`).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Simulated time of the current tick, s.
+    pub fn time_s(&self) -> f64 {
+        self.tick as f64 * self.period_s
+    }
+
+    /// The rigid-body model.
+    pub fn body(&self) -> &RigidBody {
+        &self.body
+    }
+
+    /// The integrated state.
+    pub fn state(&self) -> &BodyState {
+        &self.state
+    }
+
+    /// The plant-side stator model (with mismatch).
+    pub fn stator(&self) -> &Stator {
+        &self.stator
+    }
+
+    /// Rotor speed about its own axis, rad/s.
+    pub fn spin_rate(&self) -> f64 {
+        let w = self.body.angular_velocity(&self.state);
+        let ez = rotation(&self.state.q).column(2).into_owned();
+        w.dot(&ez)
+    }
+
+    /// Samples the sensors at the current tick (Eqs. 21-22 geometry, with noise).
+    pub fn sense(&mut self) -> SensorFrame {
+        let t = self.time_s();
+        let r = rotation(&self.state.q);
+        let x = self.state.x;
+        let half = 0.5 * self.cfg.sensors.radial_spacing_m;
+        let ez = r.column(2).into_owned();
+        let upper = x + ez * half;
+        let lower = x - ez * half;
+        let axial = x - ez * self.cfg.sensors.axial_offset_m;
+        let raw = [upper.x, upper.y, lower.x, lower.y, axial.z];
+        let mut v = [0.0; SENSORS];
+        for (i, (out, src)) in v.iter_mut().zip(self.sensor_noise.iter_mut()).enumerate() {
+            *out = raw[i] + src[0].value(t) + src[1].value(t);
+        }
+        SensorFrame {
+            tick: self.tick,
+            sim_time_ns: (t * 1e9).round() as u64,
+            publish_time_ns: 0,
+            upper_x_m: v[0],
+            upper_y_m: v[1],
+            lower_x_m: v[2],
+            lower_y_m: v[3],
+            axial_z_m: v[4],
+            rotor_speed_rad_s: self.spin_rate(),
+        }
+    }
+
+    /// Applies `cmd` for the coming period (zero-order hold), with current noise.
+    pub fn apply(&mut self, cmd: &ActuatorCommand) {
+        let t = self.time_s();
+        let mut di = Vector6::from(cmd.control_currents_a);
+        for (v, src) in di.iter_mut().zip(self.current_noise.iter_mut()) {
+            *v += src.value(t);
+        }
+        let dip = cmd.axial_imbalance_a + self.current_noise[6].value(t);
+        let finite = di.iter().all(|v| v.is_finite()) && dip.is_finite();
+        if finite {
+            self.di = di;
+            self.dip = dip;
+            self.command_tick = cmd.tick;
+            self.flags &= !PLANT_FLAG_SAFE_STATE;
+        } else {
+            self.apply_safe_state();
+        }
+    }
+
+    /// No valid command for this period: count a stale tick and apply the safe state
+    /// (all control currents zero: the rotor is released onto its backup bearing).
+    pub fn apply_safe_state(&mut self) {
+        self.di = Vector6::zeros();
+        self.dip = 0.0;
+        self.stale_ticks += 1;
+        self.flags |= PLANT_FLAG_SAFE_STATE;
+    }
+
+    /// Counts a period for which the command arrived late and the previous one is held.
+    pub fn count_stale(&mut self) {
+        self.stale_ticks += 1;
+    }
+
+    /// Integrates one control period (the configured number of RK4 substeps) with the
+    /// inputs applied last, then moves to the next tick.
+    pub fn advance(&mut self) {
+        // Speed drive: proportional speed loop through the motoring current.
+        let gain = self.cfg.drive.speed_gain_nm_s;
+        self.im = if gain > 0.0 && self.stator.motoring_nm_per_a != 0.0 {
+            (gain * (self.speed_ref - self.spin_rate()) / self.stator.motoring_nm_per_a)
+                .clamp(-self.current_limit_a, self.current_limit_a)
+        } else {
+            0.0
+        };
+        let (sf, st) = self.stator.wrench(&self.di, self.dip, self.im);
+        self.stator_force = sf;
+        self.stator_torque = st;
+        let gravity = Vector3::new(0.0, 0.0, -self.body.mass() * self.cfg.gravity_m_s2);
+        let base_force = sf + gravity;
+        let t0 = self.time_s();
+        let h = self.substep_s;
+        let Plant {
+            body,
+            state,
+            disturbance_src,
+            disturbance_amp,
+            disturbance_frac,
+            disturbance,
+            ..
+        } = self;
+        let frac = *disturbance_frac;
+        let mut load = |t: f64, _: &BodyState| {
+            for (a, out) in disturbance.iter_mut().enumerate() {
+                let amp = disturbance_amp[a];
+                *out = if amp == 0.0 {
+                    0.0
+                } else {
+                    let src = &mut disturbance_src[a];
+                    amp * ((1.0 - frac) * src[0].value(t) + frac * src[1].value(t))
+                };
+            }
+            let d = &*disturbance;
+            (
+                base_force + Vector3::new(d[0], d[1], d[2]),
+                st + Vector3::new(d[3], d[4], 0.0),
+            )
+        };
+        for j in 0..self.cfg.substeps {
+            body.rk4_step(state, t0 + f64::from(j) * h, h, &mut load);
+        }
+        self.tick += 1;
+        if !self.within_limits() {
+            self.flags |= PLANT_FLAG_OUT_OF_LIMITS;
+        }
+    }
+
+    /// Radial displacement of the CM from the axis, m.
+    pub fn radial_displacement(&self) -> f64 {
+        self.state.x.x.hypot(self.state.x.y)
+    }
+
+    /// Magnitude of the tilt, rad.
+    pub fn tilt_magnitude(&self) -> f64 {
+        let t = tilt(&self.state.q);
+        t[0].hypot(t[1])
+    }
+
+    /// Whether the rotor is within dmax and θmax now.
+    pub fn within_limits(&self) -> bool {
+        self.radial_displacement() <= self.cfg.radial_limit_m
+            && self.tilt_magnitude() <= self.cfg.tilt_limit_rad
+    }
+
+    /// Ground truth at the current tick. `disturbance_*` are the values at the end of
+    /// the last integrated period (= this tick's start).
+    pub fn truth(&self) -> PlantTruth {
+        let s = &self.state;
+        let r = rotation(&s.q);
+        let w = self.body.angular_velocity(s);
+        let v = s.p / self.body.mass();
+        let d = &self.disturbance;
+        let twist = (r[(1, 0)] - r[(0, 1)]).atan2(r[(0, 0)] + r[(1, 1)]);
+        PlantTruth {
+            tick: self.tick,
+            sim_time_ns: (self.time_s() * 1e9).round() as u64,
+            publish_time_ns: 0,
+            command_tick: self.command_tick,
+            position_m: s.x.into(),
+            velocity_m_s: v.into(),
+            orientation_wxyz: [s.q.w, s.q.i, s.q.j, s.q.k],
+            angular_velocity_rad_s: w.into(),
+            linear_momentum: s.p.into(),
+            angular_momentum: s.l.into(),
+            tilt_rad: tilt(&s.q),
+            rotor_angle_rad: twist.rem_euclid(std::f64::consts::TAU),
+            rotor_speed_rad_s: self.spin_rate(),
+            stator_force_n: self.stator_force.into(),
+            stator_torque_nm: self.stator_torque.into(),
+            disturbance_force_n: [d[0], d[1], d[2]],
+            disturbance_torque_nm: [d[3], d[4], 0.0],
+            applied_currents_a: self.di.into(),
+            axial_imbalance_a: self.dip,
+            motoring_current_a: self.im,
+            stale_ticks: self.stale_ticks,
+            flags: self.flags,
+            reserved: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlantConfig;
+
+    fn plant(cfg: &PlantConfig, seed: u64) -> Plant {
+        match Plant::new(cfg, seed) {
+            Ok(p) => p,
+            Err(e) => unreachable!("{e}"),
+        }
+    }
+
+    #[test]
+    fn unsupported_rotor_falls_under_gravity() {
+        let mut p = plant(&PlantConfig::default(), 1);
+        for _ in 0..1000 {
+            p.apply_safe_state();
+            p.advance();
+        }
+        // 0.1 s free fall: z = −g t²/2
+        let z = p.truth().position_m[2];
+        assert!((z + 0.5 * 9.81 * 0.01).abs() < 1e-9, "z = {z}");
+        assert_eq!(p.truth().stale_ticks, 1000);
+    }
+
+    #[test]
+    fn axial_imbalance_balances_gravity() {
+        let cfg = PlantConfig::default();
+        let mut p = plant(&cfg, 1);
+        let dip = cfg.rotor.mass_kg * cfg.gravity_m_s2 / p.stator().axial_n_per_a;
+        let cmd = ActuatorCommand {
+            axial_imbalance_a: dip,
+            ..ActuatorCommand::default()
+        };
+        for _ in 0..1000 {
+            p.apply(&cmd);
+            p.advance();
+        }
+        assert!(p.truth().position_m[2].abs() < 1e-12);
+        assert!((p.spin_rate() - rpm_to_rad_s(1000.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn sensors_see_the_pose() {
+        let mut cfg = PlantConfig::default();
+        cfg.initial.position_m = [1e-4, -2e-4, 3e-4];
+        cfg.initial.tilt_rad = [1e-3, -2e-3];
+        let mut p = plant(&cfg, 1);
+        let f = p.sense();
+        let hp = cfg.sensors.radial_spacing_m;
+        // Eq. 21 (the axial reading carries the second-order hz·(1 − cos θ) ≈ 0.9 µm)
+        assert!(((f.upper_x_m + f.lower_x_m) / 2.0 - 1e-4).abs() < 1e-9);
+        assert!(((f.upper_y_m + f.lower_y_m) / 2.0 + 2e-4).abs() < 1e-9);
+        assert!((f.axial_z_m + cfg.sensors.axial_offset_m - 3e-4).abs() < 1e-6);
+        // Eq. 22
+        assert!(((f.lower_y_m - f.upper_y_m) / hp - 1e-3).abs() < 1e-8);
+        assert!(((f.upper_x_m - f.lower_x_m) / hp + 2e-3).abs() < 1e-8);
+    }
+
+    #[test]
+    fn disturbances_and_noise_are_seeded_and_bounded() {
+        let mut cfg = PlantConfig::default();
+        cfg.disturbance.force_amplitude_n = 83.0;
+        cfg.disturbance.torque_amplitude_nm = 41.0;
+        cfg.sensor_noise.low_amplitude_m = 1.5e-6;
+        cfg.sensor_noise.high_amplitude_m = 1.5e-6;
+        let run = |seed| {
+            let mut p = plant(&cfg, seed);
+            let mut out = Vec::new();
+            let mut fmax = 0.0f64;
+            for _ in 0..2000 {
+                let f = p.sense();
+                p.apply_safe_state();
+                p.advance();
+                let t = p.truth();
+                fmax = fmax.max(t.disturbance_force_n[0].abs());
+                assert!(t.disturbance_torque_nm[1].abs() <= 41.0);
+                out.push((f.upper_x_m, t.disturbance_force_n[0]));
+            }
+            (out, fmax)
+        };
+        let (a, fmax) = run(5);
+        assert_eq!(a, run(5).0);
+        assert_ne!(a, run(6).0);
+        assert!(fmax <= 83.0 && fmax > 10.0, "fmax {fmax}");
+    }
+}
