@@ -155,6 +155,53 @@ pub struct PlantTruth {
     pub reserved: u32,
 }
 
+/// Length of [`PlantTruth::canonical_bytes`]: every field but `publish_time_ns`.
+pub const TRUTH_CANONICAL_LEN: usize = core::mem::size_of::<PlantTruth>() - 8;
+
+impl PlantTruth {
+    /// The simulated content of this sample as little-endian bytes, in field order,
+    /// leaving out the host timestamp `publish_time_ns`. Two runs that simulate the
+    /// same thing give the same bytes whatever process or machine ran them; hashing
+    /// these bytes sample after sample gives the run's trajectory digest.
+    pub fn canonical_bytes(&self) -> [u8; TRUTH_CANONICAL_LEN] {
+        let mut out = [0u8; TRUTH_CANONICAL_LEN];
+        let mut at = 0;
+        let mut put = |bytes: [u8; 8]| {
+            out[at..at + 8].copy_from_slice(&bytes);
+            at += 8;
+        };
+        put(self.tick.to_le_bytes());
+        put(self.sim_time_ns.to_le_bytes());
+        put(self.command_tick.to_le_bytes());
+        let arrays: [&[f64]; 14] = [
+            &self.position_m,
+            &self.velocity_m_s,
+            &self.orientation_wxyz,
+            &self.angular_velocity_rad_s,
+            &self.linear_momentum,
+            &self.angular_momentum,
+            &self.tilt_rad,
+            &[self.rotor_angle_rad, self.rotor_speed_rad_s],
+            &self.stator_force_n,
+            &self.stator_torque_nm,
+            &self.disturbance_force_n,
+            &self.disturbance_torque_nm,
+            &self.applied_currents_a,
+            &[self.axial_imbalance_a, self.motoring_current_a],
+        ];
+        for v in arrays.iter().flat_map(|a| a.iter()) {
+            put(v.to_le_bytes());
+        }
+        put(self.stale_ticks.to_le_bytes());
+        let mut last = [0u8; 8];
+        last[..4].copy_from_slice(&self.flags.to_le_bytes());
+        last[4..].copy_from_slice(&self.reserved.to_le_bytes());
+        put(last);
+        debug_assert_eq!(at, TRUTH_CANONICAL_LEN);
+        out
+    }
+}
+
 /// Plant flag: no valid command, the plant applied its safe state (zero currents).
 pub const PLANT_FLAG_SAFE_STATE: u32 = 1 << 0;
 /// Plant flag: the rotor left the mechanical limits (touch-down on the backup bearing).
@@ -221,6 +268,32 @@ mod tests {
                 "maglev::PlantTruthV1"
             ]
         );
+    }
+
+    #[test]
+    fn canonical_bytes_cover_everything_but_the_host_stamp() {
+        let a = PlantTruth {
+            tick: 3,
+            flags: 1,
+            position_m: [1.0, 2.0, 3.0],
+            motoring_current_a: 5.0,
+            ..PlantTruth::default()
+        };
+        let b = PlantTruth {
+            publish_time_ns: 99,
+            ..a
+        };
+        assert_eq!(a.canonical_bytes(), b.canonical_bytes());
+        let c = PlantTruth {
+            stale_ticks: 1,
+            ..a
+        };
+        assert_ne!(a.canonical_bytes(), c.canonical_bytes());
+        let d = PlantTruth {
+            motoring_current_a: 5.5,
+            ..a
+        };
+        assert_ne!(a.canonical_bytes(), d.canonical_bytes());
     }
 
     #[test]

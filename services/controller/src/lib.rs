@@ -1,1 +1,499 @@
-//! tmp
+//! # maglev-controller: the control law of maglev-rt
+//!
+//! The thesis's controller (section 4.4) behind a small [`Controller`] trait: sensor
+//! frame in, actuator command out, reset. The 10 kHz controller service runs any type
+//! implementing it; an alternative controller in another language only has to speak
+//! the same wire types.
+//!
+//! [`PidController`] is the default: five PIDs (x, y, z, θx, θy) with filtered
+//! derivative, anti-windup and saturation (2mg N, mg N·m), gravity feed-forward on Fz,
+//! switchable gyroscopic compensation (Eq. 14), current allocation by pseudo-inverse
+//! or basic solution ([`allocation`]), the axial imbalance ΔI_P (Eq. 48) and a thermal
+//! current limit. After construction nothing is allocated.
+
+pub mod allocation;
+pub mod pid;
+
+use maglev_plant::Stator;
+use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
+use maglev_types::{ActuatorCommand, SensorFrame, status};
+use nalgebra::Vector4;
+use serde::{Deserialize, Serialize};
+
+pub use allocation::{AllocationMethod, Allocator};
+pub use pid::{Pid, PidGains};
+
+/// Errors while building a controller.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    /// The nominal model cannot be built.
+    #[error("nominal model: {0}")]
+    Model(#[from] maglev_plant::ModelError),
+    /// The lateral coefficient matrix does not have full row rank.
+    #[error("the lateral coefficient matrix (Eq. 50) is rank deficient")]
+    RankDeficient,
+    /// A configuration value is out of range.
+    #[error("invalid controller configuration: {0}")]
+    InvalidConfig(&'static str),
+}
+
+/// The interface every controller implements: one sensor frame in, one command out.
+///
+/// `step` is called once per control period from the real-time loop: it must not
+/// allocate, lock, block or print.
+pub trait Controller {
+    /// Computes the command answering `frame` (its `tick` must be copied into the
+    /// command's `tick`).
+    fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand;
+    /// Returns to the initial state (integrators, filters, history).
+    fn reset(&mut self);
+}
+
+/// An axis of the rotor pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Axis {
+    /// CM x, m.
+    X,
+    /// CM y, m.
+    Y,
+    /// CM z, m.
+    Z,
+    /// Tilt θx, rad.
+    ThetaX,
+    /// Tilt θy, rad.
+    ThetaY,
+}
+
+impl Axis {
+    /// Index into `[x, y, z, θx, θy]`.
+    pub const fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+            Axis::ThetaX => 3,
+            Axis::ThetaY => 4,
+        }
+    }
+}
+
+/// A step added to the reference of one axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceStep {
+    /// Simulated time at which the step happens, s.
+    pub at_s: f64,
+    /// The axis.
+    pub axis: Axis,
+    /// Step size, m or rad.
+    pub value: f64,
+}
+
+/// The reference pose: a constant plus steps.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Reference {
+    /// Constant reference `[x, y, z, θx, θy]`, m and rad. Default all 0 (centred).
+    pub pose: [f64; 5],
+    /// Steps on top, in any order. Default none.
+    pub steps: Vec<ReferenceStep>,
+}
+
+impl Reference {
+    /// The reference of every axis at simulated time `t` (s).
+    #[inline]
+    pub fn at(&self, t: f64) -> [f64; 5] {
+        let mut r = self.pose;
+        for s in &self.steps {
+            if t >= s.at_s {
+                r[s.axis.index()] += s.value;
+            }
+        }
+        r
+    }
+}
+
+/// The controller's nominal model of the machine (may differ from the plant's).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NominalModel {
+    /// Geometry used for the coefficients. Default: the thesis's.
+    pub geometry: MachineGeometry,
+    /// Mass and inertia. Default: 17 kg, diag(1.14, 1.14, 1.57) kg·m².
+    pub rotor: RotorParams,
+    /// Sensor arrangement. Default hp = 0.6 m, hz = 0.35 m.
+    pub sensors: SensorGeometry,
+}
+
+/// Configuration of [`PidController`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Control rate, Hz. Default 10 000.
+    pub rate_hz: f64,
+    /// Position PID gains (x, y, z). Default Table 3: KP 160 000 N/m, KI 5 000 000
+    /// N/(m·s), KD 3 000 N·s/m.
+    pub position: PidGains,
+    /// Orientation PID gains (θx, θy). Default Table 4: KP 25 000 N·m/rad, KI
+    /// 1 000 000 N·m/(rad·s), KD 400 N·m·s/rad.
+    pub orientation: PidGains,
+    /// Cut-off of the first-order derivative filter, Hz. Default 1000.
+    pub derivative_filter_hz: f64,
+    /// Saturation of each force PID output, N. Default 2·m·g = 333.5.
+    pub force_limit_n: f64,
+    /// Saturation of each torque PID output, N·m. Default m·g = 166.8 (2mg on 0.5 m).
+    pub torque_limit_nm: f64,
+    /// Add m·g to the Fz reference. Default true.
+    pub gravity_feedforward: bool,
+    /// Add the Eq. 14 coupling terms to the torque references. Default true.
+    pub gyro_compensation: bool,
+    /// How the lateral currents are computed. Default `pseudo-inverse`.
+    pub allocation: AllocationMethod,
+    /// Thermal limit on each control current, A; 0 = derive from the nominal geometry
+    /// (4 A/mm² × 328 mm² / N = 131 A for the defaults). Default 0.
+    pub current_limit_a: f64,
+    /// Reference pose and steps.
+    pub reference: Reference,
+    /// The controller's model of the machine.
+    pub nominal: NominalModel,
+    /// Identifier written into every command. Default 1.
+    pub controller_id: u64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        let rotor = RotorParams::default();
+        let mg = rotor.mass_kg * GRAVITY_M_S2;
+        ControllerConfig {
+            rate_hz: 10_000.0,
+            position: PidGains {
+                kp: 160_000.0,
+                ki: 5_000_000.0,
+                kd: 3_000.0,
+            },
+            orientation: PidGains {
+                kp: 25_000.0,
+                ki: 1_000_000.0,
+                kd: 400.0,
+            },
+            derivative_filter_hz: 1000.0,
+            force_limit_n: 2.0 * mg,
+            torque_limit_nm: mg,
+            gravity_feedforward: true,
+            gyro_compensation: true,
+            allocation: AllocationMethod::PseudoInverse,
+            current_limit_a: 0.0,
+            reference: Reference::default(),
+            nominal: NominalModel::default(),
+            controller_id: 1,
+        }
+    }
+}
+
+/// What the controller computed besides the command (for logging and analysis).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControllerInternals {
+    /// Measured pose `[x, y, z, θx, θy]` (Eqs. 21-22), m and rad.
+    pub measured: [f64; 5],
+    /// Reference pose, m and rad.
+    pub reference: [f64; 5],
+    /// Force and torque references `[Fx, Fy, Fz, τx, τy]` after saturation,
+    /// compensation and feed-forward, N and N·m.
+    pub wrench_ref: [f64; 5],
+}
+
+/// The thesis's PID controller.
+#[derive(Debug, Clone)]
+pub struct PidController {
+    cfg: ControllerConfig,
+    pids: [Pid; 5],
+    rate_x: Pid,
+    rate_y: Pid,
+    allocator: Allocator,
+    axial_n_per_a: f64,
+    current_limit: f64,
+    mass: f64,
+    iz: f64,
+    last: ActuatorCommand,
+    internals: ControllerInternals,
+}
+
+impl PidController {
+    /// Builds the controller and precomputes its allocation.
+    pub fn new(cfg: &ControllerConfig) -> Result<Self, ControllerError> {
+        if !(cfg.rate_hz > 0.0 && cfg.rate_hz.is_finite()) {
+            return Err(ControllerError::InvalidConfig("rate_hz must be > 0"));
+        }
+        if !(cfg.force_limit_n > 0.0 && cfg.torque_limit_nm > 0.0) {
+            return Err(ControllerError::InvalidConfig("output limits must be > 0"));
+        }
+        let stator = Stator::nominal(&cfg.nominal.geometry)?;
+        let allocator = Allocator::new(&stator.lateral, cfg.allocation)?;
+        let dt = 1.0 / cfg.rate_hz;
+        let f = cfg.derivative_filter_hz;
+        let pos = |g| Pid::new(g, dt, f, cfg.force_limit_n);
+        let ori = |g| Pid::new(g, dt, f, cfg.torque_limit_nm);
+        // Pure filtered differentiators of the measured angles, for the compensator.
+        let diff = PidGains {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 1.0,
+        };
+        let current_limit = if cfg.current_limit_a > 0.0 {
+            cfg.current_limit_a
+        } else {
+            cfg.nominal.geometry.thermal_current_limit_a()
+        };
+        Ok(PidController {
+            pids: [
+                pos(cfg.position),
+                pos(cfg.position),
+                pos(cfg.position),
+                ori(cfg.orientation),
+                ori(cfg.orientation),
+            ],
+            rate_x: Pid::new(diff, dt, f, f64::INFINITY),
+            rate_y: Pid::new(diff, dt, f, f64::INFINITY),
+            allocator,
+            axial_n_per_a: stator.axial_n_per_a,
+            current_limit,
+            mass: cfg.nominal.rotor.mass_kg,
+            iz: cfg.nominal.rotor.inertia_kg_m2[2],
+            last: ActuatorCommand::default(),
+            internals: ControllerInternals::default(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// The allocation in use.
+    pub fn allocator(&self) -> &Allocator {
+        &self.allocator
+    }
+
+    /// Internals of the last step.
+    pub fn internals(&self) -> &ControllerInternals {
+        &self.internals
+    }
+
+    /// Pose from the five sensor readings (Eqs. 21-22).
+    #[inline]
+    pub fn measure(&self, f: &SensorFrame) -> [f64; 5] {
+        let s = &self.cfg.nominal.sensors;
+        [
+            0.5 * (f.upper_x_m + f.lower_x_m),
+            0.5 * (f.upper_y_m + f.lower_y_m),
+            f.axial_z_m + s.axial_offset_m,
+            (f.lower_y_m - f.upper_y_m) / s.radial_spacing_m,
+            (f.upper_x_m - f.lower_x_m) / s.radial_spacing_m,
+        ]
+    }
+}
+
+fn finite(f: &SensorFrame) -> bool {
+    [
+        f.upper_x_m,
+        f.upper_y_m,
+        f.lower_x_m,
+        f.lower_y_m,
+        f.axial_z_m,
+        f.rotor_speed_rad_s,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+}
+
+impl Controller for PidController {
+    fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand {
+        if !finite(frame) {
+            let mut cmd = self.last;
+            cmd.tick = frame.tick;
+            cmd.frame_publish_time_ns = frame.publish_time_ns;
+            cmd.status |= status::BAD_INPUT;
+            return cmd;
+        }
+        let t = frame.sim_time_ns as f64 * 1e-9;
+        let meas = self.measure(frame);
+        let reference = self.cfg.reference.at(t);
+        let mut out = [0.0; 5];
+        let mut flags = 0;
+        for (i, pid) in self.pids.iter_mut().enumerate() {
+            let (u, sat) = pid.update(reference[i] - meas[i]);
+            out[i] = u;
+            if sat {
+                flags |= status::SATURATED;
+            }
+        }
+        // Measured tilt rates (the compensator needs the motion, not the error).
+        self.rate_x.update(meas[3]);
+        self.rate_y.update(meas[4]);
+        if self.cfg.gravity_feedforward {
+            out[2] += self.mass * GRAVITY_M_S2;
+        }
+        if self.cfg.gyro_compensation {
+            // Eq. 14: τx = Ix θ̈x + ωz Iz θ̇y, τy = Iy θ̈y − ωz Iz θ̇x.
+            let h = frame.rotor_speed_rad_s * self.iz;
+            out[3] += h * self.rate_y.error_rate();
+            out[4] -= h * self.rate_x.error_rate();
+        }
+        let demand = Vector4::new(out[0], out[1], out[3], out[4]);
+        let mut di = self.allocator.currents(&demand);
+        let mut dip = out[2] / self.axial_n_per_a;
+        let peak = di.amax();
+        if peak > self.current_limit {
+            di *= self.current_limit / peak;
+            flags |= status::CURRENT_LIMITED;
+        }
+        if dip.abs() > self.current_limit {
+            dip = dip.clamp(-self.current_limit, self.current_limit);
+            flags |= status::CURRENT_LIMITED;
+        }
+        self.internals = ControllerInternals {
+            measured: meas,
+            reference,
+            wrench_ref: out,
+        };
+        let cmd = ActuatorCommand {
+            tick: frame.tick,
+            frame_publish_time_ns: frame.publish_time_ns,
+            receive_time_ns: 0,
+            publish_time_ns: 0,
+            control_currents_a: di.into(),
+            axial_imbalance_a: dip,
+            controller_id: self.cfg.controller_id,
+            status: flags,
+            reserved: 0,
+        };
+        self.last = cmd;
+        cmd
+    }
+
+    fn reset(&mut self) {
+        for p in &mut self.pids {
+            p.reset();
+        }
+        self.rate_x.reset();
+        self.rate_y.reset();
+        self.last = ActuatorCommand::default();
+        self.internals = ControllerInternals::default();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ctl(cfg: &ControllerConfig) -> PidController {
+        match PidController::new(cfg) {
+            Ok(c) => c,
+            Err(e) => unreachable!("{e}"),
+        }
+    }
+
+    #[test]
+    fn centred_rotor_gets_gravity_feedforward_only() {
+        let mut c = ctl(&ControllerConfig::default());
+        let frame = SensorFrame {
+            tick: 7,
+            axial_z_m: -0.35,
+            rotor_speed_rad_s: 104.7,
+            ..SensorFrame::default()
+        };
+        let cmd = c.step(&frame);
+        assert_eq!(cmd.tick, 7);
+        assert!(cmd.control_currents_a.iter().all(|v| v.abs() < 1e-12));
+        let stator = match Stator::nominal(&MachineGeometry::default()) {
+            Ok(s) => s,
+            Err(e) => unreachable!("{e}"),
+        };
+        let fz = cmd.axial_imbalance_a * stator.axial_n_per_a;
+        assert!((fz - 17.0 * 9.81).abs() < 1e-9, "Fz {fz}");
+    }
+
+    #[test]
+    fn displacement_is_pushed_back() {
+        let mut c = ctl(&ControllerConfig::default());
+        let stator = match Stator::nominal(&MachineGeometry::default()) {
+            Ok(s) => s,
+            Err(e) => unreachable!("{e}"),
+        };
+        // rotor displaced +x by 0.1 mm: the force must point to −x
+        let frame = SensorFrame {
+            upper_x_m: 1e-4,
+            lower_x_m: 1e-4,
+            axial_z_m: -0.35,
+            ..SensorFrame::default()
+        };
+        let cmd = c.step(&frame);
+        let (f, t) = stator.wrench(&cmd.control_currents_a.into(), 0.0, 0.0);
+        assert!((f.x + 16.0).abs() < 1e-6, "Fx {}", f.x);
+        assert!(f.y.abs() < 1e-9 && t.x.abs() < 1e-9 && t.y.abs() < 1e-9);
+    }
+
+    #[test]
+    fn gyro_compensation_adds_cross_coupling() {
+        let mut on = ctl(&ControllerConfig::default());
+        let mut off = ctl(&ControllerConfig {
+            gyro_compensation: false,
+            ..ControllerConfig::default()
+        });
+        let f = |k: u64, ty: f64| SensorFrame {
+            tick: k,
+            upper_x_m: 0.3 * ty,
+            lower_x_m: -0.3 * ty,
+            axial_z_m: -0.35,
+            rotor_speed_rad_s: 100.0,
+            ..SensorFrame::default()
+        };
+        for k in 0..20 {
+            let ty = 1e-6 * k as f64; // θy ramps: θ̇y = 0.01 rad/s
+            on.step(&f(k, ty));
+            off.step(&f(k, ty));
+        }
+        let d = on.internals().wrench_ref[3] - off.internals().wrench_ref[3];
+        // + ωz·Iz·θ̇y = 100 · 1.57 · 0.01 (filter nearly settled after 20 samples)
+        assert!((d - 1.57).abs() < 0.1, "τx difference {d}");
+    }
+
+    #[test]
+    fn current_limit_scales_down() {
+        let mut c = ctl(&ControllerConfig {
+            current_limit_a: 1.0,
+            ..ControllerConfig::default()
+        });
+        let frame = SensorFrame {
+            upper_x_m: 1e-3,
+            lower_x_m: 1e-3,
+            axial_z_m: -0.35,
+            ..SensorFrame::default()
+        };
+        let cmd = c.step(&frame);
+        assert!(cmd.status & status::CURRENT_LIMITED != 0);
+        let peak = cmd.control_currents_a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!((peak - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_frame_holds_last_command() {
+        let mut c = ctl(&ControllerConfig::default());
+        let good = SensorFrame {
+            axial_z_m: -0.35,
+            ..SensorFrame::default()
+        };
+        let first = c.step(&good);
+        let bad = SensorFrame {
+            tick: 1,
+            upper_x_m: f64::NAN,
+            ..good
+        };
+        let cmd = c.step(&bad);
+        assert!(cmd.status & status::BAD_INPUT != 0);
+        assert_eq!(cmd.control_currents_a, first.control_currents_a);
+        assert_eq!(cmd.tick, 1);
+    }
+}

@@ -1,1 +1,13 @@
-//! tmp
+//! # maglev: launcher and in-process simulator of maglev-rt
+//!
+//! The `maglev` binary's library: scenario files ([`scenario`]), the closed loop in
+//! one process ([`sim`]), scenario metrics ([`metrics`]), CSV and PNG outputs
+//! ([`output`], [`plot`]) and the command line ([`cli`]). `main` only parses the
+//! arguments and calls [`cli::run`].
+
+pub mod cli;
+pub mod metrics;
+pub mod output;
+pub mod plot;
+pub mod scenario;
+pub mod sim;

@@ -53,6 +53,25 @@ pub struct Plant {
     current_noise: [BandLimited; CURRENT_CHANNELS],
 }
 
+/// Disturbance `[Fx, Fy, Fz, τx, τy]` at time `t` (N, N·m).
+#[inline]
+fn evaluate_disturbance(
+    out: &mut [f64; DISTURBED_AXES],
+    src: &mut [[BandLimited; 2]; DISTURBED_AXES],
+    amp: &[f64; DISTURBED_AXES],
+    frac: f64,
+    t: f64,
+) {
+    for (a, v) in out.iter_mut().enumerate() {
+        *v = if amp[a] == 0.0 {
+            0.0
+        } else {
+            let s = &mut src[a];
+            amp[a] * ((1.0 - frac) * s[0].value(t) + frac * s[1].value(t))
+        };
+    }
+}
+
 impl Plant {
     /// A plant at tick 0 in its configured initial state, all random sources seeded
     /// from `seed`.
@@ -265,15 +284,13 @@ impl Plant {
             ..
         } = self;
         let frac = *disturbance_frac;
+        // RK4 asks for the load at t, t+h/2 (twice) and t+h, and the next substep
+        // starts where this one ended: evaluate each distinct time once.
+        let mut last_t = f64::NAN;
         let mut load = |t: f64, _: &BodyState| {
-            for (a, out) in disturbance.iter_mut().enumerate() {
-                let amp = disturbance_amp[a];
-                *out = if amp == 0.0 {
-                    0.0
-                } else {
-                    let src = &mut disturbance_src[a];
-                    amp * ((1.0 - frac) * src[0].value(t) + frac * src[1].value(t))
-                };
+            if t != last_t {
+                last_t = t;
+                evaluate_disturbance(disturbance, disturbance_src, disturbance_amp, frac, t);
             }
             let d = &*disturbance;
             (

@@ -1,0 +1,93 @@
+//! `plant`: how fast is the plant model?
+//!
+//! Question: how many RK4 steps per second does the plant integrate on one core, and
+//! how many simulated seconds per wall-clock second does the in-process closed loop
+//! reach on a scenario? Prints a table and writes JSON.
+//!
+//! ```text
+//! cargo run --release -p maglev-bench --bin plant -- [--seconds 5] [--scenario dynamic-environment] [--json out.json]
+//! ```
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use maglev::scenario::Scenario;
+use maglev::sim::run_closed_loop;
+use maglev_plant::{Plant, PlantConfig};
+use maglev_types::ActuatorCommand;
+use serde_json::json;
+
+/// Plant throughput benchmark.
+#[derive(Debug, Parser)]
+#[command(about)]
+struct Args {
+    /// Simulated seconds of plant-only integration per case.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Scenario for the closed-loop figure.
+    #[arg(long, default_value = "dynamic-environment")]
+    scenario: String,
+    /// Write the results as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// RK4 steps per wall second of the plant alone, holding a levitating command.
+fn plant_only(cfg: &PlantConfig, seconds: f64) -> Result<(f64, u64)> {
+    let mut plant = Plant::new(cfg, 1).context("building the plant")?;
+    let cmd = ActuatorCommand {
+        axial_imbalance_a: cfg.rotor.mass_kg * cfg.gravity_m_s2 / plant.stator().axial_n_per_a,
+        ..ActuatorCommand::default()
+    };
+    let ticks = (seconds * cfg.control_rate_hz) as u64;
+    let start = Instant::now();
+    for _ in 0..ticks {
+        plant.apply(black_box(&cmd));
+        plant.advance();
+    }
+    let wall = start.elapsed().as_secs_f64();
+    black_box(plant.truth());
+    let steps = ticks * u64::from(cfg.substeps);
+    Ok((steps as f64 / wall, steps))
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let quiet = PlantConfig::default();
+    let mut disturbed = PlantConfig::default();
+    disturbed.disturbance.force_amplitude_n = 83.0;
+    disturbed.disturbance.torque_amplitude_nm = 41.0;
+    let (quiet_rate, quiet_steps) = plant_only(&quiet, args.seconds)?;
+    let (dist_rate, dist_steps) = plant_only(&disturbed, args.seconds)?;
+    let s = Scenario::resolve(&args.scenario)?;
+    let mut loops = Vec::new();
+    for spec in &s.runs {
+        let ticks = (spec.duration_s * spec.plant.control_rate_hz).round() as u64;
+        let r = run_closed_loop(&spec.name, &spec.plant, &spec.controller, s.seed, ticks, 0)?;
+        loops.push((spec.name.clone(), r.ticks as f64 * r.period_s, r.wall_s, r.realtime_factor()));
+    }
+    println!("plant model throughput (one core)");
+    println!("{:<44}{:>16}{:>14}", "case", "RK4 steps/s", "steps");
+    println!("{:<44}{:>16.3e}{:>14}", "plant only, no disturbance", quiet_rate, quiet_steps);
+    println!("{:<44}{:>16.3e}{:>14}", "plant only, ±83 N / ±41 N·m disturbance", dist_rate, dist_steps);
+    println!();
+    println!("{:<44}{:>16}{:>14}", "closed loop in one process", "sim s / wall s", "sim s");
+    for (name, sim, _, f) in &loops {
+        println!("{:<44}{:>16.1}{:>14.1}", format!("{} / {name}", s.name), f, sim);
+    }
+    if let Some(path) = args.json {
+        let doc = json!({
+            "plant_only_steps_per_s": quiet_rate,
+            "plant_only_disturbed_steps_per_s": dist_rate,
+            "closed_loop": loops.iter().map(|(n, sim, wall, f)| json!({
+                "scenario": s.name, "run": n, "simulated_s": sim, "wall_s": wall, "sim_s_per_wall_s": f
+            })).collect::<Vec<_>>(),
+        });
+        std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,191 @@
+//! PNG figures with plotters: stacked panels sharing the time axis, with units in the
+//! axis labels and limits drawn as dashed lines.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+/// Errors while plotting.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// No usable font was found.
+    #[error(
+        "no TrueType font for the plot labels: tried {tried}; install fonts-dejavu-core or set MAGLEV_FONT"
+    )]
+    NoFont {
+        /// Paths tried.
+        tried: String,
+    },
+    /// Drawing failed.
+    #[error("drawing {path}: {message}")]
+    Draw {
+        /// The figure.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// One line of a panel.
+#[derive(Debug, Clone)]
+pub struct Line {
+    /// Legend label.
+    pub label: String,
+    /// Points `(t, y)`.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel: a y axis with lines and optional ±limit lines.
+#[derive(Debug, Clone)]
+pub struct Panel {
+    /// Y-axis label with unit, e.g. `x [m]`.
+    pub y_label: String,
+    /// The lines.
+    pub lines: Vec<Line>,
+    /// Draw dashed lines at ±limit (with this legend label).
+    pub limit: Option<(f64, String)>,
+    /// Scale the y axis to the limits even if the data is much smaller.
+    pub show_limit_range: bool,
+}
+
+const FONT_CANDIDATES: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+fn ensure_font() -> Result<(), PlotError> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    let res = FONT.get_or_init(|| {
+        let mut tried: Vec<String> = Vec::new();
+        let env = std::env::var("MAGLEV_FONT").ok();
+        for path in env.iter().map(String::as_str).chain(FONT_CANDIDATES) {
+            tried.push(path.to_string());
+            if let Ok(bytes) = std::fs::read(path) {
+                // The font must live for the whole process: leak it once.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(tried.join(", "))
+    });
+    res.clone().map_err(|tried| PlotError::NoFont { tried })
+}
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
+/// Draws `panels` stacked vertically, sharing the time axis, into a PNG at `path`.
+pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
+    ensure_font()?;
+    let name = path.display().to_string();
+    let err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: name.clone(),
+        message: e.to_string(),
+    };
+    let height = 120 + 300 * panels.len() as u32;
+    let root = BitMapBackend::new(path, (1100, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let root = root
+        .titled(title, ("sans-serif", 26))
+        .map_err(|e| err(&e))?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    let (t0, t1) = panels
+        .iter()
+        .flat_map(|p| p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0)))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(t), b.max(t)));
+    let (t0, t1) = if t0.is_finite() && t1 > t0 { (t0, t1) } else { (0.0, 1.0) };
+    for (area, panel) in areas.iter().zip(panels) {
+        let (mut lo, mut hi) = panel
+            .lines
+            .iter()
+            .flat_map(|l| l.points.iter().map(|q| q.1))
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        if let Some((lim, _)) = panel.limit {
+            if panel.show_limit_range {
+                lo = lo.min(-lim);
+                hi = hi.max(lim);
+            }
+        }
+        if !lo.is_finite() || !hi.is_finite() {
+            (lo, hi) = (-1.0, 1.0);
+        }
+        if hi - lo <= f64::EPSILON * hi.abs().max(1e-30) {
+            let pad = hi.abs().max(1e-12) * 0.1;
+            (lo, hi) = (lo - pad, hi + pad);
+        }
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(95)
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc(panel.y_label.as_str())
+            .y_label_formatter(&|v| format!("{v:.3e}"))
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 17))
+            .draw()
+            .map_err(|e| err(&e))?;
+        for (i, line) in panel.lines.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            chart
+                .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(2)))
+                .map_err(|e| err(&e))?
+                .label(line.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        if let Some((lim, label)) = &panel.limit {
+            let lim = *lim;
+            if lim <= hi + pad && -lim >= lo - pad {
+                for sign in [1.0, -1.0] {
+                    let dashes = DashedLineSeries::new(
+                        [(t0, sign * lim), (t1, sign * lim)],
+                        10,
+                        6,
+                        BLACK.stroke_width(1),
+                    );
+                    let s = chart.draw_series(dashes).map_err(|e| err(&e))?;
+                    if sign > 0.0 {
+                        s.label(label.as_str()).legend(|(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1))
+                        });
+                    }
+                }
+            } else {
+                // Limits far outside the data: say so instead of squashing the data.
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        format!("{label}: ±{lim:e} (off scale)"),
+                        (t0, hi + pad),
+                        ("sans-serif", 14),
+                    )))
+                    .map_err(|e| err(&e))?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

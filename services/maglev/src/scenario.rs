@@ -1,0 +1,383 @@
+//! Scenario files: a TOML description of one experiment of the thesis's section 5.
+//!
+//! ```toml
+//! name = "step-position"          # shown in reports
+//! description = "…"
+//! duration_s = 0.4                # simulated length of each run, s
+//! seed = 1                        # default seed (overridden by --seed)
+//!
+//! [plant]                         # any PlantConfig field (maglev-plant::config)
+//! [controller]                    # any ControllerConfig field (maglev-controller)
+//!
+//! [analysis]                      # what the metrics look at
+//! kind = "step"                   # limits | step | cross-axis | allocation
+//! axis = "x"                      # step: the stepped axis
+//!
+//! [[variant]]                     # optional: several runs, each overriding the base
+//! name = "on-1000rpm"
+//! duration_s = 0.6               # optional: this run's own duration
+//! [variant.controller]
+//! gyro_compensation = true
+//! ```
+//!
+//! Every variant's `plant` and `controller` tables are merged key by key over the base
+//! tables, then parsed; unknown keys are errors.
+
+use std::path::{Path, PathBuf};
+
+use maglev_controller::{Axis, ControllerConfig};
+use maglev_plant::PlantConfig;
+use serde::Deserialize;
+use toml::{Table, Value};
+
+/// Errors while loading a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("cannot read scenario {path}: {source}")]
+    Io {
+        /// The path tried.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a valid scenario.
+    #[error("invalid scenario {path}: {message}")]
+    Invalid {
+        /// The path.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// No file of that name.
+    #[error("unknown scenario `{name}`; built-in scenarios: {known}")]
+    Unknown {
+        /// The name asked for.
+        name: String,
+        /// The names available.
+        known: String,
+    },
+}
+
+/// What the metrics of a scenario look at.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Analysis {
+    /// Only the limits (every scenario reports them).
+    Limits,
+    /// A step response on one axis: overshoot, rise and settling time.
+    Step {
+        /// The stepped axis (its first reference step is analysed).
+        axis: Axis,
+    },
+    /// Cross-axis motion of an orientation step, compensator off against on.
+    CrossAxis {
+        /// The axis whose motion is unwanted.
+        axis: Axis,
+        /// Pairs of variants to compare.
+        pairs: Vec<CrossAxisPair>,
+    },
+    /// Resistive loss of two allocation methods under the same conditions.
+    Allocation {
+        /// Variant name of the pseudo-inverse run.
+        pinv: String,
+        /// Variant name of the basic-solution run.
+        basic: String,
+    },
+}
+
+/// Two variants compared by [`Analysis::CrossAxis`].
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrossAxisPair {
+    /// Suffix of the metric names, e.g. `1000rpm`.
+    pub label: String,
+    /// Variant without compensation.
+    pub off: String,
+    /// Variant with compensation.
+    pub on: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: String,
+    #[serde(default)]
+    description: String,
+    duration_s: f64,
+    #[serde(default = "default_seed")]
+    seed: u64,
+    #[serde(default)]
+    plant: Table,
+    #[serde(default)]
+    controller: Table,
+    #[serde(default = "default_analysis")]
+    analysis: Analysis,
+    #[serde(default)]
+    variant: Vec<RawVariant>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+fn default_analysis() -> Analysis {
+    Analysis::Limits
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawVariant {
+    name: String,
+    #[serde(default)]
+    duration_s: Option<f64>,
+    #[serde(default)]
+    plant: Table,
+    #[serde(default)]
+    controller: Table,
+}
+
+/// One run of a scenario: fully resolved configurations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// Variant name (`main` when the scenario has no variants).
+    pub name: String,
+    /// Plant configuration.
+    pub plant: PlantConfig,
+    /// Controller configuration.
+    pub controller: ControllerConfig,
+    /// Simulated duration of this run, s.
+    pub duration_s: f64,
+}
+
+/// A loaded scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Scenario name.
+    pub name: String,
+    /// One-line description.
+    pub description: String,
+    /// Default simulated duration of each run, s (a variant may set its own).
+    pub duration_s: f64,
+    /// Default seed.
+    pub seed: u64,
+    /// What the metrics look at.
+    pub analysis: Analysis,
+    /// The runs, in file order.
+    pub runs: Vec<RunSpec>,
+    /// Where it was loaded from.
+    pub path: PathBuf,
+}
+
+/// Merges `over` into `base`, key by key, recursing into tables.
+fn merge(base: &mut Table, over: &Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// The folder of the built-in scenarios: `$MAGLEV_SCENARIOS`, else `deploy/scenarios`
+/// found from the working directory upwards, else next to the source tree.
+pub fn scenario_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("MAGLEV_SCENARIOS") {
+        return PathBuf::from(dir);
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        for dir in cwd.ancestors() {
+            let cand = dir.join("deploy").join("scenarios");
+            if cand.is_dir() {
+                return cand;
+            }
+        }
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/scenarios")
+}
+
+/// Names of the built-in scenarios.
+pub fn builtin_names() -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(scenario_dir())
+        .map(|rd| {
+            rd.filter_map(Result::ok)
+                .filter_map(|e| {
+                    let p = e.path();
+                    (p.extension()? == "toml").then(|| p.file_stem()?.to_str().map(String::from))?
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+impl Scenario {
+    /// Loads a built-in scenario by name, or any scenario file by path.
+    pub fn resolve(name_or_path: &str) -> Result<Self, ScenarioError> {
+        let as_path = Path::new(name_or_path);
+        if as_path.extension().is_some_and(|e| e == "toml") || as_path.components().count() > 1 {
+            return Self::load(as_path);
+        }
+        let path = scenario_dir().join(format!("{name_or_path}.toml"));
+        if path.is_file() {
+            Self::load(&path)
+        } else {
+            Err(ScenarioError::Unknown {
+                name: name_or_path.to_string(),
+                known: builtin_names().join(", "),
+            })
+        }
+    }
+
+    /// Loads a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses scenario text (`path` is only used in messages).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let invalid = |message: String| ScenarioError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        let raw: RawScenario = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        if !(raw.duration_s > 0.0 && raw.duration_s.is_finite()) {
+            return Err(invalid("duration_s must be > 0".into()));
+        }
+        let resolve = |name: &str, plant: &Table, controller: &Table, duration: Option<f64>| {
+            let duration_s = duration.unwrap_or(raw.duration_s);
+            if !(duration_s > 0.0 && duration_s.is_finite()) {
+                return Err(invalid(format!("[{name}] duration_s must be > 0")));
+            }
+            let mut p = raw.plant.clone();
+            merge(&mut p, plant);
+            let mut c = raw.controller.clone();
+            merge(&mut c, controller);
+            let plant: PlantConfig = Value::Table(p)
+                .try_into()
+                .map_err(|e| invalid(format!("[{name}] plant: {e}")))?;
+            let controller: ControllerConfig = Value::Table(c)
+                .try_into()
+                .map_err(|e| invalid(format!("[{name}] controller: {e}")))?;
+            Ok::<_, ScenarioError>(RunSpec {
+                name: name.to_string(),
+                plant,
+                controller,
+                duration_s,
+            })
+        };
+        let runs = if raw.variant.is_empty() {
+            vec![resolve("main", &Table::new(), &Table::new(), None)?]
+        } else {
+            raw.variant
+                .iter()
+                .map(|v| resolve(&v.name, &v.plant, &v.controller, v.duration_s))
+                .collect::<Result<Vec<_>, _>>()?
+        };
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        let need = |n: &str| {
+            if names.contains(&n) {
+                Ok(())
+            } else {
+                Err(invalid(format!("analysis names variant `{n}`, which does not exist")))
+            }
+        };
+        match &raw.analysis {
+            Analysis::CrossAxis { pairs, .. } => {
+                for p in pairs {
+                    need(&p.off)?;
+                    need(&p.on)?;
+                }
+            }
+            Analysis::Allocation { pinv, basic } => {
+                need(pinv)?;
+                need(basic)?;
+            }
+            Analysis::Step { axis } => {
+                for r in &runs {
+                    if !r.controller.reference.steps.iter().any(|s| s.axis == *axis) {
+                        return Err(invalid(format!(
+                            "step analysis on {axis:?} but run `{}` has no step on it",
+                            r.name
+                        )));
+                    }
+                }
+            }
+            Analysis::Limits => {}
+        }
+        for r in &runs {
+            if (r.plant.control_rate_hz - r.controller.rate_hz).abs() > 1e-9 {
+                return Err(invalid(format!(
+                    "[{}] plant control_rate_hz {} differs from controller rate_hz {}",
+                    r.name, r.plant.control_rate_hz, r.controller.rate_hz
+                )));
+            }
+        }
+        Ok(Scenario {
+            name: raw.name,
+            description: raw.description,
+            duration_s: raw.duration_s,
+            seed: raw.seed,
+            analysis: raw.analysis,
+            runs,
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variants_override_the_base() {
+        let text = r#"
+            name = "t"
+            duration_s = 0.1
+            [controller]
+            gyro_compensation = false
+            [controller.orientation]
+            kp = 1.0
+            ki = 2.0
+            kd = 3.0
+            [[variant]]
+            name = "a"
+            [[variant]]
+            name = "b"
+            [variant.controller]
+            gyro_compensation = true
+            [variant.plant.drive]
+            speed_rpm = 100.0
+        "#;
+        let s = match Scenario::parse(text, Path::new("t.toml")) {
+            Ok(s) => s,
+            Err(e) => unreachable!("{e}"),
+        };
+        assert_eq!(s.runs.len(), 2);
+        assert!(!s.runs[0].controller.gyro_compensation);
+        assert!(s.runs[1].controller.gyro_compensation);
+        assert_eq!(s.runs[1].controller.orientation.kd, 3.0);
+        assert_eq!(s.runs[1].plant.drive.speed_rpm, 100.0);
+        assert_eq!(s.runs[0].plant.drive.speed_rpm, 1000.0);
+    }
+
+    #[test]
+    fn unknown_keys_and_missing_variants_are_errors() {
+        let bad_key = "name = \"t\"\nduration_s = 1.0\n[plant]\nmass = 3.0\n";
+        let e = Scenario::parse(bad_key, Path::new("x.toml"));
+        assert!(matches!(e, Err(ScenarioError::Invalid { .. })), "{e:?}");
+        let bad_ref = "name = \"t\"\nduration_s = 1.0\n[analysis]\nkind = \"allocation\"\npinv = \"p\"\nbasic = \"b\"\n";
+        let e = Scenario::parse(bad_ref, Path::new("x.toml"));
+        assert!(
+            matches!(&e, Err(ScenarioError::Invalid { message, .. }) if message.contains("`p`")),
+            "{e:?}"
+        );
+    }
+}
