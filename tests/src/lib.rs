@@ -1,1 +1,159 @@
-//! tmp
+//! # maglev-e2e: support for the end-to-end tests
+//!
+//! The tests in `e2e/` spawn the real binaries from the workspace's target folder
+//! (build them first: `cargo build --release --workspace --bins`), each with a hard
+//! timeout so that a hanging binary fails the test instead of hanging CI, and each
+//! with a unique name (namespace, output folder) so tests never collide.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// What a finished binary left.
+#[derive(Debug)]
+pub struct Finished {
+    /// Exit status.
+    pub status: ExitStatus,
+    /// Everything written to stdout.
+    pub stdout: String,
+    /// Everything written to stderr.
+    pub stderr: String,
+}
+
+/// Errors of the test support.
+#[derive(Debug)]
+pub enum E2eError {
+    /// The binary is not built.
+    MissingBinary(PathBuf),
+    /// Spawning or waiting failed.
+    Io(std::io::Error),
+    /// The binary ran past its timeout and was killed.
+    Timeout {
+        /// The command line.
+        command: String,
+        /// The timeout.
+        after: Duration,
+    },
+}
+
+impl std::fmt::Display for E2eError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            E2eError::MissingBinary(p) => write!(
+                f,
+                "{} is not built: run `cargo build --release --workspace --bins` first",
+                p.display()
+            ),
+            E2eError::Io(e) => write!(f, "{e}"),
+            E2eError::Timeout { command, after } => {
+                write!(f, "`{command}` still running after {after:?}: killed")
+            }
+        }
+    }
+}
+
+impl std::error::Error for E2eError {}
+
+impl From<std::io::Error> for E2eError {
+    fn from(e: std::io::Error) -> Self {
+        E2eError::Io(e)
+    }
+}
+
+/// The folder holding the workspace's binaries: `$MAGLEV_BIN_DIR`, else the profile
+/// folder this test executable was built into (`target/<profile>/deps/..`).
+pub fn bin_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("MAGLEV_BIN_DIR") {
+        return PathBuf::from(d);
+    }
+    let exe = std::env::current_exe().unwrap_or_default();
+    let deps = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    deps.parent().map(Path::to_path_buf).unwrap_or(deps)
+}
+
+/// Path of the workspace binary `name`, if built.
+pub fn binary(name: &str) -> Result<PathBuf, E2eError> {
+    let p = bin_dir().join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(E2eError::MissingBinary(p))
+    }
+}
+
+/// The repository root (where `deploy/` is).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// A name unique to this test process and call: `<prefix>-<pid>-<n>`.
+pub fn unique(prefix: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "{prefix}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A fresh, empty scratch folder under the target folder.
+pub fn scratch_dir(prefix: &str) -> Result<PathBuf, E2eError> {
+    let d = bin_dir().join("e2e-scratch").join(unique(prefix));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
+
+/// Runs workspace binary `name` with `args` in the repository root, killing it after
+/// `timeout`.
+pub fn run(name: &str, args: &[&str], timeout: Duration) -> Result<Finished, E2eError> {
+    let bin = binary(name)?;
+    let mut child = Command::new(&bin)
+        .args(args)
+        .current_dir(repo_root())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    // Drain the pipes on threads so a chatty child never blocks on a full pipe.
+    let mut out = child.stdout.take();
+    let mut err = child.stderr.take();
+    let t_out = std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(o) = out.as_mut() {
+            let _ = o.read_to_string(&mut s);
+        }
+        s
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(e) = err.as_mut() {
+            let _ = e.read_to_string(&mut s);
+        }
+        s
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(E2eError::Timeout {
+                command: format!("{} {}", bin.display(), args.join(" ")),
+                after: timeout,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    Ok(Finished {
+        status,
+        stdout: t_out.join().unwrap_or_default(),
+        stderr: t_err.join().unwrap_or_default(),
+    })
+}

@@ -67,16 +67,35 @@ fn main() -> Result<()> {
     for spec in &s.runs {
         let ticks = (spec.duration_s * spec.plant.control_rate_hz).round() as u64;
         let r = run_closed_loop(&spec.name, &spec.plant, &spec.controller, s.seed, ticks, 0)?;
-        loops.push((spec.name.clone(), r.ticks as f64 * r.period_s, r.wall_s, r.realtime_factor()));
+        loops.push((
+            spec.name.clone(),
+            r.ticks as f64 * r.period_s,
+            r.wall_s,
+            r.realtime_factor(),
+        ));
     }
     println!("plant model throughput (one core)");
     println!("{:<44}{:>16}{:>14}", "case", "RK4 steps/s", "steps");
-    println!("{:<44}{:>16.3e}{:>14}", "plant only, no disturbance", quiet_rate, quiet_steps);
-    println!("{:<44}{:>16.3e}{:>14}", "plant only, ±83 N / ±41 N·m disturbance", dist_rate, dist_steps);
+    println!(
+        "{:<44}{:>16.3e}{:>14}",
+        "plant only, no disturbance", quiet_rate, quiet_steps
+    );
+    println!(
+        "{:<44}{:>16.3e}{:>14}",
+        "plant only, ±83 N / ±41 N·m disturbance", dist_rate, dist_steps
+    );
     println!();
-    println!("{:<44}{:>16}{:>14}", "closed loop in one process", "sim s / wall s", "sim s");
+    println!(
+        "{:<44}{:>16}{:>14}",
+        "closed loop in one process", "sim s / wall s", "sim s"
+    );
     for (name, sim, _, f) in &loops {
-        println!("{:<44}{:>16.1}{:>14.1}", format!("{} / {name}", s.name), f, sim);
+        println!(
+            "{:<44}{:>16.1}{:>14.1}",
+            format!("{} / {name}", s.name),
+            f,
+            sim
+        );
     }
     if let Some(path) = args.json {
         let doc = json!({

@@ -56,7 +56,11 @@ impl Allocator {
                     map.set_row(c, &inv.row(j));
                     active[c] = true;
                 }
-                Ok(Allocator { method, map, active })
+                Ok(Allocator {
+                    method,
+                    map,
+                    active,
+                })
             }
         }
     }

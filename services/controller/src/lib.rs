@@ -474,7 +474,10 @@ mod tests {
         };
         let cmd = c.step(&frame);
         assert!(cmd.status & status::CURRENT_LIMITED != 0);
-        let peak = cmd.control_currents_a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let peak = cmd
+            .control_currents_a
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
         assert!((peak - 1.0).abs() < 1e-12);
     }
 

@@ -96,9 +96,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
 }
 
 fn coefficients_json(c: &MachineCoefficients) -> Value {
-    let unit = |u: &maglev_plant::coefficients::UnitCoefficients| {
-        json!({"A": u.phase[0].0, "B": u.phase[1].0, "C": u.phase[2].0})
-    };
+    let unit = |u: &maglev_plant::coefficients::UnitCoefficients| json!({"A": u.phase[0].0, "B": u.phase[1].0, "C": u.phase[2].0});
     json!({
         "strand": {"upper": c.upper.strand.0, "lower": c.lower.strand.0},
         "phase": {"upper": unit(&c.upper), "lower": unit(&c.lower)},
@@ -109,7 +107,11 @@ fn coefficients(as_json: bool, out: &mut dyn Write) -> Result<u8> {
     let c = MachineCoefficients::from_geometry(&MachineGeometry::default())
         .context("deriving the coefficients")?;
     if as_json {
-        writeln!(out, "{}", serde_json::to_string_pretty(&coefficients_json(&c))?)?;
+        writeln!(
+            out,
+            "{}",
+            serde_json::to_string_pretty(&coefficients_json(&c))?
+        )?;
         return Ok(0);
     }
     let header = format!(
@@ -123,14 +125,23 @@ fn coefficients(as_json: bool, out: &mut dyn Write) -> Result<u8> {
         }
         s
     };
-    writeln!(out, "Force coefficients in N/(A·T), torque coefficients in N·m/(A·T)\n")?;
-    writeln!(out, "Table 5: one strand, upper unit (β = +40°, hc = 0.6 m)\n{header}")?;
+    writeln!(
+        out,
+        "Force coefficients in N/(A·T), torque coefficients in N·m/(A·T)\n"
+    )?;
+    writeln!(
+        out,
+        "Table 5: one strand, upper unit (β = +40°, hc = 0.6 m)\n{header}"
+    )?;
     writeln!(out, "{}", row("strand", &c.upper.strand))?;
     writeln!(out, "\nTable 6: phase totals, upper unit\n{header}")?;
     for (n, k) in ["A", "B", "C"].iter().zip(&c.upper.phase) {
         writeln!(out, "{}", row(n, k))?;
     }
-    writeln!(out, "\nTable 7: one strand, lower unit (β = −40°, hc = 0.7 m)\n{header}")?;
+    writeln!(
+        out,
+        "\nTable 7: one strand, lower unit (β = −40°, hc = 0.7 m)\n{header}"
+    )?;
     writeln!(out, "{}", row("strand", &c.lower.strand))?;
     writeln!(out, "\nTable 8: phase totals, lower unit\n{header}")?;
     for (n, k) in ["A", "B", "C"].iter().zip(&c.lower.phase) {
@@ -154,8 +165,15 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
     let mut runs = Vec::with_capacity(scenario.runs.len());
     for spec in &scenario.runs {
         let ticks = (spec.duration_s * spec.plant.control_rate_hz).round() as u64;
-        let r = run_closed_loop(&spec.name, &spec.plant, &spec.controller, seed, ticks, args.trace_every)
-            .with_context(|| format!("run `{}` of scenario {}", spec.name, scenario.name))?;
+        let r = run_closed_loop(
+            &spec.name,
+            &spec.plant,
+            &spec.controller,
+            seed,
+            ticks,
+            args.trace_every,
+        )
+        .with_context(|| format!("run `{}` of scenario {}", spec.name, scenario.name))?;
         runs.push(r);
     }
     let metrics = scenario_metrics(&scenario, seed, &runs);
@@ -196,7 +214,8 @@ fn print_summary(m: &Value, out: &mut dyn Write) -> Result<()> {
                         r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
                         r["within_limits"].as_bool().unwrap_or(false),
                         r["sim_s_per_wall_s"].as_f64().unwrap_or(f64::NAN),
-                        &r["digest"].as_str().unwrap_or("")[..16.min(r["digest"].as_str().unwrap_or("").len())],
+                        &r["digest"].as_str().unwrap_or("")
+                            [..16.min(r["digest"].as_str().unwrap_or("").len())],
                     )?;
                 }
             }

@@ -92,11 +92,17 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
         "limits".into(),
         json!({"radial_m": first.radial_limit_m, "tilt_rad": first.tilt_limit_rad}),
     );
-    let max_r = runs.iter().map(|r| r.max_radial_displacement_m).fold(0.0, f64::max);
+    let max_r = runs
+        .iter()
+        .map(|r| r.max_radial_displacement_m)
+        .fold(0.0, f64::max);
     let max_t = runs.iter().map(|r| r.max_tilt_rad).fold(0.0, f64::max);
     m.insert("max_radial_displacement_m".into(), json!(max_r));
     m.insert("max_tilt_rad".into(), json!(max_t));
-    m.insert("within_limits".into(), json!(runs.iter().all(|r| r.within_limits)));
+    m.insert(
+        "within_limits".into(),
+        json!(runs.iter().all(|r| r.within_limits)),
+    );
     match &s.analysis {
         Analysis::Limits => {}
         Analysis::Step { axis } => {
@@ -146,7 +152,11 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
                     .zip(&b.loss[..n])
                     .filter(|(x, y)| **x == 0.0 && **y == 0.0)
                     .count();
-                let lower = p.loss[..n].iter().zip(&b.loss[..n]).filter(|(x, y)| x < y).count();
+                let lower = p.loss[..n]
+                    .iter()
+                    .zip(&b.loss[..n])
+                    .filter(|(x, y)| x < y)
+                    .count();
                 let max_ratio = p.loss[..n]
                     .iter()
                     .zip(&b.loss[..n])
@@ -155,7 +165,10 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
                     .fold(0.0, f64::max);
                 m.insert("loss_pinv_mean_w_per_ohm".into(), json!(mean(&p.loss)));
                 m.insert("loss_basic_mean_w_per_ohm".into(), json!(mean(&b.loss)));
-                m.insert("pinv_lower_every_sample".into(), json!(n > both_zero && lower + both_zero == n));
+                m.insert(
+                    "pinv_lower_every_sample".into(),
+                    json!(n > both_zero && lower + both_zero == n),
+                );
                 m.insert("zero_demand_samples".into(), json!(both_zero));
                 m.insert("pinv_lower_samples".into(), json!(lower));
                 m.insert("compared_samples".into(), json!(n));
@@ -167,7 +180,10 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
     let sim: f64 = runs.iter().map(|r| r.ticks as f64 * r.period_s).sum();
     m.insert("wall_s".into(), json!(wall));
     m.insert("sim_s_per_wall_s".into(), json!(sim / wall.max(1e-12)));
-    m.insert("runs".into(), Value::Array(runs.iter().map(run_json).collect()));
+    m.insert(
+        "runs".into(),
+        Value::Array(runs.iter().map(run_json).collect()),
+    );
     Value::Object(m)
 }
 
@@ -185,9 +201,15 @@ mod tests {
         let f = step_figures(&s, 0.1, 1.0, 0.0, 1.0);
         assert!((f.overshoot_pct - 20.0).abs() < 1e-9);
         // y ≥ 0.1 first at k=10 (0.12), y ≥ 0.9 first at k=17 (0.96): 0.7 s
-        assert!((f.rise_time_s.unwrap_or(f64::NAN) - 0.7).abs() < 1e-9, "{f:?}");
+        assert!(
+            (f.rise_time_s.unwrap_or(f64::NAN) - 0.7).abs() < 1e-9,
+            "{f:?}"
+        );
         // last outside ±2 % at k=21 (1.05): settled from k=22, t = 2.3 − 1.0
-        assert!((f.settling_time_s.unwrap_or(f64::NAN) - 1.3).abs() < 1e-9, "{f:?}");
+        assert!(
+            (f.settling_time_s.unwrap_or(f64::NAN) - 1.3).abs() < 1e-9,
+            "{f:?}"
+        );
     }
 
     #[test]

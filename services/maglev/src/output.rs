@@ -113,10 +113,26 @@ fn run_figures(
             &path,
             &title(s, seed, "dynamic environment (cf. thesis Figs. 29-30)"),
             &[
-                limit_panel("x position [m]", vec![line("x", tr, |v| v.pose[0])], dmax, "d_max"),
-                plain_panel("external force [N]", vec![line("Fx ext", tr, |v| v.disturbance[0])]),
-                limit_panel("tilt θx [rad]", vec![line("θx", tr, |v| v.pose[3])], tmax, "θ_max"),
-                plain_panel("external torque [N·m]", vec![line("τx ext", tr, |v| v.disturbance[3])]),
+                limit_panel(
+                    "x position [m]",
+                    vec![line("x", tr, |v| v.pose[0])],
+                    dmax,
+                    "d_max",
+                ),
+                plain_panel(
+                    "external force [N]",
+                    vec![line("Fx ext", tr, |v| v.disturbance[0])],
+                ),
+                limit_panel(
+                    "tilt θx [rad]",
+                    vec![line("θx", tr, |v| v.pose[3])],
+                    tmax,
+                    "θ_max",
+                ),
+                plain_panel(
+                    "external torque [N·m]",
+                    vec![line("τx ext", tr, |v| v.disturbance[3])],
+                ),
             ],
         )?;
         files.push(path);
@@ -127,10 +143,19 @@ fn run_figures(
             &path,
             &title(s, seed, "position signal noise (cf. thesis Figs. 31-32)"),
             &[
-                plain_panel("x sensor signal [m]", vec![line("measured x", tr, |v| v.measured[0])]),
+                plain_panel(
+                    "x sensor signal [m]",
+                    vec![line("measured x", tr, |v| v.measured[0])],
+                ),
                 plain_panel("actual x [m]", vec![line("actual x", tr, |v| v.pose[0])]),
-                plain_panel("θx signal [rad]", vec![line("measured θx", tr, |v| v.measured[3])]),
-                plain_panel("actual θx [rad]", vec![line("actual θx", tr, |v| v.pose[3])]),
+                plain_panel(
+                    "θx signal [rad]",
+                    vec![line("measured θx", tr, |v| v.measured[3])],
+                ),
+                plain_panel(
+                    "actual θx [rad]",
+                    vec![line("actual θx", tr, |v| v.pose[3])],
+                ),
             ],
         )?;
         files.push(path);
@@ -148,7 +173,12 @@ fn run_figures(
                         line("Fx reference", tr, |v| v.wrench_ref[0]),
                     ],
                 ),
-                limit_panel("x position [m]", vec![line("x", tr, |v| v.pose[0])], dmax, "d_max"),
+                limit_panel(
+                    "x position [m]",
+                    vec![line("x", tr, |v| v.pose[0])],
+                    dmax,
+                    "d_max",
+                ),
             ],
         )?;
         files.push(path);
@@ -156,7 +186,12 @@ fn run_figures(
     Ok(files)
 }
 
-fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Result<Vec<PathBuf>> {
+fn analysis_figures(
+    dir: &Path,
+    s: &Scenario,
+    seed: u64,
+    runs: &[RunOutcome],
+) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     match &s.analysis {
         Analysis::Limits => {}
@@ -167,7 +202,9 @@ fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) ->
                 panels.push(plain_panel(
                     &format!("{} [{}]", POSE_NAMES[i], POSE_UNITS[i]),
                     vec![
-                        line(format!("{} ({})", POSE_NAMES[i], r.name), &r.trace, |v| v.pose[i]),
+                        line(format!("{} ({})", POSE_NAMES[i], r.name), &r.trace, |v| {
+                            v.pose[i]
+                        }),
                         line("reference", &r.trace, |v| v.reference[i]),
                     ],
                 ));
@@ -177,7 +214,11 @@ fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) ->
                 ));
             }
             let path = dir.join("step-response.png");
-            time_plot(&path, &title(s, seed, "step response (cf. thesis Figs. 27-28)"), &panels)?;
+            time_plot(
+                &path,
+                &title(s, seed, "step response (cf. thesis Figs. 27-28)"),
+                &panels,
+            )?;
             files.push(path);
         }
         Analysis::CrossAxis { axis, pairs } => {
@@ -191,7 +232,11 @@ fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) ->
                 for (r, what) in [(off, "compensator off"), (on, "compensator on")] {
                     panels.push(plain_panel(
                         &format!("{} [{}], {what}", POSE_NAMES[c], POSE_UNITS[c]),
-                        vec![line(format!("{} ({})", POSE_NAMES[c], r.name), &r.trace, |v| v.pose[c])],
+                        vec![line(
+                            format!("{} ({})", POSE_NAMES[c], r.name),
+                            &r.trace,
+                            |v| v.pose[c],
+                        )],
                     ));
                     panels.push(plain_panel(
                         &format!("θx, θy [rad], {what}"),
@@ -205,7 +250,11 @@ fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) ->
                 let path = dir.join(format!("cross-axis-{}.png", p.label));
                 time_plot(
                     &path,
-                    &title(s, seed, &format!("gyroscopic compensation, {} (cf. Figs. 36-41)", p.label)),
+                    &title(
+                        s,
+                        seed,
+                        &format!("gyroscopic compensation, {} (cf. Figs. 36-41)", p.label),
+                    ),
                     &panels,
                 )?;
                 files.push(path);
@@ -223,7 +272,11 @@ fn analysis_figures(dir: &Path, s: &Scenario, seed: u64, runs: &[RunOutcome]) ->
             let path = dir.join("allocation-loss.png");
             time_plot(
                 &path,
-                &title(s, seed, "resistive loss of the control currents (cf. thesis Fig. 35)"),
+                &title(
+                    s,
+                    seed,
+                    "resistive loss of the control currents (cf. thesis Fig. 35)",
+                ),
                 &[plain_panel("Σ ΔI² [W/Ω]", lines)],
             )?;
             files.push(path);

@@ -103,20 +103,28 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
     let (t0, t1) = panels
         .iter()
         .flat_map(|p| p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0)))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(t), b.max(t)));
-    let (t0, t1) = if t0.is_finite() && t1 > t0 { (t0, t1) } else { (0.0, 1.0) };
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+            (a.min(t), b.max(t))
+        });
+    let (t0, t1) = if t0.is_finite() && t1 > t0 {
+        (t0, t1)
+    } else {
+        (0.0, 1.0)
+    };
     for (area, panel) in areas.iter().zip(panels) {
         let (mut lo, mut hi) = panel
             .lines
             .iter()
             .flat_map(|l| l.points.iter().map(|q| q.1))
             .filter(|v| v.is_finite())
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-        if let Some((lim, _)) = panel.limit {
-            if panel.show_limit_range {
-                lo = lo.min(-lim);
-                hi = hi.max(lim);
-            }
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            });
+        if let Some((lim, _)) = panel.limit
+            && panel.show_limit_range
+        {
+            lo = lo.min(-lim);
+            hi = hi.max(lim);
         }
         if !lo.is_finite() || !hi.is_finite() {
             (lo, hi) = (-1.0, 1.0);
@@ -126,6 +134,7 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
             (lo, hi) = (lo - pad, hi + pad);
         }
         let pad = 0.05 * (hi - lo);
+        let zero_below = 1e-9 * (hi - lo);
         let mut chart = ChartBuilder::on(area)
             .margin(12)
             .x_label_area_size(45)
@@ -136,7 +145,13 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
             .configure_mesh()
             .x_desc("time [s]")
             .y_desc(panel.y_label.as_str())
-            .y_label_formatter(&|v| format!("{v:.3e}"))
+            .y_label_formatter(&|v| {
+                if v.abs() < zero_below {
+                    "0".to_string()
+                } else {
+                    format!("{v:.3e}")
+                }
+            })
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
             .draw()
@@ -144,10 +159,15 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
         for (i, line) in panel.lines.iter().enumerate() {
             let color = COLORS[i % COLORS.len()];
             chart
-                .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    line.points.iter().copied(),
+                    color.stroke_width(2),
+                ))
                 .map_err(|e| err(&e))?
                 .label(line.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         if let Some((lim, label)) = &panel.limit {
             let lim = *lim;

@@ -286,7 +286,9 @@ impl Scenario {
             if names.contains(&n) {
                 Ok(())
             } else {
-                Err(invalid(format!("analysis names variant `{n}`, which does not exist")))
+                Err(invalid(format!(
+                    "analysis names variant `{n}`, which does not exist"
+                )))
             }
         };
         match &raw.analysis {

@@ -148,8 +148,10 @@ pub fn run_closed_loop(
     let mut loss = Vec::with_capacity(cap);
     let mut trace = Vec::with_capacity(cap / trace_every as usize + 1);
     let mut hasher = Sha256::new();
-    let mut max_r = 0.0f64;
-    let mut max_tilt = 0.0f64;
+    // The limits are checked over the whole run, initial state included.
+    let initial = plant.truth();
+    let mut max_r = initial.position_m[0].hypot(initial.position_m[1]);
+    let mut max_tilt = initial.tilt_rad[0].hypot(initial.tilt_rad[1]);
     let start = Instant::now();
     for _ in 0..ticks {
         let frame = plant.sense();
@@ -208,8 +210,10 @@ pub fn run_closed_loop(
 /// Lower-case hex of bytes.
 pub fn hex(bytes: &[u8]) -> String {
     use std::fmt::Write;
-    bytes.iter().fold(String::with_capacity(2 * bytes.len()), |mut s, b| {
-        let _ = write!(s, "{b:02x}");
-        s
-    })
+    bytes
+        .iter()
+        .fold(String::with_capacity(2 * bytes.len()), |mut s, b| {
+            let _ = write!(s, "{b:02x}");
+            s
+        })
 }

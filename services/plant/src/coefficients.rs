@@ -76,7 +76,9 @@ fn strand_raw(g: &MachineGeometry, beta: f64, hc: f64) -> Result<Coefficients, M
     let alpha = g.half_aperture_deg.to_radians();
     let (h1, h2) = (g.strand_start_m, g.strand_end_m);
     if !(alpha > 0.0 && alpha < std::f64::consts::FRAC_PI_2) {
-        return Err(ModelError::InvalidGeometry("half aperture must be in (0°, 90°)"));
+        return Err(ModelError::InvalidGeometry(
+            "half aperture must be in (0°, 90°)",
+        ));
     }
     if !(h1 > 0.0 && h2 > h1) {
         return Err(ModelError::InvalidGeometry("need 0 < h1 < h2"));
@@ -115,7 +117,9 @@ fn strand_raw(g: &MachineGeometry, beta: f64, hc: f64) -> Result<Coefficients, M
     if out.0.iter().all(|v| v.is_finite()) {
         Ok(out)
     } else {
-        Err(ModelError::InvalidGeometry("strand integrals are not finite"))
+        Err(ModelError::InvalidGeometry(
+            "strand integrals are not finite",
+        ))
     }
 }
 
@@ -224,23 +228,31 @@ mod tests {
 
     #[test]
     fn table5_upper_strand() {
-        let table: &[_] = &["-0.2738", "0.4515", "-0.1647", "-0.0788", "-0.0136", "0.1452"];
+        let table: &[_] = &[
+            "-0.2738", "0.4515", "-0.1647", "-0.0788", "-0.0136", "0.1452",
+        ];
         for (i, t) in table.iter().enumerate() {
-            assert_as_printed(derived().upper.strand.0[i], *t, NAMES[i]);
+            assert_as_printed(derived().upper.strand.0[i], t, NAMES[i]);
         }
     }
 
     #[test]
     fn table6_upper_phases() {
         let table: &[_] = &[
-            ["-2.1692", "-0.95374", "-1.3177", "0.014524", "-0.35864", "1.1620"],
-            ["1.9106", "-1.4017", "-1.3177", "0.30333", "0.1919", "1.1620"],
-            ["0.25862", "2.3554", "-1.3177", "-0.31786", "0.16674", "1.1620"],
+            [
+                "-2.1692", "-0.95374", "-1.3177", "0.014524", "-0.35864", "1.1620",
+            ],
+            [
+                "1.9106", "-1.4017", "-1.3177", "0.30333", "0.1919", "1.1620",
+            ],
+            [
+                "0.25862", "2.3554", "-1.3177", "-0.31786", "0.16674", "1.1620",
+            ],
         ];
         let d = derived();
         for (p, row) in table.iter().enumerate() {
             for (i, t) in row.iter().enumerate() {
-                assert_as_printed(d.upper.phase[p].0[i], *t, NAMES[i]);
+                assert_as_printed(d.upper.phase[p].0[i], t, NAMES[i]);
             }
         }
     }
@@ -249,7 +261,7 @@ mod tests {
     fn table7_lower_strand() {
         let table: &[_] = &["0.4999", "0.1699", "0.1647", "-0.0346", "0.0111", "0.1452"];
         for (i, t) in table.iter().enumerate() {
-            assert_as_printed(derived().lower.strand.0[i], *t, NAMES[i]);
+            assert_as_printed(derived().lower.strand.0[i], t, NAMES[i]);
         }
     }
 
@@ -259,18 +271,31 @@ mod tests {
         // It is checked against its derivation from Table 7 ("2.3239") below, separately.
         let table: &[_] = &[
             ["-0.46293", "", "1.3177", "-0.069721", "-0.14752", "1.1620"],
-            ["-1.7811", "-1.5629", "1.3177", "0.16262", "0.013379", "1.1620"],
-            ["2.244", "-0.76106", "1.3177", "-0.092894", "0.13414", "1.1620"],
+            [
+                "-1.7811", "-1.5629", "1.3177", "0.16262", "0.013379", "1.1620",
+            ],
+            [
+                "2.244",
+                "-0.76106",
+                "1.3177",
+                "-0.092894",
+                "0.13414",
+                "1.1620",
+            ],
         ];
         let d = derived();
         for (p, row) in table.iter().enumerate() {
             for (i, t) in row.iter().enumerate() {
                 if !t.is_empty() {
-                    assert_as_printed(d.lower.phase[p].0[i], *t, NAMES[i]);
+                    assert_as_printed(d.lower.phase[p].0[i], t, NAMES[i]);
                 }
             }
         }
-        assert_as_printed(d.lower.phase[0].0[1], "2.3239", "garbled K_Fy of lower phase A");
+        assert_as_printed(
+            d.lower.phase[0].0[1],
+            "2.3239",
+            "garbled K_Fy of lower phase A",
+        );
     }
 
     #[test]

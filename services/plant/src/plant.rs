@@ -91,7 +91,11 @@ impl Plant {
         let q: Quaternion<f64> = tilted(cfg.initial.tilt_rad);
         let ez = rotation(&q).column(2).into_owned();
         let omega = ez * speed_ref
-            + Vector3::new(cfg.initial.tilt_rate_rad_s[0], cfg.initial.tilt_rate_rad_s[1], 0.0);
+            + Vector3::new(
+                cfg.initial.tilt_rate_rad_s[0],
+                cfg.initial.tilt_rate_rad_s[1],
+                0.0,
+            );
         let state = BodyState {
             x: Vector3::from(cfg.initial.position_m),
             q,

@@ -240,6 +240,9 @@ mod tests {
         let r = rotation(&q);
         assert!(r[(1, 2)] < 0.0, "θx>0 moves the axis tip to −y");
         let t = tilt(&tilted([0.003, -0.002]));
-        assert!((t[0] - 0.003).abs() < 1e-8 && (t[1] + 0.002).abs() < 1e-8, "{t:?}");
+        assert!(
+            (t[0] - 0.003).abs() < 1e-8 && (t[1] + 0.002).abs() < 1e-8,
+            "{t:?}"
+        );
     }
 }

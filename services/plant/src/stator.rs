@@ -70,12 +70,7 @@ impl Stator {
     /// currents `di` (A), the axial imbalance `dip` (A) and the motoring current `im`
     /// (A).
     #[inline]
-    pub fn wrench(
-        &self,
-        di: &Vector6<f64>,
-        dip: f64,
-        im: f64,
-    ) -> (Vector3<f64>, Vector3<f64>) {
+    pub fn wrench(&self, di: &Vector6<f64>, dip: f64, im: f64) -> (Vector3<f64>, Vector3<f64>) {
         let lat = self.lateral * di;
         (
             Vector3::new(lat[0], lat[1], self.axial_n_per_a * dip),
