@@ -121,7 +121,7 @@ fn coefficients(as_json: bool, out: &mut dyn Write) -> Result<u8> {
     let row = |name: &str, k: &Coefficients| {
         let mut s = format!("{name:<10}");
         for v in k.0 {
-            s.push_str(&format!("{v:>11.5}"));
+            s.push_str(&format!("{:>11}", significant(v, 5)));
         }
         s
     };
@@ -148,6 +148,15 @@ fn coefficients(as_json: bool, out: &mut dyn Write) -> Result<u8> {
         writeln!(out, "{}", row(n, k))?;
     }
     Ok(0)
+}
+
+/// `v` with `digits` significant digits, in plain decimal notation like the thesis.
+fn significant(v: f64, digits: i32) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (digits - 1 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.decimals$}")
 }
 
 fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
