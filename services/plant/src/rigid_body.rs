@@ -190,11 +190,39 @@ mod tests {
             });
         }
         let drift = (body.kinetic_energy(&s) - e0).abs() / e0;
+        eprintln!("torque-free 10 s at 100 kHz: relative energy drift {drift:e}");
         assert!(drift < 1e-9, "relative energy drift {drift:e} over 10 s");
         // No torque: L is integrated exactly (its derivative is zero).
         assert_eq!(s.l, l0);
         // The body really moved: the symmetry axis wobbles around L.
         assert!(tilt(&s.q)[0].abs() > 0.0 || tilt(&s.q)[1].abs() > 0.0);
+    }
+
+    /// The same check on an asymmetric body (Ix ≠ Iy), where the body-frame momentum
+    /// really moves, so the energy is a sensitive test of the integrator.
+    #[test]
+    fn torque_free_asymmetric_body_conserves_energy() {
+        let body = RigidBody::new(17.0, [1.0, 1.14, 1.57]);
+        let q = Quaternion::identity();
+        let omega = Vector3::new(3.0, -2.0, SPIN);
+        let mut s = BodyState {
+            x: Vector3::zeros(),
+            q,
+            p: Vector3::zeros(),
+            l: body.momentum_for(&q, &omega),
+        };
+        let e0 = body.kinetic_energy(&s);
+        let h = 1e-5;
+        for k in 0..1_000_000u32 {
+            body.rk4_step(&mut s, f64::from(k) * h, h, |_, _| {
+                (Vector3::zeros(), Vector3::zeros())
+            });
+        }
+        let drift = (body.kinetic_energy(&s) - e0).abs() / e0;
+        eprintln!("asymmetric body, 10 s at 100 kHz: relative energy drift {drift:e}");
+        assert!(drift < 1e-9, "relative energy drift {drift:e}");
+        let w = body.angular_velocity(&s);
+        assert!((w - omega).norm() > 1e-3, "the body-frame motion must be non-trivial");
     }
 
     /// A symmetric top nudged off its spin axis nutates: its symmetry axis circles the
@@ -224,6 +252,7 @@ mod tests {
         let period = (crossings[n] - crossings[0]) / n as f64;
         let omega_measured = 2.0 * std::f64::consts::PI / period;
         let rel = (omega_measured - omega_theory).abs() / omega_theory;
+        eprintln!("nutation {omega_measured} rad/s, theory {omega_theory} rad/s, rel {rel:e}");
         assert!(
             rel < 1e-4,
             "nutation {omega_measured} rad/s vs theory {omega_theory} rad/s ({rel:e})"
