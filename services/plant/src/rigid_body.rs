@@ -222,7 +222,10 @@ mod tests {
         eprintln!("asymmetric body, 10 s at 100 kHz: relative energy drift {drift:e}");
         assert!(drift < 1e-9, "relative energy drift {drift:e}");
         let w = body.angular_velocity(&s);
-        assert!((w - omega).norm() > 1e-3, "the body-frame motion must be non-trivial");
+        assert!(
+            (w - omega).norm() > 1e-3,
+            "the body-frame motion must be non-trivial"
+        );
     }
 
     /// A symmetric top nudged off its spin axis nutates: its symmetry axis circles the
