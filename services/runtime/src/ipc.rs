@@ -1,0 +1,151 @@
+//! iceoryx2 plumbing shared by the services: one node per process, and the three
+//! publish-subscribe services of a namespace opened with the same attributes by
+//! everybody (a mismatch would make `open_or_create` fail).
+//!
+//! Attributes: one publisher per stream — in particular only one controller may
+//! command the plant — up to [`MAX_SUBSCRIBERS`] subscribers, deep subscriber
+//! buffers with **safe overflow** (a slow subscriber loses its oldest samples, the
+//! publisher never blocks), no history.
+
+use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ZeroCopySend, ipc};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use maglev_types::{Stream, service_name};
+
+/// Subscribers per stream (controller, logger, spare ones for tools).
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Buffer depth of every subscriber, samples (0.4 s of 10 kHz frames).
+pub const SUBSCRIBER_BUFFER: usize = 4096;
+
+/// iceoryx2 errors, with the context of what was being set up.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// Node creation failed.
+    #[error("creating the iceoryx2 node `{name}`: {message}")]
+    Node {
+        /// Node name.
+        name: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// A service could not be opened or created.
+    #[error("opening service `{service}`: {message}")]
+    Service {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// The stream already has its one publisher.
+    #[error(
+        "`{service}` already has a publisher: another {role} is running in namespace `{namespace}` (only one may publish it at a time)"
+    )]
+    AlreadyPublished {
+        /// Service name.
+        service: String,
+        /// Who publishes this stream (`controller`, `plant`).
+        role: &'static str,
+        /// Namespace.
+        namespace: String,
+    },
+    /// Port creation failed.
+    #[error("creating a port on `{service}`: {message}")]
+    Port {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+}
+
+/// Sets iceoryx2's own log level to warnings (its info output is noise here).
+pub fn quiet_iceoryx() {
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
+}
+
+/// Creates this process's node.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    let err = |message: String| IpcError::Node {
+        name: name.to_string(),
+        message,
+    };
+    let node_name = name.try_into().map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .create::<ipc::Service>()
+        .map_err(|e| err(e.to_string()))
+}
+
+/// Opens (or creates) `stream` of `namespace` with the shared attributes.
+pub fn open_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    stream: Stream,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    let service = service_name(namespace, stream);
+    let err = |message: String| IpcError::Service {
+        service: service.clone(),
+        message,
+    };
+    let name = service
+        .as_str()
+        .try_into()
+        .map_err(|e| err(format!("{e:?}")))?;
+    node.service_builder(&name)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| err(e.to_string()))
+}
+
+/// The one publisher of a stream; a second one gets [`IpcError::AlreadyPublished`].
+pub fn publisher<T>(
+    factory: &PortFactory<ipc::Service, T, ()>,
+    namespace: &str,
+    stream: Stream,
+    role: &'static str,
+) -> Result<Publisher<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    let service = service_name(namespace, stream);
+    factory.publisher_builder().create().map_err(|e| match e {
+        PublisherCreateError::ExceedsMaxSupportedPublishers => IpcError::AlreadyPublished {
+            service: service.clone(),
+            role,
+            namespace: namespace.to_string(),
+        },
+        other => IpcError::Port {
+            service: service.clone(),
+            message: other.to_string(),
+        },
+    })
+}
+
+/// A subscriber with the full buffer depth.
+pub fn subscriber<T>(
+    factory: &PortFactory<ipc::Service, T, ()>,
+    namespace: &str,
+    stream: Stream,
+) -> Result<Subscriber<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    factory
+        .subscriber_builder()
+        .buffer_size(SUBSCRIBER_BUFFER)
+        .create()
+        .map_err(|e| IpcError::Port {
+            service: service_name(namespace, stream),
+            message: e.to_string(),
+        })
+}

@@ -1,0 +1,28 @@
+//! # maglev-runtime: what every maglev-rt service shares
+//!
+//! - [`rt`]: core pinning, SCHED_FIFO, mlockall, stack prefault, timer slack, with
+//!   loud reporting of what was granted and refused;
+//! - [`clock`], [`timer`]: CLOCK_MONOTONIC, absolute deadlines, sleep/spin/hybrid
+//!   waits, overrun counting with skip-ahead;
+//! - [`hist`]: preallocated, allocation-free hdrhistogram recording;
+//! - [`ipc`]: the iceoryx2 node and the namespace's three streams;
+//! - [`config`]: the run-level config shared by the services;
+//! - [`signal`]: SIGINT/SIGTERM as a flag polled by the loops;
+//! - [`stats`]: the per-service report written at exit.
+
+pub mod clock;
+pub mod config;
+pub mod hist;
+pub mod ipc;
+pub mod rt;
+pub mod signal;
+pub mod stats;
+pub mod timer;
+
+pub use clock::now_ns;
+pub use config::{Mode, RtSection, RunSection, ServiceRt};
+pub use hist::{LatencyHist, Percentiles};
+pub use rt::{RtGrant, RtSpec};
+pub use signal::Termination;
+pub use stats::ServiceStats;
+pub use timer::{PeriodicTimer, WaitKind, WaitStrategy};

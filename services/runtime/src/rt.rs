@@ -1,0 +1,189 @@
+//! Real-time setup of a service thread: core pinning, SCHED_FIFO, mlockall, stack
+//! prefault, timer slack. Every step is attempted; what was granted and what was
+//! refused (with the OS's reason) is returned and logged loudly, and with
+//! `require` any refusal is an error.
+
+use serde::{Deserialize, Serialize};
+
+/// What a service asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RtSpec {
+    /// CPU core to pin the service thread to; `None` leaves it unpinned.
+    /// Defaults: plant 0, controller 1, logger 0.
+    pub core: Option<usize>,
+    /// SCHED_FIFO priority 1-99; 0 keeps SCHED_OTHER (normal). Defaults: plant and
+    /// controller 80, logger 0.
+    pub priority: u8,
+    /// Lock all current and future memory (mlockall). Default true.
+    pub lock_memory: bool,
+    /// Stack to prefault, KiB. Default 256.
+    pub prefault_stack_kib: usize,
+    /// Timer slack, ns (prctl PR_SET_TIMERSLACK). Default 1.
+    pub timer_slack_ns: u64,
+}
+
+impl Default for RtSpec {
+    fn default() -> Self {
+        RtSpec {
+            core: None,
+            priority: 0,
+            lock_memory: true,
+            prefault_stack_kib: 256,
+            timer_slack_ns: 1,
+        }
+    }
+}
+
+/// What the OS granted.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct RtGrant {
+    /// Core the thread is pinned to, if pinning succeeded.
+    pub core: Option<usize>,
+    /// `"fifo"` or `"other"`.
+    pub sched: String,
+    /// SCHED_FIFO priority granted (0 for SCHED_OTHER).
+    pub priority: u8,
+    /// mlockall succeeded.
+    pub mlocked: bool,
+    /// Timer slack in effect, ns (as read back).
+    pub timer_slack_ns: u64,
+    /// Each refused request with the OS's reason.
+    pub refused: Vec<String>,
+}
+
+/// A refused request when refusals are fatal.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("real-time setup refused (--require-rt): {}", .0.join("; "))]
+pub struct RtRefused(pub Vec<String>);
+
+fn errno_text() -> String {
+    let e = std::io::Error::last_os_error();
+    let name = match e.raw_os_error() {
+        Some(libc::EPERM) => "EPERM",
+        Some(libc::EINVAL) => "EINVAL",
+        Some(libc::ENOMEM) => "ENOMEM (RLIMIT_MEMLOCK too small?)",
+        Some(libc::EAGAIN) => "EAGAIN",
+        _ => "",
+    };
+    format!("{name} {e}").trim().to_string()
+}
+
+/// Applies `spec` to the calling thread. `who` names the service in messages.
+pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefused> {
+    let mut g = RtGrant {
+        sched: "other".into(),
+        ..RtGrant::default()
+    };
+    if let Some(core) = spec.core {
+        let available = core_affinity::get_core_ids().unwrap_or_default();
+        match available.iter().find(|c| c.id == core) {
+            Some(id) if core_affinity::set_for_current(*id) => g.core = Some(core),
+            Some(_) => g
+                .refused
+                .push(format!("pin to core {core}: sched_setaffinity failed")),
+            None => g.refused.push(format!(
+                "pin to core {core}: no such core (have {})",
+                available.len()
+            )),
+        }
+    }
+    if spec.lock_memory {
+        // SAFETY: mlockall takes flags only and has no memory-safety preconditions.
+        #[allow(unsafe_code)]
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            g.mlocked = true;
+        } else {
+            g.refused.push(format!("mlockall: {}", errno_text()));
+        }
+    }
+    prefault_stack(spec.prefault_stack_kib);
+    // SAFETY: PR_SET_TIMERSLACK takes an integer argument; no pointers involved.
+    #[allow(unsafe_code)]
+    let rc = unsafe {
+        libc::prctl(
+            libc::PR_SET_TIMERSLACK,
+            spec.timer_slack_ns as libc::c_ulong,
+        )
+    };
+    if rc != 0 {
+        g.refused.push(format!(
+            "timer slack {} ns: {}",
+            spec.timer_slack_ns,
+            errno_text()
+        ));
+    }
+    // SAFETY: PR_GET_TIMERSLACK takes no pointer argument and returns the slack.
+    #[allow(unsafe_code)]
+    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK) };
+    g.timer_slack_ns = u64::try_from(slack).unwrap_or(0);
+    if spec.priority > 0 {
+        let param = libc::sched_param {
+            sched_priority: i32::from(spec.priority.min(99)),
+        };
+        // SAFETY: `param` is a valid sched_param; pid 0 means the calling thread.
+        #[allow(unsafe_code)]
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            g.sched = "fifo".into();
+            g.priority = spec.priority.min(99);
+        } else {
+            g.refused
+                .push(format!("SCHED_FIFO {}: {}", spec.priority, errno_text()));
+        }
+    }
+    for r in &g.refused {
+        tracing::warn!("{who}: real-time setup REFUSED: {r}");
+    }
+    tracing::info!(
+        "{who}: core {:?}, sched {} prio {}, mlocked {}, slack {} ns",
+        g.core,
+        g.sched,
+        g.priority,
+        g.mlocked,
+        g.timer_slack_ns
+    );
+    if require && !g.refused.is_empty() {
+        return Err(RtRefused(g.refused.clone()));
+    }
+    Ok(g)
+}
+
+/// Touches `kib` KiB of stack so that its pages are resident (and, after mlockall,
+/// locked) before the loop starts.
+#[inline(never)]
+fn prefault_stack(kib: usize) {
+    const CHUNK: usize = 16 * 1024;
+    fn touch(depth: usize) {
+        let buf = [0u8; CHUNK];
+        std::hint::black_box(&buf);
+        if depth > 1 {
+            touch(depth - 1);
+        }
+    }
+    if kib > 0 {
+        touch((kib * 1024).div_ceil(CHUNK));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn impossible_requests_are_reported_not_hidden() {
+        let spec = RtSpec {
+            core: Some(100_000),
+            priority: 0,
+            lock_memory: false,
+            prefault_stack_kib: 16,
+            timer_slack_ns: 1,
+        };
+        let g = apply("test", &spec, false).unwrap();
+        assert_eq!(g.core, None);
+        assert!(g.refused.iter().any(|r| r.contains("core 100000")), "{g:?}");
+        assert_eq!(g.timer_slack_ns, 1);
+        assert!(apply("test", &spec, true).is_err());
+    }
+}
