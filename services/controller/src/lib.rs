@@ -13,6 +13,7 @@
 
 pub mod allocation;
 pub mod pid;
+pub mod service;
 
 use maglev_plant::Stator;
 use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};

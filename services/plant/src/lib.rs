@@ -20,6 +20,7 @@ pub mod config;
 pub mod noise;
 pub mod plant;
 pub mod rigid_body;
+pub mod service;
 pub mod stator;
 
 pub use coefficients::{Coefficients, MachineCoefficients};

@@ -14,6 +14,48 @@ use iceoryx2::prelude::{ZeroCopySend, ipc};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use maglev_types::{Stream, service_name};
 
+/// A publisher of one of our streams.
+pub type Pub<T> = Publisher<ipc::Service, T, ()>;
+/// A subscriber of one of our streams.
+pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
+
+/// What our payloads are: plain, copyable, shareable.
+pub trait Payload: ZeroCopySend + core::fmt::Debug + Copy + 'static {}
+impl<T: ZeroCopySend + core::fmt::Debug + Copy + 'static> Payload for T {}
+
+/// Copies `value` into a loaned shared-memory sample and sends it (no allocation).
+#[inline]
+pub fn send<T: Payload>(p: &Pub<T>, value: T) -> Result<(), IpcError> {
+    p.send_copy(value)
+        .map(|_| ())
+        .map_err(|e| IpcError::Send(e.to_string()))
+}
+
+/// The next queued sample, copied out (`None` when the queue is empty).
+#[inline]
+pub fn receive<T: Payload>(s: &Sub<T>) -> Result<Option<T>, IpcError> {
+    match s.receive() {
+        Ok(Some(sample)) => Ok(Some(*sample.payload())),
+        Ok(None) => Ok(None),
+        Err(e) => Err(IpcError::Receive(e.to_string())),
+    }
+}
+
+/// The factory of one of our streams.
+pub type Factory<T> = PortFactory<ipc::Service, T, ()>;
+
+/// Publishers currently connected to a stream.
+pub fn publisher_count<T: Payload>(f: &Factory<T>) -> usize {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    f.dynamic_config().number_of_publishers()
+}
+
+/// Subscribers currently connected to a stream.
+pub fn subscriber_count<T: Payload>(f: &Factory<T>) -> usize {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    f.dynamic_config().number_of_subscribers()
+}
+
 /// Subscribers per stream (controller, logger, spare ones for tools).
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Buffer depth of every subscriber, samples (0.4 s of 10 kHz frames).
@@ -50,6 +92,12 @@ pub enum IpcError {
         /// Namespace.
         namespace: String,
     },
+    /// Sending failed.
+    #[error("sending: {0}")]
+    Send(String),
+    /// Receiving failed.
+    #[error("receiving: {0}")]
+    Receive(String),
     /// Port creation failed.
     #[error("creating a port on `{service}`: {message}")]
     Port {
@@ -60,9 +108,9 @@ pub enum IpcError {
     },
 }
 
-/// Sets iceoryx2's own log level to warnings (its info output is noise here).
+/// Sets iceoryx2's own log level to errors (its warnings about the default config are noise here).
 pub fn quiet_iceoryx() {
-    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
 }
 
 /// Creates this process's node.

@@ -1,0 +1,165 @@
+//! The controller service: any [`Controller`] behind iceoryx2.
+//!
+//! It answers every sensor frame with one command. Between frames it sleeps until
+//! shortly before the next frame is due (the plant's publish stamps are on the same
+//! CLOCK_MONOTONIC as ours) and busy-polls the last microseconds, so it neither
+//! spins a whole core under SCHED_FIFO (which RT throttling would punish) nor pays
+//! an event wake-up. Only one controller may command the plant: a second one fails
+//! at start with a clear error.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use maglev_runtime::config::{Mode, RtSection, RunSection};
+use maglev_runtime::{LatencyHist, ServiceStats, Termination, ipc, now_ns, rt};
+use maglev_types::{ActuatorCommand, SensorFrame, Stream};
+use serde::Deserialize;
+use serde_json::json;
+
+use crate::{Controller, ControllerConfig, PidController};
+
+/// The part of a run config file the controller reads.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default)]
+pub struct ControllerFile {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[controller]`.
+    pub controller: ControllerConfig,
+    /// `[rt]`.
+    pub rt: RtSection,
+}
+
+/// Options of one controller service run.
+#[derive(Debug, Clone, Default)]
+pub struct ControllerOptions {
+    /// Run config file; `None` uses the defaults.
+    pub config: Option<PathBuf>,
+    /// Overrides `[run] namespace`.
+    pub namespace: Option<String>,
+    /// Overrides `[run] mode`.
+    pub mode: Option<Mode>,
+    /// Makes any refused RT request fatal.
+    pub require_rt: bool,
+    /// Where to write the stats JSON at exit.
+    pub stats: Option<PathBuf>,
+    /// Fault injection for tests: abort the process (no clean-up, like a crash) after
+    /// answering this many frames.
+    pub die_after_frames: Option<u64>,
+}
+
+/// Loads the controller's tables from `path`.
+pub fn load_file(path: Option<&PathBuf>) -> Result<ControllerFile> {
+    match path {
+        None => Ok(ControllerFile::default()),
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+        }
+    }
+}
+
+/// Runs the controller service until SIGINT/SIGTERM.
+pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
+    let mut file = load_file(opts.config.as_ref())?;
+    if let Some(ns) = &opts.namespace {
+        file.run.namespace = ns.clone();
+    }
+    if let Some(m) = opts.mode {
+        file.run.mode = m;
+    }
+    file.run.require_rt |= opts.require_rt;
+    let run = &file.run;
+    let mut controller = PidController::new(&file.controller).context("building the controller")?;
+    let period_ns = (1e9 / file.controller.rate_hz).round() as u64;
+    let term = Termination::install().context("installing signal handlers")?;
+    ipc::quiet_iceoryx();
+    let node = ipc::node("maglev-controller")?;
+    let ns = run.namespace.as_str();
+    let sensor_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
+    let command_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
+    let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
+    let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
+    let wait = file.rt.controller.wait;
+    let grant = rt::apply("controller", &file.rt.controller.spec, run.require_rt)?;
+
+    let mut jitter = LatencyHist::new()?;
+    let mut exec = LatencyHist::new()?;
+    let mut frames = 0u64;
+    let mut skipped = 0u64;
+    let mut misses = 0u64;
+    let mut last_pub_ns = 0u64;
+    let spin_ns = wait.spin_us * 1000;
+    while !term.requested() {
+        // Newest frame; older queued ones are stale (we fell behind) and skipped.
+        let mut frame: Option<SensorFrame> = None;
+        while let Some(f) = ipc::receive(&sensor_sub)? {
+            if frame.is_some() {
+                skipped += 1;
+            }
+            frame = Some(f);
+        }
+        let Some(f) = frame else {
+            idle_wait(run.mode, last_pub_ns, period_ns, spin_ns);
+            continue;
+        };
+        let t_recv = now_ns();
+        jitter.record(t_recv.saturating_sub(f.publish_time_ns));
+        let mut cmd = controller.step(&f);
+        cmd.receive_time_ns = t_recv;
+        cmd.publish_time_ns = now_ns();
+        ipc::send(&command_pub, cmd)?;
+        exec.record(cmd.publish_time_ns - t_recv);
+        if cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns {
+            misses += 1;
+        }
+        last_pub_ns = f.publish_time_ns;
+        frames += 1;
+        if opts.die_after_frames.is_some_and(|n| frames >= n) {
+            // Simulated crash: no destructors, iceoryx2 resources left behind.
+            std::process::abort();
+        }
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("frames_skipped".into(), json!(skipped));
+    extra.insert("mode".into(), json!(run.mode.as_str()));
+    extra.insert("controller_id".into(), json!(file.controller.controller_id));
+    let stats = ServiceStats {
+        service: "controller".into(),
+        pid: std::process::id(),
+        rt: grant,
+        ticks: frames,
+        deadline_misses: misses,
+        overruns: skipped,
+        period_jitter_ns: jitter.summary(),
+        exec_ns: exec.summary(),
+        extra,
+    };
+    if let Some(p) = &opts.stats {
+        stats
+            .write(p)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(stats)
+}
+
+/// Waits for the next frame without spinning a whole period.
+#[inline]
+fn idle_wait(mode: Mode, last_pub_ns: u64, period_ns: u64, spin_ns: u64) {
+    let now = now_ns();
+    match mode {
+        Mode::Lockstep => std::thread::yield_now(),
+        Mode::Realtime => {
+            let expected = last_pub_ns + period_ns;
+            if last_pub_ns == 0 || now > expected + 2 * period_ns {
+                // No frame for a while (start-up, plant gone): poll gently.
+                maglev_runtime::clock::sleep_until_ns(now + 50_000);
+            } else if now + spin_ns < expected {
+                maglev_runtime::clock::sleep_until_ns(expected - spin_ns);
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
