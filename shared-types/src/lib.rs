@@ -202,6 +202,86 @@ impl PlantTruth {
     }
 }
 
+/// Little-endian serialisation of the payloads, field by field in declaration order
+/// (the same bytes as the in-memory layout on a little-endian host, without
+/// `unsafe`). Used by loggers that store raw records.
+pub mod le {
+    use super::{ActuatorCommand, PlantTruth, SensorFrame};
+
+    /// A fixed-size little-endian writer.
+    struct W<const N: usize> {
+        out: [u8; N],
+        at: usize,
+    }
+
+    impl<const N: usize> W<N> {
+        fn new() -> Self {
+            W { out: [0; N], at: 0 }
+        }
+        fn put(&mut self, b: &[u8]) {
+            self.out[self.at..self.at + b.len()].copy_from_slice(b);
+            self.at += b.len();
+        }
+        fn u64(&mut self, v: u64) {
+            self.put(&v.to_le_bytes());
+        }
+        fn u32(&mut self, v: u32) {
+            self.put(&v.to_le_bytes());
+        }
+        fn f64s(&mut self, v: &[f64]) {
+            for x in v {
+                self.put(&x.to_le_bytes());
+            }
+        }
+    }
+
+    /// [`SensorFrame`] as 72 little-endian bytes.
+    pub fn sensor(f: &SensorFrame) -> [u8; 72] {
+        let mut w = W::<72>::new();
+        w.u64(f.tick);
+        w.u64(f.sim_time_ns);
+        w.u64(f.publish_time_ns);
+        w.f64s(&[
+            f.upper_x_m,
+            f.upper_y_m,
+            f.lower_x_m,
+            f.lower_y_m,
+            f.axial_z_m,
+            f.rotor_speed_rad_s,
+        ]);
+        debug_assert_eq!(w.at, 72);
+        w.out
+    }
+
+    /// [`ActuatorCommand`] as 104 little-endian bytes.
+    pub fn command(c: &ActuatorCommand) -> [u8; 104] {
+        let mut w = W::<104>::new();
+        w.u64(c.tick);
+        w.u64(c.frame_publish_time_ns);
+        w.u64(c.receive_time_ns);
+        w.u64(c.publish_time_ns);
+        w.f64s(&c.control_currents_a);
+        w.f64s(&[c.axial_imbalance_a]);
+        w.u64(c.controller_id);
+        w.u32(c.status);
+        w.u32(c.reserved);
+        debug_assert_eq!(w.at, 104);
+        w.out
+    }
+
+    /// [`PlantTruth`] as 392 little-endian bytes: `tick`, `sim_time_ns`,
+    /// `publish_time_ns`, then the rest exactly as [`PlantTruth::canonical_bytes`].
+    pub fn truth(t: &PlantTruth) -> [u8; 392] {
+        let mut w = W::<392>::new();
+        let canon = t.canonical_bytes();
+        w.put(&canon[..16]);
+        w.u64(t.publish_time_ns);
+        w.put(&canon[16..]);
+        debug_assert_eq!(w.at, 392);
+        w.out
+    }
+}
+
 /// Plant flag: no valid command, the plant applied its safe state (zero currents).
 pub const PLANT_FLAG_SAFE_STATE: u32 = 1 << 0;
 /// Plant flag: the rotor left the mechanical limits (touch-down on the backup bearing).

@@ -36,6 +36,69 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// List the built-in scenarios.
     Scenarios,
+    /// Run the plant, the controller and the logger as separate processes over
+    /// iceoryx2, pinned and timed, and write DIR/report.json. With no arguments: the
+    /// dynamic-environment scenario for 5 s in realtime mode (deploy/default.toml).
+    Run(RunArgs),
+    /// Inspect iceoryx2 resources.
+    #[command(subcommand)]
+    Ipc(IpcCommand),
+}
+
+/// `maglev ipc …`
+#[derive(Debug, Subcommand)]
+pub enum IpcCommand {
+    /// List the maglev iceoryx2 services that exist on this host (optionally of one
+    /// namespace); exit code 1 if there are any.
+    List {
+        /// Only services of this namespace.
+        #[arg(long)]
+        namespace: Option<String>,
+    },
+}
+
+/// `maglev run …`
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Run configuration (TOML: scenario, duration_s, [run], [plant], [controller],
+    /// [rt.plant|controller|logger]). Default: deploy/default.toml if found, else
+    /// built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Simulated length of the run, s.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "ticks")]
+    pub duration: Option<f64>,
+    /// Length of the run in control ticks (100 µs each at 10 kHz).
+    #[arg(long)]
+    pub ticks: Option<u64>,
+    /// realtime: the plant is the clock master, 10 kHz on absolute deadlines.
+    /// lockstep: the plant waits for each command; bit-exact, as fast as possible.
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    pub mode: Option<String>,
+    /// Output folder (default: runs/<unix-time>-<mode>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Seed of every random source.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// iceoryx2 namespace (default: unique per run).
+    #[arg(long, value_name = "NS")]
+    pub namespace: Option<String>,
+    /// Replace the built-in controller by this shell command. It gets MAGLEV_CONFIG,
+    /// MAGLEV_NAMESPACE, MAGLEV_MODE and MAGLEV_STATS in its environment and must
+    /// answer each SensorFrameV1 on maglev/<NS>/sensor with an ActuatorCommandV1 on
+    /// maglev/<NS>/command.
+    #[arg(long, value_name = "CMD")]
+    pub controller_cmd: Option<String>,
+    /// Make any refused real-time request (affinity, SCHED_FIFO, mlockall) fatal.
+    #[arg(long)]
+    pub require_rt: bool,
+    /// Grace period between SIGINT and SIGKILL when stopping the services, ms.
+    #[arg(long, default_value_t = 3000)]
+    pub grace_ms: u64,
+    /// Print report.json instead of the human summary.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `maglev model …`
@@ -81,6 +144,8 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
     match cli.command {
         Command::Model(ModelCommand::Coefficients { json }) => coefficients(json, out),
         Command::Simulate(args) => simulate(&args, out),
+        Command::Run(args) => run_services(&args, out),
+        Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
         Command::Scenarios => {
             let names = builtin_names();
             if names.is_empty() {
@@ -198,6 +263,153 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
         print_summary(&metrics, out)?;
     }
     Ok(0)
+}
+
+fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
+    let req = crate::launcher::RunRequest {
+        config: a.config.clone(),
+        duration_s: a.duration,
+        ticks: a.ticks,
+        mode: a.mode.as_deref().map(|m| {
+            if m == "lockstep" {
+                maglev_runtime::Mode::Lockstep
+            } else {
+                maglev_runtime::Mode::Realtime
+            }
+        }),
+        out: a.out.clone(),
+        seed: a.seed,
+        namespace: a.namespace.clone(),
+        controller_cmd: a.controller_cmd.clone(),
+        require_rt: a.require_rt,
+        grace_ms: a.grace_ms,
+        quiet: a.json,
+    };
+    let (dir, report) = crate::launcher::run(&req)?;
+    if a.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
+    } else {
+        print_run_summary(&dir, &report, out)?;
+    }
+    let failed: Vec<&str> = ["plant", "controller", "logger"]
+        .into_iter()
+        .filter(|n| report["exit"][n]["success"] != Value::Bool(true))
+        .collect();
+    if report["services"]["plant"].is_null() {
+        bail!("the plant did not report (see {}/plant.log)", dir.display());
+    }
+    Ok(if failed.iter().any(|n| *n == "plant") {
+        2
+    } else {
+        0
+    })
+}
+
+fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> Result<()> {
+    let ns = |v: &Value| {
+        v.as_u64()
+            .map_or("-".to_string(), |x| format!("{:.1}", x as f64 / 1000.0))
+    };
+    writeln!(
+        out,
+        "maglev run: {} mode, {} s simulated, namespace {}",
+        r["mode"].as_str().unwrap_or("?"),
+        r["simulated_s"].as_f64().unwrap_or(0.0),
+        r["namespace"].as_str().unwrap_or("?")
+    )?;
+    writeln!(
+        out,
+        "{:<11}{:>7}{:>5}{:>7}{:>5}{:>8}{:>9}{:>8}  jitter µs p50/p99/p99.9/max    exec µs p50/p99/max",
+        "service", "pid", "core", "sched", "prio", "mlocked", "ticks", "misses"
+    )?;
+    for name in ["plant", "controller", "logger"] {
+        let s = &r["services"][name];
+        if s.is_null() {
+            writeln!(
+                out,
+                "{name:<11} (no report: see {}/{name}.log)",
+                dir.display()
+            )?;
+            continue;
+        }
+        let j = &s["period_jitter_ns"];
+        let e = &s["exec_ns"];
+        writeln!(
+            out,
+            "{:<11}{:>7}{:>5}{:>7}{:>5}{:>8}{:>9}{:>8}  {:>6} {:>6} {:>7} {:>8}   {:>6} {:>6} {:>7}",
+            name,
+            s["pid"].to_string(),
+            s["core"].as_u64().map_or("-".into(), |c| c.to_string()),
+            s["sched"].as_str().unwrap_or("?"),
+            s["priority"].to_string(),
+            s["mlocked"].to_string(),
+            s["ticks"].to_string(),
+            s["deadline_misses"].to_string(),
+            ns(&j["p50"]),
+            ns(&j["p99"]),
+            ns(&j["p999"]),
+            ns(&j["max"]),
+            ns(&e["p50"]),
+            ns(&e["p99"]),
+            ns(&e["max"]),
+        )?;
+        if let Some(refused) = s["rt_refused"].as_array().filter(|a| !a.is_empty()) {
+            for x in refused {
+                writeln!(out, "  REFUSED: {}", x.as_str().unwrap_or("?"))?;
+            }
+        }
+    }
+    let l = &r["closed_loop"]["sensor_to_command_ns"];
+    writeln!(
+        out,
+        "sensor → command (plant to plant) µs: p50 {} p99 {} p99.9 {} max {}",
+        ns(&l["p50"]),
+        ns(&l["p99"]),
+        ns(&l["p999"]),
+        ns(&l["max"])
+    )?;
+    writeln!(
+        out,
+        "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad); stale ticks {}, safe-state ticks {}; lost samples {}",
+        if r["stable"] == Value::Bool(true) {
+            "STABLE"
+        } else {
+            "NOT STABLE"
+        },
+        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+        r["stale_ticks"],
+        r["safe_state_ticks"],
+        r["lost_samples"]
+    )?;
+    if let Some(d) = r["digest"].as_str() {
+        writeln!(out, "digest {d}")?;
+    }
+    writeln!(out, "files in {}", dir.display())?;
+    Ok(())
+}
+
+fn ipc_list(namespace: Option<&str>, out: &mut dyn Write) -> Result<u8> {
+    use iceoryx2::prelude::*;
+    maglev_runtime::ipc::quiet_iceoryx();
+    let prefix = match namespace {
+        Some(n) => format!("maglev/{n}/"),
+        None => "maglev/".to_string(),
+    };
+    let mut found = Vec::new();
+    ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            found.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("listing iceoryx2 services: {e:?}"))?;
+    found.sort();
+    for n in &found {
+        writeln!(out, "{n}")?;
+    }
+    Ok(u8::from(!found.is_empty()))
 }
 
 fn print_summary(m: &Value, out: &mut dyn Write) -> Result<()> {

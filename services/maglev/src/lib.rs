@@ -2,10 +2,12 @@
 //!
 //! The `maglev` binary's library: scenario files ([`scenario`]), the closed loop in
 //! one process ([`sim`]), scenario metrics ([`metrics`]), CSV and PNG outputs
-//! ([`output`], [`plot`]) and the command line ([`cli`]). `main` only parses the
+//! ([`output`], [`plot`]), the multi-process launcher ([`launcher`], `maglev run`) and
+//! the command line ([`cli`]). `main` only parses the
 //! arguments and calls [`cli::run`].
 
 pub mod cli;
+pub mod launcher;
 pub mod metrics;
 pub mod output;
 pub mod plot;

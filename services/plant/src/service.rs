@@ -144,6 +144,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     while now_ns() < connect_deadline && !term.requested() {
         if ipc::publisher_count(&command_svc) >= 1
             && ipc::subscriber_count(&sensor_svc) >= want_subs
+            && ipc::subscriber_count(&truth_svc) + 1 >= want_subs
         {
             connected = true;
             break;
@@ -415,7 +416,7 @@ fn lockstep_loop(
 }
 
 /// Fails unless `path` exists (for config files given on the command line).
-pub fn require_file(path: &PathBuf) -> Result<()> {
+pub fn require_file(path: &std::path::Path) -> Result<()> {
     if !path.is_file() {
         bail!("config file {} does not exist", path.display());
     }

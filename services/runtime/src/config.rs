@@ -79,7 +79,7 @@ impl Default for RunSection {
 }
 
 /// Real-time settings and wait strategy of one service.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ServiceRt {
     /// Thread setup.
@@ -87,15 +87,6 @@ pub struct ServiceRt {
     pub spec: RtSpec,
     /// How the loop waits.
     pub wait: WaitStrategy,
-}
-
-impl Default for ServiceRt {
-    fn default() -> Self {
-        ServiceRt {
-            spec: RtSpec::default(),
-            wait: WaitStrategy::default(),
-        }
-    }
 }
 
 /// `[rt]`: the three services. The two-core default: plant and logger on core 0

@@ -1,0 +1,486 @@
+//! `maglev run`: starts the logger, the controller and the plant as child processes
+//! connected only by iceoryx2, supervises them, stops them cleanly (SIGINT, then
+//! SIGKILL after a grace period) and writes the run's `report.json`.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use maglev_controller::ControllerConfig;
+use maglev_plant::PlantConfig;
+use maglev_runtime::config::{Mode, RtSection, RunSection};
+use maglev_runtime::{ServiceStats, Termination};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use toml::{Table, Value as TomlValue};
+
+use crate::scenario::Scenario;
+
+/// A run configuration file (`deploy/default.toml`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct RunFile {
+    /// Scenario whose plant and controller configuration the run starts from.
+    scenario: Option<String>,
+    /// Variant of that scenario (default: its first run).
+    variant: Option<String>,
+    /// Length of the run, s (overridden by `--duration` / `--ticks`).
+    duration_s: Option<f64>,
+    run: Table,
+    plant: Table,
+    controller: Table,
+    rt: Table,
+}
+
+/// The fully resolved configuration every child reads (`DIR/config.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ResolvedRun {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[plant]`.
+    pub plant: PlantConfig,
+    /// `[controller]`.
+    pub controller: ControllerConfig,
+    /// `[rt]`.
+    pub rt: RtSection,
+}
+
+/// What `maglev run` was asked.
+#[derive(Debug, Clone, Default)]
+pub struct RunRequest {
+    /// Config file; default `deploy/default.toml` if found.
+    pub config: Option<PathBuf>,
+    /// Run length, s.
+    pub duration_s: Option<f64>,
+    /// Run length, ticks.
+    pub ticks: Option<u64>,
+    /// Pacing.
+    pub mode: Option<Mode>,
+    /// Output folder; default `runs/<timestamp>-<mode>`.
+    pub out: Option<PathBuf>,
+    /// Seed.
+    pub seed: Option<u64>,
+    /// iceoryx2 namespace; default unique per run.
+    pub namespace: Option<String>,
+    /// Shell command replacing the built-in controller.
+    pub controller_cmd: Option<String>,
+    /// Any refused RT request is fatal.
+    pub require_rt: bool,
+    /// Grace period between SIGINT and SIGKILL, ms.
+    pub grace_ms: u64,
+    /// Do not draw a progress bar.
+    pub quiet: bool,
+}
+
+fn merge(base: &mut Table, over: &Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(TomlValue::Table(b)), TomlValue::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+fn to_table<T: Serialize>(v: &T) -> Result<Table> {
+    match TomlValue::try_from(v)? {
+        TomlValue::Table(t) => Ok(t),
+        _ => bail!("configuration did not serialise to a table"),
+    }
+}
+
+/// `deploy/default.toml` from the working directory upwards, if any.
+pub fn default_config_path() -> Option<PathBuf> {
+    let cwd = std::env::current_dir().ok()?;
+    cwd.ancestors()
+        .map(|d| d.join("deploy").join("default.toml"))
+        .find(|p| p.is_file())
+}
+
+/// Resolves the request into the configuration the children get.
+pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
+    let path = req.config.clone().or_else(default_config_path);
+    let file: RunFile = match &path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing run config {}", p.display()))?
+        }
+        None => RunFile {
+            scenario: Some("dynamic-environment".into()),
+            duration_s: Some(5.0),
+            ..RunFile::default()
+        },
+    };
+    let (mut plant, mut controller) = match &file.scenario {
+        Some(name) => {
+            let s = Scenario::resolve(name)?;
+            let spec = match &file.variant {
+                Some(v) => s
+                    .runs
+                    .iter()
+                    .find(|r| &r.name == v)
+                    .with_context(|| format!("scenario {name} has no variant {v}"))?,
+                None => s.runs.first().context("scenario without runs")?,
+            };
+            (to_table(&spec.plant)?, to_table(&spec.controller)?)
+        }
+        None => (
+            to_table(&PlantConfig::default())?,
+            to_table(&ControllerConfig::default())?,
+        ),
+    };
+    merge(&mut plant, &file.plant);
+    merge(&mut controller, &file.controller);
+    let plant: PlantConfig = TomlValue::Table(plant).try_into().context("[plant]")?;
+    let controller: ControllerConfig = TomlValue::Table(controller)
+        .try_into()
+        .context("[controller]")?;
+    let mut run: RunSection = TomlValue::Table(file.run.clone())
+        .try_into()
+        .context("[run]")?;
+    let rt: RtSection = TomlValue::Table(file.rt.clone())
+        .try_into()
+        .context("[rt]")?;
+    if let Some(m) = req.mode {
+        run.mode = m;
+    }
+    if let Some(s) = req.seed {
+        run.seed = s;
+    }
+    run.require_rt |= req.require_rt;
+    run.ticks = match (req.ticks, req.duration_s, file.duration_s) {
+        (Some(t), _, _) => t,
+        (None, Some(d), _) | (None, None, Some(d)) => {
+            if !(d > 0.0 && d.is_finite()) {
+                bail!("duration must be a positive number of seconds, got {d}");
+            }
+            (d * plant.control_rate_hz).round() as u64
+        }
+        (None, None, None) => run.ticks,
+    };
+    run.namespace = match &req.namespace {
+        Some(n) => n.clone(),
+        None if file.run.contains_key("namespace") => run.namespace,
+        None => format!("run-{}-{}", std::process::id(), maglev_runtime::now_ns()),
+    };
+    if (plant.control_rate_hz - controller.rate_hz).abs() > 1e-9 {
+        bail!(
+            "plant control_rate_hz {} differs from controller rate_hz {}",
+            plant.control_rate_hz,
+            controller.rate_hz
+        );
+    }
+    Ok(ResolvedRun {
+        run,
+        plant,
+        controller,
+        rt,
+    })
+}
+
+/// Path of a sibling binary of the running executable.
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the maglev executable")?;
+    let p = exe
+        .parent()
+        .map(|d| d.join(name))
+        .unwrap_or_else(|| PathBuf::from(name));
+    if p.is_file() {
+        Ok(p)
+    } else {
+        bail!(
+            "{} not found next to {} (build the workspace: cargo build --release --workspace --bins)",
+            name,
+            exe.display()
+        )
+    }
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    status: Option<ExitStatus>,
+    killed: bool,
+}
+
+impl Proc {
+    fn poll(&mut self) -> Result<bool> {
+        if self.status.is_none() {
+            self.status = self.child.try_wait()?;
+        }
+        Ok(self.status.is_some())
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.status.is_none()
+            && let Ok(pid) = i32::try_from(self.child.id())
+        {
+            // SAFETY: kill(2) with a pid we spawned and still own (not yet reaped).
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::kill(pid, sig);
+            }
+        }
+    }
+}
+
+fn spawn(name: &'static str, mut cmd: Command, dir: &Path) -> Result<Proc> {
+    let log = File::create(dir.join(format!("{name}.log")))?;
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("starting the {name}"))?;
+    Ok(Proc {
+        name,
+        child,
+        status: None,
+        killed: false,
+    })
+}
+
+fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
+    for p in procs.iter() {
+        p.signal(libc::SIGINT);
+    }
+    let start = Instant::now();
+    while start.elapsed() < grace {
+        let mut all = true;
+        for p in procs.iter_mut() {
+            all &= p.poll()?;
+        }
+        if all {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for p in procs.iter_mut() {
+        if !p.poll()? {
+            tracing::warn!("{} did not stop within {:?}: SIGKILL", p.name, grace);
+            p.signal(libc::SIGKILL);
+            p.killed = true;
+            p.status = Some(p.child.wait()?);
+        }
+    }
+    Ok(())
+}
+
+/// Runs the three services and returns the report.
+pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
+    let resolved = resolve(req)?;
+    let dir = match &req.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            PathBuf::from("runs").join(format!("{secs}-{}", resolved.run.mode.as_str()))
+        }
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let config_path = dir.join("config.toml");
+    std::fs::write(&config_path, toml::to_string_pretty(&resolved)?)
+        .with_context(|| format!("writing {}", config_path.display()))?;
+    let term = Termination::install().context("installing signal handlers")?;
+    let ns = resolved.run.namespace.clone();
+    let cfg = config_path.to_string_lossy().to_string();
+    let stats = |n: &str| dir.join(format!("{n}.json"));
+    for n in ["plant", "controller", "logger"] {
+        let _ = std::fs::remove_file(stats(n));
+    }
+
+    let mut logger = Command::new(sibling("maglev-logger")?);
+    logger
+        .args(["--config", &cfg, "--out"])
+        .arg(&dir)
+        .arg("--stats")
+        .arg(stats("logger"));
+    let mut procs = vec![spawn("logger", logger, &dir)?];
+    let controller = match &req.controller_cmd {
+        Some(c) => {
+            let mut cmd = Command::new("sh");
+            cmd.arg("-c").arg(format!("exec {c}"));
+            cmd.env("MAGLEV_CONFIG", &cfg)
+                .env("MAGLEV_NAMESPACE", &ns)
+                .env("MAGLEV_STATS", stats("controller"))
+                .env("MAGLEV_MODE", resolved.run.mode.as_str());
+            cmd
+        }
+        None => {
+            let mut cmd = Command::new(sibling("maglev-controller")?);
+            cmd.args(["--config", &cfg, "--stats"])
+                .arg(stats("controller"));
+            cmd
+        }
+    };
+    procs.push(spawn("controller", controller, &dir)?);
+    let mut plant = Command::new(sibling("maglev-plant")?);
+    plant
+        .args(["--config", &cfg, "--wait-for-subscribers", "2", "--stats"])
+        .arg(stats("plant"));
+    procs.push(spawn("plant", plant, &dir)?);
+
+    let period_s = 1.0 / resolved.plant.control_rate_hz;
+    let expected_s = resolved.run.ticks as f64 * period_s;
+    let bar = if req.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new((expected_s * 1000.0) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} {msg} [{bar:40}] {elapsed_precise} / ~{duration_precise}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_message(format!(
+            "{} run, {:.1} s simulated",
+            resolved.run.mode.as_str(),
+            expected_s
+        ));
+        b
+    };
+    let started = Instant::now();
+    let mut interrupted = false;
+    loop {
+        if term.requested() && !interrupted {
+            interrupted = true;
+            bar.println("maglev run: interrupted, stopping the services");
+            break;
+        }
+        if procs[2].poll()? {
+            break;
+        }
+        // A service that dies early is reported; the plant copes with a missing
+        // controller on its own (stale ticks, safe state).
+        if procs[0].poll()? && !procs[2].poll()? {
+            bar.println("maglev run: the logger exited early");
+        }
+        if resolved.run.mode == Mode::Realtime {
+            bar.set_position((started.elapsed().as_secs_f64() * 1000.0) as u64);
+        } else {
+            bar.tick();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    bar.finish_and_clear();
+    // Plant first (it owns the clock), then the others.
+    let grace = Duration::from_millis(req.grace_ms.max(100));
+    stop(&mut procs[2..], grace)?;
+    stop(&mut procs[..2], grace)?;
+    let wall_s = started.elapsed().as_secs_f64();
+
+    let read = |n: &str| ServiceStats::read(&stats(n)).ok();
+    let (p, c, l) = (read("plant"), read("controller"), read("logger"));
+    let report = build_report(
+        &resolved,
+        p.as_ref(),
+        c.as_ref(),
+        l.as_ref(),
+        &procs,
+        interrupted,
+        wall_s,
+    );
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )?;
+    Ok((dir, report))
+}
+
+fn service_json(s: Option<&ServiceStats>) -> Value {
+    let Some(s) = s else {
+        return json!(null);
+    };
+    json!({
+        "pid": s.pid,
+        "core": s.rt.core,
+        "sched": s.rt.sched,
+        "priority": s.rt.priority,
+        "mlocked": s.rt.mlocked,
+        "timer_slack_ns": s.rt.timer_slack_ns,
+        "rt_refused": s.rt.refused,
+        "ticks": s.ticks,
+        "deadline_misses": s.deadline_misses,
+        "overruns": s.overruns,
+        "period_jitter_ns": {"p50": s.period_jitter_ns.p50, "p99": s.period_jitter_ns.p99,
+                             "p999": s.period_jitter_ns.p999, "max": s.period_jitter_ns.max},
+        "exec_ns": {"p50": s.exec_ns.p50, "p99": s.exec_ns.p99, "max": s.exec_ns.max},
+    })
+}
+
+fn build_report(
+    r: &ResolvedRun,
+    plant: Option<&ServiceStats>,
+    controller: Option<&ServiceStats>,
+    logger: Option<&ServiceStats>,
+    procs: &[Proc],
+    interrupted: bool,
+    wall_s: f64,
+) -> Value {
+    let pe = |k: &str| {
+        plant
+            .and_then(|p| p.extra.get(k))
+            .cloned()
+            .unwrap_or(Value::Null)
+    };
+    let streams = logger
+        .and_then(|l| l.extra.get("streams"))
+        .cloned()
+        .unwrap_or(Value::Null);
+    let received = |s: &str| streams[s]["received"].as_u64();
+    let gaps = |s: &str| streams[s]["gaps"].as_u64().unwrap_or(0);
+    // Lost = published by the producer − received by the logger (exact, includes a
+    // lost tail); without a producer count, the logger's gaps.
+    let lost = |s: &str, published: Option<u64>| match (published, received(s)) {
+        (Some(p), Some(r)) => p.saturating_sub(r),
+        _ => gaps(s),
+    };
+    let lost_sensor = lost("sensor", pe("frames_published").as_u64());
+    let lost_truth = lost("truth", pe("truth_published").as_u64());
+    let lost_command = lost("command", controller.map(|c| c.ticks));
+    let exits: serde_json::Map<String, Value> = procs
+        .iter()
+        .map(|p| {
+            (
+                p.name.to_string(),
+                json!({"code": p.status.and_then(|s| s.code()), "killed": p.killed,
+                       "success": p.status.is_some_and(|s| s.success())}),
+            )
+        })
+        .collect();
+    let sim_s = pe("simulated_s");
+    json!({
+        "mode": r.run.mode.as_str(),
+        "namespace": r.run.namespace,
+        "seed": r.run.seed,
+        "ticks_requested": r.run.ticks,
+        "interrupted": interrupted,
+        "services": {
+            "plant": service_json(plant),
+            "controller": service_json(controller),
+            "logger": service_json(logger),
+        },
+        "closed_loop": {"sensor_to_command_ns": pe("sensor_to_command_ns")},
+        "stable": pe("stable"),
+        "max_radial_displacement_m": pe("max_radial_displacement_m"),
+        "max_tilt_rad": pe("max_tilt_rad"),
+        "limits": {"radial_m": r.plant.radial_limit_m, "tilt_rad": r.plant.tilt_limit_rad},
+        "stale_ticks": pe("stale_ticks"),
+        "safe_state_ticks": pe("safe_state_ticks"),
+        "lost_samples": lost_sensor + lost_truth + lost_command,
+        "lost_by_stream": {"sensor": lost_sensor, "command": lost_command, "truth": lost_truth},
+        "logger_streams": streams,
+        "digest": if r.run.mode == Mode::Lockstep { pe("digest") } else { Value::Null },
+        "trajectory_digest": pe("digest"),
+        "simulated_s": sim_s,
+        "wall_s": wall_s,
+        "sim_s_per_wall_s": pe("sim_s_per_wall_s"),
+        "exit": exits,
+    })
+}
