@@ -298,10 +298,21 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
     if report["services"]["plant"].is_null() {
         bail!("the plant did not report (see {}/plant.log)", dir.display());
     }
-    Ok(if failed.iter().any(|n| *n == "plant") {
+    // 0: all services ran and stopped cleanly; 1: the plant completed but another
+    // service failed (the report says which); 2: the plant itself failed.
+    Ok(if failed.contains(&"plant") {
         2
-    } else {
+    } else if failed.is_empty() {
         0
+    } else {
+        for n in &failed {
+            writeln!(
+                out,
+                "warning: the {n} did not exit cleanly (see {}/{n}.log)",
+                dir.display()
+            )?;
+        }
+        1
     })
 }
 
