@@ -288,6 +288,9 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     std::fs::write(&config_path, toml::to_string_pretty(&resolved)?)
         .with_context(|| format!("writing {}", config_path.display()))?;
     let term = Termination::install().context("installing signal handlers")?;
+    maglev_runtime::ipc::quiet_iceoryx();
+    // Leftovers of processes that crashed earlier would otherwise linger.
+    let cleaned_before = maglev_runtime::ipc::cleanup_dead_nodes();
     let ns = resolved.run.namespace.clone();
     let cfg = config_path.to_string_lossy().to_string();
     let stats = |n: &str| dir.join(format!("{n}.json"));
@@ -374,10 +377,12 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     stop(&mut procs[2..], grace)?;
     stop(&mut procs[..2], grace)?;
     let wall_s = started.elapsed().as_secs_f64();
+    // A service that crashed (or was SIGKILLed) left its node behind: clean it.
+    let cleaned_after = maglev_runtime::ipc::cleanup_dead_nodes();
 
     let read = |n: &str| ServiceStats::read(&stats(n)).ok();
     let (p, c, l) = (read("plant"), read("controller"), read("logger"));
-    let report = build_report(
+    let mut report = build_report(
         &resolved,
         p.as_ref(),
         c.as_ref(),
@@ -386,6 +391,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         interrupted,
         wall_s,
     );
+    report["dead_nodes_cleaned"] = json!({"before": cleaned_before, "after": cleaned_after});
     std::fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)? + "\n",
@@ -470,7 +476,9 @@ fn build_report(
         "stable": pe("stable"),
         "max_radial_displacement_m": pe("max_radial_displacement_m"),
         "max_tilt_rad": pe("max_tilt_rad"),
-        "limits": {"radial_m": r.plant.radial_limit_m, "tilt_rad": r.plant.tilt_limit_rad},
+        "max_axial_displacement_m": pe("max_axial_displacement_m"),
+        "limits": {"radial_m": r.plant.radial_limit_m, "tilt_rad": r.plant.tilt_limit_rad,
+                   "axial_m": r.plant.axial_limit_m},
         "stale_ticks": pe("stale_ticks"),
         "safe_state_ticks": pe("safe_state_ticks"),
         "lost_samples": lost_sensor + lost_truth + lost_command,

@@ -67,6 +67,7 @@ fn run_json(r: &RunOutcome) -> Value {
         "simulated_s": r.ticks as f64 * r.period_s,
         "max_radial_displacement_m": r.max_radial_displacement_m,
         "max_tilt_rad": r.max_tilt_rad,
+        "max_axial_displacement_m": r.max_axial_displacement_m,
         "within_limits": r.within_limits,
         "digest": r.digest,
         "wall_s": r.wall_s,
@@ -90,7 +91,8 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
     m.insert("internal_rate_hz".into(), json!(first.internal_rate_hz()));
     m.insert(
         "limits".into(),
-        json!({"radial_m": first.radial_limit_m, "tilt_rad": first.tilt_limit_rad}),
+        json!({"radial_m": first.radial_limit_m, "tilt_rad": first.tilt_limit_rad,
+               "axial_m": first.axial_limit_m}),
     );
     let max_r = runs
         .iter()
@@ -99,6 +101,11 @@ pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
     let max_t = runs.iter().map(|r| r.max_tilt_rad).fold(0.0, f64::max);
     m.insert("max_radial_displacement_m".into(), json!(max_r));
     m.insert("max_tilt_rad".into(), json!(max_t));
+    let max_z = runs
+        .iter()
+        .map(|r| r.max_axial_displacement_m)
+        .fold(0.0, f64::max);
+    m.insert("max_axial_displacement_m".into(), json!(max_z));
     m.insert(
         "within_limits".into(),
         json!(runs.iter().all(|r| r.within_limits)),

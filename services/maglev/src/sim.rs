@@ -97,7 +97,9 @@ pub struct RunOutcome {
     pub max_radial_displacement_m: f64,
     /// Maximum tilt magnitude, rad.
     pub max_tilt_rad: f64,
-    /// Both maxima within the plant's limits.
+    /// Maximum |z| of the CM, m.
+    pub max_axial_displacement_m: f64,
+    /// All three maxima within the plant's limits.
     pub within_limits: bool,
     /// True pose `[x, y, z, θx, θy]` at every tick (after the tick's integration).
     pub pose: Vec<[f64; 5]>,
@@ -152,6 +154,7 @@ pub fn run_closed_loop(
     let initial = plant.truth();
     let mut max_r = initial.position_m[0].hypot(initial.position_m[1]);
     let mut max_tilt = initial.tilt_rad[0].hypot(initial.tilt_rad[1]);
+    let mut max_z = initial.position_m[2].abs();
     let start = Instant::now();
     for _ in 0..ticks {
         let frame = plant.sense();
@@ -164,6 +167,7 @@ pub fn run_closed_loop(
         let th = truth.tilt_rad;
         max_r = max_r.max(p[0].hypot(p[1]));
         max_tilt = max_tilt.max(th[0].hypot(th[1]));
+        max_z = max_z.max(p[2].abs());
         let sq: f64 = cmd.control_currents_a.iter().map(|i| i * i).sum();
         pose.push([p[0], p[1], p[2], th[0], th[1]]);
         loss.push(sq);
@@ -197,7 +201,10 @@ pub fn run_closed_loop(
         period_s: plant_cfg.period_s(),
         max_radial_displacement_m: max_r,
         max_tilt_rad: max_tilt,
-        within_limits: max_r <= plant_cfg.radial_limit_m && max_tilt <= plant_cfg.tilt_limit_rad,
+        max_axial_displacement_m: max_z,
+        within_limits: max_r <= plant_cfg.radial_limit_m
+            && max_tilt <= plant_cfg.tilt_limit_rad
+            && max_z <= plant_cfg.axial_limit_m,
         pose,
         loss,
         trace,

@@ -273,6 +273,9 @@ pub struct PlantConfig {
     pub radial_limit_m: f64,
     /// Tilt limit θmax, rad. Default 0.0067.
     pub tilt_limit_rad: f64,
+    /// Axial limit for the CM height, m (the thesis gives none; the same clearance as
+    /// dmax is assumed). Default 0.002.
+    pub axial_limit_m: f64,
 }
 
 impl Default for PlantConfig {
@@ -292,6 +295,7 @@ impl Default for PlantConfig {
             initial: InitialState::default(),
             radial_limit_m: 0.002,
             tilt_limit_rad: 0.0067,
+            axial_limit_m: 0.002,
         }
     }
 }

@@ -322,10 +322,16 @@ impl Plant {
         t[0].hypot(t[1])
     }
 
-    /// Whether the rotor is within dmax and θmax now.
+    /// Axial displacement of the CM, m (absolute).
+    pub fn axial_displacement(&self) -> f64 {
+        self.state.x.z.abs()
+    }
+
+    /// Whether the rotor is within dmax, θmax and the axial limit now.
     pub fn within_limits(&self) -> bool {
         self.radial_displacement() <= self.cfg.radial_limit_m
             && self.tilt_magnitude() <= self.cfg.tilt_limit_rad
+            && self.axial_displacement() <= self.cfg.axial_limit_m
     }
 
     /// Ground truth at the current tick. `disturbance_*` are the values at the end of

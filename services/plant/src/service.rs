@@ -87,6 +87,7 @@ struct Counters {
     foreign_commands: u64,
     max_r: f64,
     max_tilt: f64,
+    max_z: f64,
 }
 
 /// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
@@ -134,6 +135,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         foreign_commands: 0,
         max_r: plant.radial_displacement(),
         max_tilt: plant.tilt_magnitude(),
+        max_z: plant.axial_displacement(),
     };
     let grant = rt::apply("plant", &file.rt.plant.spec, run.require_rt)?;
 
@@ -179,6 +181,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             &sensor_pub,
             &truth_pub,
             &command_sub,
+            &command_svc,
             &term,
             &mut c,
             &mut hasher,
@@ -193,7 +196,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         .collect();
     let sim_s = plant.time_s();
     let cfg = plant.config();
-    let stable = c.max_r <= cfg.radial_limit_m && c.max_tilt <= cfg.tilt_limit_rad;
+    let stable = c.max_r <= cfg.radial_limit_m
+        && c.max_tilt <= cfg.tilt_limit_rad
+        && c.max_z <= cfg.axial_limit_m;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
         ("mode", json!(run.mode.as_str())),
@@ -214,6 +219,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("sensor_to_command_ns", json!(c.s2c.summary())),
         ("max_radial_displacement_m", json!(c.max_r)),
         ("max_tilt_rad", json!(c.max_tilt)),
+        ("max_axial_displacement_m", json!(c.max_z)),
+        ("axial_limit_m", json!(cfg.axial_limit_m)),
         ("stable", json!(stable)),
         ("radial_limit_m", json!(cfg.radial_limit_m)),
         ("tilt_limit_rad", json!(cfg.tilt_limit_rad)),
@@ -252,6 +259,7 @@ fn after_advance(plant: &Plant, c: &mut Counters, hasher: &mut Sha256) -> PlantT
     hasher.update(truth.canonical_bytes());
     c.max_r = c.max_r.max(plant.radial_displacement());
     c.max_tilt = c.max_tilt.max(plant.tilt_magnitude());
+    c.max_z = c.max_z.max(plant.axial_displacement());
     truth.publish_time_ns = now_ns();
     truth
 }
@@ -369,11 +377,15 @@ fn lockstep_loop(
     sensor_pub: &Pub<SensorFrame>,
     truth_pub: &Pub<PlantTruth>,
     command_sub: &Sub<ActuatorCommand>,
+    command_svc: &ipc::Factory<ActuatorCommand>,
     term: &Termination,
     c: &mut Counters,
     hasher: &mut Sha256,
 ) -> Result<()> {
     let timeout_ns = run.lockstep_timeout_ms * 1_000_000;
+    // Set after a timeout when no command publisher is left (the controller died):
+    // then the plant stops waiting and runs on in its safe state until one returns.
+    let mut controller_gone = false;
     let mut newest: Option<ActuatorCommand> = None;
     for k in 0..run.ticks {
         if term.requested() {
@@ -384,7 +396,14 @@ fn lockstep_loop(
         frame.publish_time_ns = now_ns();
         publish(sensor_pub, frame)?;
         c.frames += 1;
-        let give_up = frame.publish_time_ns + timeout_ns;
+        if controller_gone && ipc::publisher_count(command_svc) > 0 {
+            controller_gone = false;
+        }
+        let give_up = if controller_gone {
+            frame.publish_time_ns
+        } else {
+            frame.publish_time_ns + timeout_ns
+        };
         let mut answered = false;
         let exec_before_wait = now_ns() - t0;
         loop {
@@ -396,6 +415,15 @@ fn lockstep_loop(
                 break;
             }
             std::thread::yield_now();
+        }
+        if !answered && !controller_gone {
+            // Off the hot path (only after a timeout): reap crashed peers, then see
+            // whether anybody still publishes commands.
+            ipc::cleanup_dead_nodes();
+            if ipc::publisher_count(command_svc) == 0 {
+                tracing::warn!("plant: tick {k}: no controller left; continuing in the safe state");
+                controller_gone = true;
+            }
         }
         let t1 = now_ns();
         match (answered, newest) {

@@ -56,6 +56,23 @@ pub fn subscriber_count<T: Payload>(f: &Factory<T>) -> usize {
     f.dynamic_config().number_of_subscribers()
 }
 
+/// Removes the stale resources of every dead iceoryx2 node on this host (processes
+/// that died without cleaning up); returns how many nodes were cleaned.
+pub fn cleanup_dead_nodes() -> usize {
+    use iceoryx2::node::NodeState;
+    use iceoryx2::prelude::{CallbackProgression, Config};
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    dead.into_iter()
+        .filter(|v| v.clone().try_remove_stale_resources().is_ok())
+        .count()
+}
+
 /// Subscribers per stream (controller, logger, spare ones for tools).
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Buffer depth of every subscriber, samples (0.4 s of 10 kHz frames).

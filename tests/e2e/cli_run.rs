@@ -1,0 +1,286 @@
+//! `maglev run`: the three services as separate processes over iceoryx2.
+//!
+//! These tests pin processes to cores with SCHED_FIFO where permitted, so they run
+//! one at a time (a lock), each in its own iceoryx2 namespace, each with a hard
+//! timeout.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use maglev_e2e::{bin_dir, binary, repo_root, run, scratch_dir, unique};
+use serde_json::Value;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const T: Duration = Duration::from_secs(120);
+
+fn maglev_run(args: &[&str]) -> (Value, i32) {
+    let dir = scratch_dir("run").unwrap();
+    let ns = unique("e2e");
+    let d = dir.to_str().unwrap();
+    let mut full = vec!["run", "--json", "--out", d, "--namespace", &ns];
+    full.extend_from_slice(args);
+    let out = run("maglev", &full, T).unwrap();
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("report.json"))
+            .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
+    )
+    .unwrap();
+    (report, out.status.code().unwrap_or(-1))
+}
+
+fn no_services_left(ns: &str) {
+    let out = run("maglev", &["ipc", "list", "--namespace", ns], T).unwrap();
+    assert!(
+        out.status.success() && out.stdout.trim().is_empty(),
+        "stale iceoryx2 services of {ns}:\n{}",
+        out.stdout
+    );
+}
+
+#[test]
+fn realtime_run_levitates_the_rotor_across_processes() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (r, code) = maglev_run(&["--duration", "2"]);
+    assert_eq!(code, 0, "{r:#}");
+    assert_eq!(r["mode"], "realtime");
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    let plant = &r["services"]["plant"];
+    assert_eq!(plant["ticks"], 20_000);
+    // The controller answered (nearly) every frame, across the process boundary.
+    let answered = r["services"]["controller"]["ticks"].as_u64().unwrap();
+    assert!(answered >= 19_000, "controller answered {answered} frames");
+    assert!(
+        r["closed_loop"]["sensor_to_command_ns"]["count"]
+            .as_u64()
+            .unwrap()
+            >= 19_000
+    );
+    // The disturbance really moved the rotor, and it was held within limits.
+    let rmax = r["max_radial_displacement_m"].as_f64().unwrap();
+    assert!(rmax > 1e-5 && rmax < 0.002, "max r {rmax}");
+    // Every published sample is accounted for: received by the logger or lost.
+    let streams = &r["logger_streams"];
+    let lost = &r["lost_by_stream"];
+    assert_eq!(
+        streams["sensor"]["received"].as_u64().unwrap() + lost["sensor"].as_u64().unwrap(),
+        20_000
+    );
+    for s in ["plant", "controller", "logger"] {
+        let svc = &r["services"][s];
+        for k in [
+            "pid",
+            "sched",
+            "priority",
+            "mlocked",
+            "ticks",
+            "deadline_misses",
+        ] {
+            assert!(!svc[k].is_null(), "{s}.{k} missing");
+        }
+        for k in ["p50", "p99", "p999", "max"] {
+            assert!(svc["period_jitter_ns"][k].is_u64(), "{s} jitter {k}");
+        }
+    }
+    no_services_left(r["namespace"].as_str().unwrap());
+}
+
+#[test]
+fn lockstep_runs_are_bit_exact_and_match_the_in_process_simulation() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--mode", "lockstep", "--duration", "1", "--seed", "7"];
+    let (a, ca) = maglev_run(&args);
+    let (b, cb) = maglev_run(&args);
+    assert_eq!((ca, cb), (0, 0));
+    let da = a["digest"].as_str().unwrap();
+    assert_eq!(da.len(), 64);
+    assert_eq!(a["digest"], b["digest"]);
+    assert_eq!(a["stale_ticks"], 0);
+    let out = run(
+        "maglev",
+        &[
+            "simulate",
+            "--json",
+            "--scenario",
+            "dynamic-environment",
+            "--duration",
+            "1",
+            "--seed",
+            "7",
+        ],
+        T,
+    )
+    .unwrap();
+    let sim: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(sim["runs"][0]["digest"].as_str().unwrap(), da);
+    // A different seed is a different trajectory.
+    let (c, _) = maglev_run(&["--mode", "lockstep", "--duration", "1", "--seed", "8"]);
+    assert_ne!(c["digest"], a["digest"]);
+}
+
+#[test]
+fn sigint_stops_everything_and_leaves_no_iceoryx2_resources() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("sigint").unwrap();
+    let ns = unique("e2e-sigint");
+    let mut child = Command::new(binary("maglev").unwrap())
+        .args([
+            "run",
+            "--json",
+            "--duration",
+            "60",
+            "--namespace",
+            &ns,
+            "--out",
+        ])
+        .arg(&dir)
+        .current_dir(repo_root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Let the services come up and run for a while.
+    let start = Instant::now();
+    while !dir.join("config.toml").exists() && start.elapsed() < T {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("maglev run did not stop within 30 s of SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status:?}");
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["interrupted"], Value::Bool(true));
+    let ticks = r["services"]["plant"]["ticks"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 600_000, "plant ticks {ticks}");
+    for s in ["plant", "controller", "logger"] {
+        assert_eq!(
+            r["exit"][s]["killed"],
+            Value::Bool(false),
+            "{s} needed SIGKILL"
+        );
+    }
+    no_services_left(&ns);
+}
+
+fn short_timeouts_config(dir: &std::path::Path) -> String {
+    let p = dir.join("fast-timeouts.toml");
+    std::fs::write(
+        &p,
+        "scenario = \"dynamic-environment\"\n[run]\nconnect_timeout_ms = 300\nlockstep_timeout_ms = 20\n",
+    )
+    .unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn missing_controller_means_stale_ticks_and_safe_state_not_a_hang() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("nocontroller").unwrap();
+    let cfg = short_timeouts_config(&dir);
+    // A "controller" that never publishes anything (and stops cleanly on SIGINT).
+    let idle = "sh -c 'trap \"exit 0\" INT TERM; while :; do sleep 0.05; done'";
+    let (r, code) = maglev_run(&[
+        "--config",
+        &cfg,
+        "--duration",
+        "0.5",
+        "--controller-cmd",
+        idle,
+    ]);
+    assert_eq!(code, 0, "{r:#}");
+    assert_eq!(r["services"]["plant"]["ticks"], 5_000);
+    assert!(r["stale_ticks"].as_u64().unwrap() >= 4_999, "{r:#}");
+    assert!(r["safe_state_ticks"].as_u64().unwrap() >= 4_900);
+    assert_eq!(
+        r["stable"],
+        Value::Bool(false),
+        "an unsupported rotor falls"
+    );
+}
+
+#[test]
+fn controller_crash_mid_run_is_detected_and_reported() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("crash").unwrap();
+    let cfg = short_timeouts_config(&dir);
+    let ctl = bin_dir().join("maglev-controller");
+    let cmd = format!(
+        "{} --config \"$MAGLEV_CONFIG\" --stats \"$MAGLEV_STATS\" --die-after-frames 3000",
+        ctl.display()
+    );
+    for mode in ["realtime", "lockstep"] {
+        let (r, code) = maglev_run(&[
+            "--config",
+            &cfg,
+            "--mode",
+            mode,
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &cmd,
+        ]);
+        assert_eq!(
+            code, 1,
+            "{mode}: the crashed controller must be reported: {r:#}"
+        );
+        assert_eq!(r["exit"]["controller"]["success"], Value::Bool(false));
+        assert_eq!(
+            r["services"]["plant"]["ticks"], 10_000,
+            "{mode}: the plant ran to the end"
+        );
+        let stale = r["stale_ticks"].as_u64().unwrap();
+        assert!(stale >= 6_000, "{mode}: stale ticks {stale}");
+        assert!(r["safe_state_ticks"].as_u64().unwrap() > 0);
+        // The dead controller's iceoryx2 node was cleaned up.
+        no_services_left(r["namespace"].as_str().unwrap());
+    }
+}
+
+#[test]
+fn a_second_controller_is_refused_with_a_clear_error() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("e2e-two");
+    let ctl = binary("maglev-controller").unwrap();
+    let mut first = Command::new(&ctl)
+        .args(["--namespace", &ns])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let second = run(
+        "maglev-controller",
+        &["--namespace", &ns],
+        Duration::from_secs(20),
+    )
+    .unwrap();
+    let _ = Command::new("kill")
+        .args(["-INT", &first.id().to_string()])
+        .status();
+    let _ = first.wait();
+    assert!(!second.status.success());
+    assert!(
+        second.stderr.contains("already has a publisher") && second.stderr.contains("controller"),
+        "{}",
+        second.stderr
+    );
+    no_services_left(&ns);
+}
