@@ -82,7 +82,8 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
     let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
     let wait = file.rt.controller.wait;
-    let grant = rt::apply("controller", &file.rt.controller.spec, run.require_rt)?;
+    let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
+    let grant = rt::apply("controller", &spec, run.require_rt)?;
 
     let mut jitter = LatencyHist::new()?;
     let mut exec = LatencyHist::new()?;

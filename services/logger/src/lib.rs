@@ -126,6 +126,8 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut timer = PeriodicTimer::new(now_ns(), poll_ns, file.rt.logger.wait);
     let mut passes = 0u64;
     let mut max_batch = 0u64;
+    let mut jitter = maglev_runtime::LatencyHist::new()?;
+    let mut exec = maglev_runtime::LatencyHist::new()?;
     let mut drain = |sl: &mut StreamLog, cl: &mut StreamLog, tl: &mut StreamLog| -> Result<u64> {
         let mut n = 0;
         while let Some(f) = ipc::receive(&s_sub)? {
@@ -146,8 +148,10 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         Ok(n)
     };
     while !term.requested() {
-        timer.wait();
+        let wake = timer.wait();
+        jitter.record(wake.jitter_ns());
         let n = drain(&mut sl, &mut cl, &mut tl)?;
+        exec.record(now_ns() - wake.actual_ns);
         max_batch = max_batch.max(n);
         passes += 1;
     }
@@ -174,8 +178,8 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         ticks: passes,
         deadline_misses: 0,
         overruns: timer.overruns(),
-        period_jitter_ns: Default::default(),
-        exec_ns: Default::default(),
+        period_jitter_ns: jitter.summary(),
+        exec_ns: exec.summary(),
         extra,
     };
     if let Some(p) = &opts.stats {

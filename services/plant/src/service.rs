@@ -137,7 +137,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         max_tilt: plant.tilt_magnitude(),
         max_z: plant.axial_displacement(),
     };
-    let grant = rt::apply("plant", &file.rt.plant.spec, run.require_rt)?;
+    let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
+    let grant = rt::apply("plant", &spec, run.require_rt)?;
 
     // Wait for the peers: a command publisher and the expected sensor subscribers.
     let want_subs = opts.wait_for_subscribers.max(1);

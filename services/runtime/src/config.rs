@@ -89,6 +89,20 @@ pub struct ServiceRt {
     pub wait: WaitStrategy,
 }
 
+/// The RT request a service actually makes in `mode`: lockstep is not timed and its
+/// peers poll by yielding, which under SCHED_FIFO would starve the normal-priority
+/// logger sharing the core, so lockstep keeps SCHED_OTHER (pinning and mlockall
+/// stay).
+pub fn effective_spec(spec: &RtSpec, mode: Mode) -> RtSpec {
+    match mode {
+        Mode::Realtime => *spec,
+        Mode::Lockstep => RtSpec {
+            priority: 0,
+            ..*spec
+        },
+    }
+}
+
 /// `[rt]`: the three services. The two-core default: plant and logger on core 0
 /// (logger at normal priority), controller on core 1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
