@@ -39,6 +39,7 @@ pub const CURRENT_NAMES: [&str; LATERAL_CURRENTS] = ["A_U", "B_U", "C_U", "A_L",
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("maglev::SensorFrameV1")]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct SensorFrame {
     /// Control tick `k` this sample belongs to (0, 1, 2, …).
     pub tick: u64,
@@ -79,6 +80,7 @@ pub mod status {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("maglev::ActuatorCommandV1")]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ActuatorCommand {
     /// Tick of the sensor frame this command answers.
     pub tick: u64,
@@ -106,6 +108,7 @@ pub struct ActuatorCommand {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("maglev::PlantTruthV1")]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct PlantTruth {
     /// Control tick `k`: the state at `sim_time_ns = k · period`.
     pub tick: u64,
@@ -282,6 +285,132 @@ pub mod le {
     }
 }
 
+/// Which service a [`LoopStats`] or [`Event`] comes from.
+pub mod service_id {
+    /// The plant integrator.
+    pub const PLANT: u32 = 1;
+    /// The controller.
+    pub const CONTROLLER: u32 = 2;
+    /// The logger.
+    pub const LOGGER: u32 = 3;
+    /// Name of a service id.
+    pub const fn name(id: u32) -> &'static str {
+        match id {
+            PLANT => "plant",
+            CONTROLLER => "controller",
+            LOGGER => "logger",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Loop statistics of one service: published about once a second from the loop (a
+/// handful of counters, no percentiles: those go to the HdrHistogram logs), and once
+/// more with `is_final = 1` when the service stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("maglev::LoopStatsV1")]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct LoopStats {
+    /// [`service_id`] of the publisher.
+    pub service: u32,
+    /// 1 on the last sample a service publishes, else 0.
+    pub is_final: u32,
+    /// The service's current control tick (plant: ticks done; controller: tick of the
+    /// last frame answered; logger: last truth tick seen).
+    pub tick: u64,
+    /// Simulated time of that tick, ns.
+    pub sim_time_ns: u64,
+    /// Host CLOCK_MONOTONIC when published, ns.
+    pub publish_time_ns: u64,
+    /// Loop iterations so far.
+    pub iterations: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Periods skipped by overrun so far (controller: frames skipped).
+    pub overruns: u64,
+    /// Plant: ticks without a fresh command so far.
+    pub stale_ticks: u64,
+    /// Plant: ticks in the safe state so far.
+    pub safe_state_ticks: u64,
+    /// Samples published so far (plant: sensor frames; controller: commands).
+    pub published: u64,
+    /// Second stream published so far (plant: truth samples).
+    pub published_aux: u64,
+    /// Largest period jitter in the interval since the previous sample, ns.
+    pub interval_max_jitter_ns: u64,
+    /// Largest execution time in the interval, ns.
+    pub interval_max_exec_ns: u64,
+    /// Plant: largest radial CM displacement so far, m.
+    pub max_radial_m: f64,
+    /// Plant: largest tilt so far, rad.
+    pub max_tilt_rad: f64,
+    /// Plant: largest |z| so far, m.
+    pub max_axial_m: f64,
+    /// Plant, final sample: SHA-256 of the truth trajectory (else zeros).
+    pub digest: [u8; 32],
+}
+
+/// Kinds of [`Event`].
+pub mod event_kind {
+    /// A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority,
+    /// mlocked]`, `value` = process id.
+    pub const SERVICE_START: u32 = 1;
+    /// A service stopped; `a[0]` = iterations.
+    pub const SERVICE_STOP: u32 = 2;
+    /// The command answering `tick` had not arrived by the next deadline.
+    pub const DEADLINE_MISS: u32 = 3;
+    /// The plant entered its safe state at `tick`.
+    pub const SAFE_STATE_ENTER: u32 = 4;
+    /// The plant left its safe state at `tick` (a controller answers again).
+    pub const SAFE_STATE_EXIT: u32 = 5;
+    /// The plant found no controller left (lockstep) at `tick`.
+    pub const CONTROLLER_LOST: u32 = 6;
+    /// The loop overran; `a[0]` = periods skipped.
+    pub const OVERRUN: u32 = 7;
+    /// A real-time request was refused; `a[0]`: 1 affinity, 2 FIFO, 3 mlockall, 4 slack.
+    pub const RT_REFUSED: u32 = 8;
+    /// Name of a kind.
+    pub const fn name(kind: u32) -> &'static str {
+        match kind {
+            SERVICE_START => "service_start",
+            SERVICE_STOP => "service_stop",
+            DEADLINE_MISS => "deadline_miss",
+            SAFE_STATE_ENTER => "safe_state_enter",
+            SAFE_STATE_EXIT => "safe_state_exit",
+            CONTROLLER_LOST => "controller_lost",
+            OVERRUN => "overrun",
+            RT_REFUSED => "rt_refused",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Something that happened in a service (rare compared with the 10 kHz streams).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("maglev::EventV1")]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct Event {
+    /// [`service_id`] of the publisher.
+    pub service: u32,
+    /// [`event_kind`].
+    pub kind: u32,
+    /// Control tick concerned.
+    pub tick: u64,
+    /// Simulated time of that tick, ns.
+    pub sim_time_ns: u64,
+    /// Host CLOCK_MONOTONIC when published, ns.
+    pub publish_time_ns: u64,
+    /// Kind-specific value.
+    pub value: f64,
+    /// Kind-specific integers.
+    pub a: [u64; 4],
+}
+
+const _: () = assert!(core::mem::size_of::<LoopStats>() == 160);
+const _: () = assert!(core::mem::size_of::<Event>() == 72);
+
 /// Plant flag: no valid command, the plant applied its safe state (zero currents).
 pub const PLANT_FLAG_SAFE_STATE: u32 = 1 << 0;
 /// Plant flag: the rotor left the mechanical limits (touch-down on the backup bearing).
@@ -303,6 +432,10 @@ pub enum Stream {
     Command,
     /// Plant → logger: [`PlantTruth`].
     Truth,
+    /// Every service → logger: [`LoopStats`].
+    Stats,
+    /// Every service → logger: [`Event`].
+    Events,
 }
 
 impl Stream {
@@ -312,6 +445,17 @@ impl Stream {
             Stream::Sensor => "sensor",
             Stream::Command => "command",
             Stream::Truth => "truth",
+            Stream::Stats => "stats",
+            Stream::Events => "events",
+        }
+    }
+
+    /// Publishers the stream admits: one for the 10 kHz streams (in particular one
+    /// controller), one per service for stats and events.
+    pub const fn max_publishers(self) -> usize {
+        match self {
+            Stream::Sensor | Stream::Command | Stream::Truth => 1,
+            Stream::Stats | Stream::Events => 4,
         }
     }
 }

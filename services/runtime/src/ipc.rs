@@ -163,7 +163,7 @@ where
         .map_err(|e| err(format!("{e:?}")))?;
     node.service_builder(&name)
         .publish_subscribe::<T>()
-        .max_publishers(1)
+        .max_publishers(stream.max_publishers())
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
         .history_size(0)

@@ -13,6 +13,7 @@
 pub mod clock;
 pub mod config;
 pub mod hist;
+pub mod histlog;
 pub mod ipc;
 pub mod rt;
 pub mod signal;

@@ -1,0 +1,390 @@
+//! HdrHistogram interval logs written off the hot path.
+//!
+//! The loop owns one [`HistLog`] per measured quantity. Recording is two
+//! `saturating_record`s into preallocated histograms (interval and total); about once
+//! a second [`HistLog::rotate`] swaps the interval histogram with a spare from a
+//! pool and hands the full one to a writer thread over a bounded crossbeam channel
+//! (no allocation, no lock, no I/O in the loop; if the writer is behind and no spare
+//! is ready, the interval simply grows). The writer thread appends the interval to
+//! `<dir>/<service>-<name>.hlog` (the standard HdrHistogram interval log, V2 deflate
+//! encoding, readable by HdrHistogram's tools) and returns the reset histogram to the
+//! pool. At the end [`HistLogs::finish`] writes the last intervals and the whole-run
+//! percentile distribution `<dir>/<service>-<name>.hgrm`.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+use std::time::{Duration, SystemTime};
+
+use crossbeam::channel::{Receiver, Sender, bounded};
+use hdrhistogram::Histogram;
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
+
+use crate::hist::{MAX_TRACKABLE_NS, Percentiles};
+
+/// Spare histograms per log (the pool the loop swaps with).
+const SPARES: usize = 4;
+
+/// Errors of the histogram logs.
+#[derive(Debug, thiserror::Error)]
+pub enum HistLogError {
+    /// Creating a histogram failed.
+    #[error("histogram: {0}")]
+    Create(#[from] hdrhistogram::CreationError),
+    /// File I/O failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The writer thread failed.
+    #[error("histogram writer: {0}")]
+    Writer(String),
+}
+
+struct Interval {
+    log: usize,
+    hist: Histogram<u64>,
+    start_ns: u64,
+    end_ns: u64,
+}
+
+/// One measured quantity, owned by the loop.
+pub struct HistLog {
+    index: usize,
+    interval: Histogram<u64>,
+    total: Histogram<u64>,
+    interval_start_ns: u64,
+    interval_max: u64,
+    to_writer: Sender<Interval>,
+    spares: Receiver<Histogram<u64>>,
+}
+
+impl std::fmt::Debug for HistLog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HistLog").field("index", &self.index).finish_non_exhaustive()
+    }
+}
+
+fn new_hist() -> Result<Histogram<u64>, hdrhistogram::CreationError> {
+    Histogram::new_with_bounds(1, MAX_TRACKABLE_NS, 3)
+}
+
+impl HistLog {
+    /// Records a value, ns (saturating). Allocation-free.
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let v = ns.max(1);
+        self.interval.saturating_record(v);
+        self.total.saturating_record(v);
+        self.interval_max = self.interval_max.max(ns);
+    }
+
+    /// Largest value since the last rotation, ns.
+    pub fn interval_max(&self) -> u64 {
+        self.interval_max
+    }
+
+    /// Starts a new interval at `now_ns` and hands the finished one to the writer, if
+    /// a spare histogram is available (else the current interval continues).
+    /// Allocation-free.
+    #[inline]
+    pub fn rotate(&mut self, now_ns: u64) {
+        if let Ok(mut spare) = self.spares.try_recv() {
+            std::mem::swap(&mut spare, &mut self.interval);
+            let full = Interval {
+                log: self.index,
+                hist: spare,
+                start_ns: self.interval_start_ns,
+                end_ns: now_ns,
+            };
+            // The channel holds as many slots as there are histograms: never full.
+            let _ = self.to_writer.try_send(full);
+            self.interval_start_ns = now_ns;
+            self.interval_max = 0;
+        }
+    }
+
+    /// Percentiles of everything recorded so far.
+    pub fn summary(&self) -> Percentiles {
+        percentiles(&self.total)
+    }
+}
+
+/// Percentiles of a histogram.
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    if h.is_empty() {
+        return Percentiles::default();
+    }
+    let q = |p: f64| h.value_at_quantile(p);
+    Percentiles {
+        count: h.len(),
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        p999: q(0.999),
+        p9999: q(0.9999),
+        max: h.max(),
+        min: h.min(),
+    }
+}
+
+/// The writer side of a service's logs.
+pub struct HistLogs {
+    names: Vec<String>,
+    dir: Option<PathBuf>,
+    service: String,
+    to_writer: Sender<Interval>,
+    thread: Option<JoinHandle<Result<(), HistLogError>>>,
+}
+
+impl std::fmt::Debug for HistLogs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HistLogs").field("names", &self.names).finish_non_exhaustive()
+    }
+}
+
+impl HistLogs {
+    /// Creates logs `names` of `service`, writing into `dir` (`None`: keep nothing,
+    /// only the in-memory totals). Starts the writer thread: call this *before*
+    /// raising the calling thread to SCHED_FIFO, so the writer stays SCHED_OTHER.
+    pub fn start(
+        service: &str,
+        names: &[&str],
+        dir: Option<&Path>,
+        start_ns: u64,
+    ) -> Result<(Self, Vec<HistLog>), HistLogError> {
+        let slots = names.len() * (SPARES + 1);
+        let (to_writer, from_loop) = bounded::<Interval>(slots);
+        let mut logs = Vec::with_capacity(names.len());
+        let mut returns = Vec::with_capacity(names.len());
+        for (index, _) in names.iter().enumerate() {
+            let (give, take) = bounded::<Histogram<u64>>(SPARES + 1);
+            for _ in 0..SPARES {
+                let _ = give.try_send(new_hist()?);
+            }
+            returns.push(give);
+            logs.push(HistLog {
+                index,
+                interval: new_hist()?,
+                total: new_hist()?,
+                interval_start_ns: start_ns,
+                interval_max: 0,
+                to_writer: to_writer.clone(),
+                spares: take,
+            });
+        }
+        let paths: Option<Vec<PathBuf>> = dir.map(|d| {
+            names
+                .iter()
+                .map(|n| d.join(format!("{service}-{n}.hlog")))
+                .collect()
+        });
+        let svc = service.to_string();
+        let thread = std::thread::Builder::new()
+            .name(format!("{service}-hlog"))
+            .spawn(move || writer_thread(&svc, paths, start_ns, from_loop, returns))
+            .map_err(|e| HistLogError::Writer(e.to_string()))?;
+        Ok((
+            HistLogs {
+                names: names.iter().map(|s| s.to_string()).collect(),
+                dir: dir.map(Path::to_path_buf),
+                service: service.to_string(),
+                to_writer,
+                thread: Some(thread),
+            },
+            logs,
+        ))
+    }
+
+    /// Sends the last intervals, stops the writer, and writes a `.hgrm` percentile
+    /// distribution per log. Returns the whole-run percentiles, in `names` order.
+    pub fn finish(mut self, logs: Vec<HistLog>, end_ns: u64) -> Result<Vec<Percentiles>, HistLogError> {
+        let mut out = Vec::with_capacity(logs.len());
+        let mut totals = Vec::with_capacity(logs.len());
+        for log in logs {
+            out.push(log.summary());
+            let HistLog {
+                index,
+                interval,
+                total,
+                interval_start_ns,
+                ..
+            } = log;
+            let _ = self.to_writer.send(Interval {
+                log: index,
+                hist: interval,
+                start_ns: interval_start_ns,
+                end_ns,
+            });
+            totals.push(total);
+        }
+        drop(self.to_writer.clone());
+        let (tx, _) = bounded(1);
+        // Replace our sender so the channel closes once the loop-side clones are gone.
+        drop(std::mem::replace(&mut self.to_writer, tx));
+        if let Some(t) = self.thread.take() {
+            t.join()
+                .map_err(|_| HistLogError::Writer("writer thread panicked".into()))??;
+        }
+        if let Some(dir) = &self.dir {
+            for (name, total) in self.names.iter().zip(&totals) {
+                let path = dir.join(format!("{}-{name}.hgrm", self.service));
+                write_hgrm(&path, total).map_err(|source| HistLogError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn writer_thread(
+    service: &str,
+    paths: Option<Vec<PathBuf>>,
+    start_ns: u64,
+    from_loop: Receiver<Interval>,
+    returns: Vec<Sender<Histogram<u64>>>,
+) -> Result<(), HistLogError> {
+    let io = |path: &Path| {
+        let p = path.to_path_buf();
+        move |source| HistLogError::Io { path: p, source }
+    };
+    let Some(paths) = paths else {
+        for mut iv in from_loop.iter() {
+            iv.hist.reset();
+            let _ = returns[iv.log].try_send(iv.hist);
+        }
+        return Ok(());
+    };
+    let mut files = Vec::with_capacity(paths.len());
+    for p in &paths {
+        files.push(BufWriter::new(File::create(p).map_err(io(p))?));
+    }
+    let mut serializers: Vec<V2DeflateSerializer> =
+        paths.iter().map(|_| V2DeflateSerializer::new()).collect();
+    let now = SystemTime::now();
+    let mut writers = Vec::with_capacity(paths.len());
+    for (f, s) in files.iter_mut().zip(serializers.iter_mut()) {
+        let w = IntervalLogWriterBuilder::new()
+            .add_comment(&format!("maglev-rt {service}: values in ns; one interval per ~1 s"))
+            .with_start_time(now)
+            .with_base_time(now)
+            .begin_log_with(f, s)
+            .map_err(|e| HistLogError::Writer(e.to_string()))?;
+        writers.push(w);
+    }
+    for mut iv in from_loop.iter() {
+        let start = Duration::from_nanos(iv.start_ns.saturating_sub(start_ns));
+        let len = Duration::from_nanos(iv.end_ns.saturating_sub(iv.start_ns));
+        if !iv.hist.is_empty()
+            && let Some(w) = writers.get_mut(iv.log)
+        {
+            w.write_histogram(&iv.hist, start, len, None)
+                .map_err(|e| HistLogError::Writer(e.to_string()))?;
+        }
+        iv.hist.reset();
+        let _ = returns[iv.log].try_send(iv.hist);
+    }
+    drop(writers);
+    for (f, p) in files.iter_mut().zip(&paths) {
+        f.flush().map_err(io(p))?;
+    }
+    Ok(())
+}
+
+/// Writes the whole-run percentile distribution in HdrHistogram's `.hgrm` text format
+/// (as `outputPercentileDistribution` prints it, 5 ticks per half distance), values
+/// in microseconds.
+pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
+    let mut out = BufWriter::new(File::create(path)?);
+    let scale = 1000.0;
+    writeln!(out, "{:>12} {:>14} {:>10} {:>14}\n", "Value", "Percentile", "TotalCount", "1/(1-Percentile)")?;
+    if !h.is_empty() {
+        for v in h.iter_quantiles(5) {
+            let q = v.quantile_iterated_to();
+            let inv = if q < 1.0 { 1.0 / (1.0 - q) } else { f64::INFINITY };
+            if inv.is_finite() {
+                writeln!(
+                    out,
+                    "{:>12.3} {:>2.12} {:>10} {:>14.2}",
+                    v.value_iterated_to() as f64 / scale,
+                    q,
+                    v.count_since_last_iteration() + 0,
+                    inv
+                )?;
+            } else {
+                writeln!(
+                    out,
+                    "{:>12.3} {:>2.12} {:>10}",
+                    v.value_iterated_to() as f64 / scale,
+                    q,
+                    v.count_since_last_iteration()
+                )?;
+            }
+        }
+    }
+    writeln!(
+        out,
+        "#[Mean    = {:>12.3}, StdDeviation   = {:>12.3}]",
+        h.mean() / scale,
+        h.stdev() / scale
+    )?;
+    writeln!(out, "#[Max     = {:>12.3}, Total count    = {:>12}]", h.max() as f64 / scale, h.len())?;
+    writeln!(
+        out,
+        "#[Buckets = {:>12}, SubBuckets     = {:>12}]",
+        h.buckets(),
+        h.distinct_values()
+    )?;
+    out.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn intervals_reach_the_log_and_totals_are_kept() {
+        let dir = std::env::temp_dir().join(format!("histlog-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (logs, mut l) = HistLogs::start("svc", &["a", "b"], Some(&dir), 0).unwrap();
+        for k in 1..=3000u64 {
+            l[0].record(k * 1000);
+            l[1].record(7);
+            if k % 1000 == 0 {
+                for x in l.iter_mut() {
+                    x.rotate(k * 1_000_000);
+                }
+            }
+        }
+        let p = logs.finish(l, 3_000_000_000).unwrap();
+        assert_eq!(p[0].count, 3000);
+        assert_eq!(p[1].max, 7);
+        let text = std::fs::read_to_string(dir.join("svc-a.hlog")).unwrap();
+        let intervals = text.lines().filter(|l| !l.starts_with('#') && l.contains("HISTF")).count();
+        assert_eq!(intervals, 3, "{text}");
+        let iter = hdrhistogram::serialization::interval_log::IntervalLogIterator::new(text.as_bytes());
+        let mut total = 0;
+        for item in iter {
+            if let Ok(hdrhistogram::serialization::interval_log::LogEntry::Interval(h)) = item {
+                let mut d = hdrhistogram::serialization::Deserializer::new();
+                use base64::Engine as _;
+                let raw = base64::engine::general_purpose::STANDARD
+                    .decode(h.encoded_histogram())
+                    .unwrap();
+                let hist: Histogram<u64> = d.deserialize(&mut raw.as_slice()).unwrap();
+                total += hist.len();
+            }
+        }
+        assert_eq!(total, 3000);
+        let hgrm = std::fs::read_to_string(dir.join("svc-a.hgrm")).unwrap();
+        assert!(hgrm.contains("Total count    =         3000"), "{hgrm}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
