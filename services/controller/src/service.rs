@@ -11,8 +11,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::{LatencyHist, ServiceStats, Termination, ipc, now_ns, rt};
-use maglev_types::{ActuatorCommand, SensorFrame, Stream};
+use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::telemetry::Telemetry;
+use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt};
+use maglev_types::{ActuatorCommand, LoopStats, SensorFrame, Stream, event_kind, service_id};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -46,6 +48,8 @@ pub struct ControllerOptions {
     /// Fault injection for tests: abort the process (no clean-up, like a crash) after
     /// answering this many frames.
     pub die_after_frames: Option<u64>,
+    /// Folder for the HdrHistogram logs (`controller-{jitter,exec}.hlog/.hgrm`).
+    pub hist_dir: Option<PathBuf>,
 }
 
 /// Loads the controller's tables from `path`.
@@ -81,13 +85,21 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let command_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
     let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
+    let mut tel = Telemetry::new(&node, ns, service_id::CONTROLLER)?;
     let wait = file.rt.controller.wait;
+    // The histogram writer thread must start before this thread turns SCHED_FIFO.
+    let (hist_logs, hists) =
+        HistLogs::start("controller", &["jitter", "exec"], opts.hist_dir.as_deref(), now_ns())?;
+    let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
     let grant = rt::apply("controller", &spec, run.require_rt)?;
-
-    let mut jitter = LatencyHist::new()?;
-    let mut exec = LatencyHist::new()?;
+    tel.started(&grant);
     let mut frames = 0u64;
+    let mut last_tick = 0u64;
+    let mut last_sim_ns = 0u64;
+    let mut next_housekeeping = now_ns() + 1_000_000_000;
     let mut skipped = 0u64;
     let mut misses = 0u64;
     let mut last_pub_ns = 0u64;
@@ -100,6 +112,26 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
                 skipped += 1;
             }
             frame = Some(f);
+        }
+        let stats = |frames, misses, skipped, jitter: &maglev_runtime::histlog::HistLog,
+                     exec: &maglev_runtime::histlog::HistLog, is_final| LoopStats {
+            is_final,
+            tick: last_tick,
+            sim_time_ns: last_sim_ns,
+            iterations: frames,
+            deadline_misses: misses,
+            overruns: skipped,
+            published: frames,
+            interval_max_jitter_ns: jitter.interval_max(),
+            interval_max_exec_ns: exec.interval_max(),
+            ..LoopStats::default()
+        };
+        let now = now_ns();
+        if now >= next_housekeeping {
+            next_housekeeping = now + 1_000_000_000;
+            tel.stats(stats(frames, misses, skipped, &jitter, &exec, 0));
+            jitter.rotate(now);
+            exec.rotate(now);
         }
         let Some(f) = frame else {
             idle_wait(run.mode, last_pub_ns, period_ns, spin_ns);
@@ -116,12 +148,26 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
             misses += 1;
         }
         last_pub_ns = f.publish_time_ns;
+        last_tick = f.tick;
+        last_sim_ns = f.sim_time_ns;
         frames += 1;
         if opts.die_after_frames.is_some_and(|n| frames >= n) {
             // Simulated crash: no destructors, iceoryx2 resources left behind.
             std::process::abort();
         }
     }
+    tel.stats(LoopStats {
+        is_final: 1,
+        tick: last_tick,
+        sim_time_ns: last_sim_ns,
+        iterations: frames,
+        deadline_misses: misses,
+        overruns: skipped,
+        published: frames,
+        ..LoopStats::default()
+    });
+    tel.event(event_kind::SERVICE_STOP, last_tick, last_sim_ns, 0.0, [frames, 0, 0, 0]);
+    let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert("frames_skipped".into(), json!(skipped));
     extra.insert("mode".into(), json!(run.mode.as_str()));
@@ -133,8 +179,8 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
         ticks: frames,
         deadline_misses: misses,
         overruns: skipped,
-        period_jitter_ns: jitter.summary(),
-        exec_ns: exec.summary(),
+        period_jitter_ns: p[0],
+        exec_ns: p[1],
         extra,
     };
     if let Some(p) = &opts.stats {

@@ -1,23 +1,65 @@
 //! # maglev-logger: the logging service
 //!
-//! Subscribes to the sensor, command and truth streams of a namespace and records
-//! every sample it receives as raw little-endian records (`maglev_types::le`) in
-//! `DIR/{sensor,command,truth}.bin`. It runs at normal priority and never blocks a
-//! publisher: the streams use iceoryx2's safe overflow, so if the logger falls behind
-//! the oldest queued samples are dropped, and the logger detects each drop as a gap
-//! in the tick sequence and counts it as lost, per stream. (Issue 4 replaces the raw
-//! files with MCAP.)
+//! Subscribes to the five streams of a namespace (sensor, command, truth at 10 kHz;
+//! loop statistics and events of every service) and records every sample it
+//! receives into one MCAP file, `DIR/run.mcap`: a channel per stream, JSON messages
+//! with JSON Schemas (decodable by Foxglove and the official `mcap` readers without
+//! project code), zstd-compressed chunks, a chunk closed and flushed at least every
+//! `flush_ms` (1 s), so a killed logger loses at most that and the file stays
+//! readable up to its last complete chunk.
+//!
+//! Log time is **simulated time** (`sim_time_ns`, ns since the start of the run; for
+//! commands `tick · period`), publish time the host CLOCK_MONOTONIC stamp of the
+//! publisher. The logger runs at normal priority and never blocks a publisher: the
+//! streams use iceoryx2's safe overflow, so if it falls behind the oldest queued
+//! samples are dropped; it detects each drop as a gap in the tick sequence and counts
+//! it as lost, per stream.
 
+pub mod schema;
+
+use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
+use maglev_runtime::histlog::HistLogs;
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
-use maglev_types::{ActuatorCommand, PlantTruth, SensorFrame, Stream, le};
-use serde::Deserialize;
+use maglev_types::{
+    ActuatorCommand, Event, LoopStats, PlantTruth, SensorFrame, Stream, event_kind, service_id,
+};
+use serde::{Deserialize, Serialize};
 use serde_json::json;
+
+/// `[logger]`: what and how the logger records.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoggerConfig {
+    /// Record every Nth truth sample (1 = all, at the full 10 kHz). Default 1.
+    pub truth_every: u64,
+    /// Close the current MCAP chunk and flush it to disk at least this often, ms.
+    /// Default 1000.
+    pub flush_ms: u64,
+    /// Chunk compression: `zstd`, `lz4` or `none`. Default `zstd`.
+    pub compression: String,
+    /// Target uncompressed chunk size, KiB. Default 1024.
+    pub chunk_kib: u64,
+    /// Polling period of the subscribers, µs. Default 1000.
+    pub poll_us: u64,
+}
+
+impl Default for LoggerConfig {
+    fn default() -> Self {
+        LoggerConfig {
+            truth_every: 1,
+            flush_ms: 1000,
+            compression: "zstd".into(),
+            chunk_kib: 1024,
+            poll_us: 1000,
+        }
+    }
+}
 
 /// The part of a run config file the logger reads.
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -25,8 +67,28 @@ use serde_json::json;
 pub struct LoggerFile {
     /// `[run]`.
     pub run: RunSection,
+    /// `[logger]`.
+    pub logger: LoggerConfig,
     /// `[rt]`.
     pub rt: RtSection,
+    /// `[plant]`: only its control rate is read (command log times).
+    pub plant: PlantRate,
+}
+
+/// The plant's control rate, to turn command ticks into simulated time.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(default)]
+pub struct PlantRate {
+    /// Hz. Default 10 000.
+    pub control_rate_hz: f64,
+}
+
+impl Default for PlantRate {
+    fn default() -> Self {
+        PlantRate {
+            control_rate_hz: 10_000.0,
+        }
+    }
 }
 
 /// Options of one logger run.
@@ -36,12 +98,10 @@ pub struct LoggerOptions {
     pub config: Option<PathBuf>,
     /// Overrides `[run] namespace`.
     pub namespace: Option<String>,
-    /// Folder for the recordings (created if needed).
+    /// Folder for `run.mcap` and the histogram logs (created if needed).
     pub out: PathBuf,
     /// Where to write the stats JSON at exit.
     pub stats: Option<PathBuf>,
-    /// Polling period, µs (default 1000).
-    pub poll_us: u64,
 }
 
 /// Per-stream bookkeeping: counts, and gaps in the tick sequence.
@@ -80,27 +140,186 @@ impl StreamLog {
     }
 }
 
-fn open(dir: &Path, name: &str) -> Result<BufWriter<File>> {
-    let p = dir.join(name);
-    let f = File::create(&p).with_context(|| format!("creating {}", p.display()))?;
-    Ok(BufWriter::with_capacity(1 << 20, f))
+/// Loop statistics as written to the MCAP (service named, digest in hex).
+#[derive(Debug, Serialize)]
+pub struct StatsJson {
+    service: &'static str,
+    is_final: bool,
+    tick: u64,
+    sim_time_ns: u64,
+    publish_time_ns: u64,
+    iterations: u64,
+    deadline_misses: u64,
+    overruns: u64,
+    stale_ticks: u64,
+    safe_state_ticks: u64,
+    published: u64,
+    published_aux: u64,
+    interval_max_jitter_ns: u64,
+    interval_max_exec_ns: u64,
+    max_radial_m: f64,
+    max_tilt_rad: f64,
+    max_axial_m: f64,
+    digest: String,
 }
 
-/// Runs the logger until SIGINT/SIGTERM, then drains, flushes and reports.
+impl From<&LoopStats> for StatsJson {
+    fn from(s: &LoopStats) -> Self {
+        let digest = if s.digest.iter().any(|b| *b != 0) {
+            s.digest.iter().map(|b| format!("{b:02x}")).collect()
+        } else {
+            String::new()
+        };
+        StatsJson {
+            service: service_id::name(s.service),
+            is_final: s.is_final != 0,
+            tick: s.tick,
+            sim_time_ns: s.sim_time_ns,
+            publish_time_ns: s.publish_time_ns,
+            iterations: s.iterations,
+            deadline_misses: s.deadline_misses,
+            overruns: s.overruns,
+            stale_ticks: s.stale_ticks,
+            safe_state_ticks: s.safe_state_ticks,
+            published: s.published,
+            published_aux: s.published_aux,
+            interval_max_jitter_ns: s.interval_max_jitter_ns,
+            interval_max_exec_ns: s.interval_max_exec_ns,
+            max_radial_m: s.max_radial_m,
+            max_tilt_rad: s.max_tilt_rad,
+            max_axial_m: s.max_axial_m,
+            digest,
+        }
+    }
+}
+
+/// An event as written to the MCAP (service and kind named).
+#[derive(Debug, Serialize)]
+pub struct EventJson {
+    service: &'static str,
+    kind: &'static str,
+    tick: u64,
+    sim_time_ns: u64,
+    publish_time_ns: u64,
+    value: f64,
+    a: [u64; 4],
+}
+
+impl From<&Event> for EventJson {
+    fn from(e: &Event) -> Self {
+        EventJson {
+            service: service_id::name(e.service),
+            kind: event_kind::name(e.kind),
+            tick: e.tick,
+            sim_time_ns: e.sim_time_ns,
+            publish_time_ns: e.publish_time_ns,
+            value: e.value,
+            a: e.a,
+        }
+    }
+}
+
+/// Topics of the MCAP channels.
+pub mod topics {
+    /// Sensor frames.
+    pub const SENSOR: &str = "/maglev/sensor";
+    /// Actuator commands.
+    pub const COMMAND: &str = "/maglev/command";
+    /// Plant truth.
+    pub const TRUTH: &str = "/maglev/truth";
+    /// Loop statistics.
+    pub const STATS: &str = "/maglev/stats";
+    /// Events.
+    pub const EVENTS: &str = "/maglev/events";
+}
+
+struct Recorder {
+    w: mcap::Writer<BufWriter<File>>,
+    ids: [u16; 5],
+    seq: [u32; 5],
+    buf: Vec<u8>,
+    written: u64,
+}
+
+impl Recorder {
+    fn create(path: &Path, cfg: &LoggerConfig, run: &RunSection) -> Result<Self> {
+        let compression = match cfg.compression.as_str() {
+            "zstd" => Some(mcap::Compression::Zstd),
+            "lz4" => Some(mcap::Compression::Lz4),
+            "none" => None,
+            other => anyhow::bail!("[logger] compression must be zstd, lz4 or none, not {other}"),
+        };
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut w = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(cfg.chunk_kib.max(16) * 1024))
+            .profile("")
+            .library(format!("maglev-logger {}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::with_capacity(1 << 20, file))?;
+        let mut meta = BTreeMap::new();
+        meta.insert("namespace".to_string(), run.namespace.clone());
+        meta.insert("mode".to_string(), run.mode.as_str().to_string());
+        meta.insert("seed".to_string(), run.seed.to_string());
+        meta.insert("ticks".to_string(), run.ticks.to_string());
+        meta.insert("log_time".to_string(), "simulated time, ns since the start of the run".to_string());
+        w.write_metadata(&mcap::records::Metadata {
+            name: "maglev-run".into(),
+            metadata: meta,
+        })?;
+        let mut ids = [0u16; 5];
+        let specs: [(&str, &str, String); 5] = [
+            (topics::SENSOR, "maglev::SensorFrameV1", schema::sensor()),
+            (topics::COMMAND, "maglev::ActuatorCommandV1", schema::command()),
+            (topics::TRUTH, "maglev::PlantTruthV1", schema::truth()),
+            (topics::STATS, "maglev::LoopStatsV1", schema::stats()),
+            (topics::EVENTS, "maglev::EventV1", schema::event()),
+        ];
+        for (i, (topic, name, schema)) in specs.iter().enumerate() {
+            let sid = w.add_schema(name, "jsonschema", schema.as_bytes())?;
+            ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+        }
+        Ok(Recorder {
+            w,
+            ids,
+            seq: [0; 5],
+            buf: Vec::with_capacity(4096),
+            written: 0,
+        })
+    }
+
+    #[inline]
+    fn write<T: Serialize>(&mut self, ch: usize, log_time: u64, publish_time: u64, v: &T) -> Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v)?;
+        self.seq[ch] = self.seq[ch].wrapping_add(1);
+        self.w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: self.ids[ch],
+                sequence: self.seq[ch],
+                log_time,
+                publish_time,
+            },
+            &self.buf,
+        )?;
+        self.written += 1;
+        Ok(())
+    }
+}
+
+/// Runs the logger until SIGINT/SIGTERM, then drains, finishes the MCAP and reports.
 pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut file: LoggerFile = match &opts.config {
         None => LoggerFile::default(),
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
         }
     };
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
-    std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let cfg = file.logger.clone();
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-logger")?;
@@ -108,69 +327,141 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let s_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
     let c_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
     let t_svc = ipc::open_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+    let st_svc = ipc::open_stream::<LoopStats>(&node, ns, Stream::Stats)?;
+    let ev_svc = ipc::open_stream::<Event>(&node, ns, Stream::Events)?;
     // Sensor last: the plant starts its clock once the sensor stream has its
-    // subscribers, so by then the other two subscriptions exist and nothing is missed.
+    // subscribers, so by then the other subscriptions exist and nothing is missed.
+    let st_sub = ipc::subscriber(&st_svc, ns, Stream::Stats)?;
+    let ev_sub = ipc::subscriber(&ev_svc, ns, Stream::Events)?;
     let t_sub = ipc::subscriber(&t_svc, ns, Stream::Truth)?;
     let c_sub = ipc::subscriber(&c_svc, ns, Stream::Command)?;
     let s_sub = ipc::subscriber(&s_svc, ns, Stream::Sensor)?;
-    let mut s_out = open(&opts.out, "sensor.bin")?;
-    let mut c_out = open(&opts.out, "command.bin")?;
-    let mut t_out = open(&opts.out, "truth.bin")?;
+    let mcap_path = opts.out.join("run.mcap");
+    let mut rec = Recorder::create(&mcap_path, &cfg, &file.run)?;
+    let (hist_logs, hists) =
+        HistLogs::start("logger", &["jitter", "exec"], Some(&opts.out), now_ns())?;
+    let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let grant = rt::apply("logger", &file.rt.logger.spec, file.run.require_rt)?;
-    let (mut sl, mut cl, mut tl) = (
-        StreamLog::default(),
-        StreamLog::default(),
-        StreamLog::default(),
-    );
-    let poll_ns = opts.poll_us.max(50) * 1000;
+    let start_ev = Event {
+        service: service_id::LOGGER,
+        kind: event_kind::SERVICE_START,
+        publish_time_ns: now_ns(),
+        value: f64::from(std::process::id()),
+        a: [
+            grant.core.map_or(u64::MAX, |c| c as u64),
+            u64::from(grant.sched == "fifo"),
+            u64::from(grant.priority),
+            u64::from(grant.mlocked),
+        ],
+        ..Event::default()
+    };
+    rec.write(4, 0, start_ev.publish_time_ns, &EventJson::from(&start_ev))?;
+    let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
+    let truth_every = cfg.truth_every.max(1);
+    let (mut sl, mut cl, mut tl) = (StreamLog::default(), StreamLog::default(), StreamLog::default());
+    let mut truth_skipped = 0u64;
+    let poll_ns = cfg.poll_us.max(50) * 1000;
+    let flush_ns = cfg.flush_ms.max(10) * 1_000_000;
     let mut timer = PeriodicTimer::new(now_ns(), poll_ns, file.rt.logger.wait);
+    let mut next_flush = now_ns() + flush_ns;
+    let mut next_stats = now_ns() + 1_000_000_000;
     let mut passes = 0u64;
     let mut max_batch = 0u64;
-    let mut jitter = maglev_runtime::LatencyHist::new()?;
-    let mut exec = maglev_runtime::LatencyHist::new()?;
-    let mut drain = |sl: &mut StreamLog, cl: &mut StreamLog, tl: &mut StreamLog| -> Result<u64> {
+    let mut drain = |rec: &mut Recorder, sl: &mut StreamLog, cl: &mut StreamLog, tl: &mut StreamLog| -> Result<u64> {
         let mut n = 0;
+        while let Some(s) = ipc::receive(&st_sub)? {
+            rec.write(3, s.sim_time_ns, s.publish_time_ns, &StatsJson::from(&s))?;
+            n += 1;
+        }
+        while let Some(e) = ipc::receive(&ev_sub)? {
+            rec.write(4, e.sim_time_ns, e.publish_time_ns, &EventJson::from(&e))?;
+            n += 1;
+        }
         while let Some(f) = ipc::receive(&s_sub)? {
             sl.see(f.tick);
-            s_out.write_all(&le::sensor(&f))?;
+            rec.write(0, f.sim_time_ns, f.publish_time_ns, &f)?;
             n += 1;
         }
         while let Some(c) = ipc::receive(&c_sub)? {
             cl.see(c.tick);
-            c_out.write_all(&le::command(&c))?;
+            rec.write(1, c.tick * period_ns, c.publish_time_ns, &c)?;
             n += 1;
         }
         while let Some(t) = ipc::receive(&t_sub)? {
             tl.see(t.tick);
-            t_out.write_all(&le::truth(&t))?;
+            if t.tick % truth_every == 0 {
+                rec.write(2, t.sim_time_ns, t.publish_time_ns, &t)?;
+            } else {
+                truth_skipped += 1;
+            }
             n += 1;
         }
         Ok(n)
     };
+    let own_stats = |rec: &Recorder, passes, max_j, max_e, is_final, tick, sim| LoopStats {
+        service: service_id::LOGGER,
+        is_final,
+        tick,
+        sim_time_ns: sim,
+        publish_time_ns: now_ns(),
+        iterations: passes,
+        published: rec.written,
+        interval_max_jitter_ns: max_j,
+        interval_max_exec_ns: max_e,
+        ..LoopStats::default()
+    };
     while !term.requested() {
         let wake = timer.wait();
         jitter.record(wake.jitter_ns());
-        let n = drain(&mut sl, &mut cl, &mut tl)?;
-        exec.record(now_ns() - wake.actual_ns);
+        let n = drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
+        let now = now_ns();
+        exec.record(now - wake.actual_ns);
         max_batch = max_batch.max(n);
         passes += 1;
+        if now >= next_stats {
+            next_stats = now + 1_000_000_000;
+            let s = own_stats(&rec, passes, jitter.interval_max(), exec.interval_max(), 0, tl.last.unwrap_or(0), 0);
+            let sim = tl.last.map_or(0, |t| t * period_ns);
+            rec.write(3, sim, s.publish_time_ns, &StatsJson::from(&s))?;
+            jitter.rotate(now);
+            exec.rotate(now);
+        }
+        if now >= next_flush {
+            next_flush = now + flush_ns;
+            rec.w.flush()?;
+        }
     }
-    drain(&mut sl, &mut cl, &mut tl)?;
-
-    for (w, name) in [
-        (&mut s_out, "sensor"),
-        (&mut c_out, "command"),
-        (&mut t_out, "truth"),
-    ] {
-        w.flush().with_context(|| format!("flushing {name}.bin"))?;
-    }
+    // The launcher stops the plant first, then the controller and us: drain what
+    // they sent last.
+    drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
+    let sim_end = tl.last.map_or(0, |t| t * period_ns);
+    let fin = own_stats(&rec, passes, jitter.interval_max(), exec.interval_max(), 1, tl.last.unwrap_or(0), sim_end);
+    rec.write(3, sim_end, fin.publish_time_ns, &StatsJson::from(&fin))?;
+    let stop_ev = Event {
+        service: service_id::LOGGER,
+        kind: event_kind::SERVICE_STOP,
+        tick: tl.last.unwrap_or(0),
+        sim_time_ns: sim_end,
+        publish_time_ns: now_ns(),
+        a: [passes, 0, 0, 0],
+        ..Event::default()
+    };
+    rec.write(4, sim_end, stop_ev.publish_time_ns, &EventJson::from(&stop_ev))?;
+    let written = rec.written;
+    rec.w.finish().with_context(|| format!("finishing {}", mcap_path.display()))?;
+    let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert(
         "streams".into(),
         json!({"sensor": sl.json(), "command": cl.json(), "truth": tl.json()}),
     );
+    extra.insert("truth_every".into(), json!(truth_every));
+    extra.insert("truth_not_recorded_by_decimation".into(), json!(truth_skipped));
+    extra.insert("messages_written".into(), json!(written));
     extra.insert("max_samples_per_pass".into(), json!(max_batch));
-    extra.insert("out".into(), json!(opts.out.display().to_string()));
+    extra.insert("mcap".into(), json!(mcap_path.display().to_string()));
     let stats = ServiceStats {
         service: "logger".into(),
         pid: std::process::id(),
@@ -178,14 +469,12 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         ticks: passes,
         deadline_misses: 0,
         overruns: timer.overruns(),
-        period_jitter_ns: jitter.summary(),
-        exec_ns: exec.summary(),
+        period_jitter_ns: p[0],
+        exec_ns: p[1],
         extra,
     };
     if let Some(p) = &opts.stats {
-        stats
-            .write(p)
-            .with_context(|| format!("writing {}", p.display()))?;
+        stats.write(p).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(stats)
 }
@@ -204,5 +493,29 @@ mod tests {
         assert_eq!(s.gaps, 2); // 3 and 4 missing when 5 arrived
         assert_eq!(s.out_of_order, 2); // the second 6, and 4
         assert_eq!((s.first, s.last), (Some(0), Some(7)));
+    }
+
+    #[test]
+    fn schemas_are_json_objects_naming_every_field() {
+        for (s, field) in [
+            (schema::sensor(), "axial_z_m"),
+            (schema::command(), "control_currents_a"),
+            (schema::truth(), "tilt_rad"),
+            (schema::stats(), "digest"),
+            (schema::event(), "kind"),
+        ] {
+            let v: serde_json::Value = serde_json::from_str(&s).unwrap();
+            assert_eq!(v["type"], "object");
+            assert!(v["properties"][field].is_object(), "{field} missing");
+        }
+        // The JSON of a payload has exactly the schema's properties.
+        let v = serde_json::to_value(PlantTruth::default()).unwrap();
+        let schema: serde_json::Value = serde_json::from_str(&schema::truth()).unwrap();
+        let props = schema["properties"].as_object().unwrap();
+        let keys = v.as_object().unwrap();
+        assert_eq!(props.len(), keys.len());
+        for k in keys.keys() {
+            assert!(props.contains_key(k), "schema lacks {k}");
+        }
     }
 }

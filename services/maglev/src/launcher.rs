@@ -31,6 +31,7 @@ struct RunFile {
     run: Table,
     plant: Table,
     controller: Table,
+    logger: Table,
     rt: Table,
 }
 
@@ -43,6 +44,8 @@ pub struct ResolvedRun {
     pub plant: PlantConfig,
     /// `[controller]`.
     pub controller: ControllerConfig,
+    /// `[logger]`.
+    pub logger: maglev_logger::LoggerConfig,
     /// `[rt]`.
     pub rt: RtSection,
 }
@@ -145,6 +148,9 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
     let rt: RtSection = TomlValue::Table(file.rt.clone())
         .try_into()
         .context("[rt]")?;
+    let logger: maglev_logger::LoggerConfig = TomlValue::Table(file.logger.clone())
+        .try_into()
+        .context("[logger]")?;
     if let Some(m) = req.mode {
         run.mode = m;
     }
@@ -178,6 +184,7 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         run,
         plant,
         controller,
+        logger,
         rt,
     })
 }
@@ -318,7 +325,9 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         None => {
             let mut cmd = Command::new(sibling("maglev-controller")?);
             cmd.args(["--config", &cfg, "--stats"])
-                .arg(stats("controller"));
+                .arg(stats("controller"))
+                .arg("--hist-dir")
+                .arg(&dir);
             cmd
         }
     };
@@ -326,7 +335,9 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     let mut plant = Command::new(sibling("maglev-plant")?);
     plant
         .args(["--config", &cfg, "--wait-for-subscribers", "2", "--stats"])
-        .arg(stats("plant"));
+        .arg(stats("plant"))
+        .arg("--hist-dir")
+        .arg(&dir);
     procs.push(spawn("plant", plant, &dir)?);
 
     let period_s = 1.0 / resolved.plant.control_rate_hz;

@@ -18,6 +18,7 @@ pub mod ipc;
 pub mod rt;
 pub mod signal;
 pub mod stats;
+pub mod telemetry;
 pub mod timer;
 
 pub use clock::now_ns;

@@ -32,6 +32,10 @@ struct Args {
     /// Fault injection: abort (like a crash, no clean-up) after answering N frames.
     #[arg(long, value_name = "N", hide = true)]
     die_after_frames: Option<u64>,
+    /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
+    /// of jitter and execution time into DIR.
+    #[arg(long, value_name = "DIR")]
+    hist_dir: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         require_rt: a.require_rt,
         stats: a.stats,
         die_after_frames: a.die_after_frames,
+        hist_dir: a.hist_dir,
     };
     match run(&opts) {
         Ok(s) => {

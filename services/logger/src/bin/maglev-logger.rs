@@ -18,15 +18,12 @@ struct Args {
     /// iceoryx2 namespace: services maglev/<NS>/{sensor,command,truth}.
     #[arg(long, value_name = "NS")]
     namespace: Option<String>,
-    /// Folder for the recordings.
+    /// Folder for run.mcap and the histogram logs.
     #[arg(long, value_name = "DIR", default_value = ".")]
     out: PathBuf,
     /// Write the service's stats as JSON to this file at exit.
     #[arg(long, value_name = "PATH")]
     stats: Option<PathBuf>,
-    /// Polling period, µs.
-    #[arg(long, default_value_t = 1000)]
-    poll_us: u64,
 }
 
 fn main() -> ExitCode {
@@ -43,7 +40,6 @@ fn main() -> ExitCode {
         namespace: a.namespace,
         out: a.out,
         stats: a.stats,
-        poll_us: a.poll_us,
     };
     match run(&opts) {
         Ok(_) => ExitCode::SUCCESS,

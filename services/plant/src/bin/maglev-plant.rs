@@ -37,6 +37,10 @@ struct Args {
     /// Sensor subscribers (controller, logger) to wait for before starting the clock.
     #[arg(long, default_value_t = 1)]
     wait_for_subscribers: usize,
+    /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
+    /// of jitter, execution time and sensor→command latency into DIR.
+    #[arg(long, value_name = "DIR")]
+    hist_dir: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -69,6 +73,7 @@ fn main() -> ExitCode {
         require_rt: a.require_rt,
         stats: a.stats,
         wait_for_subscribers: a.wait_for_subscribers,
+        hist_dir: a.hist_dir,
     };
     match run(&opts) {
         Ok(s) => {

@@ -1,0 +1,94 @@
+//! Loop statistics and events of a service, published over iceoryx2 to the logger
+//! (which records them in the run's MCAP). Publishing is a `send_copy` into shared
+//! memory: allocation-free and non-blocking, so it may be called from the loop.
+
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
+use maglev_types::{Event, LoopStats, Stream, event_kind};
+
+use crate::clock::now_ns;
+use crate::ipc::{IpcError, Pub, open_stream, publisher};
+use crate::rt::RtGrant;
+
+/// The stats and events publishers of one service.
+pub struct Telemetry {
+    service: u32,
+    stats: Pub<LoopStats>,
+    events: Pub<Event>,
+    /// Events that could not be sent (iceoryx2 error); reported at exit.
+    pub send_failures: u64,
+}
+
+impl std::fmt::Debug for Telemetry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Telemetry").field("service", &self.service).finish_non_exhaustive()
+    }
+}
+
+impl Telemetry {
+    /// Opens the namespace's stats and events streams for `service` (a
+    /// `maglev_types::service_id`).
+    pub fn new(node: &Node<ipc::Service>, namespace: &str, service: u32) -> Result<Self, IpcError> {
+        let role = maglev_types::service_id::name(service);
+        let s = open_stream::<LoopStats>(node, namespace, Stream::Stats)?;
+        let e = open_stream::<Event>(node, namespace, Stream::Events)?;
+        Ok(Telemetry {
+            service,
+            stats: publisher(&s, namespace, Stream::Stats, role)?,
+            events: publisher(&e, namespace, Stream::Events, role)?,
+            send_failures: 0,
+        })
+    }
+
+    /// Publishes an event.
+    #[inline]
+    pub fn event(&mut self, kind: u32, tick: u64, sim_time_ns: u64, value: f64, a: [u64; 4]) {
+        let e = Event {
+            service: self.service,
+            kind,
+            tick,
+            sim_time_ns,
+            publish_time_ns: now_ns(),
+            value,
+            a,
+        };
+        if self.events.send_copy(e).is_err() {
+            self.send_failures += 1;
+        }
+    }
+
+    /// Publishes loop statistics (the service and publish time are filled in).
+    #[inline]
+    pub fn stats(&mut self, mut s: LoopStats) {
+        s.service = self.service;
+        s.publish_time_ns = now_ns();
+        if self.stats.send_copy(s).is_err() {
+            self.send_failures += 1;
+        }
+    }
+
+    /// The start event with the real-time grant, and one event per refusal.
+    pub fn started(&mut self, grant: &RtGrant) {
+        let sched = u64::from(grant.sched == "fifo");
+        let core = grant.core.map_or(u64::MAX, |c| c as u64);
+        self.event(
+            event_kind::SERVICE_START,
+            0,
+            0,
+            f64::from(std::process::id()),
+            [core, sched, u64::from(grant.priority), u64::from(grant.mlocked)],
+        );
+        for r in &grant.refused {
+            let what = if r.starts_with("pin") {
+                1
+            } else if r.starts_with("SCHED_FIFO") {
+                2
+            } else if r.starts_with("mlockall") {
+                3
+            } else {
+                4
+            };
+            self.event(event_kind::RT_REFUSED, 0, 0, 0.0, [what, 0, 0, 0]);
+        }
+    }
+}
