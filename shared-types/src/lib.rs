@@ -370,6 +370,16 @@ impl Stream {
         }
     }
 
+    /// Samples a late subscriber still gets: none for the 10 kHz streams, the recent
+    /// ones for stats and events (so a service's start event is not lost when it
+    /// starts before the logger has subscribed).
+    pub const fn history(self) -> usize {
+        match self {
+            Stream::Sensor | Stream::Command | Stream::Truth => 0,
+            Stream::Stats | Stream::Events => 64,
+        }
+    }
+
     /// Publishers the stream admits: one for the 10 kHz streams (in particular one
     /// controller), one per service for stats and events.
     pub const fn max_publishers(self) -> usize {

@@ -40,6 +40,15 @@ pub enum Command {
     /// iceoryx2, pinned and timed, and write DIR/report.json. With no arguments: the
     /// dynamic-environment scenario for 5 s in realtime mode (deploy/default.toml).
     Run(RunArgs),
+    /// Regenerate report.json, report.md and the figures of a run folder from its
+    /// run.mcap and HdrHistogram logs.
+    Report {
+        /// The run folder (written by `maglev run`).
+        dir: PathBuf,
+        /// Print report.json instead of the summary.
+        #[arg(long)]
+        json: bool,
+    },
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
@@ -146,6 +155,16 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Simulate(args) => simulate(&args, out),
         Command::Run(args) => run_services(&args, out),
         Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
+        Command::Report { dir, json } => {
+            let r = crate::report::write_all(&dir)?;
+            if json {
+                writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
+            } else {
+                print_run_summary(&dir, &r, out)?;
+                writeln!(out, "wrote report.json, report.md and figures to {}", dir.display())?;
+            }
+            Ok(0)
+        }
         Command::Scenarios => {
             let names = builtin_names();
             if names.is_empty() {

@@ -391,22 +391,38 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     // A service that crashed (or was SIGKILLed) left its node behind: clean it.
     let cleaned_after = maglev_runtime::ipc::cleanup_dead_nodes();
 
-    let read = |n: &str| ServiceStats::read(&stats(n)).ok();
-    let (p, c, l) = (read("plant"), read("controller"), read("logger"));
-    let mut report = build_report(
-        &resolved,
-        p.as_ref(),
-        c.as_ref(),
-        l.as_ref(),
-        &procs,
-        interrupted,
-        wall_s,
-    );
-    report["dead_nodes_cleaned"] = json!({"before": cleaned_before, "after": cleaned_after});
-    std::fs::write(
-        dir.join("report.json"),
-        serde_json::to_string_pretty(&report)? + "\n",
-    )?;
+    let exits: serde_json::Map<String, Value> = procs
+        .iter()
+        .map(|p| {
+            (
+                p.name.to_string(),
+                json!({"code": p.status.and_then(|s| s.code()), "killed": p.killed,
+                       "success": p.status.is_some_and(|s| s.success())}),
+            )
+        })
+        .collect();
+    let launcher = json!({
+        "exit": exits,
+        "interrupted": interrupted,
+        "wall_s": wall_s,
+        "dead_nodes_cleaned": {"before": cleaned_before, "after": cleaned_after},
+    });
+    std::fs::write(dir.join("launcher.json"), serde_json::to_string_pretty(&launcher)? + "\n")?;
+    let report = match crate::report::write_all(&dir) {
+        Ok(r) => r,
+        Err(e) => {
+            // No usable recording (the logger failed): fall back to the services' own
+            // stats files so that the run still has a report.
+            tracing::warn!("report from run.mcap failed ({e:#}); using the services' stats files");
+            let read = |n: &str| ServiceStats::read(&stats(n)).ok();
+            let (p, c, l) = (read("plant"), read("controller"), read("logger"));
+            let mut r = build_report(&resolved, p.as_ref(), c.as_ref(), l.as_ref(), &procs, interrupted, wall_s);
+            r["dead_nodes_cleaned"] = launcher["dead_nodes_cleaned"].clone();
+            r["source"] = json!(format!("service stats files (run.mcap unusable: {e:#})"));
+            std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&r)? + "\n")?;
+            r
+        }
+    };
     Ok((dir, report))
 }
 

@@ -11,5 +11,6 @@ pub mod launcher;
 pub mod metrics;
 pub mod output;
 pub mod plot;
+pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -209,3 +209,74 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
+
+/// A percentile distribution plot: x = 1/(1−q) on a log axis, labelled as
+/// percentiles (50 %, 90 %, 99 %, …), y = value in µs on a log axis. `series` points
+/// are `(1/(1−q), µs)`.
+pub fn percentile_plot(path: &Path, title: &str, series: &[Line]) -> Result<(), PlotError> {
+    ensure_font()?;
+    let name = path.display().to_string();
+    let err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: name.clone(),
+        message: e.to_string(),
+    };
+    let (mut xmax, mut ymin, mut ymax) = (10.0f64, f64::INFINITY, 0.0f64);
+    for l in series {
+        for (x, y) in &l.points {
+            xmax = xmax.max(*x);
+            ymin = ymin.min(*y);
+            ymax = ymax.max(*y);
+        }
+    }
+    if !ymin.is_finite() || ymin <= 0.0 {
+        ymin = 0.01;
+    }
+    let ymax = (ymax * 2.0).max(ymin * 10.0);
+    let ymin = ymin / 2.0;
+    let xmax = 10f64.powf(xmax.log10().ceil()).max(10.0);
+    let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(16)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d((1f64..xmax).log_scale(), (ymin..ymax).log_scale())
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("percentile")
+        .y_desc("latency [µs]")
+        .x_label_formatter(&|v| {
+            let p = 100.0 * (1.0 - 1.0 / v);
+            if p < 99.0 {
+                format!("{p:.0}%")
+            } else {
+                let digits = (-(1.0 - p / 100.0).log10() - 2.0).round().max(0.0) as usize;
+                format!("{p:.digits$}%")
+            }
+        })
+        .y_label_formatter(&|v| format!("{v}"))
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (i, line) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(2)))
+            .map_err(|e| err(&e))?
+            .label(line.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

@@ -166,7 +166,7 @@ where
         .max_publishers(stream.max_publishers())
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-        .history_size(0)
+        .history_size(stream.history())
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| err(e.to_string()))

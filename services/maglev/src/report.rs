@@ -1,0 +1,445 @@
+//! The run report: `report.json`, `report.md` and PNG figures, built from what a run
+//! leaves in its folder: the logger's `run.mcap` (events, loop statistics, truth,
+//! message counts), the services' HdrHistogram interval logs (`*.hlog`: every
+//! percentile), the resolved `config.toml`, and the launcher's `launcher.json` (exit
+//! statuses). `maglev report DIR` rebuilds all of it from those files alone.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use hdrhistogram::Histogram;
+use hdrhistogram::serialization::Deserializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+use maglev_runtime::Percentiles;
+use maglev_runtime::config::Mode;
+use maglev_runtime::histlog::percentiles;
+use serde_json::{Value, json};
+
+use crate::launcher::ResolvedRun;
+use crate::plot::{Line, Panel, percentile_plot, time_plot};
+
+/// Most points of a time series in a figure.
+const PLOT_POINTS: usize = 20_000;
+
+/// What the MCAP says.
+#[derive(Debug, Default)]
+pub struct McapSummary {
+    /// Messages per topic.
+    pub counts: BTreeMap<String, u64>,
+    /// Last loop statistics per service (the final one if present).
+    pub stats: BTreeMap<String, Value>,
+    /// The start event per service.
+    pub starts: BTreeMap<String, Value>,
+    /// Events per service and kind.
+    pub events: BTreeMap<String, BTreeMap<String, u64>>,
+    /// Refused RT requests per service.
+    pub refused: BTreeMap<String, Vec<String>>,
+    /// Truth samples for the figures `(t_s, [x, y, z, θx, θy])`, decimated.
+    pub pose: Vec<(f64, [f64; 5])>,
+    /// Largest radial, tilt and axial values seen in the recorded truth.
+    pub truth_max: [f64; 3],
+    /// The file ended before its footer (a killed logger): read up to its last
+    /// complete chunk.
+    pub truncated: bool,
+    /// The reader's message at the point it stopped, if it stopped early.
+    pub stop_reason: Option<String>,
+}
+
+/// Reads `run.mcap` (complete or truncated).
+pub fn read_mcap(path: &Path) -> Result<McapSummary> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut s = McapSummary::default();
+    let stream = mcap::MessageStream::new(&bytes).with_context(|| format!("opening {}", path.display()))?;
+    let mut truth_every = 1usize;
+    let mut truth_seen = 0usize;
+    let mut pose_all: Vec<(f64, [f64; 5])> = Vec::new();
+    for item in stream {
+        let msg = match item {
+            Ok(m) => m,
+            Err(e) => {
+                s.truncated = true;
+                s.stop_reason = Some(e.to_string());
+                break;
+            }
+        };
+        let topic = msg.channel.topic.clone();
+        *s.counts.entry(topic.clone()).or_insert(0) += 1;
+        match topic.as_str() {
+            maglev_logger::topics::TRUTH => {
+                truth_seen += 1;
+                let v: Value = serde_json::from_slice(&msg.data)?;
+                let p = &v["position_m"];
+                let th = &v["tilt_rad"];
+                let g = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
+                let pose = [g(&p[0]), g(&p[1]), g(&p[2]), g(&th[0]), g(&th[1])];
+                s.truth_max[0] = s.truth_max[0].max(pose[0].hypot(pose[1]));
+                s.truth_max[1] = s.truth_max[1].max(pose[3].hypot(pose[4]));
+                s.truth_max[2] = s.truth_max[2].max(pose[2].abs());
+                if truth_seen % truth_every == 0 {
+                    pose_all.push((msg.log_time as f64 * 1e-9, pose));
+                    if pose_all.len() >= 2 * PLOT_POINTS {
+                        // Halve the resolution: keep every other point from now on.
+                        pose_all = pose_all.into_iter().step_by(2).collect();
+                        truth_every *= 2;
+                    }
+                }
+            }
+            maglev_logger::topics::STATS => {
+                let v: Value = serde_json::from_slice(&msg.data)?;
+                let svc = v["service"].as_str().unwrap_or("unknown").to_string();
+                let keep_old = s.stats.get(&svc).is_some_and(|o| o["is_final"] == Value::Bool(true));
+                if !keep_old {
+                    s.stats.insert(svc, v);
+                }
+            }
+            maglev_logger::topics::EVENTS => {
+                let v: Value = serde_json::from_slice(&msg.data)?;
+                let svc = v["service"].as_str().unwrap_or("unknown").to_string();
+                let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
+                *s.events.entry(svc.clone()).or_default().entry(kind.clone()).or_insert(0) += 1;
+                if kind == "service_start" {
+                    s.starts.insert(svc.clone(), v.clone());
+                }
+                if kind == "rt_refused" {
+                    let what = match v["a"][0].as_u64() {
+                        Some(1) => "core affinity",
+                        Some(2) => "SCHED_FIFO",
+                        Some(3) => "mlockall",
+                        _ => "timer slack",
+                    };
+                    s.refused.entry(svc).or_default().push(what.to_string());
+                }
+            }
+            _ => {}
+        }
+    }
+    s.pose = pose_all;
+    Ok(s)
+}
+
+/// The whole-run histogram of an interval log (the sum of its intervals).
+pub fn read_hlog(path: &Path) -> Result<Option<Histogram<u64>>> {
+    use base64::Engine as _;
+    let Ok(text) = std::fs::read(path) else {
+        return Ok(None);
+    };
+    let mut total: Option<Histogram<u64>> = None;
+    let mut d = Deserializer::new();
+    for entry in IntervalLogIterator::new(&text) {
+        let Ok(LogEntry::Interval(iv)) = entry else {
+            continue;
+        };
+        let raw = base64::engine::general_purpose::STANDARD
+            .decode(iv.encoded_histogram())
+            .with_context(|| format!("base64 in {}", path.display()))?;
+        let h: Histogram<u64> = d
+            .deserialize(&mut raw.as_slice())
+            .map_err(|e| anyhow::anyhow!("histogram in {}: {e:?}", path.display()))?;
+        match &mut total {
+            None => total = Some(h),
+            Some(t) => t.add(&h).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        }
+    }
+    Ok(total)
+}
+
+fn pct_json(p: &Percentiles) -> Value {
+    json!({"count": p.count, "p50": p.p50, "p90": p.p90, "p99": p.p99, "p999": p.p999,
+           "p9999": p.p9999, "max": p.max, "min": p.min})
+}
+
+/// Host description for titles: hostname, CPU model, cores, kernel.
+pub fn machine() -> String {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default().trim().to_string();
+    let cpu = read("/proc/cpuinfo")
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!(
+        "{} ({cpu}, {cores} cores, Linux {})",
+        read("/proc/sys/kernel/hostname"),
+        read("/proc/sys/kernel/osrelease")
+    )
+}
+
+/// Everything needed to write the report.
+struct Inputs {
+    cfg: ResolvedRun,
+    mcap: McapSummary,
+    hists: BTreeMap<(String, String), Histogram<u64>>,
+    launcher: Value,
+}
+
+fn load(dir: &Path) -> Result<Inputs> {
+    let cfg_path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path)
+        .with_context(|| format!("reading {} (is {} a maglev run folder?)", cfg_path.display(), dir.display()))?;
+    let cfg: ResolvedRun = toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+    let mcap = read_mcap(&dir.join("run.mcap"))?;
+    let mut hists = BTreeMap::new();
+    for (svc, names) in [
+        ("plant", &["jitter", "exec", "latency"][..]),
+        ("controller", &["jitter", "exec"][..]),
+        ("logger", &["jitter", "exec"][..]),
+    ] {
+        for n in names {
+            if let Some(h) = read_hlog(&dir.join(format!("{svc}-{n}.hlog")))? {
+                hists.insert((svc.to_string(), n.to_string()), h);
+            }
+        }
+    }
+    let launcher = std::fs::read_to_string(dir.join("launcher.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null);
+    Ok(Inputs {
+        cfg,
+        mcap,
+        hists,
+        launcher,
+    })
+}
+
+fn build_json(i: &Inputs) -> Value {
+    let p = |svc: &str, n: &str| i.hists.get(&(svc.to_string(), n.to_string())).map(percentiles);
+    let mut services = serde_json::Map::new();
+    for svc in ["plant", "controller", "logger"] {
+        let st = i.mcap.stats.get(svc);
+        let start = i.mcap.starts.get(svc);
+        if st.is_none() && start.is_none() {
+            services.insert(svc.into(), Value::Null);
+            continue;
+        }
+        let a = start.map(|s| &s["a"]);
+        let jit = p(svc, "jitter").unwrap_or_default();
+        let exe = p(svc, "exec").unwrap_or_default();
+        services.insert(
+            svc.into(),
+            json!({
+                "pid": start.and_then(|s| s["value"].as_f64()).map(|v| v as u64),
+                "core": a.and_then(|a| a[0].as_u64()).filter(|c| *c != u64::MAX),
+                "sched": a.map(|a| if a[1] == 1 { "fifo" } else { "other" }),
+                "priority": a.and_then(|a| a[2].as_u64()),
+                "mlocked": a.map(|a| a[3] == 1),
+                "rt_refused": i.mcap.refused.get(svc).cloned().unwrap_or_default(),
+                "ticks": st.map(|s| s["iterations"].clone()),
+                "deadline_misses": st.map(|s| s["deadline_misses"].clone()),
+                "overruns": st.map(|s| s["overruns"].clone()),
+                "final_stats": st.map(|s| s["is_final"].clone()),
+                "period_jitter_ns": {"p50": jit.p50, "p90": jit.p90, "p99": jit.p99, "p999": jit.p999, "p9999": jit.p9999, "max": jit.max, "count": jit.count},
+                "exec_ns": {"p50": exe.p50, "p90": exe.p90, "p99": exe.p99, "p999": exe.p999, "max": exe.max, "count": exe.count},
+                "events": i.mcap.events.get(svc),
+            }),
+        );
+    }
+    let plant = i.mcap.stats.get("plant");
+    let controller = i.mcap.stats.get("controller");
+    let c = &i.cfg.plant;
+    let (max_r, max_tilt, max_z) = match plant {
+        Some(s) => (
+            s["max_radial_m"].as_f64().unwrap_or(f64::NAN),
+            s["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+            s["max_axial_m"].as_f64().unwrap_or(f64::NAN),
+        ),
+        None => (i.mcap.truth_max[0], i.mcap.truth_max[1], i.mcap.truth_max[2]),
+    };
+    let stable = max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m;
+    let count = |t: &str| i.mcap.counts.get(t).copied().unwrap_or(0);
+    let published = |s: Option<&Value>, k: &str| s.and_then(|s| s[k].as_u64());
+    let every = i.cfg.logger.truth_every.max(1);
+    let lost_sensor = published(plant, "published").map(|p| p.saturating_sub(count(maglev_logger::topics::SENSOR)));
+    let lost_truth = published(plant, "published_aux")
+        .map(|p| (p / every).saturating_sub(count(maglev_logger::topics::TRUTH)));
+    let lost_command =
+        published(controller, "published").map(|p| p.saturating_sub(count(maglev_logger::topics::COMMAND)));
+    let lost_total = lost_sensor.unwrap_or(0) + lost_truth.unwrap_or(0) + lost_command.unwrap_or(0);
+    let digest = plant.and_then(|s| s["digest"].as_str()).filter(|d| !d.is_empty());
+    let sim_s = plant.and_then(|s| s["sim_time_ns"].as_u64()).map(|n| n as f64 * 1e-9);
+    let wall_s = match (plant.and_then(|s| s["publish_time_ns"].as_u64()),
+                        i.mcap.starts.get("plant").and_then(|s| s["publish_time_ns"].as_u64())) {
+        (Some(end), Some(start)) if end > start => Some((end - start) as f64 * 1e-9),
+        _ => None,
+    };
+    let latency = p("plant", "latency").unwrap_or_default();
+    json!({
+        "source": "run.mcap + *.hlog",
+        "machine": machine(),
+        "mode": i.cfg.run.mode.as_str(),
+        "namespace": i.cfg.run.namespace,
+        "seed": i.cfg.run.seed,
+        "ticks_requested": i.cfg.run.ticks,
+        "interrupted": i.launcher["interrupted"],
+        "services": services,
+        "closed_loop": {"sensor_to_command_ns": pct_json(&latency)},
+        "stable": stable,
+        "max_radial_displacement_m": max_r,
+        "max_tilt_rad": max_tilt,
+        "max_axial_displacement_m": max_z,
+        "limits": {"radial_m": c.radial_limit_m, "tilt_rad": c.tilt_limit_rad, "axial_m": c.axial_limit_m},
+        "stale_ticks": plant.map(|s| s["stale_ticks"].clone()),
+        "safe_state_ticks": plant.map(|s| s["safe_state_ticks"].clone()),
+        "lost_samples": lost_total,
+        "lost_by_stream": {"sensor": lost_sensor, "command": lost_command, "truth": lost_truth},
+        "truth_every": every,
+        "mcap_messages": i.mcap.counts,
+        "mcap_truncated": i.mcap.truncated,
+        "digest": if i.cfg.run.mode == Mode::Lockstep { json!(digest) } else { Value::Null },
+        "trajectory_digest": digest,
+        "simulated_s": sim_s,
+        "wall_s": wall_s,
+        "sim_s_per_wall_s": match (sim_s, wall_s) { (Some(s), Some(w)) if w > 0.0 => json!(s / w), _ => Value::Null },
+        "exit": i.launcher["exit"],
+        "dead_nodes_cleaned": i.launcher["dead_nodes_cleaned"],
+    })
+}
+
+fn us(v: &Value) -> String {
+    v.as_u64().map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
+}
+
+fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
+    let mut m = String::new();
+    let _ = writeln!(m, "# maglev-rt run report\n");
+    let _ = writeln!(m, "| | |\n| --- | --- |");
+    let _ = writeln!(m, "| machine | {} |", r["machine"].as_str().unwrap_or("?"));
+    let _ = writeln!(m, "| mode | {} |", r["mode"].as_str().unwrap_or("?"));
+    let _ = writeln!(m, "| simulated | {:.3} s ({} ticks requested) |", r["simulated_s"].as_f64().unwrap_or(0.0), r["ticks_requested"]);
+    let _ = writeln!(m, "| wall | {:.3} s |", r["wall_s"].as_f64().unwrap_or(0.0));
+    let _ = writeln!(m, "| seed | {} |", r["seed"]);
+    let _ = writeln!(m, "| namespace | `{}` |", r["namespace"].as_str().unwrap_or("?"));
+    let _ = writeln!(m, "| control rate | {} Hz, plant internal {} Hz |", i.cfg.plant.control_rate_hz, i.cfg.plant.internal_rate_hz());
+    let _ = writeln!(m, "| disturbance | ±{} N, ±{} N·m |", i.cfg.plant.disturbance.force_amplitude_n, i.cfg.plant.disturbance.torque_amplitude_nm);
+    let _ = writeln!(m, "| truth recorded | every {} tick(s) |", r["truth_every"]);
+    if r["interrupted"] == Value::Bool(true) {
+        let _ = writeln!(m, "| **interrupted** | stopped by SIGINT/SIGTERM before the end |");
+    }
+    if r["mcap_truncated"] == Value::Bool(true) {
+        let _ = writeln!(m, "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |");
+    }
+    let _ = writeln!(m, "\n## Real-time grants\n");
+    let _ = writeln!(m, "| service | pid | core | sched | priority | mlocked | refused |\n| --- | --- | --- | --- | --- | --- | --- |");
+    for svc in ["plant", "controller", "logger"] {
+        let s = &r["services"][svc];
+        if s.is_null() {
+            let _ = writeln!(m, "| {svc} | – | – | – | – | – | no data |");
+            continue;
+        }
+        let refused = s["rt_refused"].as_array().map(|a| a.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", ")).unwrap_or_default();
+        let _ = writeln!(m, "| {svc} | {} | {} | {} | {} | {} | {} |", s["pid"], s["core"], s["sched"].as_str().unwrap_or("?"), s["priority"], s["mlocked"], if refused.is_empty() { "none".into() } else { refused });
+    }
+    let _ = writeln!(m, "\n## Stability\n");
+    let l = &r["limits"];
+    let _ = writeln!(
+        m,
+        "**{}**: max radial displacement {:.3e} m (limit {}), max tilt {:.3e} rad (limit {}), max |z| {:.3e} m (limit {}); stale ticks {}, safe-state ticks {}.",
+        if r["stable"] == Value::Bool(true) { "Stable" } else { "NOT stable" },
+        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN), l["radial_m"],
+        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN), l["tilt_rad"],
+        r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN), l["axial_m"],
+        r["stale_ticks"], r["safe_state_ticks"]
+    );
+    let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
+    let _ = writeln!(m, "| quantity | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut row = |name: &str, v: &Value| {
+        let _ = writeln!(m, "| {name} | {} | {} | {} | {} | {} | {} | {} |", v["count"], us(&v["p50"]), us(&v["p90"]), us(&v["p99"]), us(&v["p999"]), us(&v["p9999"]), us(&v["max"]));
+    };
+    for svc in ["plant", "controller", "logger"] {
+        let s = &r["services"][svc];
+        if !s.is_null() {
+            row(&format!("{svc} period jitter"), &s["period_jitter_ns"]);
+            row(&format!("{svc} execution time"), &s["exec_ns"]);
+        }
+    }
+    row("sensor → command (plant to plant)", &r["closed_loop"]["sensor_to_command_ns"]);
+    let _ = writeln!(m, "\nDeadline misses: plant {}, controller {}. (Plant: the command answering tick k had not arrived by tick k+1; controller: answered later than one period after the frame was published. Controller \"jitter\" is frame publish to frame received.)", r["services"]["plant"]["deadline_misses"], r["services"]["controller"]["deadline_misses"]);
+    let _ = writeln!(m, "\n## Lost samples\n");
+    let lb = &r["lost_by_stream"];
+    let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
+    for (s, t) in [("sensor", maglev_logger::topics::SENSOR), ("command", maglev_logger::topics::COMMAND), ("truth", maglev_logger::topics::TRUTH)] {
+        let _ = writeln!(m, "| {s} | {} | {} |", r["mcap_messages"][t], lb[s]);
+    }
+    let _ = writeln!(m, "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).", r["lost_samples"], r["truth_every"]);
+    let _ = writeln!(m, "\n## Events\n");
+    for svc in ["plant", "controller", "logger"] {
+        if let Some(ev) = r["services"][svc]["events"].as_object() {
+            let list: Vec<String> = ev.iter().map(|(k, v)| format!("{k} × {v}")).collect();
+            let _ = writeln!(m, "- {svc}: {}", list.join(", "));
+        }
+    }
+    if let Some(d) = r["trajectory_digest"].as_str() {
+        let _ = writeln!(m, "\nTrajectory digest (SHA-256 of every truth sample{}): `{d}`", if r["mode"] == "lockstep" { ", reproducible in lockstep" } else { "; realtime runs are not reproducible" });
+    }
+    let _ = writeln!(m, "\n## Figures\n");
+    for f in figures {
+        if let Some(name) = f.file_name().and_then(|n| n.to_str()) {
+            let _ = writeln!(m, "![{name}]({name})\n");
+        }
+    }
+    let _ = writeln!(m, "Raw data: `run.mcap` (open in Foxglove), `*.hlog` (HdrHistogram interval logs, ns), `*.hgrm` (percentile distributions, µs), `config.toml`.");
+    m
+}
+
+fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let title_tail = format!(
+        "{} mode, {:.1} s — {}",
+        r["mode"].as_str().unwrap_or("?"),
+        r["simulated_s"].as_f64().unwrap_or(0.0),
+        r["machine"].as_str().unwrap_or("?")
+    );
+    if !i.mcap.pose.is_empty() {
+        let line = |label: &str, k: usize| Line {
+            label: label.into(),
+            points: i.mcap.pose.iter().map(|(t, p)| (*t, p[k])).collect(),
+        };
+        let c = &i.cfg.plant;
+        let path = dir.join("pose.png");
+        time_plot(
+            &path,
+            &format!("rotor pose — {title_tail}"),
+            &[
+                Panel { y_label: "radial position [m]".into(), lines: vec![line("x", 0), line("y", 1)], limit: Some((c.radial_limit_m, "d_max".into())), show_limit_range: true },
+                Panel { y_label: "axial position z [m]".into(), lines: vec![line("z", 2)], limit: Some((c.axial_limit_m, "axial limit".into())), show_limit_range: false },
+                Panel { y_label: "tilt [rad]".into(), lines: vec![line("θx", 3), line("θy", 4)], limit: Some((c.tilt_limit_rad, "θ_max".into())), show_limit_range: true },
+            ],
+        )?;
+        out.push(path);
+    }
+    for svc in ["plant", "controller", "logger"] {
+        let mut series = Vec::new();
+        for (n, label) in [("jitter", "period jitter"), ("exec", "execution time"), ("latency", "sensor → command")] {
+            if let Some(h) = i.hists.get(&(svc.to_string(), n.to_string())) {
+                let pts: Vec<(f64, f64)> = h
+                    .iter_quantiles(5)
+                    .filter(|v| v.quantile_iterated_to() < 1.0)
+                    .map(|v| (1.0 / (1.0 - v.quantile_iterated_to()), (v.value_iterated_to().max(1)) as f64 / 1000.0))
+                    .collect();
+                if !pts.is_empty() {
+                    series.push(Line { label: format!("{label} (max {:.1} µs)", h.max() as f64 / 1000.0), points: pts });
+                }
+            }
+        }
+        if !series.is_empty() {
+            let path = dir.join(format!("{svc}-latency.png"));
+            percentile_plot(&path, &format!("{svc}: latency percentiles — {title_tail}"), &series)?;
+            out.push(path);
+        }
+    }
+    Ok(out)
+}
+
+/// Rebuilds `report.json`, `report.md` and the figures of the run in `dir`; returns
+/// the report.
+pub fn write_all(dir: &Path) -> Result<Value> {
+    let inputs = load(dir)?;
+    let report = build_json(&inputs);
+    let figs = figures(dir, &inputs, &report)?;
+    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report)? + "\n")?;
+    std::fs::write(dir.join("report.md"), build_md(&inputs, &report, &figs))?;
+    Ok(report)
+}
