@@ -267,6 +267,12 @@ pub struct LoopStats {
     pub max_tilt_rad: f64,
     /// Plant: largest |z| so far, m.
     pub max_axial_m: f64,
+    /// CPU time of the process in user mode so far, ns.
+    pub cpu_user_ns: u64,
+    /// CPU time of the process in kernel mode so far, ns.
+    pub cpu_sys_ns: u64,
+    /// Peak resident set size of the process so far, KiB.
+    pub max_rss_kib: u64,
     /// Plant, final sample: SHA-256 of the truth trajectory (else zeros).
     pub digest: [u8; 32],
 }
@@ -328,7 +334,7 @@ pub struct Event {
     pub a: [u64; 4],
 }
 
-const _: () = assert!(core::mem::size_of::<LoopStats>() == 160);
+const _: () = assert!(core::mem::size_of::<LoopStats>() == 184);
 const _: () = assert!(core::mem::size_of::<Event>() == 72);
 
 /// Plant flag: no valid command, the plant applied its safe state (zero currents).

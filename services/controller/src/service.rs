@@ -88,8 +88,12 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let mut tel = Telemetry::new(&node, ns, service_id::CONTROLLER)?;
     let wait = file.rt.controller.wait;
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
-    let (hist_logs, hists) =
-        HistLogs::start("controller", &["jitter", "exec"], opts.hist_dir.as_deref(), now_ns())?;
+    let (hist_logs, hists) = HistLogs::start(
+        "controller",
+        &["jitter", "exec"],
+        opts.hist_dir.as_deref(),
+        now_ns(),
+    )?;
     let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
         .try_into()
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
@@ -113,8 +117,12 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
             }
             frame = Some(f);
         }
-        let stats = |frames, misses, skipped, jitter: &maglev_runtime::histlog::HistLog,
-                     exec: &maglev_runtime::histlog::HistLog, is_final| LoopStats {
+        let stats = |frames,
+                     misses,
+                     skipped,
+                     jitter: &maglev_runtime::histlog::HistLog,
+                     exec: &maglev_runtime::histlog::HistLog,
+                     is_final| LoopStats {
             is_final,
             tick: last_tick,
             sim_time_ns: last_sim_ns,
@@ -166,7 +174,13 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
         published: frames,
         ..LoopStats::default()
     });
-    tel.event(event_kind::SERVICE_STOP, last_tick, last_sim_ns, 0.0, [frames, 0, 0, 0]);
+    tel.event(
+        event_kind::SERVICE_STOP,
+        last_tick,
+        last_sim_ns,
+        0.0,
+        [frames, 0, 0, 0],
+    );
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert("frames_skipped".into(), json!(skipped));

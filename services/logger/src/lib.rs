@@ -160,6 +160,9 @@ pub struct StatsJson {
     max_radial_m: f64,
     max_tilt_rad: f64,
     max_axial_m: f64,
+    cpu_user_ns: u64,
+    cpu_sys_ns: u64,
+    max_rss_kib: u64,
     digest: String,
 }
 
@@ -188,6 +191,9 @@ impl From<&LoopStats> for StatsJson {
             max_radial_m: s.max_radial_m,
             max_tilt_rad: s.max_tilt_rad,
             max_axial_m: s.max_axial_m,
+            cpu_user_ns: s.cpu_user_ns,
+            cpu_sys_ns: s.cpu_sys_ns,
+            max_rss_kib: s.max_rss_kib,
             digest,
         }
     }
@@ -261,7 +267,10 @@ impl Recorder {
         meta.insert("mode".to_string(), run.mode.as_str().to_string());
         meta.insert("seed".to_string(), run.seed.to_string());
         meta.insert("ticks".to_string(), run.ticks.to_string());
-        meta.insert("log_time".to_string(), "simulated time, ns since the start of the run".to_string());
+        meta.insert(
+            "log_time".to_string(),
+            "simulated time, ns since the start of the run".to_string(),
+        );
         w.write_metadata(&mcap::records::Metadata {
             name: "maglev-run".into(),
             metadata: meta,
@@ -269,7 +278,11 @@ impl Recorder {
         let mut ids = [0u16; 5];
         let specs: [(&str, &str, String); 5] = [
             (topics::SENSOR, "maglev::SensorFrameV1", schema::sensor()),
-            (topics::COMMAND, "maglev::ActuatorCommandV1", schema::command()),
+            (
+                topics::COMMAND,
+                "maglev::ActuatorCommandV1",
+                schema::command(),
+            ),
             (topics::TRUTH, "maglev::PlantTruthV1", schema::truth()),
             (topics::STATS, "maglev::LoopStatsV1", schema::stats()),
             (topics::EVENTS, "maglev::EventV1", schema::event()),
@@ -288,7 +301,13 @@ impl Recorder {
     }
 
     #[inline]
-    fn write<T: Serialize>(&mut self, ch: usize, log_time: u64, publish_time: u64, v: &T) -> Result<()> {
+    fn write<T: Serialize>(
+        &mut self,
+        ch: usize,
+        log_time: u64,
+        publish_time: u64,
+        v: &T,
+    ) -> Result<()> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, v)?;
         self.seq[ch] = self.seq[ch].wrapping_add(1);
@@ -311,7 +330,8 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut file: LoggerFile = match &opts.config {
         None => LoggerFile::default(),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
         }
     };
@@ -319,7 +339,8 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         file.run.namespace = ns.clone();
     }
     let cfg = file.logger.clone();
-    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-logger")?;
@@ -360,7 +381,11 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     rec.write(4, 0, start_ev.publish_time_ns, &EventJson::from(&start_ev))?;
     let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
     let truth_every = cfg.truth_every.max(1);
-    let (mut sl, mut cl, mut tl) = (StreamLog::default(), StreamLog::default(), StreamLog::default());
+    let (mut sl, mut cl, mut tl) = (
+        StreamLog::default(),
+        StreamLog::default(),
+        StreamLog::default(),
+    );
     let mut truth_skipped = 0u64;
     let poll_ns = cfg.poll_us.max(50) * 1000;
     let flush_ns = cfg.flush_ms.max(10) * 1_000_000;
@@ -369,7 +394,11 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut next_stats = now_ns() + 1_000_000_000;
     let mut passes = 0u64;
     let mut max_batch = 0u64;
-    let mut drain = |rec: &mut Recorder, sl: &mut StreamLog, cl: &mut StreamLog, tl: &mut StreamLog| -> Result<u64> {
+    let mut drain = |rec: &mut Recorder,
+                     sl: &mut StreamLog,
+                     cl: &mut StreamLog,
+                     tl: &mut StreamLog|
+     -> Result<u64> {
         let mut n = 0;
         while let Some(s) = ipc::receive(&st_sub)? {
             rec.write(3, s.sim_time_ns, s.publish_time_ns, &StatsJson::from(&s))?;
@@ -400,17 +429,23 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         Ok(n)
     };
-    let own_stats = |rec: &Recorder, passes, max_j, max_e, is_final, tick, sim| LoopStats {
-        service: service_id::LOGGER,
-        is_final,
-        tick,
-        sim_time_ns: sim,
-        publish_time_ns: now_ns(),
-        iterations: passes,
-        published: rec.written,
-        interval_max_jitter_ns: max_j,
-        interval_max_exec_ns: max_e,
-        ..LoopStats::default()
+    let own_stats = |rec: &Recorder, passes, max_j, max_e, is_final, tick, sim| {
+        let u = maglev_runtime::telemetry::rusage();
+        LoopStats {
+            cpu_user_ns: u.user_ns,
+            cpu_sys_ns: u.sys_ns,
+            max_rss_kib: u.max_rss_kib,
+            service: service_id::LOGGER,
+            is_final,
+            tick,
+            sim_time_ns: sim,
+            publish_time_ns: now_ns(),
+            iterations: passes,
+            published: rec.written,
+            interval_max_jitter_ns: max_j,
+            interval_max_exec_ns: max_e,
+            ..LoopStats::default()
+        }
     };
     while !term.requested() {
         let wake = timer.wait();
@@ -422,7 +457,15 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         passes += 1;
         if now >= next_stats {
             next_stats = now + 1_000_000_000;
-            let s = own_stats(&rec, passes, jitter.interval_max(), exec.interval_max(), 0, tl.last.unwrap_or(0), 0);
+            let s = own_stats(
+                &rec,
+                passes,
+                jitter.interval_max(),
+                exec.interval_max(),
+                0,
+                tl.last.unwrap_or(0),
+                0,
+            );
             let sim = tl.last.map_or(0, |t| t * period_ns);
             rec.write(3, sim, s.publish_time_ns, &StatsJson::from(&s))?;
             jitter.rotate(now);
@@ -437,7 +480,15 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     // they sent last.
     drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
     let sim_end = tl.last.map_or(0, |t| t * period_ns);
-    let fin = own_stats(&rec, passes, jitter.interval_max(), exec.interval_max(), 1, tl.last.unwrap_or(0), sim_end);
+    let fin = own_stats(
+        &rec,
+        passes,
+        jitter.interval_max(),
+        exec.interval_max(),
+        1,
+        tl.last.unwrap_or(0),
+        sim_end,
+    );
     rec.write(3, sim_end, fin.publish_time_ns, &StatsJson::from(&fin))?;
     let stop_ev = Event {
         service: service_id::LOGGER,
@@ -448,9 +499,16 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         a: [passes, 0, 0, 0],
         ..Event::default()
     };
-    rec.write(4, sim_end, stop_ev.publish_time_ns, &EventJson::from(&stop_ev))?;
+    rec.write(
+        4,
+        sim_end,
+        stop_ev.publish_time_ns,
+        &EventJson::from(&stop_ev),
+    )?;
     let written = rec.written;
-    rec.w.finish().with_context(|| format!("finishing {}", mcap_path.display()))?;
+    rec.w
+        .finish()
+        .with_context(|| format!("finishing {}", mcap_path.display()))?;
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert(
@@ -458,7 +516,10 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         json!({"sensor": sl.json(), "command": cl.json(), "truth": tl.json()}),
     );
     extra.insert("truth_every".into(), json!(truth_every));
-    extra.insert("truth_not_recorded_by_decimation".into(), json!(truth_skipped));
+    extra.insert(
+        "truth_not_recorded_by_decimation".into(),
+        json!(truth_skipped),
+    );
     extra.insert("messages_written".into(), json!(written));
     extra.insert("max_samples_per_pass".into(), json!(max_batch));
     extra.insert("mcap".into(), json!(mcap_path.display().to_string()));
@@ -474,7 +535,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         extra,
     };
     if let Some(p) = &opts.stats {
-        stats.write(p).with_context(|| format!("writing {}", p.display()))?;
+        stats
+            .write(p)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(stats)
 }

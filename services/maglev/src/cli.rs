@@ -108,6 +108,10 @@ pub struct RunArgs {
     /// Print report.json instead of the human summary.
     #[arg(long)]
     pub json: bool,
+    /// Run without the logger (no recording): to measure the logger's effect on the
+    /// plant's timing.
+    #[arg(long)]
+    pub no_logger: bool,
 }
 
 /// `maglev model …`
@@ -161,7 +165,11 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
                 print_run_summary(&dir, &r, out)?;
-                writeln!(out, "wrote report.json, report.md and figures to {}", dir.display())?;
+                writeln!(
+                    out,
+                    "wrote report.json, report.md and figures to {}",
+                    dir.display()
+                )?;
             }
             Ok(0)
         }
@@ -303,6 +311,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
         require_rt: a.require_rt,
         grace_ms: a.grace_ms,
         quiet: a.json,
+        no_logger: a.no_logger,
     };
     let (dir, report) = crate::launcher::run(&req)?;
     if a.json {
@@ -312,6 +321,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
     }
     let failed: Vec<&str> = ["plant", "controller", "logger"]
         .into_iter()
+        .filter(|n| !(a.no_logger && *n == "logger"))
         .filter(|n| report["exit"][n]["success"] != Value::Bool(true))
         .collect();
     if report["services"]["plant"].is_null() {

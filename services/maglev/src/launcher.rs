@@ -75,6 +75,8 @@ pub struct RunRequest {
     pub grace_ms: u64,
     /// Do not draw a progress bar.
     pub quiet: bool,
+    /// Run without the logger (no MCAP; for measuring its effect on the plant).
+    pub no_logger: bool,
 }
 
 fn merge(base: &mut Table, over: &Table) {
@@ -305,13 +307,16 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         let _ = std::fs::remove_file(stats(n));
     }
 
-    let mut logger = Command::new(sibling("maglev-logger")?);
-    logger
-        .args(["--config", &cfg, "--out"])
-        .arg(&dir)
-        .arg("--stats")
-        .arg(stats("logger"));
-    let mut procs = vec![spawn("logger", logger, &dir)?];
+    let mut procs = Vec::new();
+    if !req.no_logger {
+        let mut logger = Command::new(sibling("maglev-logger")?);
+        logger
+            .args(["--config", &cfg, "--out"])
+            .arg(&dir)
+            .arg("--stats")
+            .arg(stats("logger"));
+        procs.push(spawn("logger", logger, &dir)?);
+    }
     let controller = match &req.controller_cmd {
         Some(c) => {
             let mut cmd = Command::new("sh");
@@ -334,11 +339,14 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     procs.push(spawn("controller", controller, &dir)?);
     let mut plant = Command::new(sibling("maglev-plant")?);
     plant
-        .args(["--config", &cfg, "--wait-for-subscribers", "2", "--stats"])
+        .args(["--config", &cfg, "--stats"])
         .arg(stats("plant"))
         .arg("--hist-dir")
-        .arg(&dir);
+        .arg(&dir)
+        .arg("--wait-for-subscribers")
+        .arg(if req.no_logger { "1" } else { "2" });
     procs.push(spawn("plant", plant, &dir)?);
+    let plant_ix = procs.len() - 1;
 
     let period_s = 1.0 / resolved.plant.control_rate_hz;
     let expected_s = resolved.run.ticks as f64 * period_s;
@@ -361,18 +369,20 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     };
     let started = Instant::now();
     let mut interrupted = false;
+    let mut logger_gone = false;
     loop {
         if term.requested() && !interrupted {
             interrupted = true;
             bar.println("maglev run: interrupted, stopping the services");
             break;
         }
-        if procs[2].poll()? {
+        if procs[plant_ix].poll()? {
             break;
         }
         // A service that dies early is reported; the plant copes with a missing
         // controller on its own (stale ticks, safe state).
-        if procs[0].poll()? && !procs[2].poll()? {
+        if !req.no_logger && procs[0].poll()? && !logger_gone {
+            logger_gone = true;
             bar.println("maglev run: the logger exited early");
         }
         if resolved.run.mode == Mode::Realtime {
@@ -385,8 +395,8 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     bar.finish_and_clear();
     // Plant first (it owns the clock), then the others.
     let grace = Duration::from_millis(req.grace_ms.max(100));
-    stop(&mut procs[2..], grace)?;
-    stop(&mut procs[..2], grace)?;
+    stop(&mut procs[plant_ix..], grace)?;
+    stop(&mut procs[..plant_ix], grace)?;
     let wall_s = started.elapsed().as_secs_f64();
     // A service that crashed (or was SIGKILLed) left its node behind: clean it.
     let cleaned_after = maglev_runtime::ipc::cleanup_dead_nodes();
@@ -407,7 +417,10 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         "wall_s": wall_s,
         "dead_nodes_cleaned": {"before": cleaned_before, "after": cleaned_after},
     });
-    std::fs::write(dir.join("launcher.json"), serde_json::to_string_pretty(&launcher)? + "\n")?;
+    std::fs::write(
+        dir.join("launcher.json"),
+        serde_json::to_string_pretty(&launcher)? + "\n",
+    )?;
     let report = match crate::report::write_all(&dir) {
         Ok(r) => r,
         Err(e) => {
@@ -416,10 +429,21 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
             tracing::warn!("report from run.mcap failed ({e:#}); using the services' stats files");
             let read = |n: &str| ServiceStats::read(&stats(n)).ok();
             let (p, c, l) = (read("plant"), read("controller"), read("logger"));
-            let mut r = build_report(&resolved, p.as_ref(), c.as_ref(), l.as_ref(), &procs, interrupted, wall_s);
+            let mut r = build_report(
+                &resolved,
+                p.as_ref(),
+                c.as_ref(),
+                l.as_ref(),
+                &procs,
+                interrupted,
+                wall_s,
+            );
             r["dead_nodes_cleaned"] = launcher["dead_nodes_cleaned"].clone();
             r["source"] = json!(format!("service stats files (run.mcap unusable: {e:#})"));
-            std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&r)? + "\n")?;
+            std::fs::write(
+                dir.join("report.json"),
+                serde_json::to_string_pretty(&r)? + "\n",
+            )?;
             r
         }
     };

@@ -236,7 +236,9 @@ pub fn percentile_plot(path: &Path, title: &str, series: &[Line]) -> Result<(), 
     let xmax = 10f64.powf(xmax.log10().ceil()).max(10.0);
     let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let root = root.titled(title, ("sans-serif", 20)).map_err(|e| err(&e))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
         .margin(16)
         .x_label_area_size(50)
@@ -264,10 +266,15 @@ pub fn percentile_plot(path: &Path, title: &str, series: &[Line]) -> Result<(), 
     for (i, line) in series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
         chart
-            .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                line.points.iter().copied(),
+                color.stroke_width(2),
+            ))
             .map_err(|e| err(&e))?
             .label(line.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()

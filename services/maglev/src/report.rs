@@ -51,7 +51,8 @@ pub struct McapSummary {
 pub fn read_mcap(path: &Path) -> Result<McapSummary> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let mut s = McapSummary::default();
-    let stream = mcap::MessageStream::new(&bytes).with_context(|| format!("opening {}", path.display()))?;
+    let stream =
+        mcap::MessageStream::new(&bytes).with_context(|| format!("opening {}", path.display()))?;
     let mut truth_every = 1usize;
     let mut truth_seen = 0usize;
     let mut pose_all: Vec<(f64, [f64; 5])> = Vec::new();
@@ -89,7 +90,10 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
             maglev_logger::topics::STATS => {
                 let v: Value = serde_json::from_slice(&msg.data)?;
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
-                let keep_old = s.stats.get(&svc).is_some_and(|o| o["is_final"] == Value::Bool(true));
+                let keep_old = s
+                    .stats
+                    .get(&svc)
+                    .is_some_and(|o| o["is_final"] == Value::Bool(true));
                 if !keep_old {
                     s.stats.insert(svc, v);
                 }
@@ -98,7 +102,11 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 let v: Value = serde_json::from_slice(&msg.data)?;
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
-                *s.events.entry(svc.clone()).or_default().entry(kind.clone()).or_insert(0) += 1;
+                *s.events
+                    .entry(svc.clone())
+                    .or_default()
+                    .entry(kind.clone())
+                    .or_insert(0) += 1;
                 if kind == "service_start" {
                     s.starts.insert(svc.clone(), v.clone());
                 }
@@ -152,7 +160,12 @@ fn pct_json(p: &Percentiles) -> Value {
 
 /// Host description for titles: hostname, CPU model, cores, kernel.
 pub fn machine() -> String {
-    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default().trim().to_string();
+    let read = |p: &str| {
+        std::fs::read_to_string(p)
+            .unwrap_or_default()
+            .trim()
+            .to_string()
+    };
     let cpu = read("/proc/cpuinfo")
         .lines()
         .find(|l| l.starts_with("model name"))
@@ -177,9 +190,15 @@ struct Inputs {
 
 fn load(dir: &Path) -> Result<Inputs> {
     let cfg_path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&cfg_path)
-        .with_context(|| format!("reading {} (is {} a maglev run folder?)", cfg_path.display(), dir.display()))?;
-    let cfg: ResolvedRun = toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+    let text = std::fs::read_to_string(&cfg_path).with_context(|| {
+        format!(
+            "reading {} (is {} a maglev run folder?)",
+            cfg_path.display(),
+            dir.display()
+        )
+    })?;
+    let cfg: ResolvedRun =
+        toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
     let mcap = read_mcap(&dir.join("run.mcap"))?;
     let mut hists = BTreeMap::new();
     for (svc, names) in [
@@ -206,7 +225,11 @@ fn load(dir: &Path) -> Result<Inputs> {
 }
 
 fn build_json(i: &Inputs) -> Value {
-    let p = |svc: &str, n: &str| i.hists.get(&(svc.to_string(), n.to_string())).map(percentiles);
+    let p = |svc: &str, n: &str| {
+        i.hists
+            .get(&(svc.to_string(), n.to_string()))
+            .map(percentiles)
+    };
     let mut services = serde_json::Map::new();
     for svc in ["plant", "controller", "logger"] {
         let st = i.mcap.stats.get(svc);
@@ -232,8 +255,10 @@ fn build_json(i: &Inputs) -> Value {
                 "overruns": st.map(|s| s["overruns"].clone()),
                 "final_stats": st.map(|s| s["is_final"].clone()),
                 "period_jitter_ns": {"p50": jit.p50, "p90": jit.p90, "p99": jit.p99, "p999": jit.p999, "p9999": jit.p9999, "max": jit.max, "count": jit.count},
-                "exec_ns": {"p50": exe.p50, "p90": exe.p90, "p99": exe.p99, "p999": exe.p999, "max": exe.max, "count": exe.count},
+                "exec_ns": {"p50": exe.p50, "p90": exe.p90, "p99": exe.p99, "p999": exe.p999, "p9999": exe.p9999, "max": exe.max, "count": exe.count},
                 "events": i.mcap.events.get(svc),
+                "cpu_s": st.and_then(|s| Some((s["cpu_user_ns"].as_u64()? + s["cpu_sys_ns"].as_u64()?) as f64 * 1e-9)),
+                "max_rss_kib": st.map(|s| s["max_rss_kib"].clone()),
             }),
         );
     }
@@ -246,22 +271,37 @@ fn build_json(i: &Inputs) -> Value {
             s["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
             s["max_axial_m"].as_f64().unwrap_or(f64::NAN),
         ),
-        None => (i.mcap.truth_max[0], i.mcap.truth_max[1], i.mcap.truth_max[2]),
+        None => (
+            i.mcap.truth_max[0],
+            i.mcap.truth_max[1],
+            i.mcap.truth_max[2],
+        ),
     };
-    let stable = max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m;
+    let stable =
+        max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m;
     let count = |t: &str| i.mcap.counts.get(t).copied().unwrap_or(0);
     let published = |s: Option<&Value>, k: &str| s.and_then(|s| s[k].as_u64());
     let every = i.cfg.logger.truth_every.max(1);
-    let lost_sensor = published(plant, "published").map(|p| p.saturating_sub(count(maglev_logger::topics::SENSOR)));
+    let lost_sensor = published(plant, "published")
+        .map(|p| p.saturating_sub(count(maglev_logger::topics::SENSOR)));
     let lost_truth = published(plant, "published_aux")
         .map(|p| (p / every).saturating_sub(count(maglev_logger::topics::TRUTH)));
-    let lost_command =
-        published(controller, "published").map(|p| p.saturating_sub(count(maglev_logger::topics::COMMAND)));
+    let lost_command = published(controller, "published")
+        .map(|p| p.saturating_sub(count(maglev_logger::topics::COMMAND)));
     let lost_total = lost_sensor.unwrap_or(0) + lost_truth.unwrap_or(0) + lost_command.unwrap_or(0);
-    let digest = plant.and_then(|s| s["digest"].as_str()).filter(|d| !d.is_empty());
-    let sim_s = plant.and_then(|s| s["sim_time_ns"].as_u64()).map(|n| n as f64 * 1e-9);
-    let wall_s = match (plant.and_then(|s| s["publish_time_ns"].as_u64()),
-                        i.mcap.starts.get("plant").and_then(|s| s["publish_time_ns"].as_u64())) {
+    let digest = plant
+        .and_then(|s| s["digest"].as_str())
+        .filter(|d| !d.is_empty());
+    let sim_s = plant
+        .and_then(|s| s["sim_time_ns"].as_u64())
+        .map(|n| n as f64 * 1e-9);
+    let wall_s = match (
+        plant.and_then(|s| s["publish_time_ns"].as_u64()),
+        i.mcap
+            .starts
+            .get("plant")
+            .and_then(|s| s["publish_time_ns"].as_u64()),
+    ) {
         (Some(end), Some(start)) if end > start => Some((end - start) as f64 * 1e-9),
         _ => None,
     };
@@ -299,7 +339,8 @@ fn build_json(i: &Inputs) -> Value {
 }
 
 fn us(v: &Value) -> String {
-    v.as_u64().map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
+    v.as_u64()
+        .map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
 }
 
 fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
@@ -308,45 +349,137 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
     let _ = writeln!(m, "| | |\n| --- | --- |");
     let _ = writeln!(m, "| machine | {} |", r["machine"].as_str().unwrap_or("?"));
     let _ = writeln!(m, "| mode | {} |", r["mode"].as_str().unwrap_or("?"));
-    let _ = writeln!(m, "| simulated | {:.3} s ({} ticks requested) |", r["simulated_s"].as_f64().unwrap_or(0.0), r["ticks_requested"]);
+    let _ = writeln!(
+        m,
+        "| simulated | {:.3} s ({} ticks requested) |",
+        r["simulated_s"].as_f64().unwrap_or(0.0),
+        r["ticks_requested"]
+    );
     let _ = writeln!(m, "| wall | {:.3} s |", r["wall_s"].as_f64().unwrap_or(0.0));
     let _ = writeln!(m, "| seed | {} |", r["seed"]);
-    let _ = writeln!(m, "| namespace | `{}` |", r["namespace"].as_str().unwrap_or("?"));
-    let _ = writeln!(m, "| control rate | {} Hz, plant internal {} Hz |", i.cfg.plant.control_rate_hz, i.cfg.plant.internal_rate_hz());
-    let _ = writeln!(m, "| disturbance | ±{} N, ±{} N·m |", i.cfg.plant.disturbance.force_amplitude_n, i.cfg.plant.disturbance.torque_amplitude_nm);
+    let _ = writeln!(
+        m,
+        "| namespace | `{}` |",
+        r["namespace"].as_str().unwrap_or("?")
+    );
+    let _ = writeln!(
+        m,
+        "| control rate | {} Hz, plant internal {} Hz |",
+        i.cfg.plant.control_rate_hz,
+        i.cfg.plant.internal_rate_hz()
+    );
+    let _ = writeln!(
+        m,
+        "| disturbance | ±{} N, ±{} N·m |",
+        i.cfg.plant.disturbance.force_amplitude_n, i.cfg.plant.disturbance.torque_amplitude_nm
+    );
     let _ = writeln!(m, "| truth recorded | every {} tick(s) |", r["truth_every"]);
     if r["interrupted"] == Value::Bool(true) {
-        let _ = writeln!(m, "| **interrupted** | stopped by SIGINT/SIGTERM before the end |");
+        let _ = writeln!(
+            m,
+            "| **interrupted** | stopped by SIGINT/SIGTERM before the end |"
+        );
     }
     if r["mcap_truncated"] == Value::Bool(true) {
-        let _ = writeln!(m, "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |");
+        let _ = writeln!(
+            m,
+            "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |"
+        );
     }
     let _ = writeln!(m, "\n## Real-time grants\n");
-    let _ = writeln!(m, "| service | pid | core | sched | priority | mlocked | refused |\n| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        m,
+        "| service | pid | core | sched | priority | mlocked | refused |\n| --- | --- | --- | --- | --- | --- | --- |"
+    );
     for svc in ["plant", "controller", "logger"] {
         let s = &r["services"][svc];
         if s.is_null() {
             let _ = writeln!(m, "| {svc} | – | – | – | – | – | no data |");
             continue;
         }
-        let refused = s["rt_refused"].as_array().map(|a| a.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", ")).unwrap_or_default();
-        let _ = writeln!(m, "| {svc} | {} | {} | {} | {} | {} | {} |", s["pid"], s["core"], s["sched"].as_str().unwrap_or("?"), s["priority"], s["mlocked"], if refused.is_empty() { "none".into() } else { refused });
+        let refused = s["rt_refused"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default();
+        let _ = writeln!(
+            m,
+            "| {svc} | {} | {} | {} | {} | {} | {} |",
+            s["pid"],
+            s["core"],
+            s["sched"].as_str().unwrap_or("?"),
+            s["priority"],
+            s["mlocked"],
+            if refused.is_empty() {
+                "none".into()
+            } else {
+                refused
+            }
+        );
+    }
+    let _ = writeln!(m, "\n## Resources\n");
+    let _ = writeln!(
+        m,
+        "| service | CPU time | CPU share of the run | peak RSS |\n| --- | --- | --- | --- |"
+    );
+    let wall = r["wall_s"].as_f64().unwrap_or(0.0);
+    for svc in ["plant", "controller", "logger"] {
+        let s = &r["services"][svc];
+        if let Some(cpu) = s["cpu_s"].as_f64() {
+            let share = if wall > 0.0 {
+                format!("{:.1} %", 100.0 * cpu / wall)
+            } else {
+                "–".into()
+            };
+            let _ = writeln!(
+                m,
+                "| {svc} | {cpu:.2} s | {share} | {} MiB |",
+                s["max_rss_kib"]
+                    .as_u64()
+                    .map_or("–".into(), |k| format!("{:.1}", k as f64 / 1024.0))
+            );
+        }
     }
     let _ = writeln!(m, "\n## Stability\n");
     let l = &r["limits"];
     let _ = writeln!(
         m,
         "**{}**: max radial displacement {:.3e} m (limit {}), max tilt {:.3e} rad (limit {}), max |z| {:.3e} m (limit {}); stale ticks {}, safe-state ticks {}.",
-        if r["stable"] == Value::Bool(true) { "Stable" } else { "NOT stable" },
-        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN), l["radial_m"],
-        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN), l["tilt_rad"],
-        r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN), l["axial_m"],
-        r["stale_ticks"], r["safe_state_ticks"]
+        if r["stable"] == Value::Bool(true) {
+            "Stable"
+        } else {
+            "NOT stable"
+        },
+        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+        l["radial_m"],
+        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+        l["tilt_rad"],
+        r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+        l["axial_m"],
+        r["stale_ticks"],
+        r["safe_state_ticks"]
     );
     let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
-    let _ = writeln!(m, "| quantity | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        m,
+        "| quantity | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let mut row = |name: &str, v: &Value| {
-        let _ = writeln!(m, "| {name} | {} | {} | {} | {} | {} | {} | {} |", v["count"], us(&v["p50"]), us(&v["p90"]), us(&v["p99"]), us(&v["p999"]), us(&v["p9999"]), us(&v["max"]));
+        let _ = writeln!(
+            m,
+            "| {name} | {} | {} | {} | {} | {} | {} | {} |",
+            v["count"],
+            us(&v["p50"]),
+            us(&v["p90"]),
+            us(&v["p99"]),
+            us(&v["p999"]),
+            us(&v["p9999"]),
+            us(&v["max"])
+        );
     };
     for svc in ["plant", "controller", "logger"] {
         let s = &r["services"][svc];
@@ -355,15 +488,30 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
             row(&format!("{svc} execution time"), &s["exec_ns"]);
         }
     }
-    row("sensor → command (plant to plant)", &r["closed_loop"]["sensor_to_command_ns"]);
-    let _ = writeln!(m, "\nDeadline misses: plant {}, controller {}. (Plant: the command answering tick k had not arrived by tick k+1; controller: answered later than one period after the frame was published. Controller \"jitter\" is frame publish to frame received.)", r["services"]["plant"]["deadline_misses"], r["services"]["controller"]["deadline_misses"]);
+    row(
+        "sensor → command (plant to plant)",
+        &r["closed_loop"]["sensor_to_command_ns"],
+    );
+    let _ = writeln!(
+        m,
+        "\nDeadline misses: plant {}, controller {}. (Plant: the command answering tick k had not arrived by tick k+1; controller: answered later than one period after the frame was published. Controller \"jitter\" is frame publish to frame received.)",
+        r["services"]["plant"]["deadline_misses"], r["services"]["controller"]["deadline_misses"]
+    );
     let _ = writeln!(m, "\n## Lost samples\n");
     let lb = &r["lost_by_stream"];
     let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
-    for (s, t) in [("sensor", maglev_logger::topics::SENSOR), ("command", maglev_logger::topics::COMMAND), ("truth", maglev_logger::topics::TRUTH)] {
+    for (s, t) in [
+        ("sensor", maglev_logger::topics::SENSOR),
+        ("command", maglev_logger::topics::COMMAND),
+        ("truth", maglev_logger::topics::TRUTH),
+    ] {
         let _ = writeln!(m, "| {s} | {} | {} |", r["mcap_messages"][t], lb[s]);
     }
-    let _ = writeln!(m, "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).", r["lost_samples"], r["truth_every"]);
+    let _ = writeln!(
+        m,
+        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).",
+        r["lost_samples"], r["truth_every"]
+    );
     let _ = writeln!(m, "\n## Events\n");
     for svc in ["plant", "controller", "logger"] {
         if let Some(ev) = r["services"][svc]["events"].as_object() {
@@ -372,7 +520,15 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         }
     }
     if let Some(d) = r["trajectory_digest"].as_str() {
-        let _ = writeln!(m, "\nTrajectory digest (SHA-256 of every truth sample{}): `{d}`", if r["mode"] == "lockstep" { ", reproducible in lockstep" } else { "; realtime runs are not reproducible" });
+        let _ = writeln!(
+            m,
+            "\nTrajectory digest (SHA-256 of every truth sample{}): `{d}`",
+            if r["mode"] == "lockstep" {
+                ", reproducible in lockstep"
+            } else {
+                "; realtime runs are not reproducible"
+            }
+        );
     }
     let _ = writeln!(m, "\n## Figures\n");
     for f in figures {
@@ -380,7 +536,10 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
             let _ = writeln!(m, "![{name}]({name})\n");
         }
     }
-    let _ = writeln!(m, "Raw data: `run.mcap` (open in Foxglove), `*.hlog` (HdrHistogram interval logs, ns), `*.hgrm` (percentile distributions, µs), `config.toml`.");
+    let _ = writeln!(
+        m,
+        "Raw data: `run.mcap` (open in Foxglove), `*.hlog` (HdrHistogram interval logs, ns), `*.hgrm` (percentile distributions, µs), `config.toml`."
+    );
     m
 }
 
@@ -403,30 +562,61 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
             &path,
             &format!("rotor pose — {title_tail}"),
             &[
-                Panel { y_label: "radial position [m]".into(), lines: vec![line("x", 0), line("y", 1)], limit: Some((c.radial_limit_m, "d_max".into())), show_limit_range: true },
-                Panel { y_label: "axial position z [m]".into(), lines: vec![line("z", 2)], limit: Some((c.axial_limit_m, "axial limit".into())), show_limit_range: false },
-                Panel { y_label: "tilt [rad]".into(), lines: vec![line("θx", 3), line("θy", 4)], limit: Some((c.tilt_limit_rad, "θ_max".into())), show_limit_range: true },
+                Panel {
+                    y_label: "radial position [m]".into(),
+                    lines: vec![line("x", 0), line("y", 1)],
+                    limit: Some((c.radial_limit_m, "d_max".into())),
+                    show_limit_range: true,
+                },
+                Panel {
+                    y_label: "axial position z [m]".into(),
+                    lines: vec![line("z", 2)],
+                    limit: Some((c.axial_limit_m, "axial limit".into())),
+                    show_limit_range: false,
+                },
+                Panel {
+                    y_label: "tilt [rad]".into(),
+                    lines: vec![line("θx", 3), line("θy", 4)],
+                    limit: Some((c.tilt_limit_rad, "θ_max".into())),
+                    show_limit_range: true,
+                },
             ],
         )?;
         out.push(path);
     }
     for svc in ["plant", "controller", "logger"] {
         let mut series = Vec::new();
-        for (n, label) in [("jitter", "period jitter"), ("exec", "execution time"), ("latency", "sensor → command")] {
+        for (n, label) in [
+            ("jitter", "period jitter"),
+            ("exec", "execution time"),
+            ("latency", "sensor → command"),
+        ] {
             if let Some(h) = i.hists.get(&(svc.to_string(), n.to_string())) {
                 let pts: Vec<(f64, f64)> = h
                     .iter_quantiles(5)
                     .filter(|v| v.quantile_iterated_to() < 1.0)
-                    .map(|v| (1.0 / (1.0 - v.quantile_iterated_to()), (v.value_iterated_to().max(1)) as f64 / 1000.0))
+                    .map(|v| {
+                        (
+                            1.0 / (1.0 - v.quantile_iterated_to()),
+                            (v.value_iterated_to().max(1)) as f64 / 1000.0,
+                        )
+                    })
                     .collect();
                 if !pts.is_empty() {
-                    series.push(Line { label: format!("{label} (max {:.1} µs)", h.max() as f64 / 1000.0), points: pts });
+                    series.push(Line {
+                        label: format!("{label} (max {:.1} µs)", h.max() as f64 / 1000.0),
+                        points: pts,
+                    });
                 }
             }
         }
         if !series.is_empty() {
             let path = dir.join(format!("{svc}-latency.png"));
-            percentile_plot(&path, &format!("{svc}: latency percentiles — {title_tail}"), &series)?;
+            percentile_plot(
+                &path,
+                &format!("{svc}: latency percentiles — {title_tail}"),
+                &series,
+            )?;
             out.push(path);
         }
     }
@@ -439,7 +629,10 @@ pub fn write_all(dir: &Path) -> Result<Value> {
     let inputs = load(dir)?;
     let report = build_json(&inputs);
     let figs = figures(dir, &inputs, &report)?;
-    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report)? + "\n")?;
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )?;
     std::fs::write(dir.join("report.md"), build_md(&inputs, &report, &figs))?;
     Ok(report)
 }

@@ -222,7 +222,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     lp.tel.stats(final_stats);
     let tick = lp.plant.tick();
     let sim_ns = (lp.plant.time_s() * 1e9) as u64;
-    lp.tel.event(event_kind::SERVICE_STOP, tick, sim_ns, 0.0, [tick, 0, 0, 0]);
+    lp.tel
+        .event(event_kind::SERVICE_STOP, tick, sim_ns, 0.0, [tick, 0, 0, 0]);
     let truth = lp.plant.truth();
     let sim_s = lp.plant.time_s();
     let cfg = *lp.plant.config();
@@ -287,7 +288,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         extra,
     };
     if let Some(p) = &opts.stats {
-        stats.write(p).with_context(|| format!("writing {}", p.display()))?;
+        stats
+            .write(p)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(stats)
 }
@@ -313,7 +316,7 @@ impl Loop<'_> {
             max_radial_m: self.max_r,
             max_tilt_rad: self.max_tilt,
             max_axial_m: self.max_z,
-            digest: [0; 32],
+            ..LoopStats::default()
         }
     }
 
@@ -375,7 +378,12 @@ impl Loop<'_> {
     /// Takes every queued command; keeps the newest (highest tick); returns whether
     /// one answers `tick`, recording its sensor-to-command latency.
     #[inline]
-    fn drain(&mut self, tick: u64, frame_pub_ns: u64, newest: &mut Option<ActuatorCommand>) -> Result<bool> {
+    fn drain(
+        &mut self,
+        tick: u64,
+        frame_pub_ns: u64,
+        newest: &mut Option<ActuatorCommand>,
+    ) -> Result<bool> {
         let mut answered = false;
         while let Some(cmd) = ipc::receive(&self.command_sub)? {
             self.commands += 1;
@@ -407,7 +415,8 @@ impl Loop<'_> {
             if wake.skipped > 0 {
                 self.overruns += wake.skipped;
                 let sim = (self.plant.time_s() * 1e9) as u64;
-                self.tel.event(event_kind::OVERRUN, k, sim, 0.0, [wake.skipped, 0, 0, 0]);
+                self.tel
+                    .event(event_kind::OVERRUN, k, sim, 0.0, [wake.skipped, 0, 0, 0]);
             }
             let t0 = wake.actual_ns;
             if k > 0 {
@@ -419,7 +428,13 @@ impl Loop<'_> {
                     self.misses += 1;
                     self.stale_in_a_row += 1;
                     let sim = (self.plant.time_s() * 1e9) as u64;
-                    self.tel.event(event_kind::DEADLINE_MISS, k - 1, sim, 0.0, [self.stale_in_a_row, 0, 0, 0]);
+                    self.tel.event(
+                        event_kind::DEADLINE_MISS,
+                        k - 1,
+                        sim,
+                        0.0,
+                        [self.stale_in_a_row, 0, 0, 0],
+                    );
                 }
                 match newest {
                     Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
@@ -507,9 +522,12 @@ impl Loop<'_> {
                 // whether anybody still publishes commands.
                 ipc::cleanup_dead_nodes();
                 if ipc::publisher_count(self.command_svc) == 0 {
-                    tracing::warn!("plant: tick {k}: no controller left; continuing in the safe state");
+                    tracing::warn!(
+                        "plant: tick {k}: no controller left; continuing in the safe state"
+                    );
                     let sim = (self.plant.time_s() * 1e9) as u64;
-                    self.tel.event(event_kind::CONTROLLER_LOST, k, sim, 0.0, [0; 4]);
+                    self.tel
+                        .event(event_kind::CONTROLLER_LOST, k, sim, 0.0, [0; 4]);
                     controller_gone = true;
                 }
             }

@@ -66,7 +66,9 @@ pub struct HistLog {
 
 impl std::fmt::Debug for HistLog {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HistLog").field("index", &self.index).finish_non_exhaustive()
+        f.debug_struct("HistLog")
+            .field("index", &self.index)
+            .finish_non_exhaustive()
     }
 }
 
@@ -144,7 +146,9 @@ pub struct HistLogs {
 
 impl std::fmt::Debug for HistLogs {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HistLogs").field("names", &self.names).finish_non_exhaustive()
+        f.debug_struct("HistLogs")
+            .field("names", &self.names)
+            .finish_non_exhaustive()
     }
 }
 
@@ -203,7 +207,11 @@ impl HistLogs {
 
     /// Sends the last intervals, stops the writer, and writes a `.hgrm` percentile
     /// distribution per log. Returns the whole-run percentiles, in `names` order.
-    pub fn finish(mut self, logs: Vec<HistLog>, end_ns: u64) -> Result<Vec<Percentiles>, HistLogError> {
+    pub fn finish(
+        mut self,
+        logs: Vec<HistLog>,
+        end_ns: u64,
+    ) -> Result<Vec<Percentiles>, HistLogError> {
         let mut out = Vec::with_capacity(logs.len());
         let mut totals = Vec::with_capacity(logs.len());
         for log in logs {
@@ -272,7 +280,9 @@ fn writer_thread(
     let mut writers = Vec::with_capacity(paths.len());
     for (f, s) in files.iter_mut().zip(serializers.iter_mut()) {
         let w = IntervalLogWriterBuilder::new()
-            .add_comment(&format!("maglev-rt {service}: values in ns; one interval per ~1 s"))
+            .add_comment(&format!(
+                "maglev-rt {service}: values in ns; one interval per ~1 s"
+            ))
             .with_start_time(now)
             .with_base_time(now)
             .begin_log_with(f, s)
@@ -304,11 +314,19 @@ fn writer_thread(
 pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
     let mut out = BufWriter::new(File::create(path)?);
     let scale = 1000.0;
-    writeln!(out, "{:>12} {:>14} {:>10} {:>14}\n", "Value", "Percentile", "TotalCount", "1/(1-Percentile)")?;
+    writeln!(
+        out,
+        "{:>12} {:>14} {:>10} {:>14}\n",
+        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+    )?;
     if !h.is_empty() {
         for v in h.iter_quantiles(5) {
             let q = v.quantile_iterated_to();
-            let inv = if q < 1.0 { 1.0 / (1.0 - q) } else { f64::INFINITY };
+            let inv = if q < 1.0 {
+                1.0 / (1.0 - q)
+            } else {
+                f64::INFINITY
+            };
             if inv.is_finite() {
                 writeln!(
                     out,
@@ -335,7 +353,12 @@ pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
         h.mean() / scale,
         h.stdev() / scale
     )?;
-    writeln!(out, "#[Max     = {:>12.3}, Total count    = {:>12}]", h.max() as f64 / scale, h.len())?;
+    writeln!(
+        out,
+        "#[Max     = {:>12.3}, Total count    = {:>12}]",
+        h.max() as f64 / scale,
+        h.len()
+    )?;
     writeln!(
         out,
         "#[Buckets = {:>12}, SubBuckets     = {:>12}]",
@@ -367,9 +390,13 @@ mod tests {
         assert_eq!(p[0].count, 3000);
         assert_eq!(p[1].max, 7);
         let text = std::fs::read_to_string(dir.join("svc-a.hlog")).unwrap();
-        let intervals = text.lines().filter(|l| !l.starts_with('#') && l.contains("HISTF")).count();
+        let intervals = text
+            .lines()
+            .filter(|l| !l.starts_with('#') && l.contains("HISTF"))
+            .count();
         assert_eq!(intervals, 3, "{text}");
-        let iter = hdrhistogram::serialization::interval_log::IntervalLogIterator::new(text.as_bytes());
+        let iter =
+            hdrhistogram::serialization::interval_log::IntervalLogIterator::new(text.as_bytes());
         let mut total = 0;
         for item in iter {
             if let Ok(hdrhistogram::serialization::interval_log::LogEntry::Interval(h)) = item {

@@ -10,6 +10,36 @@ use crate::clock::now_ns;
 use crate::ipc::{IpcError, Pub, open_stream, publisher};
 use crate::rt::RtGrant;
 
+/// Resource usage of this process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Usage {
+    /// User CPU time, ns.
+    pub user_ns: u64,
+    /// System CPU time, ns.
+    pub sys_ns: u64,
+    /// Peak resident set size, KiB.
+    pub max_rss_kib: u64,
+}
+
+/// `getrusage(RUSAGE_SELF)`: a short, non-blocking system call.
+pub fn rusage() -> Usage {
+    // SAFETY: rusage is plain old data; all-zero is a valid value.
+    #[allow(unsafe_code)]
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `ru` is a valid, writable rusage for the kernel to fill.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    if rc != 0 {
+        return Usage::default();
+    }
+    let ns = |tv: libc::timeval| tv.tv_sec as u64 * 1_000_000_000 + tv.tv_usec as u64 * 1000;
+    Usage {
+        user_ns: ns(ru.ru_utime),
+        sys_ns: ns(ru.ru_stime),
+        max_rss_kib: u64::try_from(ru.ru_maxrss).unwrap_or(0),
+    }
+}
+
 /// The stats and events publishers of one service.
 pub struct Telemetry {
     service: u32,
@@ -21,7 +51,9 @@ pub struct Telemetry {
 
 impl std::fmt::Debug for Telemetry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Telemetry").field("service", &self.service).finish_non_exhaustive()
+        f.debug_struct("Telemetry")
+            .field("service", &self.service)
+            .finish_non_exhaustive()
     }
 }
 
@@ -57,11 +89,16 @@ impl Telemetry {
         }
     }
 
-    /// Publishes loop statistics (the service and publish time are filled in).
+    /// Publishes loop statistics (the service, publish time and resource usage are
+    /// filled in).
     #[inline]
     pub fn stats(&mut self, mut s: LoopStats) {
         s.service = self.service;
         s.publish_time_ns = now_ns();
+        let u = rusage();
+        s.cpu_user_ns = u.user_ns;
+        s.cpu_sys_ns = u.sys_ns;
+        s.max_rss_kib = u.max_rss_kib;
         if self.stats.send_copy(s).is_err() {
             self.send_failures += 1;
         }
@@ -76,7 +113,12 @@ impl Telemetry {
             0,
             0,
             f64::from(std::process::id()),
-            [core, sched, u64::from(grant.priority), u64::from(grant.mlocked)],
+            [
+                core,
+                sched,
+                u64::from(grant.priority),
+                u64::from(grant.mlocked),
+            ],
         );
         for r in &grant.refused {
             let what = if r.starts_with("pin") {

@@ -1,0 +1,208 @@
+//! The logging service's artifacts, read back by standard tools: the MCAP by the
+//! official Python `mcap` reader, the interval logs by the Python `hdrhistogram`
+//! package (both installed by `.ci/run`), and a logger killed with SIGKILL.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use maglev_e2e::{binary, repo_root, run, scratch_dir, unique};
+use serde_json::Value;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const T: Duration = Duration::from_secs(120);
+
+fn python(script: &str, args: &[&str]) -> Value {
+    let path = repo_root().join("tests").join("python").join(script);
+    let out = Command::new("python3")
+        .arg(&path)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python3 {script} failed (pip install mcap hdrhistogram?):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn run_into(dir: &Path, args: &[&str]) -> Value {
+    let ns = unique("e2e-log");
+    let mut full = vec![
+        "run",
+        "--json",
+        "--namespace",
+        &ns,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    full.extend_from_slice(args);
+    let out = run("maglev", &full, T).unwrap();
+    assert!(out.status.success(), "{}", out.stderr);
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn mcap_decodes_with_the_official_reader_and_counts_match_the_ticks() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("mcap").unwrap();
+    let r = run_into(&dir, &["--duration", "2"]);
+    let m = python("check_mcap.py", &[dir.join("run.mcap").to_str().unwrap()]);
+    assert_eq!(m["bad"].as_array().unwrap().len(), 0, "{m}");
+    for topic in [
+        "/maglev/sensor",
+        "/maglev/command",
+        "/maglev/truth",
+        "/maglev/stats",
+        "/maglev/events",
+    ] {
+        assert!(
+            m["counts"][topic].as_u64().unwrap_or(0) > 0,
+            "no messages on {topic}"
+        );
+        assert_eq!(
+            m["counts"][topic], m["decoded"][topic],
+            "{topic} not all decoded"
+        );
+    }
+    let lost = &r["lost_by_stream"];
+    assert_eq!(
+        m["counts"]["/maglev/sensor"].as_u64().unwrap() + lost["sensor"].as_u64().unwrap(),
+        20_000
+    );
+    assert_eq!(
+        m["counts"]["/maglev/truth"].as_u64().unwrap() + lost["truth"].as_u64().unwrap(),
+        20_000
+    );
+    let answered = r["services"]["controller"]["ticks"].as_u64().unwrap();
+    assert_eq!(
+        m["counts"]["/maglev/command"].as_u64().unwrap() + lost["command"].as_u64().unwrap(),
+        answered
+    );
+    assert_eq!(
+        m["services_started"],
+        serde_json::json!(["controller", "logger", "plant"])
+    );
+    for s in ["plant", "controller", "logger"] {
+        assert!(m["final_stats"][s].is_object(), "no final stats of {s}");
+    }
+    assert_eq!(m["final_stats"]["plant"]["iterations"], 20_000);
+}
+
+#[test]
+fn hlogs_read_back_with_hdrhistogram_match_report_json() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("hlog").unwrap();
+    let r = run_into(&dir, &["--duration", "2.5"]);
+    for (svc, file, key) in [
+        ("plant", "plant-jitter.hlog", "period_jitter_ns"),
+        ("plant", "plant-exec.hlog", "exec_ns"),
+        ("controller", "controller-jitter.hlog", "period_jitter_ns"),
+        ("logger", "logger-jitter.hlog", "period_jitter_ns"),
+    ] {
+        let h = python("check_hlog.py", &[dir.join(file).to_str().unwrap()]);
+        let rep = &r["services"][svc][key];
+        assert!(h["intervals"].as_u64().unwrap() >= 2, "{file}: {h}");
+        for k in ["count", "p50", "p99", "max"] {
+            assert_eq!(h[k], rep[k], "{file} {k}: python {h} vs report {rep}");
+        }
+    }
+    let lat = python(
+        "check_hlog.py",
+        &[dir.join("plant-latency.hlog").to_str().unwrap()],
+    );
+    let rep = &r["closed_loop"]["sensor_to_command_ns"];
+    for k in ["count", "p50", "p99", "p999", "max"] {
+        assert_eq!(lat[k], rep[k], "latency {k}");
+    }
+    // The report is a pure function of the run folder: regenerate and compare.
+    for f in ["report.json", "report.md", "pose.png", "plant-latency.png"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+        std::fs::remove_file(dir.join(f)).unwrap();
+    }
+    let out = run("maglev", &["report", "--json", dir.to_str().unwrap()], T).unwrap();
+    assert!(out.status.success(), "{}", out.stderr);
+    let again: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(again, r);
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for s in [
+        "Real-time grants",
+        "Stability",
+        "Latency and jitter",
+        "Lost samples",
+        "pose.png",
+    ] {
+        assert!(md.contains(s), "report.md lacks {s}");
+    }
+    let png = std::fs::read(dir.join("plant-latency.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+}
+
+#[test]
+fn a_logger_killed_with_sigkill_leaves_a_readable_file() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("sigkill").unwrap();
+    let ns = unique("e2e-kill");
+    let spawn = |name: &str, args: &[&str]| {
+        Command::new(binary(name).unwrap())
+            .args(args)
+            .current_dir(repo_root())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut logger = spawn(
+        "maglev-logger",
+        &["--namespace", &ns, "--out", dir.to_str().unwrap()],
+    );
+    let mut controller = spawn("maglev-controller", &["--namespace", &ns]);
+    let mut plant = spawn(
+        "maglev-plant",
+        &[
+            "--namespace",
+            &ns,
+            "--ticks",
+            "40000",
+            "--wait-for-subscribers",
+            "2",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(2600));
+    logger.kill().unwrap(); // SIGKILL: no destructor, no MCAP footer
+    logger.wait().unwrap();
+    let start = Instant::now();
+    while plant.try_wait().unwrap().is_none() {
+        assert!(start.elapsed() < T, "plant did not finish");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = Command::new("kill")
+        .args(["-INT", &controller.id().to_string()])
+        .status();
+    let _ = controller.wait();
+    let m = python(
+        "check_mcap.py",
+        &[dir.join("run.mcap").to_str().unwrap(), "--partial"],
+    );
+    assert_eq!(m["bad"].as_array().unwrap().len(), 0, "{m}");
+    // Chunks are closed every second: at least the first second of frames survived,
+    // and nothing after the kill (4 s of frames) can be there.
+    let sensor = m["counts"]["/maglev/sensor"].as_u64().unwrap_or(0);
+    assert!(
+        (10_000..40_000).contains(&sensor),
+        "{sensor} sensor frames: {m}"
+    );
+    assert_eq!(
+        m["counts"]["/maglev/sensor"],
+        m["decoded"]["/maglev/sensor"]
+    );
+    assert!(
+        m["stopped_early"].is_string(),
+        "a killed logger leaves no footer: {m}"
+    );
+}

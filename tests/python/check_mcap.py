@@ -1,0 +1,62 @@
+"""Reads a maglev run.mcap with the official `mcap` reader only (no project code):
+decodes every message (JSON, checked against its channel's JSON Schema property
+list) and prints a JSON summary. With --partial the file may be truncated (a killed
+logger): messages are read in order until the data runs out.
+
+usage: python3 check_mcap.py FILE [--partial]
+"""
+import collections
+import json
+import sys
+
+from mcap.reader import NonSeekingReader, make_reader
+
+
+def main() -> int:
+    path = sys.argv[1]
+    partial = "--partial" in sys.argv[2:]
+    counts = collections.Counter()
+    decoded = collections.Counter()
+    bad = []
+    services_started = set()
+    final_stats = {}
+    stopped_early = None
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f) if partial else make_reader(f)
+        # In file order: log-time ordering would load everything first, and a
+        # truncated file raises at its unfinished last chunk.
+        it = reader.iter_messages(log_time_order=False)
+        while True:
+            try:
+                schema, channel, message = next(it)
+            except StopIteration:
+                break
+            except Exception as e:  # truncated file: the reader runs out of data
+                if not partial:
+                    raise
+                stopped_early = f"{type(e).__name__}: {e}"
+                break
+            counts[channel.topic] += 1
+            props = set(json.loads(schema.data)["properties"])
+            msg = json.loads(message.data)
+            if set(msg) != props:
+                bad.append((channel.topic, sorted(set(msg) ^ props)))
+                continue
+            decoded[channel.topic] += 1
+            if channel.topic == "/maglev/events" and msg["kind"] == "service_start":
+                services_started.add(msg["service"])
+            if channel.topic == "/maglev/stats" and msg["is_final"]:
+                final_stats[msg["service"]] = msg
+    print(json.dumps({
+        "counts": counts,
+        "decoded": decoded,
+        "bad": bad[:10],
+        "services_started": sorted(services_started),
+        "final_stats": final_stats,
+        "stopped_early": stopped_early,
+    }))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
