@@ -320,7 +320,9 @@ pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
         "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
     )?;
     if !h.is_empty() {
+        let mut cumulative = 0u64;
         for v in h.iter_quantiles(5) {
+            cumulative += v.count_since_last_iteration();
             let q = v.quantile_iterated_to();
             let inv = if q < 1.0 {
                 1.0 / (1.0 - q)
@@ -333,7 +335,7 @@ pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
                     "{:>12.3} {:>2.12} {:>10} {:>14.2}",
                     v.value_iterated_to() as f64 / scale,
                     q,
-                    v.count_since_last_iteration() + 0,
+                    cumulative,
                     inv
                 )?;
             } else {
@@ -342,7 +344,7 @@ pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
                     "{:>12.3} {:>2.12} {:>10}",
                     v.value_iterated_to() as f64 / scale,
                     q,
-                    v.count_since_last_iteration()
+                    cumulative
                 )?;
             }
         }
