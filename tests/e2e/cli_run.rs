@@ -62,11 +62,11 @@ fn realtime_run_levitates_the_rotor_across_processes() {
     // The disturbance really moved the rotor, and it was held within limits.
     let rmax = r["max_radial_displacement_m"].as_f64().unwrap();
     assert!(rmax > 1e-5 && rmax < 0.002, "max r {rmax}");
-    // Every published sample is accounted for: received by the logger or lost.
-    let streams = &r["logger_streams"];
+    // Every published sample is accounted for: recorded by the logger or lost.
+    let recorded = &r["mcap_messages"];
     let lost = &r["lost_by_stream"];
     assert_eq!(
-        streams["sensor"]["received"].as_u64().unwrap() + lost["sensor"].as_u64().unwrap(),
+        recorded["/maglev/sensor"].as_u64().unwrap() + lost["sensor"].as_u64().unwrap(),
         20_000
     );
     for s in ["plant", "controller", "logger"] {

@@ -420,7 +420,7 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         while let Some(t) = ipc::receive(&t_sub)? {
             tl.see(t.tick);
-            if t.tick % truth_every == 0 {
+            if t.tick.is_multiple_of(truth_every) {
                 rec.write(2, t.sim_time_ns, t.publish_time_ns, &t)?;
             } else {
                 truth_skipped += 1;

@@ -78,7 +78,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 s.truth_max[0] = s.truth_max[0].max(pose[0].hypot(pose[1]));
                 s.truth_max[1] = s.truth_max[1].max(pose[3].hypot(pose[4]));
                 s.truth_max[2] = s.truth_max[2].max(pose[2].abs());
-                if truth_seen % truth_every == 0 {
+                if truth_seen.is_multiple_of(truth_every) {
                     pose_all.push((msg.log_time as f64 * 1e-9, pose));
                     if pose_all.len() >= 2 * PLOT_POINTS {
                         // Halve the resolution: keep every other point from now on.
