@@ -24,12 +24,28 @@ fn maglev_run(args: &[&str]) -> (Value, i32) {
     let mut full = vec!["run", "--json", "--out", d, "--namespace", &ns];
     full.extend_from_slice(args);
     let out = run("maglev", &full, T).unwrap();
-    let report: Value = serde_json::from_str(
+    let mut report: Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("report.json"))
             .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
     )
     .unwrap();
+    report["run_dir"] = Value::String(d.to_string());
     (report, out.status.code().unwrap_or(-1))
+}
+
+/// The services' logs of a run, for failure messages.
+fn logs(r: &Value) -> String {
+    let Some(dir) = r["run_dir"].as_str() else {
+        return String::new();
+    };
+    ["plant", "controller", "logger"]
+        .iter()
+        .map(|s| {
+            let text = std::fs::read_to_string(std::path::Path::new(dir).join(format!("{s}.log")))
+                .unwrap_or_default();
+            format!("--- {s}.log\n{text}")
+        })
+        .collect()
 }
 
 fn no_services_left(ns: &str) {
@@ -45,7 +61,7 @@ fn no_services_left(ns: &str) {
 fn realtime_run_levitates_the_rotor_across_processes() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (r, code) = maglev_run(&["--duration", "2"]);
-    assert_eq!(code, 0, "{r:#}");
+    assert_eq!(code, 0, "exit {}\n{}", r["exit"], logs(&r));
     assert_eq!(r["mode"], "realtime");
     assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
     let plant = &r["services"]["plant"];

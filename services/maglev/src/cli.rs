@@ -437,7 +437,7 @@ fn ipc_list(namespace: Option<&str>, out: &mut dyn Write) -> Result<u8> {
         None => "maglev/".to_string(),
     };
     let mut found = Vec::new();
-    ipc::Service::list(Config::global_config(), |s| {
+    ipc::Service::list(maglev_runtime::ipc::config(), |s| {
         let name = s.static_details.name().to_string();
         if name.starts_with(&prefix) {
             found.push(name);

@@ -191,6 +191,22 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
     })
 }
 
+/// Runs `f` on a helper thread and waits at most `limit` for it (`None`: timed out;
+/// the thread is left to finish or die with the process).
+fn bounded<T: Send + 'static>(limit: Duration, f: fn() -> T) -> Option<T> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(v) => Some(v),
+        Err(_) => {
+            tracing::warn!("iceoryx2 dead-node clean-up did not finish within {limit:?}");
+            None
+        }
+    }
+}
+
 /// Path of a sibling binary of the running executable.
 fn sibling(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the maglev executable")?;
@@ -239,6 +255,20 @@ impl Proc {
 
 fn spawn(name: &'static str, mut cmd: Command, dir: &Path) -> Result<Proc> {
     let log = File::create(dir.join(format!("{name}.log")))?;
+    // If the launcher dies (even by SIGKILL), the services get SIGTERM and stop
+    // cleanly instead of running on as orphans.
+    // SAFETY: the closure runs in the forked child before exec and only calls
+    // prctl(2), which is async-signal-safe.
+    #[allow(unsafe_code)]
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
     let child = cmd
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
@@ -299,7 +329,10 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     let term = Termination::install().context("installing signal handlers")?;
     maglev_runtime::ipc::quiet_iceoryx();
     // Leftovers of processes that crashed earlier would otherwise linger.
-    let cleaned_before = maglev_runtime::ipc::cleanup_dead_nodes();
+    let cleaned_before = bounded(
+        Duration::from_secs(5),
+        maglev_runtime::ipc::cleanup_dead_nodes,
+    );
     let ns = resolved.run.namespace.clone();
     let cfg = config_path.to_string_lossy().to_string();
     let stats = |n: &str| dir.join(format!("{n}.json"));
@@ -370,6 +403,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     let started = Instant::now();
     let mut interrupted = false;
     let mut logger_gone = false;
+    let mut plant_done_at: Option<Instant> = None;
     loop {
         if term.requested() && !interrupted {
             interrupted = true;
@@ -377,6 +411,16 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
             break;
         }
         if procs[plant_ix].poll()? {
+            break;
+        }
+        // The plant writes its stats when its loop is done; if it then does not exit
+        // within the grace period, it is stuck in shutdown: stop waiting for it.
+        if plant_done_at.is_none() && stats("plant").is_file() {
+            plant_done_at = Some(Instant::now());
+        }
+        if plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(req.grace_ms.max(100)))
+        {
+            bar.println("maglev run: the plant finished but did not exit; stopping it");
             break;
         }
         // A service that dies early is reported; the plant copes with a missing
@@ -398,8 +442,12 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     stop(&mut procs[plant_ix..], grace)?;
     stop(&mut procs[..plant_ix], grace)?;
     let wall_s = started.elapsed().as_secs_f64();
-    // A service that crashed (or was SIGKILLed) left its node behind: clean it.
-    let cleaned_after = maglev_runtime::ipc::cleanup_dead_nodes();
+    // A service that crashed (or was SIGKILLed) left its node behind: clean it, but
+    // never let a stuck clean-up hang the launcher.
+    let cleaned_after = bounded(
+        Duration::from_secs(5),
+        maglev_runtime::ipc::cleanup_dead_nodes,
+    );
 
     let exits: serde_json::Map<String, Value> = procs
         .iter()

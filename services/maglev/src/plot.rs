@@ -76,6 +76,12 @@ fn ensure_font() -> Result<(), PlotError> {
     res.clone().map_err(|tried| PlotError::NoFont { tried })
 }
 
+/// A title font size that fits `title` into the 1100 px wide figures.
+fn title_size(title: &str, max: u32) -> u32 {
+    let chars = title.chars().count().max(1) as u32;
+    (1900 / chars).clamp(11, max)
+}
+
 const COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -97,7 +103,7 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
     let root = BitMapBackend::new(path, (1100, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root
-        .titled(title, ("sans-serif", 26))
+        .titled(title, ("sans-serif", title_size(title, 26)))
         .map_err(|e| err(&e))?;
     let areas = root.split_evenly((panels.len().max(1), 1));
     let (t0, t1) = panels
@@ -237,7 +243,7 @@ pub fn percentile_plot(path: &Path, title: &str, series: &[Line]) -> Result<(), 
     let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root
-        .titled(title, ("sans-serif", 20))
+        .titled(title, ("sans-serif", title_size(title, 20)))
         .map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
         .margin(16)

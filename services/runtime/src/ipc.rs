@@ -60,9 +60,9 @@ pub fn subscriber_count<T: Payload>(f: &Factory<T>) -> usize {
 /// that died without cleaning up); returns how many nodes were cleaned.
 pub fn cleanup_dead_nodes() -> usize {
     use iceoryx2::node::NodeState;
-    use iceoryx2::prelude::{CallbackProgression, Config};
+    use iceoryx2::prelude::CallbackProgression;
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config(), |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -130,6 +130,19 @@ pub fn quiet_iceoryx() {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
 }
 
+/// The iceoryx2 configuration of every maglev process: the defaults (no config-file
+/// lookup), except that a node does not try to clean up other, dead nodes when it is
+/// dropped: exiting services must not wait on each other's clean-up; the launcher
+/// reaps dead nodes explicitly ([`cleanup_dead_nodes`]).
+pub fn config() -> &'static iceoryx2::prelude::Config {
+    static CONFIG: std::sync::OnceLock<iceoryx2::prelude::Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        let mut c = iceoryx2::prelude::Config::default();
+        c.global.node.cleanup_dead_nodes_on_destruction = false;
+        c
+    })
+}
+
 /// Creates this process's node.
 pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     let err = |message: String| IpcError::Node {
@@ -139,6 +152,7 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     let node_name = name.try_into().map_err(|e| err(format!("{e:?}")))?;
     NodeBuilder::new()
         .name(&node_name)
+        .config(config())
         .create::<ipc::Service>()
         .map_err(|e| err(e.to_string()))
 }

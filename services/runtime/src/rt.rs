@@ -69,6 +69,14 @@ fn errno_text() -> String {
     format!("{name} {e}").trim().to_string()
 }
 
+/// Whether the process runs as root (effective uid 0).
+pub fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    #[allow(unsafe_code)]
+    let uid = unsafe { libc::geteuid() };
+    uid == 0
+}
+
 /// Applies `spec` to the calling thread. `who` names the service in messages.
 pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefused> {
     let mut g = RtGrant {
