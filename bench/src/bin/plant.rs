@@ -1,11 +1,13 @@
 //! `plant`: how fast is the plant model?
 //!
-//! Question: how many RK4 steps per second does the plant integrate on one core, and
-//! how many simulated seconds per wall-clock second does the in-process closed loop
-//! reach on a scenario? Prints a table and writes JSON.
+//! Question: how many RK4 steps per second does the plant integrate on one core, how
+//! many simulated seconds per wall-clock second does the in-process closed loop reach
+//! on a scenario, and how many does the lockstep run across processes
+//! (`maglev run --mode lockstep`, plant, controller and logger over iceoryx2)? Prints
+//! a table and writes JSON.
 //!
 //! ```text
-//! cargo run --release -p maglev-bench --bin plant -- [--seconds 5] [--scenario dynamic-environment] [--json out.json]
+//! cargo run --release -p maglev-bench --bin plant -- [--seconds 5] [--scenario dynamic-environment] [--lockstep-seconds 20] [--json out.json]
 //! ```
 
 use std::hint::black_box;
@@ -30,9 +32,42 @@ struct Args {
     /// Scenario for the closed-loop figure.
     #[arg(long, default_value = "dynamic-environment")]
     scenario: String,
+    /// Simulated seconds of the lockstep run across processes (0 skips it).
+    #[arg(long, default_value_t = 20.0)]
+    lockstep_seconds: f64,
     /// Write the results as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+/// Simulated seconds per wall second of `maglev run --mode lockstep`.
+fn lockstep(seconds: f64) -> Result<Option<f64>> {
+    if seconds <= 0.0 {
+        return Ok(None);
+    }
+    let exe = std::env::current_exe()?;
+    let dir = exe.parent().context("exe folder")?;
+    let out = dir.join(format!("bench-lockstep-{}", std::process::id()));
+    let status = std::process::Command::new(dir.join("maglev"))
+        .args([
+            "run",
+            "--json",
+            "--mode",
+            "lockstep",
+            "--duration",
+            &seconds.to_string(),
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .context("running maglev run --mode lockstep")?;
+    if !status.success() {
+        anyhow::bail!("maglev run --mode lockstep failed: {status}");
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
+    Ok(r["sim_s_per_wall_s"].as_f64())
 }
 
 /// RK4 steps per wall second of the plant alone, holding a levitating command.
@@ -74,6 +109,7 @@ fn main() -> Result<()> {
             r.realtime_factor(),
         ));
     }
+    let ls = lockstep(args.lockstep_seconds)?;
     println!("plant model throughput (one core)");
     println!("{:<44}{:>16}{:>14}", "case", "RK4 steps/s", "steps");
     println!(
@@ -97,10 +133,18 @@ fn main() -> Result<()> {
             sim
         );
     }
+    if let Some(f) = ls {
+        println!(
+            "{:<44}{:>16.1}{:>14.1}",
+            "lockstep across processes (maglev run)", f, args.lockstep_seconds
+        );
+    }
     if let Some(path) = args.json {
         let doc = json!({
             "plant_only_steps_per_s": quiet_rate,
             "plant_only_disturbed_steps_per_s": dist_rate,
+            "lockstep_processes_sim_s_per_wall_s": ls,
+            "lockstep_seconds": args.lockstep_seconds,
             "closed_loop": loops.iter().map(|(n, sim, wall, f)| json!({
                 "scenario": s.name, "run": n, "simulated_s": sim, "wall_s": wall, "sim_s_per_wall_s": f
             })).collect::<Vec<_>>(),

@@ -30,7 +30,6 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use maglev_bench::{header, hist, machine, pct, row, setup_thread, write_json};
-use maglev_runtime::clock::sleep_until_ns;
 use maglev_runtime::{Percentiles, now_ns};
 use maglev_types::{ActuatorCommand, PlantTruth, SensorFrame};
 use serde_json::{Value, json};
@@ -51,6 +50,9 @@ struct Args {
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// SCHED_FIFO priority of the sender and the blocking receivers (0: SCHED_OTHER).
+    #[arg(long, default_value_t = 0)]
+    priority: u8,
     /// Internal: run as the receiving child.
     #[arg(long, hide = true)]
     role: Option<String>,
@@ -98,11 +100,16 @@ fn receiver(a: &Args) -> Result<()> {
     let name = a.name.clone().unwrap_or_default();
     let size = payload_size(&p)?;
     let spinning = t == "iceoryx2-poll";
-    let rt = setup_thread("receiver", Some(1), if spinning { 0 } else { 80 });
+    // RT setup happens right before "ready" (after the transport is set up).
+    // Busy-polling receivers stay SCHED_OTHER (a SCHED_FIFO thread spinning 100 % is
+    // throttled by the kernel); blocking ones take --priority.
+    let rt_prio = if spinning { 0 } else { a.priority };
+    let mut rt = String::new();
     let mut h = hist()?;
     let n = a.messages;
     let out = std::io::stdout();
-    let ready = |extra: &str| -> Result<()> {
+    let mut ready = |extra: &str| -> Result<()> {
+        rt = setup_thread("receiver", Some(1), rt_prio);
         let mut o = out.lock();
         writeln!(o, "ready {extra}")?;
         o.flush()?;
@@ -223,10 +230,18 @@ fn wait_for_subscriber(subscribers: impl Fn() -> usize) -> Result<()> {
     Ok(())
 }
 
+/// Sends `n` messages on absolute deadlines `interval_ns` apart. The sender sleeps to
+/// 20 µs before each deadline and busy-waits the rest (like the plant), so that it is
+/// awake when it stamps: a sender stamping right after a wake-up from idle would
+/// charge its own wake-up to the transport.
 fn paced(n: u64, interval_ns: u64, mut send: impl FnMut() -> Result<()>) -> Result<()> {
+    let wait = maglev_runtime::WaitStrategy {
+        kind: maglev_runtime::WaitKind::Hybrid,
+        spin_us: 20,
+    };
     let mut next = now_ns() + 1_000_000;
     for _ in 0..n {
-        sleep_until_ns(next);
+        wait.wait_until(next);
         send()?;
         next += interval_ns;
     }
@@ -382,8 +397,9 @@ fn crossbeam_case(a: &Args, size: usize) -> Result<Value> {
         back_tx.send(vec![0u8; size])?;
     }
     let n = a.messages;
+    let prio = a.priority;
     let recv = std::thread::spawn(move || -> Result<Percentiles> {
-        setup_thread("crossbeam-receiver", Some(1), 80);
+        setup_thread("crossbeam-receiver", Some(1), prio);
         let mut h = hist()?;
         for _ in 0..n {
             let buf = rx.recv()?;
@@ -426,7 +442,7 @@ fn main() -> Result<()> {
         return receiver(&a).map_err(|e| anyhow::anyhow!("receiver: {e:?}"));
     }
     set_log_level(LogLevel::Error);
-    let rt = setup_thread("sender", Some(0), 80);
+    let rt = setup_thread("sender", Some(0), a.priority);
     let mut payloads: Vec<String> = vec!["sensor".into(), "command".into(), "truth".into()];
     payloads.extend(a.sizes.iter().map(|s| s.to_string()));
     let mut results = Vec::new();

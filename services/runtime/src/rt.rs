@@ -126,6 +126,17 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
     #[allow(unsafe_code)]
     let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK) };
     g.timer_slack_ns = u64::try_from(slack).unwrap_or(0);
+    if spec.priority == 0 {
+        // Make "normal" explicit: a process spawned by a SCHED_FIFO parent inherits
+        // its policy.
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: `param` is a valid sched_param; pid 0 means the calling thread.
+        #[allow(unsafe_code)]
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+        if rc != 0 {
+            g.refused.push(format!("SCHED_OTHER: {}", errno_text()));
+        }
+    }
     if spec.priority > 0 {
         let param = libc::sched_param {
             sched_priority: i32::from(spec.priority.min(99)),
