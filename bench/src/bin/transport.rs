@@ -234,18 +234,24 @@ fn wait_for_subscriber(subscribers: impl Fn() -> usize) -> Result<()> {
 /// 20 µs before each deadline and busy-waits the rest (like the plant), so that it is
 /// awake when it stamps: a sender stamping right after a wake-up from idle would
 /// charge its own wake-up to the transport.
-fn paced(n: u64, interval_ns: u64, mut send: impl FnMut() -> Result<()>) -> Result<()> {
+///
+/// Returns the distribution of the time the send call itself took (stamp included),
+/// which is part of the one-way latency.
+fn paced(n: u64, interval_ns: u64, mut send: impl FnMut() -> Result<()>) -> Result<Percentiles> {
     let wait = maglev_runtime::WaitStrategy {
         kind: maglev_runtime::WaitKind::Hybrid,
         spin_us: 20,
     };
+    let mut cost = hist()?;
     let mut next = now_ns() + 1_000_000;
     for _ in 0..n {
         wait.wait_until(next);
+        let t0 = now_ns();
         send()?;
+        cost.record(now_ns() - t0);
         next += interval_ns;
     }
-    Ok(())
+    Ok(cost.summary())
 }
 
 fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
@@ -289,7 +295,7 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
         .and_then(|s| s.trim().parse().ok());
     let interval = a.interval_us * 1000;
     let n = a.messages;
-    match transport {
+    let send_cost = match transport {
         "iceoryx2-poll" | "iceoryx2-event" => {
             let node = NodeBuilder::new().create::<ipc::Service>()?;
             let ev = node
@@ -317,7 +323,7 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
                             notifier.notify()?;
                         }
                         Ok(())
-                    })?;
+                    })?
                 }};
             }
             match payload {
@@ -344,7 +350,7 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
                             notifier.notify()?;
                         }
                         Ok(())
-                    })?;
+                    })?
                 }
             }
         }
@@ -356,7 +362,7 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
                 stamp(&mut buf);
                 s.write_all(&buf)?;
                 Ok(())
-            })?;
+            })?
         }
         "udp" => {
             let s = std::net::UdpSocket::bind("127.0.0.1:0")?;
@@ -366,7 +372,7 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
                 stamp(&mut buf);
                 s.send(&buf)?;
                 Ok(())
-            })?;
+            })?
         }
         "pipe" => {
             let mut w = writer.context("pipe writer")?;
@@ -375,10 +381,10 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
                 stamp(&mut buf);
                 w.write_all(&buf)?;
                 Ok(())
-            })?;
+            })?
         }
         other => bail!("unknown transport {other}"),
-    }
+    };
     let result = lines.next().context("receiver gave no result")??;
     let status = child.wait()?;
     if !status.success() {
@@ -386,7 +392,8 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
     }
     let v: Value = serde_json::from_str(&result)?;
     Ok(
-        json!({"transport": transport, "payload": payload, "bytes": size, "latency": v["latency"], "receiver_rt": v["rt"]}),
+        json!({"transport": transport, "payload": payload, "bytes": size, "latency": v["latency"],
+               "send_cost": pct(&send_cost), "receiver_rt": v["rt"]}),
     )
 }
 
@@ -408,7 +415,7 @@ fn crossbeam_case(a: &Args, size: usize) -> Result<Value> {
         }
         Ok(h.summary())
     });
-    paced(n, a.interval_us * 1000, || {
+    let send_cost = paced(n, a.interval_us * 1000, || {
         let mut buf = back_rx.recv()?;
         stamp(&mut buf);
         tx.send(buf)?;
@@ -418,7 +425,8 @@ fn crossbeam_case(a: &Args, size: usize) -> Result<Value> {
         .join()
         .map_err(|_| anyhow::anyhow!("receiver thread panicked"))??;
     Ok(
-        json!({"transport": "crossbeam (in-process)", "payload": size.to_string(), "bytes": size, "latency": pct(&p)}),
+        json!({"transport": "crossbeam (in-process)", "payload": size.to_string(), "bytes": size,
+               "latency": pct(&p), "send_cost": pct(&send_cost)}),
     )
 }
 
@@ -436,6 +444,16 @@ fn parse_pct(v: &Value) -> Percentiles {
     }
 }
 
+/// The sender's own cost (p50 and p99 of the send call), as two table columns.
+fn cost_cols(r: &Value) -> String {
+    let c = parse_pct(&r["send_cost"]);
+    format!(
+        "  {:.2}/{:.2}",
+        c.p50 as f64 / 1000.0,
+        c.p99 as f64 / 1000.0
+    )
+}
+
 fn main() -> Result<()> {
     let a = Args::parse();
     if a.role.as_deref() == Some("receiver") {
@@ -450,7 +468,7 @@ fn main() -> Result<()> {
         "one-way latency, {} messages per case, one every {} µs; sender {rt}",
         a.messages, a.interval_us
     );
-    println!("{}", header("transport / payload"));
+    println!("{}  send p50/p99 µs", header("transport / payload"));
     for p in &payloads {
         let size = payload_size(p)?;
         for t in TRANSPORTS {
@@ -459,18 +477,20 @@ fn main() -> Result<()> {
             }
             let r = run_case(&a, t, p).map_err(|e| anyhow::anyhow!("{t} {p}: {e:?}"))?;
             println!(
-                "{}",
-                row(&format!("{t} / {p} ({size} B)"), &parse_pct(&r["latency"]))
+                "{}{}",
+                row(&format!("{t} / {p} ({size} B)"), &parse_pct(&r["latency"])),
+                cost_cols(&r)
             );
             results.push(r);
         }
         let r = crossbeam_case(&a, size)?;
         println!(
-            "{}",
+            "{}{}",
             row(
                 &format!("crossbeam in-process / {size} B"),
                 &parse_pct(&r["latency"])
-            )
+            ),
+            cost_cols(&r)
         );
         results.push(r);
     }

@@ -77,6 +77,14 @@ pub fn is_root() -> bool {
     uid == 0
 }
 
+/// Number of CPUs the kernel was configured with (online or not), at least 1.
+pub fn configured_cpus() -> usize {
+    // SAFETY: sysconf takes a constant name and has no memory-safety preconditions.
+    #[allow(unsafe_code)]
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
 /// Applies `spec` to the calling thread. `who` names the service in messages.
 pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefused> {
     let mut g = RtGrant {
@@ -84,16 +92,23 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         ..RtGrant::default()
     };
     if let Some(core) = spec.core {
-        let available = core_affinity::get_core_ids().unwrap_or_default();
-        match available.iter().find(|c| c.id == core) {
-            Some(id) if core_affinity::set_for_current(*id) => g.core = Some(core),
-            Some(_) => g
-                .refused
-                .push(format!("pin to core {core}: sched_setaffinity failed")),
-            None => g.refused.push(format!(
-                "pin to core {core}: no such core (have {})",
-                available.len()
-            )),
+        // Not `core_affinity::get_core_ids()`: it lists only the cores of the
+        // *current* affinity mask, so a process started under a one-core mask (a
+        // child of a pinned parent, `taskset -c 0 ...`) could never move to
+        // another core. Check against the machine's configured CPUs and let
+        // sched_setaffinity say no (e.g. a cpuset that excludes the core).
+        let configured = configured_cpus();
+        if core >= configured {
+            g.refused.push(format!(
+                "pin to core {core}: no such core (the machine has {configured})"
+            ));
+        } else if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
+            g.core = Some(core);
+        } else {
+            g.refused.push(format!(
+                "pin to core {core}: sched_setaffinity failed: {}",
+                errno_text()
+            ));
         }
     }
     if spec.lock_memory {
@@ -204,5 +219,34 @@ mod tests {
         assert!(g.refused.iter().any(|r| r.contains("core 100000")), "{g:?}");
         assert_eq!(g.timer_slack_ns, 1);
         assert!(apply("test", &spec, true).is_err());
+    }
+
+    #[test]
+    fn a_thread_pinned_to_one_core_can_move_to_another() {
+        // Regression: pinning used to consult the current affinity mask, so a
+        // process that inherited a one-core mask could not move anywhere else.
+        if configured_cpus() < 2 {
+            eprintln!("one CPU: nothing to move between");
+            return;
+        }
+        std::thread::spawn(|| {
+            let spec = |core| RtSpec {
+                core: Some(core),
+                priority: 0,
+                lock_memory: false,
+                prefault_stack_kib: 0,
+                timer_slack_ns: 1,
+            };
+            let first = apply("test", &spec(0), false).unwrap();
+            assert_eq!(first.core, Some(0), "{first:?}");
+            let second = apply("test", &spec(1), false).unwrap();
+            assert_eq!(second.core, Some(1), "{second:?}");
+            // SAFETY: sched_getcpu has no preconditions.
+            #[allow(unsafe_code)]
+            let cpu = unsafe { libc::sched_getcpu() };
+            assert_eq!(cpu, 1);
+        })
+        .join()
+        .unwrap();
     }
 }
