@@ -40,17 +40,24 @@ struct Args {
     json: Option<PathBuf>,
 }
 
-/// Simulated seconds per wall second of `maglev run --mode lockstep`.
-fn lockstep(seconds: f64) -> Result<Option<f64>> {
+/// Simulated seconds per wall second of `maglev run --mode lockstep`, with the
+/// logger recording every sample or without a logger. The run folder is removed
+/// afterwards (a full-rate MCAP is about 6 MB per simulated second).
+fn lockstep(seconds: f64, logger: bool) -> Result<Option<f64>> {
     if seconds <= 0.0 {
         return Ok(None);
     }
     let exe = std::env::current_exe()?;
     let dir = exe.parent().context("exe folder")?;
-    let out = dir.join(format!("bench-lockstep-{}", std::process::id()));
-    let status = std::process::Command::new(dir.join("maglev"))
+    let out = dir.join(format!("bench-lockstep-{}-{logger}", std::process::id()));
+    let mut cmd = std::process::Command::new(dir.join("maglev"));
+    if !logger {
+        cmd.arg("run").arg("--no-logger");
+    } else {
+        cmd.arg("run");
+    }
+    let status = cmd
         .args([
-            "run",
             "--json",
             "--mode",
             "lockstep",
@@ -67,6 +74,7 @@ fn lockstep(seconds: f64) -> Result<Option<f64>> {
     }
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
+    std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
     Ok(r["sim_s_per_wall_s"].as_f64())
 }
 
@@ -109,7 +117,8 @@ fn main() -> Result<()> {
             r.realtime_factor(),
         ));
     }
-    let ls = lockstep(args.lockstep_seconds)?;
+    let ls = lockstep(args.lockstep_seconds, true)?;
+    let ls_bare = lockstep(args.lockstep_seconds, false)?;
     println!("plant model throughput (one core)");
     println!("{:<44}{:>16}{:>14}", "case", "RK4 steps/s", "steps");
     println!(
@@ -133,17 +142,20 @@ fn main() -> Result<()> {
             sim
         );
     }
-    if let Some(f) = ls {
-        println!(
-            "{:<44}{:>16.1}{:>14.1}",
-            "lockstep across processes (maglev run)", f, args.lockstep_seconds
-        );
+    for (label, v) in [
+        ("lockstep across processes, logging all", ls),
+        ("lockstep across processes, no logger", ls_bare),
+    ] {
+        if let Some(f) = v {
+            println!("{label:<44}{f:>16.1}{:>14.1}", args.lockstep_seconds);
+        }
     }
     if let Some(path) = args.json {
         let doc = json!({
             "plant_only_steps_per_s": quiet_rate,
             "plant_only_disturbed_steps_per_s": dist_rate,
             "lockstep_processes_sim_s_per_wall_s": ls,
+            "lockstep_processes_no_logger_sim_s_per_wall_s": ls_bare,
             "lockstep_seconds": args.lockstep_seconds,
             "closed_loop": loops.iter().map(|(n, sim, wall, f)| json!({
                 "scenario": s.name, "run": n, "simulated_s": sim, "wall_s": wall, "sim_s_per_wall_s": f

@@ -150,7 +150,10 @@ fn main() -> Result<()> {
         "Sender: {}.\n",
         transport["sender_rt"].as_str().unwrap_or("?")
     );
-    let _ = writeln!(m, "{PCT_HEAD}");
+    let _ = writeln!(
+        m,
+        "| case | p50 µs | p90 | p99 | p99.9 | p99.99 | max | n | send call p50 µs | lost |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let results = transport["results"].as_array().cloned().unwrap_or_default();
     let mut by_payload: Vec<(String, Vec<Line>)> = Vec::new();
     for r in &results {
@@ -159,8 +162,11 @@ fn main() -> Result<()> {
             r["transport"].as_str().unwrap_or("?"),
             r["bytes"]
         );
-        // iceoryx2 (busy-poll) over each baseline at p50 and p99 for the same size
-        let extra = String::new();
+        let extra = format!(
+            " | {} | {}",
+            us(&r["send_cost"]["p50"]),
+            r["lost"].as_u64().map_or("–".into(), |l| l.to_string())
+        );
         pct_row(&mut m, &label, &r["latency"], &extra);
         let key = format!("{} B", r["bytes"]);
         match by_payload.iter_mut().find(|(k, _)| *k == key) {
@@ -272,12 +278,20 @@ fn main() -> Result<()> {
             c["sim_s_per_wall_s"].as_f64().unwrap_or(0.0)
         );
     }
-    if let Some(f) = plant["lockstep_processes_sim_s_per_wall_s"].as_f64() {
-        let _ = writeln!(
-            m,
-            "| lockstep across processes ({} s), sim s / wall s | {f:.1} |",
-            plant["lockstep_seconds"]
-        );
+    for (key, what) in [
+        (
+            "lockstep_processes_sim_s_per_wall_s",
+            "logger recording every sample",
+        ),
+        ("lockstep_processes_no_logger_sim_s_per_wall_s", "no logger"),
+    ] {
+        if let Some(f) = plant[key].as_f64() {
+            let _ = writeln!(
+                m,
+                "| lockstep across processes, {what} ({} s), sim s / wall s | {f:.1} |",
+                plant["lockstep_seconds"]
+            );
+        }
     }
     let mut figs = Vec::new();
     for (payload, lines) in &by_payload {

@@ -192,9 +192,24 @@ fn receiver(a: &Args) -> Result<()> {
             let s = std::net::UdpSocket::bind("127.0.0.1:0")?;
             let port = s.local_addr()?.port();
             ready(&port.to_string())?;
+            // UDP may drop datagrams (a full receive buffer): stop after a quiet
+            // spell instead of waiting for messages that will never come; the
+            // shortfall is reported as lost.
+            s.set_read_timeout(Some(Duration::from_nanos(IDLE_NS)))?;
             let mut buf = vec![0u8; size.max(8)];
             for _ in 0..n {
-                let k = s.recv(&mut buf)?;
+                let k = match s.recv(&mut buf) {
+                    Ok(k) => k,
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                        ) =>
+                    {
+                        break;
+                    }
+                    Err(e) => return Err(e.into()),
+                };
                 if k >= 8 {
                     h.record(now_ns().saturating_sub(read_stamp(&buf)));
                 }
@@ -391,8 +406,10 @@ fn run_case(a: &Args, transport: &str, payload: &str) -> Result<Value> {
         bail!("receiver failed: {status}");
     }
     let v: Value = serde_json::from_str(&result)?;
+    let received = v["latency"]["count"].as_u64().unwrap_or(0);
     Ok(
         json!({"transport": transport, "payload": payload, "bytes": size, "latency": v["latency"],
+               "sent": n, "lost": n.saturating_sub(received),
                "send_cost": pct(&send_cost), "receiver_rt": v["rt"]}),
     )
 }

@@ -83,7 +83,6 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let ns = run.namespace.as_str();
     let sensor_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
     let command_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-    let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
     let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
     let mut tel = Telemetry::new(&node, ns, service_id::CONTROLLER)?;
     let wait = file.rt.controller.wait;
@@ -99,6 +98,10 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
     let grant = rt::apply("controller", &spec, run.require_rt)?;
+    // The command publisher comes last: the plant starts its clock once it sees it,
+    // so every set-up cost (mlockall, histograms) is paid before the first frame.
+    // A second controller fails here, with the stream's "already has a publisher".
+    let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
     tel.started(&grant);
     let mut frames = 0u64;
     let mut last_tick = 0u64;

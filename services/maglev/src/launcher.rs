@@ -437,10 +437,13 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         std::thread::sleep(Duration::from_millis(20));
     }
     bar.finish_and_clear();
-    // Plant first (it owns the clock), then the others.
+    // Plant first (it owns the clock), then the controller(s), the logger last, so
+    // that it records everyone's final statistics and stop events.
     let grace = Duration::from_millis(req.grace_ms.max(100));
+    let first_controller = usize::from(!req.no_logger);
     stop(&mut procs[plant_ix..], grace)?;
-    stop(&mut procs[..plant_ix], grace)?;
+    stop(&mut procs[first_controller..plant_ix], grace)?;
+    stop(&mut procs[..first_controller], grace)?;
     let wall_s = started.elapsed().as_secs_f64();
     // A service that crashed (or was SIGKILLed) left its node behind: clean it, but
     // never let a stuck clean-up hang the launcher.

@@ -1,5 +1,6 @@
 //! Real-time setup of a service thread: core pinning, SCHED_FIFO, mlockall, stack
-//! prefault, timer slack. Every step is attempted; what was granted and what was
+//! prefault, timer slack, and a CPU wake-up latency request (PM QoS,
+//! `/dev/cpu_dma_latency`, as cyclictest makes). Every step is attempted; what was granted and what was
 //! refused (with the OS's reason) is returned and logged loudly, and with
 //! `require` any refusal is an error.
 
@@ -21,6 +22,13 @@ pub struct RtSpec {
     pub prefault_stack_kib: usize,
     /// Timer slack, ns (prctl PR_SET_TIMERSLACK). Default 1.
     pub timer_slack_ns: u64,
+    /// Largest CPU wake-up latency to allow, µs, requested through
+    /// `/dev/cpu_dma_latency` and held for the life of the process: idle CPUs then
+    /// stay out of deep idle states (on a KVM guest, out of halt), which cuts the
+    /// wake-up from a sleep or an event from ~25 µs to ~10 µs here, at the price of
+    /// idle cores polling. Machine-wide while held. Negative: make no request.
+    /// Default 0.
+    pub cpu_dma_latency_us: i32,
 }
 
 impl Default for RtSpec {
@@ -31,6 +39,7 @@ impl Default for RtSpec {
             lock_memory: true,
             prefault_stack_kib: 256,
             timer_slack_ns: 1,
+            cpu_dma_latency_us: 0,
         }
     }
 }
@@ -48,6 +57,8 @@ pub struct RtGrant {
     pub mlocked: bool,
     /// Timer slack in effect, ns (as read back).
     pub timer_slack_ns: u64,
+    /// CPU wake-up latency held through `/dev/cpu_dma_latency`, µs, if granted.
+    pub cpu_dma_latency_us: Option<u32>,
     /// Each refused request with the OS's reason.
     pub refused: Vec<String>,
 }
@@ -122,6 +133,12 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         }
     }
     prefault_stack(spec.prefault_stack_kib);
+    if let Ok(us) = u32::try_from(spec.cpu_dma_latency_us) {
+        match hold_cpu_dma_latency(us) {
+            Ok(held) => g.cpu_dma_latency_us = Some(held),
+            Err(e) => g.refused.push(format!("cpu_dma_latency {us} µs: {e}")),
+        }
+    }
     // SAFETY: PR_SET_TIMERSLACK takes an integer argument; no pointers involved.
     #[allow(unsafe_code)]
     let rc = unsafe {
@@ -171,17 +188,38 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         tracing::warn!("{who}: real-time setup REFUSED: {r}");
     }
     tracing::info!(
-        "{who}: core {:?}, sched {} prio {}, mlocked {}, slack {} ns",
+        "{who}: core {:?}, sched {} prio {}, mlocked {}, slack {} ns, cpu_dma_latency {:?} µs",
         g.core,
         g.sched,
         g.priority,
         g.mlocked,
-        g.timer_slack_ns
+        g.timer_slack_ns,
+        g.cpu_dma_latency_us
     );
     if require && !g.refused.is_empty() {
         return Err(RtRefused(g.refused.clone()));
     }
     Ok(g)
+}
+
+/// The process's open `/dev/cpu_dma_latency` (the request lasts while it is open)
+/// and the value written to it.
+static CPU_DMA_LATENCY: std::sync::OnceLock<(std::fs::File, u32)> = std::sync::OnceLock::new();
+
+/// Requests a CPU wake-up latency of at most `us` µs for the life of the process;
+/// returns the value in force (the first request of the process wins).
+fn hold_cpu_dma_latency(us: u32) -> std::io::Result<u32> {
+    use std::io::Write as _;
+    if let Some((_, held)) = CPU_DMA_LATENCY.get() {
+        return Ok(*held);
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    // The kernel takes a binary s32 (or a hex string).
+    let value = i32::try_from(us).unwrap_or(i32::MAX);
+    f.write_all(&value.to_ne_bytes())?;
+    Ok(CPU_DMA_LATENCY.get_or_init(|| (f, us)).1)
 }
 
 /// Touches `kib` KiB of stack so that its pages are resident (and, after mlockall,
@@ -213,6 +251,7 @@ mod tests {
             lock_memory: false,
             prefault_stack_kib: 16,
             timer_slack_ns: 1,
+            cpu_dma_latency_us: -1,
         };
         let g = apply("test", &spec, false).unwrap();
         assert_eq!(g.core, None);
@@ -236,6 +275,7 @@ mod tests {
                 lock_memory: false,
                 prefault_stack_kib: 0,
                 timer_slack_ns: 1,
+                cpu_dma_latency_us: -1,
             };
             let first = apply("test", &spec(0), false).unwrap();
             assert_eq!(first.core, Some(0), "{first:?}");
