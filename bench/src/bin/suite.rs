@@ -147,7 +147,7 @@ fn main() -> Result<()> {
     let _ = writeln!(m, "## transport: one-way latency between two processes\n");
     let _ = writeln!(
         m,
-        "Sender: {}.\n",
+        "Sender: {}. Receivers: busy-polling ones SCHED_OTHER (a 100 % spinning SCHED_FIFO thread is throttled), blocking ones at the sender's priority, on core 1.\n",
         transport["sender_rt"].as_str().unwrap_or("?")
     );
     let _ = writeln!(
@@ -224,11 +224,23 @@ fn main() -> Result<()> {
         pct_row(&mut m, r["case"].as_str().unwrap_or("?"), &r["jitter"], "");
         timer_lines.push(curve(r["case"].as_str().unwrap_or("?"), &r["jitter"]));
     }
-    let _ = writeln!(
-        m,
-        "\nRatio to cyclictest: `{}`\n",
-        timer["ratio_to_cyclictest"]
-    );
+    match timer["ratio_to_cyclictest"].as_object() {
+        Some(ratios) => {
+            let _ = writeln!(
+                m,
+                "\nProject ÷ cyclictest (<1: the project's loop wakes closer to its deadline than cyclictest's sleep):\n"
+            );
+            let _ = writeln!(m, "| case | p99 ratio | p99.9 ratio |\n| --- | --- | --- |");
+            for (case, r) in ratios {
+                let f = |k: &str| r[k].as_f64().map_or("–".into(), |v| format!("{v:.3}"));
+                let _ = writeln!(m, "| {case} | {} | {} |", f("p99"), f("p999"));
+            }
+            let _ = writeln!(m);
+        }
+        None => {
+            let _ = writeln!(m, "\ncyclictest not installed: no ratio.\n");
+        }
+    }
     let _ = writeln!(m, "## loop: the closed loop of `maglev run`\n");
     let _ = writeln!(m, "{PCT_HEAD}");
     pct_row(

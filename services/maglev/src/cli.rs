@@ -354,7 +354,8 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         out,
         "maglev run: {} mode, {} s simulated, namespace {}",
         r["mode"].as_str().unwrap_or("?"),
-        r["simulated_s"].as_f64().unwrap_or(0.0),
+        // rounded to the µs: ticks × period is not exact in binary
+        (r["simulated_s"].as_f64().unwrap_or(0.0) * 1e6).round() / 1e6,
         r["namespace"].as_str().unwrap_or("?")
     )?;
     writeln!(
@@ -365,11 +366,12 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
     for name in ["plant", "controller", "logger"] {
         let s = &r["services"][name];
         if s.is_null() {
-            writeln!(
-                out,
-                "{name:<11} (no report: see {}/{name}.log)",
-                dir.display()
-            )?;
+            let log = dir.join(format!("{name}.log"));
+            if log.is_file() {
+                writeln!(out, "{name:<11} (no report: see {})", log.display())?;
+            } else {
+                writeln!(out, "{name:<11} (not run)")?;
+            }
             continue;
         }
         let j = &s["period_jitter_ns"];
