@@ -300,3 +300,25 @@ fn a_second_controller_is_refused_with_a_clear_error() {
     );
     no_services_left(&ns);
 }
+
+#[test]
+fn a_run_without_logger_reports_losses_as_unknown_and_still_writes_report_md() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (r, code) = maglev_run(&["--duration", "0.5", "--no-logger"]);
+    assert_eq!(code, 0, "exit {}\n{}", r["exit"], logs(&r));
+    assert_eq!(r["services"]["plant"]["ticks"], 5_000);
+    assert!(r["services"]["logger"].is_null(), "{r:#}");
+    // Nothing was recorded, so nothing can be called lost (or not lost).
+    assert!(r["lost_samples"].is_null(), "{}", r["lost_samples"]);
+    let dir = std::path::Path::new(r["run_dir"].as_str().unwrap());
+    assert!(!dir.join("run.mcap").exists());
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("No recording"), "{md}");
+    assert!(md.contains("losses unknown"), "{md}");
+    // Percentiles come from the interval logs: one jitter sample per tick.
+    assert_eq!(
+        r["services"]["plant"]["period_jitter_ns"]["count"], 5_000,
+        "{r:#}"
+    );
+    assert!(dir.join("plant-latency.png").is_file());
+}

@@ -41,7 +41,8 @@ pub enum Command {
     /// dynamic-environment scenario for 5 s in realtime mode (deploy/default.toml).
     Run(RunArgs),
     /// Regenerate report.json, report.md and the figures of a run folder from its
-    /// run.mcap and HdrHistogram logs.
+    /// run.mcap and HdrHistogram logs (a run without run.mcap, --no-logger: report.md
+    /// and latency figures from its report.json and HdrHistogram logs).
     Report {
         /// The run folder (written by `maglev run`).
         dir: PathBuf,
@@ -160,7 +161,19 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Run(args) => run_services(&args, out),
         Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
         Command::Report { dir, json } => {
-            let r = crate::report::write_all(&dir)?;
+            let saved = dir.join("report.json");
+            let r = if !dir.join("run.mcap").exists() && saved.is_file() {
+                // A run without a recording (--no-logger): its report.json came from
+                // the services' stats files; rebuild report.md and figures from it.
+                let r: serde_json::Value = serde_json::from_str(
+                    &std::fs::read_to_string(&saved)
+                        .with_context(|| format!("reading {}", saved.display()))?,
+                )
+                .with_context(|| format!("parsing {}", saved.display()))?;
+                crate::report::write_without_recording(&dir, &r)?
+            } else {
+                crate::report::write_all(&dir)?
+            };
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
@@ -422,7 +435,11 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
         r["stale_ticks"],
         r["safe_state_ticks"],
-        r["lost_samples"]
+        if r["lost_samples"].is_null() {
+            "not recorded (no logger)".to_string()
+        } else {
+            r["lost_samples"].to_string()
+        }
     )?;
     if let Some(d) = r["digest"].as_str() {
         writeln!(out, "digest {d}")?;

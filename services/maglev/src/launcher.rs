@@ -472,12 +472,21 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         dir.join("launcher.json"),
         serde_json::to_string_pretty(&launcher)? + "\n",
     )?;
-    let report = match crate::report::write_all(&dir) {
+    let from_recording = if req.no_logger {
+        Err(anyhow::anyhow!("no logger"))
+    } else {
+        crate::report::write_all(&dir)
+    };
+    let report = match from_recording {
         Ok(r) => r,
         Err(e) => {
-            // No usable recording (the logger failed): fall back to the services' own
-            // stats files so that the run still has a report.
-            tracing::warn!("report from run.mcap failed ({e:#}); using the services' stats files");
+            // No usable recording (no logger, or the logger failed): fall back to the
+            // services' own stats files so that the run still has a report.
+            if !req.no_logger {
+                tracing::warn!(
+                    "report from run.mcap failed ({e:#}); using the services' stats files"
+                );
+            }
             let read = |n: &str| ServiceStats::read(&stats(n)).ok();
             let (p, c, l) = (read("plant"), read("controller"), read("logger"));
             let mut r = build_report(
@@ -490,12 +499,22 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
                 wall_s,
             );
             r["dead_nodes_cleaned"] = launcher["dead_nodes_cleaned"].clone();
-            r["source"] = json!(format!("service stats files (run.mcap unusable: {e:#})"));
+            r["source"] = if req.no_logger {
+                json!("service stats files (--no-logger: no run.mcap)")
+            } else {
+                json!(format!("service stats files (run.mcap unusable: {e:#})"))
+            };
             std::fs::write(
                 dir.join("report.json"),
                 serde_json::to_string_pretty(&r)? + "\n",
             )?;
-            r
+            match crate::report::write_without_recording(&dir, &r) {
+                Ok(full) => full,
+                Err(e) => {
+                    tracing::warn!("writing report.md without a recording failed: {e:#}");
+                    r
+                }
+            }
         }
     };
     Ok((dir, report))
@@ -583,8 +602,13 @@ fn build_report(
                    "axial_m": r.plant.axial_limit_m},
         "stale_ticks": pe("stale_ticks"),
         "safe_state_ticks": pe("safe_state_ticks"),
-        "lost_samples": lost_sensor + lost_truth + lost_command,
-        "lost_by_stream": {"sensor": lost_sensor, "command": lost_command, "truth": lost_truth},
+        // Nothing recorded (no logger, or it left no stats): losses are unknown, not 0.
+        "lost_samples": if logger.is_some() { json!(lost_sensor + lost_truth + lost_command) } else { Value::Null },
+        "lost_by_stream": if logger.is_some() {
+            json!({"sensor": lost_sensor, "command": lost_command, "truth": lost_truth})
+        } else { Value::Null },
+        "truth_every": r.logger.truth_every,
+        "machine": crate::report::machine(),
         "logger_streams": streams,
         "digest": if r.run.mode == Mode::Lockstep { pe("digest") } else { Value::Null },
         "trajectory_digest": pe("digest"),

@@ -188,7 +188,9 @@ struct Inputs {
     launcher: Value,
 }
 
-fn load(dir: &Path) -> Result<Inputs> {
+/// Reads a run folder; without `require_mcap` a missing `run.mcap` reads as an
+/// empty recording.
+fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
     let cfg_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path).with_context(|| {
         format!(
@@ -199,7 +201,12 @@ fn load(dir: &Path) -> Result<Inputs> {
     })?;
     let cfg: ResolvedRun =
         toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
-    let mcap = read_mcap(&dir.join("run.mcap"))?;
+    let mcap_path = dir.join("run.mcap");
+    let mcap = if require_mcap || mcap_path.exists() {
+        read_mcap(&mcap_path)?
+    } else {
+        McapSummary::default()
+    };
     let mut hists = BTreeMap::new();
     for (svc, names) in [
         ("plant", &["jitter", "exec", "latency"][..]),
@@ -499,20 +506,13 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
     );
     let _ = writeln!(m, "\n## Lost samples\n");
     let lb = &r["lost_by_stream"];
-    let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
-    for (s, t) in [
-        ("sensor", maglev_logger::topics::SENSOR),
-        ("command", maglev_logger::topics::COMMAND),
-        ("truth", maglev_logger::topics::TRUTH),
-    ] {
-        let _ = writeln!(m, "| {s} | {} | {} |", r["mcap_messages"][t], lb[s]);
+    if lb.is_null() {
+        let _ = writeln!(m, "Nothing was recorded (no logger ran): losses unknown.");
+    } else {
+        lost_table(&mut m, r, lb);
     }
-    let _ = writeln!(
-        m,
-        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).",
-        r["lost_samples"], r["truth_every"]
-    );
     let _ = writeln!(m, "\n## Events\n");
+
     for svc in ["plant", "controller", "logger"] {
         if let Some(ev) = r["services"][svc]["events"].as_object() {
             let list: Vec<String> = ev.iter().map(|(k, v)| format!("{k} × {v}")).collect();
@@ -541,6 +541,22 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         "Raw data: `run.mcap` (open in Foxglove), `*.hlog` (HdrHistogram interval logs, ns), `*.hgrm` (percentile distributions, µs), `config.toml`."
     );
     m
+}
+
+fn lost_table(m: &mut String, r: &Value, lb: &Value) {
+    let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
+    for (s, t) in [
+        ("sensor", maglev_logger::topics::SENSOR),
+        ("command", maglev_logger::topics::COMMAND),
+        ("truth", maglev_logger::topics::TRUTH),
+    ] {
+        let _ = writeln!(m, "| {s} | {} | {} |", r["mcap_messages"][t], lb[s]);
+    }
+    let _ = writeln!(
+        m,
+        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).",
+        r["lost_samples"], r["truth_every"]
+    );
 }
 
 fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
@@ -626,7 +642,7 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
 /// Rebuilds `report.json`, `report.md` and the figures of the run in `dir`; returns
 /// the report.
 pub fn write_all(dir: &Path) -> Result<Value> {
-    let inputs = load(dir)?;
+    let inputs = load(dir, true)?;
     let report = build_json(&inputs);
     let figs = figures(dir, &inputs, &report)?;
     std::fs::write(
@@ -635,4 +651,48 @@ pub fn write_all(dir: &Path) -> Result<Value> {
     )?;
     std::fs::write(dir.join("report.md"), build_md(&inputs, &report, &figs))?;
     Ok(report)
+}
+
+/// Writes `report.json`, `report.md` and the latency figures of a run that has no
+/// recording (`maglev run --no-logger`, or a logger that failed), from `report`,
+/// which the launcher built from the services' own stats files, completed with the
+/// percentiles of the `.hlog` files; returns the completed report.
+pub fn write_without_recording(dir: &Path, report: &Value) -> Result<Value> {
+    let inputs = load(dir, false)?;
+    // The stats files carry only p50/p99/p99.9/max: take every percentile and the
+    // count from the interval logs where they exist.
+    let mut r = report.clone();
+    for svc in ["plant", "controller", "logger"] {
+        for (n, key) in [("jitter", "period_jitter_ns"), ("exec", "exec_ns")] {
+            if let (Some(h), Some(s)) = (
+                inputs.hists.get(&(svc.to_string(), n.to_string())),
+                r["services"][svc].as_object_mut(),
+            ) {
+                let p = percentiles(h);
+                s.insert(
+                    key.into(),
+                    json!({"p50": p.p50, "p90": p.p90, "p99": p.p99, "p999": p.p999,
+                           "p9999": p.p9999, "max": p.max, "count": p.count}),
+                );
+            }
+        }
+    }
+    let report = &r;
+    let figs = figures(dir, &inputs, report)?;
+    let md = build_md(&inputs, report, &figs);
+    let note = format!(
+        "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
+        report["source"].as_str().unwrap_or("no run.mcap")
+    );
+    // The note goes right after the title line.
+    let md = match md.split_once('\n') {
+        Some((title, rest)) => format!("{title}\n\n{note}{}", rest.trim_start_matches('\n')),
+        None => format!("{note}{md}"),
+    };
+    std::fs::write(dir.join("report.md"), md)?;
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&r)? + "\n",
+    )?;
+    Ok(r)
 }
