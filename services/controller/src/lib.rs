@@ -246,6 +246,11 @@ impl PidController {
         } else {
             cfg.nominal.geometry.thermal_current_limit_a()
         };
+        if !(current_limit.is_finite() && current_limit > 0.0) {
+            return Err(ControllerError::InvalidConfig(
+                "the current limit (current_limit_a, or the nominal geometry's thermal limit) must be a positive number",
+            ));
+        }
         Ok(PidController {
             pids: [
                 pos(cfg.position),
@@ -388,6 +393,15 @@ impl Controller for PidController {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rejects_a_current_limit_that_is_not_a_positive_number() {
+        let mut c = ControllerConfig::default();
+        c.nominal.geometry.current_density_a_mm2 = -2.0;
+        assert!(PidController::new(&c).is_err());
+        c.current_limit_a = 20.0;
+        assert!(PidController::new(&c).is_ok());
+    }
 
     fn ctl(cfg: &ControllerConfig) -> PidController {
         match PidController::new(cfg) {

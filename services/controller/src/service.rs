@@ -102,12 +102,22 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     // so every set-up cost (mlockall, histograms) is paid before the first frame.
     // A second controller fails here, with the stream's "already has a publisher".
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
+    for r in [
+        ipc::update_connections(&command_pub),
+        ipc::update_connections(&sensor_sub),
+        tel.update_connections(),
+    ] {
+        if let Err(e) = r {
+            tracing::warn!("controller: {e}; the loop will retry on each send");
+        }
+    }
     tel.started(&grant);
     let mut frames = 0u64;
     let mut last_tick = 0u64;
     let mut last_sim_ns = 0u64;
     let mut next_housekeeping = now_ns() + 1_000_000_000;
     let mut skipped = 0u64;
+    let mut send_failures = 0u64;
     let mut misses = 0u64;
     let mut last_pub_ns = 0u64;
     let spin_ns = wait.spin_us * 1000;
@@ -153,7 +163,9 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
         let mut cmd = controller.step(&f);
         cmd.receive_time_ns = t_recv;
         cmd.publish_time_ns = now_ns();
-        ipc::send(&command_pub, cmd)?;
+        if !ipc::try_send(&command_pub, cmd) {
+            send_failures += 1;
+        }
         exec.record(cmd.publish_time_ns - t_recv);
         if cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns {
             misses += 1;
@@ -187,6 +199,7 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert("frames_skipped".into(), json!(skipped));
+    extra.insert("send_failures".into(), json!(send_failures));
     extra.insert("mode".into(), json!(run.mode.as_str()));
     extra.insert("controller_id".into(), json!(file.controller.controller_id));
     let stats = ServiceStats {

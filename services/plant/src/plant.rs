@@ -85,6 +85,30 @@ impl Plant {
         if !(cfg.rotor.mass_kg > 0.0 && cfg.rotor.inertia_kg_m2.iter().all(|i| *i > 0.0)) {
             return Err(ModelError::InvalidConfig("mass and inertia must be > 0"));
         }
+        let limit = cfg.geometry.thermal_current_limit_a();
+        if !(limit.is_finite() && limit > 0.0) {
+            return Err(ModelError::InvalidConfig(
+                "the thermal current limit (geometry, current_density_a_mm2, fill_factor) must be a positive number",
+            ));
+        }
+        // Noise and disturbance knots are drawn per 1/frequency: a frequency above the
+        // internal (RK4) rate adds work per step and no signal; NaN or ∞ never ends.
+        let internal_hz = cfg.control_rate_hz * f64::from(cfg.substeps);
+        let band_ok = |f: f64| f.is_finite() && f <= internal_hz;
+        if ![
+            cfg.sensor_noise.low_frequency_hz,
+            cfg.sensor_noise.high_frequency_hz,
+            cfg.disturbance.fundamental_hz,
+            cfg.disturbance.variation_hz,
+            cfg.current_noise.frequency_hz,
+        ]
+        .into_iter()
+        .all(band_ok)
+        {
+            return Err(ModelError::InvalidConfig(
+                "noise and disturbance frequencies must be finite and at most the internal rate (control_rate_hz × substeps)",
+            ));
+        }
         let stator = Stator::nominal(&cfg.geometry)?.with_mismatch(&cfg.mismatch, seed);
         let body = RigidBody::new(cfg.rotor.mass_kg, cfg.rotor.inertia_kg_m2);
         let speed_ref = rpm_to_rad_s(cfg.drive.speed_rpm);
@@ -375,6 +399,29 @@ impl Plant {
 mod tests {
     use super::*;
     use crate::config::PlantConfig;
+
+    #[test]
+    fn rejects_configs_that_would_panic_or_hang_the_loop() {
+        let mut c = PlantConfig::default();
+        c.sensor_noise.high_frequency_hz = f64::INFINITY;
+        assert!(matches!(
+            Plant::new(&c, 1),
+            Err(ModelError::InvalidConfig(_))
+        ));
+        let mut c = PlantConfig::default();
+        c.disturbance.variation_hz = f64::NAN;
+        assert!(matches!(
+            Plant::new(&c, 1),
+            Err(ModelError::InvalidConfig(_))
+        ));
+        let mut c = PlantConfig::default();
+        c.geometry.current_density_a_mm2 = -1.0;
+        assert!(matches!(
+            Plant::new(&c, 1),
+            Err(ModelError::InvalidConfig(_))
+        ));
+        assert!(Plant::new(&PlantConfig::default(), 1).is_ok());
+    }
 
     fn plant(cfg: &PlantConfig, seed: u64) -> Plant {
         match Plant::new(cfg, seed) {

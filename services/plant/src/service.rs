@@ -90,6 +90,8 @@ struct Loop<'a> {
     sensor_pub: Pub<SensorFrame>,
     truth_pub: Pub<PlantTruth>,
     command_sub: Sub<ActuatorCommand>,
+    /// Sensor frames and truth samples iceoryx2 refused to send.
+    send_failures: u64,
     command_svc: &'a Factory<ActuatorCommand>,
     term: &'a Termination,
     tel: Telemetry,
@@ -177,6 +179,16 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             run.connect_timeout_ms
         );
     }
+    for r in [
+        ipc::update_connections(&sensor_pub),
+        ipc::update_connections(&truth_pub),
+        ipc::update_connections(&command_sub),
+        tel.update_connections(),
+    ] {
+        if let Err(e) = r {
+            tracing::warn!("plant: {e}; the loop will retry on each send");
+        }
+    }
     let mut lp = Loop {
         run: &run,
         max_r: plant.radial_displacement(),
@@ -186,6 +198,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         sensor_pub,
         truth_pub,
         command_sub,
+        send_failures: 0,
         command_svc: &command_svc,
         term: &term,
         tel,
@@ -241,11 +254,15 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         truths,
         commands,
         foreign_commands,
+        send_failures,
         max_r,
         max_tilt,
         max_z,
         ..
     } = lp;
+    if send_failures > 0 {
+        tracing::warn!("plant: {send_failures} sensor/truth samples could not be sent");
+    }
     let p = hist_logs.finish(vec![jitter, exec, latency], ended)?;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
@@ -262,6 +279,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("controller_connected_at_start", json!(connected)),
         ("frames_published", json!(frames)),
         ("truth_published", json!(truths)),
+        ("send_failures", json!(send_failures)),
         ("commands_received", json!(commands)),
         ("commands_for_other_ticks", json!(foreign_commands)),
         ("sensor_to_command_ns", json!(p[2])),
@@ -361,8 +379,11 @@ impl Loop<'_> {
         self.max_tilt = self.max_tilt.max(self.plant.tilt_magnitude());
         self.max_z = self.max_z.max(self.plant.axial_displacement());
         truth.publish_time_ns = now_ns();
-        ipc::send(&self.truth_pub, truth)?;
-        self.truths += 1;
+        if ipc::try_send(&self.truth_pub, truth) {
+            self.truths += 1;
+        } else {
+            self.send_failures += 1;
+        }
         Ok(())
     }
 
@@ -370,8 +391,11 @@ impl Loop<'_> {
     fn publish_frame(&mut self) -> Result<SensorFrame> {
         let mut frame = self.plant.sense();
         frame.publish_time_ns = now_ns();
-        ipc::send(&self.sensor_pub, frame)?;
-        self.frames += 1;
+        if ipc::try_send(&self.sensor_pub, frame) {
+            self.frames += 1;
+        } else {
+            self.send_failures += 1;
+        }
         Ok(frame)
     }
 

@@ -3,9 +3,10 @@
 //! The loop owns one [`HistLog`] per measured quantity. Recording is two
 //! `saturating_record`s into preallocated histograms (interval and total); about once
 //! a second [`HistLog::rotate`] swaps the interval histogram with a spare from a
-//! pool and hands the full one to a writer thread over a bounded crossbeam channel
-//! (no allocation, no lock, no I/O in the loop; if the writer is behind and no spare
-//! is ready, the interval simply grows). The writer thread appends the interval to
+//! pool and hands the full one to a writer thread through a lock-free bounded queue
+//! (`crossbeam::queue::ArrayQueue`; no allocation, no lock, no syscall, no I/O in the
+//! loop; if the writer is behind and no spare is ready, the interval simply grows).
+//! The writer thread polls the queue every [`WRITER_POLL`] and appends each interval to
 //! `<dir>/<service>-<name>.hlog` (the standard HdrHistogram interval log, V2 deflate
 //! encoding, readable by HdrHistogram's tools) and returns the reset histogram to the
 //! pool. At the end [`HistLogs::finish`] writes the last intervals and the whole-run
@@ -14,10 +15,12 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime};
 
-use crossbeam::channel::{Receiver, Sender, bounded};
+use crossbeam::queue::ArrayQueue;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
@@ -26,6 +29,21 @@ use crate::hist::{MAX_TRACKABLE_NS, Percentiles};
 
 /// Spare histograms per log (the pool the loop swaps with).
 const SPARES: usize = 4;
+
+/// How often the writer thread looks for finished intervals. The loop never wakes
+/// it (a wake-up would be a syscall and, in a channel, a lock shared with a
+/// normal-priority thread).
+pub const WRITER_POLL: Duration = Duration::from_millis(20);
+
+/// What the loop side and the writer thread share.
+struct Shared {
+    /// Finished intervals, loop → writer.
+    full: ArrayQueue<Interval>,
+    /// Reset histograms, writer → loop, one pool per log.
+    spares: Vec<ArrayQueue<Histogram<u64>>>,
+    /// Set by [`HistLogs::finish`] after its last push: the writer drains and ends.
+    done: AtomicBool,
+}
 
 /// Errors of the histogram logs.
 #[derive(Debug, thiserror::Error)]
@@ -60,8 +78,7 @@ pub struct HistLog {
     total: Histogram<u64>,
     interval_start_ns: u64,
     interval_max: u64,
-    to_writer: Sender<Interval>,
-    spares: Receiver<Histogram<u64>>,
+    shared: Arc<Shared>,
 }
 
 impl std::fmt::Debug for HistLog {
@@ -96,7 +113,7 @@ impl HistLog {
     /// Allocation-free.
     #[inline]
     pub fn rotate(&mut self, now_ns: u64) {
-        if let Ok(mut spare) = self.spares.try_recv() {
+        if let Some(mut spare) = self.shared.spares[self.index].pop() {
             std::mem::swap(&mut spare, &mut self.interval);
             let full = Interval {
                 log: self.index,
@@ -104,8 +121,8 @@ impl HistLog {
                 start_ns: self.interval_start_ns,
                 end_ns: now_ns,
             };
-            // The channel holds as many slots as there are histograms: never full.
-            let _ = self.to_writer.try_send(full);
+            // The queue holds as many slots as there are histograms: never full.
+            let _ = self.shared.full.push(full);
             self.interval_start_ns = now_ns;
             self.interval_max = 0;
         }
@@ -140,7 +157,7 @@ pub struct HistLogs {
     names: Vec<String>,
     dir: Option<PathBuf>,
     service: String,
-    to_writer: Sender<Interval>,
+    shared: Arc<Shared>,
     thread: Option<JoinHandle<Result<(), HistLogError>>>,
 }
 
@@ -163,23 +180,28 @@ impl HistLogs {
         start_ns: u64,
     ) -> Result<(Self, Vec<HistLog>), HistLogError> {
         let slots = names.len() * (SPARES + 1);
-        let (to_writer, from_loop) = bounded::<Interval>(slots);
-        let mut logs = Vec::with_capacity(names.len());
-        let mut returns = Vec::with_capacity(names.len());
-        for (index, _) in names.iter().enumerate() {
-            let (give, take) = bounded::<Histogram<u64>>(SPARES + 1);
+        let mut spares = Vec::with_capacity(names.len());
+        for _ in names {
+            let pool = ArrayQueue::new(SPARES + 1);
             for _ in 0..SPARES {
-                let _ = give.try_send(new_hist()?);
+                let _ = pool.push(new_hist()?);
             }
-            returns.push(give);
+            spares.push(pool);
+        }
+        let shared = Arc::new(Shared {
+            full: ArrayQueue::new(slots),
+            spares,
+            done: AtomicBool::new(false),
+        });
+        let mut logs = Vec::with_capacity(names.len());
+        for (index, _) in names.iter().enumerate() {
             logs.push(HistLog {
                 index,
                 interval: new_hist()?,
                 total: new_hist()?,
                 interval_start_ns: start_ns,
                 interval_max: 0,
-                to_writer: to_writer.clone(),
-                spares: take,
+                shared: Arc::clone(&shared),
             });
         }
         let paths: Option<Vec<PathBuf>> = dir.map(|d| {
@@ -189,16 +211,17 @@ impl HistLogs {
                 .collect()
         });
         let svc = service.to_string();
+        let for_writer = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name(format!("{service}-hlog"))
-            .spawn(move || writer_thread(&svc, paths, start_ns, from_loop, returns))
+            .spawn(move || writer_thread(&svc, paths, start_ns, &for_writer))
             .map_err(|e| HistLogError::Writer(e.to_string()))?;
         Ok((
             HistLogs {
                 names: names.iter().map(|s| s.to_string()).collect(),
                 dir: dir.map(Path::to_path_buf),
                 service: service.to_string(),
-                to_writer,
+                shared,
                 thread: Some(thread),
             },
             logs,
@@ -223,18 +246,20 @@ impl HistLogs {
                 interval_start_ns,
                 ..
             } = log;
-            let _ = self.to_writer.send(Interval {
+            let mut last = Interval {
                 log: index,
                 hist: interval,
                 start_ns: interval_start_ns,
                 end_ns,
-            });
+            };
+            // Off the hot path: wait for the writer to make room if it must.
+            while let Err(back) = self.shared.full.push(last) {
+                last = back;
+                std::thread::sleep(WRITER_POLL);
+            }
             totals.push(total);
         }
-        drop(self.to_writer.clone());
-        let (tx, _) = bounded(1);
-        // Replace our sender so the channel closes once the loop-side clones are gone.
-        drop(std::mem::replace(&mut self.to_writer, tx));
+        self.shared.done.store(true, Ordering::Release);
         if let Some(t) = self.thread.take() {
             t.join()
                 .map_err(|_| HistLogError::Writer("writer thread panicked".into()))??;
@@ -256,17 +281,32 @@ fn writer_thread(
     service: &str,
     paths: Option<Vec<PathBuf>>,
     start_ns: u64,
-    from_loop: Receiver<Interval>,
-    returns: Vec<Sender<Histogram<u64>>>,
+    shared: &Shared,
 ) -> Result<(), HistLogError> {
+    // Every finished interval, in order, until `finish` says it pushed the last one.
+    let next = || loop {
+        if let Some(iv) = shared.full.pop() {
+            return Some(iv);
+        }
+        if shared.done.load(Ordering::Acquire) {
+            // `done` is stored after the last push: one more look sees it.
+            return shared.full.pop();
+        }
+        std::thread::sleep(WRITER_POLL);
+    };
+    let give_back = |mut h: Histogram<u64>, log: usize| {
+        h.reset();
+        if let Some(pool) = shared.spares.get(log) {
+            let _ = pool.push(h);
+        }
+    };
     let io = |path: &Path| {
         let p = path.to_path_buf();
         move |source| HistLogError::Io { path: p, source }
     };
     let Some(paths) = paths else {
-        for mut iv in from_loop.iter() {
-            iv.hist.reset();
-            let _ = returns[iv.log].try_send(iv.hist);
+        while let Some(iv) = next() {
+            give_back(iv.hist, iv.log);
         }
         return Ok(());
     };
@@ -289,7 +329,7 @@ fn writer_thread(
             .map_err(|e| HistLogError::Writer(e.to_string()))?;
         writers.push(w);
     }
-    for mut iv in from_loop.iter() {
+    while let Some(iv) = next() {
         let start = Duration::from_nanos(iv.start_ns.saturating_sub(start_ns));
         let len = Duration::from_nanos(iv.end_ns.saturating_sub(iv.start_ns));
         if !iv.hist.is_empty()
@@ -298,8 +338,7 @@ fn writer_thread(
             w.write_histogram(&iv.hist, start, len, None)
                 .map_err(|e| HistLogError::Writer(e.to_string()))?;
         }
-        iv.hist.reset();
-        let _ = returns[iv.log].try_send(iv.hist);
+        give_back(iv.hist, iv.log);
     }
     drop(writers);
     for (f, p) in files.iter_mut().zip(&paths) {

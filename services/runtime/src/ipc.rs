@@ -31,6 +31,24 @@ pub fn send<T: Payload>(p: &Pub<T>, value: T) -> Result<(), IpcError> {
         .map_err(|e| IpcError::Send(e.to_string()))
 }
 
+/// [`send`] for the loop: a failure (e.g. a subscriber whose connection cannot be
+/// built) neither allocates nor stops the caller; it returns `false`, to be counted.
+#[inline]
+pub fn try_send<T: Payload>(p: &Pub<T>, value: T) -> bool {
+    p.send_copy(value).is_ok()
+}
+
+/// Builds the connections of `port` to every peer present now. iceoryx2 does this
+/// lazily on the first send or receive after a peer appears (creating shared
+/// memory, formatting names): calling it once before the loop keeps that cost out
+/// of the first ticks.
+pub fn update_connections(
+    port: &impl iceoryx2::port::update_connections::UpdateConnections,
+) -> Result<(), IpcError> {
+    port.update_connections()
+        .map_err(|e| IpcError::Connect(format!("{e:?}")))
+}
+
 /// The next queued sample, copied out (`None` when the queue is empty).
 #[inline]
 pub fn receive<T: Payload>(s: &Sub<T>) -> Result<Option<T>, IpcError> {
@@ -115,6 +133,9 @@ pub enum IpcError {
     /// Receiving failed.
     #[error("receiving: {0}")]
     Receive(String),
+    /// Connecting a port to its peers failed.
+    #[error("connecting to the peers: {0}")]
+    Connect(String),
     /// Port creation failed.
     #[error("creating a port on `{service}`: {message}")]
     Port {

@@ -49,6 +49,15 @@ pub struct Telemetry {
     pub send_failures: u64,
 }
 
+impl Telemetry {
+    /// Connects both publishers to the subscribers present now (see
+    /// [`crate::ipc::update_connections`]).
+    pub fn update_connections(&self) -> Result<(), crate::ipc::IpcError> {
+        crate::ipc::update_connections(&self.stats)?;
+        crate::ipc::update_connections(&self.events)
+    }
+}
+
 impl std::fmt::Debug for Telemetry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Telemetry")
