@@ -494,8 +494,9 @@ fn print_summary(m: &Value, out: &mut dyn Write) -> Result<()> {
                         r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
                         r["within_limits"].as_bool().unwrap_or(false),
                         r["sim_s_per_wall_s"].as_f64().unwrap_or(f64::NAN),
-                        &r["digest"].as_str().unwrap_or("")
-                            [..16.min(r["digest"].as_str().unwrap_or("").len())],
+                        r["digest"]
+                            .as_str()
+                            .map_or("", |d| d.get(..16).unwrap_or(d)),
                     )?;
                 }
             }
