@@ -41,7 +41,7 @@ struct Args {
     #[arg(long, default_value_t = 80)]
     priority: u8,
     /// Busy-wait window of the hybrid strategy, µs.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 30)]
     spin_us: u64,
     /// Skip cyclictest even if installed.
     #[arg(long)]

@@ -108,9 +108,10 @@ pub fn effective_spec(spec: &RtSpec, mode: Mode) -> RtSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtSection {
-    /// Plant: core 0, SCHED_FIFO 80, hybrid wait.
+    /// Plant: core 0, SCHED_FIFO 80, hybrid wait spinning the last 30 µs.
     pub plant: ServiceRt,
-    /// Controller: core 1, SCHED_FIFO 80, hybrid wait.
+    /// Controller: core 1, SCHED_FIFO 80, hybrid wait spinning from 50 µs before the
+    /// next frame is due.
     pub controller: ServiceRt,
     /// Logger: core 0, SCHED_OTHER, sleeps between polls.
     pub logger: ServiceRt,
@@ -130,7 +131,10 @@ impl Default for RtSection {
             },
             controller: ServiceRt {
                 spec: rt(1, 80),
-                wait: WaitStrategy::default(),
+                wait: WaitStrategy {
+                    kind: WaitKind::Hybrid,
+                    spin_us: 50,
+                },
             },
             logger: ServiceRt {
                 spec: rt(0, 0),

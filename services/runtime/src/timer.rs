@@ -24,7 +24,10 @@ pub enum WaitKind {
 pub struct WaitStrategy {
     /// Sleep, spin or hybrid. Default `hybrid`.
     pub kind: WaitKind,
-    /// Busy-wait window before each deadline for `hybrid`, µs. Default 20.
+    /// Busy-wait window before each deadline for `hybrid`, µs: must exceed the
+    /// machine's sleep wake-up latency at the percentile you care about (here p99
+    /// 17 µs, so 20 µs left ~1 % of wake-ups late and 30 µs none; bench/README.md).
+    /// Default 30.
     pub spin_us: u64,
 }
 
@@ -32,7 +35,7 @@ impl Default for WaitStrategy {
     fn default() -> Self {
         WaitStrategy {
             kind: WaitKind::Hybrid,
-            spin_us: 20,
+            spin_us: 30,
         }
     }
 }
