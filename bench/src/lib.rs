@@ -8,13 +8,10 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use maglev_runtime::{LatencyHist, Percentiles, RtSpec, rt};
-use serde_json::{Value, json};
+use serde_json::Value;
 
-/// Percentiles as JSON (ns), the shape every benchmark writes.
-pub fn pct(p: &Percentiles) -> Value {
-    json!({"count": p.count, "p50": p.p50, "p90": p.p90, "p99": p.p99, "p999": p.p999,
-           "p9999": p.p9999, "max": p.max, "min": p.min})
-}
+/// Percentiles as JSON (ns), the shape every benchmark writes (the run report's).
+pub use maglev::report::pct_json as pct;
 
 /// One table row: label then p50 p90 p99 p99.9 p99.99 max in µs.
 pub fn row(label: &str, p: &Percentiles) -> String {
@@ -77,23 +74,5 @@ pub fn write_json(path: &Path, v: &Value) -> Result<()> {
 
 /// The host, for result headers: CPU model, cores, kernel, RT throttling setting.
 pub fn machine() -> Value {
-    let read = |p: &str| {
-        std::fs::read_to_string(p)
-            .unwrap_or_default()
-            .trim()
-            .to_string()
-    };
-    let cpu = read("/proc/cpuinfo")
-        .lines()
-        .find(|l| l.starts_with("model name"))
-        .and_then(|l| l.split(':').nth(1))
-        .map(|s| s.trim().to_string())
-        .unwrap_or_default();
-    json!({
-        "cpu": cpu,
-        "cores": std::thread::available_parallelism().map_or(0, |n| n.get()),
-        "kernel": read("/proc/sys/kernel/osrelease"),
-        "sched_rt_runtime_us": read("/proc/sys/kernel/sched_rt_runtime_us"),
-        "root": maglev_runtime::rt::is_root(),
-    })
+    serde_json::to_value(maglev_runtime::host::Host::probe()).unwrap_or_default()
 }

@@ -94,6 +94,30 @@ fn read_stamp(buf: &[u8]) -> u64 {
 
 // ---------------------------------------------------------------- receiver side
 
+/// Takes iceoryx2 samples until `n` arrived or none came for [`IDLE_NS`], recording
+/// each one's latency: busy-polling, or blocking on `wait_on` between drains.
+/// `next` returns the stamp of the next queued sample.
+fn drain(
+    n: u64,
+    wait_on: Option<&iceoryx2::port::listener::Listener<ipc::Service>>,
+    h: &mut maglev_runtime::LatencyHist,
+    mut next: impl FnMut() -> Result<Option<u64>>,
+) -> Result<()> {
+    let mut got = 0;
+    let mut last = now_ns();
+    while got < n && now_ns() - last < IDLE_NS {
+        if let Some(l) = wait_on {
+            l.timed_wait(|_| {}, Duration::from_millis(200))?;
+        }
+        while let Some(stamp) = next()? {
+            h.record(now_ns().saturating_sub(stamp));
+            got += 1;
+            last = now_ns();
+        }
+    }
+    Ok(())
+}
+
 fn receiver(a: &Args) -> Result<()> {
     let t = a.transport.clone().unwrap_or_default();
     let p = a.payload.clone().unwrap_or_default();
@@ -124,6 +148,7 @@ fn receiver(a: &Args) -> Result<()> {
                 .event()
                 .open_or_create()?;
             let listener = ev.listener_builder().create()?;
+            let wait_on = (!spinning).then_some(&listener);
             let svc_name: ServiceName = format!("{name}/data").as_str().try_into()?;
             macro_rules! typed {
                 ($ty:ty) => {{
@@ -134,18 +159,9 @@ fn receiver(a: &Args) -> Result<()> {
                         .open_or_create()?;
                     let sub = svc.subscriber_builder().buffer_size(64).create()?;
                     ready("")?;
-                    let mut got = 0;
-                    let mut last = now_ns();
-                    while got < n && now_ns() - last < IDLE_NS {
-                        if !spinning {
-                            listener.timed_wait(|_| {}, Duration::from_millis(200))?;
-                        }
-                        while let Some(s) = sub.receive()? {
-                            h.record(now_ns().saturating_sub(s.payload().publish_time_ns));
-                            got += 1;
-                            last = now_ns();
-                        }
-                    }
+                    drain(n, wait_on, &mut h, || {
+                        Ok(sub.receive()?.map(|s| s.payload().publish_time_ns))
+                    })?;
                 }};
             }
             match p.as_str() {
@@ -160,18 +176,9 @@ fn receiver(a: &Args) -> Result<()> {
                         .open_or_create()?;
                     let sub = svc.subscriber_builder().buffer_size(64).create()?;
                     ready("")?;
-                    let mut got = 0;
-                    let mut last = now_ns();
-                    while got < n && now_ns() - last < IDLE_NS {
-                        if !spinning {
-                            listener.timed_wait(|_| {}, Duration::from_millis(200))?;
-                        }
-                        while let Some(s) = sub.receive()? {
-                            h.record(now_ns().saturating_sub(read_stamp(s.payload())));
-                            got += 1;
-                            last = now_ns();
-                        }
-                    }
+                    drain(n, wait_on, &mut h, || {
+                        Ok(sub.receive()?.map(|s| read_stamp(s.payload())))
+                    })?;
                 }
             }
         }

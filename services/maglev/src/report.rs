@@ -153,31 +153,15 @@ pub fn read_hlog(path: &Path) -> Result<Option<Histogram<u64>>> {
     Ok(total)
 }
 
-fn pct_json(p: &Percentiles) -> Value {
+/// Percentiles as JSON (count, p50 … p9999, max, min; ns).
+pub fn pct_json(p: &Percentiles) -> Value {
     json!({"count": p.count, "p50": p.p50, "p90": p.p90, "p99": p.p99, "p999": p.p999,
            "p9999": p.p9999, "max": p.max, "min": p.min})
 }
 
 /// Host description for titles: hostname, CPU model, cores, kernel.
 pub fn machine() -> String {
-    let read = |p: &str| {
-        std::fs::read_to_string(p)
-            .unwrap_or_default()
-            .trim()
-            .to_string()
-    };
-    let cpu = read("/proc/cpuinfo")
-        .lines()
-        .find(|l| l.starts_with("model name"))
-        .and_then(|l| l.split(':').nth(1))
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
-    format!(
-        "{} ({cpu}, {cores} cores, Linux {})",
-        read("/proc/sys/kernel/hostname"),
-        read("/proc/sys/kernel/osrelease")
-    )
+    maglev_runtime::host::Host::probe().describe()
 }
 
 /// Everything needed to write the report.
@@ -668,12 +652,7 @@ pub fn write_without_recording(dir: &Path, report: &Value) -> Result<Value> {
                 inputs.hists.get(&(svc.to_string(), n.to_string())),
                 r["services"][svc].as_object_mut(),
             ) {
-                let p = percentiles(h);
-                s.insert(
-                    key.into(),
-                    json!({"p50": p.p50, "p90": p.p90, "p99": p.p99, "p999": p.p999,
-                           "p9999": p.p9999, "max": p.max, "count": p.count}),
-                );
+                s.insert(key.into(), pct_json(&percentiles(h)));
             }
         }
     }

@@ -14,6 +14,7 @@ pub mod clock;
 pub mod config;
 pub mod hist;
 pub mod histlog;
+pub mod host;
 pub mod ipc;
 pub mod rt;
 pub mod signal;
