@@ -237,9 +237,9 @@ fn controller_crash_mid_run_is_detected_and_reported() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir("crash").unwrap();
     let cfg = short_timeouts_config(&dir);
-    let ctl = bin_dir().join("maglev-controller");
+    let ctl = bin_dir().join("maglev");
     let cmd = format!(
-        "{} --config \"$MAGLEV_CONFIG\" --stats \"$MAGLEV_STATS\" --die-after-frames 3000",
+        "{} controller --config \"$MAGLEV_CONFIG\" --stats \"$MAGLEV_STATS\" --die-after-frames 3000",
         ctl.display()
     );
     for mode in ["realtime", "lockstep"] {
@@ -274,17 +274,17 @@ fn controller_crash_mid_run_is_detected_and_reported() {
 fn a_second_controller_is_refused_with_a_clear_error() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = unique("e2e-two");
-    let ctl = binary("maglev-controller").unwrap();
+    let ctl = binary("maglev").unwrap();
     let mut first = Command::new(&ctl)
-        .args(["--namespace", &ns])
+        .args(["controller", "--namespace", &ns])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let second = run(
-        "maglev-controller",
-        &["--namespace", &ns],
+        "maglev",
+        &["controller", "--namespace", &ns],
         Duration::from_secs(20),
     )
     .unwrap();

@@ -1,6 +1,6 @@
 //! The logging service's artifacts, read back by standard tools: the MCAP by the
 //! official Python `mcap` reader, the interval logs by the Python `hdrhistogram`
-//! package (both installed by `.ci/run`), and a logger killed with SIGKILL.
+//! package (both installed by `tests/run`), and a logger killed with SIGKILL.
 
 // Test code: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -18,14 +18,14 @@ const T: Duration = Duration::from_secs(120);
 
 fn python(script: &str, args: &[&str]) -> Value {
     let path = repo_root().join("tests").join("python").join(script);
-    let out = Command::new("python3")
+    let out = Command::new(maglev_e2e::python().unwrap_or_else(|e| panic!("{e}")))
         .arg(&path)
         .args(args)
         .output()
         .unwrap();
     assert!(
         out.status.success(),
-        "python3 {script} failed (pip install mcap hdrhistogram?):\n{}",
+        "python {script} failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
@@ -148,8 +148,9 @@ fn a_logger_killed_with_sigkill_leaves_a_readable_file() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir("sigkill").unwrap();
     let ns = unique("e2e-kill");
-    let spawn = |name: &str, args: &[&str]| {
-        Command::new(binary(name).unwrap())
+    let spawn = |service: &str, args: &[&str]| {
+        Command::new(binary("maglev").unwrap())
+            .arg(service)
             .args(args)
             .current_dir(repo_root())
             .stdout(Stdio::null())
@@ -158,12 +159,12 @@ fn a_logger_killed_with_sigkill_leaves_a_readable_file() {
             .unwrap()
     };
     let mut logger = spawn(
-        "maglev-logger",
+        "logger",
         &["--namespace", &ns, "--out", dir.to_str().unwrap()],
     );
-    let mut controller = spawn("maglev-controller", &["--namespace", &ns]);
+    let mut controller = spawn("controller", &["--namespace", &ns]);
     let mut plant = spawn(
-        "maglev-plant",
+        "plant",
         &[
             "--namespace",
             &ns,

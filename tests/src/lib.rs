@@ -1,7 +1,7 @@
 //! # maglev-e2e: support for the end-to-end tests
 //!
 //! The tests in `e2e/` spawn the real binaries from the workspace's target folder
-//! (build them first: `cargo build --release --workspace --bins`), each with a hard
+//! (`tests/run` builds them first), each with a hard
 //! timeout so that a hanging binary fails the test instead of hanging CI, and each
 //! with a unique name (namespace, output folder) so tests never collide.
 
@@ -29,6 +29,8 @@ pub enum E2eError {
     MissingBinary(PathBuf),
     /// Spawning or waiting failed.
     Io(std::io::Error),
+    /// The Python environment of the tests is missing.
+    NoPython(String),
     /// The binary ran past its timeout and was killed.
     Timeout {
         /// The command line.
@@ -43,10 +45,14 @@ impl std::fmt::Display for E2eError {
         match self {
             E2eError::MissingBinary(p) => write!(
                 f,
-                "{} is not built: run `cargo build --release --workspace --bins` first",
+                "{} is not built: run the tests with `tests/run` (it builds the binaries first)",
                 p.display()
             ),
             E2eError::Io(e) => write!(f, "{e}"),
+            E2eError::NoPython(why) => write!(
+                f,
+                "{why}: run the tests with `tests/run`, which creates the Python environment they need"
+            ),
             E2eError::Timeout { command, after } => {
                 write!(f, "`{command}` still running after {after:?}: killed")
             }
@@ -80,6 +86,20 @@ pub fn binary(name: &str) -> Result<PathBuf, E2eError> {
         Ok(p)
     } else {
         Err(E2eError::MissingBinary(p))
+    }
+}
+
+/// The Python interpreter of the test environment: `$MAGLEV_PYTHON`, which
+/// `tests/run` sets to its virtual environment (with the `mcap`, `hdrhistogram` and
+/// `iceoryx2` packages and the project's SDK installed).
+pub fn python() -> Result<PathBuf, E2eError> {
+    match std::env::var_os("MAGLEV_PYTHON") {
+        Some(p) if Path::new(&p).is_file() => Ok(PathBuf::from(p)),
+        Some(p) => Err(E2eError::NoPython(format!(
+            "MAGLEV_PYTHON={} does not exist",
+            Path::new(&p).display()
+        ))),
+        None => Err(E2eError::NoPython("MAGLEV_PYTHON is not set".to_string())),
     }
 }
 

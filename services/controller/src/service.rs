@@ -32,23 +32,33 @@ pub struct ControllerFile {
     pub rt: RtSection,
 }
 
-/// Options of one controller service run.
-#[derive(Debug, Clone, Default)]
+/// Options of one controller service run: the command line of `maglev controller`.
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct ControllerOptions {
-    /// Run config file; `None` uses the defaults.
+    /// Run config file (TOML with [run], [controller], [rt.controller]); defaults
+    /// apply without.
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Overrides `[run] namespace`.
+    /// iceoryx2 namespace (overrides [run] namespace): services maglev/<NS>/….
+    #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
-    /// Overrides `[run] mode`.
+    /// realtime or lockstep (changes only how the controller waits for frames);
+    /// overrides [run] mode.
+    #[arg(long, value_enum)]
     pub mode: Option<Mode>,
-    /// Makes any refused RT request fatal.
+    /// Make any refused real-time request fatal.
+    #[arg(long)]
     pub require_rt: bool,
-    /// Where to write the stats JSON at exit.
+    /// Write the service's stats as JSON to this file at exit.
+    #[arg(long, value_name = "PATH")]
     pub stats: Option<PathBuf>,
     /// Fault injection for tests: abort the process (no clean-up, like a crash) after
     /// answering this many frames.
+    #[arg(long, value_name = "N", hide = true)]
     pub die_after_frames: Option<u64>,
-    /// Folder for the HdrHistogram logs (`controller-{jitter,exec}.hlog/.hgrm`).
+    /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
+    /// of jitter and execution time into DIR.
+    #[arg(long, value_name = "DIR")]
     pub hist_dir: Option<PathBuf>,
 }
 

@@ -91,16 +91,21 @@ impl Default for PlantRate {
     }
 }
 
-/// Options of one logger run.
-#[derive(Debug, Clone, Default)]
+/// Options of one logger run: the command line of `maglev logger`.
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct LoggerOptions {
-    /// Run config file.
+    /// Run config file (TOML with [run], [logger], [rt.logger]); defaults apply
+    /// without.
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Overrides `[run] namespace`.
+    /// iceoryx2 namespace (overrides [run] namespace): services maglev/<NS>/….
+    #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
-    /// Folder for `run.mcap` and the histogram logs (created if needed).
+    /// Folder for run.mcap and the histogram logs (created if needed).
+    #[arg(long, value_name = "DIR", default_value = ".")]
     pub out: PathBuf,
-    /// Where to write the stats JSON at exit.
+    /// Write the service's stats as JSON to this file at exit.
+    #[arg(long, value_name = "PATH")]
     pub stats: Option<PathBuf>,
 }
 

@@ -53,6 +53,23 @@ pub enum Command {
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
+    /// Run the plant integrator service alone (`maglev run` starts it for you).
+    Plant(maglev_plant::service::PlantOptions),
+    /// Run the built-in 10 kHz controller service alone (`maglev run` starts it).
+    Controller(maglev_controller::service::ControllerOptions),
+    /// Run the logging service alone (`maglev run` starts it).
+    Logger(maglev_logger::LoggerOptions),
+}
+
+impl Command {
+    /// Whether this subcommand is one of the services (they log at `info` by
+    /// default, the user-facing commands at `warn`).
+    pub fn is_service(&self) -> bool {
+        matches!(
+            self,
+            Command::Plant(_) | Command::Controller(_) | Command::Logger(_)
+        )
+    }
 }
 
 /// `maglev ipc …`
@@ -160,6 +177,29 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Simulate(args) => simulate(&args, out),
         Command::Run(args) => run_services(&args, out),
         Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
+        Command::Plant(opts) => {
+            if let Some(c) = &opts.config {
+                maglev_plant::service::require_file(c)?;
+            }
+            let s = maglev_plant::service::run(&opts)?;
+            eprintln!(
+                "maglev plant: {} ticks, {} deadline misses, jitter p99 {} ns",
+                s.ticks, s.deadline_misses, s.period_jitter_ns.p99
+            );
+            Ok(0)
+        }
+        Command::Controller(opts) => {
+            let s = maglev_controller::service::run(&opts)?;
+            eprintln!(
+                "maglev controller: {} frames, {} late, exec p99 {} ns",
+                s.ticks, s.deadline_misses, s.exec_ns.p99
+            );
+            Ok(0)
+        }
+        Command::Logger(opts) => {
+            maglev_logger::run(&opts)?;
+            Ok(0)
+        }
         Command::Report { dir, json } => {
             let saved = dir.join("report.json");
             let r = if !dir.join("run.mcap").exists() && saved.is_file() {

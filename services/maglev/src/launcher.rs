@@ -207,22 +207,14 @@ fn bounded<T: Send + 'static>(limit: Duration, f: fn() -> T) -> Option<T> {
     }
 }
 
-/// Path of a sibling binary of the running executable.
-fn sibling(name: &str) -> Result<PathBuf> {
+/// A command running this very executable with a service subcommand
+/// (`maglev plant`, `maglev controller`, `maglev logger`): one binary carries every
+/// service, so `cargo run --bin maglev -- run` needs nothing else built.
+fn service_command(service: &str) -> Result<Command> {
     let exe = std::env::current_exe().context("locating the maglev executable")?;
-    let p = exe
-        .parent()
-        .map(|d| d.join(name))
-        .unwrap_or_else(|| PathBuf::from(name));
-    if p.is_file() {
-        Ok(p)
-    } else {
-        bail!(
-            "{} not found next to {} (build the workspace: cargo build --release --workspace --bins)",
-            name,
-            exe.display()
-        )
-    }
+    let mut cmd = Command::new(exe);
+    cmd.arg(service);
+    Ok(cmd)
 }
 
 struct Proc {
@@ -342,7 +334,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
 
     let mut procs = Vec::new();
     if !req.no_logger {
-        let mut logger = Command::new(sibling("maglev-logger")?);
+        let mut logger = service_command("logger")?;
         logger
             .args(["--config", &cfg, "--out"])
             .arg(&dir)
@@ -361,7 +353,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
             cmd
         }
         None => {
-            let mut cmd = Command::new(sibling("maglev-controller")?);
+            let mut cmd = service_command("controller")?;
             cmd.args(["--config", &cfg, "--stats"])
                 .arg(stats("controller"))
                 .arg("--hist-dir")
@@ -370,7 +362,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         }
     };
     procs.push(spawn("controller", controller, &dir)?);
-    let mut plant = Command::new(sibling("maglev-plant")?);
+    let mut plant = service_command("plant")?;
     plant
         .args(["--config", &cfg, "--stats"])
         .arg(stats("plant"))

@@ -1,19 +1,26 @@
-//! `maglev`: the command-line entry point. Parses, calls [`maglev::cli::run`], maps
-//! the result to an exit code.
+//! `maglev`: the command-line entry point, and the one binary that carries every
+//! service (`maglev plant`, `maglev controller`, `maglev logger`; `maglev run`
+//! starts them as child processes of itself). Parses, calls [`maglev::cli::run`],
+//! maps the result to an exit code.
 
 use std::process::ExitCode;
 
 use clap::Parser;
 
 fn main() -> ExitCode {
+    let cli = maglev::cli::Cli::parse();
+    let level = if cli.command.is_service() {
+        "info"
+    } else {
+        "warn"
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level)),
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = maglev::cli::Cli::parse();
     let mut stdout = std::io::stdout().lock();
     match maglev::cli::run(cli, &mut stdout) {
         Ok(code) => ExitCode::from(code),

@@ -10,13 +10,13 @@ use plotters::style::FontStyle;
 /// Errors while plotting.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    /// No usable font was found.
-    #[error(
-        "no TrueType font for the plot labels: tried {tried}; install fonts-dejavu-core or set MAGLEV_FONT"
-    )]
-    NoFont {
-        /// Paths tried.
-        tried: String,
+    /// The font named by `MAGLEV_FONT` cannot be used.
+    #[error("MAGLEV_FONT={path}: {message}")]
+    BadFont {
+        /// The path given.
+        path: String,
+        /// Why it cannot be used.
+        message: String,
     },
     /// Drawing failed.
     #[error("drawing {path}: {message}")]
@@ -50,30 +50,28 @@ pub struct Panel {
     pub show_limit_range: bool,
 }
 
-const FONT_CANDIDATES: [&str; 3] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-
+/// Registers the label font once: `MAGLEV_FONT` (a TrueType file) if set, else
+/// DejaVu Sans compiled into the binary, so that figures need no system font.
 fn ensure_font() -> Result<(), PlotError> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    static FONT: OnceLock<Result<(), (String, String)>> = OnceLock::new();
     let res = FONT.get_or_init(|| {
-        let mut tried: Vec<String> = Vec::new();
-        let env = std::env::var("MAGLEV_FONT").ok();
-        for path in env.iter().map(String::as_str).chain(FONT_CANDIDATES) {
-            tried.push(path.to_string());
-            if let Ok(bytes) = std::fs::read(path) {
+        let bytes: &'static [u8] = match std::env::var("MAGLEV_FONT") {
+            Ok(path) => match std::fs::read(&path) {
                 // The font must live for the whole process: leak it once.
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
-                }
-            }
-        }
-        Err(tried.join(", "))
+                Ok(b) => Box::leak(b.into_boxed_slice()),
+                Err(e) => return Err((path, e.to_string())),
+            },
+            Err(_) => dejavu::sans::regular(),
+        };
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| {
+            (
+                std::env::var("MAGLEV_FONT").unwrap_or_default(),
+                "not a usable TrueType font".to_string(),
+            )
+        })
     });
-    res.clone().map_err(|tried| PlotError::NoFont { tried })
+    res.clone()
+        .map_err(|(path, message)| PlotError::BadFont { path, message })
 }
 
 /// A title font size that fits `title` into the 1100 px wide figures.

@@ -44,27 +44,37 @@ pub struct PlantFile {
     pub rt: RtSection,
 }
 
-/// Options of one plant service run (the CLI maps onto this).
-#[derive(Debug, Clone, Default)]
+/// Options of one plant service run: the command line of `maglev plant`.
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct PlantOptions {
-    /// Run config file (TOML); `None` uses the defaults.
+    /// Run config file (TOML with [run], [plant], [rt.plant]); defaults apply without.
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Overrides `[run] namespace`.
+    /// iceoryx2 namespace (overrides [run] namespace): services maglev/<NS>/….
+    #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
-    /// Overrides `[run] ticks`.
+    /// Control ticks to run, 100 µs each at 10 kHz (overrides [run] ticks).
+    #[arg(long)]
     pub ticks: Option<u64>,
-    /// Overrides `[run] mode`.
+    /// realtime (the plant is the clock master) or lockstep (waits for each
+    /// command); overrides [run] mode.
+    #[arg(long, value_enum)]
     pub mode: Option<Mode>,
-    /// Overrides `[run] seed`.
+    /// Seed of every random source (overrides [run] seed).
+    #[arg(long)]
     pub seed: Option<u64>,
-    /// Makes any refused RT request fatal.
+    /// Make any refused real-time request (affinity, SCHED_FIFO, mlockall) fatal.
+    #[arg(long)]
     pub require_rt: bool,
-    /// Where to write the stats JSON at exit.
+    /// Write the service's stats as JSON to this file at exit.
+    #[arg(long, value_name = "PATH")]
     pub stats: Option<PathBuf>,
-    /// Subscribers of the sensor stream to wait for before starting (controller,
-    /// logger). Default 1 (a controller).
+    /// Sensor subscribers (controller, logger) to wait for before starting the clock.
+    #[arg(long, default_value_t = 1)]
     pub wait_for_subscribers: usize,
-    /// Folder for the HdrHistogram logs (`plant-{jitter,exec,latency}.hlog/.hgrm`).
+    /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
+    /// of jitter, execution time and sensor→command latency into DIR.
+    #[arg(long, value_name = "DIR")]
     pub hist_dir: Option<PathBuf>,
 }
 

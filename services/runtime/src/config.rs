@@ -11,7 +11,7 @@ use crate::rt::RtSpec;
 use crate::timer::{WaitKind, WaitStrategy};
 
 /// How the plant paces the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
     /// The plant is the clock master: a sensor frame every period on absolute
