@@ -6,10 +6,20 @@
 //! struct layout (Rust, C, C++, Python `ctypes`) can publish or subscribe to them over
 //! iceoryx2.
 //!
-//! Each payload carries an explicit, versioned iceoryx2 type name (`maglev::…V1`).
-//! iceoryx2 checks type name, size and alignment when a port opens a service, but not
-//! field order: **any layout change must bump the version suffix**. The sizes are
-//! asserted at compile time below, so an accidental layout change fails the build.
+//! Each payload carries an explicit, versioned iceoryx2 type name (`maglev::…Vn`),
+//! except [`Handshake`], whose name is fixed forever so that any controller can
+//! always announce which contract it speaks. iceoryx2 checks type name, size and
+//! alignment when a port opens a service, but not field order: **any layout change
+//! must bump the version suffix** and [`CONTRACT_VERSION`]. The sizes are asserted at
+//! compile time below, so an accidental layout change fails the build.
+//!
+//! **One description per payload.** Every payload is declared once with the
+//! [`payload!`] macro, which writes the struct and its field table
+//! ([`desc::Described::DESC`]: name, type, offset, unit, meaning). The logger's MCAP
+//! schemas, the Python `ctypes` mirrors (`sdk/python/maglev_sdk/contract.py`), the C
+//! header (`sdk/c/maglev_contract.h`) and `docs/contract.md` are generated from those
+//! tables ([`generate`]; `maglev contract write` refreshes the files, and a test
+//! fails when a checked-in file differs from what the tables give).
 //!
 //! Conventions used by every field:
 //! - world frame: stator fixed, `z` up (against gravity), origin at the nominal centre
@@ -22,8 +32,17 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod desc;
+pub mod generate;
+
+pub use desc::{Described, FieldDesc, PayloadDesc, Scalar};
+
 /// Version of the whole contract; bumped together with any `…Vn` type-name suffix.
-pub const CONTRACT_VERSION: u32 = 1;
+/// A controller announces the version it speaks in its [`Handshake`].
+///
+/// History: 1, the first contract; 2, `LoopStatsV2` (interval percentiles, page
+/// faults, command rejections by kind, per-stream counts) and the handshake.
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Number of lateral control currents: phases A, B, C of the upper unit, then of the
 /// lower unit.
@@ -33,34 +52,41 @@ pub const LATERAL_CURRENTS: usize = 6;
 /// [`PlantTruth::applied_currents_a`].
 pub const CURRENT_NAMES: [&str; LATERAL_CURRENTS] = ["A_U", "B_U", "C_U", "A_L", "B_L", "C_L"];
 
-/// One sample of the five position sensors and the speed sensor (thesis Eqs. 21-22).
-///
-/// Published by the plant once per control period (default 100 µs).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("maglev::SensorFrameV1")]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct SensorFrame {
-    /// Control tick `k` this sample belongs to (0, 1, 2, …).
-    pub tick: u64,
-    /// Simulated time of the sample, ns since the start of the run (`k · period`).
-    pub sim_time_ns: u64,
-    /// Host `CLOCK_MONOTONIC` when the plant published the frame, ns (0 in-process).
-    pub publish_time_ns: u64,
-    /// Upper radial sensor, x reading, m (displacement of the shaft point `hp/2` above
-    /// the CM, sensor noise included).
-    pub upper_x_m: f64,
-    /// Upper radial sensor, y reading, m.
-    pub upper_y_m: f64,
-    /// Lower radial sensor, x reading, m (shaft point `hp/2` below the CM).
-    pub lower_x_m: f64,
-    /// Lower radial sensor, y reading, m.
-    pub lower_y_m: f64,
-    /// Axial sensor reading, m: z of the shaft point `hz` below the CM, so that the CM
-    /// height is `axial_z_m + hz` (Eq. 21).
-    pub axial_z_m: f64,
-    /// Measured rotor speed about the rotor axis, rad/s.
-    pub rotor_speed_rad_s: f64,
+payload! {
+    /// One sample of the five position sensors and the speed sensor (thesis Eqs.
+    /// 21-22), published by the plant once per control period (default 100 µs).
+    #[type_name = "maglev::SensorFrameV1"]
+    pub struct SensorFrame {
+        /// Control tick `k` this sample belongs to (0, 1, 2, …).
+        #[unit = "1"]
+        pub tick: u64,
+        /// Simulated time of the sample, ns since the start of the run (`k · period`).
+        #[unit = "ns"]
+        pub sim_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when the plant published the frame, ns (0 in-process).
+        #[unit = "ns"]
+        pub publish_time_ns: u64,
+        /// Upper radial sensor, x reading: displacement of the shaft point `hp/2` above
+        /// the CM, sensor noise included.
+        #[unit = "m"]
+        pub upper_x_m: f64,
+        /// Upper radial sensor, y reading.
+        #[unit = "m"]
+        pub upper_y_m: f64,
+        /// Lower radial sensor, x reading (shaft point `hp/2` below the CM).
+        #[unit = "m"]
+        pub lower_x_m: f64,
+        /// Lower radial sensor, y reading.
+        #[unit = "m"]
+        pub lower_y_m: f64,
+        /// Axial sensor reading: z of the shaft point `hz` below the CM, so that the CM
+        /// height is `axial_z_m + hz` (Eq. 21).
+        #[unit = "m"]
+        pub axial_z_m: f64,
+        /// Measured rotor speed about the rotor axis.
+        #[unit = "rad/s"]
+        pub rotor_speed_rad_s: f64,
+    }
 }
 
 /// Status bits of [`ActuatorCommand::status`].
@@ -76,86 +102,118 @@ pub mod status {
     pub const BAD_INPUT: u32 = 1 << 3;
 }
 
-/// The controller's answer to one [`SensorFrame`]: control currents for the stator.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("maglev::ActuatorCommandV1")]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct ActuatorCommand {
-    /// Tick of the sensor frame this command answers.
-    pub tick: u64,
-    /// Copy of [`SensorFrame::publish_time_ns`] of the answered frame, ns.
-    pub frame_publish_time_ns: u64,
-    /// Host `CLOCK_MONOTONIC` when the controller received the frame, ns (0 in-process).
-    pub receive_time_ns: u64,
-    /// Host `CLOCK_MONOTONIC` when the controller published this command, ns.
-    pub publish_time_ns: u64,
-    /// Lateral control currents ΔI, A, in the order A_U, B_U, C_U, A_L, B_L, C_L
-    /// (subtracted from subphase 1, added to subphase 2 of each phase, Eq. 24).
-    pub control_currents_a: [f64; LATERAL_CURRENTS],
-    /// Axial imbalance ΔI_P between the upper and lower unit, A (Eqs. 46-48); positive
-    /// lifts the rotor.
-    pub axial_imbalance_a: f64,
-    /// Identifier of the controller instance (any value, e.g. its process id).
-    pub controller_id: u64,
-    /// Bit set of [`status`] flags.
-    pub status: u32,
-    /// Explicit padding; always 0.
-    pub reserved: u32,
+payload! {
+    /// The controller's answer to one [`SensorFrame`]: control currents for the stator.
+    #[type_name = "maglev::ActuatorCommandV1"]
+    pub struct ActuatorCommand {
+        /// Tick of the sensor frame this command answers.
+        #[unit = "1"]
+        pub tick: u64,
+        /// Copy of `SensorFrame.publish_time_ns` of the answered frame.
+        #[unit = "ns"]
+        pub frame_publish_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when the controller received the frame (0 in-process).
+        #[unit = "ns"]
+        pub receive_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when the controller published this command.
+        #[unit = "ns"]
+        pub publish_time_ns: u64,
+        /// Lateral control currents ΔI in the order A_U, B_U, C_U, A_L, B_L, C_L
+        /// (subtracted from subphase 1, added to subphase 2 of each phase, Eq. 24).
+        #[unit = "A"]
+        pub control_currents_a: [f64; LATERAL_CURRENTS],
+        /// Axial imbalance ΔI_P between the upper and lower unit (Eqs. 46-48); positive
+        /// lifts the rotor.
+        #[unit = "A"]
+        pub axial_imbalance_a: f64,
+        /// Identifier of the controller instance (any value, e.g. its process id; the
+        /// plant does not trust it: it binds to the publisher of the handshake).
+        #[unit = "-"]
+        pub controller_id: u64,
+        /// Bit set of `status` flags: 1 saturated, 2 current limited, 4 safe state, 8 bad
+        /// input.
+        #[unit = "-"]
+        pub status: u32,
+        /// Explicit padding; always 0.
+        #[unit = "-"]
+        pub reserved: u32,
+    }
 }
 
-/// Full ground truth of the plant after a control tick: what the sensors try to see.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("maglev::PlantTruthV1")]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct PlantTruth {
-    /// Control tick `k`: the state at `sim_time_ns = k · period`.
-    pub tick: u64,
-    /// Simulated time, ns since the start of the run.
-    pub sim_time_ns: u64,
-    /// Host `CLOCK_MONOTONIC` when published, ns (0 in-process).
-    pub publish_time_ns: u64,
-    /// Tick of the command being applied during the next period (`u64::MAX`: none yet).
-    pub command_tick: u64,
-    /// CM position in the world frame, m.
-    pub position_m: [f64; 3],
-    /// CM velocity in the world frame, m/s.
-    pub velocity_m_s: [f64; 3],
-    /// Orientation quaternion body→world, `[w, x, y, z]`.
-    pub orientation_wxyz: [f64; 4],
-    /// Angular velocity in the world frame, rad/s.
-    pub angular_velocity_rad_s: [f64; 3],
-    /// Linear momentum, kg·m/s (world).
-    pub linear_momentum: [f64; 3],
-    /// Angular momentum about the CM, kg·m²/s (world).
-    pub angular_momentum: [f64; 3],
-    /// Tilt angles `[θx, θy]` of the rotor axis (thesis Fig. 4 convention), rad.
-    pub tilt_rad: [f64; 2],
-    /// Rotor angle about its own axis, rad, wrapped to `[0, 2π)`.
-    pub rotor_angle_rad: f64,
-    /// Rotor speed about its own axis, rad/s.
-    pub rotor_speed_rad_s: f64,
-    /// Force of the stator on the rotor, N (world).
-    pub stator_force_n: [f64; 3],
-    /// Torque of the stator on the rotor about the CM, N·m (world), motoring included.
-    pub stator_torque_nm: [f64; 3],
-    /// External disturbance force, N (world), at the tick's start.
-    pub disturbance_force_n: [f64; 3],
-    /// External disturbance torque, N·m (world), at the tick's start.
-    pub disturbance_torque_nm: [f64; 3],
-    /// Lateral control currents actually flowing (command plus current noise), A.
-    pub applied_currents_a: [f64; LATERAL_CURRENTS],
-    /// Axial imbalance actually flowing, A.
-    pub axial_imbalance_a: f64,
-    /// Motoring current amplitude of the speed drive, A.
-    pub motoring_current_a: f64,
-    /// Control ticks so far for which no fresh command had arrived in time.
-    pub stale_ticks: u64,
-    /// Bit set of plant flags (bit 0: safe state applied this tick).
-    pub flags: u32,
-    /// Explicit padding; always 0.
-    pub reserved: u32,
+payload! {
+    /// Full ground truth of the plant after a control tick: what the sensors try to see.
+    #[type_name = "maglev::PlantTruthV1"]
+    pub struct PlantTruth {
+        /// Control tick `k`: the state at `sim_time_ns = k · period`.
+        #[unit = "1"]
+        pub tick: u64,
+        /// Simulated time since the start of the run.
+        #[unit = "ns"]
+        pub sim_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when published (0 in-process).
+        #[unit = "ns"]
+        pub publish_time_ns: u64,
+        /// Tick of the command being applied during the next period (`u64::MAX`: none yet).
+        #[unit = "1"]
+        pub command_tick: u64,
+        /// CM position in the world frame.
+        #[unit = "m"]
+        pub position_m: [f64; 3],
+        /// CM velocity in the world frame.
+        #[unit = "m/s"]
+        pub velocity_m_s: [f64; 3],
+        /// Orientation quaternion body→world, `[w, x, y, z]`.
+        #[unit = "1"]
+        pub orientation_wxyz: [f64; 4],
+        /// Angular velocity in the world frame.
+        #[unit = "rad/s"]
+        pub angular_velocity_rad_s: [f64; 3],
+        /// Linear momentum (world).
+        #[unit = "kg·m/s"]
+        pub linear_momentum: [f64; 3],
+        /// Angular momentum about the CM (world).
+        #[unit = "kg·m²/s"]
+        pub angular_momentum: [f64; 3],
+        /// Tilt angles `[θx, θy]` of the rotor axis (thesis Fig. 4 convention).
+        #[unit = "rad"]
+        pub tilt_rad: [f64; 2],
+        /// Rotor angle about its own axis, wrapped to `[0, 2π)`.
+        #[unit = "rad"]
+        pub rotor_angle_rad: f64,
+        /// Rotor speed about its own axis.
+        #[unit = "rad/s"]
+        pub rotor_speed_rad_s: f64,
+        /// Force of the stator on the rotor (world).
+        #[unit = "N"]
+        pub stator_force_n: [f64; 3],
+        /// Torque of the stator on the rotor about the CM (world), motoring included.
+        #[unit = "N·m"]
+        pub stator_torque_nm: [f64; 3],
+        /// External disturbance force (world), at the tick's start.
+        #[unit = "N"]
+        pub disturbance_force_n: [f64; 3],
+        /// External disturbance torque (world), at the tick's start.
+        #[unit = "N·m"]
+        pub disturbance_torque_nm: [f64; 3],
+        /// Lateral control currents actually flowing (command plus current noise).
+        #[unit = "A"]
+        pub applied_currents_a: [f64; LATERAL_CURRENTS],
+        /// Axial imbalance actually flowing.
+        #[unit = "A"]
+        pub axial_imbalance_a: f64,
+        /// Motoring current amplitude of the speed drive.
+        #[unit = "A"]
+        pub motoring_current_a: f64,
+        /// Control ticks so far for which no fresh valid command had arrived in time.
+        #[unit = "1"]
+        pub stale_ticks: u64,
+        /// Bit set of plant flags: 1 safe state applied this tick, 2 out of limits.
+        #[unit = "-"]
+        pub flags: u32,
+        /// Explicit padding; always 0.
+        #[unit = "-"]
+        pub reserved: u32,
+    }
 }
 
 /// Length of [`PlantTruth::canonical_bytes`]: every field but `publish_time_ns`.
@@ -224,57 +282,115 @@ pub mod service_id {
     }
 }
 
-/// Loop statistics of one service: published about once a second from the loop (a
-/// handful of counters, no percentiles: those go to the HdrHistogram logs), and once
-/// more with `is_final = 1` when the service stops.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("maglev::LoopStatsV1")]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct LoopStats {
-    /// [`service_id`] of the publisher.
-    pub service: u32,
-    /// 1 on the last sample a service publishes, else 0.
-    pub is_final: u32,
-    /// The service's current control tick (plant: ticks done; controller: tick of the
-    /// last frame answered; logger: last truth tick seen).
-    pub tick: u64,
-    /// Simulated time of that tick, ns.
-    pub sim_time_ns: u64,
-    /// Host CLOCK_MONOTONIC when published, ns.
-    pub publish_time_ns: u64,
-    /// Loop iterations so far.
-    pub iterations: u64,
-    /// Deadline misses so far.
-    pub deadline_misses: u64,
-    /// Periods skipped by overrun so far (controller: frames skipped).
-    pub overruns: u64,
-    /// Plant: ticks without a fresh command so far.
-    pub stale_ticks: u64,
-    /// Plant: ticks in the safe state so far.
-    pub safe_state_ticks: u64,
-    /// Samples published so far (plant: sensor frames; controller: commands).
-    pub published: u64,
-    /// Second stream published so far (plant: truth samples).
-    pub published_aux: u64,
-    /// Largest period jitter in the interval since the previous sample, ns.
-    pub interval_max_jitter_ns: u64,
-    /// Largest execution time in the interval, ns.
-    pub interval_max_exec_ns: u64,
-    /// Plant: largest radial CM displacement so far, m.
-    pub max_radial_m: f64,
-    /// Plant: largest tilt so far, rad.
-    pub max_tilt_rad: f64,
-    /// Plant: largest |z| so far, m.
-    pub max_axial_m: f64,
-    /// CPU time of the process in user mode so far, ns.
-    pub cpu_user_ns: u64,
-    /// CPU time of the process in kernel mode so far, ns.
-    pub cpu_sys_ns: u64,
-    /// Peak resident set size of the process so far, KiB.
-    pub max_rss_kib: u64,
-    /// Plant, final sample: SHA-256 of the truth trajectory (else zeros).
-    pub digest: [u8; 32],
+payload! {
+    /// Loop statistics of one service: published about once a second from the loop (a
+    /// handful of counters and the interval's percentiles; the full distributions go
+    /// to the HdrHistogram logs), and once more with `is_final = 1` when the service
+    /// stops. A field a service does not measure is 0.
+    #[type_name = "maglev::LoopStatsV2"]
+    pub struct LoopStats {
+        /// `service_id` of the publisher: 1 plant, 2 controller, 3 logger.
+        #[unit = "-"]
+        pub service: u32,
+        /// 1 on the last sample a service publishes, else 0.
+        #[unit = "-"]
+        pub is_final: u32,
+        /// The service's current control tick (plant: ticks done; controller: tick of
+        /// the last frame answered; logger: last truth tick seen).
+        #[unit = "1"]
+        pub tick: u64,
+        /// Simulated time of that tick.
+        #[unit = "ns"]
+        pub sim_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when published.
+        #[unit = "ns"]
+        pub publish_time_ns: u64,
+        /// Loop iterations so far.
+        #[unit = "1"]
+        pub iterations: u64,
+        /// Deadline misses so far.
+        #[unit = "1"]
+        pub deadline_misses: u64,
+        /// Periods skipped by overrun so far (controller: frames skipped).
+        #[unit = "1"]
+        pub overruns: u64,
+        /// Plant: ticks without a fresh valid command so far.
+        #[unit = "1"]
+        pub stale_ticks: u64,
+        /// Plant: ticks in the safe state so far.
+        #[unit = "1"]
+        pub safe_state_ticks: u64,
+        /// Samples published so far (plant: sensor frames; controller: commands;
+        /// logger: messages written).
+        #[unit = "1"]
+        pub published: u64,
+        /// Second stream published so far (plant: truth samples).
+        #[unit = "1"]
+        pub published_aux: u64,
+        /// Largest period jitter in the interval since the previous sample.
+        #[unit = "ns"]
+        pub interval_max_jitter_ns: u64,
+        /// 99th percentile of the period jitter in the interval.
+        #[unit = "ns"]
+        pub interval_p99_jitter_ns: u64,
+        /// 99.9th percentile of the period jitter in the interval.
+        #[unit = "ns"]
+        pub interval_p999_jitter_ns: u64,
+        /// Largest execution time in the interval.
+        #[unit = "ns"]
+        pub interval_max_exec_ns: u64,
+        /// 99th percentile of the execution time in the interval.
+        #[unit = "ns"]
+        pub interval_p99_exec_ns: u64,
+        /// Plant: largest radial CM displacement so far.
+        #[unit = "m"]
+        pub max_radial_m: f64,
+        /// Plant: largest tilt so far.
+        #[unit = "rad"]
+        pub max_tilt_rad: f64,
+        /// Plant: largest |z| so far.
+        #[unit = "m"]
+        pub max_axial_m: f64,
+        /// CPU time of the process in user mode so far.
+        #[unit = "ns"]
+        pub cpu_user_ns: u64,
+        /// CPU time of the process in kernel mode so far.
+        #[unit = "ns"]
+        pub cpu_sys_ns: u64,
+        /// Peak resident set size of the process so far.
+        #[unit = "KiB"]
+        pub max_rss_kib: u64,
+        /// Minor page faults of the process so far.
+        #[unit = "1"]
+        pub minor_faults: u64,
+        /// Major page faults (with I/O) of the process so far.
+        #[unit = "1"]
+        pub major_faults: u64,
+        /// Plant: commands rejected because they came from a publisher other than the
+        /// controller bound by the handshake.
+        #[unit = "1"]
+        pub rejected_commands: u64,
+        /// Plant: commands rejected because a value was not finite (handled like a
+        /// missed command).
+        #[unit = "1"]
+        pub invalid_commands: u64,
+        /// Plant: commands whose currents exceeded the thermal limit and were scaled
+        /// down.
+        #[unit = "1"]
+        pub clamped_commands: u64,
+        /// Plant: commands for a tick whose frame was not published yet (ignored).
+        #[unit = "1"]
+        pub future_tick_commands: u64,
+        /// Logger: samples received per stream `[sensor, command, truth]`.
+        #[unit = "1"]
+        pub received: [u64; 3],
+        /// Logger: samples missing per stream (gaps in the tick sequence).
+        #[unit = "1"]
+        pub gaps: [u64; 3],
+        /// Plant, final sample: SHA-256 of the truth trajectory (else zeros).
+        #[unit = "-"]
+        pub digest: [u8; 32],
+    }
 }
 
 /// Kinds of [`Event`].
@@ -284,18 +400,36 @@ pub mod event_kind {
     pub const SERVICE_START: u32 = 1;
     /// A service stopped; `a[0]` = iterations.
     pub const SERVICE_STOP: u32 = 2;
-    /// The command answering `tick` had not arrived by the next deadline.
+    /// The command answering `tick` had not arrived by the next deadline; `a[0]` =
+    /// misses in a row.
     pub const DEADLINE_MISS: u32 = 3;
     /// The plant entered its safe state at `tick`.
     pub const SAFE_STATE_ENTER: u32 = 4;
     /// The plant left its safe state at `tick` (a controller answers again).
     pub const SAFE_STATE_EXIT: u32 = 5;
-    /// The plant found no controller left (lockstep) at `tick`.
+    /// The bound controller's command publisher disappeared at `tick` (it exited or
+    /// crashed); the plant runs on in its safe state.
     pub const CONTROLLER_LOST: u32 = 6;
     /// The loop overran; `a[0]` = periods skipped.
     pub const OVERRUN: u32 = 7;
     /// A real-time request was refused; `a[0]`: 1 affinity, 2 FIFO, 3 mlockall, 4 slack.
     pub const RT_REFUSED: u32 = 8;
+    /// The plant bound the controller that announced itself; `value` = its process
+    /// id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
+    pub const CONTROLLER_BOUND: u32 = 9;
+    /// A command from a publisher other than the bound controller was rejected;
+    /// `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits).
+    /// Published for the first rejection, then at most once a second.
+    pub const COMMAND_REJECTED: u32 = 10;
+    /// A command with a non-finite value was rejected; `a[0]` = so far. First, then at
+    /// most once a second.
+    pub const COMMAND_INVALID: u32 = 11;
+    /// A command beyond the thermal current limit was scaled down; `a[0]` = so far,
+    /// `value` = its peak current, A. First, then at most once a second.
+    pub const COMMAND_CLAMPED: u32 = 12;
+    /// An announcement was refused; `a[0]`: 1 wrong nonce, 2 contract mismatch, 3
+    /// already bound; `value` = the announcer's process id.
+    pub const HANDSHAKE_REFUSED: u32 = 13;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -307,35 +441,197 @@ pub mod event_kind {
             CONTROLLER_LOST => "controller_lost",
             OVERRUN => "overrun",
             RT_REFUSED => "rt_refused",
+            CONTROLLER_BOUND => "controller_bound",
+            COMMAND_REJECTED => "command_rejected",
+            COMMAND_INVALID => "command_invalid",
+            COMMAND_CLAMPED => "command_clamped",
+            HANDSHAKE_REFUSED => "handshake_refused",
             _ => "unknown",
+        }
+    }
+    /// Every kind, in number order.
+    pub const ALL: [u32; 13] = [
+        SERVICE_START,
+        SERVICE_STOP,
+        DEADLINE_MISS,
+        SAFE_STATE_ENTER,
+        SAFE_STATE_EXIT,
+        CONTROLLER_LOST,
+        OVERRUN,
+        RT_REFUSED,
+        CONTROLLER_BOUND,
+        COMMAND_REJECTED,
+        COMMAND_INVALID,
+        COMMAND_CLAMPED,
+        HANDSHAKE_REFUSED,
+    ];
+}
+
+payload! {
+    /// Something that happened in a service (rare compared with the 10 kHz streams).
+    #[type_name = "maglev::EventV1"]
+    pub struct Event {
+        /// `service_id` of the publisher: 1 plant, 2 controller, 3 logger.
+        #[unit = "-"]
+        pub service: u32,
+        /// `event_kind` (see the list of kinds).
+        #[unit = "-"]
+        pub kind: u32,
+        /// Control tick concerned.
+        #[unit = "1"]
+        pub tick: u64,
+        /// Simulated time of that tick.
+        #[unit = "ns"]
+        pub sim_time_ns: u64,
+        /// Host `CLOCK_MONOTONIC` when published.
+        #[unit = "ns"]
+        pub publish_time_ns: u64,
+        /// Kind-specific value.
+        #[unit = "-"]
+        pub value: f64,
+        /// Kind-specific integers.
+        #[unit = "-"]
+        pub a: [u64; 4],
+    }
+}
+
+/// Who runs a controller, as announced in [`Handshake::runner`].
+pub mod runner {
+    /// Unknown or hand-written.
+    pub const OTHER: u32 = 0;
+    /// The built-in PID (`maglev controller`).
+    pub const BUILTIN: u32 = 1;
+    /// A Rust controller through `maglev_controller::serve`.
+    pub const RUST_SDK: u32 = 2;
+    /// A Python controller through `maglev_sdk.run`.
+    pub const PYTHON_SDK: u32 = 3;
+    /// A C or C++ controller using `maglev_contract.h`.
+    pub const C: u32 = 4;
+    /// Name of a runner kind.
+    pub const fn name(kind: u32) -> &'static str {
+        match kind {
+            BUILTIN => "builtin",
+            RUST_SDK => "rust-sdk",
+            PYTHON_SDK => "python-sdk",
+            C => "c",
+            _ => "other",
         }
     }
 }
 
-/// Something that happened in a service (rare compared with the 10 kHz streams).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("maglev::EventV1")]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct Event {
-    /// [`service_id`] of the publisher.
-    pub service: u32,
-    /// [`event_kind`].
-    pub kind: u32,
-    /// Control tick concerned.
-    pub tick: u64,
-    /// Simulated time of that tick, ns.
-    pub sim_time_ns: u64,
-    /// Host CLOCK_MONOTONIC when published, ns.
-    pub publish_time_ns: u64,
-    /// Kind-specific value.
-    pub value: f64,
-    /// Kind-specific integers.
-    pub a: [u64; 4],
+/// [`Handshake::magic`]: the bytes `MAGLEVHS` read as a little-endian `u64`.
+pub const HANDSHAKE_MAGIC: u64 = u64::from_le_bytes(*b"MAGLEVHS");
+
+/// Length of the fixed, NUL-padded type-name fields of [`Handshake`].
+pub const TYPE_NAME_LEN: usize = 64;
+
+payload! {
+    /// A controller's announcement, published on `maglev/<ns>/handshake` after it has
+    /// created its command publisher and before it answers the first frame. The
+    /// plant checks it against its own contract and binds the controller to
+    /// `command_publisher_id`: commands from any other publisher are rejected. This
+    /// type's name is fixed forever (never versioned), so that a controller of any
+    /// contract version can always say which one it speaks.
+    #[type_name = "maglev::Handshake"]
+    pub struct Handshake {
+        /// `HANDSHAKE_MAGIC` (`MAGLEVHS` as a little-endian u64).
+        #[unit = "-"]
+        pub magic: u64,
+        /// `CONTRACT_VERSION` the controller was built against.
+        #[unit = "-"]
+        pub contract_version: u32,
+        /// Who runs the controller: 0 other, 1 built-in, 2 Rust SDK, 3 Python SDK, 4 C.
+        #[unit = "-"]
+        pub runner: u32,
+        /// Process id of the controller.
+        #[unit = "-"]
+        pub pid: u32,
+        /// Explicit padding; always 0.
+        #[unit = "-"]
+        pub reserved: u32,
+        /// The nonce the launcher passed in `MAGLEV_NONCE` (decimal u64), proving the
+        /// announcer is the controller the launcher started (0 when run by hand).
+        #[unit = "-"]
+        pub nonce: u64,
+        /// iceoryx2 `UniquePublisherId` of the controller's command publisher as a
+        /// u128: `[low 64 bits, high 64 bits]`.
+        #[unit = "-"]
+        pub command_publisher_id: [u64; 2],
+        /// `size_of` the sensor frame type the controller subscribes with, bytes.
+        #[unit = "B"]
+        pub sensor_type_size: u64,
+        /// `size_of` the command type the controller publishes, bytes.
+        #[unit = "B"]
+        pub command_type_size: u64,
+        /// iceoryx2 type name of the sensor frame type it subscribes with, UTF-8,
+        /// NUL-padded.
+        #[unit = "-"]
+        pub sensor_type_name: [u8; TYPE_NAME_LEN],
+        /// iceoryx2 type name of the command type it publishes, UTF-8, NUL-padded.
+        #[unit = "-"]
+        pub command_type_name: [u8; TYPE_NAME_LEN],
+        /// Free text naming the runner and its version (e.g. `python 3.11 maglev_sdk
+        /// 0.1.0`), UTF-8, NUL-padded.
+        #[unit = "-"]
+        pub runner_name: [u8; 32],
+    }
 }
 
-const _: () = assert!(core::mem::size_of::<LoopStats>() == 184);
+impl Handshake {
+    /// The announcement of a controller of this crate's contract.
+    pub fn new(runner: u32, runner_name: &str, nonce: u64, command_publisher_id: u128) -> Self {
+        Handshake {
+            magic: HANDSHAKE_MAGIC,
+            contract_version: CONTRACT_VERSION,
+            runner,
+            pid: std::process::id(),
+            reserved: 0,
+            nonce,
+            command_publisher_id: split_u128(command_publisher_id),
+            sensor_type_size: SensorFrame::DESC.size as u64,
+            command_type_size: ActuatorCommand::DESC.size as u64,
+            sensor_type_name: fixed_str(SensorFrame::DESC.type_name),
+            command_type_name: fixed_str(ActuatorCommand::DESC.type_name),
+            runner_name: fixed_str(runner_name),
+        }
+    }
+
+    /// The command publisher id as a u128.
+    pub fn publisher_id(&self) -> u128 {
+        join_u128(self.command_publisher_id)
+    }
+}
+
+/// `[low 64 bits, high 64 bits]` of `v`.
+pub const fn split_u128(v: u128) -> [u64; 2] {
+    [v as u64, (v >> 64) as u64]
+}
+
+/// The u128 of `[low, high]`.
+pub const fn join_u128(v: [u64; 2]) -> u128 {
+    (v[0] as u128) | ((v[1] as u128) << 64)
+}
+
+/// `s` in a NUL-padded fixed array (cut at `N` bytes, at a character boundary).
+pub fn fixed_str<const N: usize>(s: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    let mut end = s.len().min(N);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&s.as_bytes()[..end]);
+    out
+}
+
+/// The text of a NUL-padded fixed array (lossy for invalid UTF-8).
+pub fn fixed_to_string(b: &[u8]) -> String {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+    String::from_utf8_lossy(&b[..end]).into_owned()
+}
+
+const _: () = assert!(core::mem::size_of::<LoopStats>() == 304);
 const _: () = assert!(core::mem::size_of::<Event>() == 72);
+const _: () = assert!(core::mem::size_of::<Handshake>() == 224);
 
 /// Plant flag: no valid command, the plant applied its safe state (zero currents).
 pub const PLANT_FLAG_SAFE_STATE: u32 = 1 << 0;
@@ -348,6 +644,16 @@ const _: () = assert!(core::mem::size_of::<ActuatorCommand>() == 104);
 const _: () = assert!(core::mem::align_of::<ActuatorCommand>() == 8);
 const _: () = assert!(core::mem::size_of::<PlantTruth>() == 392);
 const _: () = assert!(core::mem::align_of::<PlantTruth>() == 8);
+
+/// Every payload of the contract, in the order the documents list them.
+pub const PAYLOADS: [&PayloadDesc; 6] = [
+    &SensorFrame::DESC,
+    &ActuatorCommand::DESC,
+    &PlantTruth::DESC,
+    &LoopStats::DESC,
+    &Event::DESC,
+    &Handshake::DESC,
+];
 
 /// The streams of one maglev-rt instance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -362,9 +668,21 @@ pub enum Stream {
     Stats,
     /// Every service → logger: [`Event`].
     Events,
+    /// Controller → plant: [`Handshake`].
+    Handshake,
 }
 
 impl Stream {
+    /// Every stream, in the order the plant creates them.
+    pub const ALL: [Stream; 6] = [
+        Stream::Sensor,
+        Stream::Command,
+        Stream::Truth,
+        Stream::Stats,
+        Stream::Events,
+        Stream::Handshake,
+    ];
+
     /// Last path element of the iceoryx2 service name.
     pub const fn suffix(self) -> &'static str {
         match self {
@@ -373,25 +691,40 @@ impl Stream {
             Stream::Truth => "truth",
             Stream::Stats => "stats",
             Stream::Events => "events",
+            Stream::Handshake => "handshake",
+        }
+    }
+
+    /// The payload the stream carries.
+    pub const fn payload(self) -> &'static PayloadDesc {
+        match self {
+            Stream::Sensor => &SensorFrame::DESC,
+            Stream::Command => &ActuatorCommand::DESC,
+            Stream::Truth => &PlantTruth::DESC,
+            Stream::Stats => &LoopStats::DESC,
+            Stream::Events => &Event::DESC,
+            Stream::Handshake => &Handshake::DESC,
         }
     }
 
     /// Samples a late subscriber still gets: none for the 10 kHz streams, the recent
-    /// ones for stats and events (so a service's start event is not lost when it
-    /// starts before the logger has subscribed).
+    /// ones for stats, events and announcements (so that a service's start event is
+    /// not lost when it starts before the logger has subscribed).
     pub const fn history(self) -> usize {
         match self {
             Stream::Sensor | Stream::Command | Stream::Truth => 0,
             Stream::Stats | Stream::Events => 64,
+            Stream::Handshake => 4,
         }
     }
 
     /// Publishers the stream admits: one for the 10 kHz streams (in particular one
-    /// controller), one per service for stats and events.
+    /// controller), one per service for stats and events, a few announcers (the
+    /// plant refuses all but the one with the launcher's nonce).
     pub const fn max_publishers(self) -> usize {
         match self {
             Stream::Sensor | Stream::Command | Stream::Truth => 1,
-            Stream::Stats | Stream::Events => 4,
+            Stream::Stats | Stream::Events | Stream::Handshake => 4,
         }
     }
 }
@@ -418,6 +751,8 @@ mod tests {
                 SensorFrame::type_name(),
                 ActuatorCommand::type_name(),
                 PlantTruth::type_name(),
+                LoopStats::type_name(),
+                Handshake::type_name(),
             ]
         };
         assert_eq!(
@@ -425,7 +760,9 @@ mod tests {
             [
                 "maglev::SensorFrameV1",
                 "maglev::ActuatorCommandV1",
-                "maglev::PlantTruthV1"
+                "maglev::PlantTruthV1",
+                "maglev::LoopStatsV2",
+                "maglev::Handshake",
             ]
         );
     }
@@ -454,6 +791,51 @@ mod tests {
             ..a
         };
         assert_ne!(a.canonical_bytes(), d.canonical_bytes());
+    }
+
+    #[test]
+    fn field_tables_match_the_structs() {
+        for p in PAYLOADS {
+            // Fields are contiguous apart from explicit padding: each starts where the
+            // previous ended (rounded up to its alignment), the last ends at the size.
+            let mut end = 0;
+            for f in p.fields {
+                assert_eq!(f.offset, end, "{}.{}: implicit padding", p.name, f.name);
+                end = f.offset + f.size();
+                assert!(!f.unit.is_empty(), "{}.{} has no unit", p.name, f.name);
+                assert!(!f.doc_line().is_empty(), "{}.{} has no doc", p.name, f.name);
+            }
+            assert_eq!(end, p.size, "{}: fields do not fill the struct", p.name);
+            assert!(!p.doc_line().is_empty());
+        }
+        assert_eq!(SensorFrame::DESC.type_name, "maglev::SensorFrameV1");
+        let f = ActuatorCommand::DESC.field("control_currents_a");
+        assert_eq!(
+            f.map(|f| (f.kind, f.len, f.unit)),
+            Some((Scalar::F64, 6, "A"))
+        );
+    }
+
+    #[test]
+    fn handshake_round_trips_the_publisher_id_and_names() {
+        let id = 0x0123_4567_89ab_cdef_fedc_ba98_7654_3210_u128;
+        let h = Handshake::new(runner::RUST_SDK, "rust test", 42, id);
+        assert_eq!(h.publisher_id(), id);
+        assert_eq!(
+            fixed_to_string(&h.command_type_name),
+            "maglev::ActuatorCommandV1"
+        );
+        assert_eq!(h.command_type_size, 104);
+        assert_eq!(h.magic.to_le_bytes(), *b"MAGLEVHS");
+        let cut: [u8; 4] = fixed_str("aé€b");
+        assert_eq!(fixed_to_string(&cut), "aé");
+    }
+
+    #[test]
+    fn every_event_kind_has_a_name() {
+        for k in event_kind::ALL {
+            assert_ne!(event_kind::name(k), "unknown", "{k}");
+        }
     }
 
     #[test]

@@ -11,6 +11,10 @@ import sys
 
 from mcap.reader import NonSeekingReader, make_reader
 
+# Codes of the contract (docs/contract.md): service ids and the start event kind.
+SERVICE_NAMES = {1: "plant", 2: "controller", 3: "logger"}
+EVENT_SERVICE_START = 1
+
 
 def main() -> int:
     path = sys.argv[1]
@@ -43,10 +47,10 @@ def main() -> int:
                 bad.append((channel.topic, sorted(set(msg) ^ props)))
                 continue
             decoded[channel.topic] += 1
-            if channel.topic == "/maglev/events" and msg["kind"] == "service_start":
-                services_started.add(msg["service"])
-            if channel.topic == "/maglev/stats" and msg["is_final"]:
-                final_stats[msg["service"]] = msg
+            if channel.topic == "/maglev/events" and msg["kind"] == EVENT_SERVICE_START:
+                services_started.add(SERVICE_NAMES.get(msg["service"], "unknown"))
+            if channel.topic == "/maglev/stats" and msg["is_final"] == 1:
+                final_stats[SERVICE_NAMES.get(msg["service"], "unknown")] = msg
     print(json.dumps({
         "counts": counts,
         "decoded": decoded,

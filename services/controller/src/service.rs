@@ -154,7 +154,10 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
             overruns: skipped,
             published: frames,
             interval_max_jitter_ns: jitter.interval_max(),
+            interval_p99_jitter_ns: jitter.interval_quantile(0.99),
+            interval_p999_jitter_ns: jitter.interval_quantile(0.999),
             interval_max_exec_ns: exec.interval_max(),
+            interval_p99_exec_ns: exec.interval_quantile(0.99),
             ..LoopStats::default()
         };
         let now = now_ns();

@@ -27,7 +27,8 @@ use maglev_runtime::config::{RtSection, RunSection};
 use maglev_runtime::histlog::HistLogs;
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
 use maglev_types::{
-    ActuatorCommand, Event, LoopStats, PlantTruth, SensorFrame, Stream, event_kind, service_id,
+    ActuatorCommand, Described, Event, LoopStats, PayloadDesc, PlantTruth, SensorFrame, Stream,
+    event_kind, service_id,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -145,91 +146,6 @@ impl StreamLog {
     }
 }
 
-/// Loop statistics as written to the MCAP (service named, digest in hex).
-#[derive(Debug, Serialize)]
-pub struct StatsJson {
-    service: &'static str,
-    is_final: bool,
-    tick: u64,
-    sim_time_ns: u64,
-    publish_time_ns: u64,
-    iterations: u64,
-    deadline_misses: u64,
-    overruns: u64,
-    stale_ticks: u64,
-    safe_state_ticks: u64,
-    published: u64,
-    published_aux: u64,
-    interval_max_jitter_ns: u64,
-    interval_max_exec_ns: u64,
-    max_radial_m: f64,
-    max_tilt_rad: f64,
-    max_axial_m: f64,
-    cpu_user_ns: u64,
-    cpu_sys_ns: u64,
-    max_rss_kib: u64,
-    digest: String,
-}
-
-impl From<&LoopStats> for StatsJson {
-    fn from(s: &LoopStats) -> Self {
-        let digest = if s.digest.iter().any(|b| *b != 0) {
-            s.digest.iter().map(|b| format!("{b:02x}")).collect()
-        } else {
-            String::new()
-        };
-        StatsJson {
-            service: service_id::name(s.service),
-            is_final: s.is_final != 0,
-            tick: s.tick,
-            sim_time_ns: s.sim_time_ns,
-            publish_time_ns: s.publish_time_ns,
-            iterations: s.iterations,
-            deadline_misses: s.deadline_misses,
-            overruns: s.overruns,
-            stale_ticks: s.stale_ticks,
-            safe_state_ticks: s.safe_state_ticks,
-            published: s.published,
-            published_aux: s.published_aux,
-            interval_max_jitter_ns: s.interval_max_jitter_ns,
-            interval_max_exec_ns: s.interval_max_exec_ns,
-            max_radial_m: s.max_radial_m,
-            max_tilt_rad: s.max_tilt_rad,
-            max_axial_m: s.max_axial_m,
-            cpu_user_ns: s.cpu_user_ns,
-            cpu_sys_ns: s.cpu_sys_ns,
-            max_rss_kib: s.max_rss_kib,
-            digest,
-        }
-    }
-}
-
-/// An event as written to the MCAP (service and kind named).
-#[derive(Debug, Serialize)]
-pub struct EventJson {
-    service: &'static str,
-    kind: &'static str,
-    tick: u64,
-    sim_time_ns: u64,
-    publish_time_ns: u64,
-    value: f64,
-    a: [u64; 4],
-}
-
-impl From<&Event> for EventJson {
-    fn from(e: &Event) -> Self {
-        EventJson {
-            service: service_id::name(e.service),
-            kind: event_kind::name(e.kind),
-            tick: e.tick,
-            sim_time_ns: e.sim_time_ns,
-            publish_time_ns: e.publish_time_ns,
-            value: e.value,
-            a: e.a,
-        }
-    }
-}
-
 /// Topics of the MCAP channels.
 pub mod topics {
     /// Sensor frames.
@@ -281,19 +197,15 @@ impl Recorder {
             metadata: meta,
         })?;
         let mut ids = [0u16; 5];
-        let specs: [(&str, &str, String); 5] = [
-            (topics::SENSOR, "maglev::SensorFrameV1", schema::sensor()),
-            (
-                topics::COMMAND,
-                "maglev::ActuatorCommandV1",
-                schema::command(),
-            ),
-            (topics::TRUTH, "maglev::PlantTruthV1", schema::truth()),
-            (topics::STATS, "maglev::LoopStatsV1", schema::stats()),
-            (topics::EVENTS, "maglev::EventV1", schema::event()),
+        let specs: [(&str, &PayloadDesc); 5] = [
+            (topics::SENSOR, &SensorFrame::DESC),
+            (topics::COMMAND, &ActuatorCommand::DESC),
+            (topics::TRUTH, &PlantTruth::DESC),
+            (topics::STATS, &LoopStats::DESC),
+            (topics::EVENTS, &Event::DESC),
         ];
-        for (i, (topic, name, schema)) in specs.iter().enumerate() {
-            let sid = w.add_schema(name, "jsonschema", schema.as_bytes())?;
+        for (i, (topic, desc)) in specs.iter().enumerate() {
+            let sid = w.add_schema(desc.type_name, "jsonschema", schema::of(desc).as_bytes())?;
             ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
         }
         Ok(Recorder {
@@ -306,7 +218,7 @@ impl Recorder {
     }
 
     #[inline]
-    fn write<T: Serialize>(
+    fn write<T: Described>(
         &mut self,
         ch: usize,
         log_time: u64,
@@ -314,7 +226,7 @@ impl Recorder {
         v: &T,
     ) -> Result<()> {
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, v)?;
+        v.write_json(&mut self.buf);
         self.seq[ch] = self.seq[ch].wrapping_add(1);
         self.w.write_to_known_channel(
             &mcap::records::MessageHeader {
@@ -383,7 +295,7 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         ],
         ..Event::default()
     };
-    rec.write(4, 0, start_ev.publish_time_ns, &EventJson::from(&start_ev))?;
+    rec.write(4, 0, start_ev.publish_time_ns, &start_ev)?;
     let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
     let truth_every = cfg.truth_every.max(1);
     let (mut sl, mut cl, mut tl) = (
@@ -406,11 +318,11 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
      -> Result<u64> {
         let mut n = 0;
         while let Some(s) = ipc::receive(&st_sub)? {
-            rec.write(3, s.sim_time_ns, s.publish_time_ns, &StatsJson::from(&s))?;
+            rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
             n += 1;
         }
         while let Some(e) = ipc::receive(&ev_sub)? {
-            rec.write(4, e.sim_time_ns, e.publish_time_ns, &EventJson::from(&e))?;
+            rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
             n += 1;
         }
         while let Some(f) = ipc::receive(&s_sub)? {
@@ -434,12 +346,17 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         Ok(n)
     };
-    let own_stats = |rec: &Recorder, passes, max_j, max_e, is_final, tick, sim| {
-        let u = maglev_runtime::telemetry::rusage();
-        LoopStats {
-            cpu_user_ns: u.user_ns,
-            cpu_sys_ns: u.sys_ns,
-            max_rss_kib: u.max_rss_kib,
+    let own_stats = |rec: &Recorder,
+                     streams: [&StreamLog; 3],
+                     passes,
+                     jitter: &maglev_runtime::histlog::HistLog,
+                     exec: &maglev_runtime::histlog::HistLog,
+                     is_final,
+                     tick,
+                     sim| {
+        let mut s = LoopStats {
+            received: streams.map(|s| s.received),
+            gaps: streams.map(|s| s.gaps),
             service: service_id::LOGGER,
             is_final,
             tick,
@@ -447,10 +364,12 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
             publish_time_ns: now_ns(),
             iterations: passes,
             published: rec.written,
-            interval_max_jitter_ns: max_j,
-            interval_max_exec_ns: max_e,
             ..LoopStats::default()
-        }
+        };
+        maglev_runtime::telemetry::rusage().fill(&mut s);
+        jitter.fill_jitter(&mut s);
+        exec.fill_exec(&mut s);
+        s
     };
     while !term.requested() {
         let wake = timer.wait();
@@ -464,15 +383,16 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
             next_stats = now + 1_000_000_000;
             let s = own_stats(
                 &rec,
+                [&sl, &cl, &tl],
                 passes,
-                jitter.interval_max(),
-                exec.interval_max(),
+                &jitter,
+                &exec,
                 0,
                 tl.last.unwrap_or(0),
                 0,
             );
             let sim = tl.last.map_or(0, |t| t * period_ns);
-            rec.write(3, sim, s.publish_time_ns, &StatsJson::from(&s))?;
+            rec.write(3, sim, s.publish_time_ns, &s)?;
             jitter.rotate(now);
             exec.rotate(now);
         }
@@ -487,14 +407,15 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let sim_end = tl.last.map_or(0, |t| t * period_ns);
     let fin = own_stats(
         &rec,
+        [&sl, &cl, &tl],
         passes,
-        jitter.interval_max(),
-        exec.interval_max(),
+        &jitter,
+        &exec,
         1,
         tl.last.unwrap_or(0),
         sim_end,
     );
-    rec.write(3, sim_end, fin.publish_time_ns, &StatsJson::from(&fin))?;
+    rec.write(3, sim_end, fin.publish_time_ns, &fin)?;
     let stop_ev = Event {
         service: service_id::LOGGER,
         kind: event_kind::SERVICE_STOP,
@@ -504,12 +425,7 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         a: [passes, 0, 0, 0],
         ..Event::default()
     };
-    rec.write(
-        4,
-        sim_end,
-        stop_ev.publish_time_ns,
-        &EventJson::from(&stop_ev),
-    )?;
+    rec.write(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
     let written = rec.written;
     rec.w
         .finish()
@@ -564,26 +480,38 @@ mod tests {
     }
 
     #[test]
-    fn schemas_are_json_objects_naming_every_field() {
-        for (s, field) in [
-            (schema::sensor(), "axial_z_m"),
-            (schema::command(), "control_currents_a"),
-            (schema::truth(), "tilt_rad"),
-            (schema::stats(), "digest"),
-            (schema::event(), "kind"),
-        ] {
-            let v: serde_json::Value = serde_json::from_str(&s).unwrap();
-            assert_eq!(v["type"], "object");
-            assert!(v["properties"][field].is_object(), "{field} missing");
-        }
-        // The JSON of a payload has exactly the schema's properties.
-        let v = serde_json::to_value(PlantTruth::default()).unwrap();
-        let schema: serde_json::Value = serde_json::from_str(&schema::truth()).unwrap();
-        let props = schema["properties"].as_object().unwrap();
-        let keys = v.as_object().unwrap();
-        assert_eq!(props.len(), keys.len());
-        for k in keys.keys() {
-            assert!(props.contains_key(k), "schema lacks {k}");
+    fn every_message_is_valid_against_its_schema_shape() {
+        // The JSON of each payload has exactly the schema's properties, in order,
+        // with arrays of the declared length.
+        let mut buf = Vec::new();
+        type Writer<'a> = &'a dyn Fn(&mut Vec<u8>);
+        let cases: [(&PayloadDesc, Writer); 5] = [
+            (&SensorFrame::DESC, &|b| {
+                SensorFrame::default().write_json(b)
+            }),
+            (&ActuatorCommand::DESC, &|b| {
+                ActuatorCommand::default().write_json(b)
+            }),
+            (&PlantTruth::DESC, &|b| PlantTruth::default().write_json(b)),
+            (&LoopStats::DESC, &|b| LoopStats::default().write_json(b)),
+            (&Event::DESC, &|b| Event::default().write_json(b)),
+        ];
+        for (desc, write) in cases {
+            buf.clear();
+            write(&mut buf);
+            let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
+            let schema: serde_json::Value = serde_json::from_str(&schema::of(desc)).unwrap();
+            assert_eq!(schema["type"], "object");
+            let props = schema["properties"].as_object().unwrap();
+            let keys = v.as_object().unwrap();
+            assert_eq!(props.len(), keys.len(), "{}", desc.name);
+            for (k, val) in keys {
+                let p = &props[k];
+                assert!(p.is_object(), "{}: schema lacks {k}", desc.name);
+                if let Some(n) = p["minItems"].as_u64() {
+                    assert_eq!(val.as_array().map(Vec::len), Some(n as usize), "{k}");
+                }
+            }
         }
     }
 }

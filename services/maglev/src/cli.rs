@@ -53,6 +53,9 @@ pub enum Command {
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
+    /// The wire contract: its field tables and the files generated from them.
+    #[command(subcommand)]
+    Contract(ContractCommand),
     /// Run the plant integrator service alone (`maglev run` starts it for you).
     Plant(maglev_plant::service::PlantOptions),
     /// Run the built-in 10 kHz controller service alone (`maglev run` starts it).
@@ -81,6 +84,29 @@ pub enum IpcCommand {
         /// Only services of this namespace.
         #[arg(long)]
         namespace: Option<String>,
+    },
+}
+
+/// `maglev contract …`
+#[derive(Debug, Subcommand)]
+pub enum ContractCommand {
+    /// Print the field tables as JSON: every payload with its iceoryx2 type name,
+    /// size, alignment and fields (name, type, length, offset, unit, meaning).
+    Show,
+    /// Regenerate the files made from the field tables under ROOT (default: the
+    /// repository containing the working directory): the Python mirrors
+    /// (sdk/python/maglev_sdk/contract.py), the C header (sdk/c/maglev_contract.h)
+    /// and docs/contract.md.
+    Write {
+        /// Repository root.
+        #[arg(long, value_name = "DIR")]
+        root: Option<PathBuf>,
+    },
+    /// Print one generated file: python, c or markdown.
+    Print {
+        /// Which file.
+        #[arg(value_parser = ["python", "c", "markdown"])]
+        what: String,
     },
 }
 
@@ -177,6 +203,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Simulate(args) => simulate(&args, out),
         Command::Run(args) => run_services(&args, out),
         Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
+        Command::Contract(c) => contract(c, out),
         Command::Plant(opts) => {
             if let Some(c) = &opts.config {
                 maglev_plant::service::require_file(c)?;
@@ -238,6 +265,73 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             Ok(0)
         }
     }
+}
+
+fn contract(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
+    use maglev_types::generate;
+    match c {
+        ContractCommand::Show => {
+            let payloads: Vec<Value> = maglev_types::PAYLOADS
+                .iter()
+                .map(|p| {
+                    let fields: Vec<Value> = p
+                        .fields
+                        .iter()
+                        .map(|f| {
+                            json!({"name": f.name, "type": f.kind.rust(), "len": f.len,
+                                   "array": f.array, "offset": f.offset, "size": f.size(),
+                                   "unit": f.unit, "doc": f.doc_line()})
+                        })
+                        .collect();
+                    json!({"name": p.name, "type_name": p.type_name, "size": p.size,
+                           "align": p.align, "doc": p.doc_line(), "fields": fields})
+                })
+                .collect();
+            let streams: Vec<Value> = maglev_types::Stream::ALL
+                .iter()
+                .map(|s| {
+                    json!({"stream": s.suffix(), "payload": s.payload().name,
+                           "history": s.history(), "max_publishers": s.max_publishers()})
+                })
+                .collect();
+            writeln!(
+                out,
+                "{}",
+                serde_json::to_string_pretty(&json!({
+                    "contract_version": maglev_types::CONTRACT_VERSION,
+                    "payloads": payloads,
+                    "streams": streams,
+                }))?
+            )?;
+        }
+        ContractCommand::Write { root } => {
+            let root = match root {
+                Some(r) => r,
+                None => crate::launcher::default_config_path()
+                    .and_then(|p| p.parent().and_then(|d| d.parent()).map(PathBuf::from))
+                    .context("no repository found above the working directory (it has deploy/default.toml); pass --root")?,
+            };
+            for (rel, text) in generate::files() {
+                let path = root.join(rel);
+                if let Some(d) = path.parent() {
+                    std::fs::create_dir_all(d)
+                        .with_context(|| format!("creating {}", d.display()))?;
+                }
+                std::fs::write(&path, text)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                writeln!(out, "wrote {}", path.display())?;
+            }
+        }
+        ContractCommand::Print { what } => {
+            let text = match what.as_str() {
+                "python" => generate::python(),
+                "c" => generate::c_header(),
+                _ => generate::markdown(),
+            };
+            write!(out, "{text}")?;
+        }
+    }
+    Ok(0)
 }
 
 fn coefficients_json(c: &MachineCoefficients) -> Value {

@@ -47,6 +47,32 @@ pub struct McapSummary {
     pub stop_reason: Option<String>,
 }
 
+/// A recorded stats or event message with its codes spelled out for the report:
+/// `service` and `kind` by name, `is_final` as a boolean, the digest in hex ("" when
+/// all zero).
+fn named(mut v: Value) -> Value {
+    let code = |v: &Value, k: &str| v[k].as_u64().and_then(|n| u32::try_from(n).ok());
+    if let Some(s) = code(&v, "service") {
+        v["service"] = json!(maglev_types::service_id::name(s));
+    }
+    if let Some(k) = code(&v, "kind") {
+        v["kind"] = json!(maglev_types::event_kind::name(k));
+    }
+    if let Some(f) = v["is_final"].as_u64() {
+        v["is_final"] = json!(f == 1);
+    }
+    if let Some(d) = v["digest"].as_array() {
+        let bytes: Vec<u64> = d.iter().filter_map(Value::as_u64).collect();
+        let hex: String = if bytes.iter().all(|b| *b == 0) {
+            String::new()
+        } else {
+            bytes.iter().map(|b| format!("{b:02x}")).collect()
+        };
+        v["digest"] = json!(hex);
+    }
+    v
+}
+
 /// Reads `run.mcap` (complete or truncated).
 pub fn read_mcap(path: &Path) -> Result<McapSummary> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
@@ -88,7 +114,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::STATS => {
-                let v: Value = serde_json::from_slice(&msg.data)?;
+                let v = named(serde_json::from_slice(&msg.data)?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let keep_old = s
                     .stats
@@ -99,7 +125,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::EVENTS => {
-                let v: Value = serde_json::from_slice(&msg.data)?;
+                let v = named(serde_json::from_slice(&msg.data)?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
                 *s.events

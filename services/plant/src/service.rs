@@ -326,7 +326,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
 impl Loop<'_> {
     fn loop_stats(&self) -> LoopStats {
         let t = self.plant.truth();
-        LoopStats {
+        let mut s = LoopStats {
             service: service_id::PLANT,
             is_final: 0,
             tick: t.tick,
@@ -339,13 +339,14 @@ impl Loop<'_> {
             safe_state_ticks: self.safe_state_ticks,
             published: self.frames,
             published_aux: self.truths,
-            interval_max_jitter_ns: self.jitter.interval_max(),
-            interval_max_exec_ns: self.exec.interval_max(),
             max_radial_m: self.max_r,
             max_tilt_rad: self.max_tilt,
             max_axial_m: self.max_z,
             ..LoopStats::default()
-        }
+        };
+        self.jitter.fill_jitter(&mut s);
+        self.exec.fill_exec(&mut s);
+        s
     }
 
     /// About once a second: loop statistics out, histogram intervals rotated.

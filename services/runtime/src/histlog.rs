@@ -108,6 +108,30 @@ impl HistLog {
         self.interval_max
     }
 
+    /// The `q` quantile (0..1) of the values since the last rotation, ns (0 when
+    /// none). Walks the preallocated buckets: no allocation, a few µs; for the
+    /// once-a-second statistics, not for every tick.
+    pub fn interval_quantile(&self, q: f64) -> u64 {
+        if self.interval.is_empty() {
+            0
+        } else {
+            self.interval.value_at_quantile(q)
+        }
+    }
+
+    /// Writes this interval's jitter figures (max, p99, p99.9) into `s`.
+    pub fn fill_jitter(&self, s: &mut maglev_types::LoopStats) {
+        s.interval_max_jitter_ns = self.interval_max;
+        s.interval_p99_jitter_ns = self.interval_quantile(0.99);
+        s.interval_p999_jitter_ns = self.interval_quantile(0.999);
+    }
+
+    /// Writes this interval's execution-time figures (max, p99) into `s`.
+    pub fn fill_exec(&self, s: &mut maglev_types::LoopStats) {
+        s.interval_max_exec_ns = self.interval_max;
+        s.interval_p99_exec_ns = self.interval_quantile(0.99);
+    }
+
     /// Starts a new interval at `now_ns` and hands the finished one to the writer, if
     /// a spare histogram is available (else the current interval continues).
     /// Allocation-free.

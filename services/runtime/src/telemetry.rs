@@ -19,6 +19,21 @@ pub struct Usage {
     pub sys_ns: u64,
     /// Peak resident set size, KiB.
     pub max_rss_kib: u64,
+    /// Minor page faults (no I/O).
+    pub minor_faults: u64,
+    /// Major page faults (with I/O).
+    pub major_faults: u64,
+}
+
+impl Usage {
+    /// Writes this usage into the resource fields of `s`.
+    pub fn fill(&self, s: &mut LoopStats) {
+        s.cpu_user_ns = self.user_ns;
+        s.cpu_sys_ns = self.sys_ns;
+        s.max_rss_kib = self.max_rss_kib;
+        s.minor_faults = self.minor_faults;
+        s.major_faults = self.major_faults;
+    }
 }
 
 /// `getrusage(RUSAGE_SELF)`: a short, non-blocking system call.
@@ -37,6 +52,8 @@ pub fn rusage() -> Usage {
         user_ns: ns(ru.ru_utime),
         sys_ns: ns(ru.ru_stime),
         max_rss_kib: u64::try_from(ru.ru_maxrss).unwrap_or(0),
+        minor_faults: u64::try_from(ru.ru_minflt).unwrap_or(0),
+        major_faults: u64::try_from(ru.ru_majflt).unwrap_or(0),
     }
 }
 
@@ -104,10 +121,7 @@ impl Telemetry {
     pub fn stats(&mut self, mut s: LoopStats) {
         s.service = self.service;
         s.publish_time_ns = now_ns();
-        let u = rusage();
-        s.cpu_user_ns = u.user_ns;
-        s.cpu_sys_ns = u.sys_ns;
-        s.max_rss_kib = u.max_rss_kib;
+        rusage().fill(&mut s);
         if self.stats.send_copy(s).is_err() {
             self.send_failures += 1;
         }

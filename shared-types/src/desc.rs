@@ -1,0 +1,320 @@
+//! The field tables: one description of every payload, written once next to the
+//! struct by the [`payload!`](crate::payload) macro, from which the MCAP schemas,
+//! the Python and C mirrors and the contract document are generated
+//! ([`crate::generate`]).
+
+use std::io::Write as _;
+
+/// The scalar kind of a field (arrays repeat one kind).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scalar {
+    /// Unsigned 8-bit integer.
+    U8,
+    /// Unsigned 32-bit integer.
+    U32,
+    /// Unsigned 64-bit integer.
+    U64,
+    /// IEEE-754 binary64.
+    F64,
+}
+
+impl Scalar {
+    /// Size in bytes.
+    pub const fn size(self) -> usize {
+        match self {
+            Scalar::U8 => 1,
+            Scalar::U32 => 4,
+            Scalar::U64 | Scalar::F64 => 8,
+        }
+    }
+
+    /// Rust spelling.
+    pub const fn rust(self) -> &'static str {
+        match self {
+            Scalar::U8 => "u8",
+            Scalar::U32 => "u32",
+            Scalar::U64 => "u64",
+            Scalar::F64 => "f64",
+        }
+    }
+
+    /// C spelling (`<stdint.h>`).
+    pub const fn c(self) -> &'static str {
+        match self {
+            Scalar::U8 => "uint8_t",
+            Scalar::U32 => "uint32_t",
+            Scalar::U64 => "uint64_t",
+            Scalar::F64 => "double",
+        }
+    }
+
+    /// Python `ctypes` spelling.
+    pub const fn ctypes(self) -> &'static str {
+        match self {
+            Scalar::U8 => "ctypes.c_uint8",
+            Scalar::U32 => "ctypes.c_uint32",
+            Scalar::U64 => "ctypes.c_uint64",
+            Scalar::F64 => "ctypes.c_double",
+        }
+    }
+
+    /// Whether it is a floating-point kind.
+    pub const fn is_float(self) -> bool {
+        matches!(self, Scalar::F64)
+    }
+}
+
+/// A type that can be a payload field: a scalar or a fixed array of scalars.
+pub trait WireField {
+    /// The scalar kind.
+    const KIND: Scalar;
+    /// Number of scalars (1 for a scalar, N for `[T; N]`).
+    const LEN: usize;
+    /// Whether the field is an array (even of length 1).
+    const ARRAY: bool;
+    /// All bits zero (the default of every field).
+    const ZERO: Self;
+    /// Appends the value as JSON (a number, `null` for a non-finite float, or an
+    /// array of them).
+    fn write_json(&self, out: &mut Vec<u8>);
+}
+
+macro_rules! scalar {
+    ($t:ty, $k:ident, $zero:expr) => {
+        impl WireField for $t {
+            const KIND: Scalar = Scalar::$k;
+            const LEN: usize = 1;
+            const ARRAY: bool = false;
+            const ZERO: Self = $zero;
+            #[inline]
+            fn write_json(&self, out: &mut Vec<u8>) {
+                json_scalar!(self, out, $k);
+            }
+        }
+    };
+}
+
+macro_rules! json_scalar {
+    ($v:expr, $out:expr, F64) => {
+        if $v.is_finite() {
+            // Debug is the shortest representation that reads back bit-exact, with
+            // an exponent for very small and large values (Display never uses one).
+            let _ = write!($out, "{:?}", $v);
+        } else {
+            $out.extend_from_slice(b"null");
+        }
+    };
+    ($v:expr, $out:expr, $k:ident) => {
+        let _ = write!($out, "{}", $v);
+    };
+}
+scalar!(u8, U8, 0);
+scalar!(u32, U32, 0);
+scalar!(u64, U64, 0);
+scalar!(f64, F64, 0.0);
+
+impl<T: WireField, const N: usize> WireField for [T; N] {
+    const KIND: Scalar = T::KIND;
+    const LEN: usize = N * T::LEN;
+    const ARRAY: bool = true;
+    const ZERO: Self = [T::ZERO; N];
+    fn write_json(&self, out: &mut Vec<u8>) {
+        out.push(b'[');
+        for (i, v) in self.iter().enumerate() {
+            if i > 0 {
+                out.push(b',');
+            }
+            v.write_json(out);
+        }
+        out.push(b']');
+    }
+}
+
+/// One field of a payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FieldDesc {
+    /// Field name, the same in every mirror.
+    pub name: &'static str,
+    /// Scalar kind.
+    pub kind: Scalar,
+    /// Number of scalars.
+    pub len: usize,
+    /// Whether the field is an array.
+    pub array: bool,
+    /// Byte offset in the `#[repr(C)]` struct.
+    pub offset: usize,
+    /// Unit (SI), or `1` for counts and `-` for bit sets, ids and padding.
+    pub unit: &'static str,
+    /// Meaning: the field's doc comment, one line per source line.
+    pub doc: &'static str,
+}
+
+impl FieldDesc {
+    /// Size in bytes.
+    pub const fn size(&self) -> usize {
+        self.kind.size() * self.len
+    }
+
+    /// The doc comment as one line of prose.
+    pub fn doc_line(&self) -> String {
+        one_line(self.doc)
+    }
+}
+
+/// One payload type of the contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PayloadDesc {
+    /// Rust (and C, Python) struct name.
+    pub name: &'static str,
+    /// iceoryx2 type name, versioned (`maglev::…Vn`) except for the handshake.
+    pub type_name: &'static str,
+    /// `size_of`, bytes.
+    pub size: usize,
+    /// `align_of`, bytes.
+    pub align: usize,
+    /// What the payload is: the struct's doc comment.
+    pub doc: &'static str,
+    /// The fields in declaration (and memory) order.
+    pub fields: &'static [FieldDesc],
+}
+
+impl PayloadDesc {
+    /// The doc comment as one line of prose.
+    pub fn doc_line(&self) -> String {
+        one_line(self.doc)
+    }
+
+    /// The field called `name`.
+    pub fn field(&self, name: &str) -> Option<&FieldDesc> {
+        self.fields.iter().find(|f| f.name == name)
+    }
+}
+
+/// Joins doc-comment lines (each with its leading space) into one line.
+pub fn one_line(doc: &str) -> String {
+    doc.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// A payload with a field table.
+pub trait Described {
+    /// The table.
+    const DESC: PayloadDesc;
+    /// Appends the payload as one JSON object with the table's field names, in
+    /// order (what the logger records; non-finite floats become `null`).
+    fn write_json(&self, out: &mut Vec<u8>);
+}
+
+/// Declares a wire payload once: the `#[repr(C)]` struct with its iceoryx2 type name
+/// and doc comments, and its [`PayloadDesc`] (every field's name, type, offset,
+/// unit and meaning) as [`Described::DESC`].
+///
+/// Each field carries `#[unit = "…"]` after its doc comment.
+#[macro_export]
+macro_rules! payload {
+    (
+        $(#[doc = $sdoc:literal])*
+        #[type_name = $tn:tt]
+        pub struct $name:ident {
+            $(
+                $(#[doc = $fdoc:literal])*
+                #[unit = $unit:literal]
+                pub $field:ident : $ty:ty,
+            )*
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+        #[repr(C)]
+        #[type_name($tn)]
+        pub struct $name {
+            $(
+                $(#[doc = $fdoc])*
+                pub $field: $ty,
+            )*
+        }
+
+        impl Default for $name {
+            /// Every field zero.
+            fn default() -> Self {
+                $name {
+                    $($field: <$ty as $crate::desc::WireField>::ZERO,)*
+                }
+            }
+        }
+
+        impl $crate::desc::Described for $name {
+            const DESC: $crate::desc::PayloadDesc = $crate::desc::PayloadDesc {
+                name: stringify!($name),
+                type_name: $tn,
+                size: core::mem::size_of::<$name>(),
+                align: core::mem::align_of::<$name>(),
+                doc: concat!($($sdoc, "\n"),*),
+                fields: &[
+                    $(
+                        $crate::desc::FieldDesc {
+                            name: stringify!($field),
+                            kind: <$ty as $crate::desc::WireField>::KIND,
+                            len: <$ty as $crate::desc::WireField>::LEN,
+                            array: <$ty as $crate::desc::WireField>::ARRAY,
+                            offset: core::mem::offset_of!($name, $field),
+                            unit: $unit,
+                            doc: concat!($($fdoc, "\n"),*),
+                        },
+                    )*
+                ],
+            };
+
+            fn write_json(&self, out: &mut Vec<u8>) {
+                out.push(b'{');
+                let mut _first = true;
+                $(
+                    if !_first {
+                        out.push(b',');
+                    }
+                    _first = false;
+                    out.extend_from_slice(concat!("\"", stringify!($field), "\":").as_bytes());
+                    $crate::desc::WireField::write_json(&self.$field, out);
+                )*
+                out.push(b'}');
+            }
+        }
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ActuatorCommand, Event};
+
+    #[test]
+    fn json_names_every_field_and_reads_back_bit_exact() {
+        let cmd = ActuatorCommand {
+            tick: 7,
+            control_currents_a: [0.1, -1e-300, 3.0, f64::NAN, 1e21, 5e-7],
+            status: 2,
+            ..ActuatorCommand::default()
+        };
+        let mut out = Vec::new();
+        cmd.write_json(&mut out);
+        let text = String::from_utf8_lossy(&out);
+        assert!(
+            text.starts_with("{\"tick\":7,\"frame_publish_time_ns\":0,"),
+            "{text}"
+        );
+        assert!(
+            text.contains("\"control_currents_a\":[0.1,-1e-300,3.0,null,1e21,5e-7]"),
+            "{text}"
+        );
+        assert!(text.ends_with("\"status\":2,\"reserved\":0}"), "{text}");
+        for f in ActuatorCommand::DESC.fields {
+            assert!(text.contains(&format!("\"{}\":", f.name)), "{}", f.name);
+        }
+        let mut ev = Vec::new();
+        Event::default().write_json(&mut ev);
+        assert!(String::from_utf8_lossy(&ev).contains("\"a\":[0,0,0,0]"));
+    }
+}
