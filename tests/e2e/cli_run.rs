@@ -207,11 +207,11 @@ fn short_timeouts_config(dir: &std::path::Path) -> String {
 }
 
 #[test]
-fn missing_controller_means_stale_ticks_and_safe_state_not_a_hang() {
+fn a_controller_that_never_connects_ends_the_run_at_the_connect_timeout() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir("nocontroller").unwrap();
     let cfg = short_timeouts_config(&dir);
-    // A "controller" that never publishes anything (and stops cleanly on SIGINT).
+    // A "controller" that never announces itself (and stops cleanly on SIGINT).
     let idle = "sh -c 'trap \"exit 0\" INT TERM; while :; do sleep 0.05; done'";
     let (r, code) = maglev_run(&[
         "--config",
@@ -221,14 +221,44 @@ fn missing_controller_means_stale_ticks_and_safe_state_not_a_hang() {
         "--controller-cmd",
         idle,
     ]);
-    assert_eq!(code, 0, "{r:#}");
-    assert_eq!(r["services"]["plant"]["ticks"], 5_000);
-    assert!(r["stale_ticks"].as_u64().unwrap() >= 4_999, "{r:#}");
-    assert!(r["safe_state_ticks"].as_u64().unwrap() >= 4_900);
-    assert_eq!(
-        r["stable"],
-        Value::Bool(false),
-        "an unsupported rotor falls"
+    assert_eq!(code, 2, "a run that never got a controller failed: {r:#}");
+    // Never an unpowered run with a verdict: nothing was simulated.
+    assert!(r["stable"].is_null(), "{r:#}");
+    assert!(r["services"]["plant"]["ticks"].is_null(), "{r:#}");
+    let log = std::fs::read_to_string(
+        std::path::Path::new(r["run_dir"].as_str().unwrap()).join("plant.log"),
+    )
+    .unwrap();
+    assert!(
+        log.contains("no controller announced itself") && log.contains("300 ms"),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_controller_that_exits_before_connecting_ends_the_run_at_once() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let started = Instant::now();
+    let (r, code) = maglev_run(&[
+        "--duration",
+        "5",
+        "--controller-cmd",
+        "sh -c 'echo cannot load my gains >&2; exit 3'",
+    ]);
+    assert_eq!(code, 2, "{r:#}");
+    let why = r["early_failure"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("exited before connecting")
+            && why.contains("exit status: 3")
+            && why.contains("cannot load my gains"),
+        "{why}"
+    );
+    assert!(r["stable"].is_null(), "{r:#}");
+    // At once: not after the 5 s connect timeout, let alone the 5 s run.
+    assert!(
+        started.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        started.elapsed()
     );
 }
 
@@ -238,10 +268,7 @@ fn controller_crash_mid_run_is_detected_and_reported() {
     let dir = scratch_dir("crash").unwrap();
     let cfg = short_timeouts_config(&dir);
     let ctl = bin_dir().join("maglev");
-    let cmd = format!(
-        "{} controller --config \"$MAGLEV_CONFIG\" --stats \"$MAGLEV_STATS\" --die-after-frames 3000",
-        ctl.display()
-    );
+    let cmd = format!("{} controller --die-after-frames 3000", ctl.display());
     for mode in ["realtime", "lockstep"] {
         let (r, code) = maglev_run(&[
             "--config",
@@ -254,7 +281,7 @@ fn controller_crash_mid_run_is_detected_and_reported() {
             &cmd,
         ]);
         assert_eq!(
-            code, 1,
+            code, 2,
             "{mode}: the crashed controller must be reported: {r:#}"
         );
         assert_eq!(r["exit"]["controller"]["success"], Value::Bool(false));
@@ -265,6 +292,17 @@ fn controller_crash_mid_run_is_detected_and_reported() {
         let stale = r["stale_ticks"].as_u64().unwrap();
         assert!(stale >= 6_000, "{mode}: stale ticks {stale}");
         assert!(r["safe_state_ticks"].as_u64().unwrap() > 0);
+        // Controller lost: an event and a report line, in both modes.
+        let lost = r["controller"]["lost_at_tick"].as_u64();
+        assert!(
+            lost.is_some_and(|t| (3_000..10_000).contains(&t)),
+            "{mode}: lost at {lost:?}: {r:#}"
+        );
+        let md = std::fs::read_to_string(
+            std::path::Path::new(r["run_dir"].as_str().unwrap()).join("report.md"),
+        )
+        .unwrap();
+        assert!(md.contains("controller lost"), "{mode}: {md}");
         // The dead controller's iceoryx2 node was cleaned up.
         no_services_left(r["namespace"].as_str().unwrap());
     }
@@ -274,24 +312,31 @@ fn controller_crash_mid_run_is_detected_and_reported() {
 fn a_second_controller_is_refused_with_a_clear_error() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = unique("e2e-two");
-    let ctl = binary("maglev").unwrap();
-    let mut first = Command::new(&ctl)
-        .args(["controller", "--namespace", &ns])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    let maglev = binary("maglev").unwrap();
+    let spawn = |args: &[&str]| {
+        Command::new(&maglev)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut plant = spawn(&["plant", "--namespace", &ns, "--ticks", "40000"]);
+    let mut first = spawn(&["controller", "--namespace", &ns]);
+    std::thread::sleep(Duration::from_millis(800));
     let second = run(
         "maglev",
         &["controller", "--namespace", &ns],
         Duration::from_secs(20),
     )
     .unwrap();
-    let _ = Command::new("kill")
-        .args(["-INT", &first.id().to_string()])
-        .status();
+    for p in [&first, &plant] {
+        let _ = Command::new("kill")
+            .args(["-INT", &p.id().to_string()])
+            .status();
+    }
     let _ = first.wait();
+    let _ = plant.wait();
     assert!(!second.status.success());
     assert!(
         second.stderr.contains("already has a publisher") && second.stderr.contains("controller"),

@@ -43,7 +43,14 @@ fn run_into(dir: &Path, args: &[&str]) -> Value {
     ];
     full.extend_from_slice(args);
     let out = run("maglev", &full, T).unwrap();
-    assert!(out.status.success(), "{}", out.stderr);
+    assert!(
+        out.status.success(),
+        "exit {:?}\n{}\n{}",
+        out.status.code(),
+        out.stderr,
+        // The report's verdict and exit statuses (the whole report is long).
+        std::fs::read_to_string(dir.join("launcher.json")).unwrap_or_default()
+    );
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
 

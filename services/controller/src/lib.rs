@@ -1,9 +1,13 @@
-//! # maglev-controller: the control law of maglev-rt
+//! # maglev-controller: the control law of maglev-rt, and the controller SDK
 //!
-//! The thesis's controller (section 4.4) behind a small [`Controller`] trait: sensor
-//! frame in, actuator command out, reset. The 10 kHz controller service runs any type
-//! implementing it; an alternative controller in another language only has to speak
-//! the same wire types.
+//! - [`Controller`]: the trait every controller implements (sensor frame in,
+//!   actuator command out; the other methods have default bodies).
+//! - [`serve`]: the complete controller service for any `Controller` (RT set-up from
+//!   `[rt.controller]` before the ports open, the handshake, realtime and lockstep
+//!   loops, stats and events, HdrHistogram logs, clean stop on SIGINT/SIGTERM). The
+//!   built-in PID goes through it like any other controller (`maglev controller`).
+//! - [`machine::MachineView`]: the machine as a controller sees it (pose from the
+//!   sensors, wrench → currents), so a controller can be written in forces.
 //!
 //! [`PidController`] is the default: five PIDs (x, y, z, θx, θy) with filtered
 //! derivative, anti-windup and saturation (2mg N, mg N·m), gravity feed-forward on Fz,
@@ -12,17 +16,18 @@
 //! current limit. After construction nothing is allocated.
 
 pub mod allocation;
+pub mod machine;
 pub mod pid;
 pub mod service;
 
-use maglev_plant::Stator;
 use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
 use maglev_types::{ActuatorCommand, SensorFrame, status};
-use nalgebra::Vector4;
 use serde::{Deserialize, Serialize};
 
 pub use allocation::{AllocationMethod, Allocator};
+pub use machine::{Currents, MachineView};
 pub use pid::{Pid, PidGains};
+pub use service::{Setup, serve};
 
 /// Errors while building a controller.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -41,13 +46,23 @@ pub enum ControllerError {
 /// The interface every controller implements: one sensor frame in, one command out.
 ///
 /// `step` is called once per control period from the real-time loop: it must not
-/// allocate, lock, block or print.
+/// allocate, lock, block or print. The runner fills the command's `tick`,
+/// `frame_publish_time_ns`, `receive_time_ns` and `publish_time_ns`; the controller
+/// fills the currents, `controller_id` and `status`. Everything else has a default.
 pub trait Controller {
-    /// Computes the command answering `frame` (its `tick` must be copied into the
-    /// command's `tick`).
+    /// Computes the command answering `frame`.
     fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand;
-    /// Returns to the initial state (integrators, filters, history).
-    fn reset(&mut self);
+    /// Returns to the initial state (integrators, filters, history). Default: nothing.
+    fn reset(&mut self) {}
+    /// A short name for the handshake and the report (at most 32 bytes are sent).
+    fn name(&self) -> &str {
+        "rust controller"
+    }
+    /// What the last step computed besides the command, for the in-process
+    /// simulator's traces. Default: nothing to show.
+    fn internals(&self) -> Option<&ControllerInternals> {
+        None
+    }
 }
 
 /// An axis of the rotor pose.
@@ -211,9 +226,7 @@ pub struct PidController {
     pids: [Pid; 5],
     rate_x: Pid,
     rate_y: Pid,
-    allocator: Allocator,
-    axial_n_per_a: f64,
-    current_limit: f64,
+    machine: MachineView,
     mass: f64,
     iz: f64,
     last: ActuatorCommand,
@@ -229,8 +242,7 @@ impl PidController {
         if !(cfg.force_limit_n > 0.0 && cfg.torque_limit_nm > 0.0) {
             return Err(ControllerError::InvalidConfig("output limits must be > 0"));
         }
-        let stator = Stator::nominal(&cfg.nominal.geometry)?;
-        let allocator = Allocator::new(&stator.lateral, cfg.allocation)?;
+        let machine = MachineView::new(&cfg.nominal, cfg.allocation, cfg.current_limit_a)?;
         let dt = 1.0 / cfg.rate_hz;
         let f = cfg.derivative_filter_hz;
         let pos = |g| Pid::new(g, dt, f, cfg.force_limit_n);
@@ -241,16 +253,6 @@ impl PidController {
             ki: 0.0,
             kd: 1.0,
         };
-        let current_limit = if cfg.current_limit_a > 0.0 {
-            cfg.current_limit_a
-        } else {
-            cfg.nominal.geometry.thermal_current_limit_a()
-        };
-        if !(current_limit.is_finite() && current_limit > 0.0) {
-            return Err(ControllerError::InvalidConfig(
-                "the current limit (current_limit_a, or the nominal geometry's thermal limit) must be a positive number",
-            ));
-        }
         Ok(PidController {
             pids: [
                 pos(cfg.position),
@@ -261,9 +263,7 @@ impl PidController {
             ],
             rate_x: Pid::new(diff, dt, f, f64::INFINITY),
             rate_y: Pid::new(diff, dt, f, f64::INFINITY),
-            allocator,
-            axial_n_per_a: stator.axial_n_per_a,
-            current_limit,
+            machine,
             mass: cfg.nominal.rotor.mass_kg,
             iz: cfg.nominal.rotor.inertia_kg_m2[2],
             last: ActuatorCommand::default(),
@@ -277,27 +277,20 @@ impl PidController {
         &self.cfg
     }
 
-    /// The allocation in use.
-    pub fn allocator(&self) -> &Allocator {
-        &self.allocator
+    /// The machine as the controller sees it (allocation, gains, limit).
+    pub fn machine(&self) -> &MachineView {
+        &self.machine
     }
 
-    /// Internals of the last step.
-    pub fn internals(&self) -> &ControllerInternals {
-        &self.internals
+    /// The allocation in use.
+    pub fn allocator(&self) -> &Allocator {
+        self.machine.allocator()
     }
 
     /// Pose from the five sensor readings (Eqs. 21-22).
     #[inline]
     pub fn measure(&self, f: &SensorFrame) -> [f64; 5] {
-        let s = &self.cfg.nominal.sensors;
-        [
-            0.5 * (f.upper_x_m + f.lower_x_m),
-            0.5 * (f.upper_y_m + f.lower_y_m),
-            f.axial_z_m + s.axial_offset_m,
-            (f.lower_y_m - f.upper_y_m) / s.radial_spacing_m,
-            (f.upper_x_m - f.lower_x_m) / s.radial_spacing_m,
-        ]
+        self.machine.pose(f)
     }
 }
 
@@ -347,16 +340,8 @@ impl Controller for PidController {
             out[3] += h * self.rate_y.error_rate();
             out[4] -= h * self.rate_x.error_rate();
         }
-        let demand = Vector4::new(out[0], out[1], out[3], out[4]);
-        let mut di = self.allocator.currents(&demand);
-        let mut dip = out[2] / self.axial_n_per_a;
-        let peak = di.amax();
-        if peak > self.current_limit {
-            di *= self.current_limit / peak;
-            flags |= status::CURRENT_LIMITED;
-        }
-        if dip.abs() > self.current_limit {
-            dip = dip.clamp(-self.current_limit, self.current_limit);
+        let currents = self.machine.currents(&out);
+        if currents.limited {
             flags |= status::CURRENT_LIMITED;
         }
         self.internals = ControllerInternals {
@@ -369,14 +354,22 @@ impl Controller for PidController {
             frame_publish_time_ns: frame.publish_time_ns,
             receive_time_ns: 0,
             publish_time_ns: 0,
-            control_currents_a: di.into(),
-            axial_imbalance_a: dip,
+            control_currents_a: currents.lateral_a,
+            axial_imbalance_a: currents.axial_imbalance_a,
             controller_id: self.cfg.controller_id,
             status: flags,
             reserved: 0,
         };
         self.last = cmd;
         cmd
+    }
+
+    fn name(&self) -> &str {
+        "builtin pid"
+    }
+
+    fn internals(&self) -> Option<&ControllerInternals> {
+        Some(&self.internals)
     }
 
     fn reset(&mut self) {
@@ -393,6 +386,7 @@ impl Controller for PidController {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maglev_plant::Stator;
 
     #[test]
     fn rejects_a_current_limit_that_is_not_a_positive_number() {
@@ -470,7 +464,7 @@ mod tests {
             on.step(&f(k, ty));
             off.step(&f(k, ty));
         }
-        let d = on.internals().wrench_ref[3] - off.internals().wrench_ref[3];
+        let d = on.internals.wrench_ref[3] - off.internals.wrench_ref[3];
         // + ωz·Iz·θ̇y = 100 · 1.57 · 0.01 (filter nearly settled after 20 samples)
         assert!((d - 1.57).abs() < 0.1, "τx difference {d}");
     }

@@ -1,20 +1,38 @@
-//! The controller service: any [`Controller`] behind iceoryx2.
+//! The controller runner: the complete controller service for any [`Controller`].
 //!
-//! It answers every sensor frame with one command. Between frames it sleeps until
-//! shortly before the next frame is due (the plant's publish stamps are on the same
-//! CLOCK_MONOTONIC as ours) and busy-polls the last microseconds, so it neither
-//! spins a whole core under SCHED_FIFO (which RT throttling would punish) nor pays
-//! an event wake-up. Only one controller may command the plant: a second one fails
-//! at start with a clear error.
+//! [`serve`] is what a Rust controller crate calls from `main`; `maglev controller`
+//! runs the built-in PID through the same [`run`]. In order:
+//!
+//! 1. read the run config (`--config` or `MAGLEV_CONFIG`) and build the controller
+//!    (the build closure may allocate, design gains, read its own TOML tables);
+//! 2. start the HdrHistogram writer thread, then apply `[rt.controller]` (core,
+//!    SCHED_FIFO priority, mlockall, timer slack; lockstep keeps SCHED_OTHER), all
+//!    before any port exists: the plant starts its clock soon after the controller
+//!    announces itself, so set-up after that would cost ticks;
+//! 3. open the plant's streams (the plant creates them; waits up to
+//!    `connect_timeout_ms` for them), subscribe to sensor frames, create the one
+//!    command publisher;
+//! 4. announce itself on the handshake stream: contract version, the type names and
+//!    sizes it speaks, the runner, the launcher's nonce (`MAGLEV_NONCE`) and the id of
+//!    its command publisher, to which the plant binds it;
+//! 5. answer every frame with one command until SIGINT/SIGTERM: between frames it
+//!    sleeps until shortly before the next one is due (the plant's publish stamps
+//!    are on the same CLOCK_MONOTONIC) and busy-polls the last microseconds, so it
+//!    neither spins a whole core under SCHED_FIFO (RT throttling) nor pays an event
+//!    wake-up; in lockstep it yields between polls;
+//! 6. at the end: final stats and stop event, `.hlog`/`.hgrm` files, the stats JSON.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::histlog::{HistLog, HistLogs};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt};
-use maglev_types::{ActuatorCommand, LoopStats, SensorFrame, Stream, event_kind, service_id};
+use maglev_types::{
+    ActuatorCommand, Handshake, LoopStats, SensorFrame, Stream, event_kind, runner, service_id,
+};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -32,25 +50,27 @@ pub struct ControllerFile {
     pub rt: RtSection,
 }
 
-/// Options of one controller service run: the command line of `maglev controller`.
+/// Options of one controller service run: the command line of `maglev controller`
+/// and of every [`serve`]d controller. Each has an environment fallback, which is
+/// how `maglev run --controller-cmd` passes them.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ControllerOptions {
     /// Run config file (TOML with [run], [controller], [rt.controller]); defaults
     /// apply without.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", env = "MAGLEV_CONFIG")]
     pub config: Option<PathBuf>,
     /// iceoryx2 namespace (overrides [run] namespace): services maglev/<NS>/….
-    #[arg(long, value_name = "NS")]
+    #[arg(long, value_name = "NS", env = "MAGLEV_NAMESPACE")]
     pub namespace: Option<String>,
     /// realtime or lockstep (changes only how the controller waits for frames);
     /// overrides [run] mode.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, env = "MAGLEV_MODE")]
     pub mode: Option<Mode>,
     /// Make any refused real-time request fatal.
     #[arg(long)]
     pub require_rt: bool,
     /// Write the service's stats as JSON to this file at exit.
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", env = "MAGLEV_STATS")]
     pub stats: Option<PathBuf>,
     /// Fault injection for tests: abort the process (no clean-up, like a crash) after
     /// answering this many frames.
@@ -58,25 +78,136 @@ pub struct ControllerOptions {
     pub die_after_frames: Option<u64>,
     /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
     /// of jitter and execution time into DIR.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", env = "MAGLEV_HIST_DIR")]
     pub hist_dir: Option<PathBuf>,
+    /// The nonce of the launcher that started this controller, sent in the
+    /// handshake so that the plant binds this controller and no other (0 or unset:
+    /// run by hand, accepted by a plant started without a nonce).
+    #[arg(long, value_name = "N", env = "MAGLEV_NONCE")]
+    pub nonce: Option<u64>,
 }
 
-/// Loads the controller's tables from `path`.
-pub fn load_file(path: Option<&PathBuf>) -> Result<ControllerFile> {
+/// What a controller's build closure gets.
+#[derive(Debug)]
+pub struct Setup<'a> {
+    /// `[run]`: mode, namespace, seed, timeouts.
+    pub run: &'a RunSection,
+    /// `[controller]`: the built-in PID's settings, whose `rate_hz`, `nominal`
+    /// model, `allocation` and `current_limit_a` any controller may use.
+    pub controller: &'a ControllerConfig,
+    /// The whole config file as TOML, for a controller's own tables (empty without
+    /// a file).
+    pub table: &'a toml::Table,
+    /// The config file, if any.
+    pub config_path: Option<&'a Path>,
+}
+
+/// Loads the controller's tables from `path`, and the whole file as TOML.
+pub fn load_file(path: Option<&PathBuf>) -> Result<(ControllerFile, toml::Table)> {
     match path {
-        None => Ok(ControllerFile::default()),
+        None => Ok((ControllerFile::default(), toml::Table::new())),
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+            let table: toml::Table =
+                toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+            let file: ControllerFile = toml::Value::Table(table.clone())
+                .try_into()
+                .with_context(|| format!("parsing {}", p.display()))?;
+            Ok((file, table))
         }
     }
 }
 
-/// Runs the controller service until SIGINT/SIGTERM.
-pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
-    let mut file = load_file(opts.config.as_ref())?;
+/// The command line of a [`serve`]d controller.
+#[derive(Debug, clap::Parser)]
+#[command(
+    version,
+    about = "A maglev-rt controller (maglev_controller::serve): answers each sensor frame with a command",
+    long_about = None
+)]
+struct ServeCli {
+    #[command(flatten)]
+    opts: ControllerOptions,
+}
+
+/// The whole controller service for the controller `build` makes: parses the
+/// command line (or the `MAGLEV_*` environment `maglev run --controller-cmd` sets),
+/// runs until SIGINT/SIGTERM, and returns the exit code (0 clean, 2 failed). Call it
+/// from `main`:
+///
+/// ```no_run
+/// use maglev_controller::{Controller, serve};
+/// use maglev_types::{ActuatorCommand, SensorFrame};
+///
+/// struct Hover;
+/// impl Controller for Hover {
+///     fn step(&mut self, _frame: &SensorFrame) -> ActuatorCommand {
+///         ActuatorCommand::default()
+///     }
+/// }
+///
+/// fn main() -> std::process::ExitCode {
+///     serve(|_setup| Ok(Hover))
+/// }
+/// ```
+pub fn serve<C, F>(build: F) -> ExitCode
+where
+    C: Controller,
+    F: FnOnce(&Setup) -> Result<C>,
+{
+    use clap::Parser as _;
+    let cli = ServeCli::parse();
+    init_tracing();
+    let name = std::env::args()
+        .next()
+        .map(|a| {
+            Path::new(&a)
+                .file_name()
+                .map_or(a.clone(), |f| f.to_string_lossy().into_owned())
+        })
+        .unwrap_or_else(|| "controller".into());
+    match run(&cli.opts, runner::RUST_SDK, build) {
+        Ok(s) => {
+            eprintln!(
+                "{name}: {} frames, {} late, exec p99 {} ns",
+                s.ticks, s.deadline_misses, s.exec_ns.p99
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{name}: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
+}
+
+/// The built-in PID controller service (`maglev controller`).
+pub fn run_builtin(opts: &ControllerOptions) -> Result<ServiceStats> {
+    run(opts, runner::BUILTIN, |s| {
+        PidController::new(s.controller).context("building the controller")
+    })
+}
+
+/// Runs the controller service for the controller `build` makes until SIGINT or
+/// SIGTERM; `runner_kind` is announced in the handshake
+/// ([`maglev_types::runner`]).
+pub fn run<C, F>(opts: &ControllerOptions, runner_kind: u32, build: F) -> Result<ServiceStats>
+where
+    C: Controller,
+    F: FnOnce(&Setup) -> Result<C>,
+{
+    let (mut file, table) = load_file(opts.config.as_ref())?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
@@ -85,17 +216,20 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     }
     file.run.require_rt |= opts.require_rt;
     let run = &file.run;
-    let mut controller = PidController::new(&file.controller).context("building the controller")?;
-    let period_ns = (1e9 / file.controller.rate_hz).round() as u64;
+    let setup = Setup {
+        run,
+        controller: &file.controller,
+        table: &table,
+        config_path: opts.config.as_deref(),
+    };
+    let mut controller = build(&setup)?;
+    let rate = file.controller.rate_hz;
+    if !(rate.is_finite() && rate > 0.0) {
+        anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");
+    }
+    let period_ns = (1e9 / rate).round() as u64;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
-    let node = ipc::node("maglev-controller")?;
-    let ns = run.namespace.as_str();
-    let sensor_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
-    let command_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-    let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
-    let mut tel = Telemetry::new(&node, ns, service_id::CONTROLLER)?;
-    let wait = file.rt.controller.wait;
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
     let (hist_logs, hists) = HistLogs::start(
         "controller",
@@ -103,25 +237,45 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
         opts.hist_dir.as_deref(),
         now_ns(),
     )?;
-    let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
+    let [mut jitter, mut exec]: [HistLog; 2] = hists
         .try_into()
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
     let grant = rt::apply("controller", &spec, run.require_rt)?;
-    // The command publisher comes last: the plant starts its clock once it sees it,
-    // so every set-up cost (mlockall, histograms) is paid before the first frame.
+
+    // Ports: the plant owns every stream; wait for them to exist.
+    let node = ipc::node("maglev-controller")?;
+    let ns = run.namespace.as_str();
+    let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
+    let stop = || term.requested();
+    let sensor_svc = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)?;
+    let command_svc =
+        ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)?;
+    let hello_svc = ipc::open_existing::<Handshake>(&node, ns, Stream::Handshake, deadline, &stop)?;
+    let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
+    let mut tel = Telemetry::open(&node, ns, service_id::CONTROLLER, deadline, &stop)?;
     // A second controller fails here, with the stream's "already has a publisher".
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
+    let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
     for r in [
         ipc::update_connections(&command_pub),
         ipc::update_connections(&sensor_sub),
+        ipc::update_connections(&hello_pub),
         tel.update_connections(),
     ] {
         if let Err(e) = r {
             tracing::warn!("controller: {e}; the loop will retry on each send");
         }
     }
+    let hello = Handshake::new(
+        runner_kind,
+        controller.name(),
+        opts.nonce.unwrap_or(0),
+        ipc::publisher_id(&command_pub),
+    );
+    ipc::send(&hello_pub, hello).context("announcing the controller on the handshake stream")?;
     tel.started(&grant);
+
     let mut frames = 0u64;
     let mut last_tick = 0u64;
     let mut last_sim_ns = 0u64;
@@ -130,7 +284,21 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     let mut send_failures = 0u64;
     let mut misses = 0u64;
     let mut last_pub_ns = 0u64;
-    let spin_ns = wait.spin_us * 1000;
+    let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
+    let stats = |frames, misses, skipped, last_tick, last_sim_ns, j: &HistLog, e: &HistLog| {
+        let mut s = LoopStats {
+            tick: last_tick,
+            sim_time_ns: last_sim_ns,
+            iterations: frames,
+            deadline_misses: misses,
+            overruns: skipped,
+            published: frames,
+            ..LoopStats::default()
+        };
+        j.fill_jitter(&mut s);
+        e.fill_exec(&mut s);
+        s
+    };
     while !term.requested() {
         // Newest frame; older queued ones are stale (we fell behind) and skipped.
         let mut frame: Option<SensorFrame> = None;
@@ -140,46 +308,42 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
             }
             frame = Some(f);
         }
-        let stats = |frames,
-                     misses,
-                     skipped,
-                     jitter: &maglev_runtime::histlog::HistLog,
-                     exec: &maglev_runtime::histlog::HistLog,
-                     is_final| LoopStats {
-            is_final,
-            tick: last_tick,
-            sim_time_ns: last_sim_ns,
-            iterations: frames,
-            deadline_misses: misses,
-            overruns: skipped,
-            published: frames,
-            interval_max_jitter_ns: jitter.interval_max(),
-            interval_p99_jitter_ns: jitter.interval_quantile(0.99),
-            interval_p999_jitter_ns: jitter.interval_quantile(0.999),
-            interval_max_exec_ns: exec.interval_max(),
-            interval_p99_exec_ns: exec.interval_quantile(0.99),
-            ..LoopStats::default()
-        };
         let now = now_ns();
         if now >= next_housekeeping {
             next_housekeeping = now + 1_000_000_000;
-            tel.stats(stats(frames, misses, skipped, &jitter, &exec, 0));
+            tel.stats(stats(
+                frames,
+                misses,
+                skipped,
+                last_tick,
+                last_sim_ns,
+                &jitter,
+                &exec,
+            ));
             jitter.rotate(now);
             exec.rotate(now);
         }
         let Some(f) = frame else {
+            if frames == 0 {
+                // Until the first frame: keep the announcement reaching the plant (a
+                // subscriber that appeared after it was sent gets it from the
+                // history when the publisher updates its connections).
+                let _ = ipc::update_connections(&hello_pub);
+            }
             idle_wait(run.mode, last_pub_ns, period_ns, spin_ns);
             continue;
         };
         let t_recv = now_ns();
         jitter.record(t_recv.saturating_sub(f.publish_time_ns));
         let mut cmd = controller.step(&f);
+        cmd.tick = f.tick;
+        cmd.frame_publish_time_ns = f.publish_time_ns;
         cmd.receive_time_ns = t_recv;
         cmd.publish_time_ns = now_ns();
         if !ipc::try_send(&command_pub, cmd) {
             send_failures += 1;
         }
-        exec.record(cmd.publish_time_ns - t_recv);
+        exec.record(cmd.publish_time_ns.saturating_sub(t_recv));
         if cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns {
             misses += 1;
         }
@@ -194,13 +358,15 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     }
     tel.stats(LoopStats {
         is_final: 1,
-        tick: last_tick,
-        sim_time_ns: last_sim_ns,
-        iterations: frames,
-        deadline_misses: misses,
-        overruns: skipped,
-        published: frames,
-        ..LoopStats::default()
+        ..stats(
+            frames,
+            misses,
+            skipped,
+            last_tick,
+            last_sim_ns,
+            &jitter,
+            &exec,
+        )
     });
     tel.event(
         event_kind::SERVICE_STOP,
@@ -214,7 +380,12 @@ pub fn run(opts: &ControllerOptions) -> Result<ServiceStats> {
     extra.insert("frames_skipped".into(), json!(skipped));
     extra.insert("send_failures".into(), json!(send_failures));
     extra.insert("mode".into(), json!(run.mode.as_str()));
-    extra.insert("controller_id".into(), json!(file.controller.controller_id));
+    extra.insert("runner".into(), json!(runner::name(runner_kind)));
+    extra.insert("controller_name".into(), json!(controller.name()));
+    extra.insert(
+        "command_publisher_id".into(),
+        json!(format!("{:032x}", hello.publisher_id())),
+    );
     let stats = ServiceStats {
         service: "controller".into(),
         pid: std::process::id(),

@@ -262,11 +262,14 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-logger")?;
     let ns = file.run.namespace.as_str();
-    let s_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
-    let c_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-    let t_svc = ipc::open_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
-    let st_svc = ipc::open_stream::<LoopStats>(&node, ns, Stream::Stats)?;
-    let ev_svc = ipc::open_stream::<Event>(&node, ns, Stream::Events)?;
+    // The plant creates every stream; wait for them.
+    let deadline = now_ns() + file.run.connect_timeout_ms.saturating_mul(1_000_000);
+    let stop = || term.requested();
+    let s_svc = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)?;
+    let c_svc = ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)?;
+    let t_svc = ipc::open_existing::<PlantTruth>(&node, ns, Stream::Truth, deadline, &stop)?;
+    let st_svc = ipc::open_existing::<LoopStats>(&node, ns, Stream::Stats, deadline, &stop)?;
+    let ev_svc = ipc::open_existing::<Event>(&node, ns, Stream::Events, deadline, &stop)?;
     // Sensor last: the plant starts its clock once the sensor stream has its
     // subscribers, so by then the other subscriptions exist and nothing is missed.
     let st_sub = ipc::subscriber(&st_svc, ns, Stream::Stats)?;

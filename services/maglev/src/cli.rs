@@ -39,6 +39,11 @@ pub enum Command {
     /// Run the plant, the controller and the logger as separate processes over
     /// iceoryx2, pinned and timed, and write DIR/report.json. With no arguments: the
     /// dynamic-environment scenario for 5 s in realtime mode (deploy/default.toml).
+    #[command(
+        after_help = "Exit status: 0 every service exited cleanly and the rotor stayed within its limits; \
+1 the run completed but the rotor went beyond a limit (NOT STABLE); \
+2 a service failed (did not start, could not connect, crashed or exited with an error), or the run could not be set up."
+    )]
     Run(RunArgs),
     /// Regenerate report.json, report.md and the figures of a run folder from its
     /// run.mcap and HdrHistogram logs (a run without run.mcap, --no-logger: report.md
@@ -137,9 +142,12 @@ pub struct RunArgs {
     /// iceoryx2 namespace (default: unique per run).
     #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
-    /// Replace the built-in controller by this shell command. It gets MAGLEV_CONFIG,
-    /// MAGLEV_NAMESPACE, MAGLEV_MODE and MAGLEV_STATS in its environment and must
-    /// answer each SensorFrameV1 on maglev/<NS>/sensor with an ActuatorCommandV1 on
+    /// Replace the built-in controller by this shell command (see
+    /// docs/controllers.md). It starts on the [rt.controller] core and scheduling of
+    /// the mode, with MAGLEV_CONFIG, MAGLEV_NAMESPACE, MAGLEV_MODE, MAGLEV_STATS,
+    /// MAGLEV_HIST_DIR, MAGLEV_MACHINE and MAGLEV_NONCE in its environment; it must
+    /// announce itself on maglev/<NS>/handshake with that nonce, then answer each
+    /// SensorFrame on maglev/<NS>/sensor with an ActuatorCommand on
     /// maglev/<NS>/command.
     #[arg(long, value_name = "CMD")]
     pub controller_cmd: Option<String>,
@@ -216,7 +224,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             Ok(0)
         }
         Command::Controller(opts) => {
-            let s = maglev_controller::service::run(&opts)?;
+            let s = maglev_controller::service::run_builtin(&opts)?;
             eprintln!(
                 "maglev controller: {} frames, {} late, exec p99 {} ns",
                 s.ticks, s.deadline_misses, s.exec_ns.p99
@@ -466,30 +474,71 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
     } else {
         print_run_summary(&dir, &report, out)?;
     }
+    run_exit_code(&dir, &report, a.no_logger, out)
+}
+
+/// Exit status of `maglev run` (documented in `maglev run --help`): 0 every service
+/// exited cleanly and the rotor stayed within its limits; 1 the run completed but
+/// the rotor went beyond a limit (NOT STABLE); 2 a service failed (did not start,
+/// could not connect, crashed or exited with an error), whatever the rotor did.
+pub fn run_exit_code(
+    dir: &std::path::Path,
+    report: &Value,
+    no_logger: bool,
+    out: &mut dyn Write,
+) -> Result<u8> {
+    if let Some(f) = report["early_failure"].as_str() {
+        writeln!(out, "FAILED: {f}")?;
+        return Ok(EXIT_SERVICE_FAILED);
+    }
+    if report["services"]["plant"].is_null() {
+        writeln!(
+            out,
+            "FAILED: the plant did not run; last lines of {}:\n{}",
+            dir.join("plant.log").display(),
+            crate::launcher::log_tail(&dir.join("plant.log"), 12)
+        )?;
+        return Ok(EXIT_SERVICE_FAILED);
+    }
     let failed: Vec<&str> = ["plant", "controller", "logger"]
         .into_iter()
-        .filter(|n| !(a.no_logger && *n == "logger"))
+        .filter(|n| !(no_logger && *n == "logger"))
         .filter(|n| report["exit"][n]["success"] != Value::Bool(true))
         .collect();
-    if report["services"]["plant"].is_null() {
-        bail!("the plant did not report (see {}/plant.log)", dir.display());
-    }
-    // 0: all services ran and stopped cleanly; 1: the plant completed but another
-    // service failed (the report says which); 2: the plant itself failed.
-    Ok(if failed.contains(&"plant") {
-        2
-    } else if failed.is_empty() {
-        0
-    } else {
+    if !failed.is_empty() {
         for n in &failed {
+            let log = dir.join(format!("{n}.log"));
             writeln!(
                 out,
-                "warning: the {n} did not exit cleanly (see {}/{n}.log)",
-                dir.display()
+                "FAILED: the {n} did not exit cleanly ({}); last lines of {}:\n{}",
+                exit_text(&report["exit"][n]),
+                log.display(),
+                crate::launcher::log_tail(&log, 6)
             )?;
         }
-        1
-    })
+        return Ok(EXIT_SERVICE_FAILED);
+    }
+    if report["stable"] != Value::Bool(true) {
+        return Ok(EXIT_NOT_STABLE);
+    }
+    Ok(0)
+}
+
+/// `maglev run` exit status: the run completed, the rotor went beyond a limit.
+pub const EXIT_NOT_STABLE: u8 = 1;
+/// `maglev run` exit status: a service failed.
+pub const EXIT_SERVICE_FAILED: u8 = 2;
+
+fn exit_text(e: &Value) -> String {
+    if e["killed"] == Value::Bool(true) {
+        "killed after the grace period".to_string()
+    } else if let Some(c) = e["code"].as_i64() {
+        format!("exit code {c}")
+    } else if e.is_null() {
+        "not started".to_string()
+    } else {
+        "killed by a signal".to_string()
+    }
 }
 
 fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> Result<()> {
@@ -557,24 +606,48 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         ns(&l["p999"]),
         ns(&l["max"])
     )?;
-    writeln!(
-        out,
-        "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad); stale ticks {}, safe-state ticks {}; lost samples {}",
-        if r["stable"] == Value::Bool(true) {
-            "STABLE"
-        } else {
-            "NOT STABLE"
-        },
-        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-        r["stale_ticks"],
-        r["safe_state_ticks"],
-        if r["lost_samples"].is_null() {
-            "not recorded (no logger)".to_string()
-        } else {
-            r["lost_samples"].to_string()
-        }
-    )?;
+    match r["stable"].as_bool() {
+        None => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
+        Some(stable) => writeln!(
+            out,
+            "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad); stale ticks {}, safe-state ticks {}; lost samples {}",
+            if stable { "STABLE" } else { "NOT STABLE" },
+            r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+            r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+            r["stale_ticks"],
+            r["safe_state_ticks"],
+            if r["lost_samples"].is_null() {
+                "not recorded (no logger)".to_string()
+            } else {
+                r["lost_samples"].to_string()
+            }
+        )?,
+    }
+    let c = &r["controller"];
+    if c["bound"] == Value::Bool(true) {
+        writeln!(
+            out,
+            "controller: pid {}, runner {}, contract v{}; {}",
+            c["pid"],
+            c["runner"].as_str().unwrap_or("?"),
+            c["contract_version"],
+            match c["lost_at_tick"].as_u64() {
+                Some(t) => format!("LOST at tick {t} (the plant ran on in its safe state)"),
+                None => "connected to the end".to_string(),
+            }
+        )?;
+    }
+    let k = &r["commands"];
+    let n = |v: &Value| v.as_u64().map_or("?".to_string(), |x| x.to_string());
+    if !r["stable"].is_null() {
+        writeln!(
+            out,
+            "commands: {} rejected (not from the bound controller), {} rejected as non-finite, {} clamped to the thermal limit",
+            n(&k["rejected"]),
+            n(&k["invalid"]),
+            n(&k["clamped"])
+        )?;
+    }
     if let Some(d) = r["digest"].as_str() {
         writeln!(out, "digest {d}")?;
     }

@@ -217,6 +217,89 @@ fn service_command(service: &str) -> Result<Command> {
     Ok(cmd)
 }
 
+/// A random nonce for the handshake (from the kernel's random source; the clock
+/// and process id if that cannot be read).
+fn random_nonce() -> u64 {
+    use std::io::Read;
+    let mut b = [0u8; 8];
+    let from_kernel = File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut b))
+        .is_ok();
+    let n = u64::from_le_bytes(b);
+    if from_kernel && n != 0 {
+        n
+    } else {
+        maglev_runtime::now_ns() ^ (u64::from(std::process::id()) << 32) | 1
+    }
+}
+
+/// The last `n` lines of a log file (or a note that it cannot be read).
+pub fn log_tail(path: &Path, n: usize) -> String {
+    match std::fs::read_to_string(path) {
+        Ok(text) => {
+            let lines: Vec<&str> = text.lines().collect();
+            let from = lines.len().saturating_sub(n);
+            let tail = lines[from..].join("\n");
+            if tail.is_empty() {
+                "(empty)".to_string()
+            } else {
+                tail
+            }
+        }
+        Err(e) => format!("({} cannot be read: {e})", path.display()),
+    }
+}
+
+/// Watches the plant's events for the moment it binds a controller (the launcher is
+/// an iceoryx2 subscriber of the events stream, which keeps its recent history).
+struct BindWatch {
+    namespace: String,
+    node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
+    sub: Option<maglev_runtime::ipc::Sub<maglev_types::Event>>,
+    bound: bool,
+}
+
+impl BindWatch {
+    fn new(namespace: &str) -> Self {
+        BindWatch {
+            namespace: namespace.to_string(),
+            node: maglev_runtime::ipc::node("maglev-launcher").ok(),
+            sub: None,
+            bound: false,
+        }
+    }
+
+    /// Looks for the events stream (once the plant created it) and the bind event.
+    fn poll(&mut self) {
+        use maglev_types::{Stream, event_kind, service_id};
+        if self.bound {
+            return;
+        }
+        if self.sub.is_none()
+            && let Some(node) = &self.node
+        {
+            let now = maglev_runtime::now_ns();
+            if let Ok(f) = maglev_runtime::ipc::open_existing::<maglev_types::Event>(
+                node,
+                &self.namespace,
+                Stream::Events,
+                now,
+                &|| true,
+            ) {
+                self.sub =
+                    maglev_runtime::ipc::subscriber(&f, &self.namespace, Stream::Events).ok();
+            }
+        }
+        if let Some(sub) = &self.sub {
+            while let Ok(Some(e)) = maglev_runtime::ipc::receive(sub) {
+                if e.service == service_id::PLANT && e.kind == event_kind::CONTROLLER_BOUND {
+                    self.bound = true;
+                }
+            }
+        }
+    }
+}
+
 struct Proc {
     name: &'static str,
     child: Child,
@@ -245,18 +328,29 @@ impl Proc {
     }
 }
 
-fn spawn(name: &'static str, mut cmd: Command, dir: &Path) -> Result<Proc> {
+fn spawn(
+    name: &'static str,
+    mut cmd: Command,
+    dir: &Path,
+    placement: Option<maglev_runtime::rt::ChildPlacement>,
+) -> Result<Proc> {
     let log = File::create(dir.join(format!("{name}.log")))?;
     // If the launcher dies (even by SIGKILL), the services get SIGTERM and stop
     // cleanly instead of running on as orphans.
     // SAFETY: the closure runs in the forked child before exec and only calls
-    // prctl(2), which is async-signal-safe.
+    // prctl(2), sched_setaffinity(2) and sched_setscheduler(2), which are
+    // async-signal-safe, on data prepared before the fork.
     #[allow(unsafe_code)]
     unsafe {
         use std::os::unix::process::CommandExt;
-        cmd.pre_exec(|| {
+        cmd.pre_exec(move || {
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            // Core and scheduling of a controller program (sched_setaffinity and
+            // sched_setscheduler: async-signal-safe system calls).
+            if let Some(p) = &placement {
+                p.apply_in_child();
             }
             Ok(())
         });
@@ -332,36 +426,23 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         let _ = std::fs::remove_file(stats(n));
     }
 
+    // The machine as the controller's nominal model sees it, for controllers in
+    // other languages (MAGLEV_MACHINE; the same as `maglev model allocation --json`).
+    let machine = maglev_controller::MachineView::new(
+        &resolved.controller.nominal,
+        resolved.controller.allocation,
+        resolved.controller.current_limit_a,
+    )
+    .context("[controller] nominal model")?;
+    std::fs::write(
+        dir.join("machine.json"),
+        serde_json::to_string_pretty(&machine.to_json())? + "\n",
+    )
+    .with_context(|| format!("writing {}", dir.join("machine.json").display()))?;
+    // The plant first: it creates every stream of the namespace; the logger and the
+    // controller open them (with retry) once they exist.
+    let nonce = random_nonce();
     let mut procs = Vec::new();
-    if !req.no_logger {
-        let mut logger = service_command("logger")?;
-        logger
-            .args(["--config", &cfg, "--out"])
-            .arg(&dir)
-            .arg("--stats")
-            .arg(stats("logger"));
-        procs.push(spawn("logger", logger, &dir)?);
-    }
-    let controller = match &req.controller_cmd {
-        Some(c) => {
-            let mut cmd = Command::new("sh");
-            cmd.arg("-c").arg(format!("exec {c}"));
-            cmd.env("MAGLEV_CONFIG", &cfg)
-                .env("MAGLEV_NAMESPACE", &ns)
-                .env("MAGLEV_STATS", stats("controller"))
-                .env("MAGLEV_MODE", resolved.run.mode.as_str());
-            cmd
-        }
-        None => {
-            let mut cmd = service_command("controller")?;
-            cmd.args(["--config", &cfg, "--stats"])
-                .arg(stats("controller"))
-                .arg("--hist-dir")
-                .arg(&dir);
-            cmd
-        }
-    };
-    procs.push(spawn("controller", controller, &dir)?);
     let mut plant = service_command("plant")?;
     plant
         .args(["--config", &cfg, "--stats"])
@@ -369,9 +450,67 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         .arg("--hist-dir")
         .arg(&dir)
         .arg("--wait-for-subscribers")
-        .arg(if req.no_logger { "1" } else { "2" });
-    procs.push(spawn("plant", plant, &dir)?);
-    let plant_ix = procs.len() - 1;
+        .arg(if req.no_logger { "1" } else { "2" })
+        .arg("--nonce")
+        .arg(nonce.to_string());
+    procs.push(spawn("plant", plant, &dir, None)?);
+    let plant_ix = 0;
+    let logger_ix = if req.no_logger {
+        None
+    } else {
+        let mut logger = service_command("logger")?;
+        logger
+            .args(["--config", &cfg, "--out"])
+            .arg(&dir)
+            .arg("--stats")
+            .arg(stats("logger"));
+        procs.push(spawn("logger", logger, &dir, None)?);
+        Some(procs.len() - 1)
+    };
+    // Every controller, built-in or not, gets the same environment; a program of the
+    // user's also gets the [rt.controller] core and scheduling of this mode before
+    // it starts (memory locking is its runner's job).
+    let ctl_spec =
+        maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
+    let (mut controller, placement) = match &req.controller_cmd {
+        Some(c) => {
+            let mut cmd = Command::new("sh");
+            cmd.arg("-c").arg(format!("exec {c}"));
+            (cmd, Some(maglev_runtime::rt::child_placer(&ctl_spec)))
+        }
+        None => (service_command("controller")?, None),
+    };
+    controller
+        .env("MAGLEV_CONFIG", &cfg)
+        .env("MAGLEV_NAMESPACE", &ns)
+        .env("MAGLEV_STATS", stats("controller"))
+        .env("MAGLEV_MODE", resolved.run.mode.as_str())
+        .env("MAGLEV_HIST_DIR", &dir)
+        .env("MAGLEV_MACHINE", dir.join("machine.json"))
+        .env("MAGLEV_NONCE", nonce.to_string());
+    procs.push(spawn("controller", controller, &dir, placement)?);
+    let controller_ix = procs.len() - 1;
+    let controller_placement =
+        placement.map(|_| maglev_runtime::rt::placement_of(procs[controller_ix].child.id()));
+    if let Some(p) = &controller_placement {
+        let wanted = match (ctl_spec.core, ctl_spec.priority) {
+            (Some(c), 0) => format!("core {c}, SCHED_OTHER"),
+            (Some(c), prio) => format!("core {c}, SCHED_FIFO {prio}"),
+            (None, 0) => "unpinned, SCHED_OTHER".to_string(),
+            (None, prio) => format!("unpinned, SCHED_FIFO {prio}"),
+        };
+        let got_fifo = p.sched == "fifo" && i32::from(ctl_spec.priority) == p.priority;
+        let got_core = ctl_spec.core.is_none_or(|c| p.cpus == [c]);
+        let got_other = ctl_spec.priority == 0 && p.sched == "other";
+        if !(got_core && (got_fifo || got_other)) {
+            tracing::warn!(
+                "the controller program asked for {wanted} but got CPUs {:?}, {} {}",
+                p.cpus,
+                p.sched,
+                p.priority
+            );
+        }
+    }
 
     let period_s = 1.0 / resolved.plant.control_rate_hz;
     let expected_s = resolved.run.ticks as f64 * period_s;
@@ -396,6 +535,8 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     let mut interrupted = false;
     let mut logger_gone = false;
     let mut plant_done_at: Option<Instant> = None;
+    let mut watch = BindWatch::new(&ns);
+    let mut early_failure: Option<String> = None;
     loop {
         if term.requested() && !interrupted {
             interrupted = true;
@@ -403,6 +544,24 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
             break;
         }
         if procs[plant_ix].poll()? {
+            break;
+        }
+        watch.poll();
+        // Reap the controller as soon as it exits (the plant's liveness check sees
+        // a zombie as alive). One that ends before the plant has bound it will never
+        // drive this run: end it at once, with its status and the tail of its log.
+        let controller_exited = procs[controller_ix].poll()?;
+        if !watch.bound && controller_exited {
+            let status = procs[controller_ix]
+                .status
+                .map_or("unknown".to_string(), |s| s.to_string());
+            let msg = format!(
+                "the controller exited before connecting ({status}); last lines of {}:\n{}",
+                dir.join("controller.log").display(),
+                log_tail(&dir.join("controller.log"), 12)
+            );
+            bar.println(format!("maglev run: {msg}"));
+            early_failure = Some(msg);
             break;
         }
         // The plant writes its stats when its loop is done; if it then does not exit
@@ -415,9 +574,12 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
             bar.println("maglev run: the plant finished but did not exit; stopping it");
             break;
         }
-        // A service that dies early is reported; the plant copes with a missing
-        // controller on its own (stale ticks, safe state).
-        if !req.no_logger && procs[0].poll()? && !logger_gone {
+        // A service that dies early is reported; the plant copes with a lost
+        // controller on its own (stale ticks, safe state, controller_lost event).
+        if let Some(l) = logger_ix
+            && procs[l].poll()?
+            && !logger_gone
+        {
             logger_gone = true;
             bar.println("maglev run: the logger exited early");
         }
@@ -426,16 +588,20 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         } else {
             bar.tick();
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(10));
     }
     bar.finish_and_clear();
-    // Plant first (it owns the clock), then the controller(s), the logger last, so
+    watch.poll();
+    let watch_bound = watch.bound;
+    drop(watch);
+    // Plant first (it owns the clock), then the controller, the logger last, so
     // that it records everyone's final statistics and stop events.
     let grace = Duration::from_millis(req.grace_ms.max(100));
-    let first_controller = usize::from(!req.no_logger);
-    stop(&mut procs[plant_ix..], grace)?;
-    stop(&mut procs[first_controller..plant_ix], grace)?;
-    stop(&mut procs[..first_controller], grace)?;
+    stop(&mut procs[plant_ix..=plant_ix], grace)?;
+    stop(&mut procs[controller_ix..=controller_ix], grace)?;
+    if let Some(l) = logger_ix {
+        stop(&mut procs[l..=l], grace)?;
+    }
     let wall_s = started.elapsed().as_secs_f64();
     // A service that crashed (or was SIGKILLed) left its node behind: clean it, but
     // never let a stuck clean-up hang the launcher.
@@ -456,6 +622,9 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         .collect();
     let launcher = json!({
         "exit": exits,
+        "early_failure": early_failure,
+        "controller_bound": watch_bound,
+        "controller_placement": controller_placement,
         "interrupted": interrupted,
         "wall_s": wall_s,
         "dead_nodes_cleaned": {"before": cleaned_before, "after": cleaned_after},
@@ -489,6 +658,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
                 &procs,
                 interrupted,
                 wall_s,
+                &launcher,
             );
             r["dead_nodes_cleaned"] = launcher["dead_nodes_cleaned"].clone();
             r["source"] = if req.no_logger {
@@ -533,6 +703,7 @@ fn service_json(s: Option<&ServiceStats>) -> Value {
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn build_report(
     r: &ResolvedRun,
     plant: Option<&ServiceStats>,
@@ -541,7 +712,10 @@ fn build_report(
     procs: &[Proc],
     interrupted: bool,
     wall_s: f64,
+    launcher: &Value,
 ) -> Value {
+    let placement = &launcher["controller_placement"];
+    let early_failure = &launcher["early_failure"];
     let pe = |k: &str| {
         plant
             .and_then(|p| p.extra.get(k))
@@ -574,7 +748,23 @@ fn build_report(
         })
         .collect();
     let sim_s = pe("simulated_s");
+    let ctl = pe("controller");
     json!({
+        "controller": {
+            "bound": !ctl.is_null(),
+            "pid": ctl["pid"],
+            "runner": ctl["runner"],
+            "contract_version": ctl["contract_version"],
+            "lost_at_tick": ctl["lost_at_tick"],
+            "placement": placement,
+        },
+        "commands": {
+            "rejected": pe("rejected_commands"),
+            "invalid": pe("invalid_commands"),
+            "clamped": pe("clamped_commands"),
+            "future_tick": pe("future_tick_commands"),
+        },
+        "early_failure": early_failure,
         "mode": r.run.mode.as_str(),
         "namespace": r.run.namespace,
         "seed": r.run.seed,

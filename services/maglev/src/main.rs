@@ -20,12 +20,19 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level)),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
+    let who = match &cli.command {
+        maglev::cli::Command::Plant(_) => "maglev plant",
+        maglev::cli::Command::Controller(_) => "maglev controller",
+        maglev::cli::Command::Logger(_) => "maglev logger",
+        _ => "maglev",
+    };
     let mut stdout = std::io::stdout().lock();
     match maglev::cli::run(cli, &mut stdout) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("maglev: error: {e:#}");
+            eprintln!("{who}: error: {e:#}");
             ExitCode::from(2)
         }
     }

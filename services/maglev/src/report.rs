@@ -32,6 +32,8 @@ pub struct McapSummary {
     pub stats: BTreeMap<String, Value>,
     /// The start event per service.
     pub starts: BTreeMap<String, Value>,
+    /// The plant's first `controller_bound` and `controller_lost` events.
+    pub controller_events: BTreeMap<String, Value>,
     /// Events per service and kind.
     pub events: BTreeMap<String, BTreeMap<String, u64>>,
     /// Refused RT requests per service.
@@ -135,6 +137,11 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                     .or_insert(0) += 1;
                 if kind == "service_start" {
                     s.starts.insert(svc.clone(), v.clone());
+                }
+                if svc == "plant" && (kind == "controller_bound" || kind == "controller_lost") {
+                    s.controller_events
+                        .entry(kind.clone())
+                        .or_insert_with(|| v.clone());
                 }
                 if kind == "rt_refused" {
                     let what = match v["a"][0].as_u64() {
@@ -294,9 +301,14 @@ fn build_json(i: &Inputs) -> Value {
             i.mcap.truth_max[2],
         ),
     };
-    let stable =
-        max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m;
     let count = |t: &str| i.mcap.counts.get(t).copied().unwrap_or(0);
+    // Nothing simulated (the plant failed before its first tick): no verdict at all.
+    let simulated = plant.is_some() || count(maglev_logger::topics::TRUTH) > 0;
+    let stable = if simulated {
+        json!(max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m)
+    } else {
+        Value::Null
+    };
     let published = |s: Option<&Value>, k: &str| s.and_then(|s| s[k].as_u64());
     let every = i.cfg.logger.truth_every.max(1);
     let lost_sensor = published(plant, "published")
@@ -323,8 +335,31 @@ fn build_json(i: &Inputs) -> Value {
         _ => None,
     };
     let latency = p("plant", "latency").unwrap_or_default();
+    let bound = i.mcap.controller_events.get("controller_bound");
+    let lost = i.mcap.controller_events.get("controller_lost");
+    let controller_info = json!({
+        "bound": bound.is_some(),
+        "pid": bound.and_then(|b| b["value"].as_f64()).map(|v| v as u64),
+        "runner": bound
+            .and_then(|b| b["a"][0].as_u64())
+            .and_then(|r| u32::try_from(r).ok())
+            .map(maglev_types::runner::name),
+        "contract_version": bound.and_then(|b| b["a"][1].as_u64()),
+        "lost_at_tick": lost.and_then(|l| l["tick"].as_u64()),
+        "placement": i.launcher["controller_placement"],
+    });
+    let field = |k: &str| plant.and_then(|s| s[k].as_u64());
+    let commands = json!({
+        "rejected": field("rejected_commands"),
+        "invalid": field("invalid_commands"),
+        "clamped": field("clamped_commands"),
+        "future_tick": field("future_tick_commands"),
+    });
     json!({
         "source": "run.mcap + *.hlog",
+        "controller": controller_info,
+        "commands": commands,
+        "early_failure": i.launcher["early_failure"],
         "machine": machine(),
         "mode": i.cfg.run.mode.as_str(),
         "namespace": i.cfg.run.namespace,
@@ -466,10 +501,10 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
     let _ = writeln!(
         m,
         "**{}**: max radial displacement {:.3e} m (limit {}), max tilt {:.3e} rad (limit {}), max |z| {:.3e} m (limit {}); stale ticks {}, safe-state ticks {}.",
-        if r["stable"] == Value::Bool(true) {
-            "Stable"
-        } else {
-            "NOT stable"
+        match r["stable"].as_bool() {
+            Some(true) => "Stable",
+            Some(false) => "NOT stable",
+            None => "Not simulated (the plant did not run)",
         },
         r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
         l["radial_m"],
@@ -479,6 +514,47 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         l["axial_m"],
         r["stale_ticks"],
         r["safe_state_ticks"]
+    );
+    let _ = writeln!(m, "\n## Controller and commands\n");
+    if let Some(f) = r["early_failure"].as_str() {
+        let _ = writeln!(
+            m,
+            "**The run failed before it started**: {}\n",
+            f.replace('\n', " / ")
+        );
+    }
+    let c = &r["controller"];
+    if c["bound"] == Value::Bool(true) {
+        let _ = writeln!(
+            m,
+            "Bound controller: pid {}, runner {}, contract v{}.",
+            c["pid"],
+            c["runner"].as_str().unwrap_or("?"),
+            c["contract_version"]
+        );
+    } else {
+        let _ = writeln!(m, "No controller was bound.");
+    }
+    if let Some(t) = c["lost_at_tick"].as_u64() {
+        let _ = writeln!(
+            m,
+            "\n**controller lost** at tick {t}: its command publisher disappeared (it exited or crashed); the plant ran on in its safe state."
+        );
+    }
+    if let Some(p) = c["placement"].as_object() {
+        let _ = writeln!(
+            m,
+            "\nThe launcher started the controller program on CPUs {}, {} priority {}.",
+            p.get("cpus").map_or("?".to_string(), |v| v.to_string()),
+            p.get("sched").and_then(Value::as_str).unwrap_or("?"),
+            p.get("priority").map_or("?".to_string(), |v| v.to_string()),
+        );
+    }
+    let k = &r["commands"];
+    let _ = writeln!(
+        m,
+        "\n| commands | count |\n| --- | --- |\n| rejected: not from the bound controller | {} |\n| rejected: non-finite value (handled as missed) | {} |\n| clamped to the thermal limit | {} |\n| for a tick not yet published (ignored) | {} |",
+        k["rejected"], k["invalid"], k["clamped"], k["future_tick"]
     );
     let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
     let _ = writeln!(

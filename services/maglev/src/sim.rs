@@ -7,7 +7,9 @@
 
 use std::time::Instant;
 
-use maglev_controller::{Controller, ControllerConfig, ControllerError, PidController};
+use maglev_controller::{
+    Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
+};
 use maglev_plant::{ModelError, Plant, PlantConfig};
 use maglev_types::PlantTruth;
 use sha2::{Digest, Sha256};
@@ -138,8 +140,23 @@ pub fn run_closed_loop(
     ticks: u64,
     trace_every: u64,
 ) -> Result<RunOutcome, SimError> {
-    let mut plant = Plant::new(plant_cfg, seed)?;
     let mut controller = PidController::new(controller_cfg)?;
+    run_closed_loop_with(name, plant_cfg, &mut controller, seed, ticks, trace_every)
+}
+
+/// [`run_closed_loop`] with any [`Controller`]: the plant and the controller in one
+/// process, the command applied at once (what lockstep mode reproduces across
+/// processes). A controller without internals leaves the trace's measured pose,
+/// reference and wrench reference as NaN.
+pub fn run_closed_loop_with(
+    name: &str,
+    plant_cfg: &PlantConfig,
+    controller: &mut dyn Controller,
+    seed: u64,
+    ticks: u64,
+    trace_every: u64,
+) -> Result<RunOutcome, SimError> {
+    let mut plant = Plant::new(plant_cfg, seed)?;
     let trace_every = if trace_every == 0 {
         ticks.div_ceil(50_000).max(1)
     } else {
@@ -158,7 +175,9 @@ pub fn run_closed_loop(
     let start = Instant::now();
     for _ in 0..ticks {
         let frame = plant.sense();
-        let cmd = controller.step(&frame);
+        let mut cmd = controller.step(&frame);
+        cmd.tick = frame.tick;
+        cmd.frame_publish_time_ns = frame.publish_time_ns;
         plant.apply(&cmd);
         plant.advance();
         let truth = plant.truth();
@@ -172,7 +191,14 @@ pub fn run_closed_loop(
         pose.push([p[0], p[1], p[2], th[0], th[1]]);
         loss.push(sq);
         if frame.tick % trace_every == 0 {
-            let int = controller.internals();
+            let int = controller
+                .internals()
+                .copied()
+                .unwrap_or(ControllerInternals {
+                    measured: [f64::NAN; 5],
+                    reference: [f64::NAN; 5],
+                    wrench_ref: [f64::NAN; 5],
+                });
             let (f, tq, d, dt) = (
                 truth.stator_force_n,
                 truth.stator_torque_nm,

@@ -276,6 +276,12 @@ pub struct PlantConfig {
     /// Axial limit for the CM height, m (the thesis gives none; the same clearance as
     /// dmax is assumed). Default 0.002.
     pub axial_limit_m: f64,
+    /// Thermal limit the plant enforces on every command, A: if the largest of the
+    /// six lateral currents exceeds it, all six are scaled down together (their
+    /// direction kept), and ΔI_P is clipped to ±limit, as the built-in PID's own limit
+    /// does; the command is counted as clamped. 0 = the geometry's thermal limit
+    /// (4 A/mm² × 328 mm² / N = 131 A for the defaults). Default 0.
+    pub current_limit_a: f64,
 }
 
 impl Default for PlantConfig {
@@ -296,6 +302,7 @@ impl Default for PlantConfig {
             radial_limit_m: 0.002,
             tilt_limit_rad: 0.0067,
             axial_limit_m: 0.002,
+            current_limit_a: 0.0,
         }
     }
 }
@@ -304,6 +311,16 @@ impl PlantConfig {
     /// Control period, s.
     pub fn period_s(&self) -> f64 {
         1.0 / self.control_rate_hz
+    }
+
+    /// The thermal limit the plant enforces on commands, A (see
+    /// [`PlantConfig::current_limit_a`]).
+    pub fn command_current_limit_a(&self) -> f64 {
+        if self.current_limit_a > 0.0 {
+            self.current_limit_a
+        } else {
+            self.geometry.thermal_current_limit_a()
+        }
     }
 
     /// Internal integration rate, Hz.

@@ -25,7 +25,7 @@ pub mod stator;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
-pub use plant::{Plant, rpm_to_rad_s};
+pub use plant::{CommandCheck, Plant, check_command, rpm_to_rad_s};
 pub use stator::Stator;
 
 /// Errors of the plant model.

@@ -72,6 +72,45 @@ fn evaluate_disturbance(
     }
 }
 
+/// What [`check_command`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CommandCheck {
+    /// Every value finite and within the limit: apply as it is.
+    Valid,
+    /// A value is NaN or infinite: reject (handle like a missed command).
+    NonFinite,
+    /// Beyond the thermal limit: apply this scaled-down command instead; the value
+    /// is the command's largest current, A.
+    Clamped(ActuatorCommand, f64),
+}
+
+/// Checks a command from a controller against the thermal limit `limit_a` (A): a
+/// non-finite value rejects it; if the largest lateral current exceeds the limit,
+/// the six are scaled down together (direction kept), and ΔI_P is clipped, as the
+/// built-in PID's own limit does. A relative tolerance of 1e-12 lets a command that
+/// a controller already scaled to exactly the limit through. Allocation-free.
+#[inline]
+pub fn check_command(cmd: &ActuatorCommand, limit_a: f64) -> CommandCheck {
+    let lat = &cmd.control_currents_a;
+    if !(lat.iter().all(|v| v.is_finite()) && cmd.axial_imbalance_a.is_finite()) {
+        return CommandCheck::NonFinite;
+    }
+    let peak = lat.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tol = limit_a * (1.0 + 1e-12);
+    if peak <= tol && cmd.axial_imbalance_a.abs() <= tol {
+        return CommandCheck::Valid;
+    }
+    let mut out = *cmd;
+    if peak > tol {
+        let k = limit_a / peak;
+        for v in &mut out.control_currents_a {
+            *v *= k;
+        }
+    }
+    out.axial_imbalance_a = out.axial_imbalance_a.clamp(-limit_a, limit_a);
+    CommandCheck::Clamped(out, peak.max(cmd.axial_imbalance_a.abs()))
+}
+
 impl Plant {
     /// A plant at tick 0 in its configured initial state, all random sources seeded
     /// from `seed`.
@@ -85,10 +124,10 @@ impl Plant {
         if !(cfg.rotor.mass_kg > 0.0 && cfg.rotor.inertia_kg_m2.iter().all(|i| *i > 0.0)) {
             return Err(ModelError::InvalidConfig("mass and inertia must be > 0"));
         }
-        let limit = cfg.geometry.thermal_current_limit_a();
+        let limit = cfg.command_current_limit_a();
         if !(limit.is_finite() && limit > 0.0) {
             return Err(ModelError::InvalidConfig(
-                "the thermal current limit (geometry, current_density_a_mm2, fill_factor) must be a positive number",
+                "the thermal current limit (current_limit_a, or the geometry's current_density_a_mm2 and fill_factor) must be a positive number",
             ));
         }
         // Noise and disturbance knots are drawn per 1/frequency: a frequency above the
@@ -251,8 +290,10 @@ impl Plant {
         }
     }
 
-    /// Applies `cmd` for the coming period (zero-order hold), with current noise.
-    pub fn apply(&mut self, cmd: &ActuatorCommand) {
+    /// Applies `cmd` for the coming period (zero-order hold), with current noise;
+    /// returns `false` (and applies the safe state) if a current came out non-finite.
+    /// Commands from outside should pass [`check_command`] first.
+    pub fn apply(&mut self, cmd: &ActuatorCommand) -> bool {
         let t = self.time_s();
         let mut di = Vector6::from(cmd.control_currents_a);
         for (v, src) in di.iter_mut().zip(self.current_noise.iter_mut()) {
@@ -265,8 +306,10 @@ impl Plant {
             self.dip = dip;
             self.command_tick = cmd.tick;
             self.flags &= !PLANT_FLAG_SAFE_STATE;
+            true
         } else {
             self.apply_safe_state();
+            false
         }
     }
 
@@ -392,6 +435,46 @@ impl Plant {
             flags: self.flags,
             reserved: 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod command_tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_commands_are_rejected_and_large_ones_scaled_as_a_vector() {
+        let ok = ActuatorCommand {
+            control_currents_a: [1.0, -2.0, 3.0, 0.0, 0.5, -0.5],
+            axial_imbalance_a: 10.0,
+            ..ActuatorCommand::default()
+        };
+        assert_eq!(check_command(&ok, 131.0), CommandCheck::Valid);
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut c = ok;
+            c.control_currents_a[4] = bad;
+            assert_eq!(check_command(&c, 131.0), CommandCheck::NonFinite);
+            let mut c = ok;
+            c.axial_imbalance_a = bad;
+            assert_eq!(check_command(&c, 131.0), CommandCheck::NonFinite);
+        }
+        let big = ActuatorCommand {
+            control_currents_a: [1e6, -2e6, 0.0, 0.0, 5e5, 0.0],
+            axial_imbalance_a: -1e6,
+            ..ActuatorCommand::default()
+        };
+        let CommandCheck::Clamped(c, peak) = check_command(&big, 100.0) else {
+            unreachable!("a 2e6 A command must be clamped")
+        };
+        assert_eq!(peak, 2e6);
+        assert_eq!(c.control_currents_a, [50.0, -100.0, 0.0, 0.0, 25.0, 0.0]);
+        assert_eq!(c.axial_imbalance_a, -100.0);
+        // Exactly at the limit (as the PID scales it) passes.
+        let at = ActuatorCommand {
+            control_currents_a: [100.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..ActuatorCommand::default()
+        };
+        assert_eq!(check_command(&at, 100.0), CommandCheck::Valid);
     }
 }
 

@@ -10,6 +10,15 @@
 //! - `lockstep`: the plant publishes frame k and waits for the command answering it
 //!   before integrating to k+1, so the run is bit-exact for a seed.
 //!
+//! The plant owns the namespace: it creates every stream with `create()` and
+//! refuses to start if one exists already (naming the attributes that differ). It
+//! starts its clock only once a controller has announced itself on the handshake
+//! stream with the launcher's nonce and a matching contract; from then on it applies
+//! commands only from that controller's command publisher (the publisher id in each
+//! sample's header): any other publisher's command is rejected and counted. Every
+//! applied command is checked first: a non-finite value rejects it (handled like a
+//! missed command), currents beyond the thermal limit are scaled down as a vector.
+//!
 //! Nothing in the loop allocates, locks, formats or does I/O: histograms are
 //! preallocated, samples are copied into loaned shared memory, the digest hashes a
 //! stack array.
@@ -24,13 +33,14 @@ use maglev_runtime::ipc::{Factory, Pub, Sub};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
 use maglev_types::{
-    ActuatorCommand, LoopStats, PlantTruth, SensorFrame, Stream, event_kind, service_id,
+    ActuatorCommand, CONTRACT_VERSION, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, PlantTruth,
+    SensorFrame, Stream, event_kind, fixed_to_string, runner, service_id,
 };
 use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::{Plant, PlantConfig};
+use crate::{CommandCheck, Plant, PlantConfig, check_command};
 
 /// The part of a run config file the plant reads.
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -76,6 +86,11 @@ pub struct PlantOptions {
     /// of jitter, execution time and sensor→command latency into DIR.
     #[arg(long, value_name = "DIR")]
     pub hist_dir: Option<PathBuf>,
+    /// Bind only a controller whose handshake carries this nonce (the launcher
+    /// passes the same number to the controller in MAGLEV_NONCE). Unset: the first
+    /// controller that announces itself.
+    #[arg(long, value_name = "N")]
+    pub nonce: Option<u64>,
 }
 
 /// Loads `[run]`, `[plant]`, `[rt]` from `path` (missing tables take defaults).
@@ -93,6 +108,50 @@ pub fn load_file(path: Option<&PathBuf>) -> Result<PlantFile> {
 /// Wall-clock interval of the histogram logs and loop statistics, ns.
 const HOUSEKEEPING_NS: u64 = 1_000_000_000;
 
+/// Least time between two events of one rejection kind, ns (the first is always
+/// published; a flood of bad commands must not flood the events stream).
+const REJECTION_EVENT_GAP_NS: u64 = 1_000_000_000;
+
+/// The controller the plant accepted.
+#[derive(Debug, Clone)]
+struct Bound {
+    hello: Handshake,
+    id: u128,
+    runner: String,
+}
+
+/// What arrived for the tick being answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Answer {
+    /// Nothing (yet).
+    None,
+    /// Only a command with a non-finite value.
+    Invalid,
+    /// A valid command (possibly clamped).
+    Valid,
+}
+
+/// Counters and rate limiting of one rejection kind.
+#[derive(Debug, Clone, Copy, Default)]
+struct Rejections {
+    count: u64,
+    last_event_ns: u64,
+}
+
+impl Rejections {
+    /// Counts one; returns whether to publish an event now.
+    #[inline]
+    fn note(&mut self, now: u64) -> bool {
+        self.count += 1;
+        if self.count == 1 || now.saturating_sub(self.last_event_ns) >= REJECTION_EVENT_GAP_NS {
+            self.last_event_ns = now;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// Everything the loop touches, allocated before it starts.
 struct Loop<'a> {
     run: &'a RunSection,
@@ -100,6 +159,7 @@ struct Loop<'a> {
     sensor_pub: Pub<SensorFrame>,
     truth_pub: Pub<PlantTruth>,
     command_sub: Sub<ActuatorCommand>,
+    hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     send_failures: u64,
     command_svc: &'a Factory<ActuatorCommand>,
@@ -109,6 +169,9 @@ struct Loop<'a> {
     exec: HistLog,
     latency: HistLog,
     hasher: Sha256,
+    bound_id: u128,
+    bound_pid: u32,
+    current_limit_a: f64,
     misses: u64,
     stale_in_a_row: u64,
     safe_state_ticks: u64,
@@ -116,12 +179,81 @@ struct Loop<'a> {
     frames: u64,
     truths: u64,
     commands: u64,
-    foreign_commands: u64,
+    future_tick_commands: u64,
+    rejected: Rejections,
+    invalid: Rejections,
+    clamped: Rejections,
+    late_announcements: u64,
+    controller_lost_at: Option<u64>,
     overruns: u64,
     max_r: f64,
     max_tilt: f64,
     max_z: f64,
     next_housekeeping_ns: u64,
+}
+
+/// A readable line about a controller's announcement.
+fn describe(h: &Handshake) -> String {
+    format!(
+        "pid {}, runner {} ({}), contract v{}, sensor `{}` ({} B), command `{}` ({} B)",
+        h.pid,
+        runner::name(h.runner),
+        fixed_to_string(&h.runner_name),
+        h.contract_version,
+        fixed_to_string(&h.sensor_type_name),
+        h.sensor_type_size,
+        fixed_to_string(&h.command_type_name),
+        h.command_type_size,
+    )
+}
+
+/// Publishes `handshake_refused` for `h` with reason `why` (1 wrong nonce, 2
+/// contract mismatch, 3 already bound, 4 not a maglev handshake).
+fn refuse(tel: &mut Telemetry, h: &Handshake, why: u64) {
+    tel.event(
+        event_kind::HANDSHAKE_REFUSED,
+        0,
+        0,
+        f64::from(h.pid),
+        [why, 0, 0, 0],
+    );
+}
+
+/// Why an announcement does not match this plant's contract, if it does not.
+fn contract_mismatch(h: &Handshake) -> Option<String> {
+    let mine = Handshake::new(runner::OTHER, "", 0, 0);
+    let mut d = Vec::new();
+    if h.contract_version != CONTRACT_VERSION {
+        d.push(format!(
+            "contract version: controller {}, plant {}",
+            h.contract_version, CONTRACT_VERSION
+        ));
+    }
+    for (what, theirs, their_size, ours, our_size) in [
+        (
+            "sensor type",
+            &h.sensor_type_name,
+            h.sensor_type_size,
+            &mine.sensor_type_name,
+            mine.sensor_type_size,
+        ),
+        (
+            "command type",
+            &h.command_type_name,
+            h.command_type_size,
+            &mine.command_type_name,
+            mine.command_type_size,
+        ),
+    ] {
+        if theirs != ours || their_size != our_size {
+            d.push(format!(
+                "{what}: controller expects `{}` ({their_size} B), plant speaks `{}` ({our_size} B)",
+                fixed_to_string(theirs),
+                fixed_to_string(ours),
+            ));
+        }
+    }
+    (!d.is_empty()).then(|| d.join("; "))
 }
 
 /// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
@@ -143,19 +275,26 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     }
     r.require_rt |= opts.require_rt;
     let run = file.run.clone();
+    let plant = Plant::new(&file.plant, run.seed).context("building the plant model")?;
+    let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-plant")?;
     let ns = run.namespace.as_str();
-    let sensor_svc = ipc::open_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
-    let command_svc = ipc::open_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-    let truth_svc = ipc::open_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+    // The plant owns the namespace: it creates every stream, and refuses to start if
+    // one exists already. The handshake stream and its subscriber come first, so
+    // that no announcement can precede the subscriber.
+    let hello_svc = ipc::create_stream::<Handshake>(&node, ns, Stream::Handshake)?;
+    let hello_sub = ipc::subscriber(&hello_svc, ns, Stream::Handshake)?;
+    let sensor_svc = ipc::create_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
+    let command_svc = ipc::create_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
+    let truth_svc = ipc::create_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+    let stats_svc = ipc::create_stream::<LoopStats>(&node, ns, Stream::Stats)?;
+    let events_svc = ipc::create_stream::<Event>(&node, ns, Stream::Events)?;
     let sensor_pub = ipc::publisher(&sensor_svc, ns, Stream::Sensor, "plant")?;
     let truth_pub = ipc::publisher(&truth_svc, ns, Stream::Truth, "plant")?;
     let command_sub = ipc::subscriber(&command_svc, ns, Stream::Command)?;
-    let tel = Telemetry::new(&node, ns, service_id::PLANT)?;
-    let plant = Plant::new(&file.plant, run.seed).context("building the plant model")?;
-    let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
+    let mut tel = Telemetry::with(&stats_svc, &events_svc, ns, service_id::PLANT)?;
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
     let (hist_logs, hists) = HistLogs::start(
         "plant",
@@ -168,25 +307,91 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
     let grant = rt::apply("plant", &spec, run.require_rt)?;
+    tel.started(&grant);
 
-    // Wait for the peers: a command publisher and the expected subscribers.
+    // Wait for the controller's announcement (and its command publisher) and for the
+    // expected subscribers; only then does the clock start.
     let want_subs = opts.wait_for_subscribers.max(1);
-    let connect_deadline = now_ns() + run.connect_timeout_ms * 1_000_000;
-    let mut connected = false;
+    let timeout_ms = run.connect_timeout_ms;
+    let connect_deadline = now_ns().saturating_add(timeout_ms.saturating_mul(1_000_000));
+    let mut bound: Option<Bound> = None;
+    let mut subscribers_ready = false;
     while now_ns() < connect_deadline && !term.requested() {
-        if ipc::publisher_count(&command_svc) >= 1
-            && ipc::subscriber_count(&sensor_svc) >= want_subs
-            && ipc::subscriber_count(&truth_svc) + 1 >= want_subs
+        while let Some(h) = ipc::receive(&hello_sub)? {
+            if h.magic != HANDSHAKE_MAGIC {
+                refuse(&mut tel, &h, 4);
+                tracing::warn!("plant: ignored a handshake without the maglev magic");
+                continue;
+            }
+            if opts.nonce.is_some_and(|n| n != h.nonce) {
+                refuse(&mut tel, &h, 1);
+                tracing::warn!(
+                    "plant: refused an announcement with the wrong nonce ({}): not the controller this run started",
+                    describe(&h)
+                );
+                continue;
+            }
+            if let Some(why) = contract_mismatch(&h) {
+                refuse(&mut tel, &h, 2);
+                bail!(
+                    "contract mismatch with the controller (pid {}, runner {}): {why}",
+                    h.pid,
+                    runner::name(h.runner)
+                );
+            }
+            if bound.is_some() {
+                refuse(&mut tel, &h, 3);
+                tracing::warn!(
+                    "plant: a second controller announced itself ({}); refused",
+                    describe(&h)
+                );
+                continue;
+            }
+            let id = h.publisher_id();
+            let [lo, hi] = maglev_types::split_u128(id);
+            tel.event(
+                event_kind::CONTROLLER_BOUND,
+                0,
+                0,
+                f64::from(h.pid),
+                [u64::from(h.runner), u64::from(h.contract_version), lo, hi],
+            );
+            tracing::info!("plant: bound the controller {}", describe(&h));
+            bound = Some(Bound {
+                hello: h,
+                id,
+                runner: runner::name(h.runner).to_string(),
+            });
+        }
+        subscribers_ready = ipc::subscriber_count(&sensor_svc) >= want_subs
+            && ipc::subscriber_count(&truth_svc) + 1 >= want_subs;
+        if let Some(b) = &bound
+            && ipc::has_publisher(&command_svc, b.id)
+            && subscribers_ready
         {
-            connected = true;
             break;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    if !connected {
+    if term.requested() {
+        bail!("interrupted while waiting for the controller");
+    }
+    let Some(bound) = bound else {
+        bail!(
+            "no controller announced itself on maglev/{ns}/handshake within {timeout_ms} ms (connect_timeout_ms): \
+             a controller must open the plant's streams and publish its Handshake before the plant starts \
+             (see docs/controllers.md)"
+        );
+    };
+    if !ipc::has_publisher(&command_svc, bound.id) {
+        bail!(
+            "the controller that announced itself ({}) has no command publisher on maglev/{ns}/command",
+            describe(&bound.hello)
+        );
+    }
+    if !subscribers_ready {
         tracing::warn!(
-            "plant: no controller connected within {} ms; running with its safe state until one does",
-            run.connect_timeout_ms
+            "plant: fewer than {want_subs} sensor subscribers after {timeout_ms} ms (the logger?); starting anyway"
         );
     }
     for r in [
@@ -199,6 +404,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             tracing::warn!("plant: {e}; the loop will retry on each send");
         }
     }
+    let current_limit_a = file.plant.command_current_limit_a();
     let mut lp = Loop {
         run: &run,
         max_r: plant.radial_displacement(),
@@ -208,6 +414,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         sensor_pub,
         truth_pub,
         command_sub,
+        hello_sub,
         send_failures: 0,
         command_svc: &command_svc,
         term: &term,
@@ -216,6 +423,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         exec,
         latency,
         hasher: Sha256::new(),
+        bound_id: bound.id,
+        bound_pid: bound.hello.pid,
+        current_limit_a,
         misses: 0,
         stale_in_a_row: 0,
         safe_state_ticks: 0,
@@ -223,11 +433,15 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         frames: 0,
         truths: 0,
         commands: 0,
-        foreign_commands: 0,
+        future_tick_commands: 0,
+        rejected: Rejections::default(),
+        invalid: Rejections::default(),
+        clamped: Rejections::default(),
+        late_announcements: 0,
+        controller_lost_at: None,
         overruns: 0,
         next_housekeeping_ns: now_ns() + HOUSEKEEPING_NS,
     };
-    lp.tel.started(&grant);
     let started = now_ns();
     match run.mode {
         Mode::Realtime => lp.realtime(period_ns, file.rt.plant.wait)?,
@@ -263,7 +477,12 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         frames,
         truths,
         commands,
-        foreign_commands,
+        future_tick_commands,
+        rejected,
+        invalid,
+        clamped,
+        late_announcements,
+        controller_lost_at,
         send_failures,
         max_r,
         max_tilt,
@@ -273,7 +492,20 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     if send_failures > 0 {
         tracing::warn!("plant: {send_failures} sensor/truth samples could not be sent");
     }
+    for (what, n) in [
+        (
+            "from a publisher other than the bound controller",
+            rejected.count,
+        ),
+        ("with a non-finite value", invalid.count),
+        ("beyond the thermal limit (scaled down)", clamped.count),
+    ] {
+        if n > 0 {
+            tracing::warn!("plant: {n} commands {what}");
+        }
+    }
     let p = hist_logs.finish(vec![jitter, exec, latency], ended)?;
+    let h = &bound.hello;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
         ("mode", json!(run.mode.as_str())),
@@ -286,12 +518,26 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("digest", json!(digest)),
         ("stale_ticks", json!(truth.stale_ticks)),
         ("safe_state_ticks", json!(safe_state_ticks)),
-        ("controller_connected_at_start", json!(connected)),
+        (
+            "controller",
+            json!({"pid": h.pid, "runner": bound.runner, "name": fixed_to_string(&h.runner_name),
+                   "contract_version": h.contract_version,
+                   "command_publisher_id": format!("{:032x}", bound.id),
+                   "lost_at_tick": controller_lost_at}),
+        ),
         ("frames_published", json!(frames)),
         ("truth_published", json!(truths)),
         ("send_failures", json!(send_failures)),
         ("commands_received", json!(commands)),
-        ("commands_for_other_ticks", json!(foreign_commands)),
+        ("rejected_commands", json!(rejected.count)),
+        ("invalid_commands", json!(invalid.count)),
+        ("clamped_commands", json!(clamped.count)),
+        ("future_tick_commands", json!(future_tick_commands)),
+        (
+            "refused_announcements_while_running",
+            json!(late_announcements),
+        ),
+        ("current_limit_a", json!(current_limit_a)),
         ("sensor_to_command_ns", json!(p[2])),
         ("max_radial_displacement_m", json!(max_r)),
         ("max_tilt_rad", json!(max_tilt)),
@@ -342,6 +588,10 @@ impl Loop<'_> {
             max_radial_m: self.max_r,
             max_tilt_rad: self.max_tilt,
             max_axial_m: self.max_z,
+            rejected_commands: self.rejected.count,
+            invalid_commands: self.invalid.count,
+            clamped_commands: self.clamped.count,
+            future_tick_commands: self.future_tick_commands,
             ..LoopStats::default()
         };
         self.jitter.fill_jitter(&mut s);
@@ -349,7 +599,13 @@ impl Loop<'_> {
         s
     }
 
-    /// About once a second: loop statistics out, histogram intervals rotated.
+    #[inline]
+    fn sim_ns(&self) -> u64 {
+        (self.plant.time_s() * 1e9) as u64
+    }
+
+    /// About once a second: loop statistics out, histogram intervals rotated, late
+    /// announcements refused, the controller's presence checked.
     #[inline]
     fn housekeeping(&mut self, now: u64) {
         if now < self.next_housekeeping_ns {
@@ -361,6 +617,38 @@ impl Loop<'_> {
         self.jitter.rotate(now);
         self.exec.rotate(now);
         self.latency.rotate(now);
+        while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
+            // The plant is bound already: anybody else announcing is refused.
+            self.late_announcements += 1;
+            let tick = self.plant.tick();
+            let sim = self.sim_ns();
+            self.tel.event(
+                event_kind::HANDSHAKE_REFUSED,
+                tick,
+                sim,
+                f64::from(h.pid),
+                [3, 0, 0, 0],
+            );
+        }
+        self.check_controller();
+    }
+
+    /// Publishes `controller_lost` once when the bound command publisher is gone, or
+    /// the announced process is (a crashed process leaves its publisher behind in
+    /// shared memory until its node is cleaned up). Two cheap checks: a walk of the
+    /// stream's publisher table and `kill(pid, 0)`.
+    #[inline]
+    fn check_controller(&mut self) {
+        if self.controller_lost_at.is_none()
+            && (!ipc::has_publisher(self.command_svc, self.bound_id)
+                || !rt::process_alive(self.bound_pid))
+        {
+            let tick = self.plant.tick();
+            self.controller_lost_at = Some(tick);
+            let sim = self.sim_ns();
+            self.tel
+                .event(event_kind::CONTROLLER_LOST, tick, sim, 0.0, [0; 4]);
+        }
     }
 
     #[inline]
@@ -372,8 +660,11 @@ impl Loop<'_> {
             } else {
                 event_kind::SAFE_STATE_EXIT
             };
-            let sim = (self.plant.time_s() * 1e9) as u64;
+            let sim = self.sim_ns();
             self.tel.event(kind, tick, sim, 0.0, [0; 4]);
+            if on {
+                self.check_controller();
+            }
         }
         if on {
             self.plant.apply_safe_state();
@@ -381,9 +672,20 @@ impl Loop<'_> {
         }
     }
 
+    /// Applies `cmd` (checked already); a non-finite current after the plant's own
+    /// current noise puts the plant in its safe state, counted as such.
+    #[inline]
+    fn apply(&mut self, cmd: &ActuatorCommand, tick: u64) {
+        self.set_safe_state(false, tick);
+        if !self.plant.apply(cmd) {
+            self.in_safe_state = true;
+            self.safe_state_ticks += 1;
+        }
+    }
+
     /// After each integrated period: digest, maxima, truth out.
     #[inline]
-    fn after_advance(&mut self) -> Result<()> {
+    fn after_advance(&mut self) {
         let mut truth = self.plant.truth();
         self.hasher.update(truth.canonical_bytes());
         self.max_r = self.max_r.max(self.plant.radial_displacement());
@@ -395,11 +697,10 @@ impl Loop<'_> {
         } else {
             self.send_failures += 1;
         }
-        Ok(())
     }
 
     #[inline]
-    fn publish_frame(&mut self) -> Result<SensorFrame> {
+    fn publish_frame(&mut self) -> SensorFrame {
         let mut frame = self.plant.sense();
         frame.publish_time_ns = now_ns();
         if ipc::try_send(&self.sensor_pub, frame) {
@@ -407,39 +708,104 @@ impl Loop<'_> {
         } else {
             self.send_failures += 1;
         }
-        Ok(frame)
+        frame
     }
 
-    /// Takes every queued command; keeps the newest (highest tick); returns whether
-    /// one answers `tick`, recording its sensor-to-command latency.
+    /// Takes every queued command; rejects those of other publishers and those with
+    /// non-finite values, scales those beyond the thermal limit, keeps the newest
+    /// valid one (highest tick) in `newest`; returns what answered `tick`, recording
+    /// the sensor-to-command latency of a valid answer.
     #[inline]
     fn drain(
         &mut self,
         tick: u64,
         frame_pub_ns: u64,
         newest: &mut Option<ActuatorCommand>,
-    ) -> Result<bool> {
-        let mut answered = false;
-        while let Some(cmd) = ipc::receive(&self.command_sub)? {
+    ) -> Result<Answer> {
+        let mut answer = Answer::None;
+        while let Some((cmd, origin)) = ipc::receive_with_origin(&self.command_sub)? {
+            let now = now_ns();
+            if origin != self.bound_id {
+                if self.rejected.note(now) {
+                    let [lo, hi] = maglev_types::split_u128(origin);
+                    let (t, sim) = (self.plant.tick(), self.sim_ns());
+                    let n = self.rejected.count;
+                    self.tel
+                        .event(event_kind::COMMAND_REJECTED, t, sim, 0.0, [n, lo, hi, 0]);
+                }
+                continue;
+            }
             self.commands += 1;
+            let cmd = match check_command(&cmd, self.current_limit_a) {
+                CommandCheck::Valid => cmd,
+                CommandCheck::NonFinite => {
+                    if self.invalid.note(now) {
+                        let (t, sim) = (self.plant.tick(), self.sim_ns());
+                        let n = self.invalid.count;
+                        self.tel
+                            .event(event_kind::COMMAND_INVALID, t, sim, 0.0, [n, 0, 0, 0]);
+                    }
+                    if cmd.tick == tick && answer == Answer::None {
+                        answer = Answer::Invalid;
+                    }
+                    continue;
+                }
+                CommandCheck::Clamped(c, peak) => {
+                    if self.clamped.note(now) {
+                        let (t, sim) = (self.plant.tick(), self.sim_ns());
+                        let n = self.clamped.count;
+                        self.tel
+                            .event(event_kind::COMMAND_CLAMPED, t, sim, peak, [n, 0, 0, 0]);
+                    }
+                    c
+                }
+            };
             if cmd.tick == tick {
-                answered = true;
-                self.latency.record(now_ns().saturating_sub(frame_pub_ns));
+                answer = Answer::Valid;
+                self.latency.record(now.saturating_sub(frame_pub_ns));
             } else if cmd.tick > tick {
-                self.foreign_commands += 1;
+                self.future_tick_commands += 1;
                 continue;
             }
             if newest.is_none_or(|n| cmd.tick >= n.tick) {
                 *newest = Some(cmd);
             }
         }
-        Ok(answered)
+        Ok(answer)
+    }
+
+    /// Applies what answered the previous frame: the newest valid command (held if
+    /// this tick's answer was missing or invalid), or the safe state after
+    /// `safe_state_after_ticks` ticks without a valid answer in a row.
+    #[inline]
+    fn decide(&mut self, k: u64, answer: Answer, newest: Option<ActuatorCommand>) {
+        match answer {
+            Answer::Valid => self.stale_in_a_row = 0,
+            Answer::Invalid => self.stale_in_a_row += 1,
+            Answer::None => {
+                self.misses += 1;
+                self.stale_in_a_row += 1;
+                let sim = self.sim_ns();
+                let a = [self.stale_in_a_row, 0, 0, 0];
+                self.tel
+                    .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
+            }
+        }
+        match newest {
+            Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
+                self.apply(&cmd, k);
+                if answer != Answer::Valid {
+                    self.plant.count_stale();
+                }
+            }
+            _ => self.set_safe_state(true, k),
+        }
     }
 
     fn realtime(&mut self, period_ns: u64, wait: maglev_runtime::WaitStrategy) -> Result<()> {
         let mut timer = PeriodicTimer::new(now_ns() + 1_000_000, period_ns, wait);
         let mut newest: Option<ActuatorCommand> = None;
-        let mut answered_prev = true;
+        let mut answer_prev = Answer::Valid;
         let mut frame_pub_ns = 0u64;
         for k in 0..self.run.ticks {
             if self.term.requested() {
@@ -449,58 +815,36 @@ impl Loop<'_> {
             self.jitter.record(wake.jitter_ns());
             if wake.skipped > 0 {
                 self.overruns += wake.skipped;
-                let sim = (self.plant.time_s() * 1e9) as u64;
+                let sim = self.sim_ns();
                 self.tel
                     .event(event_kind::OVERRUN, k, sim, 0.0, [wake.skipped, 0, 0, 0]);
             }
             let t0 = wake.actual_ns;
             if k > 0 {
                 // Late answers to frame k-1 that arrived after the poll window.
-                answered_prev |= self.drain(k - 1, frame_pub_ns, &mut newest)?;
-                if answered_prev {
-                    self.stale_in_a_row = 0;
-                } else {
-                    self.misses += 1;
-                    self.stale_in_a_row += 1;
-                    let sim = (self.plant.time_s() * 1e9) as u64;
-                    self.tel.event(
-                        event_kind::DEADLINE_MISS,
-                        k - 1,
-                        sim,
-                        0.0,
-                        [self.stale_in_a_row, 0, 0, 0],
-                    );
-                }
-                match newest {
-                    Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
-                        self.set_safe_state(false, k);
-                        self.plant.apply(&cmd);
-                        if !answered_prev {
-                            self.plant.count_stale();
-                        }
-                    }
-                    _ => self.set_safe_state(true, k),
-                }
+                answer_prev = self
+                    .drain(k - 1, frame_pub_ns, &mut newest)?
+                    .max_with(answer_prev);
+                self.decide(k, answer_prev, newest);
             } else {
+                // Tick 0: no command can exist before the first frame.
                 self.set_safe_state(true, k);
             }
-            let frame = self.publish_frame()?;
+            let frame = self.publish_frame();
             frame_pub_ns = frame.publish_time_ns;
             self.plant.advance();
-            self.after_advance()?;
+            self.after_advance();
             let done = now_ns();
             self.exec.record(done - t0);
             self.housekeeping(done);
             // Busy-poll a short window for the answer, then sleep to the next deadline.
             let poll_end = (frame_pub_ns + self.run.command_poll_us * 1000)
                 .min(timer.next_deadline().saturating_sub(5_000));
-            answered_prev = false;
+            answer_prev = Answer::None;
             loop {
-                if self.drain(k, frame_pub_ns, &mut newest)? {
-                    answered_prev = true;
-                    break;
-                }
-                if now_ns() >= poll_end {
+                let a = self.drain(k, frame_pub_ns, &mut newest)?;
+                answer_prev = a.max_with(answer_prev);
+                if answer_prev == Answer::Valid || now_ns() >= poll_end {
                     break;
                 }
                 std::hint::spin_loop();
@@ -510,69 +854,90 @@ impl Loop<'_> {
     }
 
     fn lockstep(&mut self) -> Result<()> {
-        let timeout_ns = self.run.lockstep_timeout_ms * 1_000_000;
-        // Set after a timeout when no command publisher is left (the controller died):
-        // then the plant stops waiting and runs on in its safe state until one returns.
-        let mut controller_gone = false;
+        let timeout_ns = self.run.lockstep_timeout_ms.saturating_mul(1_000_000);
         let mut newest: Option<ActuatorCommand> = None;
         for k in 0..self.run.ticks {
             if self.term.requested() {
                 break;
             }
             let t0 = now_ns();
-            let frame = self.publish_frame()?;
-            if controller_gone && ipc::publisher_count(self.command_svc) > 0 {
-                controller_gone = false;
-            }
-            let give_up = if controller_gone {
+            let frame = self.publish_frame();
+            // Once the controller is lost the plant stops waiting and runs on in its
+            // safe state.
+            let give_up = if self.controller_lost_at.is_some() {
                 frame.publish_time_ns
             } else {
                 frame.publish_time_ns + timeout_ns
             };
-            let mut answered = false;
+            let mut answer = Answer::None;
             let exec_before_wait = now_ns() - t0;
             loop {
-                if self.drain(k, frame.publish_time_ns, &mut newest)? {
-                    answered = true;
-                    break;
-                }
-                if self.term.requested() || now_ns() >= give_up {
+                answer = self
+                    .drain(k, frame.publish_time_ns, &mut newest)?
+                    .max_with(answer);
+                if answer != Answer::None || self.term.requested() || now_ns() >= give_up {
                     break;
                 }
                 std::thread::yield_now();
             }
             let t1 = now_ns();
-            match (answered, newest) {
-                (true, Some(cmd)) => {
-                    self.set_safe_state(false, k);
-                    self.plant.apply(&cmd);
+            if answer == Answer::None {
+                // A timeout is not held over: the safe state at once.
+                self.misses += 1;
+                self.stale_in_a_row = self.run.safe_state_after_ticks.saturating_add(1);
+                self.set_safe_state(true, k);
+                if self.controller_lost_at.is_none() {
+                    // Off the hot path (only after a timeout): reap crashed peers, then
+                    // see whether the bound controller is still there.
+                    ipc::cleanup_dead_nodes();
+                    self.check_controller();
+                    if self.controller_lost_at.is_some() {
+                        tracing::warn!(
+                            "plant: tick {k}: the controller is gone; continuing in the safe state"
+                        );
+                    }
                 }
-                _ => {
-                    self.misses += 1;
-                    self.set_safe_state(true, k);
-                }
-            }
-            if !answered && !controller_gone {
-                // Off the hot path (only after a timeout): reap crashed peers, then see
-                // whether anybody still publishes commands.
-                ipc::cleanup_dead_nodes();
-                if ipc::publisher_count(self.command_svc) == 0 {
-                    tracing::warn!(
-                        "plant: tick {k}: no controller left; continuing in the safe state"
-                    );
-                    let sim = (self.plant.time_s() * 1e9) as u64;
-                    self.tel
-                        .event(event_kind::CONTROLLER_LOST, k, sim, 0.0, [0; 4]);
-                    controller_gone = true;
-                }
+            } else {
+                self.decide_lockstep(k, answer, newest);
             }
             self.plant.advance();
-            self.after_advance()?;
+            self.after_advance();
             let done = now_ns();
             self.exec.record(exec_before_wait + (done - t1));
             self.housekeeping(done);
         }
         Ok(())
+    }
+
+    /// Lockstep: the answer to frame k applies to the period k → k+1.
+    #[inline]
+    fn decide_lockstep(&mut self, k: u64, answer: Answer, newest: Option<ActuatorCommand>) {
+        if answer == Answer::Valid {
+            self.stale_in_a_row = 0;
+        } else {
+            self.stale_in_a_row += 1;
+        }
+        match newest {
+            Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
+                self.apply(&cmd, k);
+                if answer != Answer::Valid {
+                    self.plant.count_stale();
+                }
+            }
+            _ => self.set_safe_state(true, k),
+        }
+    }
+}
+
+impl Answer {
+    /// The better of two answers (a valid command beats an invalid one beats none).
+    #[inline]
+    fn max_with(self, other: Answer) -> Answer {
+        match (self, other) {
+            (Answer::Valid, _) | (_, Answer::Valid) => Answer::Valid,
+            (Answer::Invalid, _) | (_, Answer::Invalid) => Answer::Invalid,
+            _ => Answer::None,
+        }
     }
 }
 

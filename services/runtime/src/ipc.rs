@@ -1,6 +1,7 @@
-//! iceoryx2 plumbing shared by the services: one node per process, and the three
-//! publish-subscribe services of a namespace opened with the same attributes by
-//! everybody (a mismatch would make `open_or_create` fail).
+//! iceoryx2 plumbing shared by the services: one node per process, and the
+//! publish-subscribe services of a namespace, which the plant creates
+//! ([`create_stream`], refusing a stream that exists already) and every other
+//! process opens ([`open_existing`], waiting for it and naming a payload mismatch).
 //!
 //! Attributes: one publisher per stream — in particular only one controller may
 //! command the plant — up to [`MAX_SUBSCRIBERS`] subscribers, deep subscriber
@@ -57,6 +58,42 @@ pub fn receive<T: Payload>(s: &Sub<T>) -> Result<Option<T>, IpcError> {
         Ok(None) => Ok(None),
         Err(e) => Err(IpcError::Receive(e.to_string())),
     }
+}
+
+/// The next queued sample, copied out, with the iceoryx2 id of the publisher that
+/// sent it (`UniquePublisherId` as a u128, from the sample's header).
+#[inline]
+pub fn receive_with_origin<T: Payload>(s: &Sub<T>) -> Result<Option<(T, u128)>, IpcError> {
+    match s.receive() {
+        Ok(Some(sample)) => Ok(Some((
+            *sample.payload(),
+            sample.header().publisher_id().value(),
+        ))),
+        Ok(None) => Ok(None),
+        Err(e) => Err(IpcError::Receive(e.to_string())),
+    }
+}
+
+/// The iceoryx2 id of a publisher (`UniquePublisherId` as a u128).
+pub fn publisher_id<T: Payload>(p: &Pub<T>) -> u128 {
+    p.id().value()
+}
+
+/// Whether the publisher with id `id` is still connected to the stream. Walks the
+/// stream's publisher table in shared memory: no allocation, no system call.
+pub fn has_publisher<T: Payload>(f: &Factory<T>, id: u128) -> bool {
+    use iceoryx2::prelude::CallbackProgression;
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let mut found = false;
+    f.dynamic_config().list_publishers(|d| {
+        if d.publisher_id.value() == id {
+            found = true;
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    found
 }
 
 /// The factory of one of our streams.
@@ -127,6 +164,30 @@ pub enum IpcError {
         /// Namespace.
         namespace: String,
     },
+    /// The stream does not exist (its owner, the plant, has not created it).
+    #[error("`{service}` was not created in time: is the plant running in this namespace?")]
+    NotCreated {
+        /// Service name.
+        service: String,
+    },
+    /// The stream exists with another payload type.
+    #[error("`{service}`: contract mismatch: {message}")]
+    Mismatch {
+        /// Service name.
+        service: String,
+        /// What was expected and found.
+        message: String,
+    },
+    /// The plant found its stream already there.
+    #[error(
+        "`{service}` exists already, so the plant does not own it and refuses to start: {differences}"
+    )]
+    AlreadyExists {
+        /// Service name.
+        service: String,
+        /// The attributes that differ.
+        differences: String,
+    },
     /// Sending failed.
     #[error("sending: {0}")]
     Send(String),
@@ -178,15 +239,135 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
         .map_err(|e| err(e.to_string()))
 }
 
-/// Opens (or creates) `stream` of `namespace` with the shared attributes.
-pub fn open_stream<T>(
+/// The attributes and payload of an existing publish-subscribe service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceAttributes {
+    /// iceoryx2 type name of the payload.
+    pub type_name: String,
+    /// Payload size, bytes.
+    pub size: usize,
+    /// Payload alignment, bytes.
+    pub align: usize,
+    /// Maximum publishers.
+    pub max_publishers: usize,
+    /// Maximum subscribers.
+    pub max_subscribers: usize,
+    /// Subscriber buffer depth, samples.
+    pub subscriber_max_buffer_size: usize,
+    /// History, samples.
+    pub history_size: usize,
+    /// Safe overflow (a slow subscriber loses its oldest samples).
+    pub safe_overflow: bool,
+}
+
+impl ServiceAttributes {
+    /// The attributes every maglev process expects of `stream` carrying `desc`.
+    pub fn expected(stream: Stream) -> Self {
+        let p = stream.payload();
+        ServiceAttributes {
+            type_name: p.type_name.to_string(),
+            size: p.size,
+            align: p.align,
+            max_publishers: stream.max_publishers(),
+            max_subscribers: MAX_SUBSCRIBERS,
+            subscriber_max_buffer_size: SUBSCRIBER_BUFFER,
+            history_size: stream.history(),
+            safe_overflow: true,
+        }
+    }
+
+    /// The attributes that differ from `want`, as `name: found X, expected Y`.
+    pub fn differences(&self, want: &ServiceAttributes) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut cmp = |name: &str, found: String, expected: String| {
+            if found != expected {
+                d.push(format!("{name}: found {found}, expected {expected}"));
+            }
+        };
+        cmp(
+            "payload type name",
+            self.type_name.clone(),
+            want.type_name.clone(),
+        );
+        cmp("payload size", self.size.to_string(), want.size.to_string());
+        cmp(
+            "payload alignment",
+            self.align.to_string(),
+            want.align.to_string(),
+        );
+        cmp(
+            "max publishers",
+            self.max_publishers.to_string(),
+            want.max_publishers.to_string(),
+        );
+        cmp(
+            "max subscribers",
+            self.max_subscribers.to_string(),
+            want.max_subscribers.to_string(),
+        );
+        cmp(
+            "subscriber buffer",
+            self.subscriber_max_buffer_size.to_string(),
+            want.subscriber_max_buffer_size.to_string(),
+        );
+        cmp(
+            "history",
+            self.history_size.to_string(),
+            want.history_size.to_string(),
+        );
+        cmp(
+            "safe overflow",
+            self.safe_overflow.to_string(),
+            want.safe_overflow.to_string(),
+        );
+        d
+    }
+}
+
+/// The attributes of the existing publish-subscribe service `name`, if there is one
+/// (set-up code: allocates).
+pub fn existing_service(name: &str) -> Option<ServiceAttributes> {
+    use iceoryx2::prelude::CallbackProgression;
+    use iceoryx2::service::Service as _;
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+    let mut found = None;
+    let _ = ipc::Service::list(config(), |s| {
+        if s.static_details.name().as_str() == name
+            && let MessagingPattern::PublishSubscribe(c) = s.static_details.messaging_pattern()
+        {
+            let t = &c.message_type_details().payload;
+            found = Some(ServiceAttributes {
+                type_name: t.type_name().to_string(),
+                size: t.size(),
+                align: t.alignment(),
+                max_publishers: c.max_publishers(),
+                max_subscribers: c.max_subscribers(),
+                subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
+                history_size: c.history_size(),
+                safe_overflow: c.has_safe_overflow(),
+            });
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    found
+}
+
+/// Opens `stream` of `namespace`, which its owner (the plant) creates: waits for it
+/// to appear until `deadline_ns` (CLOCK_MONOTONIC) or until `stop()` says so. A
+/// stream that exists with another payload fails at once, naming what this process
+/// speaks and what it found.
+pub fn open_existing<T>(
     node: &Node<ipc::Service>,
     namespace: &str,
     stream: Stream,
+    deadline_ns: u64,
+    stop: &dyn Fn() -> bool,
 ) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
 where
     T: ZeroCopySend + core::fmt::Debug + 'static,
 {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
     let service = service_name(namespace, stream);
     let err = |message: String| IpcError::Service {
         service: service.clone(),
@@ -196,15 +377,82 @@ where
         .as_str()
         .try_into()
         .map_err(|e| err(format!("{e:?}")))?;
-    node.service_builder(&name)
+    loop {
+        match node.service_builder(&name).publish_subscribe::<T>().open() {
+            Ok(f) => return Ok(f),
+            Err(E::DoesNotExist) | Err(E::IsMarkedForDestruction) | Err(E::HangsInCreation) => {
+                if crate::now_ns() >= deadline_ns || stop() {
+                    return Err(IpcError::NotCreated { service });
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            Err(E::IncompatibleTypes) => {
+                let want = stream.payload();
+                let found = existing_service(&service).map_or_else(
+                    || "a different payload".to_string(),
+                    |a| format!("`{}` ({} bytes)", a.type_name, a.size),
+                );
+                return Err(IpcError::Mismatch {
+                    service,
+                    message: format!(
+                        "this process speaks `{}` ({} bytes), the stream carries {found}: the two sides were built against different contract versions",
+                        want.type_name, want.size
+                    ),
+                });
+            }
+            Err(e) => return Err(err(e.to_string())),
+        }
+    }
+}
+
+/// Creates `stream` of `namespace` with the shared attributes, as its owner. If the
+/// stream exists already (another plant, or a process that pre-created it with
+/// other rules), fails naming every attribute that differs.
+pub fn create_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    stream: Stream,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as E;
+    let service = service_name(namespace, stream);
+    let err = |message: String| IpcError::Service {
+        service: service.clone(),
+        message,
+    };
+    let name = service
+        .as_str()
+        .try_into()
+        .map_err(|e| err(format!("{e:?}")))?;
+    match node
+        .service_builder(&name)
         .publish_subscribe::<T>()
         .max_publishers(stream.max_publishers())
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
         .history_size(stream.history())
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| err(e.to_string()))
+        .create()
+    {
+        Ok(f) => Ok(f),
+        Err(E::AlreadyExists) | Err(E::IsBeingCreatedByAnotherInstance) => {
+            let want = ServiceAttributes::expected(stream);
+            let diff = existing_service(&service)
+                .map(|a| a.differences(&want))
+                .unwrap_or_default();
+            Err(IpcError::AlreadyExists {
+                service,
+                differences: if diff.is_empty() {
+                    "its attributes are the expected ones: another plant runs in this namespace, or a process created the stream before the plant".to_string()
+                } else {
+                    diff.join("; ")
+                },
+            })
+        }
+        Err(e) => Err(err(e.to_string())),
+    }
 }
 
 /// The one publisher of a stream; a second one gets [`IpcError::AlreadyPublished`].

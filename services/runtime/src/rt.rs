@@ -290,3 +290,140 @@ mod tests {
         .unwrap();
     }
 }
+
+/// Where a process ended up: its CPU affinity and scheduling, read back from the
+/// kernel (what the launcher reports for a controller program it did not write).
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Placement {
+    /// CPUs the process may run on.
+    pub cpus: Vec<usize>,
+    /// `"fifo"`, `"rr"`, `"other"` or `"unknown"`.
+    pub sched: String,
+    /// Real-time priority (0 for SCHED_OTHER).
+    pub priority: i32,
+}
+
+/// Reads the placement of process `pid`.
+pub fn placement_of(pid: u32) -> Placement {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return Placement::default();
+    };
+    // SAFETY: sched_getscheduler takes a pid only.
+    #[allow(unsafe_code)]
+    let policy = unsafe { libc::sched_getscheduler(pid) };
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `param` is a valid, writable sched_param for the kernel to fill.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::sched_getparam(pid, &mut param) };
+    // SAFETY: cpu_set_t is plain data; all-zero is the empty set.
+    #[allow(unsafe_code)]
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `set` is a valid, writable cpu_set_t of the size passed.
+    #[allow(unsafe_code)]
+    let arc =
+        unsafe { libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let cpus = if arc == 0 {
+        (0..configured_cpus())
+            // SAFETY: CPU_ISSET reads the set within its size (cpu < configured CPUs).
+            .filter(|&c| {
+                #[allow(unsafe_code)]
+                unsafe {
+                    libc::CPU_ISSET(c, &set)
+                }
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Placement {
+        cpus,
+        sched: match policy {
+            libc::SCHED_FIFO => "fifo",
+            libc::SCHED_RR => "rr",
+            libc::SCHED_OTHER => "other",
+            _ => "unknown",
+        }
+        .to_string(),
+        priority: if rc == 0 { param.sched_priority } else { 0 },
+    }
+}
+
+/// What [`child_placer`] prepares: the affinity set and scheduling to set in a
+/// forked child before it executes another program.
+#[derive(Clone, Copy)]
+pub struct ChildPlacement {
+    set: Option<libc::cpu_set_t>,
+    priority: i32,
+}
+
+impl std::fmt::Debug for ChildPlacement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ChildPlacement")
+            .field("pinned", &self.set.is_some())
+            .field("priority", &self.priority)
+            .finish()
+    }
+}
+
+/// Prepares `spec`'s core and scheduling for a child process (no memory locking:
+/// that is the program's own job).
+pub fn child_placer(spec: &RtSpec) -> ChildPlacement {
+    let set = spec.core.filter(|c| *c < configured_cpus()).map(|core| {
+        // SAFETY: cpu_set_t is plain data; all-zero is the empty set.
+        #[allow(unsafe_code)]
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: `core` is below the configured CPU count, inside the set.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::CPU_SET(core, &mut set)
+        };
+        set
+    });
+    ChildPlacement {
+        set,
+        priority: i32::from(spec.priority),
+    }
+}
+
+impl ChildPlacement {
+    /// Applies the placement to the calling (forked, not yet exec'd) process: only
+    /// async-signal-safe system calls. A refusal is not fatal here; the launcher
+    /// reads back what the program got ([`placement_of`]) and reports it.
+    pub fn apply_in_child(&self) {
+        if let Some(set) = &self.set {
+            // SAFETY: sched_setaffinity on ourselves (pid 0) with a valid set.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
+            }
+        }
+        let (policy, prio) = if self.priority > 0 {
+            (libc::SCHED_FIFO, self.priority)
+        } else {
+            (libc::SCHED_OTHER, 0)
+        };
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
+        // SAFETY: sched_setscheduler on ourselves (pid 0) with a valid param.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::sched_setscheduler(0, policy, &param);
+        }
+    }
+}
+
+/// Whether process `pid` exists (`kill(pid, 0)`: one system call, no allocation;
+/// a process that exists but belongs to another user counts as alive).
+pub fn process_alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    if pid <= 0 {
+        return false;
+    }
+    // SAFETY: kill with signal 0 only checks for existence and permission.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::kill(pid, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}

@@ -7,7 +7,7 @@ use iceoryx2::prelude::ipc;
 use maglev_types::{Event, LoopStats, Stream, event_kind};
 
 use crate::clock::now_ns;
-use crate::ipc::{IpcError, Pub, open_stream, publisher};
+use crate::ipc::{Factory, IpcError, Pub, open_existing, publisher};
 use crate::rt::RtGrant;
 
 /// Resource usage of this process.
@@ -84,16 +84,32 @@ impl std::fmt::Debug for Telemetry {
 }
 
 impl Telemetry {
-    /// Opens the namespace's stats and events streams for `service` (a
-    /// `maglev_types::service_id`).
-    pub fn new(node: &Node<ipc::Service>, namespace: &str, service: u32) -> Result<Self, IpcError> {
+    /// Opens the namespace's stats and events streams, which the plant creates, for
+    /// `service` (a `maglev_types::service_id`), waiting for them until `deadline_ns`.
+    pub fn open(
+        node: &Node<ipc::Service>,
+        namespace: &str,
+        service: u32,
+        deadline_ns: u64,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Self, IpcError> {
+        let s = open_existing::<LoopStats>(node, namespace, Stream::Stats, deadline_ns, stop)?;
+        let e = open_existing::<Event>(node, namespace, Stream::Events, deadline_ns, stop)?;
+        Self::with(&s, &e, namespace, service)
+    }
+
+    /// Publishers on stats and events streams opened (or created) by the caller.
+    pub fn with(
+        s: &Factory<LoopStats>,
+        e: &Factory<Event>,
+        namespace: &str,
+        service: u32,
+    ) -> Result<Self, IpcError> {
         let role = maglev_types::service_id::name(service);
-        let s = open_stream::<LoopStats>(node, namespace, Stream::Stats)?;
-        let e = open_stream::<Event>(node, namespace, Stream::Events)?;
         Ok(Telemetry {
             service,
-            stats: publisher(&s, namespace, Stream::Stats, role)?,
-            events: publisher(&e, namespace, Stream::Events, role)?,
+            stats: publisher(s, namespace, Stream::Stats, role)?,
+            events: publisher(e, namespace, Stream::Events, role)?,
             send_failures: 0,
         })
     }
