@@ -169,6 +169,21 @@ pub struct RunArgs {
 /// `maglev model …`
 #[derive(Debug, Subcommand)]
 pub enum ModelCommand {
+    /// The machine as a controller sees it: the pose formulas of the sensors, the
+    /// allocation matrix (wrench [Fx, Fy, τx, τy] to the six currents), the axial
+    /// gain (N per A of ΔI_P), the thermal current limit and the rotor's mass
+    /// properties, from the [controller] nominal model of a run config (what a
+    /// controller in another language needs; `maglev run` writes the same JSON to
+    /// DIR/machine.json and passes its path in MAGLEV_MACHINE).
+    Allocation {
+        /// Print JSON (the default is a short table).
+        #[arg(long)]
+        json: bool,
+        /// Run config whose [controller] table to use (default: deploy/default.toml
+        /// if found, else the built-in defaults).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Print the strand and phase force/torque coefficients derived from the geometry
     /// (thesis Tables 5-8), in N·A⁻¹·T⁻¹ and N·m·A⁻¹·T⁻¹.
     Coefficients {
@@ -208,6 +223,7 @@ pub struct SimulateArgs {
 pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
     match cli.command {
         Command::Model(ModelCommand::Coefficients { json }) => coefficients(json, out),
+        Command::Model(ModelCommand::Allocation { json, config }) => allocation(json, config, out),
         Command::Simulate(args) => simulate(&args, out),
         Command::Run(args) => run_services(&args, out),
         Command::Ipc(IpcCommand::List { namespace }) => ipc_list(namespace.as_deref(), out),
@@ -337,6 +353,59 @@ fn contract(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
                 _ => generate::markdown(),
             };
             write!(out, "{text}")?;
+        }
+    }
+    Ok(0)
+}
+
+fn allocation(as_json: bool, config: Option<PathBuf>, out: &mut dyn Write) -> Result<u8> {
+    let resolved = crate::launcher::resolve(&crate::launcher::RunRequest {
+        config,
+        ..crate::launcher::RunRequest::default()
+    })?;
+    let c = &resolved.controller;
+    let view = maglev_controller::MachineView::new(&c.nominal, c.allocation, c.current_limit_a)
+        .context("building the nominal model")?;
+    let j = view.to_json();
+    if as_json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&j)?)?;
+        return Ok(0);
+    }
+    writeln!(
+        out,
+        "allocation ({}): lateral currents [A] = M · [Fx N, Fy N, τx N·m, τy N·m]",
+        j["allocation"]["method"].as_str().unwrap_or("?")
+    )?;
+    let names = maglev_types::CURRENT_NAMES;
+    if let Some(rows) = j["allocation"]["matrix_a_per_demand"].as_array() {
+        for (name, row) in names.iter().zip(rows) {
+            let cells: Vec<String> = row
+                .as_array()
+                .map(|r| {
+                    r.iter()
+                        .map(|v| format!("{:>12.5e}", v.as_f64().unwrap_or(f64::NAN)))
+                        .collect()
+                })
+                .unwrap_or_default();
+            writeln!(out, "  {name:<4} {}", cells.join(" "))?;
+        }
+    }
+    writeln!(
+        out,
+        "axial: ΔI_P [A] = Fz [N] / {:.5} N/A",
+        view.axial_n_per_a()
+    )?;
+    writeln!(
+        out,
+        "thermal limit: {:.3} A per current ({})",
+        view.current_limit_a(),
+        j["limit_rule"].as_str().unwrap_or("")
+    )?;
+    writeln!(out, "rotor weight m·g: {:.4} N", view.weight_n())?;
+    if let Some(p) = j["sensors"]["pose"].as_array() {
+        writeln!(out, "pose from the sensors:")?;
+        for l in p {
+            writeln!(out, "  {}", l.as_str().unwrap_or(""))?;
         }
     }
     Ok(0)
