@@ -666,15 +666,28 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
             }
         }
     }
-    let l = &r["closed_loop"]["sensor_to_command_ns"];
-    writeln!(
-        out,
-        "sensor → command (plant to plant) µs: p50 {} p99 {} p99.9 {} max {}",
-        ns(&l["p50"]),
-        ns(&l["p99"]),
-        ns(&l["p999"]),
-        ns(&l["max"])
-    )?;
+    let cl = &r["closed_loop"];
+    for (label, key) in [
+        (
+            "round trip frame → command publish",
+            "frame_to_command_publish_ns",
+        ),
+        ("hop back command → plant", "command_hop_ns"),
+        ("frame → plant applies", "sensor_to_command_ns"),
+    ] {
+        let l = &cl[key];
+        if l.is_null() {
+            continue;
+        }
+        writeln!(
+            out,
+            "{label:<36} µs: p50 {} p99 {} p99.9 {} max {}",
+            ns(&l["p50"]),
+            ns(&l["p99"]),
+            ns(&l["p999"]),
+            ns(&l["max"])
+        )?;
+    }
     match r["stable"].as_bool() {
         None => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
         Some(stable) => writeln!(

@@ -775,7 +775,12 @@ fn build_report(
             "controller": service_json(controller),
             "logger": service_json(logger),
         },
-        "closed_loop": {"sensor_to_command_ns": pe("sensor_to_command_ns")},
+        "closed_loop": {
+            "sensor_to_command_ns": pe("sensor_to_command_ns"),
+            "frame_to_command_publish_ns": pe("frame_to_command_publish_ns"),
+            "command_hop_ns": pe("command_hop_ns"),
+            "controller_compute_ns": controller.map(|c| json!(c.exec_ns)).unwrap_or(Value::Null),
+        },
         "stable": pe("stable"),
         "max_radial_displacement_m": pe("max_radial_displacement_m"),
         "max_tilt_rad": pe("max_tilt_rad"),

@@ -226,7 +226,10 @@ fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
     };
     let mut hists = BTreeMap::new();
     for (svc, names) in [
-        ("plant", &["jitter", "exec", "latency"][..]),
+        (
+            "plant",
+            &["jitter", "exec", "latency", "response", "hop"][..],
+        ),
         ("controller", &["jitter", "exec"][..]),
         ("logger", &["jitter", "exec"][..]),
     ] {
@@ -335,6 +338,9 @@ fn build_json(i: &Inputs) -> Value {
         _ => None,
     };
     let latency = p("plant", "latency").unwrap_or_default();
+    let response = p("plant", "response").unwrap_or_default();
+    let hop = p("plant", "hop").unwrap_or_default();
+    let compute = p("controller", "exec").unwrap_or_default();
     let bound = i.mcap.controller_events.get("controller_bound");
     let lost = i.mcap.controller_events.get("controller_lost");
     let controller_info = json!({
@@ -367,7 +373,12 @@ fn build_json(i: &Inputs) -> Value {
         "ticks_requested": i.cfg.run.ticks,
         "interrupted": i.launcher["interrupted"],
         "services": services,
-        "closed_loop": {"sensor_to_command_ns": pct_json(&latency)},
+        "closed_loop": {
+            "sensor_to_command_ns": pct_json(&latency),
+            "frame_to_command_publish_ns": pct_json(&response),
+            "command_hop_ns": pct_json(&hop),
+            "controller_compute_ns": pct_json(&compute),
+        },
         "stable": stable,
         "max_radial_displacement_m": max_r,
         "max_tilt_rad": max_tilt,
@@ -581,9 +592,19 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
             row(&format!("{svc} execution time"), &s["exec_ns"]);
         }
     }
+    let cl = &r["closed_loop"];
     row(
-        "sensor → command (plant to plant)",
-        &r["closed_loop"]["sensor_to_command_ns"],
+        "round trip: frame publish → command publish (command's stamp)",
+        &cl["frame_to_command_publish_ns"],
+    );
+    row("of which controller compute", &cl["controller_compute_ns"]);
+    row(
+        "hop back: command publish → plant sees it (plant polling)",
+        &cl["command_hop_ns"],
+    );
+    row(
+        "frame publish → plant applies (after its own integration)",
+        &cl["sensor_to_command_ns"],
     );
     let _ = writeln!(
         m,
@@ -691,7 +712,9 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
         for (n, label) in [
             ("jitter", "period jitter"),
             ("exec", "execution time"),
-            ("latency", "sensor → command"),
+            ("latency", "sensor → command seen by the plant"),
+            ("response", "frame → command publish"),
+            ("hop", "command hop back"),
         ] {
             if let Some(h) = i.hists.get(&(svc.to_string(), n.to_string())) {
                 let pts: Vec<(f64, f64)> = h

@@ -83,7 +83,11 @@ pub struct PlantOptions {
     #[arg(long, default_value_t = 1)]
     pub wait_for_subscribers: usize,
     /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
-    /// of jitter, execution time and sensor→command latency into DIR.
+    /// of jitter, execution time and the closed-loop latencies into DIR
+    /// (`plant-latency`: frame publish to the plant seeing the command; `plant-response`:
+    /// frame publish to the controller's command publish, from the command's stamp;
+    /// `plant-hop`: command publish to the plant seeing it, measured while the plant
+    /// was polling).
     #[arg(long, value_name = "DIR")]
     pub hist_dir: Option<PathBuf>,
     /// Bind only a controller whose handshake carries this nonce (the launcher
@@ -168,6 +172,10 @@ struct Loop<'a> {
     jitter: HistLog,
     exec: HistLog,
     latency: HistLog,
+    response: HistLog,
+    hop: HistLog,
+    /// When the plant started polling for the current tick's answer (realtime), ns.
+    poll_start_ns: u64,
     hasher: Sha256,
     bound_id: u128,
     bound_pid: u32,
@@ -298,11 +306,11 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
     let (hist_logs, hists) = HistLogs::start(
         "plant",
-        &["jitter", "exec", "latency"],
+        &["jitter", "exec", "latency", "response", "hop"],
         opts.hist_dir.as_deref(),
         now_ns(),
     )?;
-    let [jitter, exec, latency]: [HistLog; 3] = hists
+    let [jitter, exec, latency, response, hop]: [HistLog; 5] = hists
         .try_into()
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
@@ -422,6 +430,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         jitter,
         exec,
         latency,
+        response,
+        hop,
+        poll_start_ns: u64::MAX,
         hasher: Sha256::new(),
         bound_id: bound.id,
         bound_pid: bound.hello.pid,
@@ -471,6 +482,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         jitter,
         exec,
         latency,
+        response,
+        hop,
         misses,
         overruns,
         safe_state_ticks,
@@ -504,7 +517,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             tracing::warn!("plant: {n} commands {what}");
         }
     }
-    let p = hist_logs.finish(vec![jitter, exec, latency], ended)?;
+    let p = hist_logs.finish(vec![jitter, exec, latency, response, hop], ended)?;
     let h = &bound.hello;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
@@ -539,6 +552,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ),
         ("current_limit_a", json!(current_limit_a)),
         ("sensor_to_command_ns", json!(p[2])),
+        ("frame_to_command_publish_ns", json!(p[3])),
+        ("command_hop_ns", json!(p[4])),
         ("max_radial_displacement_m", json!(max_r)),
         ("max_tilt_rad", json!(max_tilt)),
         ("max_axial_displacement_m", json!(max_z)),
@@ -617,6 +632,8 @@ impl Loop<'_> {
         self.jitter.rotate(now);
         self.exec.rotate(now);
         self.latency.rotate(now);
+        self.response.rotate(now);
+        self.hop.rotate(now);
         while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
             // The plant is bound already: anybody else announcing is refused.
             self.late_announcements += 1;
@@ -763,6 +780,14 @@ impl Loop<'_> {
             if cmd.tick == tick {
                 answer = Answer::Valid;
                 self.latency.record(now.saturating_sub(frame_pub_ns));
+                // The true round trip, from the command's own stamp, and the hop back
+                // when the plant was already polling as the command was published.
+                if cmd.publish_time_ns >= frame_pub_ns {
+                    self.response.record(cmd.publish_time_ns - frame_pub_ns);
+                    if cmd.publish_time_ns >= self.poll_start_ns {
+                        self.hop.record(now.saturating_sub(cmd.publish_time_ns));
+                    }
+                }
             } else if cmd.tick > tick {
                 self.future_tick_commands += 1;
                 continue;
@@ -841,6 +866,7 @@ impl Loop<'_> {
             let poll_end = (frame_pub_ns + self.run.command_poll_us * 1000)
                 .min(timer.next_deadline().saturating_sub(5_000));
             answer_prev = Answer::None;
+            self.poll_start_ns = now_ns();
             loop {
                 let a = self.drain(k, frame_pub_ns, &mut newest)?;
                 answer_prev = a.max_with(answer_prev);
@@ -849,6 +875,9 @@ impl Loop<'_> {
                 }
                 std::hint::spin_loop();
             }
+            // Not polling any more: a command published from now on waits for the
+            // next tick, and its wait is no hop.
+            self.poll_start_ns = u64::MAX;
         }
         Ok(())
     }
@@ -871,6 +900,7 @@ impl Loop<'_> {
             };
             let mut answer = Answer::None;
             let exec_before_wait = now_ns() - t0;
+            self.poll_start_ns = now_ns();
             loop {
                 answer = self
                     .drain(k, frame.publish_time_ns, &mut newest)?
