@@ -24,6 +24,8 @@ def main() -> int:
     bad = []
     services_started = set()
     final_stats = {}
+    truth_safe_state = 0
+    max_applied = 0.0
     stopped_early = None
     with open(path, "rb") as f:
         reader = NonSeekingReader(f) if partial else make_reader(f)
@@ -49,6 +51,10 @@ def main() -> int:
             decoded[channel.topic] += 1
             if channel.topic == "/maglev/events" and msg["kind"] == EVENT_SERVICE_START:
                 services_started.add(SERVICE_NAMES.get(msg["service"], "unknown"))
+            if channel.topic == "/maglev/truth":
+                truth_safe_state += msg["flags"] & 1
+                currents = msg["applied_currents_a"] + [msg["axial_imbalance_a"]]
+                max_applied = max([max_applied] + [abs(v) for v in currents if v is not None])
             if channel.topic == "/maglev/stats" and msg["is_final"] == 1:
                 final_stats[SERVICE_NAMES.get(msg["service"], "unknown")] = msg
     print(json.dumps({
@@ -57,6 +63,8 @@ def main() -> int:
         "bad": bad[:10],
         "services_started": sorted(services_started),
         "final_stats": final_stats,
+        "truth_safe_state_flags": truth_safe_state,
+        "max_abs_applied_current_a": max_applied,
         "stopped_early": stopped_early,
     }))
     return 0

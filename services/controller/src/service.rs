@@ -76,6 +76,10 @@ pub struct ControllerOptions {
     /// answering this many frames.
     #[arg(long, value_name = "N", hide = true)]
     pub die_after_frames: Option<u64>,
+    /// Fault injection for tests: stop cleanly (as on SIGINT) after answering this
+    /// many frames.
+    #[arg(long, value_name = "N", hide = true)]
+    pub exit_after_frames: Option<u64>,
     /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
     /// of jitter and execution time into DIR.
     #[arg(long, value_name = "DIR", env = "MAGLEV_HIST_DIR")]
@@ -248,15 +252,31 @@ where
     let ns = run.namespace.as_str();
     let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
     let stop = || term.requested();
-    let sensor_svc = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)?;
-    let command_svc =
-        ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)?;
     let hello_svc = ipc::open_existing::<Handshake>(&node, ns, Stream::Handshake, deadline, &stop)?;
+    let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
+    let opened = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)
+        .and_then(|s| {
+            ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)
+                .map(|c| (s, c))
+        });
+    let (sensor_svc, command_svc) = match opened {
+        Ok(v) => v,
+        Err(e) => {
+            if matches!(e, ipc::IpcError::Mismatch { .. }) {
+                // Say which contract this controller speaks, so that the plant (and
+                // the launcher) report the mismatch naming both sides.
+                let hello =
+                    Handshake::new(runner_kind, controller.name(), opts.nonce.unwrap_or(0), 0);
+                let _ = ipc::send(&hello_pub, hello);
+                let _ = ipc::update_connections(&hello_pub);
+            }
+            return Err(e.into());
+        }
+    };
     let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
     let mut tel = Telemetry::open(&node, ns, service_id::CONTROLLER, deadline, &stop)?;
     // A second controller fails here, with the stream's "already has a publisher".
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
-    let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
     for r in [
         ipc::update_connections(&command_pub),
         ipc::update_connections(&sensor_sub),
@@ -354,6 +374,9 @@ where
         if opts.die_after_frames.is_some_and(|n| frames >= n) {
             // Simulated crash: no destructors, iceoryx2 resources left behind.
             std::process::abort();
+        }
+        if opts.exit_after_frames.is_some_and(|n| frames >= n) {
+            break;
         }
     }
     tel.stats(LoopStats {

@@ -1,0 +1,317 @@
+//! A controller the testbed did not write, and processes that are not the chosen
+//! controller at all: each gets a clear error or a counted rejection, the right
+//! verdict and the right exit status (0 clean and stable, 1 NOT STABLE, 2 a
+//! service failed). Lockstep where counts must be exact (it is bit-exact).
+//!
+//! The foreign processes are `tests/python/foreign.py` (the iceoryx2 Python
+//! binding and the generated contract mirrors only) and `rogue-controller` (the
+//! built-in PID through the Rust SDK, misbehaving in a window of ticks).
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use maglev_e2e::{bin_dir, python, repo_root, run, scratch_dir, unique};
+use serde_json::Value;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const T: Duration = Duration::from_secs(120);
+
+struct Run {
+    report: Value,
+    code: i32,
+    dir: PathBuf,
+    stdout: String,
+}
+
+impl Run {
+    fn log(&self, service: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{service}.log"))).unwrap_or_default()
+    }
+}
+
+fn maglev_run(ns: &str, args: &[&str]) -> Run {
+    let dir = scratch_dir("untrusted").unwrap();
+    let d = dir.to_str().unwrap();
+    let mut full = vec!["run", "--out", d, "--namespace", ns];
+    full.extend_from_slice(args);
+    let out = run("maglev", &full, T).unwrap();
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("report.json"))
+            .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
+    )
+    .unwrap();
+    Run {
+        report,
+        code: out.status.code().unwrap_or(-1),
+        dir,
+        stdout: out.stdout,
+    }
+}
+
+/// A config with short timeouts: the plant gives up on a silent controller after
+/// 200 ms per lockstep tick.
+fn config(dir: &Path, extra: &str) -> String {
+    let p = dir.join("untrusted.toml");
+    std::fs::write(
+        &p,
+        format!("scenario = \"dynamic-environment\"\n[run]\nlockstep_timeout_ms = 200\n{extra}"),
+    )
+    .unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+fn foreign(args: &[&str]) -> Child {
+    Command::new(python().unwrap_or_else(|e| panic!("{e}")))
+        .arg(repo_root().join("tests/python/foreign.py"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+/// Reads the child's stdout until a line containing `what`.
+fn wait_for_line(child: &mut Child, what: &str) {
+    let out = child.stdout.take().unwrap();
+    let mut lines = BufReader::new(out).lines();
+    let start = Instant::now();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        if line.contains(what) {
+            // Keep draining in the background so the child never blocks on a pipe.
+            std::thread::spawn(move || for _ in lines {});
+            return;
+        }
+        assert!(start.elapsed() < T, "no `{what}` from the foreign process");
+    }
+    panic!("the foreign process ended before `{what}`");
+}
+
+fn stop(mut child: Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+fn check_mcap(dir: &Path) -> Value {
+    let out = Command::new(python().unwrap_or_else(|e| panic!("{e}")))
+        .arg(repo_root().join("tests/python/check_mcap.py"))
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn rogue(spec: &str) -> String {
+    format!(
+        "env ROGUE={spec} {}",
+        bin_dir().join("rogue-controller").display()
+    )
+}
+
+#[test]
+fn a_pre_created_command_stream_is_refused_naming_the_difference() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("untrusted-pre");
+    let mut squatter = foreign(&["precreate", &ns]);
+    wait_for_line(&mut squatter, "ready");
+    let r = maglev_run(&ns, &["--duration", "0.5"]);
+    stop(squatter);
+    assert_eq!(r.code, 2, "{}", r.stdout);
+    let plant = r.log("plant");
+    assert!(
+        plant.contains(&format!("`maglev/{ns}/command` exists already"))
+            && plant.contains("max publishers: found 2, expected 1"),
+        "{plant}"
+    );
+    assert!(r.report["stable"].is_null(), "no verdict without a run");
+}
+
+#[test]
+fn commands_of_an_intruder_with_a_copied_controller_id_are_rejected() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("intruder-cfg").unwrap();
+    let cfg = config(&dir, "");
+    let ns = unique("untrusted-intruder");
+    // The real controller leaves cleanly after 3000 frames; the intruder takes the
+    // free publisher slot and answers every frame with 1e6 A and controller id 1.
+    let mut intruder = foreign(&["intrude", &ns, "4"]);
+    let ctl = format!(
+        "{} controller --exit-after-frames 3000",
+        bin_dir().join("maglev").display()
+    );
+    let r = maglev_run(
+        &ns,
+        &[
+            "--config",
+            &cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &ctl,
+        ],
+    );
+    let _ = intruder.wait();
+    let rep = &r.report;
+    let rejected = rep["commands"]["rejected"].as_u64().unwrap();
+    assert!(rejected > 10, "rejected {rejected}: {rep:#}");
+    assert_eq!(rep["commands"]["clamped"], 0, "{rep:#}");
+    assert_eq!(rep["commands"]["invalid"], 0, "{rep:#}");
+    assert_eq!(rep["controller"]["lost_at_tick"], 3000, "{rep:#}");
+    // Nothing of the intruder's reached the stator.
+    let m = check_mcap(&r.dir);
+    let max = m["max_abs_applied_current_a"].as_f64().unwrap();
+    assert!(max < 200.0, "applied {max} A");
+    // An unsupported rotor falls: the verdict says so, and so does the exit status.
+    assert_eq!(rep["stable"], Value::Bool(false));
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    assert!(
+        r.stdout
+            .contains("rejected (not from the bound controller)"),
+        "{}",
+        r.stdout
+    );
+}
+
+#[test]
+fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("nan-cfg").unwrap();
+    let cfg = config(&dir, "");
+    // 50 NaN commands: held over (under the 100-tick safe-state threshold).
+    let r = maglev_run(
+        &unique("untrusted-nan"),
+        &[
+            "--config",
+            &cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &rogue("nan:2000:50"),
+        ],
+    );
+    let rep = &r.report;
+    assert_eq!(rep["commands"]["invalid"], 50, "{rep:#}");
+    assert_eq!(rep["stale_ticks"], 50, "{rep:#}");
+    assert_eq!(rep["safe_state_ticks"], 0, "{rep:#}");
+    assert_eq!(rep["stable"], Value::Bool(true));
+    assert_eq!(r.code, 0, "{}", r.stdout);
+    assert_eq!(rep["controller"]["runner"], "rust-sdk");
+    // 200 NaN commands: the safe state after 100, for the other 100; the count
+    // agrees with the truth stream's flags.
+    let r = maglev_run(
+        &unique("untrusted-nan"),
+        &[
+            "--config",
+            &cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &rogue("nan:2000:200"),
+        ],
+    );
+    let rep = &r.report;
+    assert_eq!(rep["commands"]["invalid"], 200, "{rep:#}");
+    assert_eq!(rep["safe_state_ticks"], 100, "{rep:#}");
+    let m = check_mcap(&r.dir);
+    assert_eq!(m["truth_safe_state_flags"], 100, "{m}");
+    assert!(r.code == 0 || r.code == 1, "{}", r.stdout);
+    assert_eq!(r.code == 0, rep["stable"] == Value::Bool(true));
+}
+
+#[test]
+fn currents_beyond_the_thermal_limit_are_scaled_down_and_counted() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("amps-cfg").unwrap();
+    let cfg = config(&dir, "");
+    let r = maglev_run(
+        &unique("untrusted-amps"),
+        &[
+            "--config",
+            &cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &rogue("amps:2000:20"),
+        ],
+    );
+    let rep = &r.report;
+    assert_eq!(rep["commands"]["clamped"], 20, "{rep:#}");
+    assert_eq!(rep["commands"]["invalid"], 0);
+    let m = check_mcap(&r.dir);
+    let max = m["max_abs_applied_current_a"].as_f64().unwrap();
+    // 131.15 A: 4 A/mm² × 328 mm² / 10 turns (the default geometry's limit).
+    assert!(max <= 131.2, "applied {max} A beyond the thermal limit");
+    assert!(
+        max > 131.0,
+        "the clamped commands did reach the limit: {max} A"
+    );
+    assert_eq!(
+        r.code == 0,
+        rep["stable"] == Value::Bool(true),
+        "{}",
+        r.stdout
+    );
+    assert!(r.code == 0 || r.code == 1, "{}", r.stdout);
+}
+
+#[test]
+fn a_controller_of_another_contract_is_reported_naming_both_sides() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("contract-cfg").unwrap();
+    // A long connect timeout: the mismatch must end the run long before it.
+    let cfg = config(&dir, "connect_timeout_ms = 30000\n");
+    let py = python().unwrap_or_else(|e| panic!("{e}"));
+    let script = repo_root().join("tests/python/foreign.py");
+    for (name, size, expect) in [
+        (
+            "maglev::ActuatorCommandV9",
+            "104",
+            "controller expects `maglev::ActuatorCommandV9` (104 B), plant speaks `maglev::ActuatorCommandV1` (104 B)",
+        ),
+        (
+            "maglev::ActuatorCommandV1",
+            "96",
+            "controller expects `maglev::ActuatorCommandV1` (96 B), plant speaks `maglev::ActuatorCommandV1` (104 B)",
+        ),
+    ] {
+        let cmd = format!(
+            "{} {} announce \"$MAGLEV_NAMESPACE\" {name} {size}",
+            py.display(),
+            script.display()
+        );
+        let started = Instant::now();
+        let r = maglev_run(
+            &unique("untrusted-contract"),
+            &["--config", &cfg, "--controller-cmd", &cmd],
+        );
+        assert_eq!(r.code, 2, "{}", r.stdout);
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "the mismatch waited for the connect timeout"
+        );
+        assert!(
+            r.stdout.contains("contract mismatch") && r.stdout.contains(expect),
+            "{}",
+            r.stdout
+        );
+    }
+}
