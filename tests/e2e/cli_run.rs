@@ -367,3 +367,42 @@ fn a_run_without_logger_reports_losses_as_unknown_and_still_writes_report_md() {
     );
     assert!(dir.join("plant-latency.png").is_file());
 }
+
+#[test]
+fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cmd = format!("{} controller", bin_dir().join("maglev").display());
+    for mode in ["realtime", "lockstep"] {
+        let (r, code) = maglev_run(&[
+            "--mode",
+            mode,
+            "--duration",
+            "0.3",
+            "--controller-cmd",
+            &cmd,
+        ]);
+        assert_eq!(code, 0, "{mode}: {}\n{}", r["exit"], logs(&r));
+        let p = &r["controller"]["placement"];
+        // [rt.controller] of deploy/default.toml: core 1, SCHED_FIFO 80 in realtime;
+        // lockstep keeps SCHED_OTHER.
+        assert_eq!(p["cpus"], serde_json::json!([1]), "{mode}: {p}");
+        let privileged = r["services"]["plant"]["sched"] == "fifo"
+            || r["services"]["controller"]["sched"] == "fifo";
+        match (mode, privileged) {
+            ("realtime", true) => {
+                assert_eq!(
+                    (p["sched"].as_str(), p["priority"].as_i64()),
+                    (Some("fifo"), Some(80)),
+                    "{p}"
+                );
+            }
+            ("realtime", false) => assert_eq!(p["sched"], "other", "{p}"),
+            _ => assert_eq!(
+                (p["sched"].as_str(), p["priority"].as_i64()),
+                (Some("other"), Some(0)),
+                "{p}"
+            ),
+        }
+        assert_eq!(r["controller"]["runner"], "builtin");
+    }
+}
