@@ -33,6 +33,8 @@ struct RunFile {
     controller: Table,
     logger: Table,
     rt: Table,
+    /// Settings of the user's own controller, passed to it unchanged.
+    custom: Table,
 }
 
 /// The fully resolved configuration every child reads (`DIR/config.toml`).
@@ -48,6 +50,10 @@ pub struct ResolvedRun {
     pub logger: maglev_logger::LoggerConfig,
     /// `[rt]`.
     pub rt: RtSection,
+    /// `[custom]`: settings of a user's own controller (any keys, for example
+    /// `[custom.lqr]`), passed through unchanged; the services ignore it.
+    #[serde(default, skip_serializing_if = "Table::is_empty")]
+    pub custom: Table,
 }
 
 /// What `maglev run` was asked.
@@ -188,6 +194,7 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         controller,
         logger,
         rt,
+        custom: file.custom.clone(),
     })
 }
 
@@ -804,4 +811,39 @@ fn build_report(
         "sim_s_per_wall_s": pe("sim_s_per_wall_s"),
         "exit": exits,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn custom_tables_pass_through_and_unknown_tables_are_refused() {
+        let dir = std::env::temp_dir().join(format!("maglev-custom-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_default();
+        let good = dir.join("good.toml");
+        std::fs::write(
+            &good,
+            "scenario = \"dynamic-environment\"\n[custom.lqr]\nrotor_speed_rpm = 999.0\n",
+        )
+        .unwrap_or_default();
+        let r = resolve(&RunRequest {
+            config: Some(good),
+            ..RunRequest::default()
+        });
+        let Ok(r) = r else { unreachable!("{r:?}") };
+        let text = toml::to_string_pretty(&r).unwrap_or_default();
+        assert!(
+            text.contains("[custom.lqr]") && text.contains("rotor_speed_rpm = 999.0"),
+            "{text}"
+        );
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "[lqr]\nrotor_speed_rpm = 999.0\n").unwrap_or_default();
+        let e = resolve(&RunRequest {
+            config: Some(bad),
+            ..RunRequest::default()
+        });
+        assert!(e.is_err(), "an unknown top-level table is an error");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
