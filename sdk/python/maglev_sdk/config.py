@@ -1,0 +1,169 @@
+"""The controller's options and run configuration, read as the Rust runner reads them.
+
+Every option is a command-line flag with an environment fallback; `maglev run
+--controller-cmd` passes them in the environment:
+
+| flag | environment | meaning |
+| --- | --- | --- |
+| `--config FILE` | `MAGLEV_CONFIG` | run config TOML (`[run]`, `[controller]`, `[rt.controller]`) |
+| `--namespace NS` | `MAGLEV_NAMESPACE` | iceoryx2 namespace (overrides `[run] namespace`) |
+| `--mode MODE` | `MAGLEV_MODE` | `realtime` or `lockstep` (overrides `[run] mode`) |
+| `--stats PATH` | `MAGLEV_STATS` | stats JSON written at exit |
+| `--hist-dir DIR` | `MAGLEV_HIST_DIR` | folder of the `.hlog` / `.hgrm` files |
+| `--nonce N` | `MAGLEV_NONCE` | the launcher's nonce for the handshake (decimal u64) |
+| `--machine FILE` | `MAGLEV_MACHINE` | machine JSON (`maglev model allocation --json`) |
+| `--require-rt` | | any refused real-time request is fatal |
+
+Missing tables and keys take the defaults of the Rust side (`RunSection`,
+`ControllerConfig`, `RtSection`): a missing `[rt.controller]` means core 1, SCHED_FIFO
+80, a table that is there but lacks a key takes the key's own default (no core,
+priority 0), exactly as serde fills them in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+
+from .rt import RtSpec
+
+MODES = ("realtime", "lockstep")
+
+
+@dataclass
+class Options:
+    """The command line (or `MAGLEV_*` environment) of a controller."""
+
+    config: str | None = None
+    namespace: str | None = None
+    mode: str | None = None
+    stats: str | None = None
+    hist_dir: str | None = None
+    nonce: int | None = None
+    machine: str | None = None
+    require_rt: bool = False
+
+
+def _u64(text: str) -> int:
+    """A decimal u64 (for `--nonce`)."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value < 2**64:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a decimal u64")
+    return value
+
+
+def parse_options(argv: list[str] | None, prog: str | None = None) -> Options:
+    """Parses `argv` (default `sys.argv[1:]`), each flag falling back to its
+    environment variable (an empty variable counts as unset)."""
+
+    def env(name: str) -> str | None:
+        return os.environ.get(name) or None
+
+    p = argparse.ArgumentParser(
+        prog=prog,
+        description="A maglev-rt controller (maglev_sdk.run): answers each sensor frame with a command.",
+    )
+    p.add_argument("--config", metavar="FILE", default=env("MAGLEV_CONFIG"),
+                   help="run config TOML [env: MAGLEV_CONFIG]")
+    p.add_argument("--namespace", metavar="NS", default=env("MAGLEV_NAMESPACE"),
+                   help="iceoryx2 namespace, services maglev/<NS>/... [env: MAGLEV_NAMESPACE]")
+    p.add_argument("--mode", choices=MODES, default=env("MAGLEV_MODE"),
+                   help="realtime or lockstep (how the controller waits) [env: MAGLEV_MODE]")
+    p.add_argument("--stats", metavar="PATH", default=env("MAGLEV_STATS"),
+                   help="write the stats JSON here at exit [env: MAGLEV_STATS]")
+    p.add_argument("--hist-dir", metavar="DIR", default=env("MAGLEV_HIST_DIR"),
+                   help="write .hlog and .hgrm files of jitter and execution time into DIR "
+                        "[env: MAGLEV_HIST_DIR]")
+    p.add_argument("--nonce", metavar="N", type=_u64, default=env("MAGLEV_NONCE"),
+                   help="the launcher's nonce, sent in the handshake [env: MAGLEV_NONCE]")
+    p.add_argument("--machine", metavar="FILE", default=env("MAGLEV_MACHINE"),
+                   help="machine JSON of `maglev model allocation --json` [env: MAGLEV_MACHINE]")
+    p.add_argument("--require-rt", action="store_true",
+                   help="make any refused real-time request fatal")
+    a = p.parse_args(argv)
+    if a.mode is not None and a.mode not in MODES:
+        p.error(f"MAGLEV_MODE must be one of {', '.join(MODES)}, got {a.mode!r}")
+    return Options(a.config, a.namespace, a.mode, a.stats, a.hist_dir, a.nonce, a.machine, a.require_rt)
+
+
+@dataclass
+class Settings:
+    """What the runner needs from the options and the run config."""
+
+    table: dict
+    """The whole config file (empty without one)."""
+    namespace: str
+    mode: str
+    connect_timeout_ms: int
+    require_rt: bool
+    rate_hz: float
+    period_ns: int
+    spin_ns: int
+    """Busy-poll window before the next frame is due, ns (`[rt.controller] wait.spin_us`)."""
+    rt: RtSpec
+    """`[rt.controller]` as requested for this mode (lockstep keeps SCHED_OTHER)."""
+
+
+def load_table(path: str | None) -> dict:
+    """The config file as a dict (`{}` without a file)."""
+    if path is None:
+        return {}
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except OSError as e:
+        raise ValueError(f"reading {path}: {e.strerror}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"parsing {path}: {e}") from e
+
+
+def _rt_spec(rt: dict | None) -> tuple[RtSpec, int]:
+    """`[rt.controller]` and its busy-poll window (µs), with the Rust defaults."""
+    if rt is None:
+        return RtSpec(), 50
+    wait = rt.get("wait", {})
+    return (
+        RtSpec(
+            core=rt.get("core"),
+            priority=int(rt.get("priority", 0)),
+            lock_memory=bool(rt.get("lock_memory", True)),
+            timer_slack_ns=int(rt.get("timer_slack_ns", 1)),
+            cpu_dma_latency_us=int(rt.get("cpu_dma_latency_us", 0)),
+        ),
+        int(wait.get("spin_us", 30)),
+    )
+
+
+def resolve(opts: Options) -> Settings:
+    """Reads the config file and applies the options over it."""
+    table = load_table(opts.config)
+    run = table.get("run", {})
+    ctl = table.get("controller", {})
+    mode = opts.mode or run.get("mode", "realtime")
+    if mode not in MODES:
+        raise ValueError(f"[run] mode must be one of {', '.join(MODES)}, got {mode!r}")
+    rate = float(ctl.get("rate_hz", 10_000.0))
+    if not (rate > 0.0 and rate != float("inf")):
+        raise ValueError(f"[controller] rate_hz must be a positive number, got {rate}")
+    spec, spin_us = _rt_spec(table.get("rt", {}).get("controller"))
+    if mode == "lockstep":
+        # Lockstep is not timed and the plant polls by yielding: SCHED_FIFO would
+        # starve the normal-priority logger sharing a core (as the Rust side does).
+        spec.priority = 0
+    return Settings(
+        table=table,
+        namespace=opts.namespace or str(run.get("namespace", "default")),
+        mode=mode,
+        connect_timeout_ms=int(run.get("connect_timeout_ms", 5000)),
+        require_rt=opts.require_rt or bool(run.get("require_rt", False)),
+        rate_hz=rate,
+        period_ns=math.floor(1e9 / rate + 0.5),
+        spin_ns=spin_us * 1000,
+        rt=spec,
+    )
