@@ -18,43 +18,16 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 const T: Duration = Duration::from_secs(120);
 
 fn maglev_run(args: &[&str]) -> (Value, i32) {
-    let dir = scratch_dir("run").unwrap();
-    let ns = unique("e2e");
-    let d = dir.to_str().unwrap();
-    let mut full = vec!["run", "--json", "--out", d, "--namespace", &ns];
-    full.extend_from_slice(args);
-    let out = run("maglev", &full, T).unwrap();
-    let mut report: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("report.json"))
-            .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
-    )
-    .unwrap();
-    report["run_dir"] = Value::String(d.to_string());
-    (report, out.status.code().unwrap_or(-1))
+    maglev_e2e::maglev_run("run", args).unwrap()
 }
 
-/// The services' logs of a run, for failure messages.
 fn logs(r: &Value) -> String {
-    let Some(dir) = r["run_dir"].as_str() else {
-        return String::new();
-    };
-    ["plant", "controller", "logger"]
-        .iter()
-        .map(|s| {
-            let text = std::fs::read_to_string(std::path::Path::new(dir).join(format!("{s}.log")))
-                .unwrap_or_default();
-            format!("--- {s}.log\n{text}")
-        })
-        .collect()
+    maglev_e2e::run_logs(r)
 }
 
 fn no_services_left(ns: &str) {
-    let out = run("maglev", &["ipc", "list", "--namespace", ns], T).unwrap();
-    assert!(
-        out.status.success() && out.stdout.trim().is_empty(),
-        "stale iceoryx2 services of {ns}:\n{}",
-        out.stdout
-    );
+    let left = maglev_e2e::services_left(ns).unwrap();
+    assert!(left.is_none(), "stale iceoryx2 services of {ns}:\n{left:?}");
 }
 
 #[test]

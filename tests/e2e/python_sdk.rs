@@ -14,11 +14,10 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use maglev_e2e::{python, repo_root, run, scratch_dir, unique};
+use maglev_e2e::{python, repo_root, scratch_dir};
 use serde_json::Value;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-const T: Duration = Duration::from_secs(120);
 
 /// The shell command running `script` (relative to the repository) with the test
 /// environment's Python.
@@ -31,47 +30,25 @@ fn python_cmd(script: &str) -> String {
     )
 }
 
-/// `maglev run --json` with `args` in a fresh folder and namespace: the report (with
-/// `run_dir` added), the exit code and how long the run took.
+/// `maglev run --json ARGS`: the report (with `run_dir` added), the exit code and
+/// how long the run took.
 fn maglev_run(args: &[&str]) -> (Value, i32, Duration) {
-    let dir = scratch_dir("py").unwrap();
-    let ns = unique("e2e-py");
-    let d = dir.to_str().unwrap();
-    let mut full = vec!["run", "--json", "--out", d, "--namespace", &ns];
-    full.extend_from_slice(args);
     let started = Instant::now();
-    let out = run("maglev", &full, T).unwrap();
-    let took = started.elapsed();
-    let mut report: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("report.json"))
-            .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
-    )
-    .unwrap();
-    report["run_dir"] = Value::String(d.to_string());
-    (report, out.status.code().unwrap_or(-1), took)
+    let (r, code) = maglev_e2e::maglev_run("py", args).unwrap();
+    (r, code, started.elapsed())
 }
 
-/// A log file of a run (empty if missing).
 fn log(r: &Value, service: &str) -> String {
-    let dir = Path::new(r["run_dir"].as_str().unwrap_or_default());
-    std::fs::read_to_string(dir.join(format!("{service}.log"))).unwrap_or_default()
+    maglev_e2e::run_log(r, service)
 }
 
-/// The services' logs of a run, for failure messages.
 fn logs(r: &Value) -> String {
-    ["plant", "controller", "logger"]
-        .iter()
-        .map(|s| format!("--- {s}.log\n{}", log(r, s)))
-        .collect()
+    maglev_e2e::run_logs(r)
 }
 
 fn no_services_left(ns: &str) {
-    let out = run("maglev", &["ipc", "list", "--namespace", ns], T).unwrap();
-    assert!(
-        out.status.success() && out.stdout.trim().is_empty(),
-        "stale iceoryx2 services of {ns}:\n{}",
-        out.stdout
-    );
+    let left = maglev_e2e::services_left(ns).unwrap();
+    assert!(left.is_none(), "stale iceoryx2 services of {ns}:\n{left:?}");
 }
 
 /// The checks every successful run of a Python controller must pass: exit 0,

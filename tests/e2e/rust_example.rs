@@ -11,13 +11,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::sync::Mutex;
-use std::time::Duration;
 
-use maglev_e2e::{bin_dir, run, scratch_dir, unique};
+use maglev_e2e::bin_dir;
 use serde_json::Value;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-const T: Duration = Duration::from_secs(120);
 
 /// The `--controller-cmd` of the example (a shell command: the path is quoted).
 fn lqr_cmd() -> String {
@@ -30,37 +28,12 @@ fn lqr_cmd() -> String {
     format!("'{}'", p.display())
 }
 
-/// `maglev run --json` with `args` in a fresh folder and namespace: the report and
-/// the exit code.
 fn maglev_run(args: &[&str]) -> (Value, i32) {
-    let dir = scratch_dir("rust-example").unwrap();
-    let ns = unique("e2e-lqr");
-    let d = dir.to_str().unwrap();
-    let mut full = vec!["run", "--json", "--out", d, "--namespace", &ns];
-    full.extend_from_slice(args);
-    let out = run("maglev", &full, T).unwrap();
-    let mut report: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("report.json"))
-            .unwrap_or_else(|e| panic!("no report.json ({e}); stderr:\n{}", out.stderr)),
-    )
-    .unwrap();
-    report["run_dir"] = Value::String(d.to_string());
-    (report, out.status.code().unwrap_or(-1))
+    maglev_e2e::maglev_run("rust-example", args).unwrap()
 }
 
-/// The services' logs of a run, for failure messages.
 fn logs(r: &Value) -> String {
-    let Some(dir) = r["run_dir"].as_str() else {
-        return String::new();
-    };
-    ["plant", "controller", "logger"]
-        .iter()
-        .map(|s| {
-            let text = std::fs::read_to_string(std::path::Path::new(dir).join(format!("{s}.log")))
-                .unwrap_or_default();
-            format!("--- {s}.log\n{text}")
-        })
-        .collect()
+    maglev_e2e::run_logs(r)
 }
 
 /// The run ended cleanly, the rotor stayed within its limits, and the controller

@@ -177,3 +177,54 @@ pub fn run(name: &str, args: &[&str], timeout: Duration) -> Result<Finished, E2e
         stderr: t_err.join().unwrap_or_default(),
     })
 }
+
+/// `maglev run --json ARGS` in a fresh output folder and iceoryx2 namespace (both
+/// named after `prefix`), with a hard timeout: the run's `report.json` with
+/// `run_dir` added, and the exit code (-1 if killed by a signal).
+pub fn maglev_run(prefix: &str, args: &[&str]) -> Result<(serde_json::Value, i32), E2eError> {
+    let dir = scratch_dir(prefix)?;
+    let ns = unique(&format!("e2e-{prefix}"));
+    let d = dir.to_string_lossy().to_string();
+    let mut full = vec!["run", "--json", "--out", &d, "--namespace", &ns];
+    full.extend_from_slice(args);
+    let out = run("maglev", &full, Duration::from_secs(120))?;
+    let text = std::fs::read_to_string(dir.join("report.json")).map_err(|e| {
+        E2eError::Io(std::io::Error::other(format!(
+            "no report.json ({e}); stderr:\n{}",
+            out.stderr
+        )))
+    })?;
+    let mut report: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| E2eError::Io(std::io::Error::other(e)))?;
+    report["run_dir"] = serde_json::Value::String(d);
+    Ok((report, out.status.code().unwrap_or(-1)))
+}
+
+/// The log of `service` in the folder of a run report (empty if missing).
+pub fn run_log(report: &serde_json::Value, service: &str) -> String {
+    let dir = Path::new(report["run_dir"].as_str().unwrap_or_default());
+    std::fs::read_to_string(dir.join(format!("{service}.log"))).unwrap_or_default()
+}
+
+/// The services' logs of a run, for failure messages.
+pub fn run_logs(report: &serde_json::Value) -> String {
+    ["plant", "controller", "logger"]
+        .iter()
+        .map(|s| format!("--- {s}.log\n{}", run_log(report, s)))
+        .collect()
+}
+
+/// Whether no iceoryx2 service of namespace `ns` is left (`maglev ipc list`); the
+/// list if some are.
+pub fn services_left(ns: &str) -> Result<Option<String>, E2eError> {
+    let out = run(
+        "maglev",
+        &["ipc", "list", "--namespace", ns],
+        Duration::from_secs(30),
+    )?;
+    Ok(if out.status.success() && out.stdout.trim().is_empty() {
+        None
+    } else {
+        Some(out.stdout)
+    })
+}

@@ -837,13 +837,7 @@ impl Controller for LqrController {
         let cmd = ActuatorCommand {
             tick: frame.tick,
             frame_publish_time_ns: frame.publish_time_ns,
-            receive_time_ns: 0,
-            publish_time_ns: 0,
-            control_currents_a: currents.lateral_a,
-            axial_imbalance_a: currents.axial_imbalance_a,
-            controller_id: self.controller_id,
-            status: flags,
-            reserved: 0,
+            ..currents.command(self.controller_id, flags)
         };
         self.last = cmd;
         cmd

@@ -341,9 +341,6 @@ impl Controller for PidController {
             out[4] -= h * self.rate_x.error_rate();
         }
         let currents = self.machine.currents(&out);
-        if currents.limited {
-            flags |= status::CURRENT_LIMITED;
-        }
         self.internals = ControllerInternals {
             measured: meas,
             reference,
@@ -352,13 +349,7 @@ impl Controller for PidController {
         let cmd = ActuatorCommand {
             tick: frame.tick,
             frame_publish_time_ns: frame.publish_time_ns,
-            receive_time_ns: 0,
-            publish_time_ns: 0,
-            control_currents_a: currents.lateral_a,
-            axial_imbalance_a: currents.axial_imbalance_a,
-            controller_id: self.cfg.controller_id,
-            status: flags,
-            reserved: 0,
+            ..currents.command(self.cfg.controller_id, flags)
         };
         self.last = cmd;
         cmd

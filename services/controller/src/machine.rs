@@ -29,6 +29,26 @@ pub struct Currents {
     pub limited: bool,
 }
 
+impl Currents {
+    /// The command carrying these currents, with `controller_id` and the `status`
+    /// bits (`CURRENT_LIMITED` added when the limit acted). The runner fills the
+    /// tick and the stamps.
+    pub fn command(&self, controller_id: u64, status: u32) -> maglev_types::ActuatorCommand {
+        let limited = if self.limited {
+            maglev_types::status::CURRENT_LIMITED
+        } else {
+            0
+        };
+        maglev_types::ActuatorCommand {
+            control_currents_a: self.lateral_a,
+            axial_imbalance_a: self.axial_imbalance_a,
+            controller_id,
+            status: status | limited,
+            ..maglev_types::ActuatorCommand::default()
+        }
+    }
+}
+
 /// The controller's nominal view of the machine.
 #[derive(Debug, Clone)]
 pub struct MachineView {

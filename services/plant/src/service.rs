@@ -928,7 +928,8 @@ impl Loop<'_> {
                     }
                 }
             } else {
-                self.decide_lockstep(k, answer, newest);
+                // A valid or invalid answer to frame k, for the period k → k+1.
+                self.decide(k, answer, newest);
             }
             self.plant.advance();
             self.after_advance();
@@ -937,25 +938,6 @@ impl Loop<'_> {
             self.housekeeping(done);
         }
         Ok(())
-    }
-
-    /// Lockstep: the answer to frame k applies to the period k → k+1.
-    #[inline]
-    fn decide_lockstep(&mut self, k: u64, answer: Answer, newest: Option<ActuatorCommand>) {
-        if answer == Answer::Valid {
-            self.stale_in_a_row = 0;
-        } else {
-            self.stale_in_a_row += 1;
-        }
-        match newest {
-            Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
-                self.apply(&cmd, k);
-                if answer != Answer::Valid {
-                    self.plant.count_stale();
-                }
-            }
-            _ => self.set_safe_state(true, k),
-        }
     }
 }
 
