@@ -387,7 +387,8 @@ class _Runner:
                         failures += 1
                     rec_jitter(t_recv - fp)
                     rec_exec(t_pub - t_recv)
-                    if t_pub - fp > period:
+                    # Realtime only: in lockstep nothing waits on the clock.
+                    if realtime and t_pub - fp > period:
                         misses += 1
                     last_pub = fp
                     last_sim = frame.sim_time_ns

@@ -364,7 +364,11 @@ where
             send_failures += 1;
         }
         exec.record(cmd.publish_time_ns.saturating_sub(t_recv));
-        if cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns {
+        // Realtime only: in lockstep the plant waits for the answer, nothing waits
+        // on the clock, and a slow answer is no miss.
+        if run.mode == Mode::Realtime
+            && cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns
+        {
             misses += 1;
         }
         last_pub_ns = f.publish_time_ns;

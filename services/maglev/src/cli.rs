@@ -692,10 +692,11 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         None => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
         Some(stable) => writeln!(
             out,
-            "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad); stale ticks {}, safe-state ticks {}; lost samples {}",
+            "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad, max |z| {:.3e} m); stale ticks {}, safe-state ticks {}; lost samples {}",
             if stable { "STABLE" } else { "NOT STABLE" },
             r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
             r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+            r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
             r["stale_ticks"],
             r["safe_state_ticks"],
             if r["lost_samples"].is_null() {
@@ -704,6 +705,26 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
                 r["lost_samples"].to_string()
             }
         )?,
+    }
+    let ctl = &r["services"]["controller"];
+    if let Some(skipped) = ctl["overruns"].as_u64().filter(|n| *n > 0) {
+        writeln!(
+            out,
+            "controller skipped {skipped} frames (it fell behind and answered the newest)"
+        )?;
+    }
+    if r["stable"] == Value::Bool(false)
+        && let Some(safe) = r["safe_state_ticks"].as_u64().filter(|n| *n > 1)
+    {
+        writeln!(
+            out,
+            "why: for {safe} ticks the plant had no valid command for {} ticks in a row and applied its safe state (zero currents); controller misses {}, frames skipped {} (a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md)",
+            r["safe_state_after_ticks"]
+                .as_u64()
+                .map_or("?".to_string(), |n| n.to_string()),
+            ctl["deadline_misses"],
+            ctl["overruns"],
+        )?;
     }
     let c = &r["controller"];
     if c["bound"] == Value::Bool(true) {

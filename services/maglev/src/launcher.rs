@@ -796,6 +796,7 @@ fn build_report(
                    "axial_m": r.plant.axial_limit_m},
         "stale_ticks": pe("stale_ticks"),
         "safe_state_ticks": pe("safe_state_ticks"),
+        "safe_state_after_ticks": r.run.safe_state_after_ticks,
         // Nothing recorded (no logger, or it left no stats): losses are unknown, not 0.
         "lost_samples": if logger.is_some() { json!(lost_sensor + lost_truth + lost_command) } else { Value::Null },
         "lost_by_stream": if logger.is_some() {

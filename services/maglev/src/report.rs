@@ -386,6 +386,7 @@ fn build_json(i: &Inputs) -> Value {
         "limits": {"radial_m": c.radial_limit_m, "tilt_rad": c.tilt_limit_rad, "axial_m": c.axial_limit_m},
         "stale_ticks": plant.map(|s| s["stale_ticks"].clone()),
         "safe_state_ticks": plant.map(|s| s["safe_state_ticks"].clone()),
+        "safe_state_after_ticks": i.cfg.run.safe_state_after_ticks,
         "lost_samples": lost_total,
         "lost_by_stream": {"sensor": lost_sensor, "command": lost_command, "truth": lost_truth},
         "truth_every": every,
