@@ -207,6 +207,40 @@ impl Default for ControllerConfig {
     }
 }
 
+impl maglev_runtime::validate::Validate for ControllerConfig {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.positive("rate_hz", self.rate_hz, 1e6, " Hz");
+        c.positive(
+            "derivative_filter_hz",
+            self.derivative_filter_hz,
+            1e6,
+            " Hz",
+        );
+        c.positive("force_limit_n", self.force_limit_n, 1e9, " N");
+        c.positive("torque_limit_nm", self.torque_limit_nm, 1e9, " N·m");
+        c.float(
+            "current_limit_a",
+            self.current_limit_a,
+            0.0,
+            1e6,
+            " A (0 = the geometry's limit)",
+        );
+        c.table("nominal", |n| {
+            n.table("rotor", |r| {
+                r.positive("mass_kg", self.nominal.rotor.mass_kg, 1e6, " kg");
+            });
+            n.table("sensors", |s| {
+                s.positive(
+                    "radial_spacing_m",
+                    self.nominal.sensors.radial_spacing_m,
+                    100.0,
+                    " m",
+                );
+            });
+        });
+    }
+}
+
 /// What the controller computed besides the command (for logging and analysis).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControllerInternals {

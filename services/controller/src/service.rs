@@ -39,7 +39,7 @@ use serde_json::json;
 use crate::{Controller, ControllerConfig, PidController};
 
 /// The part of a run config file the controller reads.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
 #[serde(default)]
 pub struct ControllerFile {
     /// `[run]`.
@@ -48,6 +48,14 @@ pub struct ControllerFile {
     pub controller: ControllerConfig,
     /// `[rt]`.
     pub rt: RtSection,
+}
+
+impl maglev_runtime::validate::Validate for ControllerFile {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.table("run", |t| self.run.validate(t));
+        c.table("controller", |t| self.controller.validate(t));
+        c.table("rt", |t| self.rt.validate(t));
+    }
 }
 
 /// Options of one controller service run: the command line of `maglev controller`
@@ -115,9 +123,8 @@ pub fn load_file(path: Option<&PathBuf>) -> Result<(ControllerFile, toml::Table)
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             let table: toml::Table =
                 toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-            let file: ControllerFile = toml::Value::Table(table.clone())
-                .try_into()
-                .with_context(|| format!("parsing {}", p.display()))?;
+            // The same loader as every service: parse, then check every range.
+            let file = maglev_runtime::validate::load::<ControllerFile>(Some(p))?;
             Ok((file, table))
         }
     }

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
 use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::validate::{Checker, Validate};
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
 use maglev_types::{
     ActuatorCommand, Described, Event, LoopStats, PayloadDesc, PlantTruth, SensorFrame, Stream,
@@ -63,7 +64,7 @@ impl Default for LoggerConfig {
 }
 
 /// The part of a run config file the logger reads.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
 #[serde(default)]
 pub struct LoggerFile {
     /// `[run]`.
@@ -77,7 +78,7 @@ pub struct LoggerFile {
 }
 
 /// The plant's control rate, to turn command ticks into simulated time.
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
 #[serde(default)]
 pub struct PlantRate {
     /// Hz. Default 10 000.
@@ -89,6 +90,32 @@ impl Default for PlantRate {
         PlantRate {
             control_rate_hz: 10_000.0,
         }
+    }
+}
+
+impl Validate for LoggerConfig {
+    fn validate(&self, c: &mut Checker) {
+        c.int("truth_every", self.truth_every, 1, 1_000_000, " samples");
+        c.int("flush_ms", self.flush_ms, 10, 60_000, " ms");
+        c.require(
+            matches!(self.compression.as_str(), "zstd" | "lz4" | "none"),
+            "compression",
+            format!("{:?}", self.compression),
+            "must be \"zstd\", \"lz4\" or \"none\"",
+        );
+        c.int("chunk_kib", self.chunk_kib, 16, 1_048_576, " KiB");
+        c.int("poll_us", self.poll_us, 50, 1_000_000, " µs");
+    }
+}
+
+impl Validate for LoggerFile {
+    fn validate(&self, c: &mut Checker) {
+        c.table("run", |t| self.run.validate(t));
+        c.table("logger", |t| self.logger.validate(t));
+        c.table("rt", |t| self.rt.validate(t));
+        c.table("plant", |t| {
+            t.positive("control_rate_hz", self.plant.control_rate_hz, 1e6, " Hz");
+        });
     }
 }
 
@@ -244,14 +271,7 @@ impl Recorder {
 
 /// Runs the logger until SIGINT/SIGTERM, then drains, finishes the MCAP and reports.
 pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
-    let mut file: LoggerFile = match &opts.config {
-        None => LoggerFile::default(),
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-    };
+    let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }

@@ -123,8 +123,9 @@ pub struct RunArgs {
     /// built-in defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Simulated length of the run, s.
-    #[arg(long, value_name = "SECONDS", conflicts_with = "ticks")]
+    /// Simulated length of the run: seconds, or a number with a unit (250ms, 20s,
+    /// 5min, 1h); at most 10 days.
+    #[arg(long, value_name = "DURATION", conflicts_with = "ticks", value_parser = maglev_runtime::config::parse_duration_s)]
     pub duration: Option<f64>,
     /// Length of the run in control ticks (100 µs each at 10 kHz).
     #[arg(long)]
@@ -214,8 +215,9 @@ pub struct SimulateArgs {
     /// samples per run, decimated beyond). Metrics always use every tick.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub trace_every: u64,
-    /// Override the simulated duration of every run, s.
-    #[arg(long, value_name = "SECONDS")]
+    /// Override the simulated duration of every run: seconds, or a number with a
+    /// unit (250ms, 20s, 5min, 1h); at most 10 days.
+    #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
     pub duration: Option<f64>,
 }
 
@@ -478,8 +480,11 @@ fn significant(v: f64, digits: i32) -> String {
 fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
     let mut scenario = Scenario::resolve(&args.scenario)?;
     if let Some(d) = args.duration {
-        if !(d > 0.0 && d.is_finite()) {
-            bail!("--duration must be a positive number of seconds, got {d}");
+        let max_s = maglev_runtime::config::MAX_DURATION_S;
+        if !(d > 0.0 && d <= max_s) {
+            bail!(
+                "--duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
+            );
         }
         scenario.duration_s = d;
         for r in &mut scenario.runs {

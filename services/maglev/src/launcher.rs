@@ -26,8 +26,9 @@ struct RunFile {
     scenario: Option<String>,
     /// Variant of that scenario (default: its first run).
     variant: Option<String>,
-    /// Length of the run, s (overridden by `--duration` / `--ticks`).
-    duration_s: Option<f64>,
+    /// Length of the run, s, or a string with a unit ("20s", "5min", "1h");
+    /// overridden by `--duration` / `--ticks`.
+    duration_s: Option<maglev_runtime::config::Seconds>,
     run: Table,
     plant: Table,
     controller: Table,
@@ -122,7 +123,7 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         }
         None => RunFile {
             scenario: Some("dynamic-environment".into()),
-            duration_s: Some(5.0),
+            duration_s: Some(maglev_runtime::config::Seconds(5.0)),
             ..RunFile::default()
         },
     };
@@ -166,11 +167,14 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         run.seed = s;
     }
     run.require_rt |= req.require_rt;
-    run.ticks = match (req.ticks, req.duration_s, file.duration_s) {
+    let max_s = maglev_runtime::config::MAX_DURATION_S;
+    run.ticks = match (req.ticks, req.duration_s, file.duration_s.map(|d| d.0)) {
         (Some(t), _, _) => t,
         (None, Some(d), _) | (None, None, Some(d)) => {
-            if !(d > 0.0 && d.is_finite()) {
-                bail!("duration must be a positive number of seconds, got {d}");
+            if !(d > 0.0 && d <= max_s) {
+                bail!(
+                    "the duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
+                );
             }
             (d * plant.control_rate_hz).round() as u64
         }
@@ -181,21 +185,48 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         None if file.run.contains_key("namespace") => run.namespace,
         None => format!("run-{}-{}", std::process::id(), maglev_runtime::now_ns()),
     };
-    if (plant.control_rate_hz - controller.rate_hz).abs() > 1e-9 {
-        bail!(
-            "plant control_rate_hz {} differs from controller rate_hz {}",
-            plant.control_rate_hz,
-            controller.rate_hz
-        );
-    }
-    Ok(ResolvedRun {
+    let resolved = ResolvedRun {
         run,
         plant,
         controller,
         logger,
         rt,
         custom: file.custom.clone(),
-    })
+    };
+    validate(&resolved, path.as_deref())?;
+    Ok(resolved)
+}
+
+/// Checks the whole resolved configuration before any process starts, with the
+/// same range checks each service applies to its tables, and builds the plant
+/// model and the built-in controller once (what each service will do first).
+pub fn validate(r: &ResolvedRun, file: Option<&Path>) -> Result<()> {
+    use maglev_runtime::validate::{Invalid, check};
+    let mut violations = check(&r.run, "run");
+    violations.extend(check(&r.plant, "plant"));
+    violations.extend(check(&r.controller, "controller"));
+    violations.extend(check(&r.logger, "logger"));
+    violations.extend(check(&r.rt, "rt"));
+    if !violations.is_empty() {
+        return Err(Invalid {
+            file: file.map(Path::to_path_buf),
+            violations,
+        }
+        .into());
+    }
+    let from = file.map_or("the defaults".to_string(), |p| p.display().to_string());
+    if (r.plant.control_rate_hz - r.controller.rate_hz).abs() > 1e-9 {
+        bail!(
+            "{from}: `plant.control_rate_hz` = {} differs from `controller.rate_hz` = {}: the two must be equal",
+            r.plant.control_rate_hz,
+            r.controller.rate_hz
+        );
+    }
+    maglev_plant::Plant::new(&r.plant, r.run.seed)
+        .with_context(|| format!("{from}: [plant] does not make a plant model"))?;
+    maglev_controller::PidController::new(&r.controller)
+        .with_context(|| format!("{from}: [controller] does not make a controller"))?;
+    Ok(())
 }
 
 /// Runs `f` on a helper thread and waits at most `limit` for it (`None`: timed out;

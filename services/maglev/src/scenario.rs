@@ -3,7 +3,7 @@
 //! ```toml
 //! name = "step-position"          # shown in reports
 //! description = "…"
-//! duration_s = 0.4                # simulated length of each run, s
+//! duration_s = 0.4                # simulated length of each run, s (or "400ms", "5min")
 //! seed = 1                        # default seed (overridden by --seed)
 //!
 //! [plant]                         # any PlantConfig field (maglev-plant::config)
@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 
 use maglev_controller::{Axis, ControllerConfig};
 use maglev_plant::PlantConfig;
+use maglev_runtime::config::Seconds;
 use serde::Deserialize;
 use toml::{Table, Value};
 
@@ -104,7 +105,7 @@ struct RawScenario {
     name: String,
     #[serde(default)]
     description: String,
-    duration_s: f64,
+    duration_s: Seconds,
     #[serde(default = "default_seed")]
     seed: u64,
     #[serde(default)]
@@ -130,7 +131,7 @@ fn default_analysis() -> Analysis {
 struct RawVariant {
     name: String,
     #[serde(default)]
-    duration_s: Option<f64>,
+    duration_s: Option<Seconds>,
     #[serde(default)]
     plant: Table,
     #[serde(default)]
@@ -248,13 +249,33 @@ impl Scenario {
             message,
         };
         let raw: RawScenario = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
-        if !(raw.duration_s > 0.0 && raw.duration_s.is_finite()) {
-            return Err(invalid("duration_s must be > 0".into()));
+        let max_s = maglev_runtime::config::MAX_DURATION_S;
+        let duration_ok = |d: f64| d > 0.0 && d <= max_s;
+        let base_s = raw.duration_s.0;
+        if !duration_ok(base_s) {
+            return Err(invalid(format!(
+                "`duration_s` = {base_s}: must be a number of seconds above 0 and at most {max_s} (10 days)"
+            )));
         }
         let resolve = |name: &str, plant: &Table, controller: &Table, duration: Option<f64>| {
-            let duration_s = duration.unwrap_or(raw.duration_s);
-            if !(duration_s > 0.0 && duration_s.is_finite()) {
-                return Err(invalid(format!("[{name}] duration_s must be > 0")));
+            // A variant names its output files: no path, no surprise.
+            let name_ok = !name.is_empty()
+                && name.len() <= 64
+                && name != "."
+                && name != ".."
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.');
+            if !name_ok {
+                return Err(invalid(format!(
+                    "variant name {name:?}: must be 1 to 64 characters of A-Z, a-z, 0-9, '-', '_', '.' (it names output files)"
+                )));
+            }
+            let duration_s = duration.unwrap_or(base_s);
+            if !duration_ok(duration_s) {
+                return Err(invalid(format!(
+                    "[{name}] `duration_s` = {duration_s}: must be a number of seconds above 0 and at most {max_s} (10 days)"
+                )));
             }
             let mut p = raw.plant.clone();
             merge(&mut p, plant);
@@ -266,6 +287,12 @@ impl Scenario {
             let controller: ControllerConfig = Value::Table(c)
                 .try_into()
                 .map_err(|e| invalid(format!("[{name}] controller: {e}")))?;
+            let mut bad = maglev_runtime::validate::check(&plant, "plant");
+            bad.extend(maglev_runtime::validate::check(&controller, "controller"));
+            if !bad.is_empty() {
+                let lines: Vec<String> = bad.iter().map(ToString::to_string).collect();
+                return Err(invalid(format!("[{name}] {}", lines.join("; "))));
+            }
             Ok::<_, ScenarioError>(RunSpec {
                 name: name.to_string(),
                 plant,
@@ -278,10 +305,17 @@ impl Scenario {
         } else {
             raw.variant
                 .iter()
-                .map(|v| resolve(&v.name, &v.plant, &v.controller, v.duration_s))
+                .map(|v| resolve(&v.name, &v.plant, &v.controller, v.duration_s.map(|d| d.0)))
                 .collect::<Result<Vec<_>, _>>()?
         };
         let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return Err(invalid(format!(
+                    "two variants are named `{n}`: names must be unique (they name the output files)"
+                )));
+            }
+        }
         let need = |n: &str| {
             if names.contains(&n) {
                 Ok(())
@@ -325,7 +359,7 @@ impl Scenario {
         Ok(Scenario {
             name: raw.name,
             description: raw.description,
-            duration_s: raw.duration_s,
+            duration_s: base_s,
             seed: raw.seed,
             analysis: raw.analysis,
             runs,

@@ -328,3 +328,27 @@ impl PlantConfig {
         self.control_rate_hz * f64::from(self.substeps)
     }
 }
+
+impl maglev_runtime::validate::Validate for PlantConfig {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.positive("control_rate_hz", self.control_rate_hz, 1e6, " Hz");
+        c.int("substeps", u64::from(self.substeps), 1, 1000, "");
+        c.float("gravity_m_s2", self.gravity_m_s2, -100.0, 100.0, " m/s²");
+        c.positive("radial_limit_m", self.radial_limit_m, 1.0, " m");
+        c.positive("tilt_limit_rad", self.tilt_limit_rad, 1.0, " rad");
+        c.positive("axial_limit_m", self.axial_limit_m, 1.0, " m");
+        c.float(
+            "current_limit_a",
+            self.current_limit_a,
+            0.0,
+            1e6,
+            " A (0 = the geometry's limit)",
+        );
+        c.table("rotor", |r| {
+            r.positive("mass_kg", self.rotor.mass_kg, 1e6, " kg");
+            for (i, v) in self.rotor.inertia_kg_m2.iter().enumerate() {
+                r.positive(&format!("inertia_kg_m2[{i}]"), *v, 1e6, " kg·m²");
+            }
+        });
+    }
+}

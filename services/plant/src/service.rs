@@ -43,7 +43,7 @@ use sha2::{Digest, Sha256};
 use crate::{CommandCheck, Plant, PlantConfig, check_command};
 
 /// The part of a run config file the plant reads.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
 #[serde(default)]
 pub struct PlantFile {
     /// `[run]`.
@@ -97,16 +97,20 @@ pub struct PlantOptions {
     pub nonce: Option<u64>,
 }
 
-/// Loads `[run]`, `[plant]`, `[rt]` from `path` (missing tables take defaults).
-pub fn load_file(path: Option<&PathBuf>) -> Result<PlantFile> {
-    match path {
-        None => Ok(PlantFile::default()),
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
-        }
+impl maglev_runtime::validate::Validate for PlantFile {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.table("run", |t| self.run.validate(t));
+        c.table("plant", |t| self.plant.validate(t));
+        c.table("rt", |t| self.rt.validate(t));
     }
+}
+
+/// Loads `[run]`, `[plant]`, `[rt]` from `path` (missing tables take defaults) and
+/// checks every range, with the loader every service shares.
+pub fn load_file(path: Option<&PathBuf>) -> Result<PlantFile> {
+    Ok(maglev_runtime::validate::load::<PlantFile>(
+        path.map(PathBuf::as_path),
+    )?)
 }
 
 /// Wall-clock interval of the histogram logs and loop statistics, ns.

@@ -9,6 +9,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::rt::RtSpec;
 use crate::timer::{WaitKind, WaitStrategy};
+use crate::validate::{Checker, Validate};
+
+/// Most ticks a run may ask for: 10 days at 10 kHz (≥ 24 h at up to 100 kHz).
+pub const MAX_TICKS: u64 = 8_640_000_000;
+/// Longest run, s: 10 days (the tick cap at 10 kHz).
+pub const MAX_DURATION_S: f64 = 864_000.0;
+
+/// Largest stack prefault, KiB (the services' threads have 8 MiB stacks; prefaulting
+/// more than they have overflows them).
+pub const MAX_PREFAULT_STACK_KIB: usize = 4096;
 
 /// How the plant paces the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -104,9 +114,10 @@ pub fn effective_spec(spec: &RtSpec, mode: Mode) -> RtSpec {
 }
 
 /// `[rt]`: the three services. The two-core default: plant and logger on core 0
-/// (logger at normal priority), controller on core 1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// (logger at normal priority), controller on core 1. A partial table (say
+/// `[rt.plant]` with only `core = 1`) changes only the keys it names: the others
+/// keep that service's own defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RtSection {
     /// Plant: core 0, SCHED_FIFO 80, hybrid wait spinning the last 30 µs.
     pub plant: ServiceRt,
@@ -115,6 +126,46 @@ pub struct RtSection {
     pub controller: ServiceRt,
     /// Logger: core 0, SCHED_OTHER, sleeps between polls.
     pub logger: ServiceRt,
+}
+
+impl<'de> Deserialize<'de> for RtSection {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error as _;
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Partial {
+            plant: Option<toml::Table>,
+            controller: Option<toml::Table>,
+            logger: Option<toml::Table>,
+        }
+        let p = Partial::deserialize(d)?;
+        let def = RtSection::default();
+        let merge = |base: ServiceRt, over: Option<toml::Table>, name: &str| {
+            let Some(over) = over else {
+                return Ok(base);
+            };
+            let mut t = match toml::Value::try_from(base) {
+                Ok(toml::Value::Table(t)) => t,
+                _ => toml::Table::new(),
+            };
+            for (k, v) in over {
+                match (t.get_mut(&k), v) {
+                    (Some(toml::Value::Table(b)), toml::Value::Table(o)) => b.extend(o),
+                    (_, v) => {
+                        t.insert(k, v);
+                    }
+                }
+            }
+            toml::Value::Table(t)
+                .try_into::<ServiceRt>()
+                .map_err(|e| D::Error::custom(format!("[rt.{name}]: {}", e.message())))
+        };
+        Ok(RtSection {
+            plant: merge(def.plant, p.plant, "plant")?,
+            controller: merge(def.controller, p.controller, "controller")?,
+            logger: merge(def.logger, p.logger, "logger")?,
+        })
+    }
 }
 
 impl Default for RtSection {
@@ -144,5 +195,255 @@ impl Default for RtSection {
                 },
             },
         }
+    }
+}
+
+impl Validate for RunSection {
+    fn validate(&self, c: &mut Checker) {
+        let ns_ok = !self.namespace.is_empty()
+            && self.namespace.len() <= 64
+            && self
+                .namespace
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
+        c.require(
+            ns_ok,
+            "namespace",
+            format!("{:?}", self.namespace),
+            "must be 1 to 64 characters of A-Z, a-z, 0-9, '-', '_', '.'",
+        );
+        c.int(
+            "ticks",
+            self.ticks,
+            1,
+            MAX_TICKS,
+            " (at least one tick; at most 10 days at 10 kHz)",
+        );
+        c.int(
+            "safe_state_after_ticks",
+            self.safe_state_after_ticks,
+            1,
+            1_000_000,
+            " ticks",
+        );
+        c.int(
+            "lockstep_timeout_ms",
+            self.lockstep_timeout_ms,
+            1,
+            3_600_000,
+            " ms",
+        );
+        c.int("command_poll_us", self.command_poll_us, 0, 10_000, " µs");
+        c.int(
+            "connect_timeout_ms",
+            self.connect_timeout_ms,
+            1,
+            3_600_000,
+            " ms",
+        );
+    }
+}
+
+impl Validate for RtSpec {
+    fn validate(&self, c: &mut Checker) {
+        let cpus = crate::rt::configured_cpus();
+        if let Some(core) = self.core {
+            c.require(
+                core < cpus,
+                "core",
+                core,
+                &format!("must be below the number of CPUs of this machine ({cpus})"),
+            );
+        }
+        c.int(
+            "priority",
+            u64::from(self.priority),
+            0,
+            99,
+            " (0 = SCHED_OTHER, 1-99 = SCHED_FIFO)",
+        );
+        c.int(
+            "prefault_stack_kib",
+            self.prefault_stack_kib as u64,
+            0,
+            MAX_PREFAULT_STACK_KIB as u64,
+            " KiB",
+        );
+        c.int(
+            "timer_slack_ns",
+            self.timer_slack_ns,
+            1,
+            1_000_000_000,
+            " ns",
+        );
+        c.require(
+            self.cpu_dma_latency_us <= 1_000_000,
+            "cpu_dma_latency_us",
+            self.cpu_dma_latency_us,
+            "must be at most 1000000 µs (negative: make no request)",
+        );
+    }
+}
+
+impl Validate for ServiceRt {
+    fn validate(&self, c: &mut Checker) {
+        self.spec.validate(c);
+        c.table("wait", |w| {
+            w.int("spin_us", self.wait.spin_us, 0, 1_000_000, " µs");
+        });
+    }
+}
+
+impl Validate for RtSection {
+    fn validate(&self, c: &mut Checker) {
+        c.table("plant", |t| self.plant.validate(t));
+        c.table("controller", |t| self.controller.validate(t));
+        c.table("logger", |t| self.logger.validate(t));
+    }
+}
+
+/// Parses a duration: plain seconds (`20`, `0.5`) or a number with a unit: `ns`,
+/// `us`/`µs`, `ms`, `s`, `min`, `h` (`250ms`, `20s`, `5min`, `1.5h`). Returns
+/// seconds; the caller checks the range.
+pub fn parse_duration_s(text: &str) -> Result<f64, String> {
+    let t = text.trim();
+    let split = t
+        .find(|c: char| {
+            !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+' || c == 'e' || c == 'E')
+        })
+        .unwrap_or(t.len());
+    // "1e3s" is a number then a unit; "5min" must not read the `m` as an exponent.
+    let (num, unit) = t.split_at(split);
+    let value: f64 = num.trim().parse().map_err(|_| {
+        format!("`{text}` is not a duration: write seconds (20, 0.5) or a number with ns, us, ms, s, min or h (250ms, 20s, 5min, 1h)")
+    })?;
+    // Sub-second units divide (100 us is exactly 1e-4 s, not 100 × 1e-6).
+    let s = match unit.trim() {
+        "" | "s" => value,
+        "ns" => value / 1e9,
+        "us" | "µs" => value / 1e6,
+        "ms" => value / 1e3,
+        "min" => value * 60.0,
+        "h" => value * 3600.0,
+        other => {
+            return Err(format!(
+                "`{text}`: unknown unit `{other}` (use ns, us, ms, s, min or h)"
+            ));
+        }
+    };
+    if s.is_finite() {
+        Ok(s)
+    } else {
+        Err(format!("`{text}` is not a finite duration"))
+    }
+}
+
+/// A duration in a config file: plain seconds or a string with a unit (see
+/// [`parse_duration_s`]); serialised as plain seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Seconds(pub f64);
+
+impl<'de> Deserialize<'de> for Seconds {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Seconds;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("seconds, or a string such as \"20s\", \"5min\", \"1h\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Seconds, E> {
+                Ok(Seconds(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Seconds, E> {
+                Ok(Seconds(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Seconds, E> {
+                Ok(Seconds(v as f64))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Seconds, E> {
+                parse_duration_s(v).map(Seconds).map_err(E::custom)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::validate::check;
+
+    #[test]
+    fn durations_take_units() {
+        for (t, s) in [
+            ("20", 20.0),
+            ("0.5", 0.5),
+            ("20s", 20.0),
+            ("5min", 300.0),
+            ("1h", 3600.0),
+            ("1.5h", 5400.0),
+            ("250ms", 0.25),
+            ("100 us", 1e-4),
+        ] {
+            assert_eq!(parse_duration_s(t), Ok(s), "{t}");
+        }
+        for bad in ["", "fast", "5 minutes", "1e999", "nan"] {
+            assert!(parse_duration_s(bad).is_err(), "{bad}");
+        }
+        #[derive(Deserialize)]
+        struct F {
+            d: Seconds,
+        }
+        let f: Result<F, _> = toml::from_str("d = \"5min\"");
+        assert_eq!(f.map(|f| f.d), Ok(Seconds(300.0)));
+        let f: Result<F, _> = toml::from_str("d = 7");
+        assert_eq!(f.map(|f| f.d), Ok(Seconds(7.0)));
+    }
+
+    #[test]
+    fn a_partial_rt_table_keeps_the_services_other_defaults() {
+        let rt: RtSection = match toml::from_str("[plant]\ncore = 1\n") {
+            Ok(r) => r,
+            Err(e) => unreachable!("{e}"),
+        };
+        assert_eq!(rt.plant.spec.core, Some(1));
+        assert_eq!(
+            rt.plant.spec.priority, 80,
+            "the plant's own default priority"
+        );
+        assert_eq!(rt.controller, RtSection::default().controller);
+        let bad: Result<RtSection, _> = toml::from_str("[plant]\nbogus = 1\n");
+        assert!(bad.is_err());
+    }
+
+    #[test]
+    fn out_of_range_values_are_named_with_their_range() {
+        let mut rt = RtSection::default();
+        rt.plant.spec.priority = 200;
+        rt.plant.spec.prefault_stack_kib = 16384;
+        rt.controller.spec.core = Some(64);
+        let v = check(&rt, "rt");
+        let keys: Vec<&str> = v.iter().map(|v| v.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "rt.plant.priority",
+                "rt.plant.prefault_stack_kib",
+                "rt.controller.core"
+            ]
+        );
+        assert!(
+            v[0].to_string().contains("= 200: must be 0 to 99"),
+            "{}",
+            v[0]
+        );
+        let run = RunSection {
+            ticks: 0,
+            namespace: "a/b".into(),
+            ..RunSection::default()
+        };
+        let v = check(&run, "run");
+        assert_eq!(v.len(), 2, "{v:?}");
     }
 }

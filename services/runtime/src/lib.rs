@@ -8,7 +8,9 @@
 //! - [`ipc`]: the iceoryx2 node and the namespace's three streams;
 //! - [`config`]: the run-level config shared by the services;
 //! - [`signal`]: SIGINT/SIGTERM as a flag polled by the loops;
-//! - [`stats`]: the per-service report written at exit.
+//! - [`stats`]: the per-service report written at exit;
+//! - [`validate`]: the documented range of every config field, checked before
+//!   anything starts, and the one loader of the services.
 
 pub mod clock;
 pub mod config;
@@ -21,6 +23,7 @@ pub mod signal;
 pub mod stats;
 pub mod telemetry;
 pub mod timer;
+pub mod validate;
 
 pub use clock::now_ns;
 pub use config::{Mode, RtSection, RunSection, ServiceRt};

@@ -1,0 +1,224 @@
+//! Bad input gets a clear error before anything starts: each probe is a run config,
+//! a scenario file or a command line that `maglev` must refuse with exit status 2,
+//! a message naming the key (or option) and what is allowed, and no backtrace or
+//! panic; and no process may have been started (no run folder with service logs).
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::time::Duration;
+
+use maglev_e2e::{run, scratch_dir};
+
+const T: Duration = Duration::from_secs(30);
+
+/// Run config files: (content, what the message must name).
+const CONFIGS: &[(&str, &str)] = &[
+    (
+        "[plant]\ngravity_m_s2 = nan\n",
+        "`plant.gravity_m_s2` = NaN",
+    ),
+    (
+        "[plant]\ngravity_m_s2 = inf\n",
+        "`plant.gravity_m_s2` = inf",
+    ),
+    (
+        "[plant]\ncontrol_rate_hz = 0.0\n",
+        "`plant.control_rate_hz` = 0",
+    ),
+    ("[plant]\nsubsteps = 0\n", "`plant.substeps` = 0"),
+    (
+        "[plant]\nradial_limit_m = -1.0\n",
+        "`plant.radial_limit_m` = -1",
+    ),
+    (
+        "[plant]\ncurrent_limit_a = -5.0\n",
+        "`plant.current_limit_a` = -5",
+    ),
+    (
+        "[plant.rotor]\nmass_kg = 0.0\n",
+        "`plant.rotor.mass_kg` = 0",
+    ),
+    (
+        "[plant.rotor]\ninertia_kg_m2 = [1.0, nan, 1.0]\n",
+        "`plant.rotor.inertia_kg_m2[1]` = NaN",
+    ),
+    (
+        "[plant.disturbance]\nforce_amplitude_n = nan\n",
+        "`plant.disturbance.force_amplitude_n` = NaN",
+    ),
+    (
+        "[controller]\nrate_hz = -1.0\n",
+        "`controller.rate_hz` = -1",
+    ),
+    (
+        "[controller]\nforce_limit_n = 0.0\n",
+        "`controller.force_limit_n` = 0",
+    ),
+    (
+        "[controller.position]\nkp = nan\n",
+        "`controller.position.kp` = NaN",
+    ),
+    (
+        "[controller]\nderivative_filter_hz = inf\n",
+        "`controller.derivative_filter_hz` = inf",
+    ),
+    ("[run]\nticks = 0\n", "`run.ticks` = 0"),
+    ("[run]\nnamespace = \"a/b\"\n", "`run.namespace` = \"a/b\""),
+    ("[run]\nnamespace = \"\"\n", "`run.namespace` = \"\""),
+    (
+        "[run]\nsafe_state_after_ticks = 0\n",
+        "`run.safe_state_after_ticks` = 0",
+    ),
+    (
+        "[run]\nconnect_timeout_ms = 0\n",
+        "`run.connect_timeout_ms` = 0",
+    ),
+    (
+        "[run]\nlockstep_timeout_ms = 99999999\n",
+        "`run.lockstep_timeout_ms` = 99999999",
+    ),
+    ("[rt.plant]\ncore = 64\n", "`rt.plant.core` = 64"),
+    (
+        "[rt.controller]\npriority = 200\n",
+        "`rt.controller.priority` = 200",
+    ),
+    (
+        "[rt.plant]\nprefault_stack_kib = 16384\n",
+        "`rt.plant.prefault_stack_kib` = 16384",
+    ),
+    (
+        "[rt.logger]\ntimer_slack_ns = 0\n",
+        "`rt.logger.timer_slack_ns` = 0",
+    ),
+    (
+        "[rt.plant.wait]\nspin_us = 5000000\n",
+        "`rt.plant.wait.spin_us` = 5000000",
+    ),
+    ("[rt.plant]\nbogus = 1\n", "bogus"),
+    (
+        "[logger]\ncompression = \"gz\"\n",
+        "`logger.compression` = \"gz\"",
+    ),
+    ("[logger]\ntruth_every = 0\n", "`logger.truth_every` = 0"),
+    ("[logger]\npoll_us = 1\n", "`logger.poll_us` = 1"),
+    ("[logger]\nflush_ms = 0\n", "`logger.flush_ms` = 0"),
+    ("[logger]\nchunk_kib = 1\n", "`logger.chunk_kib` = 1"),
+    ("duration_s = 1e12\n", "at most 864000"),
+    ("duration_s = -1\n", "above 0"),
+    ("duration_s = \"5 minutes\"\n", "unknown unit `minutes`"),
+    ("duration_s = \"soon\"\n", "is not a duration"),
+    ("[lqr]\nrotor_speed_rpm = 1.0\n", "unknown field `lqr`"),
+    (
+        "scenario = \"no-such-scenario\"\n",
+        "unknown scenario `no-such-scenario`",
+    ),
+    ("this is not toml\n", "parsing"),
+];
+
+/// Scenario files: (content, what the message must name).
+const SCENARIOS: &[(&str, &str)] = &[
+    (
+        "name = \"s\"\nduration_s = 1.0\n[[variant]]\nname = \"../../x\"\n",
+        "variant name \"../../x\"",
+    ),
+    (
+        "name = \"s\"\nduration_s = 1.0\n[[variant]]\nname = \"a\"\n[[variant]]\nname = \"a\"\n",
+        "two variants are named `a`",
+    ),
+    ("name = \"s\"\nduration_s = 1e12\n", "at most 864000"),
+    (
+        "name = \"s\"\nduration_s = \"1h\"\n[plant]\ngravity_m_s2 = nan\n",
+        "`plant.gravity_m_s2` = NaN",
+    ),
+    ("name = \"s\"\nduration_s = 0.0\n", "above 0"),
+];
+
+fn assert_clear_refusal(out: &maglev_e2e::Finished, want: &str, what: &str) {
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{what}: exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status.code(),
+        out.stdout,
+        out.stderr
+    );
+    assert!(
+        out.stderr.contains(want),
+        "{what}: the message does not name `{want}`:\n{}",
+        out.stderr
+    );
+    for bad in ["panicked", "RUST_BACKTRACE", "stack backtrace"] {
+        assert!(!out.stderr.contains(bad), "{what}: {bad}:\n{}", out.stderr);
+    }
+}
+
+#[test]
+fn bad_run_configs_are_refused_before_anything_starts() {
+    let dir = scratch_dir("bad-config").unwrap();
+    for (i, (content, want)) in CONFIGS.iter().enumerate() {
+        let cfg = dir.join(format!("bad-{i}.toml"));
+        std::fs::write(&cfg, content).unwrap();
+        let out_dir = dir.join(format!("out-{i}"));
+        let out = run(
+            "maglev",
+            &[
+                "run",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+            T,
+        )
+        .unwrap();
+        assert_clear_refusal(&out, want, &format!("config {content:?}"));
+        assert!(
+            !out_dir.join("plant.log").exists(),
+            "config {content:?}: a service was started"
+        );
+    }
+}
+
+#[test]
+fn bad_scenario_files_are_refused() {
+    let dir = scratch_dir("bad-scenario").unwrap();
+    for (i, (content, want)) in SCENARIOS.iter().enumerate() {
+        let path = dir.join(format!("bad-{i}.toml"));
+        std::fs::write(&path, content).unwrap();
+        let out = run(
+            "maglev",
+            &["simulate", "--scenario", path.to_str().unwrap()],
+            T,
+        )
+        .unwrap();
+        assert_clear_refusal(&out, want, &format!("scenario {content:?}"));
+    }
+}
+
+#[test]
+fn bad_command_lines_are_refused() {
+    for (args, want) in [
+        (&["run", "--duration", "0"][..], "above 0"),
+        (&["run", "--duration", "1e12"][..], "at most 864000"),
+        (&["run", "--duration", "5 parsecs"][..], "unknown unit"),
+        (&["run", "--duration", "nan"][..], "is not a duration"),
+        (&["run", "--ticks", "0"][..], "`run.ticks` = 0"),
+        (&["run", "--mode", "fast"][..], "invalid value 'fast'"),
+        (
+            &["run", "--config", "/no/such/file.toml"][..],
+            "/no/such/file.toml",
+        ),
+        (
+            &["simulate", "--scenario", "step-position", "--duration=-3"][..],
+            "above 0",
+        ),
+        (
+            &["simulate", "--scenario", "no-such"][..],
+            "unknown scenario",
+        ),
+    ] {
+        let out = run("maglev", args, T).unwrap();
+        assert_clear_refusal(&out, want, &format!("{args:?}"));
+    }
+}
