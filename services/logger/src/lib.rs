@@ -38,16 +38,20 @@ use serde_json::json;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LoggerConfig {
-    /// Record every Nth truth sample (1 = all, at the full 10 kHz). Default 1.
+    /// Record every Nth truth sample (1 = all, at the full 10 kHz); 1 to 1 000 000.
+    /// Default 1.
     pub truth_every: u64,
-    /// Close the current MCAP chunk and flush it to disk at least this often, ms.
-    /// Default 1000.
+    /// Close the current MCAP chunk and flush it to disk at least this often, ms
+    /// (or a string: "1s"); 10 to 60 000. Default 1000.
+    #[serde(deserialize_with = "maglev_runtime::config::de_ms")]
     pub flush_ms: u64,
     /// Chunk compression: `zstd`, `lz4` or `none`. Default `zstd`.
     pub compression: String,
-    /// Target uncompressed chunk size, KiB. Default 1024.
+    /// Target uncompressed chunk size, KiB; 16 to 1 048 576. Default 1024.
     pub chunk_kib: u64,
-    /// Polling period of the subscribers, µs. Default 1000.
+    /// Polling period of the subscribers, µs (or a string: "1ms"); 50 to
+    /// 1 000 000. Default 1000.
+    #[serde(deserialize_with = "maglev_runtime::config::de_us")]
     pub poll_us: u64,
 }
 

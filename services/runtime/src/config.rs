@@ -52,23 +52,31 @@ pub struct RunSection {
     pub namespace: String,
     /// Pacing. Default `realtime`.
     pub mode: Mode,
-    /// Control ticks the plant runs (period 1/control_rate). Default 50 000 (5 s).
+    /// Control ticks the plant runs (period 1/control_rate); 1 to 8.64·10⁹ (10 days at
+    /// 10 kHz). Default 50 000 (5 s).
     pub ticks: u64,
     /// Seed of every random source. Default 1.
     pub seed: u64,
     /// Any refused RT request is fatal. Default false (warn loudly).
     pub require_rt: bool,
     /// Realtime mode: consecutive ticks without a fresh command after which the plant
-    /// switches to its safe state (zero currents), ticks. Default 100 (10 ms).
+    /// switches to its safe state (zero currents), ticks; 1 to 1 000 000. Default 100
+    /// (10 ms).
     pub safe_state_after_ticks: u64,
     /// Lockstep mode: how long the plant waits for a command before counting a stale
-    /// tick and applying its safe state, ms. Default 1000.
+    /// tick and applying its safe state, ms (or a string: "1s"); 1 to 3 600 000.
+    /// Default 1000.
+    #[serde(deserialize_with = "de_ms")]
     pub lockstep_timeout_ms: u64,
     /// Realtime mode: how long after publishing a frame the plant busy-polls for the
-    /// answer before sleeping to the next deadline, µs. Default 40.
+    /// answer before sleeping to the next deadline, µs (or a string: "40us");
+    /// 0 to 10 000. Default 40.
+    #[serde(deserialize_with = "de_us")]
     pub command_poll_us: u64,
-    /// How long the plant waits at start for a controller to connect before it starts
-    /// the clock anyway, ms. Default 5000.
+    /// How long the plant waits at start for a controller to announce itself,
+    /// ms (or a string: "5s"); 1 to 3 600 000. Without a controller by then the run
+    /// fails. Default 5000.
+    #[serde(deserialize_with = "de_ms")]
     pub connect_timeout_ms: u64,
 }
 
@@ -399,6 +407,19 @@ mod tests {
         assert_eq!(f.map(|f| f.d), Ok(Seconds(300.0)));
         let f: Result<F, _> = toml::from_str("d = 7");
         assert_eq!(f.map(|f| f.d), Ok(Seconds(7.0)));
+        let r: Result<RunSection, _> = toml::from_str(
+            "connect_timeout_ms = \"2s\"\ncommand_poll_us = \"0.05ms\"\nlockstep_timeout_ms = 300\n",
+        );
+        let r = r.map(|r| {
+            (
+                r.connect_timeout_ms,
+                r.command_poll_us,
+                r.lockstep_timeout_ms,
+            )
+        });
+        assert_eq!(r, Ok((2000, 50, 300)));
+        let bad: Result<RunSection, _> = toml::from_str("connect_timeout_ms = \"2 weeks\"\n");
+        assert!(bad.is_err());
     }
 
     #[test]
@@ -446,4 +467,43 @@ mod tests {
         let v = check(&run, "run");
         assert_eq!(v.len(), 2, "{v:?}");
     }
+}
+
+/// A duration field kept as an integer count of a unit (`_ms`, `_us` fields): a
+/// plain integer in that unit, or a string with a unit ("5s", "250ms", "1min"),
+/// converted and rounded to the field's unit. Serialised as the plain integer.
+struct InUnit {
+    per_second: f64,
+}
+
+impl serde::de::Visitor<'_> for InUnit {
+    type Value = u64;
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a whole number in the field's unit, or a string such as \"5s\" or \"250ms\"")
+    }
+    fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<u64, E> {
+        Ok(v)
+    }
+    fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<u64, E> {
+        u64::try_from(v).map_err(|_| E::custom(format!("{v}: a duration cannot be negative")))
+    }
+    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<u64, E> {
+        let s = parse_duration_s(v).map_err(E::custom)?;
+        let n = (s * self.per_second).round();
+        if (0.0..=u64::MAX as f64).contains(&n) {
+            Ok(n as u64)
+        } else {
+            Err(E::custom(format!("`{v}`: out of range")))
+        }
+    }
+}
+
+/// `deserialize_with` for `_ms` fields: an integer of ms, or "5s", "250ms", "1min".
+pub fn de_ms<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    d.deserialize_any(InUnit { per_second: 1e3 })
+}
+
+/// `deserialize_with` for `_us` fields: an integer of µs, or "40us", "1ms".
+pub fn de_us<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    d.deserialize_any(InUnit { per_second: 1e6 })
 }

@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtSpec {
-    /// CPU core to pin the service thread to; `None` leaves it unpinned.
+    /// CPU core to pin the service thread to, below the machine's CPU count; `None`
+    /// leaves it unpinned.
     /// Defaults: plant 0, controller 1, logger 0.
     pub core: Option<usize>,
     /// SCHED_FIFO priority 1-99; 0 keeps SCHED_OTHER (normal). Defaults: plant and
@@ -18,9 +19,9 @@ pub struct RtSpec {
     pub priority: u8,
     /// Lock all current and future memory (mlockall). Default true.
     pub lock_memory: bool,
-    /// Stack to prefault, KiB. Default 256.
+    /// Stack to prefault, KiB; 0 to 4096 (the threads' stacks are 8 MiB). Default 256.
     pub prefault_stack_kib: usize,
-    /// Timer slack, ns (prctl PR_SET_TIMERSLACK). Default 1.
+    /// Timer slack, ns (prctl PR_SET_TIMERSLACK); 1 to 10⁹. Default 1.
     pub timer_slack_ns: u64,
     /// Largest CPU wake-up latency to allow, µs, requested through
     /// `/dev/cpu_dma_latency` and held for the life of the process: idle CPUs then
