@@ -377,6 +377,45 @@ impl<'de> Deserialize<'de> for Seconds {
     }
 }
 
+/// A duration field kept as an integer count of a unit (`_ms`, `_us` fields): a
+/// plain integer in that unit, or a string with a unit ("5s", "250ms", "1min"),
+/// converted and rounded to the field's unit. Serialised as the plain integer.
+struct InUnit {
+    per_second: f64,
+}
+
+impl serde::de::Visitor<'_> for InUnit {
+    type Value = u64;
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a whole number in the field's unit, or a string such as \"5s\" or \"250ms\"")
+    }
+    fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<u64, E> {
+        Ok(v)
+    }
+    fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<u64, E> {
+        u64::try_from(v).map_err(|_| E::custom(format!("{v}: a duration cannot be negative")))
+    }
+    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<u64, E> {
+        let s = parse_duration_s(v).map_err(E::custom)?;
+        let n = (s * self.per_second).round();
+        if (0.0..=u64::MAX as f64).contains(&n) {
+            Ok(n as u64)
+        } else {
+            Err(E::custom(format!("`{v}`: out of range")))
+        }
+    }
+}
+
+/// `deserialize_with` for `_ms` fields: an integer of ms, or "5s", "250ms", "1min".
+pub fn de_ms<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    d.deserialize_any(InUnit { per_second: 1e3 })
+}
+
+/// `deserialize_with` for `_us` fields: an integer of µs, or "40us", "1ms".
+pub fn de_us<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    d.deserialize_any(InUnit { per_second: 1e6 })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -467,43 +506,4 @@ mod tests {
         let v = check(&run, "run");
         assert_eq!(v.len(), 2, "{v:?}");
     }
-}
-
-/// A duration field kept as an integer count of a unit (`_ms`, `_us` fields): a
-/// plain integer in that unit, or a string with a unit ("5s", "250ms", "1min"),
-/// converted and rounded to the field's unit. Serialised as the plain integer.
-struct InUnit {
-    per_second: f64,
-}
-
-impl serde::de::Visitor<'_> for InUnit {
-    type Value = u64;
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a whole number in the field's unit, or a string such as \"5s\" or \"250ms\"")
-    }
-    fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<u64, E> {
-        Ok(v)
-    }
-    fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<u64, E> {
-        u64::try_from(v).map_err(|_| E::custom(format!("{v}: a duration cannot be negative")))
-    }
-    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<u64, E> {
-        let s = parse_duration_s(v).map_err(E::custom)?;
-        let n = (s * self.per_second).round();
-        if (0.0..=u64::MAX as f64).contains(&n) {
-            Ok(n as u64)
-        } else {
-            Err(E::custom(format!("`{v}`: out of range")))
-        }
-    }
-}
-
-/// `deserialize_with` for `_ms` fields: an integer of ms, or "5s", "250ms", "1min".
-pub fn de_ms<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
-    d.deserialize_any(InUnit { per_second: 1e3 })
-}
-
-/// `deserialize_with` for `_us` fields: an integer of µs, or "40us", "1ms".
-pub fn de_us<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
-    d.deserialize_any(InUnit { per_second: 1e6 })
 }
