@@ -379,3 +379,59 @@ fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
         assert_eq!(r["controller"]["runner"], "builtin");
     }
 }
+
+#[test]
+fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("e2e-owned");
+    let first_dir = scratch_dir("owned-first").unwrap();
+    let mut first = Command::new(binary("maglev").unwrap())
+        .args(["run", "--duration", "3", "--namespace", &ns, "--out"])
+        .arg(&first_dir)
+        .current_dir(repo_root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the first run's plant is up (its stats file is written at the end,
+    // its log at the start).
+    let start = Instant::now();
+    while !std::fs::read_to_string(first_dir.join("plant.log"))
+        .unwrap_or_default()
+        .contains("bound the controller")
+    {
+        assert!(start.elapsed() < T, "the first run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let second_dir = scratch_dir("owned-second").unwrap();
+    let second = run(
+        "maglev",
+        &[
+            "run",
+            "--duration",
+            "1",
+            "--namespace",
+            &ns,
+            "--out",
+            second_dir.to_str().unwrap(),
+        ],
+        T,
+    )
+    .unwrap();
+    let status = first.wait().unwrap();
+    assert!(status.success(), "the first run was disturbed: {status:?}");
+    assert_eq!(second.status.code(), Some(2), "{}", second.stderr);
+    assert!(
+        second
+            .stderr
+            .contains(&format!("namespace `{ns}` is in use"))
+            && second.stderr.contains("maglev-plant (pid "),
+        "{}",
+        second.stderr
+    );
+    assert!(
+        !second_dir.join("plant.log").exists(),
+        "the second run started a service"
+    );
+    no_services_left(&ns);
+}

@@ -29,12 +29,6 @@ struct Run {
     stdout: String,
 }
 
-impl Run {
-    fn log(&self, service: &str) -> String {
-        std::fs::read_to_string(self.dir.join(format!("{service}.log"))).unwrap_or_default()
-    }
-}
-
 fn maglev_run(ns: &str, args: &[&str]) -> Run {
     let dir = scratch_dir("untrusted").unwrap();
     let d = dir.to_str().unwrap();
@@ -125,16 +119,45 @@ fn a_pre_created_command_stream_is_refused_naming_the_difference() {
     let ns = unique("untrusted-pre");
     let mut squatter = foreign(&["precreate", &ns]);
     wait_for_line(&mut squatter, "ready");
-    let r = maglev_run(&ns, &["--duration", "0.5"]);
-    stop(squatter);
-    assert_eq!(r.code, 2, "{}", r.stdout);
-    let plant = r.log("plant");
+    // The launcher refuses the live namespace before starting anything, naming the
+    // squatter's process.
+    let dir = scratch_dir("untrusted-pre").unwrap();
+    let out = run(
+        "maglev",
+        &[
+            "run",
+            "--duration",
+            "0.5",
+            "--namespace",
+            &ns,
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        T,
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
     assert!(
-        plant.contains(&format!("`maglev/{ns}/command` exists already"))
-            && plant.contains("max publishers: found 2, expected 1"),
-        "{plant}"
+        out.stderr.contains(&format!("namespace `{ns}` is in use"))
+            && out.stderr.contains(&format!("maglev/{ns}/command used by"))
+            && out.stderr.contains(&format!("(pid {})", squatter.id())),
+        "{}",
+        out.stderr
     );
-    assert!(r.report["stable"].is_null(), "no verdict without a run");
+    assert!(!dir.join("plant.log").exists(), "nothing may start");
+    // A plant started by hand (no launcher check) refuses the stream it does not
+    // own, naming the attributes that differ.
+    let plant = run("maglev", &["plant", "--namespace", &ns, "--ticks", "10"], T).unwrap();
+    stop(squatter);
+    assert!(!plant.status.success());
+    assert!(
+        plant
+            .stderr
+            .contains(&format!("`maglev/{ns}/command` exists already"))
+            && plant.stderr.contains("max publishers: found 2, expected 1"),
+        "{}",
+        plant.stderr
+    );
 }
 
 #[test]

@@ -458,6 +458,26 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         maglev_runtime::ipc::cleanup_dead_nodes,
     );
     let ns = resolved.run.namespace.clone();
+    // A namespace belongs to one run: refuse a live one before starting anything.
+    if let Ok(node) = maglev_runtime::ipc::node("maglev-launcher") {
+        let users = maglev_runtime::ipc::namespace_users(&node, &ns);
+        if !users.is_empty() {
+            let list: Vec<String> = users
+                .iter()
+                .map(|(svc, who)| {
+                    if who.is_empty() {
+                        format!("{svc} (no live process attached)")
+                    } else {
+                        format!("{svc} used by {}", who.join(", "))
+                    }
+                })
+                .collect();
+            bail!(
+                "namespace `{ns}` is in use, refusing to start a second run on it: {}; choose another --namespace or stop that run",
+                list.join("; ")
+            );
+        }
+    }
     let cfg = config_path.to_string_lossy().to_string();
     let stats = |n: &str| dir.join(format!("{n}.json"));
     for n in ["plant", "controller", "logger"] {
