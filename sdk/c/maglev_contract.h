@@ -50,6 +50,7 @@
 #define MAGLEV_EVENT_COMMAND_INVALID 11ULL /* a non-finite command was rejected */
 #define MAGLEV_EVENT_COMMAND_CLAMPED 12ULL /* a command beyond the thermal limit was scaled down */
 #define MAGLEV_EVENT_HANDSHAKE_REFUSED 13ULL /* an announcement was refused */
+#define MAGLEV_EVENT_NON_FINITE_STATE 14ULL /* the plant state or a sensor became non-finite */
 
 /* One sample of the five position sensors and the speed sensor (thesis Eqs.
  * 21-22), published by the plant once per control period (default 100 µs).

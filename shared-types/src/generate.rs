@@ -182,6 +182,10 @@ pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
                     "a command beyond the thermal limit was scaled down",
                 ),
                 ek(event_kind::HANDSHAKE_REFUSED, "an announcement was refused"),
+                ek(
+                    event_kind::NON_FINITE_STATE,
+                    "the plant state or a sensor became non-finite",
+                ),
             ],
         ),
     ]

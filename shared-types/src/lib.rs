@@ -430,6 +430,9 @@ pub mod event_kind {
     /// An announcement was refused; `a[0]`: 1 wrong nonce, 2 contract mismatch, 3
     /// already bound; `value` = the announcer's process id.
     pub const HANDSHAKE_REFUSED: u32 = 13;
+    /// The plant's state or a sensor reading became non-finite (NaN or infinite) at
+    /// `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
+    pub const NON_FINITE_STATE: u32 = 14;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -446,11 +449,12 @@ pub mod event_kind {
             COMMAND_INVALID => "command_invalid",
             COMMAND_CLAMPED => "command_clamped",
             HANDSHAKE_REFUSED => "handshake_refused",
+            NON_FINITE_STATE => "non_finite_state",
             _ => "unknown",
         }
     }
     /// Every kind, in number order.
-    pub const ALL: [u32; 13] = [
+    pub const ALL: [u32; 14] = [
         SERVICE_START,
         SERVICE_STOP,
         DEADLINE_MISS,
@@ -464,6 +468,7 @@ pub mod event_kind {
         COMMAND_INVALID,
         COMMAND_CLAMPED,
         HANDSHAKE_REFUSED,
+        NON_FINITE_STATE,
     ];
 }
 

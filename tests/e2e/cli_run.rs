@@ -435,3 +435,30 @@ fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
     );
     no_services_left(&ns);
 }
+
+#[test]
+fn a_non_finite_plant_state_is_not_stable_and_names_the_tick() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("non-finite").unwrap();
+    let cfg = dir.join("overflow.toml");
+    // Finite inputs whose dynamics overflow at once: a force near f64::MAX.
+    std::fs::write(
+        &cfg,
+        "scenario = \"dynamic-environment\"\n[plant.disturbance]\nforce_amplitude_n = 1.7e308\n",
+    )
+    .unwrap();
+    let (r, code) = maglev_run(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.2",
+    ]);
+    assert_eq!(r["stable"], Value::Bool(false), "{r:#}");
+    assert_eq!(code, 1, "NOT STABLE: {}", logs(&r));
+    let t = r["non_finite_at_tick"].as_u64().unwrap();
+    assert!(t < 2000, "first non-finite tick {t}");
+    // No finite maximum is claimed for a trajectory that went non-finite.
+    assert!(r["max_radial_displacement_m"].is_null(), "{r:#}");
+}

@@ -49,6 +49,7 @@ EVENT_COMMAND_REJECTED = 10  # a command from another publisher was rejected
 EVENT_COMMAND_INVALID = 11  # a non-finite command was rejected
 EVENT_COMMAND_CLAMPED = 12  # a command beyond the thermal limit was scaled down
 EVENT_HANDSHAKE_REFUSED = 13  # an announcement was refused
+EVENT_NON_FINITE_STATE = 14  # the plant state or a sensor became non-finite
 
 STREAMS = {
     "sensor": ("SensorFrame", 0, 1),  # (payload, history, max publishers)

@@ -711,6 +711,12 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
             }
         )?,
     }
+    if let Some(t) = r["non_finite_at_tick"].as_u64() {
+        writeln!(
+            out,
+            "why: the plant state or a sensor reading became non-finite (NaN or infinite) at tick {t}; nothing after it is physics"
+        )?;
+    }
     let ctl = &r["services"]["controller"];
     if let Some(skipped) = ctl["overruns"].as_u64().filter(|n| *n > 0) {
         writeln!(

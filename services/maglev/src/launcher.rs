@@ -840,6 +840,7 @@ fn build_report(
             "controller_compute_ns": controller.map(|c| json!(c.exec_ns)).unwrap_or(Value::Null),
         },
         "stable": pe("stable"),
+        "non_finite_at_tick": pe("non_finite_at_tick"),
         "max_radial_displacement_m": pe("max_radial_displacement_m"),
         "max_tilt_rad": pe("max_tilt_rad"),
         "max_axial_displacement_m": pe("max_axial_displacement_m"),

@@ -138,7 +138,12 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 if kind == "service_start" {
                     s.starts.insert(svc.clone(), v.clone());
                 }
-                if svc == "plant" && (kind == "controller_bound" || kind == "controller_lost") {
+                if svc == "plant"
+                    && matches!(
+                        kind.as_str(),
+                        "controller_bound" | "controller_lost" | "non_finite_state"
+                    )
+                {
                     s.controller_events
                         .entry(kind.clone())
                         .or_insert_with(|| v.clone());
@@ -307,8 +312,14 @@ fn build_json(i: &Inputs) -> Value {
     let count = |t: &str| i.mcap.counts.get(t).copied().unwrap_or(0);
     // Nothing simulated (the plant failed before its first tick): no verdict at all.
     let simulated = plant.is_some() || count(maglev_logger::topics::TRUTH) > 0;
+    let non_finite = i.mcap.controller_events.contains_key("non_finite_state");
     let stable = if simulated {
-        json!(max_r <= c.radial_limit_m && max_tilt <= c.tilt_limit_rad && max_z <= c.axial_limit_m)
+        json!(
+            max_r <= c.radial_limit_m
+                && max_tilt <= c.tilt_limit_rad
+                && max_z <= c.axial_limit_m
+                && !non_finite
+        )
     } else {
         Value::Null
     };
@@ -363,6 +374,7 @@ fn build_json(i: &Inputs) -> Value {
     });
     json!({
         "source": "run.mcap + *.hlog",
+        "non_finite_at_tick": i.mcap.controller_events.get("non_finite_state").and_then(|e| e["tick"].as_u64()),
         "controller": controller_info,
         "commands": commands,
         "early_failure": i.launcher["early_failure"],

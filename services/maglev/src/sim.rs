@@ -184,9 +184,13 @@ pub fn run_closed_loop_with(
         digest_truth(&mut hasher, &truth);
         let p = truth.position_m;
         let th = truth.tilt_rad;
-        max_r = max_r.max(p[0].hypot(p[1]));
-        max_tilt = max_tilt.max(th[0].hypot(th[1]));
-        max_z = max_z.max(p[2].abs());
+        // NaN wins: a trajectory that went non-finite has no finite maximum.
+        max_r = maglev_plant::worst(max_r, p[0].hypot(p[1]));
+        max_tilt = maglev_plant::worst(max_tilt, th[0].hypot(th[1]));
+        max_z = maglev_plant::worst(max_z, p[2].abs());
+        if !maglev_plant::truth_is_finite(&truth) {
+            max_r = f64::NAN;
+        }
         let sq: f64 = cmd.control_currents_a.iter().map(|i| i * i).sum();
         pose.push([p[0], p[1], p[2], th[0], th[1]]);
         loss.push(sq);

@@ -72,6 +72,48 @@ fn evaluate_disturbance(
     }
 }
 
+/// The larger of two maxima, where NaN wins (`f64::max` would drop it): a maximum
+/// over a trajectory that went non-finite is NaN, never a finite number.
+#[inline]
+pub fn worst(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
+}
+
+/// Whether every simulated value of a truth sample is finite.
+#[inline]
+pub fn truth_is_finite(t: &maglev_types::PlantTruth) -> bool {
+    t.position_m
+        .iter()
+        .chain(&t.velocity_m_s)
+        .chain(&t.orientation_wxyz)
+        .chain(&t.angular_velocity_rad_s)
+        .chain(&t.tilt_rad)
+        .chain(&t.stator_force_n)
+        .chain(&t.stator_torque_nm)
+        .chain(&t.applied_currents_a)
+        .all(|v| v.is_finite())
+        && t.rotor_speed_rad_s.is_finite()
+}
+
+/// Whether every reading of a sensor frame is finite.
+#[inline]
+pub fn frame_is_finite(f: &maglev_types::SensorFrame) -> bool {
+    [
+        f.upper_x_m,
+        f.upper_y_m,
+        f.lower_x_m,
+        f.lower_y_m,
+        f.axial_z_m,
+        f.rotor_speed_rad_s,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+}
+
 /// What [`check_command`] found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CommandCheck {
@@ -441,6 +483,17 @@ impl Plant {
 #[cfg(test)]
 mod command_tests {
     use super::*;
+
+    #[test]
+    fn a_nan_maximum_stays_nan() {
+        assert!(worst(1.0, f64::NAN).is_nan());
+        assert!(worst(worst(f64::NAN, 1.0), 2.0).is_nan());
+        assert_eq!(worst(1.0, 2.0), 2.0);
+        let mut t = maglev_types::PlantTruth::default();
+        assert!(truth_is_finite(&t));
+        t.velocity_m_s[1] = f64::INFINITY;
+        assert!(!truth_is_finite(&t));
+    }
 
     #[test]
     fn non_finite_commands_are_rejected_and_large_ones_scaled_as_a_vector() {

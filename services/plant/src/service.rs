@@ -40,7 +40,9 @@ use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::{CommandCheck, Plant, PlantConfig, check_command};
+use crate::{
+    CommandCheck, Plant, PlantConfig, check_command, frame_is_finite, truth_is_finite, worst,
+};
 
 /// The part of a run config file the plant reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
@@ -197,6 +199,8 @@ struct Loop<'a> {
     clamped: Rejections,
     late_announcements: u64,
     controller_lost_at: Option<u64>,
+    /// First tick whose truth or sensor frame held a NaN or infinity.
+    non_finite_at: Option<u64>,
     overruns: u64,
     max_r: f64,
     max_tilt: f64,
@@ -454,6 +458,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         clamped: Rejections::default(),
         late_announcements: 0,
         controller_lost_at: None,
+        non_finite_at: None,
         overruns: 0,
         next_housekeeping_ns: now_ns() + HOUSEKEEPING_NS,
     };
@@ -479,9 +484,11 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     let truth = lp.plant.truth();
     let sim_s = lp.plant.time_s();
     let cfg = *lp.plant.config();
+    // NaN maxima (a non-finite state) compare false: NOT STABLE.
     let stable = lp.max_r <= cfg.radial_limit_m
         && lp.max_tilt <= cfg.tilt_limit_rad
-        && lp.max_z <= cfg.axial_limit_m;
+        && lp.max_z <= cfg.axial_limit_m
+        && lp.non_finite_at.is_none();
     let Loop {
         jitter,
         exec,
@@ -500,6 +507,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         clamped,
         late_announcements,
         controller_lost_at,
+        non_finite_at,
         send_failures,
         max_r,
         max_tilt,
@@ -565,6 +573,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("tilt_limit_rad", json!(cfg.tilt_limit_rad)),
         ("axial_limit_m", json!(cfg.axial_limit_m)),
         ("stable", json!(stable)),
+        ("non_finite_at_tick", json!(non_finite_at)),
         ("interrupted", json!(term.requested())),
     ] {
         extra.insert(k.into(), v);
@@ -709,9 +718,12 @@ impl Loop<'_> {
     fn after_advance(&mut self) {
         let mut truth = self.plant.truth();
         self.hasher.update(truth.canonical_bytes());
-        self.max_r = self.max_r.max(self.plant.radial_displacement());
-        self.max_tilt = self.max_tilt.max(self.plant.tilt_magnitude());
-        self.max_z = self.max_z.max(self.plant.axial_displacement());
+        self.max_r = worst(self.max_r, self.plant.radial_displacement());
+        self.max_tilt = worst(self.max_tilt, self.plant.tilt_magnitude());
+        self.max_z = worst(self.max_z, self.plant.axial_displacement());
+        if !truth_is_finite(&truth) {
+            self.note_non_finite(truth.tick);
+        }
         truth.publish_time_ns = now_ns();
         if ipc::try_send(&self.truth_pub, truth) {
             self.truths += 1;
@@ -720,9 +732,26 @@ impl Loop<'_> {
         }
     }
 
+    /// The first non-finite value: an event, and NaN maxima (the verdict).
+    #[inline]
+    fn note_non_finite(&mut self, tick: u64) {
+        if self.non_finite_at.is_none() {
+            self.non_finite_at = Some(tick);
+            self.max_r = f64::NAN;
+            self.max_tilt = f64::NAN;
+            self.max_z = f64::NAN;
+            let sim = self.sim_ns();
+            self.tel
+                .event(event_kind::NON_FINITE_STATE, tick, sim, 0.0, [0; 4]);
+        }
+    }
+
     #[inline]
     fn publish_frame(&mut self) -> SensorFrame {
         let mut frame = self.plant.sense();
+        if !frame_is_finite(&frame) {
+            self.note_non_finite(frame.tick);
+        }
         frame.publish_time_ns = now_ns();
         if ipc::try_send(&self.sensor_pub, frame) {
             self.frames += 1;
