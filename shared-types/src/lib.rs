@@ -89,6 +89,23 @@ payload! {
     }
 }
 
+impl SensorFrame {
+    /// Whether every reading (five positions and the speed) is finite.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        [
+            self.upper_x_m,
+            self.upper_y_m,
+            self.lower_x_m,
+            self.lower_y_m,
+            self.axial_z_m,
+            self.rotor_speed_rad_s,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    }
+}
+
 /// Status bits of [`ActuatorCommand::status`].
 pub mod status {
     /// At least one PID output hit its saturation limit this tick.

@@ -696,19 +696,6 @@ impl LqrController {
     }
 }
 
-fn finite(f: &SensorFrame) -> bool {
-    [
-        f.upper_x_m,
-        f.upper_y_m,
-        f.lower_x_m,
-        f.lower_y_m,
-        f.axial_z_m,
-        f.rotor_speed_rad_s,
-    ]
-    .iter()
-    .all(|v| v.is_finite())
-}
-
 /// Clamps `u` to `±limit`; true if it had to.
 #[inline]
 fn saturate(u: f64, limit: f64) -> (f64, bool) {
@@ -726,7 +713,7 @@ const MAX_CATCH_UP_TICKS: u64 = 1000;
 
 impl Controller for LqrController {
     fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand {
-        if !finite(frame) {
+        if !frame.is_finite() {
             let mut cmd = self.last;
             cmd.tick = frame.tick;
             cmd.frame_publish_time_ns = frame.publish_time_ns;

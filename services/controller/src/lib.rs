@@ -328,22 +328,9 @@ impl PidController {
     }
 }
 
-fn finite(f: &SensorFrame) -> bool {
-    [
-        f.upper_x_m,
-        f.upper_y_m,
-        f.lower_x_m,
-        f.lower_y_m,
-        f.axial_z_m,
-        f.rotor_speed_rad_s,
-    ]
-    .iter()
-    .all(|v| v.is_finite())
-}
-
 impl Controller for PidController {
     fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand {
-        if !finite(frame) {
+        if !frame.is_finite() {
             let mut cmd = self.last;
             cmd.tick = frame.tick;
             cmd.frame_publish_time_ns = frame.publish_time_ns;

@@ -25,9 +25,7 @@ pub mod stator;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
-pub use plant::{
-    CommandCheck, Plant, check_command, frame_is_finite, rpm_to_rad_s, truth_is_finite, worst,
-};
+pub use plant::{CommandCheck, Plant, check_command, rpm_to_rad_s, truth_is_finite, worst};
 pub use stator::Stator;
 
 /// Errors of the plant model.

@@ -99,21 +99,6 @@ pub fn truth_is_finite(t: &maglev_types::PlantTruth) -> bool {
         && t.rotor_speed_rad_s.is_finite()
 }
 
-/// Whether every reading of a sensor frame is finite.
-#[inline]
-pub fn frame_is_finite(f: &maglev_types::SensorFrame) -> bool {
-    [
-        f.upper_x_m,
-        f.upper_y_m,
-        f.lower_x_m,
-        f.lower_y_m,
-        f.axial_z_m,
-        f.rotor_speed_rad_s,
-    ]
-    .iter()
-    .all(|v| v.is_finite())
-}
-
 /// What [`check_command`] found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CommandCheck {

@@ -40,9 +40,7 @@ use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::{
-    CommandCheck, Plant, PlantConfig, check_command, frame_is_finite, truth_is_finite, worst,
-};
+use crate::{CommandCheck, Plant, PlantConfig, check_command, truth_is_finite, worst};
 
 /// The part of a run config file the plant reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
@@ -749,7 +747,7 @@ impl Loop<'_> {
     #[inline]
     fn publish_frame(&mut self) -> SensorFrame {
         let mut frame = self.plant.sense();
-        if !frame_is_finite(&frame) {
+        if !frame.is_finite() {
             self.note_non_finite(frame.tick);
         }
         frame.publish_time_ns = now_ns();
