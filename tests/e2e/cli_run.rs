@@ -462,3 +462,43 @@ fn a_non_finite_plant_state_is_not_stable_and_names_the_tick() {
     // No finite maximum is claimed for a trajectory that went non-finite.
     assert!(r["max_radial_displacement_m"].is_null(), "{r:#}");
 }
+
+#[test]
+fn a_plant_killed_mid_run_gives_no_verdict_and_names_its_death() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("plant-killed").unwrap();
+    let ns = unique("e2e-plant-killed");
+    let child = Command::new(binary("maglev").unwrap())
+        .args(["run", "--duration", "4", "--namespace", &ns, "--out"])
+        .arg(&dir)
+        .current_dir(repo_root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !std::fs::read_to_string(dir.join("plant.log"))
+        .unwrap_or_default()
+        .contains("bound the controller")
+    {
+        assert!(start.elapsed() < T, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    let config = format!("plant --config {}", dir.join("config.toml").display());
+    let killed = Command::new("pkill")
+        .args(["-KILL", "-f", &config])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "no plant process matched `{config}`");
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(2), "{stdout}");
+    assert!(stdout.contains("rotor: NO VERDICT"), "{stdout}");
+    assert!(
+        stdout.contains("FAILED: the plant did not exit cleanly (killed by a signal)"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("rotor: STABLE"), "{stdout}");
+    no_services_left(&ns);
+}

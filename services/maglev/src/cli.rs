@@ -694,6 +694,14 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         )?;
     }
     match r["stable"].as_bool() {
+        None if r["incomplete"].is_string() => writeln!(
+            out,
+            "rotor: NO VERDICT: {}; up to then max r {:.3e} m, max tilt {:.3e} rad, max |z| {:.3e} m",
+            r["incomplete"].as_str().unwrap_or(""),
+            r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+            r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
+            r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+        )?,
         None => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
         Some(stable) => writeln!(
             out,

@@ -42,6 +42,8 @@ pub struct McapSummary {
     pub pose: Vec<(f64, [f64; 5])>,
     /// Largest radial, tilt and axial values seen in the recorded truth.
     pub truth_max: [f64; 3],
+    /// The last tick of the recorded truth.
+    pub last_truth_tick: Option<u64>,
     /// The file ended before its footer (a killed logger): read up to its last
     /// complete chunk.
     pub truncated: bool,
@@ -103,9 +105,14 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 let th = &v["tilt_rad"];
                 let g = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
                 let pose = [g(&p[0]), g(&p[1]), g(&p[2]), g(&th[0]), g(&th[1])];
-                s.truth_max[0] = s.truth_max[0].max(pose[0].hypot(pose[1]));
-                s.truth_max[1] = s.truth_max[1].max(pose[3].hypot(pose[4]));
-                s.truth_max[2] = s.truth_max[2].max(pose[2].abs());
+                // NaN (a non-finite state, written as null) wins over any maximum.
+                let worst = maglev_plant::worst;
+                s.truth_max[0] = worst(s.truth_max[0], pose[0].hypot(pose[1]));
+                s.truth_max[1] = worst(s.truth_max[1], pose[3].hypot(pose[4]));
+                s.truth_max[2] = worst(s.truth_max[2], pose[2].abs());
+                if let Some(t) = v["tick"].as_u64() {
+                    s.last_truth_tick = Some(s.last_truth_tick.map_or(t, |l: u64| l.max(t)));
+                }
                 if truth_seen.is_multiple_of(truth_every) {
                     pose_all.push((msg.log_time as f64 * 1e-9, pose));
                     if pose_all.len() >= 2 * PLOT_POINTS {
@@ -313,13 +320,29 @@ fn build_json(i: &Inputs) -> Value {
     // Nothing simulated (the plant failed before its first tick): no verdict at all.
     let simulated = plant.is_some() || count(maglev_logger::topics::TRUTH) > 0;
     let non_finite = i.mcap.controller_events.contains_key("non_finite_state");
-    let stable = if simulated {
-        json!(
-            max_r <= c.radial_limit_m
-                && max_tilt <= c.tilt_limit_rad
-                && max_z <= c.axial_limit_m
-                && !non_finite
+    // A plant that stopped without its final statistics died mid-run: a limit
+    // exceeded is still NOT STABLE, but "within limits" cannot be claimed for a run
+    // that did not finish.
+    let plant_finished = plant.is_some_and(|s| s["is_final"] == Value::Bool(true));
+    let incomplete = simulated && !plant_finished;
+    // A plant that died: its last statistics are up to a second old; the recorded
+    // truth may go further.
+    let (max_r, max_tilt, max_z) = if incomplete {
+        let w = maglev_plant::worst;
+        (
+            w(max_r, i.mcap.truth_max[0]),
+            w(max_tilt, i.mcap.truth_max[1]),
+            w(max_z, i.mcap.truth_max[2]),
         )
+    } else {
+        (max_r, max_tilt, max_z)
+    };
+    let within = max_r <= c.radial_limit_m
+        && max_tilt <= c.tilt_limit_rad
+        && max_z <= c.axial_limit_m
+        && !non_finite;
+    let stable = if simulated && (plant_finished || !within) {
+        json!(within)
     } else {
         Value::Null
     };
@@ -375,6 +398,14 @@ fn build_json(i: &Inputs) -> Value {
     json!({
         "source": "run.mcap + *.hlog",
         "non_finite_at_tick": i.mcap.controller_events.get("non_finite_state").and_then(|e| e["tick"].as_u64()),
+        "incomplete": if incomplete {
+            json!(format!(
+                "the plant stopped without its final statistics (it died or was killed); the recording ends at tick {}",
+                i.mcap.last_truth_tick.or_else(|| plant.and_then(|s| s["tick"].as_u64())).unwrap_or(0)
+            ))
+        } else {
+            Value::Null
+        },
         "controller": controller_info,
         "commands": commands,
         "early_failure": i.launcher["early_failure"],
@@ -528,6 +559,7 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         match r["stable"].as_bool() {
             Some(true) => "Stable",
             Some(false) => "NOT stable",
+            None if r["incomplete"].is_string() => "No verdict (the plant died before the end)",
             None => "Not simulated (the plant did not run)",
         },
         r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
