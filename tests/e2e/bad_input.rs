@@ -222,3 +222,41 @@ fn bad_command_lines_are_refused() {
         assert_clear_refusal(&out, want, &format!("{args:?}"));
     }
 }
+
+#[test]
+fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
+    let (r, code) =
+        maglev_e2e::maglev_run("corrupt", &["--mode", "lockstep", "--duration", "0.3"]).unwrap();
+    assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
+    let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
+    let good = std::fs::read_to_string(dir.join("report.json")).unwrap();
+    let mcap = std::fs::read(dir.join("run.mcap")).unwrap();
+    let report = |extra: &[&str]| {
+        let mut args = vec!["report", dir.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        run("maglev", &args, T).unwrap()
+    };
+    // Random bytes: refused, the good report kept.
+    let noise: Vec<u8> = (0..4096u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    std::fs::write(dir.join("run.mcap"), &noise).unwrap();
+    let out = report(&[]);
+    assert_clear_refusal(&out, "is not a readable MCAP recording", "random run.mcap");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.json")).unwrap(),
+        good
+    );
+    // Truncated: refused without --force, the good report kept ...
+    std::fs::write(dir.join("run.mcap"), &mcap[..mcap.len() / 3]).unwrap();
+    let out = report(&[]);
+    assert_clear_refusal(&out, "pass --force", "truncated run.mcap");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.json")).unwrap(),
+        good
+    );
+    // ... and with --force a partial report that claims no verdict it cannot give.
+    let out = report(&["--force"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    assert!(out.stdout.contains("rotor: NO VERDICT"), "{}", out.stdout);
+}

@@ -153,9 +153,21 @@ fn sigint_stops_everything_and_leaves_no_iceoryx2_resources() {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    assert!(status.success(), "{status:?}");
     let r: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    // A clean stop: 0, or 1 if a host stall dropped the rotor before the SIGINT (the
+    // verdict, not the stop, decides between them); never a failed service.
+    let expected = if r["stable"] == Value::Bool(true) {
+        0
+    } else {
+        1
+    };
+    assert_eq!(
+        status.code(),
+        Some(expected),
+        "{status:?}: stable {}",
+        r["stable"]
+    );
     assert_eq!(r["interrupted"], Value::Bool(true));
     let ticks = r["services"]["plant"]["ticks"].as_u64().unwrap();
     assert!(ticks > 0 && ticks < 600_000, "plant ticks {ticks}");

@@ -43,15 +43,24 @@ fn run_into(dir: &Path, args: &[&str]) -> Value {
     ];
     full.extend_from_slice(args);
     let out = run("maglev", &full, T).unwrap();
-    assert!(
-        out.status.success(),
-        "exit {:?}\n{}\n{}",
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    // The recording is the point here: the run must complete with every service
+    // clean (0), or 1 if a host stall dropped the rotor (a true NOT STABLE verdict).
+    let expected = if r["stable"] == Value::Bool(true) {
+        0
+    } else {
+        1
+    };
+    assert_eq!(
         out.status.code(),
+        Some(expected),
+        "stable {}\n{}\n{}",
+        r["stable"],
         out.stderr,
-        // The report's verdict and exit statuses (the whole report is long).
         std::fs::read_to_string(dir.join("launcher.json")).unwrap_or_default()
     );
-    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+    r
 }
 
 #[test]

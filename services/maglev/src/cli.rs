@@ -54,6 +54,10 @@ pub enum Command {
         /// Print report.json instead of the summary.
         #[arg(long)]
         json: bool,
+        /// Replace a report built from the complete recording by one of a truncated
+        /// run.mcap (without it, a truncated file never overwrites a better report).
+        #[arg(long)]
+        force: bool,
     },
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
@@ -253,7 +257,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             maglev_logger::run(&opts)?;
             Ok(0)
         }
-        Command::Report { dir, json } => {
+        Command::Report { dir, json, force } => {
             let saved = dir.join("report.json");
             let r = if !dir.join("run.mcap").exists() && saved.is_file() {
                 // A run without a recording (--no-logger): its report.json came from
@@ -265,7 +269,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
                 .with_context(|| format!("parsing {}", saved.display()))?;
                 crate::report::write_without_recording(&dir, &r)?
             } else {
-                crate::report::write_all(&dir)?
+                crate::report::write_all(&dir, force)?
             };
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;

@@ -694,7 +694,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
     let from_recording = if req.no_logger {
         Err(anyhow::anyhow!("no logger"))
     } else {
-        crate::report::write_all(&dir)
+        crate::report::write_all(&dir, true)
     };
     let report = match from_recording {
         Ok(r) => r,

@@ -795,8 +795,36 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
 
 /// Rebuilds `report.json`, `report.md` and the figures of the run in `dir`; returns
 /// the report.
-pub fn write_all(dir: &Path) -> Result<Value> {
+///
+/// A `run.mcap` that yields no message at all is refused ("not a readable MCAP").
+/// A truncated one is reported as partial; unless `force`, it never replaces a
+/// `report.json` that was built from the complete recording.
+pub fn write_all(dir: &Path, force: bool) -> Result<Value> {
     let inputs = load(dir, true)?;
+    let mcap = dir.join("run.mcap");
+    if inputs.mcap.counts.is_empty() {
+        anyhow::bail!(
+            "{} is not a readable MCAP recording ({}); report.json is left as it is",
+            mcap.display(),
+            inputs.mcap.stop_reason.as_deref().unwrap_or("no messages")
+        );
+    }
+    let saved = dir.join("report.json");
+    if inputs.mcap.truncated && !force {
+        let built_from_complete = std::fs::read_to_string(&saved)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+            .is_some_and(|r| r["mcap_truncated"] == Value::Bool(false));
+        if built_from_complete {
+            let n: u64 = inputs.mcap.counts.values().sum();
+            anyhow::bail!(
+                "{} is truncated (readable up to its last complete chunk: {n} messages; {}), but {} was built from the complete recording: pass --force to replace it with a report of the partial file",
+                mcap.display(),
+                inputs.mcap.stop_reason.as_deref().unwrap_or("no footer"),
+                saved.display()
+            );
+        }
+    }
     let report = build_json(&inputs);
     let figs = figures(dir, &inputs, &report)?;
     std::fs::write(
