@@ -229,6 +229,17 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
         maglev_e2e::maglev_run("corrupt", &["--mode", "lockstep", "--duration", "0.3"]).unwrap();
     assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
     let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
+    // A missing interval log is unknown (null), never zeros.
+    std::fs::remove_file(dir.join("controller-jitter.hlog")).unwrap();
+    let out = run("maglev", &["report", dir.to_str().unwrap(), "--json"], T).unwrap();
+    assert!(out.status.success(), "{}", out.stderr);
+    let rebuilt: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+    assert!(
+        rebuilt["services"]["controller"]["period_jitter_ns"].is_null(),
+        "{}",
+        rebuilt["services"]["controller"]
+    );
+    assert!(rebuilt["services"]["plant"]["exec_ns"]["count"].as_u64() > Some(0));
     let good = std::fs::read_to_string(dir.join("report.json")).unwrap();
     let mcap = std::fs::read(dir.join("run.mcap")).unwrap();
     let report = |extra: &[&str]| {

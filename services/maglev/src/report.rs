@@ -278,8 +278,9 @@ fn build_json(i: &Inputs) -> Value {
             continue;
         }
         let a = start.map(|s| &s["a"]);
-        let jit = p(svc, "jitter").unwrap_or_default();
-        let exe = p(svc, "exec").unwrap_or_default();
+        // A missing or unreadable .hlog is null (unknown), never zeros.
+        let jit = p(svc, "jitter").as_ref().map_or(Value::Null, pct_json);
+        let exe = p(svc, "exec").as_ref().map_or(Value::Null, pct_json);
         services.insert(
             svc.into(),
             json!({
@@ -293,8 +294,8 @@ fn build_json(i: &Inputs) -> Value {
                 "deadline_misses": st.map(|s| s["deadline_misses"].clone()),
                 "overruns": st.map(|s| s["overruns"].clone()),
                 "final_stats": st.map(|s| s["is_final"].clone()),
-                "period_jitter_ns": {"p50": jit.p50, "p90": jit.p90, "p99": jit.p99, "p999": jit.p999, "p9999": jit.p9999, "max": jit.max, "count": jit.count},
-                "exec_ns": {"p50": exe.p50, "p90": exe.p90, "p99": exe.p99, "p999": exe.p999, "p9999": exe.p9999, "max": exe.max, "count": exe.count},
+                "period_jitter_ns": jit,
+                "exec_ns": exe,
                 "events": i.mcap.events.get(svc),
                 "cpu_s": st.and_then(|s| Some((s["cpu_user_ns"].as_u64()? + s["cpu_sys_ns"].as_u64()?) as f64 * 1e-9)),
                 "max_rss_kib": st.map(|s| s["max_rss_kib"].clone()),
@@ -371,10 +372,11 @@ fn build_json(i: &Inputs) -> Value {
         (Some(end), Some(start)) if end > start => Some((end - start) as f64 * 1e-9),
         _ => None,
     };
-    let latency = p("plant", "latency").unwrap_or_default();
-    let response = p("plant", "response").unwrap_or_default();
-    let hop = p("plant", "hop").unwrap_or_default();
-    let compute = p("controller", "exec").unwrap_or_default();
+    let pj = |svc: &str, n: &str| p(svc, n).as_ref().map_or(Value::Null, pct_json);
+    let latency = pj("plant", "latency");
+    let response = pj("plant", "response");
+    let hop = pj("plant", "hop");
+    let compute = pj("controller", "exec");
     let bound = i.mcap.controller_events.get("controller_bound");
     let lost = i.mcap.controller_events.get("controller_lost");
     let controller_info = json!({
@@ -417,10 +419,10 @@ fn build_json(i: &Inputs) -> Value {
         "interrupted": i.launcher["interrupted"],
         "services": services,
         "closed_loop": {
-            "sensor_to_command_ns": pct_json(&latency),
-            "frame_to_command_publish_ns": pct_json(&response),
-            "command_hop_ns": pct_json(&hop),
-            "controller_compute_ns": pct_json(&compute),
+            "sensor_to_command_ns": latency,
+            "frame_to_command_publish_ns": response,
+            "command_hop_ns": hop,
+            "controller_compute_ns": compute,
         },
         "stable": stable,
         "max_radial_displacement_m": max_r,
