@@ -398,7 +398,18 @@ fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
     let ns = unique("e2e-owned");
     let first_dir = scratch_dir("owned-first").unwrap();
     let mut first = Command::new(binary("maglev").unwrap())
-        .args(["run", "--duration", "3", "--namespace", &ns, "--out"])
+        // Lockstep: long enough (seconds of wall time) and immune to host stalls, so
+        // that only the second run could disturb it.
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "20",
+            "--namespace",
+            &ns,
+            "--out",
+        ])
         .arg(&first_dir)
         .current_dir(repo_root())
         .stdout(Stdio::null())
