@@ -223,7 +223,6 @@ fn a_controller_that_never_connects_ends_the_run_at_the_connect_timeout() {
 #[test]
 fn a_controller_that_exits_before_connecting_ends_the_run_at_once() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let started = Instant::now();
     let (r, code) = maglev_run(&[
         "--duration",
         "5",
@@ -239,12 +238,10 @@ fn a_controller_that_exits_before_connecting_ends_the_run_at_once() {
         "{why}"
     );
     assert!(r["stable"].is_null(), "{r:#}");
-    // At once: not after the 5 s connect timeout, let alone the 5 s run.
-    assert!(
-        started.elapsed() < Duration::from_secs(4),
-        "{:?}",
-        started.elapsed()
-    );
+    // At once: the launcher ended the run on the controller's exit, the plant did not
+    // wait out its connect timeout.
+    let plant = maglev_e2e::run_log(&r, "plant");
+    assert!(!plant.contains("no controller announced itself"), "{plant}");
 }
 
 #[test]

@@ -212,12 +212,15 @@ fn without_the_logger_the_report_reads_the_python_stats_file() {
 fn a_python_controller_speaking_the_wrong_command_type_is_refused_naming_both_types() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cmd = python_cmd("tests/python/wrong_command_type.py");
-    let (r, code, took) = maglev_run(&["--duration", "5", "--controller-cmd", &cmd]);
+    let (r, code, _) = maglev_run(&["--duration", "5", "--controller-cmd", &cmd]);
     assert_eq!(code, 2, "{r:#}\n{}", logs(&r));
     assert!(r["stable"].is_null(), "nothing was simulated: {r:#}");
-    // At once: the plant does not wait out its 5 s connect timeout.
-    assert!(took < Duration::from_secs(3), "took {took:?}\n{}", logs(&r));
+    // At once: the plant ends on the mismatch, not on its connect timeout.
     let plant = log(&r, "plant");
+    assert!(
+        plant.contains("contract mismatch") && !plant.contains("no controller announced itself"),
+        "{plant}"
+    );
     for name in ["maglev::ActuatorCommandV1", "maglev::ActuatorCommandV0"] {
         assert!(
             plant.contains(name),

@@ -321,15 +321,16 @@ fn a_controller_of_another_contract_is_reported_naming_both_sides() {
             py.display(),
             script.display()
         );
-        let started = Instant::now();
         let r = maglev_run(
             &unique("untrusted-contract"),
             &["--config", &cfg, "--controller-cmd", &cmd],
         );
         assert_eq!(r.code, 2, "{}", r.stdout);
+        // The mismatch ended the run, not the connect timeout.
         assert!(
-            started.elapsed() < Duration::from_secs(20),
-            "the mismatch waited for the connect timeout"
+            !r.stdout.contains("no controller announced itself"),
+            "{}",
+            r.stdout
         );
         assert!(
             r.stdout.contains("contract mismatch") && r.stdout.contains(expect),
