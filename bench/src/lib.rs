@@ -54,7 +54,7 @@ pub fn setup_thread(who: &str, core: Option<usize>, priority: u8) -> String {
             if g.refused.is_empty() {
                 String::new()
             } else {
-                format!(", REFUSED: {}", g.refused.join("; "))
+                format!(", REFUSED: {}", maglev_runtime::rt::join(&g.refused))
             }
         ),
         Err(e) => format!("RT setup failed: {e}"),

@@ -51,6 +51,18 @@
 #define MAGLEV_EVENT_COMMAND_CLAMPED 12ULL /* a command beyond the thermal limit was scaled down */
 #define MAGLEV_EVENT_HANDSHAKE_REFUSED 13ULL /* an announcement was refused */
 #define MAGLEV_EVENT_NON_FINITE_STATE 14ULL /* the plant state or a sensor became non-finite */
+#define MAGLEV_EVENT_TOUCHDOWN 15ULL /* the rotor touched a backup bearing */
+#define MAGLEV_EVENT_LIFTOFF 16ULL /* the rotor left the backup bearings */
+#define MAGLEV_EVENT_CONTROLLER_RESTARTED 17ULL /* the launcher restarted the controller */
+#define MAGLEV_EVENT_RELEVITATED 18ULL /* the rotor is levitated again after a controller loss */
+
+/* real-time requests (Event.a[0] of rt_refused) */
+#define MAGLEV_RT_REQUEST_CORE_AFFINITY 1ULL /* core affinity */
+#define MAGLEV_RT_REQUEST_SCHED_FIFO 2ULL /* SCHED_FIFO */
+#define MAGLEV_RT_REQUEST_MLOCKALL 3ULL /* mlockall */
+#define MAGLEV_RT_REQUEST_TIMER_SLACK 4ULL /* timer slack */
+#define MAGLEV_RT_REQUEST_CPU_DMA_LATENCY 5ULL /* cpu_dma_latency */
+#define MAGLEV_RT_REQUEST_SCHED_OTHER 6ULL /* SCHED_OTHER */
 
 /* One sample of the five position sensors and the speed sensor (thesis Eqs.
  * 21-22), published by the plant once per control period (default 100 µs).

@@ -8,7 +8,8 @@ use std::fmt::Write as _;
 use crate::desc::{FieldDesc, PayloadDesc};
 use crate::{
     CONTRACT_VERSION, HANDSHAKE_MAGIC, LATERAL_CURRENTS, PAYLOADS, PLANT_FLAG_OUT_OF_LIMITS,
-    PLANT_FLAG_SAFE_STATE, Stream, TYPE_NAME_LEN, event_kind, runner, service_id, status,
+    PLANT_FLAG_SAFE_STATE, Stream, TYPE_NAME_LEN, event_kind, rt_request, runner, service_id,
+    status,
 };
 
 /// A named integer constant of the contract, with its meaning.
@@ -35,6 +36,14 @@ pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
     let ek = |k: u32, doc| {
         let name = format!("EVENT_{}", event_kind::name(k).to_uppercase());
         c(&name, u64::from(k), doc)
+    };
+    let rq = |r: u32| {
+        let name = rt_request::name(r).to_uppercase().replace(' ', "_");
+        c(
+            &format!("RT_REQUEST_{name}"),
+            u64::from(r),
+            rt_request::name(r),
+        )
     };
     vec![
         (
@@ -186,7 +195,31 @@ pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
                     event_kind::NON_FINITE_STATE,
                     "the plant state or a sensor became non-finite",
                 ),
+                ek(event_kind::TOUCHDOWN, "the rotor touched a backup bearing"),
+                ek(event_kind::LIFTOFF, "the rotor left the backup bearings"),
+                ek(
+                    event_kind::CONTROLLER_RESTARTED,
+                    "the launcher restarted the controller",
+                ),
+                ek(
+                    event_kind::RELEVITATED,
+                    "the rotor is levitated again after a controller loss",
+                ),
             ],
+        ),
+        (
+            "real-time requests (Event.a[0] of rt_refused)",
+            [
+                rt_request::CORE_AFFINITY,
+                rt_request::SCHED_FIFO,
+                rt_request::MLOCKALL,
+                rt_request::TIMER_SLACK,
+                rt_request::CPU_DMA_LATENCY,
+                rt_request::SCHED_OTHER,
+            ]
+            .into_iter()
+            .map(rq)
+            .collect(),
         ),
     ]
 }

@@ -429,7 +429,7 @@ pub mod event_kind {
     pub const CONTROLLER_LOST: u32 = 6;
     /// The loop overran; `a[0]` = periods skipped.
     pub const OVERRUN: u32 = 7;
-    /// A real-time request was refused; `a[0]`: 1 affinity, 2 FIFO, 3 mlockall, 4 slack.
+    /// A real-time request was refused; `a[0]` = the request (see `rt_request`).
     pub const RT_REFUSED: u32 = 8;
     /// The plant bound the controller that announced itself; `value` = its process
     /// id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
@@ -450,6 +450,20 @@ pub mod event_kind {
     /// The plant's state or a sensor reading became non-finite (NaN or infinite) at
     /// `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
     pub const NON_FINITE_STATE: u32 = 14;
+    /// The rotor touched a touchdown (backup) bearing at `tick`: a limit violation,
+    /// the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown,
+    /// at most once a second.
+    pub const TOUCHDOWN: u32 = 15;
+    /// The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them
+    /// this time]`. Published with each published touchdown's end.
+    pub const LIFTOFF: u32 = 16;
+    /// The launcher restarted the controller (`[run] controller_restart`); `a =
+    /// [restart number, exit code or u64::MAX when killed by a signal, signal]`,
+    /// `value` = the new process id.
+    pub const CONTROLLER_RESTARTED: u32 = 17;
+    /// After a controller was lost, the rotor is back within 0.1 mm of the reference
+    /// for 50 ms at `tick`; `value` = seconds from the loss to re-levitation.
+    pub const RELEVITATED: u32 = 18;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -467,11 +481,15 @@ pub mod event_kind {
             COMMAND_CLAMPED => "command_clamped",
             HANDSHAKE_REFUSED => "handshake_refused",
             NON_FINITE_STATE => "non_finite_state",
+            TOUCHDOWN => "touchdown",
+            LIFTOFF => "liftoff",
+            CONTROLLER_RESTARTED => "controller_restarted",
+            RELEVITATED => "relevitated",
             _ => "unknown",
         }
     }
     /// Every kind, in number order.
-    pub const ALL: [u32; 14] = [
+    pub const ALL: [u32; 18] = [
         SERVICE_START,
         SERVICE_STOP,
         DEADLINE_MISS,
@@ -486,7 +504,40 @@ pub mod event_kind {
         COMMAND_CLAMPED,
         HANDSHAKE_REFUSED,
         NON_FINITE_STATE,
+        TOUCHDOWN,
+        LIFTOFF,
+        CONTROLLER_RESTARTED,
+        RELEVITATED,
     ];
+}
+
+/// Real-time requests a service makes at start, as named in `Event.a[0]` of an
+/// `rt_refused` event.
+pub mod rt_request {
+    /// Pinning to the configured core.
+    pub const CORE_AFFINITY: u32 = 1;
+    /// SCHED_FIFO at the configured priority.
+    pub const SCHED_FIFO: u32 = 2;
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    pub const MLOCKALL: u32 = 3;
+    /// The timer slack (`PR_SET_TIMERSLACK`).
+    pub const TIMER_SLACK: u32 = 4;
+    /// A CPU wake-up latency bound through `/dev/cpu_dma_latency`.
+    pub const CPU_DMA_LATENCY: u32 = 5;
+    /// An explicit SCHED_OTHER (priority 0).
+    pub const SCHED_OTHER: u32 = 6;
+    /// Name of a request.
+    pub const fn name(code: u32) -> &'static str {
+        match code {
+            CORE_AFFINITY => "core affinity",
+            SCHED_FIFO => "SCHED_FIFO",
+            MLOCKALL => "mlockall",
+            TIMER_SLACK => "timer slack",
+            CPU_DMA_LATENCY => "cpu_dma_latency",
+            SCHED_OTHER => "SCHED_OTHER",
+            _ => "unknown",
+        }
+    }
 }
 
 payload! {

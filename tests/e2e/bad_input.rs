@@ -48,6 +48,54 @@ const CONFIGS: &[(&str, &str)] = &[
         "`plant.disturbance.force_amplitude_n` = NaN",
     ),
     (
+        "[plant.disturbance]\nforce_amplitude_n = 1.7e308\n",
+        "`plant.disturbance.force_amplitude_n` = 1.7e308: must be a number from 0 to 10000 N",
+    ),
+    (
+        "[plant.sensor_noise]\nlow_amplitude_m = -1e-6\n",
+        "`plant.sensor_noise.low_amplitude_m` = -0.000001: must be a number from 0 to 0.001 m",
+    ),
+    (
+        "[plant.current_noise]\nfrequency_hz = 1e7\n",
+        "`plant.current_noise.frequency_hz` = 10000000: must be a number above 0 and at most 100000",
+    ),
+    (
+        "[plant.geometry]\nstrand_end_m = 0.4\n",
+        "`plant.geometry.strand_end_m` = 0.4: must be above strand_start_m",
+    ),
+    (
+        "[plant.geometry]\nhalf_aperture_deg = 90.0\n",
+        "`plant.geometry.half_aperture_deg` = 90",
+    ),
+    (
+        "[plant.mismatch]\nspread = 1.5\n",
+        "`plant.mismatch.spread` = 1.5",
+    ),
+    (
+        "[plant.initial]\nposition_m = [0.0, 0.5, 0.0]\n",
+        "`plant.initial.position_m[1]` = 0.5",
+    ),
+    (
+        "[plant.rotor]\nmass_kg = 1e-300\n",
+        "`plant.rotor.mass_kg` = 1e-300: must be a number from 0.01",
+    ),
+    (
+        "[controller.position]\nkp = -1.0\n",
+        "`controller.position.kp` = -1: must be a number from 0",
+    ),
+    (
+        "[controller.reference]\npose = [0.0, 0.0, 0.5, 0.0, 0.0]\n",
+        "`controller.reference.pose[2]` = 0.5: must be a number from -0.01 to 0.01 m",
+    ),
+    (
+        "[[controller.reference.steps]]\nat_s = -1.0\naxis = \"x\"\nvalue = 0.001\n",
+        "`controller.reference.steps[0].at_s` = -1",
+    ),
+    (
+        "[controller.nominal.geometry]\nturns = 0.0\n",
+        "`controller.nominal.geometry.turns` = 0",
+    ),
+    (
         "[controller]\nrate_hz = -1.0\n",
         "`controller.rate_hz` = -1",
     ),
@@ -229,17 +277,40 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
         maglev_e2e::maglev_run("corrupt", &["--mode", "lockstep", "--duration", "0.3"]).unwrap();
     assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
     let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
-    // A missing interval log is unknown (null), never zeros.
+    // A missing interval log falls back to the service's own statistics file, and
+    // the report says so; without either, the figure is unknown (null), never zeros.
+    let rebuild = || {
+        let out = run("maglev", &["report", dir.to_str().unwrap(), "--json"], T).unwrap();
+        assert!(out.status.success(), "{}", out.stderr);
+        serde_json::from_str::<serde_json::Value>(&out.stdout).unwrap()
+    };
     std::fs::remove_file(dir.join("controller-jitter.hlog")).unwrap();
-    let out = run("maglev", &["report", dir.to_str().unwrap(), "--json"], T).unwrap();
-    assert!(out.status.success(), "{}", out.stderr);
-    let rebuilt: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+    let rebuilt = rebuild();
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("controller.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        rebuilt["services"]["controller"]["period_jitter_ns"], stats["period_jitter_ns"],
+        "{rebuilt:#}"
+    );
+    assert!(
+        rebuilt["source"]["percentiles"]
+            .as_str()
+            .unwrap()
+            .contains("statistics files where a .hlog is missing"),
+        "{rebuilt:#}"
+    );
+    let controller_stats = std::fs::read(dir.join("controller.json")).unwrap();
+    std::fs::remove_file(dir.join("controller.json")).unwrap();
+    let rebuilt = rebuild();
     assert!(
         rebuilt["services"]["controller"]["period_jitter_ns"].is_null(),
         "{}",
         rebuilt["services"]["controller"]
     );
     assert!(rebuilt["services"]["plant"]["exec_ns"]["count"].as_u64() > Some(0));
+    std::fs::write(dir.join("controller.json"), controller_stats).unwrap();
+    rebuild();
     let good = std::fs::read_to_string(dir.join("report.json")).unwrap();
     let mcap = std::fs::read(dir.join("run.mcap")).unwrap();
     let report = |extra: &[&str]| {
@@ -266,7 +337,28 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
         std::fs::read_to_string(dir.join("report.json")).unwrap(),
         good
     );
-    // ... and with --force a partial report that claims no verdict it cannot give.
+    // ... and with --force a partial report: the verdict still comes from the
+    // plant's own final statistics (plant.json), the losses are published minus
+    // what the partial file holds ...
+    let out = report(&["--force", "--json"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    let partial: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(
+        partial["stable"],
+        serde_json::Value::Bool(true),
+        "{partial:#}"
+    );
+    assert_eq!(partial["mcap_truncated"], serde_json::Value::Bool(true));
+    assert!(partial["lost_samples"].as_u64() > Some(0), "{partial:#}");
+    assert!(
+        partial["source"]["losses"]
+            .as_str()
+            .unwrap()
+            .starts_with("published: plant.json, controller.json; recorded: messages in run.mcap"),
+        "{partial:#}"
+    );
+    // ... and without plant.json no verdict it cannot give.
+    std::fs::remove_file(dir.join("plant.json")).unwrap();
     let out = report(&["--force"]);
     assert!(out.status.success(), "{}", out.stderr);
     assert!(out.stdout.contains("rotor: NO VERDICT"), "{}", out.stdout);

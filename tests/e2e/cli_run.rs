@@ -285,6 +285,16 @@ fn controller_crash_mid_run_is_detected_and_reported() {
         )
         .unwrap();
         assert!(md.contains("controller lost"), "{mode}: {md}");
+        // The unpowered rotor lands on the touchdown bearings instead of falling:
+        // NOT STABLE, contacts counted, |z| within the 2 mm clearance plus the
+        // contact's penetration.
+        assert_eq!(r["stable"], Value::Bool(false), "{mode}: {r:#}");
+        let td = &r["touchdown"];
+        assert!(td["contacts"].as_u64() >= Some(1), "{mode}: {td}");
+        assert!(td["on_bearings_s"].as_f64() > Some(0.1), "{mode}: {td}");
+        let z = r["max_axial_displacement_m"].as_f64().unwrap();
+        assert!((0.002..0.0025).contains(&z), "{mode}: max |z| {z}");
+        assert!(md.contains("touchdown(s)"), "{mode}: {md}");
         // The dead controller's iceoryx2 node was cleaned up.
         no_services_left(r["namespace"].as_str().unwrap());
     }
@@ -341,7 +351,12 @@ fn a_run_without_logger_reports_losses_as_unknown_and_still_writes_report_md() {
     assert!(!dir.join("run.mcap").exists());
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("No recording"), "{md}");
-    assert!(md.contains("losses unknown"), "{md}");
+    assert!(
+        md.contains(
+            "Losses unknown (published: plant.json, controller.json; recorded: nothing recorded)"
+        ),
+        "{md}"
+    );
     // Percentiles come from the interval logs: one jitter sample per tick.
     assert_eq!(
         r["services"]["plant"]["period_jitter_ns"]["count"], 5_000,
@@ -459,26 +474,17 @@ fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
 #[test]
 fn a_non_finite_plant_state_is_not_stable_and_names_the_tick() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = scratch_dir("non-finite").unwrap();
-    let cfg = dir.join("overflow.toml");
-    // Finite inputs whose dynamics overflow at once: a force near f64::MAX.
-    std::fs::write(
-        &cfg,
-        "scenario = \"dynamic-environment\"\n[plant.disturbance]\nforce_amplitude_n = 1.7e308\n",
+    // Every config that passes validation keeps the state finite, so the plant's
+    // hidden fault injection publishes a NaN position in the truth of tick 700.
+    let (r, code) = maglev_e2e::maglev_run_with_env(
+        "non-finite",
+        &["--mode", "lockstep", "--duration", "0.2"],
+        &[("MAGLEV_INJECT_NAN_AT_TICK", "700")],
     )
     .unwrap();
-    let (r, code) = maglev_run(&[
-        "--config",
-        cfg.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--duration",
-        "0.2",
-    ]);
     assert_eq!(r["stable"], Value::Bool(false), "{r:#}");
     assert_eq!(code, 1, "NOT STABLE: {}", logs(&r));
-    let t = r["non_finite_at_tick"].as_u64().unwrap();
-    assert!(t < 2000, "first non-finite tick {t}");
+    assert_eq!(r["non_finite_at_tick"].as_u64(), Some(700), "{r:#}");
     // No finite maximum is claimed for a trajectory that went non-finite.
     assert!(r["max_radial_displacement_m"].is_null(), "{r:#}");
 }
@@ -516,7 +522,7 @@ fn a_plant_killed_mid_run_gives_no_verdict_and_names_its_death() {
     assert_eq!(out.status.code(), Some(2), "{stdout}");
     assert!(stdout.contains("rotor: NO VERDICT"), "{stdout}");
     assert!(
-        stdout.contains("FAILED: the plant did not exit cleanly (killed by a signal)"),
+        stdout.contains("FAILED: the plant did not exit cleanly (killed by signal 9 (SIGKILL))"),
         "{stdout}"
     );
     assert!(!stdout.contains("rotor: STABLE"), "{stdout}");

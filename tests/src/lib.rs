@@ -131,9 +131,20 @@ pub fn scratch_dir(prefix: &str) -> Result<PathBuf, E2eError> {
 /// Runs workspace binary `name` with `args` in the repository root, killing it after
 /// `timeout`.
 pub fn run(name: &str, args: &[&str], timeout: Duration) -> Result<Finished, E2eError> {
+    run_with_env(name, args, &[], timeout)
+}
+
+/// [`run`] with extra environment variables for the child (and its children).
+pub fn run_with_env(
+    name: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+    timeout: Duration,
+) -> Result<Finished, E2eError> {
     let bin = binary(name)?;
     let mut child = Command::new(&bin)
         .args(args)
+        .envs(env.iter().copied())
         .current_dir(repo_root())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -182,12 +193,21 @@ pub fn run(name: &str, args: &[&str], timeout: Duration) -> Result<Finished, E2e
 /// named after `prefix`), with a hard timeout: the run's `report.json` with
 /// `run_dir` added, and the exit code (-1 if killed by a signal).
 pub fn maglev_run(prefix: &str, args: &[&str]) -> Result<(serde_json::Value, i32), E2eError> {
+    maglev_run_with_env(prefix, args, &[])
+}
+
+/// [`maglev_run`] with extra environment variables for the launcher and its services.
+pub fn maglev_run_with_env(
+    prefix: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> Result<(serde_json::Value, i32), E2eError> {
     let dir = scratch_dir(prefix)?;
     let ns = unique(&format!("e2e-{prefix}"));
     let d = dir.to_string_lossy().to_string();
     let mut full = vec!["run", "--json", "--out", &d, "--namespace", &ns];
     full.extend_from_slice(args);
-    let out = run("maglev", &full, Duration::from_secs(120))?;
+    let out = run_with_env("maglev", &full, env, Duration::from_secs(120))?;
     let text = std::fs::read_to_string(dir.join("report.json")).map_err(|e| {
         E2eError::Io(std::io::Error::other(format!(
             "no report.json ({e}); stderr:\n{}",

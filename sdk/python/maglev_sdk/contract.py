@@ -50,6 +50,18 @@ EVENT_COMMAND_INVALID = 11  # a non-finite command was rejected
 EVENT_COMMAND_CLAMPED = 12  # a command beyond the thermal limit was scaled down
 EVENT_HANDSHAKE_REFUSED = 13  # an announcement was refused
 EVENT_NON_FINITE_STATE = 14  # the plant state or a sensor became non-finite
+EVENT_TOUCHDOWN = 15  # the rotor touched a backup bearing
+EVENT_LIFTOFF = 16  # the rotor left the backup bearings
+EVENT_CONTROLLER_RESTARTED = 17  # the launcher restarted the controller
+EVENT_RELEVITATED = 18  # the rotor is levitated again after a controller loss
+
+# real-time requests (Event.a[0] of rt_refused)
+RT_REQUEST_CORE_AFFINITY = 1  # core affinity
+RT_REQUEST_SCHED_FIFO = 2  # SCHED_FIFO
+RT_REQUEST_MLOCKALL = 3  # mlockall
+RT_REQUEST_TIMER_SLACK = 4  # timer slack
+RT_REQUEST_CPU_DMA_LATENCY = 5  # cpu_dma_latency
+RT_REQUEST_SCHED_OTHER = 6  # SCHED_OTHER
 
 STREAMS = {
     "sensor": ("SensorFrame", 0, 1),  # (payload, history, max publishers)

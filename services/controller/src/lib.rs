@@ -21,6 +21,8 @@ pub mod pid;
 pub mod service;
 
 use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
+use maglev_runtime::config::MAX_DURATION_S;
+use maglev_runtime::validate::{Checker, Validate};
 use maglev_types::{ActuatorCommand, SensorFrame, status};
 use serde::{Deserialize, Serialize};
 
@@ -98,11 +100,11 @@ impl Axis {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceStep {
-    /// Simulated time at which the step happens, s.
+    /// Simulated time at which the step happens, s. Range: 0 to 864 000 (10 days).
     pub at_s: f64,
     /// The axis.
     pub axis: Axis,
-    /// Step size, m or rad.
+    /// Step size, m or rad. Range: the reference's (±0.01 m, ±0.1 rad).
     pub value: f64,
 }
 
@@ -111,6 +113,7 @@ pub struct ReferenceStep {
 #[serde(default, deny_unknown_fields)]
 pub struct Reference {
     /// Constant reference `[x, y, z, θx, θy]`, m and rad. Default all 0 (centred).
+    /// Range: ±0.01 m, ±0.1 rad.
     pub pose: [f64; 5],
     /// Steps on top, in any order. Default none.
     pub steps: Vec<ReferenceStep>,
@@ -207,8 +210,34 @@ impl Default for ControllerConfig {
     }
 }
 
-impl maglev_runtime::validate::Validate for ControllerConfig {
-    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+/// Bound of each reference coordinate: m for x, y, z and rad for the tilts (the
+/// touchdown clearance is 2 mm and the tilt limit 6.7 mrad, so these are generous).
+const REFERENCE_BOUND: [(f64, &str); 5] = [
+    (0.01, " m"),
+    (0.01, " m"),
+    (0.01, " m"),
+    (0.1, " rad"),
+    (0.1, " rad"),
+];
+
+impl Validate for Reference {
+    fn validate(&self, c: &mut Checker) {
+        for (i, v) in self.pose.iter().enumerate() {
+            let (b, unit) = REFERENCE_BOUND[i];
+            c.float(&format!("pose[{i}]"), *v, -b, b, unit);
+        }
+        for (i, s) in self.steps.iter().enumerate() {
+            let (b, unit) = REFERENCE_BOUND[s.axis.index()];
+            c.table(&format!("steps[{i}]"), |t| {
+                t.float("at_s", s.at_s, 0.0, MAX_DURATION_S, " s");
+                t.float("value", s.value, -b, b, unit);
+            });
+        }
+    }
+}
+
+impl Validate for ControllerConfig {
+    fn validate(&self, c: &mut Checker) {
         c.positive("rate_hz", self.rate_hz, 1e6, " Hz");
         c.positive(
             "derivative_filter_hz",
@@ -225,18 +254,13 @@ impl maglev_runtime::validate::Validate for ControllerConfig {
             1e6,
             " A (0 = the geometry's limit)",
         );
+        c.table("position", |t| self.position.validate(t));
+        c.table("orientation", |t| self.orientation.validate(t));
+        c.table("reference", |t| self.reference.validate(t));
         c.table("nominal", |n| {
-            n.table("rotor", |r| {
-                r.positive("mass_kg", self.nominal.rotor.mass_kg, 1e6, " kg");
-            });
-            n.table("sensors", |s| {
-                s.positive(
-                    "radial_spacing_m",
-                    self.nominal.sensors.radial_spacing_m,
-                    100.0,
-                    " m",
-                );
-            });
+            n.table("geometry", |t| self.nominal.geometry.validate(t));
+            n.table("rotor", |t| self.nominal.rotor.validate(t));
+            n.table("sensors", |t| self.nominal.sensors.validate(t));
         });
     }
 }

@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Gains of one PID (continuous-time form `u = KP·e + KI·∫e + KD·ė`).
+/// Gains of one PID (continuous-time form `u = KP·e + KI·∫e + KD·ė`). Range of
+/// each gain: 0 to 1e12.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PidGains {
@@ -13,6 +14,14 @@ pub struct PidGains {
     pub ki: f64,
     /// Derivative gain KD, output unit per input unit per second⁻¹.
     pub kd: f64,
+}
+
+impl maglev_runtime::validate::Validate for PidGains {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.float("kp", self.kp, 0.0, 1e12, "");
+        c.float("ki", self.ki, 0.0, 1e12, "");
+        c.float("kd", self.kd, 0.0, 1e12, "");
+    }
 }
 
 /// State of one PID axis.

@@ -258,19 +258,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             Ok(0)
         }
         Command::Report { dir, json, force } => {
-            let saved = dir.join("report.json");
-            let r = if !dir.join("run.mcap").exists() && saved.is_file() {
-                // A run without a recording (--no-logger): its report.json came from
-                // the services' stats files; rebuild report.md and figures from it.
-                let r: serde_json::Value = serde_json::from_str(
-                    &std::fs::read_to_string(&saved)
-                        .with_context(|| format!("reading {}", saved.display()))?,
-                )
-                .with_context(|| format!("parsing {}", saved.display()))?;
-                crate::report::write_without_recording(&dir, &r)?
-            } else {
-                crate::report::write_all(&dir, force)?
-            };
+            let r = serde_json::to_value(crate::report::write_all(&dir, force)?)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
@@ -547,6 +535,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
         no_logger: a.no_logger,
     };
     let (dir, report) = crate::launcher::run(&req)?;
+    let report = serde_json::to_value(&report)?;
     if a.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
     } else {
@@ -607,11 +596,47 @@ pub const EXIT_NOT_STABLE: u8 = 1;
 /// `maglev run` exit status: a service failed.
 pub const EXIT_SERVICE_FAILED: u8 = 2;
 
+/// Lost samples for the summary: the total, or per stream when a count is unknown.
+fn lost_text(r: &Value) -> String {
+    if let Some(n) = r["lost_samples"].as_u64() {
+        return n.to_string();
+    }
+    let l = &r["lost_by_stream"];
+    let part = |s: &str| match l[s].as_u64() {
+        Some(n) => format!("{s} {n}"),
+        None => format!("{s} unknown"),
+    };
+    format!(
+        "{}, {}, {} ({})",
+        part("sensor"),
+        part("command"),
+        part("truth"),
+        r["source"]["losses"].as_str().unwrap_or("?")
+    )
+}
+
+/// The usual name of a signal number.
+fn signal_name(sig: i64) -> &'static str {
+    match sig {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        7 => "SIGBUS",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        13 => "SIGPIPE",
+        15 => "SIGTERM",
+        _ => "a signal",
+    }
+}
+
 fn exit_text(e: &Value) -> String {
     if e["killed"] == Value::Bool(true) {
         "killed after the grace period".to_string()
     } else if let Some(c) = e["code"].as_i64() {
         format!("exit code {c}")
+    } else if let Some(sig) = e["signal"].as_i64() {
+        format!("killed by signal {sig} ({})", signal_name(sig))
     } else if e.is_null() {
         "not started".to_string()
     } else {
@@ -671,7 +696,8 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         )?;
         if let Some(refused) = s["rt_refused"].as_array().filter(|a| !a.is_empty()) {
             for x in refused {
-                writeln!(out, "  REFUSED: {}", x.as_str().unwrap_or("?"))?;
+                let what = x["detail"].as_str().or(x["request"].as_str());
+                writeln!(out, "  REFUSED: {}", what.unwrap_or("?"))?;
             }
         }
     }
@@ -716,17 +742,24 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
             r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
             r["stale_ticks"],
             r["safe_state_ticks"],
-            if r["lost_samples"].is_null() {
-                "not recorded (no logger)".to_string()
-            } else {
-                r["lost_samples"].to_string()
-            }
+            lost_text(r)
         )?,
     }
     if let Some(t) = r["non_finite_at_tick"].as_u64() {
         writeln!(
             out,
             "why: the plant state or a sensor reading became non-finite (NaN or infinite) at tick {t}; nothing after it is physics"
+        )?;
+    }
+    let n = |v: &Value| v.as_u64().map_or("?".to_string(), |x| x.to_string());
+    let td = &r["touchdown"];
+    if let Some(n) = td["contacts"].as_u64().filter(|n| *n > 0) {
+        writeln!(
+            out,
+            "why: the rotor touched the backup bearings {n} time(s){} (any contact is a limit violation)",
+            td["on_bearings_s"]
+                .as_f64()
+                .map_or(String::new(), |s| format!(", {s:.4} s on them in all"))
         )?;
     }
     let ctl = &r["services"]["controller"];
@@ -745,8 +778,8 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
             r["safe_state_after_ticks"]
                 .as_u64()
                 .map_or("?".to_string(), |n| n.to_string()),
-            ctl["deadline_misses"],
-            ctl["overruns"],
+            n(&ctl["deadline_misses"]),
+            n(&ctl["overruns"]),
         )?;
     }
     let c = &r["controller"];
@@ -764,7 +797,6 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         )?;
     }
     let k = &r["commands"];
-    let n = |v: &Value| v.as_u64().map_or("?".to_string(), |x| x.to_string());
     if !r["stable"].is_null() {
         writeln!(
             out,

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use maglev_controller::ControllerConfig;
 use maglev_plant::PlantConfig;
+use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::{ServiceStats, Termination};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use toml::{Table, Value as TomlValue};
@@ -434,7 +434,7 @@ fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
 }
 
 /// Runs the three services and returns the report.
-pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
+pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> {
     let resolved = resolve(req)?;
     let dir = match &req.out {
         Some(d) => d.clone(),
@@ -673,7 +673,8 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         .map(|p| {
             (
                 p.name.to_string(),
-                json!({"code": p.status.and_then(|s| s.code()), "killed": p.killed,
+                json!({"code": p.status.and_then(|s| s.code()),
+                       "signal": p.status.and_then(|s| std::os::unix::process::ExitStatusExt::signal(&s)), "killed": p.killed,
                        "success": p.status.is_some_and(|s| s.success())}),
             )
         })
@@ -691,179 +692,10 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, Value)> {
         dir.join("launcher.json"),
         serde_json::to_string_pretty(&launcher)? + "\n",
     )?;
-    let from_recording = if req.no_logger {
-        Err(anyhow::anyhow!("no logger"))
-    } else {
-        crate::report::write_all(&dir, true)
-    };
-    let report = match from_recording {
-        Ok(r) => r,
-        Err(e) => {
-            // No usable recording (no logger, or the logger failed): fall back to the
-            // services' own stats files so that the run still has a report.
-            if !req.no_logger {
-                tracing::warn!(
-                    "report from run.mcap failed ({e:#}); using the services' stats files"
-                );
-            }
-            let read = |n: &str| ServiceStats::read(&stats(n)).ok();
-            let (p, c, l) = (read("plant"), read("controller"), read("logger"));
-            let mut r = build_report(
-                &resolved,
-                p.as_ref(),
-                c.as_ref(),
-                l.as_ref(),
-                &procs,
-                interrupted,
-                wall_s,
-                &launcher,
-            );
-            r["dead_nodes_cleaned"] = launcher["dead_nodes_cleaned"].clone();
-            r["source"] = if req.no_logger {
-                json!("service stats files (--no-logger: no run.mcap)")
-            } else {
-                json!(format!("service stats files (run.mcap unusable: {e:#})"))
-            };
-            std::fs::write(
-                dir.join("report.json"),
-                serde_json::to_string_pretty(&r)? + "\n",
-            )?;
-            match crate::report::write_without_recording(&dir, &r) {
-                Ok(full) => full,
-                Err(e) => {
-                    tracing::warn!("writing report.md without a recording failed: {e:#}");
-                    r
-                }
-            }
-        }
-    };
+    // One builder for every case: the services' statistics files, the recording
+    // if there is a usable one, the interval logs and launcher.json.
+    let report = crate::report::write_all(&dir, true)?;
     Ok((dir, report))
-}
-
-fn service_json(s: Option<&ServiceStats>) -> Value {
-    let Some(s) = s else {
-        return json!(null);
-    };
-    json!({
-        "pid": s.pid,
-        "core": s.rt.core,
-        "sched": s.rt.sched,
-        "priority": s.rt.priority,
-        "mlocked": s.rt.mlocked,
-        "timer_slack_ns": s.rt.timer_slack_ns,
-        "rt_refused": s.rt.refused,
-        "ticks": s.ticks,
-        "deadline_misses": s.deadline_misses,
-        "overruns": s.overruns,
-        "period_jitter_ns": {"p50": s.period_jitter_ns.p50, "p99": s.period_jitter_ns.p99,
-                             "p999": s.period_jitter_ns.p999, "max": s.period_jitter_ns.max},
-        "exec_ns": {"p50": s.exec_ns.p50, "p99": s.exec_ns.p99, "max": s.exec_ns.max},
-    })
-}
-
-#[allow(clippy::too_many_arguments)]
-fn build_report(
-    r: &ResolvedRun,
-    plant: Option<&ServiceStats>,
-    controller: Option<&ServiceStats>,
-    logger: Option<&ServiceStats>,
-    procs: &[Proc],
-    interrupted: bool,
-    wall_s: f64,
-    launcher: &Value,
-) -> Value {
-    let placement = &launcher["controller_placement"];
-    let early_failure = &launcher["early_failure"];
-    let pe = |k: &str| {
-        plant
-            .and_then(|p| p.extra.get(k))
-            .cloned()
-            .unwrap_or(Value::Null)
-    };
-    let streams = logger
-        .and_then(|l| l.extra.get("streams"))
-        .cloned()
-        .unwrap_or(Value::Null);
-    let received = |s: &str| streams[s]["received"].as_u64();
-    let gaps = |s: &str| streams[s]["gaps"].as_u64().unwrap_or(0);
-    // Lost = published by the producer − received by the logger (exact, includes a
-    // lost tail); without a producer count, the logger's gaps.
-    let lost = |s: &str, published: Option<u64>| match (published, received(s)) {
-        (Some(p), Some(r)) => p.saturating_sub(r),
-        _ => gaps(s),
-    };
-    let lost_sensor = lost("sensor", pe("frames_published").as_u64());
-    let lost_truth = lost("truth", pe("truth_published").as_u64());
-    let lost_command = lost("command", controller.map(|c| c.ticks));
-    let exits: serde_json::Map<String, Value> = procs
-        .iter()
-        .map(|p| {
-            (
-                p.name.to_string(),
-                json!({"code": p.status.and_then(|s| s.code()), "killed": p.killed,
-                       "success": p.status.is_some_and(|s| s.success())}),
-            )
-        })
-        .collect();
-    let sim_s = pe("simulated_s");
-    let ctl = pe("controller");
-    json!({
-        "controller": {
-            "bound": !ctl.is_null(),
-            "pid": ctl["pid"],
-            "runner": ctl["runner"],
-            "contract_version": ctl["contract_version"],
-            "lost_at_tick": ctl["lost_at_tick"],
-            "placement": placement,
-        },
-        "commands": {
-            "rejected": pe("rejected_commands"),
-            "invalid": pe("invalid_commands"),
-            "clamped": pe("clamped_commands"),
-            "future_tick": pe("future_tick_commands"),
-        },
-        "early_failure": early_failure,
-        "mode": r.run.mode.as_str(),
-        "namespace": r.run.namespace,
-        "seed": r.run.seed,
-        "ticks_requested": r.run.ticks,
-        "interrupted": interrupted,
-        "services": {
-            "plant": service_json(plant),
-            "controller": service_json(controller),
-            "logger": service_json(logger),
-        },
-        "closed_loop": {
-            "sensor_to_command_ns": pe("sensor_to_command_ns"),
-            "frame_to_command_publish_ns": pe("frame_to_command_publish_ns"),
-            "command_hop_ns": pe("command_hop_ns"),
-            "controller_compute_ns": controller.map(|c| json!(c.exec_ns)).unwrap_or(Value::Null),
-        },
-        "stable": pe("stable"),
-        "non_finite_at_tick": pe("non_finite_at_tick"),
-        "max_radial_displacement_m": pe("max_radial_displacement_m"),
-        "max_tilt_rad": pe("max_tilt_rad"),
-        "max_axial_displacement_m": pe("max_axial_displacement_m"),
-        "limits": {"radial_m": r.plant.radial_limit_m, "tilt_rad": r.plant.tilt_limit_rad,
-                   "axial_m": r.plant.axial_limit_m},
-        "stale_ticks": pe("stale_ticks"),
-        "safe_state_ticks": pe("safe_state_ticks"),
-        "safe_state_after_ticks": r.run.safe_state_after_ticks,
-        // Nothing recorded (no logger, or it left no stats): losses are unknown, not 0.
-        "lost_samples": if logger.is_some() { json!(lost_sensor + lost_truth + lost_command) } else { Value::Null },
-        "lost_by_stream": if logger.is_some() {
-            json!({"sensor": lost_sensor, "command": lost_command, "truth": lost_truth})
-        } else { Value::Null },
-        "truth_every": r.logger.truth_every,
-        "machine": crate::report::machine(),
-        "logger_streams": streams,
-        "digest": if r.run.mode == Mode::Lockstep { pe("digest") } else { Value::Null },
-        "trajectory_digest": pe("digest"),
-        "simulated_s": sim_s,
-        "wall_s": wall_s,
-        "sim_s_per_wall_s": pe("sim_s_per_wall_s"),
-        "exit": exits,
-    })
 }
 
 #[cfg(test)]

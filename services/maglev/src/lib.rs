@@ -12,5 +12,6 @@ pub mod metrics;
 pub mod output;
 pub mod plot;
 pub mod report;
+pub mod run_report;
 pub mod scenario;
 pub mod sim;

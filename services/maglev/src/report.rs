@@ -13,12 +13,11 @@ use hdrhistogram::Histogram;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use maglev_runtime::Percentiles;
-use maglev_runtime::config::Mode;
-use maglev_runtime::histlog::percentiles;
 use serde_json::{Value, json};
 
 use crate::launcher::ResolvedRun;
 use crate::plot::{Line, Panel, percentile_plot, time_plot};
+use crate::run_report::{RunFolder, RunReport};
 
 /// Most points of a time series in a figure.
 const PLOT_POINTS: usize = 20_000;
@@ -32,12 +31,14 @@ pub struct McapSummary {
     pub stats: BTreeMap<String, Value>,
     /// The start event per service.
     pub starts: BTreeMap<String, Value>,
-    /// The plant's first `controller_bound` and `controller_lost` events.
-    pub controller_events: BTreeMap<String, Value>,
+    /// The plant's first event of each kind.
+    pub first_plant_events: BTreeMap<String, Value>,
+    /// The plant's last event of each kind.
+    pub last_plant_events: BTreeMap<String, Value>,
     /// Events per service and kind.
     pub events: BTreeMap<String, BTreeMap<String, u64>>,
-    /// Refused RT requests per service.
-    pub refused: BTreeMap<String, Vec<String>>,
+    /// Refused RT requests per service (`maglev_types::rt_request` codes).
+    pub refused: BTreeMap<String, Vec<u32>>,
     /// Truth samples for the figures `(t_s, [x, y, z, θx, θy])`, decimated.
     pub pose: Vec<(f64, [f64; 5])>,
     /// Largest radial, tilt and axial values seen in the recorded truth.
@@ -145,24 +146,15 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 if kind == "service_start" {
                     s.starts.insert(svc.clone(), v.clone());
                 }
-                if svc == "plant"
-                    && matches!(
-                        kind.as_str(),
-                        "controller_bound" | "controller_lost" | "non_finite_state"
-                    )
-                {
-                    s.controller_events
+                if svc == "plant" {
+                    s.first_plant_events
                         .entry(kind.clone())
                         .or_insert_with(|| v.clone());
+                    s.last_plant_events.insert(kind.clone(), v.clone());
                 }
                 if kind == "rt_refused" {
-                    let what = match v["a"][0].as_u64() {
-                        Some(1) => "core affinity",
-                        Some(2) => "SCHED_FIFO",
-                        Some(3) => "mlockall",
-                        _ => "timer slack",
-                    };
-                    s.refused.entry(svc).or_default().push(what.to_string());
+                    let code = v["a"][0].as_u64().and_then(|c| u32::try_from(c).ok());
+                    s.refused.entry(svc).or_default().push(code.unwrap_or(0));
                 }
             }
             _ => {}
@@ -209,17 +201,9 @@ pub fn machine() -> String {
     maglev_runtime::host::Host::probe().describe()
 }
 
-/// Everything needed to write the report.
-struct Inputs {
-    cfg: ResolvedRun,
-    mcap: McapSummary,
-    hists: BTreeMap<(String, String), Histogram<u64>>,
-    launcher: Value,
-}
-
-/// Reads a run folder; without `require_mcap` a missing `run.mcap` reads as an
-/// empty recording.
-fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
+/// Reads a run folder. A `run.mcap` that yields no message is not used
+/// (`mcap_problem` says why); a missing one is no recording.
+fn load(dir: &Path) -> Result<RunFolder> {
     let cfg_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path).with_context(|| {
         format!(
@@ -231,10 +215,20 @@ fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
     let cfg: ResolvedRun =
         toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
     let mcap_path = dir.join("run.mcap");
-    let mcap = if require_mcap || mcap_path.exists() {
-        read_mcap(&mcap_path)?
+    let (mcap, mcap_problem) = if mcap_path.exists() {
+        match read_mcap(&mcap_path) {
+            Ok(m) if !m.counts.is_empty() => (Some(m), None),
+            Ok(m) => (
+                None,
+                Some(format!(
+                    "not a readable MCAP recording ({})",
+                    m.stop_reason.as_deref().unwrap_or("no messages")
+                )),
+            ),
+            Err(e) => (None, Some(format!("{e:#}"))),
+        }
     } else {
-        McapSummary::default()
+        (None, None)
     };
     let mut hists = BTreeMap::new();
     for (svc, names) in [
@@ -246,7 +240,8 @@ fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
         ("logger", &["jitter", "exec"][..]),
     ] {
         for n in names {
-            if let Some(h) = read_hlog(&dir.join(format!("{svc}-{n}.hlog")))? {
+            // An unreadable interval log counts as missing (unknown), never zeros.
+            if let Ok(Some(h)) = read_hlog(&dir.join(format!("{svc}-{n}.hlog"))) {
                 hists.insert((svc.to_string(), n.to_string()), h);
             }
         }
@@ -254,196 +249,14 @@ fn load(dir: &Path, require_mcap: bool) -> Result<Inputs> {
     let launcher = std::fs::read_to_string(dir.join("launcher.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(Value::Null);
-    Ok(Inputs {
+        .unwrap_or_default();
+    Ok(RunFolder {
         cfg,
         mcap,
+        mcap_problem,
+        stats: RunFolder::read_stats(dir),
         hists,
         launcher,
-    })
-}
-
-fn build_json(i: &Inputs) -> Value {
-    let p = |svc: &str, n: &str| {
-        i.hists
-            .get(&(svc.to_string(), n.to_string()))
-            .map(percentiles)
-    };
-    let mut services = serde_json::Map::new();
-    for svc in ["plant", "controller", "logger"] {
-        let st = i.mcap.stats.get(svc);
-        let start = i.mcap.starts.get(svc);
-        if st.is_none() && start.is_none() {
-            services.insert(svc.into(), Value::Null);
-            continue;
-        }
-        let a = start.map(|s| &s["a"]);
-        // A missing or unreadable .hlog is null (unknown), never zeros.
-        let jit = p(svc, "jitter").as_ref().map_or(Value::Null, pct_json);
-        let exe = p(svc, "exec").as_ref().map_or(Value::Null, pct_json);
-        services.insert(
-            svc.into(),
-            json!({
-                "pid": start.and_then(|s| s["value"].as_f64()).map(|v| v as u64),
-                "core": a.and_then(|a| a[0].as_u64()).filter(|c| *c != u64::MAX),
-                "sched": a.map(|a| if a[1] == 1 { "fifo" } else { "other" }),
-                "priority": a.and_then(|a| a[2].as_u64()),
-                "mlocked": a.map(|a| a[3] == 1),
-                "rt_refused": i.mcap.refused.get(svc).cloned().unwrap_or_default(),
-                "ticks": st.map(|s| s["iterations"].clone()),
-                "deadline_misses": st.map(|s| s["deadline_misses"].clone()),
-                "overruns": st.map(|s| s["overruns"].clone()),
-                "final_stats": st.map(|s| s["is_final"].clone()),
-                "period_jitter_ns": jit,
-                "exec_ns": exe,
-                "events": i.mcap.events.get(svc),
-                "cpu_s": st.and_then(|s| Some((s["cpu_user_ns"].as_u64()? + s["cpu_sys_ns"].as_u64()?) as f64 * 1e-9)),
-                "max_rss_kib": st.map(|s| s["max_rss_kib"].clone()),
-            }),
-        );
-    }
-    let plant = i.mcap.stats.get("plant");
-    let controller = i.mcap.stats.get("controller");
-    let c = &i.cfg.plant;
-    let (max_r, max_tilt, max_z) = match plant {
-        Some(s) => (
-            s["max_radial_m"].as_f64().unwrap_or(f64::NAN),
-            s["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-            s["max_axial_m"].as_f64().unwrap_or(f64::NAN),
-        ),
-        None => (
-            i.mcap.truth_max[0],
-            i.mcap.truth_max[1],
-            i.mcap.truth_max[2],
-        ),
-    };
-    let count = |t: &str| i.mcap.counts.get(t).copied().unwrap_or(0);
-    // Nothing simulated (the plant failed before its first tick): no verdict at all.
-    let simulated = plant.is_some() || count(maglev_logger::topics::TRUTH) > 0;
-    let non_finite = i.mcap.controller_events.contains_key("non_finite_state");
-    // A plant that stopped without its final statistics died mid-run: a limit
-    // exceeded is still NOT STABLE, but "within limits" cannot be claimed for a run
-    // that did not finish.
-    let plant_finished = plant.is_some_and(|s| s["is_final"] == Value::Bool(true));
-    let incomplete = simulated && !plant_finished;
-    // A plant that died: its last statistics are up to a second old; the recorded
-    // truth may go further.
-    let (max_r, max_tilt, max_z) = if incomplete {
-        let w = maglev_plant::worst;
-        (
-            w(max_r, i.mcap.truth_max[0]),
-            w(max_tilt, i.mcap.truth_max[1]),
-            w(max_z, i.mcap.truth_max[2]),
-        )
-    } else {
-        (max_r, max_tilt, max_z)
-    };
-    let within = max_r <= c.radial_limit_m
-        && max_tilt <= c.tilt_limit_rad
-        && max_z <= c.axial_limit_m
-        && !non_finite;
-    let stable = if simulated && (plant_finished || !within) {
-        json!(within)
-    } else {
-        Value::Null
-    };
-    let published = |s: Option<&Value>, k: &str| s.and_then(|s| s[k].as_u64());
-    let every = i.cfg.logger.truth_every.max(1);
-    let lost_sensor = published(plant, "published")
-        .map(|p| p.saturating_sub(count(maglev_logger::topics::SENSOR)));
-    let lost_truth = published(plant, "published_aux")
-        .map(|p| (p / every).saturating_sub(count(maglev_logger::topics::TRUTH)));
-    let lost_command = published(controller, "published")
-        .map(|p| p.saturating_sub(count(maglev_logger::topics::COMMAND)));
-    let lost_total = lost_sensor.unwrap_or(0) + lost_truth.unwrap_or(0) + lost_command.unwrap_or(0);
-    let digest = plant
-        .and_then(|s| s["digest"].as_str())
-        .filter(|d| !d.is_empty());
-    let sim_s = plant
-        .and_then(|s| s["sim_time_ns"].as_u64())
-        .map(|n| n as f64 * 1e-9);
-    let wall_s = match (
-        plant.and_then(|s| s["publish_time_ns"].as_u64()),
-        i.mcap
-            .starts
-            .get("plant")
-            .and_then(|s| s["publish_time_ns"].as_u64()),
-    ) {
-        (Some(end), Some(start)) if end > start => Some((end - start) as f64 * 1e-9),
-        _ => None,
-    };
-    let pj = |svc: &str, n: &str| p(svc, n).as_ref().map_or(Value::Null, pct_json);
-    let latency = pj("plant", "latency");
-    let response = pj("plant", "response");
-    let hop = pj("plant", "hop");
-    let compute = pj("controller", "exec");
-    let bound = i.mcap.controller_events.get("controller_bound");
-    let lost = i.mcap.controller_events.get("controller_lost");
-    let controller_info = json!({
-        "bound": bound.is_some(),
-        "pid": bound.and_then(|b| b["value"].as_f64()).map(|v| v as u64),
-        "runner": bound
-            .and_then(|b| b["a"][0].as_u64())
-            .and_then(|r| u32::try_from(r).ok())
-            .map(maglev_types::runner::name),
-        "contract_version": bound.and_then(|b| b["a"][1].as_u64()),
-        "lost_at_tick": lost.and_then(|l| l["tick"].as_u64()),
-        "placement": i.launcher["controller_placement"],
-    });
-    let field = |k: &str| plant.and_then(|s| s[k].as_u64());
-    let commands = json!({
-        "rejected": field("rejected_commands"),
-        "invalid": field("invalid_commands"),
-        "clamped": field("clamped_commands"),
-        "future_tick": field("future_tick_commands"),
-    });
-    json!({
-        "source": "run.mcap + *.hlog",
-        "non_finite_at_tick": i.mcap.controller_events.get("non_finite_state").and_then(|e| e["tick"].as_u64()),
-        "incomplete": if incomplete {
-            json!(format!(
-                "the plant stopped without its final statistics (it died or was killed); the recording ends at tick {}",
-                i.mcap.last_truth_tick.or_else(|| plant.and_then(|s| s["tick"].as_u64())).unwrap_or(0)
-            ))
-        } else {
-            Value::Null
-        },
-        "controller": controller_info,
-        "commands": commands,
-        "early_failure": i.launcher["early_failure"],
-        "machine": machine(),
-        "mode": i.cfg.run.mode.as_str(),
-        "namespace": i.cfg.run.namespace,
-        "seed": i.cfg.run.seed,
-        "ticks_requested": i.cfg.run.ticks,
-        "interrupted": i.launcher["interrupted"],
-        "services": services,
-        "closed_loop": {
-            "sensor_to_command_ns": latency,
-            "frame_to_command_publish_ns": response,
-            "command_hop_ns": hop,
-            "controller_compute_ns": compute,
-        },
-        "stable": stable,
-        "max_radial_displacement_m": max_r,
-        "max_tilt_rad": max_tilt,
-        "max_axial_displacement_m": max_z,
-        "limits": {"radial_m": c.radial_limit_m, "tilt_rad": c.tilt_limit_rad, "axial_m": c.axial_limit_m},
-        "stale_ticks": plant.map(|s| s["stale_ticks"].clone()),
-        "safe_state_ticks": plant.map(|s| s["safe_state_ticks"].clone()),
-        "safe_state_after_ticks": i.cfg.run.safe_state_after_ticks,
-        "lost_samples": lost_total,
-        "lost_by_stream": {"sensor": lost_sensor, "command": lost_command, "truth": lost_truth},
-        "truth_every": every,
-        "mcap_messages": i.mcap.counts,
-        "mcap_truncated": i.mcap.truncated,
-        "digest": if i.cfg.run.mode == Mode::Lockstep { json!(digest) } else { Value::Null },
-        "trajectory_digest": digest,
-        "simulated_s": sim_s,
-        "wall_s": wall_s,
-        "sim_s_per_wall_s": match (sim_s, wall_s) { (Some(s), Some(w)) if w > 0.0 => json!(s / w), _ => Value::Null },
-        "exit": i.launcher["exit"],
-        "dead_nodes_cleaned": i.launcher["dead_nodes_cleaned"],
     })
 }
 
@@ -452,7 +265,7 @@ fn us(v: &Value) -> String {
         .map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
 }
 
-fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
+fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     let mut m = String::new();
     let _ = writeln!(m, "# maglev-rt run report\n");
     let _ = writeln!(m, "| | |\n| --- | --- |");
@@ -510,7 +323,7 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
             .as_array()
             .map(|a| {
                 a.iter()
-                    .filter_map(|x| x.as_str())
+                    .filter_map(|x| x["request"].as_str())
                     .collect::<Vec<_>>()
                     .join(", ")
             })
@@ -572,6 +385,12 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         l["axial_m"],
         r["stale_ticks"],
         r["safe_state_ticks"]
+    );
+    let td = &r["touchdown"];
+    let _ = writeln!(
+        m,
+        "\nTouchdown bearings (2 mm radial clearance at ±0.3 m, 2 mm axial; any contact is a limit violation): {} touchdown(s), {} s on the bearings.",
+        td["contacts"], td["on_bearings_s"]
     );
     let _ = writeln!(m, "\n## Controller and commands\n");
     if let Some(f) = r["early_failure"].as_str() {
@@ -659,16 +478,22 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
         r["services"]["plant"]["deadline_misses"], r["services"]["controller"]["deadline_misses"]
     );
     let _ = writeln!(m, "\n## Lost samples\n");
-    let lb = &r["lost_by_stream"];
-    if lb.is_null() {
-        let _ = writeln!(m, "Nothing was recorded (no logger ran): losses unknown.");
+    if r["lost_samples"].is_null() {
+        let _ = writeln!(
+            m,
+            "Losses unknown ({}).",
+            r["source"]["losses"].as_str().unwrap_or("no counts")
+        );
     } else {
-        lost_table(&mut m, r, lb);
+        lost_table(&mut m, r);
     }
     let _ = writeln!(m, "\n## Events\n");
 
     for svc in ["plant", "controller", "logger"] {
-        if let Some(ev) = r["services"][svc]["events"].as_object() {
+        if let Some(ev) = r["services"][svc]["events"]
+            .as_object()
+            .filter(|e| !e.is_empty())
+        {
             let list: Vec<String> = ev.iter().map(|(k, v)| format!("{k} × {v}")).collect();
             let _ = writeln!(m, "- {svc}: {}", list.join(", "));
         }
@@ -697,23 +522,25 @@ fn build_md(i: &Inputs, r: &Value, figures: &[PathBuf]) -> String {
     m
 }
 
-fn lost_table(m: &mut String, r: &Value, lb: &Value) {
+fn lost_table(m: &mut String, r: &Value) {
     let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
-    for (s, t) in [
-        ("sensor", maglev_logger::topics::SENSOR),
-        ("command", maglev_logger::topics::COMMAND),
-        ("truth", maglev_logger::topics::TRUTH),
-    ] {
-        let _ = writeln!(m, "| {s} | {} | {} |", r["mcap_messages"][t], lb[s]);
+    for s in ["sensor", "command", "truth"] {
+        let _ = writeln!(
+            m,
+            "| {s} | {} | {} |",
+            r["recorded_by_stream"][s], r["lost_by_stream"][s]
+        );
     }
     let _ = writeln!(
         m,
-        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)).",
-        r["lost_samples"], r["truth_every"]
+        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)). Counts: {}.",
+        r["lost_samples"],
+        r["truth_every"],
+        r["source"]["losses"].as_str().unwrap_or("?")
     );
 }
 
-fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
+fn figures(dir: &Path, i: &RunFolder, r: &Value) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let title_tail = format!(
         "{} mode, {:.1} s — {}",
@@ -721,10 +548,10 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
         r["simulated_s"].as_f64().unwrap_or(0.0),
         r["machine"].as_str().unwrap_or("?")
     );
-    if !i.mcap.pose.is_empty() {
+    if let Some(mcap) = i.mcap.as_ref().filter(|m| !m.pose.is_empty()) {
         let line = |label: &str, k: usize| Line {
             label: label.into(),
-            points: i.mcap.pose.iter().map(|(t, p)| (*t, p[k])).collect(),
+            points: mcap.pose.iter().map(|(t, p)| (*t, p[k])).collect(),
         };
         let c = &i.cfg.plant;
         let path = dir.join("pose.png");
@@ -795,83 +622,58 @@ fn figures(dir: &Path, i: &Inputs, r: &Value) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Rebuilds `report.json`, `report.md` and the figures of the run in `dir`; returns
-/// the report.
+/// Builds `report.json`, `report.md` and the figures of the run in `dir` with
+/// [`RunReport::build`]; returns the report.
 ///
-/// A `run.mcap` that yields no message at all is refused ("not a readable MCAP").
-/// A truncated one is reported as partial; unless `force`, it never replaces a
-/// `report.json` that was built from the complete recording.
-pub fn write_all(dir: &Path, force: bool) -> Result<Value> {
-    let inputs = load(dir, true)?;
+/// A `run.mcap` that yields no message at all is refused ("not a readable MCAP")
+/// unless `force` (then the report is built from the services' statistics files
+/// and says so). A truncated one is reported as partial; unless `force`, it never
+/// replaces a `report.json` that was built from the complete recording.
+pub fn write_all(dir: &Path, force: bool) -> Result<RunReport> {
+    let inputs = load(dir)?;
     let mcap = dir.join("run.mcap");
-    if inputs.mcap.counts.is_empty() {
+    if let Some(problem) = &inputs.mcap_problem
+        && !force
+    {
         anyhow::bail!(
-            "{} is not a readable MCAP recording ({}); report.json is left as it is",
-            mcap.display(),
-            inputs.mcap.stop_reason.as_deref().unwrap_or("no messages")
+            "{} is {problem}; report.json is left as it is (--force builds a report from the services' statistics files)",
+            mcap.display()
         );
     }
     let saved = dir.join("report.json");
-    if inputs.mcap.truncated && !force {
+    if let Some(m) = inputs.mcap.as_ref().filter(|m| m.truncated)
+        && !force
+    {
         let built_from_complete = std::fs::read_to_string(&saved)
             .ok()
             .and_then(|t| serde_json::from_str::<Value>(&t).ok())
             .is_some_and(|r| r["mcap_truncated"] == Value::Bool(false));
         if built_from_complete {
-            let n: u64 = inputs.mcap.counts.values().sum();
+            let n: u64 = m.counts.values().sum();
             anyhow::bail!(
                 "{} is truncated (readable up to its last complete chunk: {n} messages; {}), but {} was built from the complete recording: pass --force to replace it with a report of the partial file",
                 mcap.display(),
-                inputs.mcap.stop_reason.as_deref().unwrap_or("no footer"),
+                m.stop_reason.as_deref().unwrap_or("no footer"),
                 saved.display()
             );
         }
     }
-    let report = build_json(&inputs);
-    let figs = figures(dir, &inputs, &report)?;
-    std::fs::write(
-        dir.join("report.json"),
-        serde_json::to_string_pretty(&report)? + "\n",
-    )?;
-    std::fs::write(dir.join("report.md"), build_md(&inputs, &report, &figs))?;
-    Ok(report)
-}
-
-/// Writes `report.json`, `report.md` and the latency figures of a run that has no
-/// recording (`maglev run --no-logger`, or a logger that failed), from `report`,
-/// which the launcher built from the services' own stats files, completed with the
-/// percentiles of the `.hlog` files; returns the completed report.
-pub fn write_without_recording(dir: &Path, report: &Value) -> Result<Value> {
-    let inputs = load(dir, false)?;
-    // The stats files carry only p50/p99/p99.9/max: take every percentile and the
-    // count from the interval logs where they exist.
-    let mut r = report.clone();
-    for svc in ["plant", "controller", "logger"] {
-        for (n, key) in [("jitter", "period_jitter_ns"), ("exec", "exec_ns")] {
-            if let (Some(h), Some(s)) = (
-                inputs.hists.get(&(svc.to_string(), n.to_string())),
-                r["services"][svc].as_object_mut(),
-            ) {
-                s.insert(key.into(), pct_json(&percentiles(h)));
-            }
-        }
+    let report = RunReport::build(&inputs);
+    let value = serde_json::to_value(&report)?;
+    let figs = figures(dir, &inputs, &value)?;
+    let mut md = build_md(&inputs, &value, &figs);
+    if inputs.mcap.is_none() {
+        let note = format!(
+            "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
+            report.source.recording
+        );
+        // The note goes right after the title line.
+        md = match md.split_once('\n') {
+            Some((title, rest)) => format!("{title}\n\n{note}{}", rest.trim_start_matches('\n')),
+            None => format!("{note}{md}"),
+        };
     }
-    let report = &r;
-    let figs = figures(dir, &inputs, report)?;
-    let md = build_md(&inputs, report, &figs);
-    let note = format!(
-        "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
-        report["source"].as_str().unwrap_or("no run.mcap")
-    );
-    // The note goes right after the title line.
-    let md = match md.split_once('\n') {
-        Some((title, rest)) => format!("{title}\n\n{note}{}", rest.trim_start_matches('\n')),
-        None => format!("{note}{md}"),
-    };
+    std::fs::write(&saved, serde_json::to_string_pretty(&value)? + "\n")?;
     std::fs::write(dir.join("report.md"), md)?;
-    std::fs::write(
-        dir.join("report.json"),
-        serde_json::to_string_pretty(&r)? + "\n",
-    )?;
-    Ok(r)
+    Ok(report)
 }

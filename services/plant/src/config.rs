@@ -1,6 +1,7 @@
 //! Plant configuration. Every field states its meaning, unit and default; the defaults
 //! (in `impl Default`) are the thesis's values (Tables 1-4, section 4.5).
 
+use maglev_runtime::validate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
 /// Standard gravity, m/s².
@@ -11,26 +12,37 @@ pub const GRAVITY_M_S2: f64 = 9.81;
 #[serde(default, deny_unknown_fields)]
 pub struct MachineGeometry {
     /// Half cone aperture α, degrees. Default 20.
+    /// Range: 1 to 89.
     pub half_aperture_deg: f64,
     /// Skew β of the upper unit's strands, degrees; the lower unit uses −β. Default 40.
+    /// Range: 1 to 89.
     pub skew_deg: f64,
     /// Strand start height h1 along the cone, m. Default 0.5.
+    /// Range: 0.01 to 10.
     pub strand_start_m: f64,
     /// Strand end height h2 along the cone, m. Default 1.0.
+    /// Range: above strand_start_m, at most 10.
     pub strand_end_m: f64,
     /// CM height hc in the upper unit's apex frame, m. Default 0.6.
+    /// Range: 0.01 to 10.
     pub hc_upper_m: f64,
     /// CM height hc in the lower unit's apex frame, m. Default 0.7.
+    /// Range: 0.01 to 10.
     pub hc_lower_m: f64,
     /// Radial air gap d (stator thickness), m. Default 0.03.
+    /// Range: 1e-4 to 1.
     pub airgap_m: f64,
     /// Air-gap flux density B, T (ideal square wave). Default 0.4.
+    /// Range: 0.01 to 10.
     pub flux_density_t: f64,
     /// Turns N per winding. Not given by the thesis; default 10.
+    /// Range: 1 to 10 000.
     pub turns: f64,
     /// Copper fill factor of the stator cross-section, 1. Default 0.25.
+    /// Range: 0.01 to 1.
     pub fill_factor: f64,
     /// Maximum continuous current density, A/mm². Default 4.
+    /// Range: 0.1 to 100.
     pub current_density_a_mm2: f64,
 }
 
@@ -74,9 +86,11 @@ impl MachineGeometry {
 #[serde(default, deny_unknown_fields)]
 pub struct RotorParams {
     /// Rotor mass m, kg. Default 17.
+    /// Range: 0.01 to 1e6.
     pub mass_kg: f64,
     /// Principal moments of inertia `[Ix, Iy, Iz]` about the CM, kg·m²; z is the spin
     /// axis. Default `[1.14, 1.14, 1.57]`.
+    /// Range: each 1e-6 to 1e6.
     pub inertia_kg_m2: [f64; 3],
 }
 
@@ -95,8 +109,10 @@ impl Default for RotorParams {
 pub struct SensorGeometry {
     /// Axial distance hp between the upper and lower radial sensor pairs, m; the CM is
     /// midway. Default 0.6.
+    /// Range: above 0, at most 10.
     pub radial_spacing_m: f64,
     /// Distance hz of the axial sensor's target point below the CM, m. Default 0.35.
+    /// Range: -10 to 10.
     pub axial_offset_m: f64,
 }
 
@@ -115,13 +131,17 @@ impl Default for SensorGeometry {
 pub struct SensorNoise {
     /// Peak amplitude of the low-frequency component, m. Default 0 (off); the
     /// `position-noise` scenario uses 1.5e-6.
+    /// Range: 0 to 1e-3.
     pub low_amplitude_m: f64,
     /// Bandwidth of the low-frequency component, Hz. Default 25.
+    /// Range: above 0, at most the internal rate.
     pub low_frequency_hz: f64,
     /// Peak amplitude of the high-frequency component, m. Default 0 (off); the
     /// `position-noise` scenario uses 1.5e-6 (so the sum stays within 3 µm).
+    /// Range: 0 to 1e-3.
     pub high_amplitude_m: f64,
     /// Bandwidth of the high-frequency component, Hz. Default 500.
+    /// Range: above 0, at most the internal rate.
     pub high_frequency_hz: f64,
 }
 
@@ -142,15 +162,20 @@ impl Default for SensorNoise {
 pub struct DisturbanceConfig {
     /// Peak external force on each of x, y, z, N. Default 0 (off); the thesis uses 83
     /// (0.5 g on 17 kg).
+    /// Range: 0 to 10 000.
     pub force_amplitude_n: f64,
     /// Peak external torque on each of x and y, N·m. Default 0 (off); the thesis uses
     /// 41 (83 N on a 0.5 m lever arm).
+    /// Range: 0 to 10 000.
     pub torque_amplitude_nm: f64,
     /// Bandwidth of the fundamental variation, Hz. Default 2.
+    /// Range: above 0, at most the internal rate.
     pub fundamental_hz: f64,
     /// Bandwidth of the fractional variation on top, Hz. Default 20.
+    /// Range: above 0, at most the internal rate.
     pub variation_hz: f64,
     /// Share of the peak given to the fractional variation, 1 (0..1). Default 0.2.
+    /// Range: 0 to 1.
     pub variation_fraction: f64,
 }
 
@@ -172,8 +197,10 @@ impl Default for DisturbanceConfig {
 pub struct CurrentNoise {
     /// Peak noise on each control current (six lateral and ΔI_P), A. Default 0 (off);
     /// the thesis measured 0.03.
+    /// Range: 0 to 1000.
     pub amplitude_a: f64,
     /// Bandwidth of the noise, Hz. Default 200.
+    /// Range: above 0, at most the internal rate.
     pub frequency_hz: f64,
 }
 
@@ -192,9 +219,11 @@ impl Default for CurrentNoise {
 #[serde(default, deny_unknown_fields)]
 pub struct CoefficientMismatch {
     /// Common factor on every stator coefficient, 1. Default 1 (exact model).
+    /// Range: 0.01 to 100.
     pub scale: f64,
     /// Relative spread of each lateral coefficient: each entry of the Eq. 50 matrix is
     /// multiplied by `1 + spread·u`, `u` seeded uniform in [-1, 1]. Default 0.
+    /// Range: 0 to 0.99.
     pub spread: f64,
 }
 
@@ -212,9 +241,11 @@ impl Default for CoefficientMismatch {
 #[serde(default, deny_unknown_fields)]
 pub struct DriveConfig {
     /// Rotor speed set-point and initial speed, rpm. Default 1000.
+    /// Range: -1e5 to 1e5.
     pub speed_rpm: f64,
     /// Proportional gain of the speed loop, N·m per rad/s. Default 10 (time constant
     /// Iz/gain = 0.16 s). 0 switches the drive off (torque-free spin).
+    /// Range: 0 to 1e6.
     pub speed_gain_nm_s: f64,
 }
 
@@ -232,12 +263,16 @@ impl Default for DriveConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct InitialState {
     /// CM position, m. Default `[0, 0, 0]`.
+    /// Range: each -0.01 to 0.01.
     pub position_m: [f64; 3],
     /// CM velocity, m/s. Default `[0, 0, 0]`.
+    /// Range: each -10 to 10.
     pub velocity_m_s: [f64; 3],
     /// Tilt `[θx, θy]`, rad. Default `[0, 0]`.
+    /// Range: each -0.1 to 0.1.
     pub tilt_rad: [f64; 2],
     /// Tilt rates `[θ̇x, θ̇y]` added to the spin, rad/s. Default `[0, 0]`.
+    /// Range: each -100 to 100.
     pub tilt_rate_rad_s: [f64; 2],
 }
 
@@ -250,10 +285,13 @@ pub struct PlantConfig {
     /// Rotor mass and inertia.
     pub rotor: RotorParams,
     /// Gravitational acceleration along −z, m/s². Default 9.81.
+    /// Range: -100 to 100.
     pub gravity_m_s2: f64,
     /// Rate of the sensor frames and command updates, Hz. Default 10 000.
+    /// Range: above 0, at most 1e6.
     pub control_rate_hz: f64,
     /// RK4 substeps per control period, 1. Default 10 (100 kHz internal rate).
+    /// Range: 1 to 1000.
     pub substeps: u32,
     /// Sensor arrangement.
     pub sensors: SensorGeometry,
@@ -270,18 +308,26 @@ pub struct PlantConfig {
     /// Initial state.
     pub initial: InitialState,
     /// Radial limit dmax for the CM (backup-bearing clearance), m. Default 0.002.
+    /// Range: above 0, at most 1.
     pub radial_limit_m: f64,
     /// Tilt limit θmax, rad. Default 0.0067.
+    /// Range: above 0, at most 1.
     pub tilt_limit_rad: f64,
     /// Axial limit for the CM height, m (the thesis gives none; the same clearance as
     /// dmax is assumed). Default 0.002.
+    /// Range: above 0, at most 1.
     pub axial_limit_m: f64,
     /// Thermal limit the plant enforces on every command, A: if the largest of the
     /// six lateral currents exceeds it, all six are scaled down together (their
     /// direction kept), and ΔI_P is clipped to ±limit, as the built-in PID's own limit
     /// does; the command is counted as clamped. 0 = the geometry's thermal limit
     /// (4 A/mm² × 328 mm² / N = 131 A for the defaults). Default 0.
+    /// Range: 0 to 1e6.
     pub current_limit_a: f64,
+    /// Touchdown (backup) bearings at the mechanical limits: clearances, contact
+    /// stiffness, damping and friction. Default: enabled, 2 mm radial at ±0.3 m and
+    /// 2 mm axial.
+    pub touchdown: crate::touchdown::TouchdownConfig,
 }
 
 impl Default for PlantConfig {
@@ -303,6 +349,7 @@ impl Default for PlantConfig {
             tilt_limit_rad: 0.0067,
             axial_limit_m: 0.002,
             current_limit_a: 0.0,
+            touchdown: crate::touchdown::TouchdownConfig::default(),
         }
     }
 }
@@ -329,8 +376,54 @@ impl PlantConfig {
     }
 }
 
-impl maglev_runtime::validate::Validate for PlantConfig {
-    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+impl Validate for MachineGeometry {
+    fn validate(&self, c: &mut Checker) {
+        c.float(
+            "half_aperture_deg",
+            self.half_aperture_deg,
+            1.0,
+            89.0,
+            " degrees",
+        );
+        c.float("skew_deg", self.skew_deg, 1.0, 89.0, " degrees");
+        c.float("strand_start_m", self.strand_start_m, 0.01, 10.0, " m");
+        c.require(
+            self.strand_end_m.is_finite()
+                && self.strand_end_m > self.strand_start_m
+                && self.strand_end_m <= 10.0,
+            "strand_end_m",
+            self.strand_end_m,
+            "must be above strand_start_m and at most 10 m",
+        );
+        c.float("hc_upper_m", self.hc_upper_m, 0.01, 10.0, " m");
+        c.float("hc_lower_m", self.hc_lower_m, 0.01, 10.0, " m");
+        c.float("airgap_m", self.airgap_m, 1e-4, 1.0, " m");
+        c.float("flux_density_t", self.flux_density_t, 0.01, 10.0, " T");
+        c.float("turns", self.turns, 1.0, 1e4, "");
+        c.float("fill_factor", self.fill_factor, 0.01, 1.0, "");
+        let j = self.current_density_a_mm2;
+        c.float("current_density_a_mm2", j, 0.1, 100.0, " A/mm²");
+    }
+}
+
+impl Validate for RotorParams {
+    fn validate(&self, c: &mut Checker) {
+        c.float("mass_kg", self.mass_kg, 0.01, 1e6, " kg");
+        for (i, v) in self.inertia_kg_m2.iter().enumerate() {
+            c.float(&format!("inertia_kg_m2[{i}]"), *v, 1e-6, 1e6, " kg·m²");
+        }
+    }
+}
+
+impl Validate for SensorGeometry {
+    fn validate(&self, c: &mut Checker) {
+        c.positive("radial_spacing_m", self.radial_spacing_m, 10.0, " m");
+        c.float("axial_offset_m", self.axial_offset_m, -10.0, 10.0, " m");
+    }
+}
+
+impl Validate for PlantConfig {
+    fn validate(&self, c: &mut Checker) {
         c.positive("control_rate_hz", self.control_rate_hz, 1e6, " Hz");
         c.int("substeps", u64::from(self.substeps), 1, 1000, "");
         c.float("gravity_m_s2", self.gravity_m_s2, -100.0, 100.0, " m/s²");
@@ -344,11 +437,69 @@ impl maglev_runtime::validate::Validate for PlantConfig {
             1e6,
             " A (0 = the geometry's limit)",
         );
-        c.table("rotor", |r| {
-            r.positive("mass_kg", self.rotor.mass_kg, 1e6, " kg");
-            for (i, v) in self.rotor.inertia_kg_m2.iter().enumerate() {
-                r.positive(&format!("inertia_kg_m2[{i}]"), *v, 1e6, " kg·m²");
-            }
+        c.table("rotor", |t| self.rotor.validate(t));
+        c.table("touchdown", |t| {
+            let d = &self.touchdown;
+            t.positive("radial_clearance_m", d.radial_clearance_m, 1.0, " m");
+            t.positive("plane_offset_m", d.plane_offset_m, 10.0, " m");
+            t.positive("axial_clearance_m", d.axial_clearance_m, 1.0, " m");
+            t.positive("stiffness_n_m", d.stiffness_n_m, 1e10, " N/m");
+            t.float("damping_n_s_m", d.damping_n_s_m, 0.0, 1e7, " N·s/m");
+            t.float("friction", d.friction, 0.0, 2.0, "");
+            t.positive("slip_speed_m_s", d.slip_speed_m_s, 100.0, " m/s");
+            t.float("journal_radius_m", d.journal_radius_m, 0.0, 10.0, " m");
+            t.float("thrust_radius_m", d.thrust_radius_m, 0.0, 10.0, " m");
+        });
+        c.table("geometry", |t| self.geometry.validate(t));
+        let band = self.internal_rate_hz();
+        let band_unit = " Hz (at most the internal rate, control_rate_hz × substeps)";
+        c.table("sensors", |t| self.sensors.validate(t));
+        c.table("sensor_noise", |t| {
+            let n = &self.sensor_noise;
+            t.float("low_amplitude_m", n.low_amplitude_m, 0.0, 1e-3, " m");
+            t.positive("low_frequency_hz", n.low_frequency_hz, band, band_unit);
+            t.float("high_amplitude_m", n.high_amplitude_m, 0.0, 1e-3, " m");
+            t.positive("high_frequency_hz", n.high_frequency_hz, band, band_unit);
+        });
+        c.table("disturbance", |t| {
+            let d = &self.disturbance;
+            t.float("force_amplitude_n", d.force_amplitude_n, 0.0, 1e4, " N");
+            t.float(
+                "torque_amplitude_nm",
+                d.torque_amplitude_nm,
+                0.0,
+                1e4,
+                " N·m",
+            );
+            t.positive("fundamental_hz", d.fundamental_hz, band, band_unit);
+            t.positive("variation_hz", d.variation_hz, band, band_unit);
+            t.float("variation_fraction", d.variation_fraction, 0.0, 1.0, "");
+        });
+        c.table("current_noise", |t| {
+            let n = &self.current_noise;
+            t.float("amplitude_a", n.amplitude_a, 0.0, 1e3, " A");
+            t.positive("frequency_hz", n.frequency_hz, band, band_unit);
+        });
+        c.table("mismatch", |t| {
+            t.float("scale", self.mismatch.scale, 0.01, 100.0, "");
+            t.float("spread", self.mismatch.spread, 0.0, 0.99, "");
+        });
+        c.table("drive", |t| {
+            let d = &self.drive;
+            t.float("speed_rpm", d.speed_rpm, -1e5, 1e5, " rpm");
+            t.float("speed_gain_nm_s", d.speed_gain_nm_s, 0.0, 1e6, " N·m·s/rad");
+        });
+        c.table("initial", |t| {
+            let i = &self.initial;
+            let each = |t: &mut Checker, name: &str, v: &[f64], bound: f64, unit: &str| {
+                for (k, x) in v.iter().enumerate() {
+                    t.float(&format!("{name}[{k}]"), *x, -bound, bound, unit);
+                }
+            };
+            each(t, "position_m", &i.position_m, 0.01, " m");
+            each(t, "velocity_m_s", &i.velocity_m_s, 10.0, " m/s");
+            each(t, "tilt_rad", &i.tilt_rad, 0.1, " rad");
+            each(t, "tilt_rate_rad_s", &i.tilt_rate_rad_s, 100.0, " rad/s");
         });
     }
 }

@@ -10,6 +10,8 @@
 //! - [`rigid_body`]: the 6-DOF rotor with full gyroscopic coupling, fixed-step RK4;
 //! - [`plant`]: sensors (Eqs. 21-22), disturbances and noise (section 4.5), the speed
 //!   drive, stepped one control period at a time without allocating;
+//! - [`touchdown`]: the backup bearings that catch the rotor at the mechanical limits
+//!   (penalty contact with regularised Coulomb friction);
 //! - [`config`]: every parameter with its unit and default.
 //!
 //! The plant exchanges the wire types of `maglev-types`, so the same code runs in one
@@ -22,11 +24,13 @@ pub mod plant;
 pub mod rigid_body;
 pub mod service;
 pub mod stator;
+pub mod touchdown;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
 pub use plant::{CommandCheck, Plant, check_command, rpm_to_rad_s, truth_is_finite, worst};
 pub use stator::Stator;
+pub use touchdown::{ContactStats, TouchdownConfig};
 
 /// Errors of the plant model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -11,6 +11,7 @@ use crate::config::PlantConfig;
 use crate::noise::{BandLimited, streams};
 use crate::rigid_body::{BodyState, RigidBody, rotation, tilt, tilted};
 use crate::stator::Stator;
+use crate::touchdown::{self, ContactStats};
 
 /// Number of disturbed axes: Fx, Fy, Fz, τx, τy.
 const DISTURBED_AXES: usize = 5;
@@ -51,6 +52,7 @@ pub struct Plant {
     disturbance_amp: [f64; DISTURBED_AXES],
     disturbance_frac: f64,
     current_noise: [BandLimited; CURRENT_CHANNELS],
+    contact: ContactStats,
 }
 
 /// Disturbance `[Fx, Fy, Fz, τx, τy]` at time `t` (N, N·m).
@@ -177,6 +179,12 @@ impl Plant {
         }
         let stator = Stator::nominal(&cfg.geometry)?.with_mismatch(&cfg.mismatch, seed);
         let body = RigidBody::new(cfg.rotor.mass_kg, cfg.rotor.inertia_kg_m2);
+        if let Some(why) = cfg
+            .touchdown
+            .check(&body, cfg.period_s() / f64::from(cfg.substeps))
+        {
+            return Err(ModelError::InvalidConfig(why));
+        }
         let speed_ref = rpm_to_rad_s(cfg.drive.speed_rpm);
         let q: Quaternion<f64> = tilted(cfg.initial.tilt_rad);
         let ez = rotation(&q).column(2).into_owned();
@@ -249,6 +257,7 @@ impl Plant {
             disturbance_amp,
             disturbance_frac: d.variation_fraction.clamp(0.0, 1.0),
             current_noise,
+            contact: ContactStats::default(),
         })
     }
 
@@ -372,6 +381,8 @@ impl Plant {
         let base_force = sf + gravity;
         let t0 = self.time_s();
         let h = self.substep_s;
+        let bearings = self.cfg.touchdown;
+        let rigid = self.body;
         let Plant {
             body,
             state,
@@ -385,16 +396,21 @@ impl Plant {
         // RK4 asks for the load at t, t+h/2 (twice) and t+h, and the next substep
         // starts where this one ended: evaluate each distinct time once.
         let mut last_t = f64::NAN;
-        let mut load = |t: f64, _: &BodyState| {
+        let mut load = |t: f64, s: &BodyState| {
             if t != last_t {
                 last_t = t;
                 evaluate_disturbance(disturbance, disturbance_src, disturbance_amp, frac, t);
             }
             let d = &*disturbance;
-            (
-                base_force + Vector3::new(d[0], d[1], d[2]),
-                st + Vector3::new(d[3], d[4], 0.0),
-            )
+            let mut force = base_force + Vector3::new(d[0], d[1], d[2]);
+            let mut torque = st + Vector3::new(d[3], d[4], 0.0);
+            // Backup bearings: nothing is added while no bearing is penetrated, so a
+            // levitated trajectory is bit-identical with and without them.
+            if let Some((cf, ct)) = touchdown::wrench(&bearings, &rigid, s) {
+                force += cf;
+                torque += ct;
+            }
+            (force, torque)
         };
         for j in 0..self.cfg.substeps {
             body.rk4_step(state, t0 + f64::from(j) * h, h, &mut load);
@@ -403,6 +419,25 @@ impl Plant {
         if !self.within_limits() {
             self.flags |= PLANT_FLAG_OUT_OF_LIMITS;
         }
+        let touching = self.cfg.touchdown.enabled && self.bearing_gaps().iter().any(|g| *g < 0.0);
+        if touching {
+            if !self.contact.in_contact {
+                self.contact.contacts += 1;
+            }
+            self.contact.contact_ticks += 1;
+        }
+        self.contact.in_contact = touching;
+    }
+
+    /// Touchdown statistics of the backup bearings (all zero while they are disabled).
+    pub fn contact(&self) -> ContactStats {
+        self.contact
+    }
+
+    /// Remaining clearance of the backup bearings now, m: `[upper radial plane, lower
+    /// radial plane, axial]`; negative is penetration (see [`touchdown::gaps`]).
+    pub fn bearing_gaps(&self) -> [f64; 3] {
+        touchdown::gaps(&self.cfg.touchdown, &self.state)
     }
 
     /// Radial displacement of the CM from the axis, m.
@@ -552,8 +587,10 @@ mod tests {
     }
 
     #[test]
-    fn unsupported_rotor_falls_under_gravity() {
-        let mut p = plant(&PlantConfig::default(), 1);
+    fn unsupported_rotor_falls_under_gravity_without_backup_bearings() {
+        let mut cfg = PlantConfig::default();
+        cfg.touchdown.enabled = false;
+        let mut p = plant(&cfg, 1);
         for _ in 0..1000 {
             p.apply_safe_state();
             p.advance();
@@ -562,6 +599,171 @@ mod tests {
         let z = p.truth().position_m[2];
         assert!((z + 0.5 * 9.81 * 0.01).abs() < 1e-9, "z = {z}");
         assert_eq!(p.truth().stale_ticks, 1000);
+        assert_eq!(p.contact(), ContactStats::default());
+    }
+
+    /// Runs `ticks` periods in the safe state; returns the largest distance of a
+    /// bearing plane from the axis (m; above the clearance is penetration), the
+    /// largest tilt (rad), and whether every truth sample was finite.
+    fn release(p: &mut Plant, ticks: u32) -> (f64, f64, bool) {
+        let (mut radial, mut tilt, mut finite) = (0.0f64, 0.0f64, true);
+        let clearance = p.config().touchdown.radial_clearance_m;
+        for _ in 0..ticks {
+            p.apply_safe_state();
+            p.advance();
+            let g = p.bearing_gaps();
+            radial = worst(radial, worst(clearance - g[0], clearance - g[1]));
+            tilt = worst(tilt, p.tilt_magnitude());
+            finite &= truth_is_finite(&p.truth());
+        }
+        (radial, tilt, finite)
+    }
+
+    #[test]
+    fn unsupported_rotor_lands_and_rests_on_the_lower_axial_bearing() {
+        let mut p = plant(&PlantConfig::default(), 1);
+        let (_, _, finite) = release(&mut p, 10_000);
+        let t = p.truth();
+        let (z, vz) = (t.position_m[2], t.velocity_m_s[2]);
+        let c = p.contact();
+        eprintln!("after 1 s: z = {z:e} m, vz = {vz:e} m/s, {c:?}");
+        assert!(finite);
+        assert!((-2.1e-3..=-2e-3).contains(&z), "z = {z}");
+        // Static penetration m·g/k = 16.7 µm.
+        assert!((z + 2e-3 + 17.0 * 9.81 / 1e7).abs() < 1e-7, "z = {z}");
+        assert!(vz.abs() < 1e-3, "vz = {vz}");
+        assert!(
+            c.in_contact && c.contacts >= 1 && c.contact_ticks > 0,
+            "{c:?}"
+        );
+        assert!(c.contact_ticks < 10_000);
+        // Still flagged: the resting rotor is beyond the axial limit.
+        assert_ne!(t.flags & PLANT_FLAG_OUT_OF_LIMITS, 0);
+    }
+
+    #[test]
+    fn rotor_pushed_sideways_stays_within_the_radial_clearance() {
+        let mut cfg = PlantConfig::default();
+        cfg.initial.velocity_m_s = [0.1, 0.0, 0.0];
+        let mut p = plant(&cfg, 1);
+        let (radial, tilt, finite) = release(&mut p, 10_000);
+        let c = p.contact();
+        eprintln!(
+            "pushed sideways: max radial at the planes {radial:e} m, max tilt {tilt:e} rad, \
+             final gaps {:?}, {c:?}",
+            p.bearing_gaps()
+        );
+        assert!(finite);
+        assert!(radial < 2.5e-3, "radial {radial}");
+        assert!(radial > 2e-3, "it must have hit the radial bearing");
+        assert!(c.contacts >= 1);
+    }
+
+    /// Known physics, not a defect: a spinning rotor left on a sliding backup bearing
+    /// is driven into dry-friction backward whirl (the contact friction pushes the
+    /// journal against its spin), after a time that shrinks with μ; the whirl grows
+    /// until the journal rolls, so its orbit stays below the rolling limit
+    /// δ·(clearance + δ) = m·(ω·r_j)²/k.
+    #[test]
+    fn high_friction_drives_a_bounded_backward_whirl() {
+        let mut cfg = PlantConfig::default();
+        cfg.initial.velocity_m_s = [0.1, 0.0, 0.0];
+        cfg.touchdown.friction = 0.1;
+        let mut p = plant(&cfg, 1);
+        let (radial, tilt, finite) = release(&mut p, 20_000);
+        let t = p.truth();
+        let (x, v) = (t.position_m, t.velocity_m_s);
+        let orbit = x[0] * v[1] - x[1] * v[0];
+        let td = &cfg.touchdown;
+        let c = td.radial_clearance_m;
+        let surface = p.spin_rate() * td.journal_radius_m;
+        let b = 17.0 * surface * surface / td.stiffness_n_m;
+        let rolling = 0.5 * (-c + (c * c + 4.0 * b).sqrt());
+        eprintln!(
+            "μ = 0.1: max radial {radial:e} m, max tilt {tilt:e} rad, orbit (x × v)_z \
+             {orbit:e} m²/s, rolling-limit penetration {rolling:e} m"
+        );
+        assert!(finite);
+        assert!(radial > c + 1e-3, "no whirl: radial {radial}");
+        assert!(
+            radial < c + rolling,
+            "radial {radial} beyond the rolling limit"
+        );
+        assert!(orbit < 0.0, "the whirl must be backward (against the spin)");
+    }
+
+    #[test]
+    fn tilting_rotor_is_caught_by_the_radial_bearings() {
+        // Without gravity only the radial bearings act; 2 rad/s of tilt rate gives a
+        // 14 mrad nutation at 1000 rpm, twice the 6.7 mrad the planes allow.
+        let mut cfg = PlantConfig {
+            gravity_m_s2: 0.0,
+            ..PlantConfig::default()
+        };
+        cfg.initial.tilt_rate_rad_s = [2.0, 0.0];
+        let mut p = plant(&cfg, 1);
+        let (radial, tilt, finite) = release(&mut p, 10_000);
+        let c = p.contact();
+        eprintln!(
+            "tilting: max radial at the planes {radial:e} m, max tilt {tilt:e} rad, \
+             final gaps {:?}, {c:?}",
+            p.bearing_gaps()
+        );
+        assert!(finite);
+        assert!(radial > 2e-3, "it must have hit the radial bearings");
+        assert!(tilt < 8e-3, "tilt {tilt}");
+        assert!(c.contacts >= 1);
+    }
+
+    #[test]
+    fn friction_brakes_the_spin_on_the_thrust_bearing() {
+        let mut cfg = PlantConfig::default();
+        cfg.drive.speed_gain_nm_s = 0.0;
+        let mut p = plant(&cfg, 1);
+        let w0 = p.spin_rate();
+        let (_, _, finite) = release(&mut p, 10_000);
+        let w1 = p.spin_rate();
+        // ∫N dt = m·g·T (the rotor starts and ends at rest axially), so the spin loses
+        // μ·r_a·m·g·T/Iz = 0.531 rad/s in T = 1 s.
+        let td = &cfg.touchdown;
+        let expected = td.friction * td.thrust_radius_m * 17.0 * 9.81 * 1.0 / 1.57;
+        eprintln!("spin {w0} → {w1} rad/s, expected loss {expected}");
+        assert!(finite);
+        assert!(w1 < w0);
+        assert!(
+            ((w0 - w1) - expected).abs() < 0.02 * expected,
+            "{w0} → {w1}"
+        );
+    }
+
+    #[test]
+    fn levitated_rotor_is_bit_identical_with_and_without_backup_bearings() {
+        let run = |enabled: bool| {
+            let mut cfg = PlantConfig {
+                gravity_m_s2: 0.0,
+                ..PlantConfig::default()
+            };
+            cfg.touchdown.enabled = enabled;
+            // Drifting and wobbling, but inside the clearance for the whole run.
+            cfg.initial.position_m = [1e-4, -2e-4, 3e-4];
+            cfg.initial.velocity_m_s = [1e-3, 0.0, -1e-3];
+            cfg.initial.tilt_rate_rad_s = [0.1, -0.05];
+            let mut p = plant(&cfg, 1);
+            let cmd = ActuatorCommand {
+                control_currents_a: [1e-4, -2e-4, 0.0, 5e-5, 0.0, 0.0],
+                ..ActuatorCommand::default()
+            };
+            for _ in 0..5000 {
+                p.apply(&cmd);
+                p.advance();
+            }
+            assert!(p.bearing_gaps().iter().all(|g| *g > 0.0));
+            (*p.state(), p.truth(), p.contact())
+        };
+        let (on, off) = (run(true), run(false));
+        assert_eq!(on.0, off.0);
+        assert_eq!(on.1, off.1);
+        assert_eq!(on.2, ContactStats::default());
     }
 
     #[test]

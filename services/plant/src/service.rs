@@ -95,6 +95,10 @@ pub struct PlantOptions {
     /// controller that announces itself.
     #[arg(long, value_name = "N")]
     pub nonce: Option<u64>,
+    /// Fault injection for the tests of the verdict path: publish a NaN position in
+    /// the truth of tick N (the state itself stays finite). Hidden.
+    #[arg(long, value_name = "N", hide = true, env = "MAGLEV_INJECT_NAN_AT_TICK")]
+    pub inject_nan_at_tick: Option<u64>,
 }
 
 impl maglev_runtime::validate::Validate for PlantFile {
@@ -199,6 +203,14 @@ struct Loop<'a> {
     controller_lost_at: Option<u64>,
     /// First tick whose truth or sensor frame held a NaN or infinity.
     non_finite_at: Option<u64>,
+    /// Tick whose published truth gets a NaN position (fault injection, tests only).
+    inject_nan_at: u64,
+    /// Touchdowns seen (rate-limits the touchdown events by wall time).
+    touchdowns: Rejections,
+    /// Whether the last touchdown's event was published (its liftoff is then too).
+    touchdown_published: bool,
+    /// Tick at which the current contact began.
+    contact_since: u64,
     overruns: u64,
     max_r: f64,
     max_tilt: f64,
@@ -457,6 +469,10 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         late_announcements: 0,
         controller_lost_at: None,
         non_finite_at: None,
+        inject_nan_at: opts.inject_nan_at_tick.unwrap_or(u64::MAX),
+        touchdowns: Rejections::default(),
+        touchdown_published: false,
+        contact_since: 0,
         overruns: 0,
         next_housekeeping_ns: now_ns() + HOUSEKEEPING_NS,
     };
@@ -483,10 +499,13 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     let sim_s = lp.plant.time_s();
     let cfg = *lp.plant.config();
     // NaN maxima (a non-finite state) compare false: NOT STABLE.
+    // Any contact with a touchdown bearing is a limit violation.
+    let contact = lp.plant.contact();
     let stable = lp.max_r <= cfg.radial_limit_m
         && lp.max_tilt <= cfg.tilt_limit_rad
         && lp.max_z <= cfg.axial_limit_m
-        && lp.non_finite_at.is_none();
+        && lp.non_finite_at.is_none()
+        && contact.contacts == 0;
     let Loop {
         jitter,
         exec,
@@ -570,6 +589,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("radial_limit_m", json!(cfg.radial_limit_m)),
         ("tilt_limit_rad", json!(cfg.tilt_limit_rad)),
         ("axial_limit_m", json!(cfg.axial_limit_m)),
+        ("touchdowns", json!(contact.contacts)),
+        ("touchdown_ticks", json!(contact.contact_ticks)),
         ("stable", json!(stable)),
         ("non_finite_at_tick", json!(non_finite_at)),
         ("interrupted", json!(term.requested())),
@@ -715,6 +736,10 @@ impl Loop<'_> {
     #[inline]
     fn after_advance(&mut self) {
         let mut truth = self.plant.truth();
+        if truth.tick == self.inject_nan_at {
+            truth.position_m[0] = f64::NAN;
+            self.max_r = f64::NAN;
+        }
         self.hasher.update(truth.canonical_bytes());
         self.max_r = worst(self.max_r, self.plant.radial_displacement());
         self.max_tilt = worst(self.max_tilt, self.plant.tilt_magnitude());
@@ -722,11 +747,41 @@ impl Loop<'_> {
         if !truth_is_finite(&truth) {
             self.note_non_finite(truth.tick);
         }
-        truth.publish_time_ns = now_ns();
+        let now = now_ns();
+        self.note_contact(truth.tick, now);
+        truth.publish_time_ns = now;
         if ipc::try_send(&self.truth_pub, truth) {
             self.truths += 1;
         } else {
             self.send_failures += 1;
+        }
+    }
+
+    /// Touchdown and liftoff: counted always, published for the first touchdown and
+    /// then at most once a second (with the matching liftoff).
+    #[inline]
+    fn note_contact(&mut self, tick: u64, now: u64) {
+        let c = self.plant.contact();
+        let was = self.touchdowns.count < c.contacts || c.in_contact;
+        if !was && !self.touchdown_published {
+            return;
+        }
+        if self.touchdowns.count < c.contacts {
+            // A new touchdown this tick.
+            self.contact_since = tick;
+            self.touchdown_published = self.touchdowns.note(now);
+            if self.touchdown_published {
+                let sim = self.sim_ns();
+                let n = self.touchdowns.count;
+                self.tel
+                    .event(event_kind::TOUCHDOWN, tick, sim, 0.0, [n, 0, 0, 0]);
+            }
+        } else if !c.in_contact && self.touchdown_published {
+            self.touchdown_published = false;
+            let sim = self.sim_ns();
+            let on = tick.saturating_sub(self.contact_since);
+            self.tel
+                .event(event_kind::LIFTOFF, tick, sim, 0.0, [on, 0, 0, 0]);
         }
     }
 

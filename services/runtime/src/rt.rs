@@ -4,6 +4,7 @@
 //! refused (with the OS's reason) is returned and logged loudly, and with
 //! `require` any refusal is an error.
 
+use maglev_types::rt_request;
 use serde::{Deserialize, Serialize};
 
 /// What a service asks for.
@@ -61,13 +62,46 @@ pub struct RtGrant {
     /// CPU wake-up latency held through `/dev/cpu_dma_latency`, µs, if granted.
     pub cpu_dma_latency_us: Option<u32>,
     /// Each refused request with the OS's reason.
-    pub refused: Vec<String>,
+    pub refused: Vec<Refusal>,
+}
+
+/// One refused real-time request.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Refusal {
+    /// Which request: a code of `maglev_types::rt_request` (the `a[0]` of the
+    /// `rt_refused` event).
+    pub request: u32,
+    /// The request as made and the OS's reason, e.g. `SCHED_FIFO 80: EPERM ...`.
+    pub detail: String,
+}
+
+impl Refusal {
+    fn new(request: u32, detail: String) -> Self {
+        Refusal { request, detail }
+    }
+
+    /// Name of the request (`core affinity`, `SCHED_FIFO`, ...).
+    pub fn request_name(&self) -> &'static str {
+        maglev_types::rt_request::name(self.request)
+    }
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.detail)
+    }
+}
+
+/// The refusals' details, `; `-separated.
+pub fn join(refused: &[Refusal]) -> String {
+    let details: Vec<&str> = refused.iter().map(|r| r.detail.as_str()).collect();
+    details.join("; ")
 }
 
 /// A refused request when refusals are fatal.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("real-time setup refused (--require-rt): {}", .0.join("; "))]
-pub struct RtRefused(pub Vec<String>);
+#[error("real-time setup refused (--require-rt): {}", join(.0))]
+pub struct RtRefused(pub Vec<Refusal>);
 
 fn errno_text() -> String {
     let e = std::io::Error::last_os_error();
@@ -111,15 +145,19 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         // sched_setaffinity say no (e.g. a cpuset that excludes the core).
         let configured = configured_cpus();
         if core >= configured {
-            g.refused.push(format!(
-                "pin to core {core}: no such core (the machine has {configured})"
+            g.refused.push(Refusal::new(
+                rt_request::CORE_AFFINITY,
+                format!("pin to core {core}: no such core (the machine has {configured})"),
             ));
         } else if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
             g.core = Some(core);
         } else {
-            g.refused.push(format!(
-                "pin to core {core}: sched_setaffinity failed: {}",
-                errno_text()
+            g.refused.push(Refusal::new(
+                rt_request::CORE_AFFINITY,
+                format!(
+                    "pin to core {core}: sched_setaffinity failed: {}",
+                    errno_text()
+                ),
             ));
         }
     }
@@ -130,14 +168,20 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         if rc == 0 {
             g.mlocked = true;
         } else {
-            g.refused.push(format!("mlockall: {}", errno_text()));
+            g.refused.push(Refusal::new(
+                rt_request::MLOCKALL,
+                format!("mlockall: {}", errno_text()),
+            ));
         }
     }
     prefault_stack(spec.prefault_stack_kib);
     if let Ok(us) = u32::try_from(spec.cpu_dma_latency_us) {
         match hold_cpu_dma_latency(us) {
             Ok(held) => g.cpu_dma_latency_us = Some(held),
-            Err(e) => g.refused.push(format!("cpu_dma_latency {us} µs: {e}")),
+            Err(e) => g.refused.push(Refusal::new(
+                rt_request::CPU_DMA_LATENCY,
+                format!("cpu_dma_latency {us} µs: {e}"),
+            )),
         }
     }
     // SAFETY: PR_SET_TIMERSLACK takes an integer argument; no pointers involved.
@@ -149,10 +193,9 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         )
     };
     if rc != 0 {
-        g.refused.push(format!(
-            "timer slack {} ns: {}",
-            spec.timer_slack_ns,
-            errno_text()
+        g.refused.push(Refusal::new(
+            rt_request::TIMER_SLACK,
+            format!("timer slack {} ns: {}", spec.timer_slack_ns, errno_text()),
         ));
     }
     // SAFETY: PR_GET_TIMERSLACK takes no pointer argument and returns the slack.
@@ -167,7 +210,10 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
         #[allow(unsafe_code)]
         let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
         if rc != 0 {
-            g.refused.push(format!("SCHED_OTHER: {}", errno_text()));
+            g.refused.push(Refusal::new(
+                rt_request::SCHED_OTHER,
+                format!("SCHED_OTHER: {}", errno_text()),
+            ));
         }
     }
     if spec.priority > 0 {
@@ -181,8 +227,10 @@ pub fn apply(who: &str, spec: &RtSpec, require: bool) -> Result<RtGrant, RtRefus
             g.sched = "fifo".into();
             g.priority = spec.priority.min(99);
         } else {
-            g.refused
-                .push(format!("SCHED_FIFO {}: {}", spec.priority, errno_text()));
+            g.refused.push(Refusal::new(
+                rt_request::SCHED_FIFO,
+                format!("SCHED_FIFO {}: {}", spec.priority, errno_text()),
+            ));
         }
     }
     for r in &g.refused {
@@ -256,7 +304,12 @@ mod tests {
         };
         let g = apply("test", &spec, false).unwrap();
         assert_eq!(g.core, None);
-        assert!(g.refused.iter().any(|r| r.contains("core 100000")), "{g:?}");
+        assert!(
+            g.refused
+                .iter()
+                .any(|r| r.request == rt_request::CORE_AFFINITY && r.detail.contains("core 100000")),
+            "{g:?}"
+        );
         assert_eq!(g.timer_slack_ns, 1);
         assert!(apply("test", &spec, true).is_err());
     }

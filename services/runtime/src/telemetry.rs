@@ -160,15 +160,7 @@ impl Telemetry {
             ],
         );
         for r in &grant.refused {
-            let what = if r.starts_with("pin") {
-                1
-            } else if r.starts_with("SCHED_FIFO") {
-                2
-            } else if r.starts_with("mlockall") {
-                3
-            } else {
-                4
-            };
+            let what = u64::from(r.request);
             self.event(event_kind::RT_REFUSED, 0, 0, 0.0, [what, 0, 0, 0]);
         }
     }

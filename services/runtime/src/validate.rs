@@ -88,7 +88,7 @@ impl Checker {
         self.require(
             v.is_finite() && v >= lo && v <= hi,
             name,
-            v,
+            num(v),
             &format!("must be a number from {lo} to {hi}{unit}"),
         );
     }
@@ -98,7 +98,7 @@ impl Checker {
         self.require(
             v.is_finite() && v > 0.0 && v <= hi,
             name,
-            v,
+            num(v),
             &format!("must be a number above 0 and at most {hi}{unit}"),
         );
     }
@@ -106,6 +106,17 @@ impl Checker {
     /// The violations found.
     pub fn finish(self) -> Vec<Violation> {
         self.found
+    }
+}
+
+/// `v` as written in a file: plain decimals, or the exponent form when that is
+/// shorter (`1.7e308`, not 309 digits).
+pub fn num(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() > 12 {
+        format!("{v:e}")
+    } else {
+        plain
     }
 }
 
