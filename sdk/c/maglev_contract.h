@@ -55,6 +55,7 @@
 #define MAGLEV_EVENT_LIFTOFF 16ULL /* the rotor left the backup bearings */
 #define MAGLEV_EVENT_CONTROLLER_RESTARTED 17ULL /* the launcher restarted the controller */
 #define MAGLEV_EVENT_RELEVITATED 18ULL /* the rotor is levitated again after a controller loss */
+#define MAGLEV_EVENT_PLANT_LOST 19ULL /* a service saw the plant's process end */
 
 /* real-time requests (Event.a[0] of rt_refused) */
 #define MAGLEV_RT_REQUEST_CORE_AFFINITY 1ULL /* core affinity */

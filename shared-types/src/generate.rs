@@ -205,6 +205,10 @@ pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
                     event_kind::RELEVITATED,
                     "the rotor is levitated again after a controller loss",
                 ),
+                ek(
+                    event_kind::PLANT_LOST,
+                    "a service saw the plant's process end",
+                ),
             ],
         ),
         (

@@ -464,6 +464,10 @@ pub mod event_kind {
     /// After a controller was lost, the rotor is back within 0.1 mm of the reference
     /// for 50 ms at `tick`; `value` = seconds from the loss to re-levitation.
     pub const RELEVITATED: u32 = 18;
+    /// The publishing service saw the plant's process end (its watchdog: an exit at
+    /// the end of the run, or a death); `value` = the plant's process id. The
+    /// service then stops.
+    pub const PLANT_LOST: u32 = 19;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -485,11 +489,12 @@ pub mod event_kind {
             LIFTOFF => "liftoff",
             CONTROLLER_RESTARTED => "controller_restarted",
             RELEVITATED => "relevitated",
+            PLANT_LOST => "plant_lost",
             _ => "unknown",
         }
     }
     /// Every kind, in number order.
-    pub const ALL: [u32; 18] = [
+    pub const ALL: [u32; 19] = [
         SERVICE_START,
         SERVICE_STOP,
         DEADLINE_MISS,
@@ -508,6 +513,7 @@ pub mod event_kind {
         LIFTOFF,
         CONTROLLER_RESTARTED,
         RELEVITATED,
+        PLANT_LOST,
     ];
 }
 
@@ -792,12 +798,13 @@ impl Stream {
     }
 
     /// Publishers the stream admits: one for the 10 kHz streams (in particular one
-    /// controller), one per service for stats and events, a few announcers (the
-    /// plant refuses all but the one with the launcher's nonce).
+    /// controller: a restarted one cleans up its dead predecessor's node first);
+    /// for stats, events and announcements six: the three services, a dead
+    /// controller not cleaned up yet and its successor, and a tool.
     pub const fn max_publishers(self) -> usize {
         match self {
             Stream::Sensor | Stream::Command | Stream::Truth => 1,
-            Stream::Stats | Stream::Events | Stream::Handshake => 4,
+            Stream::Stats | Stream::Events | Stream::Handshake => 6,
         }
     }
 }

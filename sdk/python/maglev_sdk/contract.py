@@ -54,6 +54,7 @@ EVENT_TOUCHDOWN = 15  # the rotor touched a backup bearing
 EVENT_LIFTOFF = 16  # the rotor left the backup bearings
 EVENT_CONTROLLER_RESTARTED = 17  # the launcher restarted the controller
 EVENT_RELEVITATED = 18  # the rotor is levitated again after a controller loss
+EVENT_PLANT_LOST = 19  # a service saw the plant's process end
 
 # real-time requests (Event.a[0] of rt_refused)
 RT_REQUEST_CORE_AFFINITY = 1  # core affinity
@@ -67,9 +68,9 @@ STREAMS = {
     "sensor": ("SensorFrame", 0, 1),  # (payload, history, max publishers)
     "command": ("ActuatorCommand", 0, 1),  # (payload, history, max publishers)
     "truth": ("PlantTruth", 0, 1),  # (payload, history, max publishers)
-    "stats": ("LoopStats", 64, 4),  # (payload, history, max publishers)
-    "events": ("Event", 64, 4),  # (payload, history, max publishers)
-    "handshake": ("Handshake", 4, 4),  # (payload, history, max publishers)
+    "stats": ("LoopStats", 64, 6),  # (payload, history, max publishers)
+    "events": ("Event", 64, 6),  # (payload, history, max publishers)
+    "handshake": ("Handshake", 4, 6),  # (payload, history, max publishers)
 }
 """Service `maglev/<namespace>/<key>` of each stream."""
 

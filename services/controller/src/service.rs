@@ -29,7 +29,7 @@ use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
 use maglev_runtime::histlog::{HistLog, HistLogs};
 use maglev_runtime::telemetry::Telemetry;
-use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt};
+use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt, watchdog};
 use maglev_types::{
     ActuatorCommand, Handshake, LoopStats, SensorFrame, Stream, event_kind, runner, service_id,
 };
@@ -256,6 +256,12 @@ where
 
     // Ports: the plant owns every stream; wait for them to exist.
     let node = ipc::node("maglev-controller")?;
+    // A predecessor that crashed (this may be a restart) still holds the command
+    // stream's one publisher slot until its node is cleaned up.
+    let cleaned = ipc::cleanup_dead_nodes();
+    if cleaned > 0 {
+        tracing::info!("controller: removed the resources of {cleaned} dead iceoryx2 node(s)");
+    }
     let ns = run.namespace.as_str();
     let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
     let stop = || term.requested();
@@ -326,7 +332,13 @@ where
         e.fill_exec(&mut s);
         s
     };
+    let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
+    let mut plant_died: Option<u32> = None;
     while !term.requested() {
+        if let Some(w) = plant_watch.as_ref().filter(|w| w.dead()) {
+            plant_died = Some(w.pid());
+            break;
+        }
         // Newest frame; older queued ones are stale (we fell behind) and skipped.
         let mut frame: Option<SensorFrame> = None;
         while let Some(f) = ipc::receive(&sensor_sub)? {
@@ -349,6 +361,9 @@ where
             ));
             jitter.rotate(now);
             exec.rotate(now);
+            if plant_watch.is_none() {
+                plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
+            }
         }
         let Some(f) = frame else {
             if frames == 0 {
@@ -390,6 +405,16 @@ where
             break;
         }
     }
+    if let Some(pid) = plant_died {
+        tracing::warn!("controller: the plant (pid {pid}) ended (exited or died); stopping");
+        tel.event(
+            event_kind::PLANT_LOST,
+            last_tick,
+            last_sim_ns,
+            f64::from(pid),
+            [0; 4],
+        );
+    }
     tel.stats(LoopStats {
         is_final: 1,
         ..stats(
@@ -412,6 +437,14 @@ where
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let mut extra = serde_json::Map::new();
     extra.insert("frames_skipped".into(), json!(skipped));
+    extra.insert(
+        "stopped_because".into(),
+        json!(plant_died.map(|pid| format!("the plant (pid {pid}) ended (exited or died)"))),
+    );
+    extra.insert(
+        "plant_death_seen_unix_s".into(),
+        json!(plant_watch.as_ref().and_then(|w| w.died_at_unix_s())),
+    );
     extra.insert("send_failures".into(), json!(send_failures));
     extra.insert("mode".into(), json!(run.mode.as_str()));
     extra.insert("runner".into(), json!(runner::name(runner_kind)));

@@ -26,7 +26,7 @@ use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
 use maglev_runtime::histlog::HistLogs;
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
+use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt, watchdog};
 use maglev_types::{
     ActuatorCommand, Described, Event, LoopStats, PayloadDesc, PlantTruth, SensorFrame, Stream,
     event_kind, service_id,
@@ -273,7 +273,12 @@ impl Recorder {
     }
 }
 
-/// Runs the logger until SIGINT/SIGTERM, then drains, finishes the MCAP and reports.
+/// How long the logger keeps recording after the plant died, ns (the controller's
+/// final statistics and stop event arrive in this window).
+const PLANT_GONE_GRACE_NS: u64 = 300_000_000;
+
+/// Runs the logger until SIGINT/SIGTERM (or shortly after the plant's death), then
+/// drains, finishes the MCAP and reports.
 pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {
@@ -398,7 +403,31 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         exec.fill_exec(&mut s);
         s
     };
+    // A dead plant ends the run: keep recording for PLANT_GONE_GRACE_NS (the
+    // controller's last statistics and its stop event), then stop.
+    let mut plant_watch = watchdog::watch_publisher(&s_svc, "logger");
+    let mut plant_died: Option<(u32, u64)> = None;
     while !term.requested() {
+        if plant_died.is_none()
+            && let Some(w) = plant_watch.as_ref()
+            && let Some(at) = w.died_at_ns()
+        {
+            plant_died = Some((w.pid(), at));
+            let tick = tl.last.unwrap_or(0);
+            let ev = Event {
+                service: service_id::LOGGER,
+                kind: event_kind::PLANT_LOST,
+                tick,
+                sim_time_ns: tick * period_ns,
+                publish_time_ns: at,
+                value: f64::from(w.pid()),
+                ..Event::default()
+            };
+            rec.write(4, ev.sim_time_ns, at, &ev)?;
+        }
+        if plant_died.is_some_and(|(_, at)| now_ns() > at + PLANT_GONE_GRACE_NS) {
+            break;
+        }
         let wake = timer.wait();
         jitter.record(wake.jitter_ns());
         let n = drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
@@ -422,6 +451,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
             rec.write(3, sim, s.publish_time_ns, &s)?;
             jitter.rotate(now);
             exec.rotate(now);
+            if plant_watch.is_none() {
+                plant_watch = watchdog::watch_publisher(&s_svc, "logger");
+            }
         }
         if now >= next_flush {
             next_flush = now + flush_ns;
@@ -462,6 +494,17 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     extra.insert(
         "streams".into(),
         json!({"sensor": sl.json(), "command": cl.json(), "truth": tl.json()}),
+    );
+    if let Some((pid, _)) = plant_died {
+        tracing::warn!("logger: the plant (pid {pid}) ended (exited or died); stopped recording");
+    }
+    extra.insert(
+        "stopped_because".into(),
+        json!(plant_died.map(|(pid, _)| format!("the plant (pid {pid}) ended (exited or died)"))),
+    );
+    extra.insert(
+        "plant_death_seen_unix_s".into(),
+        json!(plant_watch.as_ref().and_then(|w| w.died_at_unix_s())),
     );
     extra.insert("truth_every".into(), json!(truth_every));
     extra.insert(

@@ -42,7 +42,8 @@ pub enum Command {
     #[command(
         after_help = "Exit status: 0 every service exited cleanly and the rotor stayed within its limits; \
 1 the run completed but the rotor went beyond a limit (NOT STABLE); \
-2 a service failed (did not start, could not connect, crashed or exited with an error), or the run could not be set up."
+2 a service failed (did not start, could not connect, crashed or exited with an error), or the run could not be set up; \
+3 faults occurred and were recovered: the controller failed, was restarted ([run] controller_restart = \"on-failure\") and the rotor re-levitated after every failure, and every service exited cleanly at the end."
     )]
     Run(RunArgs),
     /// Regenerate report.json, report.md and the figures of a run folder from its
@@ -547,7 +548,9 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
 /// Exit status of `maglev run` (documented in `maglev run --help`): 0 every service
 /// exited cleanly and the rotor stayed within its limits; 1 the run completed but
 /// the rotor went beyond a limit (NOT STABLE); 2 a service failed (did not start,
-/// could not connect, crashed or exited with an error), whatever the rotor did.
+/// could not connect, crashed or exited with an error), whatever the rotor did; 3
+/// faults occurred and were recovered (every controller failure was followed by a
+/// restart and a re-levitation, and every service exited cleanly at the end).
 pub fn run_exit_code(
     dir: &std::path::Path,
     report: &Value,
@@ -585,11 +588,27 @@ pub fn run_exit_code(
         }
         return Ok(EXIT_SERVICE_FAILED);
     }
+    let c = &report["controller"];
+    let restarts = c["restarts"].as_u64().unwrap_or(0);
+    if restarts > 0 {
+        let relevitated = c["relevitation_s"].as_array().map_or(0, Vec::len) as u64;
+        if relevitated >= restarts && !report["stable"].is_null() {
+            return Ok(EXIT_RECOVERED);
+        }
+        writeln!(
+            out,
+            "NOT RECOVERED: {restarts} controller restart(s), {relevitated} re-levitation(s)"
+        )?;
+    }
     if report["stable"] != Value::Bool(true) {
         return Ok(EXIT_NOT_STABLE);
     }
     Ok(0)
 }
+
+/// `maglev run` exit status: faults occurred (controller failures) and were
+/// recovered (restart and re-levitation after each).
+pub const EXIT_RECOVERED: u8 = 3;
 
 /// `maglev run` exit status: the run completed, the rotor went beyond a limit.
 pub const EXIT_NOT_STABLE: u8 = 1;
@@ -615,33 +634,12 @@ fn lost_text(r: &Value) -> String {
     )
 }
 
-/// The usual name of a signal number.
-fn signal_name(sig: i64) -> &'static str {
-    match sig {
-        1 => "SIGHUP",
-        2 => "SIGINT",
-        6 => "SIGABRT",
-        7 => "SIGBUS",
-        9 => "SIGKILL",
-        11 => "SIGSEGV",
-        13 => "SIGPIPE",
-        15 => "SIGTERM",
-        _ => "a signal",
-    }
-}
-
 fn exit_text(e: &Value) -> String {
-    if e["killed"] == Value::Bool(true) {
-        "killed after the grace period".to_string()
-    } else if let Some(c) = e["code"].as_i64() {
-        format!("exit code {c}")
-    } else if let Some(sig) = e["signal"].as_i64() {
-        format!("killed by signal {sig} ({})", signal_name(sig))
-    } else if e.is_null() {
-        "not started".to_string()
-    } else {
-        "killed by a signal".to_string()
+    if e.is_null() {
+        return "not started".to_string();
     }
+    serde_json::from_value::<crate::run_report::ExitRecord>(e.clone())
+        .map_or_else(|_| "unknown".to_string(), |r| r.describe())
 }
 
 fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> Result<()> {
@@ -762,6 +760,17 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
                 .map_or(String::new(), |s| format!(", {s:.4} s on them in all"))
         )?;
     }
+    // A stall of the plant (SIGSTOP, a host stall) is not a death: say how long.
+    if let Some(max) = r["services"]["plant"]["period_jitter_ns"]["max"]
+        .as_u64()
+        .filter(|ns| *ns >= 10_000_000)
+    {
+        writeln!(
+            out,
+            "plant: its loop stalled for up to {:.1} ms (largest wake-up lateness; a stopped process or a host stall), then went on",
+            max as f64 * 1e-6
+        )?;
+    }
     let ctl = &r["services"]["controller"];
     if let Some(skipped) = ctl["overruns"].as_u64().filter(|n| *n > 0) {
         writeln!(
@@ -783,6 +792,28 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
         )?;
     }
     let c = &r["controller"];
+    if let Some(n) = c["restarts"].as_u64().filter(|n| *n > 0) {
+        let times: Vec<String> = c["relevitation_s"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(Value::as_f64)
+                    .map(|s| format!("{:.0} ms", s * 1e3))
+                    .collect()
+            })
+            .unwrap_or_default();
+        writeln!(
+            out,
+            "faults: the controller failed and was restarted {n} time(s); bound {} time(s); re-levitated {} time(s) ({}; from its last command to 50 ms within 0.1 mm)",
+            c["bindings"],
+            times.len(),
+            if times.is_empty() {
+                "never".to_string()
+            } else {
+                times.join(", ")
+            }
+        )?;
+    }
     if c["bound"] == Value::Bool(true) {
         writeln!(
             out,
@@ -790,9 +821,13 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
             c["pid"],
             c["runner"].as_str().unwrap_or("?"),
             c["contract_version"],
-            match c["lost_at_tick"].as_u64() {
-                Some(t) => format!("LOST at tick {t} (the plant ran on in its safe state)"),
-                None => "connected to the end".to_string(),
+            match (
+                c["lost_at_tick"].as_u64(),
+                c["restarts"].as_u64().unwrap_or(0)
+            ) {
+                (Some(t), 0) => format!("LOST at tick {t} (the plant ran on in its safe state)"),
+                (Some(t), _) => format!("first lost at tick {t}; the last one bound is this one"),
+                (None, _) => "connected to the end".to_string(),
             }
         )?;
     }

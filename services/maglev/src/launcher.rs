@@ -2,6 +2,7 @@
 //! connected only by iceoryx2, supervises them, stops them cleanly (SIGINT, then
 //! SIGKILL after a grace period) and writes the run's `report.json`.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -11,11 +12,12 @@ use anyhow::{Context, Result, bail};
 use maglev_controller::ControllerConfig;
 use maglev_plant::PlantConfig;
 use maglev_runtime::Termination;
-use maglev_runtime::config::{Mode, RtSection, RunSection};
+use maglev_runtime::config::{Mode, RestartPolicy, RtSection, RunSection};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::json;
 use toml::{Table, Value as TomlValue};
 
+use crate::run_report::{ExitRecord, RestartRecord};
 use crate::scenario::Scenario;
 
 /// A run configuration file (`deploy/default.toml`).
@@ -366,24 +368,70 @@ impl Proc {
     }
 }
 
+/// How a service process ended, for launcher.json.
+fn exit_record(p: &Proc) -> ExitRecord {
+    use std::os::unix::process::ExitStatusExt as _;
+    ExitRecord {
+        code: p.status.and_then(|s| s.code()),
+        signal: p.status.and_then(|s| s.signal()),
+        killed: p.killed,
+        success: p.status.is_some_and(|s| s.success()),
+    }
+}
+
+/// [`spawn`] of restart number `n`: the log is appended to, after a separator line.
+fn spawn_appending(
+    name: &'static str,
+    cmd: Command,
+    dir: &Path,
+    placement: Option<maglev_runtime::rt::ChildPlacement>,
+    n: usize,
+) -> Result<Proc> {
+    use std::io::Write as _;
+    let path = dir.join(format!("{name}.log"));
+    let mut log = std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(&path)?;
+    writeln!(log, "\n----- maglev run: restart {n} of the {name} -----")?;
+    spawn_logging(name, cmd, log, placement)
+}
+
 fn spawn(
     name: &'static str,
-    mut cmd: Command,
+    cmd: Command,
     dir: &Path,
     placement: Option<maglev_runtime::rt::ChildPlacement>,
 ) -> Result<Proc> {
     let log = File::create(dir.join(format!("{name}.log")))?;
+    spawn_logging(name, cmd, log, placement)
+}
+
+fn spawn_logging(
+    name: &'static str,
+    mut cmd: Command,
+    log: File,
+    placement: Option<maglev_runtime::rt::ChildPlacement>,
+) -> Result<Proc> {
     // If the launcher dies (even by SIGKILL), the services get SIGTERM and stop
     // cleanly instead of running on as orphans.
+    // PR_SET_PDEATHSIG fires when the *thread* that forked the child ends, so every
+    // service (and every restarted controller) is spawned from the launcher's main
+    // thread, which lives as long as the launcher.
+    let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
     // SAFETY: the closure runs in the forked child before exec and only calls
-    // prctl(2), sched_setaffinity(2) and sched_setscheduler(2), which are
-    // async-signal-safe, on data prepared before the fork.
+    // prctl(2), getppid(2), sched_setaffinity(2) and sched_setscheduler(2), which
+    // are async-signal-safe, on data prepared before the fork.
     #[allow(unsafe_code)]
     unsafe {
         use std::os::unix::process::CommandExt;
         cmd.pre_exec(move || {
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            // The launcher died between fork and prctl: no signal will come.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
             }
             // Core and scheduling of a controller program (sched_setaffinity and
             // sched_setscheduler: async-signal-safe system calls).
@@ -530,22 +578,25 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
     // it starts (memory locking is its runner's job).
     let ctl_spec =
         maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
-    let (mut controller, placement) = match &req.controller_cmd {
-        Some(c) => {
-            let mut cmd = Command::new("sh");
-            cmd.arg("-c").arg(format!("exec {c}"));
-            (cmd, Some(maglev_runtime::rt::child_placer(&ctl_spec)))
-        }
-        None => (service_command("controller")?, None),
+    let make_controller = || -> Result<_> {
+        let (mut cmd, placement) = match &req.controller_cmd {
+            Some(c) => {
+                let mut cmd = Command::new("sh");
+                cmd.arg("-c").arg(format!("exec {c}"));
+                (cmd, Some(maglev_runtime::rt::child_placer(&ctl_spec)))
+            }
+            None => (service_command("controller")?, None),
+        };
+        cmd.env("MAGLEV_CONFIG", &cfg)
+            .env("MAGLEV_NAMESPACE", &ns)
+            .env("MAGLEV_STATS", stats("controller"))
+            .env("MAGLEV_MODE", resolved.run.mode.as_str())
+            .env("MAGLEV_HIST_DIR", &dir)
+            .env("MAGLEV_MACHINE", dir.join("machine.json"))
+            .env("MAGLEV_NONCE", nonce.to_string());
+        Ok((cmd, placement))
     };
-    controller
-        .env("MAGLEV_CONFIG", &cfg)
-        .env("MAGLEV_NAMESPACE", &ns)
-        .env("MAGLEV_STATS", stats("controller"))
-        .env("MAGLEV_MODE", resolved.run.mode.as_str())
-        .env("MAGLEV_HIST_DIR", &dir)
-        .env("MAGLEV_MACHINE", dir.join("machine.json"))
-        .env("MAGLEV_NONCE", nonce.to_string());
+    let (controller, placement) = make_controller()?;
     procs.push(spawn("controller", controller, &dir, placement)?);
     let controller_ix = procs.len() - 1;
     let controller_placement =
@@ -595,6 +646,9 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
     let mut plant_done_at: Option<Instant> = None;
     let mut watch = BindWatch::new(&ns);
     let mut early_failure: Option<String> = None;
+    let restart = &resolved.run;
+    let mut restarts: Vec<RestartRecord> = Vec::new();
+    let mut restart_at: Option<Instant> = None;
     loop {
         if term.requested() && !interrupted {
             interrupted = true;
@@ -621,6 +675,37 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
             bar.println(format!("maglev run: {msg}"));
             early_failure = Some(msg);
             break;
+        }
+        // A bound controller that failed: restarted from this (the main) thread, so
+        // that its parent-death signal lives as long as the launcher.
+        if controller_exited
+            && restart_at.is_none()
+            && restart.controller_restart == RestartPolicy::OnFailure
+            && procs[controller_ix].status.is_some_and(|s| !s.success())
+            && restarts.len() < restart.controller_restart_max as usize
+            && !stats("plant").is_file()
+        {
+            let backoff = Duration::from_millis(restart.controller_restart_backoff_ms);
+            bar.println(format!(
+                "maglev run: the controller failed ({}); restarting it ({} of at most {}) in {} ms",
+                exit_record(&procs[controller_ix]).describe(),
+                restarts.len() + 1,
+                restart.controller_restart_max,
+                backoff.as_millis()
+            ));
+            restart_at = Some(Instant::now() + backoff);
+        }
+        if restart_at.is_some_and(|t| Instant::now() >= t) {
+            restart_at = None;
+            let ended = exit_record(&procs[controller_ix]);
+            let (cmd, placement) = make_controller()?;
+            let next = spawn_appending("controller", cmd, &dir, placement, restarts.len() + 1)?;
+            restarts.push(RestartRecord {
+                ended,
+                at_s: started.elapsed().as_secs_f64(),
+                pid: next.child.id(),
+            });
+            procs[controller_ix] = next;
         }
         // The plant writes its stats when its loop is done; if it then does not exit
         // within the grace period, it is stuck in shutdown: stop waiting for it.
@@ -668,19 +753,13 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
         maglev_runtime::ipc::cleanup_dead_nodes,
     );
 
-    let exits: serde_json::Map<String, Value> = procs
+    let exits: BTreeMap<String, ExitRecord> = procs
         .iter()
-        .map(|p| {
-            (
-                p.name.to_string(),
-                json!({"code": p.status.and_then(|s| s.code()),
-                       "signal": p.status.and_then(|s| std::os::unix::process::ExitStatusExt::signal(&s)), "killed": p.killed,
-                       "success": p.status.is_some_and(|s| s.success())}),
-            )
-        })
+        .map(|p| (p.name.to_string(), exit_record(p)))
         .collect();
     let launcher = json!({
         "exit": exits,
+        "restarts": restarts,
         "early_failure": early_failure,
         "controller_bound": watch_bound,
         "controller_placement": controller_placement,

@@ -192,6 +192,36 @@ pub struct ExitRecord {
     pub success: bool,
 }
 
+impl ExitRecord {
+    /// `exit code 3`, `killed by signal 9 (SIGKILL)`, ...
+    pub fn describe(&self) -> String {
+        if self.killed {
+            "killed after the grace period".to_string()
+        } else if let Some(c) = self.code {
+            format!("exit code {c}")
+        } else if let Some(sig) = self.signal {
+            format!("killed by signal {sig} ({})", signal_name(sig))
+        } else {
+            "not started".to_string()
+        }
+    }
+}
+
+/// The usual name of a signal number.
+pub fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        7 => "SIGBUS",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        13 => "SIGPIPE",
+        15 => "SIGTERM",
+        _ => "a signal",
+    }
+}
+
 /// What the launcher knows (`launcher.json`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]

@@ -119,6 +119,16 @@ pub fn load_file(path: Option<&PathBuf>) -> Result<PlantFile> {
 
 /// Wall-clock interval of the histogram logs and loop statistics, ns.
 const HOUSEKEEPING_NS: u64 = 1_000_000_000;
+/// While in the safe state: how often the plant checks whether the controller is
+/// gone and whether a successor announced itself, ns.
+const CONTROLLER_CHECK_NS: u64 = 10_000_000;
+/// "Levitated" after a fault: the CM within this distance of the centred pose
+/// radially and axially, and the shaft within it at the touchdown planes, m.
+pub const RELEVITATED_WITHIN_M: f64 = 1e-4;
+/// ... for this long without a break, s.
+pub const RELEVITATED_FOR_S: f64 = 0.05;
+/// Re-levitation times kept for the report.
+const MAX_RELEVITATIONS: usize = 64;
 
 /// Least time between two events of one rejection kind, ns (the first is always
 /// published; a flood of bad commands must not flood the events stream).
@@ -129,7 +139,6 @@ const REJECTION_EVENT_GAP_NS: u64 = 1_000_000_000;
 struct Bound {
     hello: Handshake,
     id: u128,
-    runner: String,
 }
 
 /// What arrived for the tick being answered.
@@ -187,6 +196,29 @@ struct Loop<'a> {
     hasher: Sha256,
     bound_id: u128,
     bound_pid: u32,
+    /// The announcement of the bound controller (the last one, after a re-binding).
+    bound_hello: Handshake,
+    /// The nonce a controller must announce (`--nonce`), if any.
+    nonce: Option<u64>,
+    /// Times a controller was bound (1 + re-bindings after a loss).
+    bindings: u64,
+    /// Times the bound controller was lost.
+    losses: u64,
+    /// The first loss, tick.
+    first_lost_at: Option<u64>,
+    /// Next check for a lost controller or a successor while in the safe state, ns.
+    next_controller_check_ns: u64,
+    /// A recovery episode: the tick of the last command applied before the safe
+    /// state, until the rotor is levitated again.
+    episode_start: Option<u64>,
+    /// Ticks in a row the rotor has been levitated during an episode.
+    levitated_for: u64,
+    /// Ticks the rotor must stay levitated to count as re-levitated (50 ms).
+    relevitate_ticks: u64,
+    /// Seconds from each episode's start to re-levitation (the first ones).
+    relevitations: [f64; MAX_RELEVITATIONS],
+    /// Episodes ended by re-levitation.
+    n_relevitations: usize,
     current_limit_a: f64,
     misses: u64,
     stale_in_a_row: u64,
@@ -383,11 +415,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
                 [u64::from(h.runner), u64::from(h.contract_version), lo, hi],
             );
             tracing::info!("plant: bound the controller {}", describe(&h));
-            bound = Some(Bound {
-                hello: h,
-                id,
-                runner: runner::name(h.runner).to_string(),
-            });
+            bound = Some(Bound { hello: h, id });
         }
         subscribers_ready = ipc::subscriber_count(&sensor_svc) >= want_subs
             && ipc::subscriber_count(&truth_svc) + 1 >= want_subs;
@@ -454,6 +482,17 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         hasher: Sha256::new(),
         bound_id: bound.id,
         bound_pid: bound.hello.pid,
+        bound_hello: bound.hello,
+        nonce: opts.nonce,
+        bindings: 1,
+        losses: 0,
+        first_lost_at: None,
+        next_controller_check_ns: 0,
+        episode_start: None,
+        levitated_for: 0,
+        relevitate_ticks: (RELEVITATED_FOR_S * file.plant.control_rate_hz).ceil() as u64,
+        relevitations: [0.0; MAX_RELEVITATIONS],
+        n_relevitations: 0,
         current_limit_a,
         misses: 0,
         stale_in_a_row: 0,
@@ -506,6 +545,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         && lp.max_z <= cfg.axial_limit_m
         && lp.non_finite_at.is_none()
         && contact.contacts == 0;
+    let lp_bound_hello = lp.bound_hello;
     let Loop {
         jitter,
         exec,
@@ -526,6 +566,11 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         controller_lost_at,
         non_finite_at,
         send_failures,
+        bindings,
+        losses,
+        first_lost_at,
+        relevitations,
+        n_relevitations,
         max_r,
         max_tilt,
         max_z,
@@ -547,7 +592,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         }
     }
     let p = hist_logs.finish(vec![jitter, exec, latency, response, hop], ended)?;
-    let h = &bound.hello;
+    let h = &lp_bound_hello;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
         ("mode", json!(run.mode.as_str())),
@@ -562,11 +607,14 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("safe_state_ticks", json!(safe_state_ticks)),
         (
             "controller",
-            json!({"pid": h.pid, "runner": bound.runner, "name": fixed_to_string(&h.runner_name),
+            json!({"pid": h.pid, "runner": runner::name(h.runner), "name": fixed_to_string(&h.runner_name),
                    "contract_version": h.contract_version,
-                   "command_publisher_id": format!("{:032x}", bound.id),
-                   "lost_at_tick": controller_lost_at}),
+                   "command_publisher_id": format!("{:032x}", h.publisher_id()),
+                   "lost_at_tick": first_lost_at.or(controller_lost_at),
+                   "losses": losses, "bindings": bindings}),
         ),
+        ("bindings", json!(bindings)),
+        ("relevitation_s", json!(relevitations[..n_relevitations])),
         ("frames_published", json!(frames)),
         ("truth_published", json!(truths)),
         ("send_failures", json!(send_failures)),
@@ -608,6 +656,13 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         exec_ns: p[1],
         extra,
     };
+    // A participant that died (a SIGKILLed launcher, a crashed controller) still
+    // holds its ports: the streams' owner removes them, so that nothing of the
+    // namespace outlives the run.
+    let cleaned = ipc::cleanup_dead_nodes();
+    if cleaned > 0 {
+        tracing::info!("plant: removed the resources of {cleaned} dead iceoryx2 node(s)");
+    }
     if let Some(p) = &opts.stats {
         stats
             .write(p)
@@ -655,6 +710,15 @@ impl Loop<'_> {
     /// announcements refused, the controller's presence checked.
     #[inline]
     fn housekeeping(&mut self, now: u64) {
+        // Without commands (the safe state): is the controller gone, and has a
+        // successor announced itself? Every 10 ms, only then.
+        if self.in_safe_state && now >= self.next_controller_check_ns {
+            self.next_controller_check_ns = now + CONTROLLER_CHECK_NS;
+            self.check_controller();
+            if self.controller_lost_at.is_some() {
+                self.rebind();
+            }
+        }
         if now < self.next_housekeeping_ns {
             return;
         }
@@ -666,7 +730,9 @@ impl Loop<'_> {
         self.latency.rotate(now);
         self.response.rotate(now);
         self.hop.rotate(now);
-        while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
+        while self.controller_lost_at.is_none()
+            && let Ok(Some(h)) = ipc::receive(&self.hello_sub)
+        {
             // The plant is bound already: anybody else announcing is refused.
             self.late_announcements += 1;
             let tick = self.plant.tick();
@@ -694,9 +760,87 @@ impl Loop<'_> {
         {
             let tick = self.plant.tick();
             self.controller_lost_at = Some(tick);
+            self.first_lost_at.get_or_insert(tick);
+            self.losses += 1;
+            // Off the hot path (once per loss): free the dead controller's ports, so
+            // that a successor can create its command publisher.
+            ipc::cleanup_dead_nodes();
+            let sim = self.sim_ns();
+            self.tel.event(
+                event_kind::CONTROLLER_LOST,
+                tick,
+                sim,
+                0.0,
+                [self.losses, 0, 0, 0],
+            );
+        }
+    }
+
+    /// After a loss: binds the first valid announcement (magic, nonce, contract) of
+    /// a successor, such as a controller the launcher restarted. Off the hot path:
+    /// only in the safe state, every 10 ms.
+    fn rebind(&mut self) {
+        while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
+            let why = if h.magic != HANDSHAKE_MAGIC {
+                4
+            } else if self.nonce.is_some_and(|n| n != h.nonce) {
+                1
+            } else if contract_mismatch(&h).is_some() {
+                2
+            } else {
+                0
+            };
+            if why != 0 {
+                refuse(&mut self.tel, &h, why);
+                continue;
+            }
+            let tick = self.plant.tick();
+            let sim = self.sim_ns();
+            let id = h.publisher_id();
+            let [lo, hi] = maglev_types::split_u128(id);
+            self.tel.event(
+                event_kind::CONTROLLER_BOUND,
+                tick,
+                sim,
+                f64::from(h.pid),
+                [u64::from(h.runner), u64::from(h.contract_version), lo, hi],
+            );
+            self.bound_id = id;
+            self.bound_pid = h.pid;
+            self.bound_hello = h;
+            self.bindings += 1;
+            self.controller_lost_at = None;
+            let _ = ipc::update_connections(&self.command_sub);
+            break;
+        }
+    }
+
+    /// During a recovery episode: re-levitated once the rotor has been within
+    /// [`RELEVITATED_WITHIN_M`] of the centred pose, off the bearings and under
+    /// control, for [`RELEVITATED_FOR_S`].
+    #[inline]
+    fn note_relevitation(&mut self, tick: u64, in_contact: bool) {
+        let Some(start) = self.episode_start else {
+            return;
+        };
+        let plane = self.plant.config().touchdown.plane_offset_m;
+        let levitated = !self.in_safe_state
+            && !in_contact
+            && self.plant.radial_displacement() <= RELEVITATED_WITHIN_M
+            && self.plant.axial_displacement() <= RELEVITATED_WITHIN_M
+            && self.plant.tilt_magnitude() * plane <= RELEVITATED_WITHIN_M;
+        self.levitated_for = if levitated { self.levitated_for + 1 } else { 0 };
+        if self.levitated_for >= self.relevitate_ticks {
+            let secs = tick.saturating_sub(start) as f64 * self.plant.config().period_s();
+            if self.n_relevitations < MAX_RELEVITATIONS {
+                self.relevitations[self.n_relevitations] = secs;
+                self.n_relevitations += 1;
+            }
             let sim = self.sim_ns();
             self.tel
-                .event(event_kind::CONTROLLER_LOST, tick, sim, 0.0, [0; 4]);
+                .event(event_kind::RELEVITATED, tick, sim, secs, [0; 4]);
+            self.episode_start = None;
+            self.levitated_for = 0;
         }
     }
 
@@ -704,6 +848,11 @@ impl Loop<'_> {
     fn set_safe_state(&mut self, on: bool, tick: u64) {
         if on != self.in_safe_state {
             self.in_safe_state = on;
+            if on && self.commands > 0 && self.episode_start.is_none() {
+                // Commands stopped (lost, stopped or crashed controller): the
+                // episode runs from the last command applied.
+                self.episode_start = Some(self.plant.truth().command_tick);
+            }
             let kind = if on {
                 event_kind::SAFE_STATE_ENTER
             } else {
@@ -749,6 +898,8 @@ impl Loop<'_> {
         }
         let now = now_ns();
         self.note_contact(truth.tick, now);
+        let in_contact = self.plant.contact().in_contact;
+        self.note_relevitation(truth.tick, in_contact);
         truth.publish_time_ns = now;
         if ipc::try_send(&self.truth_pub, truth) {
             self.truths += 1;
@@ -828,6 +979,10 @@ impl Loop<'_> {
         let mut answer = Answer::None;
         while let Some((cmd, origin)) = ipc::receive_with_origin(&self.command_sub)? {
             let now = now_ns();
+            if origin != self.bound_id && self.controller_lost_at.is_some() {
+                // A successor may have announced itself since the last check.
+                self.rebind();
+            }
             if origin != self.bound_id {
                 if self.rejected.note(now) {
                     let [lo, hi] = maglev_types::split_u128(origin);

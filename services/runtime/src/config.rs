@@ -78,6 +78,28 @@ pub struct RunSection {
     /// fails. Default 5000.
     #[serde(deserialize_with = "de_ms")]
     pub connect_timeout_ms: u64,
+    /// What the launcher does when the controller process fails during the run (a
+    /// non-zero exit code or a signal, after the plant bound it): `never` (the
+    /// plant runs on in its safe state, the rotor on its touchdown bearings) or
+    /// `on-failure` (start it again; it re-attaches with a fresh handshake and the
+    /// rotor lifts off). Default `never`.
+    pub controller_restart: RestartPolicy,
+    /// Most controller restarts in one run; 0 to 100. Default 3.
+    pub controller_restart_max: u32,
+    /// Delay before each restart, ms (or a string: "50ms"); 0 to 60 000. Default 20.
+    #[serde(deserialize_with = "de_ms")]
+    pub controller_restart_backoff_ms: u64,
+}
+
+/// `[run] controller_restart`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never restart.
+    #[default]
+    Never,
+    /// Restart a controller that exited with a failure or was killed.
+    OnFailure,
 }
 
 impl Default for RunSection {
@@ -92,6 +114,9 @@ impl Default for RunSection {
             lockstep_timeout_ms: 1000,
             command_poll_us: 40,
             connect_timeout_ms: 5000,
+            controller_restart: RestartPolicy::Never,
+            controller_restart_max: 3,
+            controller_restart_backoff_ms: 20,
         }
     }
 }
@@ -249,6 +274,10 @@ impl Validate for RunSection {
             3_600_000,
             " ms",
         );
+        let max = u64::from(self.controller_restart_max);
+        c.int("controller_restart_max", max, 0, 100, " restarts");
+        let backoff = self.controller_restart_backoff_ms;
+        c.int("controller_restart_backoff_ms", backoff, 0, 60_000, " ms");
     }
 }
 

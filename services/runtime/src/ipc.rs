@@ -96,6 +96,27 @@ pub fn has_publisher<T: Payload>(f: &Factory<T>, id: u128) -> bool {
     found
 }
 
+/// The process id of the first publisher of a stream (the plant, for the streams it
+/// publishes), if it has one.
+pub fn publisher_pid<T: Payload>(f: &Factory<T>) -> Option<u32> {
+    use iceoryx2::prelude::CallbackProgression;
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let mut pid = None;
+    f.dynamic_config().list_publishers(|d| {
+        pid = d
+            .node_id
+            .pid::<ipc::Service>()
+            .ok()
+            .and_then(|p| u32::try_from(p.value()).ok());
+        if pid.is_some() {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    pid
+}
+
 /// The factory of one of our streams.
 pub type Factory<T> = PortFactory<ipc::Service, T, ()>;
 

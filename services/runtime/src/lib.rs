@@ -10,7 +10,9 @@
 //! - [`signal`]: SIGINT/SIGTERM as a flag polled by the loops;
 //! - [`stats`]: the per-service report written at exit;
 //! - [`validate`]: the documented range of every config field, checked before
-//!   anything starts, and the one loader of the services.
+//!   anything starts, and the one loader of the services;
+//! - [`watchdog`]: a thread that sees another process die (pidfd), for controller
+//!   and logger to notice a dead plant.
 
 pub mod clock;
 pub mod config;
@@ -24,6 +26,7 @@ pub mod stats;
 pub mod telemetry;
 pub mod timer;
 pub mod validate;
+pub mod watchdog;
 
 pub use clock::now_ns;
 pub use config::{Mode, RtSection, RunSection, ServiceRt};

@@ -1,0 +1,363 @@
+//! Faults injected into a live `maglev run`: SIGKILL and SIGSTOP of each service and
+//! SIGKILL of the launcher. Each test asserts what the report says and that nothing
+//! is left behind (no process of the run, no iceoryx2 service of its namespace).
+//!
+//! One test at a time (a lock): they pin processes and signal them by the run
+//! folder's path, each in its own namespace, each with a hard timeout.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use maglev_e2e::{binary, repo_root, run, scratch_dir, services_left, unique};
+use serde_json::Value;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const T: Duration = Duration::from_secs(120);
+
+/// A `maglev run` in the background.
+struct Live {
+    child: Child,
+    dir: PathBuf,
+    ns: String,
+}
+
+impl Live {
+    fn start(prefix: &str, args: &[&str]) -> Live {
+        let dir = scratch_dir(prefix).unwrap();
+        let ns = unique(&format!("e2e-{prefix}"));
+        let child = Command::new(binary("maglev").unwrap())
+            .args(["run", "--namespace", &ns, "--out"])
+            .arg(&dir)
+            .args(args)
+            .current_dir(repo_root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let live = Live { child, dir, ns };
+        live.wait_for_log("plant", "bound the controller");
+        live
+    }
+
+    fn wait_for_log(&self, service: &str, text: &str) {
+        let start = Instant::now();
+        while !std::fs::read_to_string(self.dir.join(format!("{service}.log")))
+            .unwrap_or_default()
+            .contains(text)
+        {
+            assert!(start.elapsed() < T, "{service}.log never said `{text}`");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The pid of `service` of this run: the controller's from the plant's log
+    /// (it is started without arguments), the others matched by their config path.
+    fn pid(&self, service: &str) -> i32 {
+        if service == "controller" {
+            let log = std::fs::read_to_string(self.dir.join("plant.log")).unwrap();
+            let tail = log.rsplit("bound the controller pid ").next().unwrap();
+            return tail
+                .split(|c: char| !c.is_ascii_digit())
+                .next()
+                .and_then(|p| p.parse().ok())
+                .unwrap();
+        }
+        let pattern = format!(
+            "{service} --config {}",
+            self.dir.join("config.toml").display()
+        );
+        let out = Command::new("pgrep")
+            .args(["-f", &pattern])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        let pids: Vec<i32> = text
+            .split_whitespace()
+            .filter_map(|p| p.parse().ok())
+            .collect();
+        assert_eq!(pids.len(), 1, "processes matching `{pattern}`: {pids:?}");
+        pids[0]
+    }
+
+    fn signal(pid: i32, sig: &str) {
+        let ok = Command::new("kill")
+            .args([&format!("-{sig}"), &pid.to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -{sig} {pid}");
+    }
+
+    /// Waits for the launcher (hard timeout); its exit code and stdout.
+    fn finish(mut self) -> (i32, String, PathBuf, String) {
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > T {
+                let _ = self.child.kill();
+                panic!("the run did not end within {T:?}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stdout = String::new();
+        if let Some(mut o) = self.child.stdout.take() {
+            use std::io::Read as _;
+            let _ = o.read_to_string(&mut stdout);
+        }
+        (
+            status.code().unwrap_or(-1),
+            stdout,
+            self.dir.clone(),
+            self.ns.clone(),
+        )
+    }
+}
+
+fn report(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+fn stats(dir: &Path, service: &str) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{service}.json"))).unwrap())
+        .unwrap()
+}
+
+/// No process of the run is left, and no iceoryx2 service of its namespace.
+fn nothing_left(dir: &Path, ns: &str) {
+    let pattern = dir.join("config.toml").display().to_string();
+    let start = Instant::now();
+    loop {
+        let out = Command::new("pgrep")
+            .args(["-f", &pattern])
+            .output()
+            .unwrap();
+        if out.stdout.is_empty() {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "processes of the run left: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let left = services_left(ns).unwrap();
+    assert!(left.is_none(), "iceoryx2 services of {ns} left:\n{left:?}");
+}
+
+/// `maglev report DIR` rebuilds the report from what the run left.
+fn report_rebuilds(dir: &Path) -> Value {
+    let out = run("maglev", &["report", dir.to_str().unwrap(), "--json"], T).unwrap();
+    assert!(out.status.success(), "maglev report: {}", out.stderr);
+    serde_json::from_str(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_killed_plant_stops_controller_and_logger_and_the_report_names_its_death() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // Lockstep, so that a host stall before the kill cannot drop the rotor.
+    let live = Live::start("kill-plant", &["--duration", "120", "--mode", "lockstep"]);
+    std::thread::sleep(Duration::from_millis(500));
+    Live::signal(live.pid("plant"), "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    assert_eq!(code, 2, "{stdout}");
+    assert!(stdout.contains("rotor: NO VERDICT"), "{stdout}");
+    assert!(stdout.contains("killed by signal 9 (SIGKILL)"), "{stdout}");
+    // Both saw the plant end through their watchdog and stopped on their own, with
+    // their final statistics written.
+    for svc in ["controller", "logger"] {
+        let s = stats(&dir, svc);
+        let why = s["extra"]["stopped_because"].as_str().unwrap_or_default();
+        assert!(why.starts_with("the plant (pid "), "{svc}: {s:#}");
+        assert!(
+            s["extra"]["plant_death_seen_unix_s"].is_f64(),
+            "{svc}: {s:#}"
+        );
+    }
+    let r = report(&dir);
+    assert!(r["stable"].is_null(), "{r:#}");
+    assert!(r["incomplete"].is_string(), "{r:#}");
+    assert_eq!(r["exit"]["plant"]["signal"], 9, "{r:#}");
+    let rebuilt = report_rebuilds(&dir);
+    assert!(rebuilt["stable"].is_null(), "{rebuilt:#}");
+    nothing_left(&dir, &ns);
+}
+
+#[test]
+fn a_stopped_plant_is_not_a_dead_one() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start("stop-plant", &["--duration", "2"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let pid = live.pid("plant");
+    Live::signal(pid, "STOP");
+    std::thread::sleep(Duration::from_millis(200));
+    Live::signal(pid, "CONT");
+    let (code, stdout, dir, ns) = live.finish();
+    // Nobody failed: the controller and the logger waited for the plant.
+    assert_ne!(code, 2, "{stdout}");
+    let r = report(&dir);
+    for svc in ["plant", "controller", "logger"] {
+        assert_eq!(r["exit"][svc]["success"], Value::Bool(true), "{svc}: {r:#}");
+    }
+    assert_eq!(r["services"]["plant"]["ticks"], 20_000, "{r:#}");
+    for svc in ["controller", "logger"] {
+        let why = &stats(&dir, svc)["extra"]["stopped_because"];
+        // At the end of the run the plant exits first: that ending is fine, a
+        // death during the stop is not what stopped them.
+        assert!(
+            why.is_null() || r["exit"]["plant"]["success"] == Value::Bool(true),
+            "{svc}: {why}"
+        );
+    }
+    // The stall shows: the plant's largest wake-up lateness is the stop.
+    let max = r["services"]["plant"]["period_jitter_ns"]["max"]
+        .as_u64()
+        .unwrap();
+    assert!(max >= 150_000_000, "plant jitter max {max} ns");
+    assert!(
+        stdout.contains("plant: its loop stalled for up to"),
+        "{stdout}"
+    );
+    nothing_left(&dir, &ns);
+}
+
+#[test]
+fn a_killed_logger_loses_samples_counted_by_the_producers() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start("kill-logger", &["--duration", "60", "--mode", "lockstep"]);
+    std::thread::sleep(Duration::from_millis(300));
+    Live::signal(live.pid("logger"), "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    assert_eq!(code, 2, "the logger failed: {stdout}");
+    let r = report(&dir);
+    // Simulated time is the plant's ticks, not the recording's end.
+    assert_eq!(r["services"]["plant"]["ticks"], 600_000, "{r:#}");
+    assert!(
+        (r["simulated_s"].as_f64().unwrap() - 60.0).abs() < 1e-9,
+        "{r:#}"
+    );
+    // The producers' own counts against what the (truncated) recording holds.
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    let lost = r["lost_samples"].as_u64().unwrap();
+    assert!(lost > 100_000, "lost {lost}: {r:#}");
+    assert!(
+        r["source"]["losses"]
+            .as_str()
+            .unwrap()
+            .starts_with("published: plant.json, controller.json"),
+        "{r:#}"
+    );
+    assert_eq!(r["exit"]["logger"]["signal"], 9, "{r:#}");
+    let rebuilt = report_rebuilds(&dir);
+    assert_eq!(rebuilt["lost_samples"], r["lost_samples"]);
+    nothing_left(&dir, &ns);
+}
+
+#[test]
+fn a_killed_launcher_takes_its_services_with_it_and_the_report_can_be_rebuilt() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start("kill-launcher", &["--duration", "30"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let launcher = i32::try_from(live.child.id()).unwrap();
+    Live::signal(launcher, "KILL");
+    let (code, _, dir, ns) = live.finish();
+    assert_eq!(code, -1, "killed by a signal");
+    // The services got SIGTERM (parent-death signal) and stopped cleanly, each with
+    // its final statistics.
+    let start = Instant::now();
+    while !["plant", "controller", "logger"]
+        .iter()
+        .all(|s| dir.join(format!("{s}.json")).is_file())
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the services did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    nothing_left(&dir, &ns);
+    let r = report_rebuilds(&dir);
+    assert_eq!(r["interrupted"], Value::Bool(true), "{r:#}");
+    let ticks = r["services"]["plant"]["ticks"].as_u64().unwrap();
+    assert!(ticks < 300_000, "the plant stopped early: {ticks}");
+    assert!(r["stable"].is_boolean(), "{r:#}");
+}
+
+fn restart_config(dir: &Path) -> String {
+    let cfg = dir.join("restart.toml");
+    std::fs::write(
+        &cfg,
+        "[run]\ncontroller_restart = \"on-failure\"\ncontroller_restart_max = 2\n",
+    )
+    .unwrap();
+    cfg.display().to_string()
+}
+
+#[test]
+fn a_killed_controller_is_restarted_and_the_rotor_relevitates() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = restart_config(&scratch_dir("restart-cfg").unwrap());
+    let live = Live::start("kill-controller", &["--duration", "3", "--config", &cfg]);
+    std::thread::sleep(Duration::from_millis(800));
+    let first = live.pid("controller");
+    Live::signal(first, "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    // Faults occurred and were recovered.
+    assert_eq!(code, 3, "{stdout}");
+    let r = report(&dir);
+    let c = &r["controller"];
+    assert_eq!(c["restarts"], 1, "{r:#}");
+    assert_eq!(c["bindings"], 2, "{r:#}");
+    assert!(c["lost_at_tick"].as_u64().is_some(), "{r:#}");
+    assert_ne!(c["pid"], first, "the successor is the bound one: {r:#}");
+    // (A host stall may add an episode of its own.)
+    assert!(
+        c["relevitation_s"].as_array().map(Vec::len) >= Some(1),
+        "{r:#}"
+    );
+    // The unpowered rotor landed on the touchdown bearings in between.
+    assert!(r["touchdown"]["contacts"].as_u64() >= Some(1), "{r:#}");
+    assert_eq!(r["stable"], Value::Bool(false), "{r:#}");
+    let l: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("launcher.json")).unwrap()).unwrap();
+    assert_eq!(l["restarts"][0]["ended"]["signal"], 9, "{l:#}");
+    assert!(stdout.contains("faults: the controller failed and was restarted 1 time(s)"), "{stdout}");
+    nothing_left(&dir, &ns);
+}
+
+#[test]
+fn a_stopped_controller_drops_the_rotor_and_it_relevitates_when_continued() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start("stop-controller", &["--duration", "3"]);
+    std::thread::sleep(Duration::from_millis(800));
+    let pid = live.pid("controller");
+    Live::signal(pid, "STOP");
+    std::thread::sleep(Duration::from_millis(200));
+    Live::signal(pid, "CONT");
+    let (code, stdout, dir, ns) = live.finish();
+    // It touched down: NOT STABLE, but nobody failed and nothing was restarted.
+    assert_eq!(code, 1, "{stdout}");
+    let r = report(&dir);
+    let c = &r["controller"];
+    assert!(
+        c["lost_at_tick"].is_null(),
+        "a stopped controller is not lost: {r:#}"
+    );
+    assert_eq!(c["restarts"], 0);
+    assert!(r["touchdown"]["contacts"].as_u64() >= Some(1), "{r:#}");
+    assert!(r["safe_state_ticks"].as_u64() > Some(1_000), "{r:#}");
+    // (A host stall may add an episode of its own.)
+    assert!(
+        c["relevitation_s"].as_array().map(Vec::len) >= Some(1),
+        "{r:#}"
+    );
+    nothing_left(&dir, &ns);
+}
