@@ -329,7 +329,10 @@ fn a_killed_controller_is_restarted_and_the_rotor_relevitates() {
     let l: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("launcher.json")).unwrap()).unwrap();
     assert_eq!(l["restarts"][0]["ended"]["signal"], 9, "{l:#}");
-    assert!(stdout.contains("faults: the controller failed and was restarted 1 time(s)"), "{stdout}");
+    assert!(
+        stdout.contains("faults: the controller failed and was restarted 1 time(s)"),
+        "{stdout}"
+    );
     nothing_left(&dir, &ns);
 }
 
