@@ -162,6 +162,22 @@ const CONFIGS: &[(&str, &str)] = &[
         "unknown scenario `no-such-scenario`",
     ),
     ("this is not toml\n", "parsing"),
+    (
+        "[run]\ncontroller_restart = \"always\"\n",
+        "unknown variant `always`",
+    ),
+    (
+        "[run]\ncontroller_restart_max = 1000\n",
+        "`run.controller_restart_max` = 1000: must be 0 to 100",
+    ),
+    (
+        "[run]\ncontroller_restart_backoff_ms = \"2h\"\n",
+        "`run.controller_restart_backoff_ms` = 7200000: must be 0 to 60000",
+    ),
+    (
+        "[plant.touchdown]\nstiffness_n_m = -1.0\n",
+        "`plant.touchdown.stiffness_n_m` = -1",
+    ),
 ];
 
 /// Scenario files: (content, what the message must name).
@@ -265,6 +281,13 @@ fn bad_command_lines_are_refused() {
             &["simulate", "--scenario", "no-such"][..],
             "unknown scenario",
         ),
+        (
+            &["run", "--namespace", "a/b"][..],
+            "`run.namespace` = \"a/b\"",
+        ),
+        (&["run", "--seed=-1"][..], "invalid value '-1'"),
+        (&["report"][..], "required arguments were not provided"),
+        (&["frobnicate"][..], "unrecognized subcommand 'frobnicate'"),
     ] {
         let out = run("maglev", args, T).unwrap();
         assert_clear_refusal(&out, want, &format!("{args:?}"));
@@ -362,4 +385,103 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
     let out = report(&["--force"]);
     assert!(out.status.success(), "{}", out.stderr);
     assert!(out.stdout.contains("rotor: NO VERDICT"), "{}", out.stdout);
+}
+
+/// A finished run folder to corrupt, copied per probe.
+fn good_run() -> std::path::PathBuf {
+    let (r, code) =
+        maglev_e2e::maglev_run("folder", &["--mode", "lockstep", "--duration", "0.2"]).unwrap();
+    assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
+    std::path::PathBuf::from(r["run_dir"].as_str().unwrap())
+}
+
+fn copy_of(src: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let dst = scratch_dir(name).unwrap();
+    for e in std::fs::read_dir(src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
+    }
+    dst
+}
+
+#[test]
+fn corrupt_run_folders_get_a_clear_error_or_a_true_report() {
+    let good = good_run();
+    let report = |dir: &std::path::Path, extra: &[&str]| {
+        let mut args = vec!["report", dir.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        run("maglev", &args, T).unwrap()
+    };
+    // Refused: (what to do to the folder, what the message must name).
+    type Corrupt = fn(&std::path::Path);
+    let refused: &[(&str, Corrupt, &str)] = &[
+        (
+            "no config",
+            |d| std::fs::remove_file(d.join("config.toml")).unwrap(),
+            "a maglev run folder?",
+        ),
+        (
+            "config garbage",
+            |d| std::fs::write(d.join("config.toml"), "\u{0}\u{1}not toml").unwrap(),
+            "parsing",
+        ),
+        (
+            "empty recording",
+            |d| std::fs::write(d.join("run.mcap"), b"").unwrap(),
+            "is not a readable MCAP recording",
+        ),
+        (
+            "recording is a folder",
+            |d| {
+                std::fs::remove_file(d.join("run.mcap")).unwrap();
+                std::fs::create_dir(d.join("run.mcap")).unwrap();
+            },
+            "run.mcap",
+        ),
+    ];
+    for (what, corrupt, want) in refused {
+        let d = copy_of(&good, "corrupt");
+        corrupt(&d);
+        let out = report(&d, &[]);
+        assert_clear_refusal(&out, want, what);
+    }
+    let missing = scratch_dir("missing").unwrap().join("nothing-here");
+    assert_clear_refusal(&report(&missing, &[]), "a maglev run folder?", "no folder");
+
+    // Reported truly: a damaged side file is missing (unknown), never zero, and the
+    // verdict stays the plant's.
+    let d = copy_of(&good, "bad-hlog");
+    std::fs::write(d.join("plant-jitter.hlog"), "#[garbage]\nnot,a,histogram\n").unwrap();
+    std::fs::remove_file(d.join("plant.json")).unwrap();
+    let out = report(&d, &["--json"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    let r: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+    assert!(
+        r["services"]["plant"]["period_jitter_ns"].is_null(),
+        "{r:#}"
+    );
+    assert_eq!(
+        r["stable"],
+        serde_json::Value::Bool(true),
+        "from the final loop stats: {r:#}"
+    );
+
+    let d = copy_of(&good, "bad-stats");
+    std::fs::write(d.join("plant.json"), "{ not json").unwrap();
+    std::fs::write(d.join("launcher.json"), "[1, 2").unwrap();
+    let out = report(&d, &["--json"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    let r: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+    assert!(
+        r["source"]["verdict"]
+            .as_str()
+            .unwrap()
+            .starts_with("run.mcap"),
+        "an unreadable plant.json is not a source: {r:#}"
+    );
+    assert_eq!(r["stable"], serde_json::Value::Bool(true), "{r:#}");
+    assert!(
+        r["exit"].as_object().unwrap().is_empty(),
+        "no exit records invented: {r:#}"
+    );
 }

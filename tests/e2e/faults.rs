@@ -364,3 +364,50 @@ fn a_stopped_controller_drops_the_rotor_and_it_relevitates_when_continued() {
     );
     nothing_left(&dir, &ns);
 }
+
+#[test]
+fn a_full_disk_is_named_and_leaves_nothing_behind() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // A 1 MiB tmpfs in a private mount namespace (root only; `unshare` from
+    // util-linux): the recording fills it within a fraction of a second.
+    let mnt = scratch_dir("full-disk").unwrap();
+    let ns = unique("e2e-full-disk");
+    let maglev = binary("maglev").unwrap();
+    let script = format!(
+        "mount -t tmpfs -o size=1m tmpfs {m} && {b} run --duration 5 --mode lockstep --namespace {ns} --out {m}/run",
+        m = mnt.display(),
+        b = maglev.display()
+    );
+    let out = maglev_e2e::run_program(
+        Path::new("unshare"),
+        &["--mount", "--propagation", "private", "sh", "-c", &script],
+        &[],
+        T,
+    );
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => panic!("unshare: {e}"),
+    };
+    let stdout = out.stdout;
+    assert!(
+        !out.stderr.contains("mount:"),
+        "cannot mount a tmpfs here: {}",
+        out.stderr
+    );
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{}", out.stderr);
+    assert!(!stdout.contains("rotor: STABLE"), "{stdout}");
+    let all = format!("{stdout}{}", out.stderr);
+    assert!(
+        all.contains("No space left on device") && all.contains(&format!("{}/run/", mnt.display())),
+        "the message must name the full disk and a path in it: {all}"
+    );
+    assert!(!all.contains("panicked"), "{all}");
+    let left = services_left(&ns).unwrap();
+    assert!(left.is_none(), "iceoryx2 services of {ns} left:\n{left:?}");
+    let procs = Command::new("pgrep").args(["-f", &ns]).output().unwrap();
+    assert!(
+        procs.stdout.is_empty(),
+        "processes left: {}",
+        String::from_utf8_lossy(&procs.stdout)
+    );
+}

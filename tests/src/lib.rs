@@ -141,8 +141,17 @@ pub fn run_with_env(
     env: &[(&str, &str)],
     timeout: Duration,
 ) -> Result<Finished, E2eError> {
-    let bin = binary(name)?;
-    let mut child = Command::new(&bin)
+    run_program(&binary(name)?, args, env, timeout)
+}
+
+/// Runs any program (`unshare`, `sh`) like [`run_with_env`], with a hard timeout.
+pub fn run_program(
+    bin: &Path,
+    args: &[&str],
+    env: &[(&str, &str)],
+    timeout: Duration,
+) -> Result<Finished, E2eError> {
+    let mut child = Command::new(bin)
         .args(args)
         .envs(env.iter().copied())
         .current_dir(repo_root())

@@ -192,6 +192,7 @@ pub mod topics {
 }
 
 struct Recorder {
+    path: PathBuf,
     w: mcap::Writer<BufWriter<File>>,
     ids: [u16; 5],
     seq: [u32; 5],
@@ -240,6 +241,7 @@ impl Recorder {
             ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
         }
         Ok(Recorder {
+            path: path.to_path_buf(),
             w,
             ids,
             seq: [0; 5],
@@ -259,15 +261,17 @@ impl Recorder {
         self.buf.clear();
         v.write_json(&mut self.buf);
         self.seq[ch] = self.seq[ch].wrapping_add(1);
-        self.w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: self.ids[ch],
-                sequence: self.seq[ch],
-                log_time,
-                publish_time,
-            },
-            &self.buf,
-        )?;
+        self.w
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: self.ids[ch],
+                    sequence: self.seq[ch],
+                    log_time,
+                    publish_time,
+                },
+                &self.buf,
+            )
+            .with_context(|| format!("writing {}", self.path.display()))?;
         self.written += 1;
         Ok(())
     }
@@ -457,7 +461,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         if now >= next_flush {
             next_flush = now + flush_ns;
-            rec.w.flush()?;
+            rec.w
+                .flush()
+                .with_context(|| format!("writing {}", rec.path.display()))?;
         }
     }
     // The launcher stops the plant first, then the controller and us: drain what

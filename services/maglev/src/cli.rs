@@ -561,6 +561,13 @@ pub fn run_exit_code(
         writeln!(out, "FAILED: {f}")?;
         return Ok(EXIT_SERVICE_FAILED);
     }
+    let unsaved = report["write_error"].as_str();
+    if let Some(e) = unsaved {
+        writeln!(
+            out,
+            "FAILED: the run's results could not be saved ({e}); the summary above is all there is"
+        )?;
+    }
     if report["services"]["plant"].is_null() {
         writeln!(
             out,
@@ -586,6 +593,9 @@ pub fn run_exit_code(
                 crate::launcher::log_tail(&log, 6)
             )?;
         }
+        return Ok(EXIT_SERVICE_FAILED);
+    }
+    if unsaved.is_some() {
         return Ok(EXIT_SERVICE_FAILED);
     }
     let c = &report["controller"];

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use toml::{Table, Value as TomlValue};
 
-use crate::run_report::{ExitRecord, RestartRecord};
+use crate::run_report::{ExitRecord, LauncherRecord, RestartRecord};
 use crate::scenario::Scenario;
 
 /// A run configuration file (`deploy/default.toml`).
@@ -757,23 +757,27 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
         .iter()
         .map(|p| (p.name.to_string(), exit_record(p)))
         .collect();
-    let launcher = json!({
-        "exit": exits,
-        "restarts": restarts,
-        "early_failure": early_failure,
-        "controller_bound": watch_bound,
-        "controller_placement": controller_placement,
-        "interrupted": interrupted,
-        "wall_s": wall_s,
-        "dead_nodes_cleaned": {"before": cleaned_before, "after": cleaned_after},
-    });
-    std::fs::write(
-        dir.join("launcher.json"),
-        serde_json::to_string_pretty(&launcher)? + "\n",
-    )?;
+    let launcher = LauncherRecord {
+        exit: exits,
+        early_failure,
+        controller_bound: watch_bound,
+        controller_placement: json!(controller_placement),
+        interrupted,
+        wall_s,
+        dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
+        restarts,
+    };
+    let launcher_path = dir.join("launcher.json");
+    let saved = serde_json::to_string_pretty(&launcher)
+        .map_err(anyhow::Error::from)
+        .and_then(|t| std::fs::write(&launcher_path, t + "\n").map_err(anyhow::Error::from))
+        .with_context(|| format!("writing {}", launcher_path.display()));
     // One builder for every case: the services' statistics files, the recording
-    // if there is a usable one, the interval logs and launcher.json.
-    let report = crate::report::write_all(&dir, true)?;
+    // if there is a usable one, the interval logs and the launcher's record.
+    let mut report = crate::report::build(&dir, true, Some(launcher))?;
+    if let Err(e) = saved {
+        report.write_error.get_or_insert(format!("{e:#}"));
+    }
     Ok((dir, report))
 }
 

@@ -630,7 +630,25 @@ fn figures(dir: &Path, i: &RunFolder, r: &Value) -> Result<Vec<PathBuf>> {
 /// and says so). A truncated one is reported as partial; unless `force`, it never
 /// replaces a `report.json` that was built from the complete recording.
 pub fn write_all(dir: &Path, force: bool) -> Result<RunReport> {
-    let inputs = load(dir)?;
+    let mut report = build(dir, force, None)?;
+    if let Some(e) = report.write_error.take() {
+        anyhow::bail!(e);
+    }
+    Ok(report)
+}
+
+/// [`write_all`] for the launcher, with its record in memory (`launcher.json` may
+/// not have been written): a report that could not be saved (a full disk) is still
+/// returned, with [`RunReport::write_error`] saying why.
+pub fn build(
+    dir: &Path,
+    force: bool,
+    launcher: Option<crate::run_report::LauncherRecord>,
+) -> Result<RunReport> {
+    let mut inputs = load(dir)?;
+    if let Some(l) = launcher {
+        inputs.launcher = l;
+    }
     let mcap = dir.join("run.mcap");
     if let Some(problem) = &inputs.mcap_problem
         && !force
@@ -658,10 +676,19 @@ pub fn write_all(dir: &Path, force: bool) -> Result<RunReport> {
             );
         }
     }
-    let report = RunReport::build(&inputs);
-    let value = serde_json::to_value(&report)?;
-    let figs = figures(dir, &inputs, &value)?;
-    let mut md = build_md(&inputs, &value, &figs);
+    let mut report = RunReport::build(&inputs);
+    if let Err(e) = write_files(dir, &inputs, &report) {
+        report.write_error = Some(format!("{e:#}"));
+    }
+    Ok(report)
+}
+
+/// Writes `report.json`, `report.md` and the figures; every error names its file.
+fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()> {
+    let saved = dir.join("report.json");
+    let value = serde_json::to_value(report)?;
+    let figs = figures(dir, inputs, &value).context("writing the figures")?;
+    let mut md = build_md(inputs, &value, &figs);
     if inputs.mcap.is_none() {
         let note = format!(
             "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
@@ -673,7 +700,9 @@ pub fn write_all(dir: &Path, force: bool) -> Result<RunReport> {
             None => format!("{note}{md}"),
         };
     }
-    std::fs::write(&saved, serde_json::to_string_pretty(&value)? + "\n")?;
-    std::fs::write(dir.join("report.md"), md)?;
-    Ok(report)
+    std::fs::write(&saved, serde_json::to_string_pretty(&value)? + "\n")
+        .with_context(|| format!("writing {}", saved.display()))?;
+    let md_path = dir.join("report.md");
+    std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
+    Ok(())
 }

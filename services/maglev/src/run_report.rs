@@ -331,6 +331,9 @@ pub struct RunReport {
     pub exit: BTreeMap<String, ExitRecord>,
     /// Dead iceoryx2 nodes cleaned.
     pub dead_nodes_cleaned: Value,
+    /// The report could not be saved (a full disk?): it exists only on the console.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub write_error: Option<String>,
 }
 
 /// Everything a run folder holds, read once.

@@ -52,7 +52,7 @@ pub enum HistLogError {
     #[error("histogram: {0}")]
     Create(#[from] hdrhistogram::CreationError),
     /// File I/O failed.
-    #[error("{path}: {source}")]
+    #[error("writing {path}")]
     Io {
         /// The file.
         path: PathBuf,
