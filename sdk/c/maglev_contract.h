@@ -28,6 +28,7 @@
 #define MAGLEV_SERVICE_PLANT 1ULL /* the plant */
 #define MAGLEV_SERVICE_CONTROLLER 2ULL /* the controller */
 #define MAGLEV_SERVICE_LOGGER 3ULL /* the logger */
+#define MAGLEV_SERVICE_LAUNCHER 4ULL /* the launcher (events only) */
 
 /* runner kinds (Handshake.runner) */
 #define MAGLEV_RUNNER_OTHER 0ULL /* unknown or hand-written */

@@ -125,6 +125,11 @@ pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
                     u64::from(service_id::LOGGER),
                     "the logger",
                 ),
+                c(
+                    "SERVICE_LAUNCHER",
+                    u64::from(service_id::LAUNCHER),
+                    "the launcher (events only)",
+                ),
             ],
         ),
         (

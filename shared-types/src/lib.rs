@@ -288,12 +288,15 @@ pub mod service_id {
     pub const CONTROLLER: u32 = 2;
     /// The logger.
     pub const LOGGER: u32 = 3;
+    /// The launcher (`maglev run`): only events, such as a controller restart.
+    pub const LAUNCHER: u32 = 4;
     /// Name of a service id.
     pub const fn name(id: u32) -> &'static str {
         match id {
             PLANT => "plant",
             CONTROLLER => "controller",
             LOGGER => "logger",
+            LAUNCHER => "launcher",
             _ => "unknown",
         }
     }

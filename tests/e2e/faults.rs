@@ -329,6 +329,18 @@ fn a_killed_controller_is_restarted_and_the_rotor_relevitates() {
     let l: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("launcher.json")).unwrap()).unwrap();
     assert_eq!(l["restarts"][0]["ended"]["signal"], 9, "{l:#}");
+    // The launcher's restart event is in the recording, and the folder rebuilds.
+    assert_eq!(
+        r["services"]["launcher"],
+        Value::Null,
+        "the launcher is no service of the report"
+    );
+    let rebuilt = report_rebuilds(&dir);
+    assert_eq!(rebuilt["controller"], r["controller"]);
+    let m = maglev_e2e::run("maglev", &["report", dir.to_str().unwrap()], T).unwrap();
+    assert!(m.status.success());
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("launcher: controller_restarted × 1"), "{md}");
     assert!(
         stdout.contains("faults: the controller failed and was restarted 1 time(s)"),
         "{stdout}"

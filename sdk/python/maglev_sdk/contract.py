@@ -27,6 +27,7 @@ PLANT_FLAG_OUT_OF_LIMITS = 2  # the rotor is beyond a mechanical limit
 SERVICE_PLANT = 1  # the plant
 SERVICE_CONTROLLER = 2  # the controller
 SERVICE_LOGGER = 3  # the logger
+SERVICE_LAUNCHER = 4  # the launcher (events only)
 
 # runner kinds (Handshake.runner)
 RUNNER_OTHER = 0  # unknown or hand-written

@@ -290,12 +290,14 @@ pub fn log_tail(path: &Path, n: usize) -> String {
     }
 }
 
-/// Watches the plant's events for the moment it binds a controller (the launcher is
-/// an iceoryx2 subscriber of the events stream, which keeps its recent history).
+/// The launcher on the events stream: watches the plant's events for the moment it
+/// binds a controller (the stream keeps its recent history), and publishes its own
+/// (a controller restart) for the logger to record.
 struct BindWatch {
     namespace: String,
     node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
     sub: Option<maglev_runtime::ipc::Sub<maglev_types::Event>>,
+    publisher: Option<maglev_runtime::ipc::Pub<maglev_types::Event>>,
     bound: bool,
 }
 
@@ -305,6 +307,7 @@ impl BindWatch {
             namespace: namespace.to_string(),
             node: maglev_runtime::ipc::node("maglev-launcher").ok(),
             sub: None,
+            publisher: None,
             bound: false,
         }
     }
@@ -328,6 +331,9 @@ impl BindWatch {
             ) {
                 self.sub =
                     maglev_runtime::ipc::subscriber(&f, &self.namespace, Stream::Events).ok();
+                self.publisher =
+                    maglev_runtime::ipc::publisher(&f, &self.namespace, Stream::Events, "launcher")
+                        .ok();
             }
         }
         if let Some(sub) = &self.sub {
@@ -336,6 +342,36 @@ impl BindWatch {
                     self.bound = true;
                 }
             }
+        }
+    }
+}
+
+impl BindWatch {
+    /// Publishes `controller_restarted` (restart `n`, how the previous process
+    /// ended, the new pid); the run goes on if it cannot.
+    fn announce_restart(&self, n: usize, ended: &ExitRecord, pid: u32) {
+        use maglev_types::{Event, event_kind, service_id};
+        let Some(p) = &self.publisher else {
+            return;
+        };
+        let code = ended
+            .code
+            .and_then(|c| u64::try_from(c).ok())
+            .unwrap_or(u64::MAX);
+        let signal = ended
+            .signal
+            .and_then(|s| u64::try_from(s).ok())
+            .unwrap_or(0);
+        let e = Event {
+            service: service_id::LAUNCHER,
+            kind: event_kind::CONTROLLER_RESTARTED,
+            publish_time_ns: maglev_runtime::now_ns(),
+            value: f64::from(pid),
+            a: [n as u64, code, signal, 0],
+            ..Event::default()
+        };
+        if let Err(err) = maglev_runtime::ipc::send(p, e) {
+            tracing::warn!("could not publish the controller restart: {err}");
         }
     }
 }
@@ -700,6 +736,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
             let ended = exit_record(&procs[controller_ix]);
             let (cmd, placement) = make_controller()?;
             let next = spawn_appending("controller", cmd, &dir, placement, restarts.len() + 1)?;
+            watch.announce_restart(restarts.len() + 1, &ended, next.child.id());
             restarts.push(RestartRecord {
                 ended,
                 at_s: started.elapsed().as_secs_f64(),

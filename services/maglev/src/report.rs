@@ -489,11 +489,13 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     }
     let _ = writeln!(m, "\n## Events\n");
 
-    for svc in ["plant", "controller", "logger"] {
-        if let Some(ev) = r["services"][svc]["events"]
-            .as_object()
-            .filter(|e| !e.is_empty())
-        {
+    for (svc, events) in [
+        ("plant", &r["services"]["plant"]["events"]),
+        ("controller", &r["services"]["controller"]["events"]),
+        ("logger", &r["services"]["logger"]["events"]),
+        ("launcher", &r["launcher_events"]),
+    ] {
+        if let Some(ev) = events.as_object().filter(|e| !e.is_empty()) {
             let list: Vec<String> = ev.iter().map(|(k, v)| format!("{k} × {v}")).collect();
             let _ = writeln!(m, "- {svc}: {}", list.join(", "));
         }

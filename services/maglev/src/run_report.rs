@@ -329,6 +329,8 @@ pub struct RunReport {
     pub sim_s_per_wall_s: Option<f64>,
     /// Exit of each service.
     pub exit: BTreeMap<String, ExitRecord>,
+    /// Events the launcher published (controller restarts), by kind.
+    pub launcher_events: BTreeMap<String, u64>,
     /// Dead iceoryx2 nodes cleaned.
     pub dead_nodes_cleaned: Value,
     /// The report could not be saved (a full disk?): it exists only on the console.
@@ -419,6 +421,7 @@ impl RunReport {
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,
             exit: f.launcher.exit.clone(),
+            launcher_events: m.events.get("launcher").cloned().unwrap_or_default(),
             dead_nodes_cleaned: f.launcher.dead_nodes_cleaned.clone(),
             ..RunReport::default()
         };
