@@ -77,6 +77,18 @@ pub trait WireField {
     /// Appends the value as JSON (a number, `null` for a non-finite float, or an
     /// array of them).
     fn write_json(&self, out: &mut Vec<u8>);
+    /// Appends the value as little-endian CDR (every bit kept, NaN included),
+    /// padding `out` first to the scalar's alignment (relative to `base`, the start
+    /// of the CDR body).
+    fn write_cdr(&self, out: &mut Vec<u8>, base: usize);
+}
+
+/// Pads `out` with zeros to a multiple of `align` bytes after `base`.
+#[inline]
+fn cdr_align(out: &mut Vec<u8>, base: usize, align: usize) {
+    while !(out.len() - base).is_multiple_of(align) {
+        out.push(0);
+    }
 }
 
 macro_rules! scalar {
@@ -89,6 +101,11 @@ macro_rules! scalar {
             #[inline]
             fn write_json(&self, out: &mut Vec<u8>) {
                 json_scalar!(self, out, $k);
+            }
+            #[inline]
+            fn write_cdr(&self, out: &mut Vec<u8>, base: usize) {
+                cdr_align(out, base, core::mem::size_of::<$t>());
+                out.extend_from_slice(&self.to_le_bytes());
             }
         }
     };
@@ -127,6 +144,12 @@ impl<T: WireField, const N: usize> WireField for [T; N] {
             v.write_json(out);
         }
         out.push(b']');
+    }
+    #[inline]
+    fn write_cdr(&self, out: &mut Vec<u8>, base: usize) {
+        for v in self {
+            v.write_cdr(out, base);
+        }
     }
 }
 
@@ -204,8 +227,13 @@ pub trait Described {
     /// The table.
     const DESC: PayloadDesc;
     /// Appends the payload as one JSON object with the table's field names, in
-    /// order (what the logger records; non-finite floats become `null`).
+    /// order (non-finite floats become `null`).
     fn write_json(&self, out: &mut Vec<u8>);
+    /// Appends the payload as one CDR message (little-endian encapsulation header,
+    /// then every field in order at its natural alignment): what the logger
+    /// records, every bit kept. The body is the `#[repr(C)]` layout without the
+    /// trailing padding.
+    fn write_cdr(&self, out: &mut Vec<u8>);
 }
 
 /// Declares a wire payload once: the `#[repr(C)]` struct with its iceoryx2 type name
@@ -280,6 +308,14 @@ macro_rules! payload {
                     $crate::desc::WireField::write_json(&self.$field, out);
                 )*
                 out.push(b'}');
+            }
+
+            fn write_cdr(&self, out: &mut Vec<u8>) {
+                out.extend_from_slice(&$crate::cdr::HEADER_LE);
+                let base = out.len();
+                $(
+                    $crate::desc::WireField::write_cdr(&self.$field, out, base);
+                )*
             }
         }
     };

@@ -32,6 +32,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod cdr;
 pub mod desc;
 pub mod generate;
 

@@ -57,10 +57,10 @@ pub struct PlantFile {
 /// Options of one plant service run: the command line of `maglev plant`.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct PlantOptions {
-    /// Run config file (TOML with [run], [plant], [rt.plant]); defaults apply without.
+    /// Run config file (TOML with `[run]`, `[plant]`, `[rt.plant]`); defaults apply without.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// iceoryx2 namespace (overrides [run] namespace): services maglev/<NS>/….
+    /// iceoryx2 namespace (overrides `[run] namespace`): services `maglev/NS/…`.
     #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
     /// Control ticks to run, 100 µs each at 10 kHz (overrides [run] ticks).
