@@ -3,7 +3,6 @@
 //! the Python and C mirrors and the contract document are generated
 //! ([`crate::generate`]).
 
-use std::io::Write as _;
 
 /// The scalar kind of a field (arrays repeat one kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -74,9 +73,6 @@ pub trait WireField {
     const ARRAY: bool;
     /// All bits zero (the default of every field).
     const ZERO: Self;
-    /// Appends the value as JSON (a number, `null` for a non-finite float, or an
-    /// array of them).
-    fn write_json(&self, out: &mut Vec<u8>);
     /// Appends the value as little-endian CDR (every bit kept, NaN included),
     /// padding `out` first to the scalar's alignment (relative to `base`, the start
     /// of the CDR body).
@@ -99,10 +95,6 @@ macro_rules! scalar {
             const ARRAY: bool = false;
             const ZERO: Self = $zero;
             #[inline]
-            fn write_json(&self, out: &mut Vec<u8>) {
-                json_scalar!(self, out, $k);
-            }
-            #[inline]
             fn write_cdr(&self, out: &mut Vec<u8>, base: usize) {
                 cdr_align(out, base, core::mem::size_of::<$t>());
                 out.extend_from_slice(&self.to_le_bytes());
@@ -111,20 +103,6 @@ macro_rules! scalar {
     };
 }
 
-macro_rules! json_scalar {
-    ($v:expr, $out:expr, F64) => {
-        if $v.is_finite() {
-            // Debug is the shortest representation that reads back bit-exact, with
-            // an exponent for very small and large values (Display never uses one).
-            let _ = write!($out, "{:?}", $v);
-        } else {
-            $out.extend_from_slice(b"null");
-        }
-    };
-    ($v:expr, $out:expr, $k:ident) => {
-        let _ = write!($out, "{}", $v);
-    };
-}
 scalar!(u8, U8, 0);
 scalar!(u32, U32, 0);
 scalar!(u64, U64, 0);
@@ -135,16 +113,6 @@ impl<T: WireField, const N: usize> WireField for [T; N] {
     const LEN: usize = N * T::LEN;
     const ARRAY: bool = true;
     const ZERO: Self = [T::ZERO; N];
-    fn write_json(&self, out: &mut Vec<u8>) {
-        out.push(b'[');
-        for (i, v) in self.iter().enumerate() {
-            if i > 0 {
-                out.push(b',');
-            }
-            v.write_json(out);
-        }
-        out.push(b']');
-    }
     #[inline]
     fn write_cdr(&self, out: &mut Vec<u8>, base: usize) {
         for v in self {
@@ -226,9 +194,6 @@ pub fn one_line(doc: &str) -> String {
 pub trait Described {
     /// The table.
     const DESC: PayloadDesc;
-    /// Appends the payload as one JSON object with the table's field names, in
-    /// order (non-finite floats become `null`).
-    fn write_json(&self, out: &mut Vec<u8>);
     /// Appends the payload as one CDR message (little-endian encapsulation header,
     /// then every field in order at its natural alignment): what the logger
     /// records, every bit kept. The body is the `#[repr(C)]` layout without the
@@ -296,20 +261,6 @@ macro_rules! payload {
                 ],
             };
 
-            fn write_json(&self, out: &mut Vec<u8>) {
-                out.push(b'{');
-                let mut _first = true;
-                $(
-                    if !_first {
-                        out.push(b',');
-                    }
-                    _first = false;
-                    out.extend_from_slice(concat!("\"", stringify!($field), "\":").as_bytes());
-                    $crate::desc::WireField::write_json(&self.$field, out);
-                )*
-                out.push(b'}');
-            }
-
             fn write_cdr(&self, out: &mut Vec<u8>) {
                 out.extend_from_slice(&$crate::cdr::HEADER_LE);
                 let base = out.len();
@@ -319,38 +270,4 @@ macro_rules! payload {
             }
         }
     };
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::{ActuatorCommand, Event};
-
-    #[test]
-    fn json_names_every_field_and_reads_back_bit_exact() {
-        let cmd = ActuatorCommand {
-            tick: 7,
-            control_currents_a: [0.1, -1e-300, 3.0, f64::NAN, 1e21, 5e-7],
-            status: 2,
-            ..ActuatorCommand::default()
-        };
-        let mut out = Vec::new();
-        cmd.write_json(&mut out);
-        let text = String::from_utf8_lossy(&out);
-        assert!(
-            text.starts_with("{\"tick\":7,\"frame_publish_time_ns\":0,"),
-            "{text}"
-        );
-        assert!(
-            text.contains("\"control_currents_a\":[0.1,-1e-300,3.0,null,1e21,5e-7]"),
-            "{text}"
-        );
-        assert!(text.ends_with("\"status\":2,\"reserved\":0}"), "{text}");
-        for f in ActuatorCommand::DESC.fields {
-            assert!(text.contains(&format!("\"{}\":", f.name)), "{}", f.name);
-        }
-        let mut ev = Vec::new();
-        Event::default().write_json(&mut ev);
-        assert!(String::from_utf8_lossy(&ev).contains("\"a\":[0,0,0,0]"));
-    }
 }

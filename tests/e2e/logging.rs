@@ -91,9 +91,12 @@ fn mcap_decodes_with_the_official_reader_and_counts_match_the_ticks() {
         m["counts"]["/maglev/sensor"].as_u64().unwrap() + lost["sensor"].as_u64().unwrap(),
         20_000
     );
+    // The truth is recorded every `truth_every` ticks (10 by default).
+    let every = r["truth_every"].as_u64().unwrap();
+    assert_eq!(every, 10, "the default decimation of the truth");
     assert_eq!(
         m["counts"]["/maglev/truth"].as_u64().unwrap() + lost["truth"].as_u64().unwrap(),
-        20_000
+        20_000 / every
     );
     let answered = r["services"]["controller"]["ticks"].as_u64().unwrap();
     assert_eq!(
@@ -108,6 +111,14 @@ fn mcap_decodes_with_the_official_reader_and_counts_match_the_ticks() {
         assert!(m["final_stats"][s].is_object(), "no final stats of {s}");
     }
     assert_eq!(m["final_stats"]["plant"]["iterations"], 20_000);
+    // Bit for bit: the digest bytes decoded by the official reader are the plant's.
+    let digest: String = m["final_stats"]["plant"]["digest"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| format!("{:02x}", b.as_u64().unwrap()))
+        .collect();
+    assert_eq!(Some(digest.as_str()), r["trajectory_digest"].as_str());
 }
 
 #[test]

@@ -212,7 +212,8 @@ fn commands_of_an_intruder_with_a_copied_controller_id_are_rejected() {
 fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir("nan-cfg").unwrap();
-    let cfg = config(&dir, "");
+    // Every truth sample recorded: the flags are counted tick by tick below.
+    let cfg = config(&dir, "[logger]\ntruth_every = 1\n");
     // 50 NaN commands: held over (under the 100-tick safe-state threshold).
     let r = maglev_run(
         &unique("untrusted-nan"),

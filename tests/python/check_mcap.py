@@ -1,6 +1,6 @@
-"""Reads a maglev run.mcap with the official `mcap` reader only (no project code):
-decodes every message (JSON, checked against its channel's JSON Schema property
-list) and prints a JSON summary. With --partial the file may be truncated (a killed
+"""Reads a maglev run.mcap with the official `mcap` reader and its ROS 2 decoder
+(`mcap-ros2-support`) only, no project code: decodes every message (CDR, checked
+against the field list of its channel's ros2msg schema) and prints a JSON summary. With --partial the file may be truncated (a killed
 logger): messages are read in order until the data runs out.
 
 usage: python3 check_mcap.py FILE [--partial]
@@ -9,7 +9,10 @@ import collections
 import json
 import sys
 
+import math
+
 from mcap.reader import NonSeekingReader, make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 # Codes of the contract (docs/contract.md): service ids and the start event kind.
 SERVICE_NAMES = {1: "plant", 2: "controller", 3: "logger"}
@@ -28,13 +31,15 @@ def main() -> int:
     max_applied = 0.0
     stopped_early = None
     with open(path, "rb") as f:
-        reader = NonSeekingReader(f) if partial else make_reader(f)
+        factories = [DecoderFactory()]
+        reader = (NonSeekingReader(f, decoder_factories=factories) if partial
+                  else make_reader(f, decoder_factories=factories))
         # In file order: log-time ordering would load everything first, and a
         # truncated file raises at its unfinished last chunk.
-        it = reader.iter_messages(log_time_order=False)
+        it = reader.iter_decoded_messages(log_time_order=False)
         while True:
             try:
-                schema, channel, message = next(it)
+                schema, channel, message, decoded_msg = next(it)
             except StopIteration:
                 break
             except Exception as e:  # truncated file: the reader runs out of data
@@ -43,9 +48,11 @@ def main() -> int:
                 stopped_early = f"{type(e).__name__}: {e}"
                 break
             counts[channel.topic] += 1
-            props = set(json.loads(schema.data)["properties"])
-            msg = json.loads(message.data)
-            if set(msg) != props:
+            props = {line.split("#")[0].split()[1]
+                     for line in schema.data.decode().splitlines()
+                     if line.split("#")[0].strip()}
+            msg = {k: getattr(decoded_msg, k) for k in decoded_msg.__slots__}
+            if set(msg) != props or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
                 bad.append((channel.topic, sorted(set(msg) ^ props)))
                 continue
             decoded[channel.topic] += 1
@@ -54,9 +61,14 @@ def main() -> int:
             if channel.topic == "/maglev/truth":
                 truth_safe_state += msg["flags"] & 1
                 currents = msg["applied_currents_a"] + [msg["axial_imbalance_a"]]
-                max_applied = max([max_applied] + [abs(v) for v in currents if v is not None])
+                max_applied = max([max_applied] + [abs(v) for v in currents if math.isfinite(v)])
             if channel.topic == "/maglev/stats" and msg["is_final"] == 1:
-                final_stats[SERVICE_NAMES.get(msg["service"], "unknown")] = msg
+                # JSON-friendly: lists, and non-finite floats as None.
+                clean = {k: (list(v) if isinstance(v, (list, tuple, bytes)) else v)
+                         for k, v in msg.items()}
+                clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                         for k, v in clean.items()}
+                final_stats[SERVICE_NAMES.get(msg["service"], "unknown")] = clean
     print(json.dumps({
         "counts": counts,
         "decoded": decoded,

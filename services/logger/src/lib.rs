@@ -15,7 +15,6 @@
 //! samples are dropped; it detects each drop as a gap in the tick sequence and counts
 //! it as lost, per stream.
 
-pub mod schema;
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -39,7 +38,10 @@ use serde_json::json;
 #[serde(default, deny_unknown_fields)]
 pub struct LoggerConfig {
     /// Record every Nth truth sample (1 = all, at the full 10 kHz); 1 to 1 000 000.
-    /// Default 1.
+    /// Default 10 (1 kHz): sensor frames and commands, all a replay needs, are
+    /// recorded at full rate, and the decimated truth keeps a default recording near
+    /// 1.5 MB per simulated second. The verdict, maxima and digest never depend on
+    /// it (the plant computes them from every tick).
     pub truth_every: u64,
     /// Close the current MCAP chunk and flush it to disk at least this often, ms
     /// (or a string: "1s"); 10 to 60 000. Default 1000.
@@ -58,7 +60,7 @@ pub struct LoggerConfig {
 impl Default for LoggerConfig {
     fn default() -> Self {
         LoggerConfig {
-            truth_every: 1,
+            truth_every: 10,
             flush_ms: 1000,
             compression: "zstd".into(),
             chunk_kib: 1024,
@@ -237,8 +239,16 @@ impl Recorder {
             (topics::EVENTS, &Event::DESC),
         ];
         for (i, (topic, desc)) in specs.iter().enumerate() {
-            let sid = w.add_schema(desc.type_name, "jsonschema", schema::of(desc).as_bytes())?;
-            ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+            // ROS 2 message definitions and CDR: Foxglove and the Python
+            // mcap-ros2-support reader decode them with no project code, bit-exact.
+            let sid = w.add_schema(
+                &maglev_types::cdr::schema_name(desc),
+                "ros2msg",
+                maglev_types::cdr::ros2msg(desc).as_bytes(),
+            )?;
+            let mut meta = BTreeMap::new();
+            meta.insert("maglev_type".to_string(), desc.type_name.to_string());
+            ids[i] = w.add_channel(sid, topic, "cdr", &meta)?;
         }
         Ok(Recorder {
             path: path.to_path_buf(),
@@ -259,7 +269,7 @@ impl Recorder {
         v: &T,
     ) -> Result<()> {
         self.buf.clear();
-        v.write_json(&mut self.buf);
+        v.write_cdr(&mut self.buf);
         self.seq[ch] = self.seq[ch].wrapping_add(1);
         self.w
             .write_to_known_channel(
@@ -553,41 +563,5 @@ mod tests {
         assert_eq!(s.gaps, 2); // 3 and 4 missing when 5 arrived
         assert_eq!(s.out_of_order, 2); // the second 6, and 4
         assert_eq!((s.first, s.last), (Some(0), Some(7)));
-    }
-
-    #[test]
-    fn every_message_is_valid_against_its_schema_shape() {
-        // The JSON of each payload has exactly the schema's properties, in order,
-        // with arrays of the declared length.
-        let mut buf = Vec::new();
-        type Writer<'a> = &'a dyn Fn(&mut Vec<u8>);
-        let cases: [(&PayloadDesc, Writer); 5] = [
-            (&SensorFrame::DESC, &|b| {
-                SensorFrame::default().write_json(b)
-            }),
-            (&ActuatorCommand::DESC, &|b| {
-                ActuatorCommand::default().write_json(b)
-            }),
-            (&PlantTruth::DESC, &|b| PlantTruth::default().write_json(b)),
-            (&LoopStats::DESC, &|b| LoopStats::default().write_json(b)),
-            (&Event::DESC, &|b| Event::default().write_json(b)),
-        ];
-        for (desc, write) in cases {
-            buf.clear();
-            write(&mut buf);
-            let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
-            let schema: serde_json::Value = serde_json::from_str(&schema::of(desc)).unwrap();
-            assert_eq!(schema["type"], "object");
-            let props = schema["properties"].as_object().unwrap();
-            let keys = v.as_object().unwrap();
-            assert_eq!(props.len(), keys.len(), "{}", desc.name);
-            for (k, val) in keys {
-                let p = &props[k];
-                assert!(p.is_object(), "{}: schema lacks {k}", desc.name);
-                if let Some(n) = p["minItems"].as_u64() {
-                    assert_eq!(val.as_array().map(Vec::len), Some(n as usize), "{k}");
-                }
-            }
-        }
     }
 }

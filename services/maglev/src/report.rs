@@ -78,6 +78,43 @@ fn named(mut v: Value) -> Value {
     v
 }
 
+/// One recorded message as JSON with the field tables' names: decoded from CDR
+/// (non-finite floats become null here; use [`maglev_types::cdr::field_bits`] for
+/// the bits), or parsed from the JSON of recordings made before contract 3.
+pub fn message_value(encoding: &str, topic: &str, data: &[u8]) -> Result<Value> {
+    use maglev_types::desc::{Described, Scalar};
+    if encoding != "cdr" {
+        return Ok(serde_json::from_slice(data)?);
+    }
+    let desc = match topic {
+        maglev_logger::topics::SENSOR => maglev_types::SensorFrame::DESC,
+        maglev_logger::topics::COMMAND => maglev_types::ActuatorCommand::DESC,
+        maglev_logger::topics::TRUTH => maglev_types::PlantTruth::DESC,
+        maglev_logger::topics::STATS => maglev_types::LoopStats::DESC,
+        maglev_logger::topics::EVENTS => maglev_types::Event::DESC,
+        other => anyhow::bail!("no payload is recorded on topic {other}"),
+    };
+    let mut obj = serde_json::Map::new();
+    for f in desc.fields {
+        let bits = maglev_types::cdr::field_bits(f, data)
+            .with_context(|| format!("{topic}: a message too short for {}", desc.type_name))?;
+        let vals: Vec<Value> = bits
+            .iter()
+            .map(|b| match f.kind {
+                Scalar::F64 => json!(f64::from_bits(*b)),
+                _ => json!(b),
+            })
+            .collect();
+        let v = if f.array {
+            Value::Array(vals)
+        } else {
+            vals.into_iter().next().unwrap_or(Value::Null)
+        };
+        obj.insert(f.name.to_string(), v);
+    }
+    Ok(Value::Object(obj))
+}
+
 /// Reads `run.mcap` (complete or truncated).
 pub fn read_mcap(path: &Path) -> Result<McapSummary> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
@@ -101,7 +138,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
         match topic.as_str() {
             maglev_logger::topics::TRUTH => {
                 truth_seen += 1;
-                let v: Value = serde_json::from_slice(&msg.data)?;
+                let v = message_value(&msg.channel.message_encoding, &topic, &msg.data)?;
                 let p = &v["position_m"];
                 let th = &v["tilt_rad"];
                 let g = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
@@ -124,7 +161,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::STATS => {
-                let v = named(serde_json::from_slice(&msg.data)?);
+                let v = named(message_value(&msg.channel.message_encoding, &topic, &msg.data)?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let keep_old = s
                     .stats
@@ -135,7 +172,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::EVENTS => {
-                let v = named(serde_json::from_slice(&msg.data)?);
+                let v = named(message_value(&msg.channel.message_encoding, &topic, &msg.data)?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
                 *s.events
