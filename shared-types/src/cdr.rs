@@ -112,13 +112,19 @@ mod tests {
         };
         let mut out = Vec::new();
         cmd.write_cdr(&mut out);
-        assert_eq!(out.len(), HEADER_LE.len() + body_len(&ActuatorCommand::DESC));
+        assert_eq!(
+            out.len(),
+            HEADER_LE.len() + body_len(&ActuatorCommand::DESC)
+        );
         let d = ActuatorCommand::DESC;
         let cur = d.field("control_currents_a").unwrap();
         let bits = field_bits(cur, &out).unwrap();
         let want: Vec<u64> = cmd.control_currents_a.iter().map(|v| v.to_bits()).collect();
         assert_eq!(bits, want);
-        assert_eq!(field_bits(d.field("tick").unwrap(), &out).unwrap(), [u64::MAX]);
+        assert_eq!(
+            field_bits(d.field("tick").unwrap(), &out).unwrap(),
+            [u64::MAX]
+        );
         assert_eq!(field_bits(d.field("status").unwrap(), &out).unwrap(), [7]);
         // A payload with u32 and u8 fields too.
         let s = LoopStats {

@@ -3,7 +3,6 @@
 //! the Python and C mirrors and the contract document are generated
 //! ([`crate::generate`]).
 
-
 /// The scalar kind of a field (arrays repeat one kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scalar {

@@ -15,7 +15,6 @@
 //! samples are dropped; it detects each drop as a gap in the tick sequence and counts
 //! it as lost, per stream.
 
-
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;

@@ -161,7 +161,11 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::STATS => {
-                let v = named(message_value(&msg.channel.message_encoding, &topic, &msg.data)?);
+                let v = named(message_value(
+                    &msg.channel.message_encoding,
+                    &topic,
+                    &msg.data,
+                )?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let keep_old = s
                     .stats
@@ -172,7 +176,11 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
                 }
             }
             maglev_logger::topics::EVENTS => {
-                let v = named(message_value(&msg.channel.message_encoding, &topic, &msg.data)?);
+                let v = named(message_value(
+                    &msg.channel.message_encoding,
+                    &topic,
+                    &msg.data,
+                )?);
                 let svc = v["service"].as_str().unwrap_or("unknown").to_string();
                 let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
                 *s.events
