@@ -126,6 +126,12 @@ mod tests {
             [u64::MAX]
         );
         assert_eq!(field_bits(d.field("status").unwrap(), &out).unwrap(), [7]);
+        // Read back as the struct: every bit.
+        let back = ActuatorCommand::read_cdr(&out).unwrap();
+        assert_eq!(back.tick, cmd.tick);
+        let bits = |c: &ActuatorCommand| c.control_currents_a.map(f64::to_bits);
+        assert_eq!(bits(&back), bits(&cmd));
+        assert!(ActuatorCommand::read_cdr(&out[..out.len() - 1]).is_none());
         // A payload with u32 and u8 fields too.
         let s = LoopStats {
             service: 3,

@@ -63,7 +63,7 @@ impl Scalar {
 }
 
 /// A type that can be a payload field: a scalar or a fixed array of scalars.
-pub trait WireField {
+pub trait WireField: Copy {
     /// The scalar kind.
     const KIND: Scalar;
     /// Number of scalars (1 for a scalar, N for `[T; N]`).
@@ -76,6 +76,9 @@ pub trait WireField {
     /// padding `out` first to the scalar's alignment (relative to `base`, the start
     /// of the CDR body).
     fn write_cdr(&self, out: &mut Vec<u8>, base: usize);
+    /// Reads the value from a CDR body at `*pos` (aligned first), advancing `*pos`;
+    /// `None` if the body is too short.
+    fn read_cdr(body: &[u8], pos: &mut usize) -> Option<Self>;
 }
 
 /// Pads `out` with zeros to a multiple of `align` bytes after `base`.
@@ -98,6 +101,14 @@ macro_rules! scalar {
                 cdr_align(out, base, core::mem::size_of::<$t>());
                 out.extend_from_slice(&self.to_le_bytes());
             }
+            #[inline]
+            fn read_cdr(body: &[u8], pos: &mut usize) -> Option<Self> {
+                const N: usize = core::mem::size_of::<$t>();
+                let at = pos.div_ceil(N) * N;
+                let bytes: [u8; N] = body.get(at..at + N)?.try_into().ok()?;
+                *pos = at + N;
+                Some(<$t>::from_le_bytes(bytes))
+            }
         }
     };
 }
@@ -117,6 +128,14 @@ impl<T: WireField, const N: usize> WireField for [T; N] {
         for v in self {
             v.write_cdr(out, base);
         }
+    }
+    #[inline]
+    fn read_cdr(body: &[u8], pos: &mut usize) -> Option<Self> {
+        let mut out = [T::ZERO; N];
+        for v in &mut out {
+            *v = T::read_cdr(body, pos)?;
+        }
+        Some(out)
     }
 }
 
@@ -198,6 +217,11 @@ pub trait Described {
     /// records, every bit kept. The body is the `#[repr(C)]` layout without the
     /// trailing padding.
     fn write_cdr(&self, out: &mut Vec<u8>);
+    /// Reads a message written by [`Described::write_cdr`], every bit as recorded;
+    /// `None` if it is not a little-endian CDR message of this payload.
+    fn read_cdr(message: &[u8]) -> Option<Self>
+    where
+        Self: Sized;
 }
 
 /// Declares a wire payload once: the `#[repr(C)]` struct with its iceoryx2 type name
@@ -266,6 +290,17 @@ macro_rules! payload {
                 $(
                     $crate::desc::WireField::write_cdr(&self.$field, out, base);
                 )*
+            }
+
+            fn read_cdr(message: &[u8]) -> Option<Self> {
+                if message.get(..2) != Some(&$crate::cdr::HEADER_LE[..2]) {
+                    return None;
+                }
+                let body = message.get($crate::cdr::HEADER_LE.len()..)?;
+                let mut _pos = 0usize;
+                Some($name {
+                    $($field: <$ty as $crate::desc::WireField>::read_cdr(body, &mut _pos)?,)*
+                })
             }
         }
     };

@@ -234,3 +234,54 @@ fn a_logger_killed_with_sigkill_leaves_a_readable_file() {
         "a killed logger leaves no footer: {m}"
     );
 }
+
+#[test]
+fn a_recording_replays_bit_exact_and_a_changed_gain_diverges() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    for mode in ["lockstep", "realtime"] {
+        let dir = scratch_dir("replay").unwrap();
+        run_into(&dir, &["--duration", "1", "--mode", mode]);
+        let d = dir.to_str().unwrap();
+        let out = run("maglev", &["replay", d, "--json"], Duration::from_secs(60)).unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{mode}: {}{}",
+            out.stdout,
+            out.stderr
+        );
+        let o: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
+        let n = o["commands"].as_u64().unwrap();
+        assert!(n > 9_000, "{mode}: {o}");
+        assert_eq!(o["reproduced"], n, "{mode}: {o}");
+        if mode == "lockstep" {
+            assert_eq!(o["unanswered_frames"], 0, "{o}");
+        }
+    }
+    // The same recording against a controller whose gain differs in the 7th digit:
+    // the first divergent tick and the fields are named, exit status 1.
+    let dir = scratch_dir("replay-diverge").unwrap();
+    run_into(&dir, &["--duration", "0.5", "--mode", "lockstep"]);
+    let cfg = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let changed = text.replacen(
+        "[controller.position]\nkp = 160000.0",
+        "[controller.position]\nkp = 160000.016",
+        1,
+    );
+    assert_ne!(changed, text, "the position gain is in config.toml");
+    std::fs::write(&cfg, changed).unwrap();
+    let out = run(
+        "maglev",
+        &["replay", dir.to_str().unwrap()],
+        Duration::from_secs(60),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout
+            .contains("first divergence at tick 1: control_currents_a[0]"),
+        "{}",
+        out.stdout
+    );
+}

@@ -60,6 +60,19 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Replay a recording's sensor frames through the built-in controller, in the
+    /// order it answered them, and compare every command bit for bit with the
+    /// recorded one (host timestamps excluded).
+    #[command(
+        after_help = "Exit status: 0 every recorded command reproduced bit-exact; 1 a command diverged, or the recording lacks a frame the controller answered; 2 the folder could not be read."
+    )]
+    Replay {
+        /// The run folder (written by `maglev run`).
+        dir: PathBuf,
+        /// Print the outcome as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
@@ -257,6 +270,32 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Logger(opts) => {
             maglev_logger::run(&opts)?;
             Ok(0)
+        }
+        Command::Replay { dir, json } => {
+            let o = crate::replay::replay_builtin(&dir)?;
+            if json {
+                writeln!(out, "{}", serde_json::to_string_pretty(&o)?)?;
+            } else {
+                writeln!(
+                    out,
+                    "{} of {} commands reproduced bit-exact (built-in controller; {} recorded frames, {} not answered)",
+                    o.reproduced, o.commands, o.frames, o.unanswered_frames
+                )?;
+                if let Some((tick, fields)) = &o.first_divergence {
+                    writeln!(
+                        out,
+                        "first divergence at tick {tick}: {}",
+                        fields.join(", ")
+                    )?;
+                }
+                if let Some(t) = o.missing_frame {
+                    writeln!(
+                        out,
+                        "the recording lacks frame {t}, which the controller answered: replay stopped there"
+                    )?;
+                }
+            }
+            Ok(if o.all_reproduced() { 0 } else { 1 })
         }
         Command::Report { dir, json, force } => {
             let r = serde_json::to_value(crate::report::write_all(&dir, force)?)?;

@@ -11,6 +11,7 @@ pub mod launcher;
 pub mod metrics;
 pub mod output;
 pub mod plot;
+pub mod replay;
 pub mod report;
 pub mod run_report;
 pub mod scenario;
