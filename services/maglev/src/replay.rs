@@ -16,8 +16,6 @@ use maglev_types::desc::Described;
 use maglev_types::{ActuatorCommand, SensorFrame};
 use serde::Serialize;
 
-use crate::launcher::ResolvedRun;
-
 /// What a replay found.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ReplayOutcome {
@@ -80,16 +78,7 @@ fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
 /// Replays the recording in `dir` through the built-in controller of its
 /// `config.toml`.
 pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
-    let cfg_path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&cfg_path).with_context(|| {
-        format!(
-            "reading {} (is {} a maglev run folder?)",
-            cfg_path.display(),
-            dir.display()
-        )
-    })?;
-    let cfg: ResolvedRun =
-        toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+    let cfg = crate::report::read_config(dir)?;
     let mcap_path = dir.join("run.mcap");
     let bytes =
         std::fs::read(&mcap_path).with_context(|| format!("reading {}", mcap_path.display()))?;

@@ -246,9 +246,8 @@ pub fn machine() -> String {
     maglev_runtime::host::Host::probe().describe()
 }
 
-/// Reads a run folder. A `run.mcap` that yields no message is not used
-/// (`mcap_problem` says why); a missing one is no recording.
-fn load(dir: &Path) -> Result<RunFolder> {
+/// The resolved configuration of the run in `dir` (its `config.toml`).
+pub fn read_config(dir: &Path) -> Result<ResolvedRun> {
     let cfg_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path).with_context(|| {
         format!(
@@ -257,8 +256,13 @@ fn load(dir: &Path) -> Result<RunFolder> {
             dir.display()
         )
     })?;
-    let cfg: ResolvedRun =
-        toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))
+}
+
+/// Reads a run folder. A `run.mcap` that yields no message is not used
+/// (`mcap_problem` says why); a missing one is no recording.
+fn load(dir: &Path) -> Result<RunFolder> {
+    let cfg = read_config(dir)?;
     let mcap_path = dir.join("run.mcap");
     let (mcap, mcap_problem) = if mcap_path.exists() {
         match read_mcap(&mcap_path) {
