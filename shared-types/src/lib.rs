@@ -472,6 +472,11 @@ pub mod event_kind {
     /// the end of the run, or a death); `value` = the plant's process id. The
     /// service then stops.
     pub const PLANT_LOST: u32 = 19;
+    /// The logger's recording reached a disk budget (`[logger] max_full_rate_mb`,
+    /// `max_total_mb`): `a = [last tick recorded at full rate (sensor frames and
+    /// commands), the decimation from then on (every Nth tick; 0: the 10 kHz
+    /// streams are no longer recorded), the recording's size in bytes]`.
+    pub const RECORDING_REDUCED: u32 = 20;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -494,11 +499,12 @@ pub mod event_kind {
             CONTROLLER_RESTARTED => "controller_restarted",
             RELEVITATED => "relevitated",
             PLANT_LOST => "plant_lost",
+            RECORDING_REDUCED => "recording_reduced",
             _ => "unknown",
         }
     }
     /// Every kind, in number order.
-    pub const ALL: [u32; 19] = [
+    pub const ALL: [u32; 20] = [
         SERVICE_START,
         SERVICE_STOP,
         DEADLINE_MISS,
@@ -518,6 +524,7 @@ pub mod event_kind {
         CONTROLLER_RESTARTED,
         RELEVITATED,
         PLANT_LOST,
+        RECORDING_REDUCED,
     ];
 }
 

@@ -15,7 +15,6 @@
 //! ```
 
 use std::path::PathBuf;
-use std::process::Command;
 
 use anyhow::Result;
 use clap::Parser;
@@ -76,68 +75,17 @@ fn plain_nanosleep(period_ns: u64, ticks: u64) -> Result<Percentiles> {
     Ok(h.summary())
 }
 
-/// Runs cyclictest and turns its µs histogram into percentiles (ns).
+/// cyclictest on the same core, period and priority: its percentiles (ns) and
+/// command line, or `None` (not installed, or it failed: said on stderr).
 fn cyclictest(a: &Args) -> Option<(Percentiles, String)> {
     let secs = a.seconds.ceil().max(1.0) as u64;
-    let args = [
-        "-m".to_string(),
-        "-p".into(),
-        a.priority.to_string(),
-        "-i".into(),
-        a.period_us.to_string(),
-        "-a".into(),
-        a.core.to_string(),
-        "-D".into(),
-        secs.to_string(),
-        "-q".into(),
-        "-h".into(),
-        "100000".into(),
-    ];
-    let out = Command::new("cyclictest").args(&args).output().ok()?;
-    if !out.status.success() {
-        return None;
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut buckets: Vec<(u64, u64)> = Vec::new();
-    let mut max_us = 0u64;
-    for line in text.lines() {
-        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
-            max_us = rest.trim().parse().unwrap_or(0);
-        }
-        let mut f = line.split_whitespace();
-        if let (Some(v), Some(c)) = (f.next(), f.next())
-            && let (Ok(v), Ok(c)) = (v.parse::<u64>(), c.parse::<u64>())
-            && c > 0
-        {
-            buckets.push((v, c));
+    match maglev_runtime::cyclictest::run(a.core, a.priority, a.period_us, secs) {
+        Ok(c) => Some((c.percentiles(), c.command.clone())),
+        Err(e) => {
+            eprintln!("timer: {e}");
+            None
         }
     }
-    let total: u64 = buckets.iter().map(|b| b.1).sum();
-    if total == 0 {
-        return None;
-    }
-    let at = |q: f64| {
-        let target = ((q * total as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (v, c) in &buckets {
-            seen += c;
-            if seen >= target {
-                return v * 1000;
-            }
-        }
-        max_us * 1000
-    };
-    let p = Percentiles {
-        count: total,
-        p50: at(0.5),
-        p90: at(0.9),
-        p99: at(0.99),
-        p999: at(0.999),
-        p9999: at(0.9999),
-        max: max_us * 1000,
-        min: buckets.first().map_or(0, |b| b.0 * 1000),
-    };
-    Some((p, format!("cyclictest {}", args.join(" "))))
 }
 
 fn main() -> Result<()> {

@@ -54,6 +54,19 @@ pub struct LoggerConfig {
     /// 1 000 000. Default 1000.
     #[serde(deserialize_with = "maglev_runtime::config::de_us")]
     pub poll_us: u64,
+    /// Recording size up to which sensor frames and commands are recorded at full
+    /// rate (every tick), MB (10⁶ bytes); 0 = no limit. Beyond it they and the
+    /// truth are recorded every `decimate_every` ticks (event `recording_reduced`
+    /// names the last full-rate tick; a replay stops there). Checked once a second.
+    /// 0 to 10⁹. Default 0 (`maglev soak` sets it from `--max-disk`).
+    pub max_full_rate_mb: u64,
+    /// Decimation beyond `max_full_rate_mb`: every Nth tick of the sensor, command
+    /// and truth streams is recorded; 1 to 10⁹. Default 1000 (10 Hz at 10 kHz).
+    pub decimate_every: u64,
+    /// Recording size at which the sensor, command and truth streams stop being
+    /// recorded (statistics and events go on), MB; 0 = no limit, else at least
+    /// `max_full_rate_mb`. 0 to 10⁹. Default 0.
+    pub max_total_mb: u64,
 }
 
 impl Default for LoggerConfig {
@@ -64,6 +77,9 @@ impl Default for LoggerConfig {
             compression: "zstd".into(),
             chunk_kib: 1024,
             poll_us: 1000,
+            max_full_rate_mb: 0,
+            decimate_every: 1000,
+            max_total_mb: 0,
         }
     }
 }
@@ -110,6 +126,27 @@ impl Validate for LoggerConfig {
         );
         c.int("chunk_kib", self.chunk_kib, 16, 1_048_576, " KiB");
         c.int("poll_us", self.poll_us, 50, 1_000_000, " µs");
+        c.int(
+            "max_full_rate_mb",
+            self.max_full_rate_mb,
+            0,
+            1_000_000_000,
+            " MB",
+        );
+        c.int(
+            "decimate_every",
+            self.decimate_every,
+            1,
+            1_000_000_000,
+            " ticks",
+        );
+        c.int("max_total_mb", self.max_total_mb, 0, 1_000_000_000, " MB");
+        c.require(
+            self.max_total_mb == 0 || self.max_total_mb >= self.max_full_rate_mb,
+            "max_total_mb",
+            self.max_total_mb.to_string(),
+            "must be 0 (no limit) or at least max_full_rate_mb",
+        );
     }
 }
 
@@ -199,6 +236,11 @@ struct Recorder {
     seq: [u32; 5],
     buf: Vec<u8>,
     written: u64,
+    /// Every how many ticks the 10 kHz streams are recorded: 1 full rate, 0 not
+    /// at all (the disk budgets).
+    every: u64,
+    /// Last tick of [sensor, command] recorded at full rate.
+    last_full_rate: [u64; 2],
 }
 
 impl Recorder {
@@ -256,6 +298,8 @@ impl Recorder {
             seq: [0; 5],
             buf: Vec::with_capacity(4096),
             written: 0,
+            every: 1,
+            last_full_rate: [0; 2],
         })
     }
 
@@ -286,6 +330,9 @@ impl Recorder {
     }
 }
 
+/// How often the logger compares its recording's size with the disk budgets, ns.
+const BUDGET_CHECK_NS: u64 = 10_000_000;
+
 /// How long the logger keeps recording after the plant died, ns (the controller's
 /// final statistics and stop event arrive in this window).
 const PLANT_GONE_GRACE_NS: u64 = 300_000_000;
@@ -315,6 +362,11 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     // Sensor last: the plant starts its clock once the sensor stream has its
     // subscribers, so by then the other subscriptions exist and nothing is missed.
     let st_sub = ipc::subscriber(&st_svc, ns, Stream::Stats)?;
+    // Its own statistics go on the stream too, for a live watcher (`maglev soak`).
+    let st_pub = ipc::publisher(&st_svc, ns, Stream::Stats, "logger")?;
+    let mut send_failures = 0u64;
+    // (last full-rate tick, decimation, bytes) at each budget step.
+    let mut reduced: Vec<(u64, u64, u64)> = Vec::new();
     let ev_sub = ipc::subscriber(&ev_svc, ns, Stream::Events)?;
     let t_sub = ipc::subscriber(&t_svc, ns, Stream::Truth)?;
     let c_sub = ipc::subscriber(&c_svc, ns, Stream::Command)?;
@@ -354,6 +406,8 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut timer = PeriodicTimer::new(now_ns(), poll_ns, file.rt.logger.wait);
     let mut next_flush = now_ns() + flush_ns;
     let mut next_stats = now_ns() + 1_000_000_000;
+    let mut next_budget = now_ns();
+    let budgeted = cfg.max_full_rate_mb > 0 || cfg.max_total_mb > 0;
     let mut passes = 0u64;
     let mut max_batch = 0u64;
     let mut drain = |rec: &mut Recorder,
@@ -363,26 +417,45 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
      -> Result<u64> {
         let mut n = 0;
         while let Some(s) = ipc::receive(&st_sub)? {
-            rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
-            n += 1;
+            // The logger's own statistics are written where they are made.
+            if s.service != service_id::LOGGER {
+                rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
+                n += 1;
+            }
         }
         while let Some(e) = ipc::receive(&ev_sub)? {
             rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
             n += 1;
         }
+        let every = rec.every;
         while let Some(f) = ipc::receive(&s_sub)? {
             sl.see(f.tick);
-            rec.write(0, f.sim_time_ns, f.publish_time_ns, &f)?;
+            if every == 1 || (every > 1 && f.tick.is_multiple_of(every)) {
+                rec.write(0, f.sim_time_ns, f.publish_time_ns, &f)?;
+                if every == 1 {
+                    rec.last_full_rate[0] = f.tick;
+                }
+            }
             n += 1;
         }
         while let Some(c) = ipc::receive(&c_sub)? {
             cl.see(c.tick);
-            rec.write(1, c.tick * period_ns, c.publish_time_ns, &c)?;
+            if every == 1 || (every > 1 && c.tick.is_multiple_of(every)) {
+                rec.write(1, c.tick * period_ns, c.publish_time_ns, &c)?;
+                if every == 1 {
+                    rec.last_full_rate[1] = c.tick;
+                }
+            }
             n += 1;
         }
+        let truth_every = if every == 1 {
+            truth_every
+        } else {
+            every.max(truth_every)
+        };
         while let Some(t) = ipc::receive(&t_sub)? {
             tl.see(t.tick);
-            if t.tick.is_multiple_of(truth_every) {
+            if every != 0 && t.tick.is_multiple_of(truth_every) {
                 rec.write(2, t.sim_time_ns, t.publish_time_ns, &t)?;
             } else {
                 truth_skipped += 1;
@@ -462,10 +535,49 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
             );
             let sim = tl.last.map_or(0, |t| t * period_ns);
             rec.write(3, sim, s.publish_time_ns, &s)?;
+            if ipc::send(&st_pub, s).is_err() {
+                send_failures += 1;
+            }
             jitter.rotate(now);
             exec.rotate(now);
             if plant_watch.is_none() {
                 plant_watch = watchdog::watch_publisher(&s_svc, "logger");
+            }
+        }
+        if budgeted && now >= next_budget {
+            next_budget = now + BUDGET_CHECK_NS;
+            // The disk budgets, every 10 ms (the file's size on disk; a syscall).
+            let bytes = std::fs::metadata(&mcap_path).map_or(0, |m| m.len());
+            let over = |mb: u64| mb > 0 && bytes >= mb.saturating_mul(1_000_000);
+            let every = if over(cfg.max_total_mb) {
+                0
+            } else if over(cfg.max_full_rate_mb) {
+                cfg.decimate_every.max(1)
+            } else {
+                1
+            };
+            if every != rec.every {
+                rec.every = every;
+                let last = rec.last_full_rate[0].min(rec.last_full_rate[1]);
+                reduced.push((last, every, bytes));
+                let ev = Event {
+                    service: service_id::LOGGER,
+                    kind: event_kind::RECORDING_REDUCED,
+                    tick: last,
+                    sim_time_ns: last * period_ns,
+                    publish_time_ns: now,
+                    a: [last, every, bytes, 0],
+                    ..Event::default()
+                };
+                rec.write(4, ev.sim_time_ns, now, &ev)?;
+                tracing::warn!(
+                    "logger: the recording is {bytes} bytes: from tick {last} the 10 kHz streams are {}",
+                    if every == 0 {
+                        "no longer recorded".to_string()
+                    } else {
+                        format!("recorded every {every} ticks")
+                    }
+                );
             }
         }
         if now >= next_flush {
@@ -490,6 +602,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         sim_end,
     );
     rec.write(3, sim_end, fin.publish_time_ns, &fin)?;
+    if ipc::send(&st_pub, fin).is_err() {
+        send_failures += 1;
+    }
     let stop_ev = Event {
         service: service_id::LOGGER,
         kind: event_kind::SERVICE_STOP,
@@ -527,6 +642,16 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         json!(truth_skipped),
     );
     extra.insert("messages_written".into(), json!(written));
+    extra.insert("send_failures".into(), json!(send_failures));
+    extra.insert(
+        "recording_reduced".into(),
+        json!(
+            reduced
+                .iter()
+                .map(|(t, e, b)| json!({"last_full_rate_tick": t, "every": e, "bytes": b}))
+                .collect::<Vec<_>>()
+        ),
+    );
     extra.insert("max_samples_per_pass".into(), json!(max_batch));
     extra.insert("mcap".into(), json!(mcap_path.display().to_string()));
     let stats = ServiceStats {

@@ -64,7 +64,7 @@ pub enum Command {
     /// order it answered them, and compare every command bit for bit with the
     /// recorded one (host timestamps excluded).
     #[command(
-        after_help = "Exit status: 0 every recorded command reproduced bit-exact; 1 a command diverged, or the recording lacks a frame the controller answered; 2 the folder could not be read."
+        after_help = "The recording is replayed in segments, one per controller process (a restart by the launcher starts a fresh controller); a frame the recording lacks ends its segment, and the commands after it are counted as not checked.\n\nExit status: 0 every recorded command reproduced bit-exact; 1 a command diverged (or the recording has no command); 3 none diverged but the recording lacks frames the controller answered, so some commands were not checked; 2 the folder could not be read."
     )]
     Replay {
         /// The run folder (written by `maglev run`).
@@ -73,6 +73,12 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// A long run watched live and judged at the end: determinism, resources and
+    /// timing verdicts, one row of figures per minute, optional chaos faults.
+    #[command(
+        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, determinism of a --controller-cmd program in realtime); 2 the run failed."
+    )]
+    Soak(crate::soak::SoakArgs),
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
@@ -271,31 +277,15 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             maglev_logger::run(&opts)?;
             Ok(0)
         }
+        Command::Soak(a) => crate::soak::soak(&a, out),
         Command::Replay { dir, json } => {
             let o = crate::replay::replay_builtin(&dir)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&o)?)?;
             } else {
-                writeln!(
-                    out,
-                    "{} of {} commands reproduced bit-exact (built-in controller; {} recorded frames, {} not answered)",
-                    o.reproduced, o.commands, o.frames, o.unanswered_frames
-                )?;
-                if let Some((tick, fields)) = &o.first_divergence {
-                    writeln!(
-                        out,
-                        "first divergence at tick {tick}: {}",
-                        fields.join(", ")
-                    )?;
-                }
-                if let Some(t) = o.missing_frame {
-                    writeln!(
-                        out,
-                        "the recording lacks frame {t}, which the controller answered: replay stopped there"
-                    )?;
-                }
+                writeln!(out, "{}", o.describe())?;
             }
-            Ok(if o.all_reproduced() { 0 } else { 1 })
+            Ok(o.exit_code())
         }
         Command::Report { dir, json, force } => {
             let r = serde_json::to_value(crate::report::write_all(&dir, force)?)?;

@@ -517,22 +517,85 @@ fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
     Ok(())
 }
 
+/// `runs/<unix-time>-<label>` below the working directory: where results land
+/// without `--out`.
+pub fn default_out_dir(label: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!("{secs}-{label}"))
+}
+
+/// The pids of a run's services, as a supervisor sees them.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Pids {
+    /// The plant.
+    pub plant: u32,
+    /// The controller now running (a restarted one has a new pid).
+    pub controller: u32,
+    /// The logger, if the run has one.
+    pub logger: Option<u32>,
+}
+
+/// What a [`Supervisor`] sees of a run in progress.
+pub struct Live<'a> {
+    /// The run folder.
+    pub dir: &'a Path,
+    /// The resolved configuration.
+    pub config: &'a ResolvedRun,
+    /// Since the services started.
+    pub elapsed: Duration,
+    /// The services' processes.
+    pub pids: Pids,
+    /// The launcher's progress bar (print through it).
+    pub bar: &'a indicatif::ProgressBar,
+}
+
+/// Something that watches a run from the launcher's main thread (`maglev soak`):
+/// its own progress bar, a look at the run every 10 ms, the run ended when it says.
+/// `maglev run` uses [`NoSupervisor`].
+pub trait Supervisor {
+    /// The progress bar of the run (`None`: the launcher's own).
+    fn bar(&mut self, _config: &ResolvedRun) -> Option<indicatif::ProgressBar> {
+        None
+    }
+    /// Called about every 10 ms while the services run, from the main thread; return
+    /// `true` to end the run now (a planned end, not an interruption).
+    fn poll(&mut self, _live: &Live<'_>) -> bool {
+        false
+    }
+    /// Called once when the run's loop ends, before the services are stopped.
+    fn end(&mut self) {}
+}
+
+/// The supervisor of a plain `maglev run`: nothing beyond the launcher's own.
+pub struct NoSupervisor;
+
+impl Supervisor for NoSupervisor {}
+
 /// Runs the three services and returns the report.
 pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> {
     let resolved = resolve(req)?;
+    run_resolved(req, &resolved, &mut NoSupervisor)
+}
+
+/// [`run`] with a configuration already resolved (and perhaps adjusted: a soak sets
+/// its own tick budget and restart policy; it is validated again here) and a
+/// supervisor.
+pub fn run_resolved(
+    req: &RunRequest,
+    resolved: &ResolvedRun,
+    supervisor: &mut dyn Supervisor,
+) -> Result<(PathBuf, crate::run_report::RunReport)> {
+    validate(resolved, req.config.as_deref())?;
     let dir = match &req.out {
         Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0);
-            PathBuf::from("runs").join(format!("{secs}-{}", resolved.run.mode.as_str()))
-        }
+        None => default_out_dir(resolved.run.mode.as_str()),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let config_path = dir.join("config.toml");
-    std::fs::write(&config_path, toml::to_string_pretty(&resolved)?)
+    std::fs::write(&config_path, toml::to_string_pretty(resolved)?)
         .with_context(|| format!("writing {}", config_path.display()))?;
     let term = Termination::install().context("installing signal handlers")?;
     maglev_runtime::ipc::quiet_iceoryx();
@@ -659,8 +722,12 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
 
     let period_s = 1.0 / resolved.plant.control_rate_hz;
     let expected_s = resolved.run.ticks as f64 * period_s;
+    let own_bar = supervisor.bar(resolved);
+    let supervised_bar = own_bar.is_some() && !req.quiet;
     let bar = if req.quiet {
         indicatif::ProgressBar::hidden()
+    } else if let Some(b) = own_bar {
+        b
     } else {
         let b = indicatif::ProgressBar::new((expected_s * 1000.0) as u64);
         b.set_style(
@@ -678,6 +745,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
     };
     let started = Instant::now();
     let mut interrupted = false;
+    let mut ended_by_supervisor = false;
     let mut logger_gone = false;
     let mut plant_done_at: Option<Instant> = None;
     let mut watch = BindWatch::new(&ns);
@@ -763,13 +831,31 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
             logger_gone = true;
             bar.println("maglev run: the logger exited early");
         }
-        if resolved.run.mode == Mode::Realtime {
-            bar.set_position((started.elapsed().as_secs_f64() * 1000.0) as u64);
-        } else {
-            bar.tick();
+        let live = Live {
+            dir: &dir,
+            config: resolved,
+            elapsed: started.elapsed(),
+            pids: Pids {
+                plant: procs[plant_ix].child.id(),
+                controller: procs[controller_ix].child.id(),
+                logger: logger_ix.map(|l| procs[l].child.id()),
+            },
+            bar: &bar,
+        };
+        if supervisor.poll(&live) {
+            ended_by_supervisor = true;
+            break;
+        }
+        if !supervised_bar {
+            if resolved.run.mode == Mode::Realtime {
+                bar.set_position((started.elapsed().as_secs_f64() * 1000.0) as u64);
+            } else {
+                bar.tick();
+            }
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    supervisor.end();
     bar.finish_and_clear();
     watch.poll();
     let watch_bound = watch.bound;
@@ -800,6 +886,7 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
         controller_bound: watch_bound,
         controller_placement: json!(controller_placement),
         interrupted,
+        ended_by_supervisor,
         wall_s,
         dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
         restarts,

@@ -2,8 +2,9 @@
 //!
 //! The `maglev` binary's library: scenario files ([`scenario`]), the closed loop in
 //! one process ([`sim`]), scenario metrics ([`metrics`]), CSV and PNG outputs
-//! ([`output`], [`plot`]), the multi-process launcher ([`launcher`], `maglev run`) and
-//! the command line ([`cli`]). `main` only parses the
+//! ([`output`], [`plot`]), the multi-process launcher ([`launcher`], `maglev run`), replay of a
+//! recording ([`replay`]), long supervised runs ([`soak`]) and the command line
+//! ([`cli`]). `main` only parses the
 //! arguments and calls [`cli::run`].
 
 pub mod cli;
@@ -16,3 +17,4 @@ pub mod report;
 pub mod run_report;
 pub mod scenario;
 pub mod sim;
+pub mod soak;

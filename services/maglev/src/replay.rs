@@ -1,39 +1,108 @@
 //! `maglev replay RUN_DIR`: feeds a recording's sensor frames, in the order the
-//! controller answered them, through the built-in controller in this process and
-//! compares every command with the recorded one, bit for bit (host timestamps
-//! excluded: `frame_publish_time_ns`, `receive_time_ns`, `publish_time_ns`).
+//! controller answered them, through a controller and compares every command with
+//! the recorded one, bit for bit (host timestamps excluded:
+//! `frame_publish_time_ns`, `receive_time_ns`, `publish_time_ns`).
 //!
 //! Works on realtime recordings (frames the controller skipped are skipped again:
-//! only answered frames are fed) and on lockstep ones. A frame the recording lacks
-//! ends the replay there: the controller saw it, so its state after it is unknown.
+//! only answered frames are fed) and on lockstep ones. The recording is replayed in
+//! **segments**, one per controller process: a restart by the launcher (event
+//! `controller_restarted`) starts a fresh controller, so its commands are replayed
+//! by a fresh one too. A frame the recording lacks (lost by a stopped logger, or
+//! past the full-rate disk budget) ends its segment there: the controller saw it, so
+//! its state after it is unknown, and the rest of that segment is excluded (and
+//! counted).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use maglev_controller::{Controller, PidController};
 use maglev_types::desc::Described;
-use maglev_types::{ActuatorCommand, SensorFrame};
+use maglev_types::{ActuatorCommand, Event, SensorFrame, event_kind};
 use serde::Serialize;
+
+/// A recording as replay reads it.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// Sensor frames by tick.
+    pub frames: HashMap<u64, SensorFrame>,
+    /// Commands in the order they were recorded.
+    pub commands: Vec<ActuatorCommand>,
+    /// Host publish times of the launcher's `controller_restarted` events, ns.
+    pub restarts_ns: Vec<u64>,
+    /// The last tick recorded at full rate, when a disk budget reduced the
+    /// recording (the logger's first `recording_reduced` event).
+    pub full_rate_until: Option<u64>,
+}
+
+/// How a segment ended.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SegmentEnd {
+    /// Every command of the segment reproduced.
+    Complete,
+    /// A command differed: its tick and the fields.
+    Diverged {
+        /// Tick of the command.
+        tick: u64,
+        /// The fields that differ (recorded and replayed values).
+        fields: Vec<String>,
+    },
+    /// The recording lacks a frame the controller answered: the rest is excluded.
+    MissingFrame {
+        /// Tick of that frame.
+        tick: u64,
+    },
+}
+
+/// One controller process's commands, replayed by a fresh controller.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Segment {
+    /// Tick of the segment's first command.
+    pub first_tick: u64,
+    /// Tick of its last command.
+    pub last_tick: u64,
+    /// Commands in it.
+    pub commands: u64,
+    /// Commands reproduced bit-exact.
+    pub reproduced: u64,
+    /// How it ended.
+    pub end: SegmentEnd,
+}
 
 /// What a replay found.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ReplayOutcome {
+    /// Which controller replayed.
+    pub controller: String,
     /// Commands in the recording.
     pub commands: u64,
-    /// Commands replayed before the end or the first divergence.
+    /// Commands replayed.
     pub replayed: u64,
     /// Commands reproduced bit-exact.
     pub reproduced: u64,
+    /// Commands not replayed because their segment lacked an earlier frame.
+    pub excluded: u64,
+    /// The last tick recorded at full rate, if a disk budget cut the recording.
+    pub full_rate_until: Option<u64>,
+    /// Commands past that tick (recorded decimated): not replayed.
+    pub beyond_full_rate: u64,
     /// The first divergent command: its tick and the fields that differ.
     pub first_divergence: Option<(u64, Vec<String>)>,
-    /// The first answered frame the recording lacks (the replay stopped there).
+    /// The first answered frame the recording lacks.
     pub missing_frame: Option<u64>,
+    /// Answered frames the recording lacks (one per segment at most: a segment stops
+    /// at its first).
+    pub missing_frames: u64,
     /// Sensor frames in the recording.
     pub frames: u64,
     /// Recorded frames no command answered (skipped by the controller, or their
     /// command was lost).
     pub unanswered_frames: u64,
+    /// Ticks from the first to the last reproduced command, summed over segments.
+    pub ticks_covered: u64,
+    /// The segments (controller processes).
+    pub segments: Vec<Segment>,
 }
 
 impl ReplayOutcome {
@@ -41,13 +110,69 @@ impl ReplayOutcome {
     pub fn all_reproduced(&self) -> bool {
         self.commands > 0 && self.reproduced == self.commands
     }
+
+    /// Commands of the full-rate span that could be replayed.
+    fn replayable(&self) -> u64 {
+        self.commands - self.beyond_full_rate
+    }
+
+    /// Exit status of `maglev replay`: 0 every command reproduced, 1 a command
+    /// differed, 3 no command differed but the recording lacks frames (the commands
+    /// after them could not be checked).
+    pub fn exit_code(&self) -> u8 {
+        if self.first_divergence.is_some() || self.commands == 0 {
+            1
+        } else if self.reproduced == self.replayable() {
+            0
+        } else {
+            3
+        }
+    }
+
+    /// The outcome in a few lines of text.
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "{} of {} commands reproduced bit-exact ({}; {} segment{}, {} ticks covered; {} recorded frames, {} not answered)",
+            self.reproduced,
+            self.commands,
+            self.controller,
+            self.segments.len(),
+            if self.segments.len() == 1 { "" } else { "s" },
+            self.ticks_covered,
+            self.frames,
+            self.unanswered_frames
+        );
+        if let Some(t) = self.full_rate_until {
+            s += &format!(
+                "\nthe disk budget ended the full-rate recording at tick {t}: the {} commands after it (recorded decimated) were not replayed",
+                self.beyond_full_rate
+            );
+        }
+        if let Some((tick, fields)) = &self.first_divergence {
+            s += &format!("\nfirst divergence at tick {tick}: {}", fields.join(", "));
+        }
+        if let Some(t) = self.missing_frame {
+            s += &format!(
+                "\nthe recording lacks {} frame{} the controller answered (the first: tick {t}); the {} commands after {} were not checked",
+                self.missing_frames,
+                if self.missing_frames == 1 { "" } else { "s" },
+                self.excluded,
+                if self.missing_frames == 1 {
+                    "it"
+                } else {
+                    "them"
+                }
+            );
+        }
+        s
+    }
 }
 
 /// The fields of two commands that differ in any bit (timestamps excluded).
 fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
     let mut d = Vec::new();
     if a.tick != b.tick {
-        d.push("tick".to_string());
+        d.push(format!("tick (recorded {}, replayed {})", a.tick, b.tick));
     }
     for i in 0..a.control_currents_a.len() {
         if a.control_currents_a[i].to_bits() != b.control_currents_a[i].to_bits() {
@@ -67,7 +192,10 @@ fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
         d.push("controller_id".to_string());
     }
     if a.status != b.status {
-        d.push("status".to_string());
+        d.push(format!(
+            "status (recorded {:#x}, replayed {:#x})",
+            a.status, b.status
+        ));
     }
     if a.reserved != b.reserved {
         d.push("reserved".to_string());
@@ -75,62 +203,308 @@ fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
     d
 }
 
-/// Replays the recording in `dir` through the built-in controller of its
-/// `config.toml`.
-pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
-    let cfg = crate::report::read_config(dir)?;
+/// Reads the sensor frames, commands and restart events of `DIR/run.mcap`. A
+/// truncated file gives what was read before the damage; a file that is not MCAP,
+/// or a message that does not decode, is an error naming the file.
+pub fn read_recording(dir: &Path) -> Result<Recording> {
     let mcap_path = dir.join("run.mcap");
     let bytes =
         std::fs::read(&mcap_path).with_context(|| format!("reading {}", mcap_path.display()))?;
-    let mut frames: HashMap<u64, SensorFrame> = HashMap::new();
-    let mut commands: Vec<ActuatorCommand> = Vec::new();
+    let mut rec = Recording::default();
     let stream = mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("opening {}", mcap_path.display()))?;
+        .with_context(|| format!("{} is not an MCAP file", mcap_path.display()))?;
     for item in stream {
         // A truncated file: replay what was read.
         let Ok(msg) = item else { break };
+        let topic = msg.channel.topic.as_str();
+        let wanted = [
+            maglev_logger::topics::SENSOR,
+            maglev_logger::topics::COMMAND,
+            maglev_logger::topics::EVENTS,
+        ];
+        if !wanted.contains(&topic) {
+            continue;
+        }
         if msg.channel.message_encoding != "cdr" {
             anyhow::bail!(
                 "{} records {} as {}: replay needs a CDR recording (recordings made before the CDR logger are JSON)",
                 mcap_path.display(),
-                msg.channel.topic,
+                topic,
                 msg.channel.message_encoding
             );
         }
-        match msg.channel.topic.as_str() {
+        let at = || format!("{}: a message on {topic}", mcap_path.display());
+        match topic {
             maglev_logger::topics::SENSOR => {
-                let f = SensorFrame::read_cdr(&msg.data).context("a sensor frame")?;
-                frames.insert(f.tick, f);
+                let f = SensorFrame::read_cdr(&msg.data).with_context(at)?;
+                rec.frames.insert(f.tick, f);
             }
             maglev_logger::topics::COMMAND => {
-                commands.push(ActuatorCommand::read_cdr(&msg.data).context("a command")?);
+                rec.commands
+                    .push(ActuatorCommand::read_cdr(&msg.data).with_context(at)?);
             }
-            _ => {}
+            _ => {
+                let e = Event::read_cdr(&msg.data).with_context(at)?;
+                if e.kind == event_kind::CONTROLLER_RESTARTED {
+                    rec.restarts_ns.push(e.publish_time_ns);
+                }
+                if e.kind == event_kind::RECORDING_REDUCED && rec.full_rate_until.is_none() {
+                    rec.full_rate_until = Some(e.a[0]);
+                }
+            }
         }
     }
-    let mut ctl = PidController::new(&cfg.controller).context("building the controller")?;
+    rec.restarts_ns.sort_unstable();
+    Ok(rec)
+}
+
+/// A controller a replay drives: the built-in or any Rust [`Controller`] in this
+/// process, or a controller process over iceoryx2 in lockstep.
+pub trait ReplayTarget {
+    /// The command for `frame` (its `tick` set to the frame's).
+    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand>;
+}
+
+/// A [`Controller`] in this process as a replay target.
+pub struct InProcess(pub Box<dyn Controller>);
+
+impl ReplayTarget for InProcess {
+    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand> {
+        let mut cmd = self.0.step(frame);
+        cmd.tick = frame.tick;
+        Ok(cmd)
+    }
+}
+
+/// Replays `rec`, one segment per controller process, each through a fresh target
+/// from `fresh`.
+pub fn replay(
+    rec: &Recording,
+    controller: &str,
+    fresh: &mut dyn FnMut() -> Result<Box<dyn ReplayTarget>>,
+) -> Result<ReplayOutcome> {
     let mut out = ReplayOutcome {
-        commands: commands.len() as u64,
-        frames: frames.len() as u64,
+        controller: controller.to_string(),
+        commands: rec.commands.len() as u64,
+        frames: rec.frames.len() as u64,
         ..ReplayOutcome::default()
     };
-    let answered: std::collections::HashSet<u64> = commands.iter().map(|c| c.tick).collect();
-    for rec in &commands {
-        let Some(frame) = frames.get(&rec.tick) else {
-            out.missing_frame = Some(rec.tick);
-            break;
+    let cut = rec.full_rate_until.unwrap_or(u64::MAX);
+    let commands: Vec<ActuatorCommand> = rec
+        .commands
+        .iter()
+        .filter(|c| c.tick <= cut)
+        .copied()
+        .collect();
+    out.full_rate_until = rec.full_rate_until;
+    out.beyond_full_rate = out.commands - commands.len() as u64;
+    let answered: HashSet<u64> = commands.iter().map(|c| c.tick).collect();
+    let frames_in_span = rec.frames.keys().filter(|&&t| t <= cut).count() as u64;
+    out.unanswered_frames = frames_in_span.saturating_sub(answered.len() as u64);
+    // Split at the restarts: a command published after restart i belongs to the
+    // (i+1)-th controller process.
+    let mut segments: Vec<&[ActuatorCommand]> = Vec::new();
+    let mut start = 0;
+    for &t in &rec.restarts_ns {
+        let end = start
+            + commands[start..]
+                .iter()
+                .position(|c| c.publish_time_ns > t)
+                .unwrap_or(commands.len() - start);
+        if end > start {
+            segments.push(&commands[start..end]);
+        }
+        start = end;
+    }
+    if start < commands.len() {
+        segments.push(&commands[start..]);
+    }
+    for seg in segments {
+        let mut target = fresh()?;
+        let mut s = Segment {
+            first_tick: seg.first().map_or(0, |c| c.tick),
+            last_tick: seg.last().map_or(0, |c| c.tick),
+            commands: seg.len() as u64,
+            reproduced: 0,
+            end: SegmentEnd::Complete,
         };
-        let mut cmd = ctl.step(frame);
-        cmd.tick = frame.tick;
-        out.replayed += 1;
-        let d = differing(rec, &cmd);
-        if d.is_empty() {
-            out.reproduced += 1;
-        } else {
-            out.first_divergence = Some((rec.tick, d));
+        let mut last_ok: Option<u64> = None;
+        for (i, recorded) in seg.iter().enumerate() {
+            let Some(frame) = rec.frames.get(&recorded.tick) else {
+                s.end = SegmentEnd::MissingFrame {
+                    tick: recorded.tick,
+                };
+                out.missing_frames += 1;
+                out.missing_frame.get_or_insert(recorded.tick);
+                out.excluded += (seg.len() - i) as u64;
+                break;
+            };
+            let cmd = target
+                .answer(frame)
+                .with_context(|| format!("replaying tick {}", recorded.tick))?;
+            out.replayed += 1;
+            let d = differing(recorded, &cmd);
+            if d.is_empty() {
+                s.reproduced += 1;
+                last_ok = Some(recorded.tick);
+            } else {
+                out.first_divergence
+                    .get_or_insert_with(|| (recorded.tick, d.clone()));
+                s.end = SegmentEnd::Diverged {
+                    tick: recorded.tick,
+                    fields: d,
+                };
+                break;
+            }
+        }
+        if let Some(last) = last_ok {
+            out.ticks_covered += last - s.first_tick + 1;
+        }
+        out.reproduced += s.reproduced;
+        let diverged = matches!(s.end, SegmentEnd::Diverged { .. });
+        out.segments.push(s);
+        if diverged {
             break;
         }
     }
-    out.unanswered_frames = out.frames.saturating_sub(answered.len() as u64);
     Ok(out)
+}
+
+/// Replays the recording in `dir` through the built-in controller of its
+/// `config.toml`, in this process.
+pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
+    let cfg = crate::report::read_config(dir)?;
+    let rec = read_recording(dir)?;
+    replay(&rec, "built-in PID, in process", &mut || {
+        let c = PidController::new(&cfg.controller).context("building the controller")?;
+        Ok(Box::new(InProcess(Box::new(c))) as Box<dyn ReplayTarget>)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A controller whose answer is the frame's tick as a current.
+    struct Echo(u64);
+    impl ReplayTarget for Echo {
+        fn answer(&mut self, f: &SensorFrame) -> Result<ActuatorCommand> {
+            self.0 += 1;
+            let mut c = ActuatorCommand {
+                tick: f.tick,
+                ..ActuatorCommand::default()
+            };
+            // The state: how many frames this process has seen.
+            c.control_currents_a[0] = self.0 as f64;
+            Ok(c)
+        }
+    }
+
+    fn recording(ticks: &[u64], restart_after: Option<usize>) -> Recording {
+        let mut rec = Recording::default();
+        let mut seen = 0u64;
+        for (i, &t) in ticks.iter().enumerate() {
+            rec.frames.insert(
+                t,
+                SensorFrame {
+                    tick: t,
+                    ..SensorFrame::default()
+                },
+            );
+            if restart_after == Some(i) {
+                seen = 0;
+                rec.restarts_ns.push(1000 * i as u64 + 500);
+            }
+            seen += 1;
+            let mut c = ActuatorCommand {
+                tick: t,
+                publish_time_ns: 1000 * i as u64 + 600,
+                ..ActuatorCommand::default()
+            };
+            c.control_currents_a[0] = seen as f64;
+            rec.commands.push(c);
+        }
+        rec
+    }
+
+    fn run(rec: &Recording) -> ReplayOutcome {
+        let r = replay(rec, "echo", &mut || {
+            Ok(Box::new(Echo(0)) as Box<dyn ReplayTarget>)
+        });
+        let Ok(r) = r else { unreachable!("{r:?}") };
+        r
+    }
+
+    #[test]
+    fn a_restart_starts_a_fresh_segment() {
+        let rec = recording(&[0, 1, 2, 3, 4, 5], Some(3));
+        let o = run(&rec);
+        assert_eq!(o.segments.len(), 2, "{o:?}");
+        assert!(o.all_reproduced(), "{o:?}");
+        assert_eq!(o.exit_code(), 0);
+        assert_eq!(o.ticks_covered, 6);
+    }
+
+    #[test]
+    fn without_the_restart_marker_the_second_process_diverges() {
+        let mut rec = recording(&[0, 1, 2, 3, 4, 5], Some(3));
+        rec.restarts_ns.clear();
+        let o = run(&rec);
+        assert_eq!(o.first_divergence.as_ref().map(|d| d.0), Some(3), "{o:?}");
+        assert_eq!(o.exit_code(), 1);
+    }
+
+    #[test]
+    fn a_missing_frame_excludes_the_rest_of_its_segment_only() {
+        let mut rec = recording(&[0, 1, 2, 3, 4, 5, 6], Some(4));
+        rec.frames.remove(&2);
+        let o = run(&rec);
+        assert_eq!(o.missing_frame, Some(2));
+        assert_eq!(o.excluded, 2, "ticks 2 and 3: {o:?}");
+        assert_eq!(o.reproduced, 2 + 3, "{o:?}");
+        assert_eq!(o.exit_code(), 3);
+        assert!(o.describe().contains("lacks 1 frame"), "{}", o.describe());
+    }
+
+    #[test]
+    fn commands_past_the_full_rate_span_are_not_replayed() {
+        let mut rec = recording(&[0, 1, 2, 3], None);
+        // Decimated after tick 3: frame and command 10 are there, 4..9 are not.
+        rec.frames.insert(
+            10,
+            SensorFrame {
+                tick: 10,
+                ..SensorFrame::default()
+            },
+        );
+        rec.commands.push(ActuatorCommand {
+            tick: 10,
+            publish_time_ns: 99_000,
+            ..ActuatorCommand::default()
+        });
+        rec.full_rate_until = Some(3);
+        let o = run(&rec);
+        assert_eq!(o.beyond_full_rate, 1, "{o:?}");
+        assert_eq!(o.reproduced, 4, "{o:?}");
+        assert_eq!(o.exit_code(), 0, "{o:?}");
+        assert!(o.describe().contains("tick 3"), "{}", o.describe());
+    }
+
+    #[test]
+    fn skipped_frames_are_skipped_again() {
+        // Realtime: the controller answered 0, 1, 4, 5 (2 and 3 were skipped).
+        let mut rec = recording(&[0, 1, 4, 5], None);
+        for t in [2, 3] {
+            rec.frames.insert(
+                t,
+                SensorFrame {
+                    tick: t,
+                    ..SensorFrame::default()
+                },
+            );
+        }
+        let o = run(&rec);
+        assert!(o.all_reproduced(), "{o:?}");
+        assert_eq!(o.unanswered_frames, 2);
+    }
 }

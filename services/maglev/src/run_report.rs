@@ -236,6 +236,9 @@ pub struct LauncherRecord {
     pub controller_placement: Value,
     /// Stopped by SIGINT/SIGTERM.
     pub interrupted: bool,
+    /// Ended by its supervisor as planned (a soak's wall-time duration): the
+    /// services were stopped with SIGINT, which is not an interruption.
+    pub ended_by_supervisor: bool,
     /// Wall time of the launcher's run, s.
     pub wall_s: f64,
     /// Dead iceoryx2 nodes cleaned before and after.
@@ -409,7 +412,8 @@ impl RunReport {
             seed: f.cfg.run.seed,
             ticks_requested: f.cfg.run.ticks,
             interrupted: f.launcher.interrupted
-                || pe("interrupted").and_then(|v| v.as_bool()) == Some(true),
+                || (!f.launcher.ended_by_supervisor
+                    && pe("interrupted").and_then(|v| v.as_bool()) == Some(true)),
             safe_state_after_ticks: f.cfg.run.safe_state_after_ticks,
             limits: Limits {
                 radial_m: c.radial_limit_m,

@@ -11,7 +11,7 @@ use maglev_controller::{
     Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
 };
 use maglev_plant::{ModelError, Plant, PlantConfig};
-use maglev_types::PlantTruth;
+use maglev_types::{ActuatorCommand, PlantTruth, SensorFrame};
 use sha2::{Digest, Sha256};
 
 /// Errors of a simulation run.
@@ -129,6 +129,66 @@ pub fn digest_truth(hasher: &mut Sha256, truth: &PlantTruth) {
     hasher.update(truth.canonical_bytes());
 }
 
+/// One control tick in one process, the kernel of every in-process loop: sense,
+/// the controller's answer, the zero-order hold, the integration to the next tick.
+#[inline]
+pub fn step_once(
+    plant: &mut Plant,
+    controller: &mut dyn Controller,
+) -> (SensorFrame, ActuatorCommand, PlantTruth) {
+    let frame = plant.sense();
+    let mut cmd = controller.step(&frame);
+    cmd.tick = frame.tick;
+    cmd.frame_publish_time_ns = frame.publish_time_ns;
+    plant.apply(&cmd);
+    plant.advance();
+    (frame, cmd, plant.truth())
+}
+
+/// The lockstep trajectory digest computed on the fly, tick by tick, with no
+/// per-tick storage: what a soak compares the plant service's digest with.
+pub struct DigestReference {
+    plant: Plant,
+    controller: PidController,
+    hasher: Sha256,
+    ticks: u64,
+}
+
+impl DigestReference {
+    /// The built-in controller of `controller_cfg` on the plant of `plant_cfg`.
+    pub fn new(
+        plant_cfg: &PlantConfig,
+        controller_cfg: &ControllerConfig,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        Ok(DigestReference {
+            plant: Plant::new(plant_cfg, seed)?,
+            controller: PidController::new(controller_cfg)?,
+            hasher: Sha256::new(),
+            ticks: 0,
+        })
+    }
+
+    /// Runs ticks until `ticks` are done (nothing if already there).
+    pub fn advance_to(&mut self, ticks: u64) {
+        while self.ticks < ticks {
+            let (_, _, truth) = step_once(&mut self.plant, &mut self.controller);
+            digest_truth(&mut self.hasher, &truth);
+            self.ticks += 1;
+        }
+    }
+
+    /// Ticks done.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// The digest of the ticks done, lower-case hex.
+    pub fn digest(&self) -> String {
+        hex(&self.hasher.clone().finalize())
+    }
+}
+
 /// Runs the closed loop for `ticks` control periods.
 ///
 /// `trace_every` = 0 picks a decimation that keeps the trace under 50 000 samples.
@@ -174,13 +234,7 @@ pub fn run_closed_loop_with(
     let mut max_z = initial.position_m[2].abs();
     let start = Instant::now();
     for _ in 0..ticks {
-        let frame = plant.sense();
-        let mut cmd = controller.step(&frame);
-        cmd.tick = frame.tick;
-        cmd.frame_publish_time_ns = frame.publish_time_ns;
-        plant.apply(&cmd);
-        plant.advance();
-        let truth = plant.truth();
+        let (frame, cmd, truth) = step_once(&mut plant, controller);
         digest_truth(&mut hasher, &truth);
         let p = truth.position_m;
         let th = truth.tilt_rad;

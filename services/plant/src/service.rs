@@ -1152,6 +1152,11 @@ impl Loop<'_> {
                 std::thread::yield_now();
             }
             let t1 = now_ns();
+            if answer == Answer::None && self.term.requested() {
+                // Stopped while waiting: tick k is not done (it is neither a miss nor
+                // a safe-state tick), so the digest covers exactly the ticks done.
+                break;
+            }
             if answer == Answer::None {
                 // A timeout is not held over: the safe state at once.
                 self.misses += 1;

@@ -84,12 +84,15 @@ pub struct RunSection {
     /// `on-failure` (start it again; it re-attaches with a fresh handshake and the
     /// rotor lifts off). Default `never`.
     pub controller_restart: RestartPolicy,
-    /// Most controller restarts in one run; 0 to 100. Default 3.
+    /// Most controller restarts in one run; 0 to 100 000. Default 3.
     pub controller_restart_max: u32,
     /// Delay before each restart, ms (or a string: "50ms"); 0 to 60 000. Default 20.
     #[serde(deserialize_with = "de_ms")]
     pub controller_restart_backoff_ms: u64,
 }
+
+/// The most `[run] controller_restart_max` allows (a chaos soak's setting).
+pub const MAX_CONTROLLER_RESTARTS: u32 = 100_000;
 
 /// `[run] controller_restart`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -275,7 +278,13 @@ impl Validate for RunSection {
             " ms",
         );
         let max = u64::from(self.controller_restart_max);
-        c.int("controller_restart_max", max, 0, 100, " restarts");
+        c.int(
+            "controller_restart_max",
+            max,
+            0,
+            u64::from(MAX_CONTROLLER_RESTARTS),
+            " restarts",
+        );
         let backoff = self.controller_restart_backoff_ms;
         c.int("controller_restart_backoff_ms", backoff, 0, 60_000, " ms");
     }

@@ -7,6 +7,7 @@
 //! - [`hist`]: preallocated, allocation-free hdrhistogram recording;
 //! - [`ipc`]: the iceoryx2 node and the namespace's three streams;
 //! - [`config`]: the run-level config shared by the services;
+//! - [`cyclictest`]: rt-tests' cyclictest as a yardstick for wake-up latency;
 //! - [`signal`]: SIGINT/SIGTERM as a flag polled by the loops;
 //! - [`stats`]: the per-service report written at exit;
 //! - [`validate`]: the documented range of every config field, checked before
@@ -16,6 +17,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod cyclictest;
 pub mod hist;
 pub mod histlog;
 pub mod host;

@@ -1,0 +1,153 @@
+//! `maglev soak`: a realtime soak with chaos faults (counted, recovered, the
+//! recording replayed bit-exact across controller restarts) and a lockstep soak
+//! against the in-process reference under a disk budget. Both spawn the real
+//! binaries with hard timeouts and unique namespaces; nothing here asserts timing.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use maglev_e2e::{run, scratch_dir, unique};
+use serde_json::Value;
+
+/// The soaks take both cores: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn soak(prefix: &str, args: &[&str]) -> (Value, i32, String, std::path::PathBuf) {
+    let dir = scratch_dir(prefix).unwrap();
+    let ns = unique(&format!("e2e-{prefix}"));
+    let d = dir.to_str().unwrap().to_string();
+    let mut full = vec!["soak", "--json", "--out", &d, "--namespace", &ns];
+    full.extend_from_slice(args);
+    let out = run("maglev", &full, Duration::from_secs(180)).unwrap();
+    let report: Value = serde_json::from_str(&out.stdout)
+        .unwrap_or_else(|e| panic!("soak.json on stdout ({e}): {}{}", out.stdout, out.stderr));
+    (report, out.status.code().unwrap_or(-1), out.stderr, dir)
+}
+
+fn exists(dir: &Path, name: &str) -> bool {
+    dir.join(name).is_file()
+}
+
+#[test]
+fn a_realtime_soak_with_chaos_counts_recovers_and_replays_its_faults() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (r, code, stderr, dir) = soak(
+        "soak-chaos",
+        &[
+            "--duration",
+            "20s",
+            "--chaos",
+            "--chaos-every",
+            "3s",
+            "--row-every",
+            "5s",
+            "--cyclictest",
+            "0",
+        ],
+    );
+    let faults = r["faults"].as_array().unwrap();
+    assert!(
+        faults.len() >= 4,
+        "a fault every ~3 s after a 2 s warm-up: {r:#}"
+    );
+    for f in faults {
+        if f["safe_state"] == Value::Bool(true) {
+            assert_eq!(
+                f["recovered"],
+                Value::Bool(true),
+                "every safe state is followed by a re-levitation: {f}"
+            );
+        }
+    }
+    let kills = faults
+        .iter()
+        .filter(|f| f["kind"] == "controller_kill")
+        .count();
+    // Determinism across the faults: one replay segment per controller process.
+    assert_eq!(
+        r["determinism"]["pass"],
+        Value::Bool(true),
+        "{:#}",
+        r["determinism"]
+    );
+    let replay = &r["replay"];
+    assert_eq!(
+        replay["segments"].as_array().unwrap().len(),
+        kills + 1,
+        "{replay:#}"
+    );
+    assert!(replay["first_divergence"].is_null(), "{replay:#}");
+    assert!(
+        replay["reproduced"].as_u64().unwrap() > 100_000,
+        "{replay:#}"
+    );
+    // Timing does not apply under chaos; the exit status follows the others.
+    assert_eq!(r["timing"]["applies"], Value::Bool(false));
+    let expected = if r["resources"]["pass"] == Value::Bool(true) {
+        0
+    } else {
+        1
+    };
+    assert_eq!(code, expected, "{:#}\n{stderr}", r["resources"]);
+    assert!(r["rows"].as_array().unwrap().len() >= 3, "{r:#}");
+    for f in [
+        "soak.json",
+        "soak.md",
+        "soak-timeline.png",
+        "run.mcap",
+        "report.json",
+    ] {
+        assert!(exists(&dir, f), "{f} in {}", dir.display());
+    }
+    let md = std::fs::read_to_string(dir.join("soak.md")).unwrap();
+    assert!(md.contains("## Chaos faults"), "{md}");
+}
+
+#[test]
+fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (r, code, stderr, dir) = soak(
+        "soak-lockstep",
+        &[
+            "--duration",
+            "8s",
+            "--mode",
+            "lockstep",
+            "--row-every",
+            "2s",
+            "--max-disk",
+            "12MB",
+        ],
+    );
+    assert_eq!(code, 0, "{r:#}\n{stderr}");
+    let d = &r["determinism"];
+    assert_eq!(d["pass"], Value::Bool(true), "{d:#}");
+    assert!(d["ticks_covered"].as_u64().unwrap() > 100_000, "{d:#}");
+    assert_eq!(r["timing"]["applies"], Value::Bool(false));
+    // The budget: 80 % at full rate, then decimated, then nothing of the 10 kHz
+    // streams; the logger says where the full rate ended.
+    let logger: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("logger.json")).unwrap()).unwrap();
+    let reduced = logger["extra"]["recording_reduced"].as_array().unwrap();
+    assert!(!reduced.is_empty(), "{logger:#}");
+    let mcap = std::fs::metadata(dir.join("run.mcap")).unwrap().len();
+    assert!(mcap < 12_000_000, "run.mcap is {mcap} bytes");
+    // The recording's full-rate span replays bit-exact, and no further.
+    let out = run(
+        "maglev",
+        &["replay", dir.to_str().unwrap(), "--json"],
+        Duration::from_secs(120),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    let o: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(
+        o["full_rate_until"], reduced[0]["last_full_rate_tick"],
+        "{o:#}"
+    );
+    assert!(o["beyond_full_rate"].as_u64().unwrap() > 0, "{o:#}");
+}
