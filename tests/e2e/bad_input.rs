@@ -167,8 +167,8 @@ const CONFIGS: &[(&str, &str)] = &[
         "unknown variant `always`",
     ),
     (
-        "[run]\ncontroller_restart_max = 1000\n",
-        "`run.controller_restart_max` = 1000: must be 0 to 100",
+        "[run]\ncontroller_restart_max = 1000000\n",
+        "`run.controller_restart_max` = 1000000: must be 0 to 100000",
     ),
     (
         "[run]\ncontroller_restart_backoff_ms = \"2h\"\n",

@@ -105,6 +105,23 @@ fn a_realtime_soak_with_chaos_counts_recovers_and_replays_its_faults() {
     }
     let md = std::fs::read_to_string(dir.join("soak.md")).unwrap();
     assert!(md.contains("## Chaos faults"), "{md}");
+    // The flight recorder wrote the seconds around the safe states out at full
+    // rate: each file is an MCAP spanning the anomaly.
+    let files = r["flight_recorder"]["files"].as_array().unwrap();
+    let safe = faults.iter().filter(|f| f["safe_state"] == true).count();
+    assert!(safe == 0 || !files.is_empty(), "{:#}", r["flight_recorder"]);
+    for f in files {
+        let path = dir.join("flight").join(f["file"].as_str().unwrap());
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(b"\x89MCAP0\r\n"), "{}", path.display());
+        assert!(
+            bytes.len() > 100_000,
+            "{} bytes in {}",
+            bytes.len(),
+            path.display()
+        );
+        assert!(f["until_tick"].as_u64() > f["tick"].as_u64(), "{f}");
+    }
 }
 
 #[test]
@@ -128,7 +145,7 @@ fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
     assert_eq!(d["pass"], Value::Bool(true), "{d:#}");
     assert!(d["ticks_covered"].as_u64().unwrap() > 100_000, "{d:#}");
     assert_eq!(r["timing"]["applies"], Value::Bool(false));
-    // The budget: 80 % at full rate, then decimated, then nothing of the 10 kHz
+    // The budget: 70 % at full rate, then decimated, then nothing of the 10 kHz
     // streams; the logger says where the full rate ended.
     let logger: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("logger.json")).unwrap()).unwrap();

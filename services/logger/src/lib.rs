@@ -2,11 +2,15 @@
 //!
 //! Subscribes to the five streams of a namespace (sensor, command, truth at 10 kHz;
 //! loop statistics and events of every service) and records every sample it
-//! receives into one MCAP file, `DIR/run.mcap`: a channel per stream, JSON messages
-//! with JSON Schemas (decodable by Foxglove and the official `mcap` readers without
-//! project code), zstd-compressed chunks, a chunk closed and flushed at least every
-//! `flush_ms` (1 s), so a killed logger loses at most that and the file stays
-//! readable up to its last complete chunk.
+//! receives into one MCAP file, `DIR/run.mcap`: a channel per stream, ROS 2 message
+//! definitions and CDR messages generated from the contract's field tables (every
+//! bit kept; decodable by Foxglove and the Python `mcap` + `mcap-ros2-support`
+//! readers without project code), zstd-compressed chunks, a chunk closed and
+//! flushed at least every `flush_ms` (1 s), so a killed logger loses at most that
+//! and the file stays readable up to its last complete chunk. Disk budgets
+//! (`max_full_rate_mb`, `max_total_mb`) reduce the 10 kHz streams for long runs;
+//! the [`flight`] recorder keeps the last seconds of everything at full rate and
+//! writes them out around each anomaly.
 //!
 //! Log time is **simulated time** (`sim_time_ns`, ns since the start of the run; for
 //! commands `tick · period`), publish time the host CLOCK_MONOTONIC stamp of the
@@ -31,6 +35,8 @@ use maglev_types::{
 };
 use serde::{Deserialize, Serialize};
 use serde_json::json;
+
+pub mod flight;
 
 /// `[logger]`: what and how the logger records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -67,6 +73,15 @@ pub struct LoggerConfig {
     /// recorded (statistics and events go on), MB; 0 = no limit, else at least
     /// `max_full_rate_mb`. 0 to 10⁹. Default 0.
     pub max_total_mb: u64,
+    /// Flight recorder: how much of every stream it keeps at full rate before an
+    /// anomaly, and records after it, into `DIR/flight/<tick>-<anomaly>.mcap`, ms
+    /// (or a string: "2s"); 0 = off. 0 to 60 000. Default 0 (`maglev soak` sets
+    /// 2000). Costs about 600 bytes of memory per tick kept (12 MB for 2 s at
+    /// 10 kHz).
+    #[serde(deserialize_with = "maglev_runtime::config::de_ms")]
+    pub flight_recorder_ms: u64,
+    /// Most flight recordings in one run; 1 to 100 000. Default 100.
+    pub flight_recorder_max: u64,
 }
 
 impl Default for LoggerConfig {
@@ -80,6 +95,8 @@ impl Default for LoggerConfig {
             max_full_rate_mb: 0,
             decimate_every: 1000,
             max_total_mb: 0,
+            flight_recorder_ms: 0,
+            flight_recorder_max: 100,
         }
     }
 }
@@ -141,6 +158,20 @@ impl Validate for LoggerConfig {
             " ticks",
         );
         c.int("max_total_mb", self.max_total_mb, 0, 1_000_000_000, " MB");
+        c.int(
+            "flight_recorder_ms",
+            self.flight_recorder_ms,
+            0,
+            60_000,
+            " ms",
+        );
+        c.int(
+            "flight_recorder_max",
+            self.flight_recorder_max,
+            1,
+            100_000,
+            " files",
+        );
         c.require(
             self.max_total_mb == 0 || self.max_total_mb >= self.max_full_rate_mb,
             "max_total_mb",
@@ -410,7 +441,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let budgeted = cfg.max_full_rate_mb > 0 || cfg.max_total_mb > 0;
     let mut passes = 0u64;
     let mut max_batch = 0u64;
+    let mut flight = flight::Flight::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
     let mut drain = |rec: &mut Recorder,
+                     fl: &mut Option<flight::Flight>,
                      sl: &mut StreamLog,
                      cl: &mut StreamLog,
                      tl: &mut StreamLog|
@@ -425,11 +458,17 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         while let Some(e) = ipc::receive(&ev_sub)? {
             rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
+            if let Some(f) = fl.as_mut() {
+                f.event(&e)?;
+            }
             n += 1;
         }
         let every = rec.every;
         while let Some(f) = ipc::receive(&s_sub)? {
             sl.see(f.tick);
+            if let Some(fr) = fl.as_mut() {
+                fr.sensor(&f)?;
+            }
             if every == 1 || (every > 1 && f.tick.is_multiple_of(every)) {
                 rec.write(0, f.sim_time_ns, f.publish_time_ns, &f)?;
                 if every == 1 {
@@ -440,6 +479,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         while let Some(c) = ipc::receive(&c_sub)? {
             cl.see(c.tick);
+            if let Some(fr) = fl.as_mut() {
+                fr.command(&c)?;
+            }
             if every == 1 || (every > 1 && c.tick.is_multiple_of(every)) {
                 rec.write(1, c.tick * period_ns, c.publish_time_ns, &c)?;
                 if every == 1 {
@@ -455,6 +497,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         };
         while let Some(t) = ipc::receive(&t_sub)? {
             tl.see(t.tick);
+            if let Some(fr) = fl.as_mut() {
+                fr.truth(&t)?;
+            }
             if every != 0 && t.tick.is_multiple_of(truth_every) {
                 rec.write(2, t.sim_time_ns, t.publish_time_ns, &t)?;
             } else {
@@ -516,7 +561,10 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         let wake = timer.wait();
         jitter.record(wake.jitter_ns());
-        let n = drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
+        let n = drain(&mut rec, &mut flight, &mut sl, &mut cl, &mut tl)?;
+        if let Some(f) = flight.as_mut() {
+            f.advance(sl.last.unwrap_or(0))?;
+        }
         let now = now_ns();
         exec.record(now - wake.actual_ns);
         max_batch = max_batch.max(n);
@@ -589,7 +637,10 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     }
     // The launcher stops the plant first, then the controller and us: drain what
     // they sent last.
-    drain(&mut rec, &mut sl, &mut cl, &mut tl)?;
+    drain(&mut rec, &mut flight, &mut sl, &mut cl, &mut tl)?;
+    if let Some(f) = flight.as_mut() {
+        f.finish()?;
+    }
     let sim_end = tl.last.map_or(0, |t| t * period_ns);
     let fin = own_stats(
         &rec,
@@ -643,6 +694,10 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     );
     extra.insert("messages_written".into(), json!(written));
     extra.insert("send_failures".into(), json!(send_failures));
+    extra.insert(
+        "flight_recorder".into(),
+        json!(flight.as_ref().map(|f| f.report())),
+    );
     extra.insert(
         "recording_reduced".into(),
         json!(

@@ -60,15 +60,25 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Replay a recording's sensor frames through the built-in controller, in the
-    /// order it answered them, and compare every command bit for bit with the
-    /// recorded one (host timestamps excluded).
+    /// Replay a recording's sensor frames through a controller (the built-in in
+    /// this process by default, or a controller process), in the order the
+    /// recorded controller answered them, and compare every command bit for bit
+    /// with the recorded one (host timestamps excluded).
     #[command(
         after_help = "The recording is replayed in segments, one per controller process (a restart by the launcher starts a fresh controller); a frame the recording lacks ends its segment, and the commands after it are counted as not checked.\n\nExit status: 0 every recorded command reproduced bit-exact; 1 a command diverged (or the recording has no command); 3 none diverged but the recording lacks frames the controller answered, so some commands were not checked; 2 the folder could not be read."
     )]
     Replay {
         /// The run folder (written by `maglev run`).
         dir: PathBuf,
+        /// Replay through this controller program instead of the built-in PID in
+        /// this process: it is started as for `maglev run --controller-cmd`, in
+        /// lockstep, in a namespace of the replay's own, once per segment.
+        #[arg(long, value_name = "CMD", conflicts_with = "process")]
+        controller_cmd: Option<String>,
+        /// Replay through the built-in controller as a process (`maglev controller`,
+        /// over iceoryx2 in lockstep) instead of in this process.
+        #[arg(long)]
+        process: bool,
         /// Print the outcome as JSON.
         #[arg(long)]
         json: bool,
@@ -278,8 +288,17 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             Ok(0)
         }
         Command::Soak(a) => crate::soak::soak(&a, out),
-        Command::Replay { dir, json } => {
-            let o = crate::replay::replay_builtin(&dir)?;
+        Command::Replay {
+            dir,
+            controller_cmd,
+            process,
+            json,
+        } => {
+            let o = if controller_cmd.is_some() || process {
+                crate::replay_process::replay_process(&dir, controller_cmd.as_deref())?
+            } else {
+                crate::replay::replay_builtin(&dir)?
+            };
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&o)?)?;
             } else {

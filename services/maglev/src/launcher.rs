@@ -257,9 +257,67 @@ fn service_command(service: &str) -> Result<Command> {
     Ok(cmd)
 }
 
+/// What a controller process is told through its environment
+/// (docs/controllers.md).
+pub struct ControllerEnv<'a> {
+    /// `MAGLEV_CONFIG`: the resolved run config.
+    pub config: &'a Path,
+    /// `MAGLEV_NAMESPACE`.
+    pub namespace: &'a str,
+    /// `MAGLEV_STATS`: where it writes its statistics at exit.
+    pub stats: PathBuf,
+    /// `MAGLEV_MODE`.
+    pub mode: Mode,
+    /// `MAGLEV_HIST_DIR`: where its interval logs go; `MAGLEV_MACHINE` is
+    /// `machine.json` in it.
+    pub hist_dir: &'a Path,
+    /// `MAGLEV_NONCE`: what its handshake must carry.
+    pub nonce: u64,
+}
+
+/// The command of a controller process: the built-in (`maglev controller`) or a
+/// shell command of the user's (`exec`ed, so its pid is the controller's), with the
+/// controller environment.
+pub fn controller_command(program: Option<&str>, env: &ControllerEnv<'_>) -> Result<Command> {
+    let mut cmd = match program {
+        Some(c) => {
+            let mut cmd = Command::new("sh");
+            cmd.arg("-c").arg(format!("exec {c}"));
+            cmd
+        }
+        None => service_command("controller")?,
+    };
+    cmd.env("MAGLEV_CONFIG", env.config)
+        .env("MAGLEV_NAMESPACE", env.namespace)
+        .env("MAGLEV_STATS", &env.stats)
+        .env("MAGLEV_MODE", env.mode.as_str())
+        .env("MAGLEV_HIST_DIR", env.hist_dir)
+        .env("MAGLEV_MACHINE", env.hist_dir.join("machine.json"))
+        .env("MAGLEV_NONCE", env.nonce.to_string());
+    Ok(cmd)
+}
+
+/// Writes `DIR/machine.json`: the machine as the controller's nominal model sees it,
+/// for controllers in other languages (`MAGLEV_MACHINE`; the same as `maglev model
+/// allocation --json`).
+pub fn write_machine(dir: &Path, resolved: &ResolvedRun) -> Result<()> {
+    let machine = maglev_controller::MachineView::new(
+        &resolved.controller.nominal,
+        resolved.controller.allocation,
+        resolved.controller.current_limit_a,
+    )
+    .context("[controller] nominal model")?;
+    let path = dir.join("machine.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&machine.to_json())? + "\n",
+    )
+    .with_context(|| format!("writing {}", path.display()))
+}
+
 /// A random nonce for the handshake (from the kernel's random source; the clock
 /// and process id if that cannot be read).
-fn random_nonce() -> u64 {
+pub fn random_nonce() -> u64 {
     use std::io::Read;
     let mut b = [0u8; 8];
     let from_kernel = File::open("/dev/urandom")
@@ -376,22 +434,23 @@ impl BindWatch {
     }
 }
 
-struct Proc {
-    name: &'static str,
-    child: Child,
-    status: Option<ExitStatus>,
-    killed: bool,
+/// A service process of the launcher (or of a replay).
+pub(crate) struct Proc {
+    pub(crate) name: &'static str,
+    pub(crate) child: Child,
+    pub(crate) status: Option<ExitStatus>,
+    pub(crate) killed: bool,
 }
 
 impl Proc {
-    fn poll(&mut self) -> Result<bool> {
+    pub(crate) fn poll(&mut self) -> Result<bool> {
         if self.status.is_none() {
             self.status = self.child.try_wait()?;
         }
         Ok(self.status.is_some())
     }
 
-    fn signal(&self, sig: i32) {
+    pub(crate) fn signal(&self, sig: i32) {
         if self.status.is_none()
             && let Ok(pid) = i32::try_from(self.child.id())
         {
@@ -443,7 +502,7 @@ fn spawn(
     spawn_logging(name, cmd, log, placement)
 }
 
-fn spawn_logging(
+pub(crate) fn spawn_logging(
     name: &'static str,
     mut cmd: Command,
     log: File,
@@ -491,7 +550,7 @@ fn spawn_logging(
     })
 }
 
-fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
+pub(crate) fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
     for p in procs.iter() {
         p.signal(libc::SIGINT);
     }
@@ -631,19 +690,7 @@ pub fn run_resolved(
         let _ = std::fs::remove_file(stats(n));
     }
 
-    // The machine as the controller's nominal model sees it, for controllers in
-    // other languages (MAGLEV_MACHINE; the same as `maglev model allocation --json`).
-    let machine = maglev_controller::MachineView::new(
-        &resolved.controller.nominal,
-        resolved.controller.allocation,
-        resolved.controller.current_limit_a,
-    )
-    .context("[controller] nominal model")?;
-    std::fs::write(
-        dir.join("machine.json"),
-        serde_json::to_string_pretty(&machine.to_json())? + "\n",
-    )
-    .with_context(|| format!("writing {}", dir.join("machine.json").display()))?;
+    write_machine(&dir, resolved)?;
     // The plant first: it creates every stream of the namespace; the logger and the
     // controller open them (with retry) once they exist.
     let nonce = random_nonce();
@@ -678,21 +725,21 @@ pub fn run_resolved(
     let ctl_spec =
         maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
     let make_controller = || -> Result<_> {
-        let (mut cmd, placement) = match &req.controller_cmd {
-            Some(c) => {
-                let mut cmd = Command::new("sh");
-                cmd.arg("-c").arg(format!("exec {c}"));
-                (cmd, Some(maglev_runtime::rt::child_placer(&ctl_spec)))
-            }
-            None => (service_command("controller")?, None),
-        };
-        cmd.env("MAGLEV_CONFIG", &cfg)
-            .env("MAGLEV_NAMESPACE", &ns)
-            .env("MAGLEV_STATS", stats("controller"))
-            .env("MAGLEV_MODE", resolved.run.mode.as_str())
-            .env("MAGLEV_HIST_DIR", &dir)
-            .env("MAGLEV_MACHINE", dir.join("machine.json"))
-            .env("MAGLEV_NONCE", nonce.to_string());
+        let cmd = controller_command(
+            req.controller_cmd.as_deref(),
+            &ControllerEnv {
+                config: &config_path,
+                namespace: &ns,
+                stats: stats("controller"),
+                mode: resolved.run.mode,
+                hist_dir: &dir,
+                nonce,
+            },
+        )?;
+        let placement = req
+            .controller_cmd
+            .as_ref()
+            .map(|_| maglev_runtime::rt::child_placer(&ctl_spec));
         Ok((cmd, placement))
     };
     let (controller, placement) = make_controller()?;

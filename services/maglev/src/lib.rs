@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod output;
 pub mod plot;
 pub mod replay;
+pub mod replay_process;
 pub mod report;
 pub mod run_report;
 pub mod scenario;

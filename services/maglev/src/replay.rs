@@ -33,6 +33,9 @@ pub struct Recording {
     /// The last tick recorded at full rate, when a disk budget reduced the
     /// recording (the logger's first `recording_reduced` event).
     pub full_rate_until: Option<u64>,
+    /// The file ends in the middle of a record (a killed logger, a cut copy): what
+    /// was read before is replayed.
+    pub truncated: Option<String>,
 }
 
 /// How a segment ended.
@@ -87,6 +90,8 @@ pub struct ReplayOutcome {
     pub full_rate_until: Option<u64>,
     /// Commands past that tick (recorded decimated): not replayed.
     pub beyond_full_rate: u64,
+    /// The recording ends early (where it was cut): the commands after are unknown.
+    pub truncated: Option<String>,
     /// The first divergent command: its tick and the fields that differ.
     pub first_divergence: Option<(u64, Vec<String>)>,
     /// The first answered frame the recording lacks.
@@ -117,12 +122,12 @@ impl ReplayOutcome {
     }
 
     /// Exit status of `maglev replay`: 0 every command reproduced, 1 a command
-    /// differed, 3 no command differed but the recording lacks frames (the commands
-    /// after them could not be checked).
+    /// differed, 3 no command differed but the recording lacks frames or ends early
+    /// (the commands after could not be checked).
     pub fn exit_code(&self) -> u8 {
         if self.first_divergence.is_some() || self.commands == 0 {
             1
-        } else if self.reproduced == self.replayable() {
+        } else if self.reproduced == self.replayable() && self.truncated.is_none() {
             0
         } else {
             3
@@ -142,6 +147,9 @@ impl ReplayOutcome {
             self.frames,
             self.unanswered_frames
         );
+        if let Some(t) = &self.truncated {
+            s += &format!("\nthe recording is cut short ({t}): replayed up to there");
+        }
         if let Some(t) = self.full_rate_until {
             s += &format!(
                 "\nthe disk budget ended the full-rate recording at tick {t}: the {} commands after it (recorded decimated) were not replayed",
@@ -210,12 +218,24 @@ pub fn read_recording(dir: &Path) -> Result<Recording> {
     let mcap_path = dir.join("run.mcap");
     let bytes =
         std::fs::read(&mcap_path).with_context(|| format!("reading {}", mcap_path.display()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        anyhow::bail!(
+            "{} is not an MCAP file (it does not start with the MCAP magic bytes)",
+            mcap_path.display()
+        );
+    }
     let mut rec = Recording::default();
     let stream = mcap::MessageStream::new(&bytes)
         .with_context(|| format!("{} is not an MCAP file", mcap_path.display()))?;
     for item in stream {
-        // A truncated file: replay what was read.
-        let Ok(msg) = item else { break };
+        // A truncated file: replay what was read, and say so.
+        let msg = match item {
+            Ok(m) => m,
+            Err(e) => {
+                rec.truncated = Some(format!("{}: {e}", mcap_path.display()));
+                break;
+            }
+        };
         let topic = msg.channel.topic.as_str();
         let wanted = [
             maglev_logger::topics::SENSOR,
@@ -297,6 +317,7 @@ pub fn replay(
         .copied()
         .collect();
     out.full_rate_until = rec.full_rate_until;
+    out.truncated = rec.truncated.clone();
     out.beyond_full_rate = out.commands - commands.len() as u64;
     let answered: HashSet<u64> = commands.iter().map(|c| c.tick).collect();
     let frames_in_span = rec.frames.keys().filter(|&&t| t <= cut).count() as u64;

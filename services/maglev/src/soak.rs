@@ -67,11 +67,17 @@ pub struct SoakArgs {
     #[arg(long, default_value_t = 1)]
     pub chaos_seed: u64,
     /// Disk budget of the recording (B, kB, MB, GB, TB or KiB, MiB, GiB, TiB): sensor
-    /// frames and commands at full rate up to 80 % of it, then every 1000th tick
-    /// (`[logger] decimate_every`), and nothing of the 10 kHz streams beyond 95 %
-    /// (statistics and events go on).
+    /// frames and commands at full rate up to 70 % of it, then every 1000th tick
+    /// (`[logger] decimate_every`), nothing of the 10 kHz streams beyond 85 %
+    /// (statistics and events go on); 15 % for the flight recorder's files.
     #[arg(long, value_name = "SIZE", default_value = "5GB", value_parser = parse_size)]
     pub max_disk: u64,
+    /// Flight recorder: the last this much of every stream at full rate, written to
+    /// DIR/flight/ around each anomaly (five misses in a row, the safe state, a
+    /// touchdown, a non-finite state, a rejected command, the controller lost);
+    /// 0 turns it off.
+    #[arg(long, value_name = "DURATION", default_value = "2s", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub flight_recorder: f64,
     /// One row of figures per this much wall time.
     #[arg(long, value_name = "DURATION", default_value = "1min", value_parser = maglev_runtime::config::parse_duration_s)]
     pub row_every: f64,
@@ -269,6 +275,10 @@ pub struct SoakReport {
     pub disk_bytes: u64,
     /// Samples the logger missed over the run.
     pub lost_samples: u64,
+    /// The logger's flight recorder: the files it wrote around anomalies.
+    pub flight_recorder: serde_json::Value,
+    /// Where the full-rate recording ended (the disk budget), if it did.
+    pub recording_reduced: serde_json::Value,
 }
 
 impl SoakReport {
@@ -835,8 +845,15 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     };
     // The wall clock ends the run: the tick budget only has to be large enough.
     cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.plant.control_rate_hz) as u64;
-    cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.8 / 1e6).max(1.0) as u64;
-    cfg.logger.max_total_mb = (a.max_disk as f64 * 0.95 / 1e6).max(1.0) as u64;
+    // The disk budget: 70 % for the full-rate recording, 15 % for the decimated
+    // rest, 15 % for the flight recorder (at most four windows per file, about 480
+    // bytes per tick).
+    cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.70 / 1e6).max(1.0) as u64;
+    cfg.logger.max_total_mb = (a.max_disk as f64 * 0.85 / 1e6).max(1.0) as u64;
+    cfg.logger.flight_recorder_ms = (a.flight_recorder * 1e3).round() as u64;
+    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.plant.control_rate_hz * 480.0;
+    cfg.logger.flight_recorder_max =
+        ((a.max_disk as f64 * 0.15 / flight_file_bytes.max(1.0)) as u64).clamp(1, 100_000);
     if a.chaos {
         cfg.run.controller_restart = RestartPolicy::OnFailure;
         cfg.run.controller_restart_max = maglev_runtime::config::MAX_CONTROLLER_RESTARTS;
@@ -958,20 +975,22 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
             ticks_covered: if d2 == digest { ticks } else { 0 },
             applies: true,
         }
-    } else if external {
-        Verdict {
-            pass: None,
-            method: "realtime: replay of the recording".into(),
-            detail: "not checked: replaying a controller process (--controller-cmd) is not built yet; run the soak in lockstep for a two-pass determinism verdict".into(),
-            ticks_covered: 0,
-            applies: true,
-        }
     } else {
-        match crate::replay::replay_builtin(&dir) {
+        if !a.quiet && !a.json {
+            writeln!(out, "maglev soak: replaying the recording")?;
+        }
+        let replayed = match &a.controller_cmd {
+            Some(c) => crate::replay_process::replay_process(&dir, Some(c)),
+            None => crate::replay::replay_builtin(&dir),
+        };
+        match replayed {
             Ok(o) => {
                 let v = Verdict {
                     pass: Some(o.first_divergence.is_none() && o.reproduced > 0),
-                    method: "realtime: the recording's sensor frames replayed through the built-in controller, every command compared bit for bit (one segment per controller process)".into(),
+                    method: format!(
+                        "realtime: the recording's sensor frames replayed through {}, every command compared bit for bit (one segment per controller process)",
+                        o.controller
+                    ),
                     detail: o.describe().replace('\n', "; "),
                     ticks_covered: o.ticks_covered,
                     applies: true,
@@ -990,8 +1009,16 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     };
 
     let resources = resource_verdict(&watch.rows, warm_up_s);
-    let (timing, timing_figures) = timing_verdict(a, &cfg, &dir, mode, out)?;
+    let (timing, timing_figures) =
+        timing_verdict(a, &cfg, &dir, mode, run_report.interrupted, out)?;
     let lost_samples = watch.rows.iter().map(|r| r.lost_samples).sum();
+    let logger = maglev_runtime::ServiceStats::read(&dir.join("logger.json")).ok();
+    let logger_extra = |k: &str| {
+        logger
+            .as_ref()
+            .and_then(|l| l.extra.get(k).cloned())
+            .unwrap_or(serde_json::Value::Null)
+    };
     let report = SoakReport {
         mode: mode.as_str().to_string(),
         duration_s: a.duration,
@@ -1010,6 +1037,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         run_exit_status,
         disk_bytes: dir_bytes(&dir),
         lost_samples,
+        flight_recorder: logger_extra("flight_recorder"),
+        recording_reduced: logger_extra("recording_reduced"),
     };
     write_outputs(&dir, &report)?;
     if a.json {
@@ -1100,6 +1129,7 @@ fn timing_verdict(
     cfg: &ResolvedRun,
     dir: &Path,
     mode: Mode,
+    interrupted: bool,
     out: &mut dyn std::io::Write,
 ) -> Result<(Verdict, Timing)> {
     let plant = maglev_runtime::ServiceStats::read(&dir.join("plant.json")).ok();
@@ -1139,6 +1169,8 @@ fn timing_verdict(
     let spec = &cfg.rt.plant.spec;
     if secs <= 0.0 {
         t.cyclictest_skipped = Some("skipped (--cyclictest 0)".into());
+    } else if interrupted {
+        t.cyclictest_skipped = Some("skipped: the soak was interrupted".into());
     } else if !maglev_runtime::cyclictest::installed() {
         t.cyclictest_skipped = Some("cyclictest is not installed (Debian: rt-tests)".into());
     } else {
@@ -1241,6 +1273,20 @@ fn summary(r: &SoakReport) -> String {
         s += &format!(
             "chaos        {} faults, {safe} sent the plant to its safe state, {recovered} of those re-levitated, {failed} did not\n",
             r.faults.len()
+        );
+    }
+    if let Some(files) = r.flight_recorder["files"].as_array() {
+        s += &format!(
+            "flight recorder {} file{} in flight/ ({} anomalies)\n",
+            files.len(),
+            if files.len() == 1 { "" } else { "s" },
+            r.flight_recorder["anomalies"]
+        );
+    }
+    if let Some(first) = r.recording_reduced.as_array().and_then(|a| a.first()) {
+        s += &format!(
+            "disk budget: full rate until tick {}, then every {} ticks\n",
+            first["last_full_rate_tick"], first["every"]
         );
     }
     s += &format!(

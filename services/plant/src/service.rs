@@ -278,7 +278,7 @@ fn refuse(tel: &mut Telemetry, h: &Handshake, why: u64) {
 }
 
 /// Why an announcement does not match this plant's contract, if it does not.
-fn contract_mismatch(h: &Handshake) -> Option<String> {
+pub fn contract_mismatch(h: &Handshake) -> Option<String> {
     let mine = Handshake::new(runner::OTHER, "", 0, 0);
     let mut d = Vec::new();
     if h.contract_version != CONTRACT_VERSION {

@@ -3,10 +3,14 @@
 //! window of ticks chosen by `ROGUE=<kind>:<first tick>:<ticks>`:
 //!
 //! - `nan`: every current NaN;
-//! - `amps`: 1e6 A on every lateral current and on ΔI_P.
+//! - `amps`: 1e6 A on every lateral current and on ΔI_P;
+//! - `clock`: the wall clock read into the first current (the nanoseconds of the
+//!   current millisecond × 1e-15 A, at most 1 nA): harmless to the rotor, but no
+//!   replay can reproduce it.
 //!
 //! The end-to-end tests check that the plant rejects or scales these commands,
-//! counts them and reports them.
+//! counts them and reports them, and that a replay catches the clock at the first
+//! tick of the window.
 
 use std::process::ExitCode;
 
@@ -19,6 +23,7 @@ use maglev_types::{ActuatorCommand, SensorFrame};
 enum Kind {
     Nan,
     Amps,
+    Clock,
 }
 
 /// The PID with a misbehaving window.
@@ -36,6 +41,13 @@ impl Controller for Rogue {
             let v = match self.kind {
                 Kind::Nan => f64::NAN,
                 Kind::Amps => 1e6,
+                Kind::Clock => {
+                    let ns = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_nanos());
+                    cmd.control_currents_a[0] += (ns % 1_000_000) as f64 * 1e-15;
+                    return cmd;
+                }
             };
             cmd.control_currents_a = [v; 6];
             cmd.axial_imbalance_a = v;
@@ -51,12 +63,13 @@ impl Controller for Rogue {
 fn parse(spec: &str) -> Result<(Kind, u64, u64)> {
     let parts: Vec<&str> = spec.split(':').collect();
     let [kind, from, n] = parts[..] else {
-        bail!("ROGUE must be <nan|amps>:<first tick>:<ticks>, got `{spec}`");
+        bail!("ROGUE must be <nan|amps|clock>:<first tick>:<ticks>, got `{spec}`");
     };
     let kind = match kind {
         "nan" => Kind::Nan,
         "amps" => Kind::Amps,
-        other => bail!("ROGUE kind must be nan or amps, got `{other}`"),
+        "clock" => Kind::Clock,
+        other => bail!("ROGUE kind must be nan, amps or clock, got `{other}`"),
     };
     let from: u64 = from.parse().context("ROGUE first tick")?;
     let n: u64 = n.parse().context("ROGUE ticks")?;

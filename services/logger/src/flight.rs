@@ -1,0 +1,297 @@
+//! The flight recorder: the last `[logger] flight_recorder_ms` of every stream at
+//! full rate, kept in preallocated rings, written out to `DIR/flight/` around each
+//! anomaly (that much before it, that much after), whatever the main recording's
+//! disk budget left of the full rate.
+//!
+//! Anomalies are plant events: five deadline misses in a row (`deadline_miss` with
+//! `a[0] = 5`), the safe state (after tick 0, where every run starts in it), a
+//! touchdown, a non-finite state, a command rejected or invalid, the controller lost.
+//! An anomaly during a capture extends it, up to four windows in all; at most
+//! `flight_recorder_max` files are written (the rest are counted). Measured: about
+//! 480 bytes per tick (zstd), so 20-40 MB per file with a 2 s window at 10 kHz.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use maglev_runtime::config::RunSection;
+use maglev_types::{ActuatorCommand, Event, PlantTruth, SensorFrame, event_kind, service_id};
+use serde::Serialize;
+
+use crate::{LoggerConfig, Recorder};
+
+/// The last `cap` values; all memory allocated in [`Ring::new`].
+struct Ring<T: Copy + Default> {
+    buf: Vec<T>,
+    next: usize,
+    full: bool,
+}
+
+impl<T: Copy + Default> Ring<T> {
+    fn new(cap: usize) -> Self {
+        Ring {
+            buf: vec![T::default(); cap.max(1)],
+            next: 0,
+            full: false,
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, v: T) {
+        self.buf[self.next] = v;
+        self.next += 1;
+        if self.next == self.buf.len() {
+            self.next = 0;
+            self.full = true;
+        }
+    }
+
+    /// Oldest first.
+    fn iter(&self) -> impl Iterator<Item = &T> {
+        let (newer, older) = self.buf.split_at(self.next);
+        let older: &[T] = if self.full { older } else { &[] };
+        older.iter().chain(newer.iter())
+    }
+}
+
+/// One file the flight recorder wrote.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlightFile {
+    /// File name in `DIR/flight/`.
+    pub file: String,
+    /// Tick of the anomaly that opened it.
+    pub tick: u64,
+    /// What it was.
+    pub anomaly: &'static str,
+    /// Last tick it covers (the capture was extended by later anomalies).
+    pub until_tick: u64,
+}
+
+/// What the logger reports of its flight recorder.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FlightReport {
+    /// Seconds kept before and recorded after each anomaly.
+    pub window_s: f64,
+    /// The files written.
+    pub files: Vec<FlightFile>,
+    /// Anomalies seen.
+    pub anomalies: u64,
+    /// Anomalies that opened no file because `flight_recorder_max` were written.
+    pub not_captured: u64,
+}
+
+/// The flight recorder of a logger.
+pub struct Flight {
+    dir: PathBuf,
+    cfg: LoggerConfig,
+    run: RunSection,
+    period_ns: u64,
+    window_ticks: u64,
+    sensor: Ring<SensorFrame>,
+    command: Ring<ActuatorCommand>,
+    truth: Ring<PlantTruth>,
+    events: Ring<Event>,
+    /// The open capture: its file, its last tick, its longest possible last tick.
+    active: Option<(Recorder, u64, u64)>,
+    report: FlightReport,
+}
+
+impl Flight {
+    /// A recorder keeping `cfg.flight_recorder_ms` of each stream (`None` when 0).
+    pub fn new(
+        dir: PathBuf,
+        cfg: &LoggerConfig,
+        run: &RunSection,
+        period_ns: u64,
+    ) -> Option<Flight> {
+        if cfg.flight_recorder_ms == 0 {
+            return None;
+        }
+        let window_ticks = (cfg.flight_recorder_ms * 1_000_000).div_ceil(period_ns.max(1));
+        let cap = usize::try_from(window_ticks).unwrap_or(usize::MAX);
+        Some(Flight {
+            dir,
+            cfg: cfg.clone(),
+            run: run.clone(),
+            period_ns,
+            window_ticks,
+            sensor: Ring::new(cap),
+            command: Ring::new(cap),
+            truth: Ring::new(cap),
+            events: Ring::new(1024),
+            active: None,
+            report: FlightReport {
+                window_s: cfg.flight_recorder_ms as f64 / 1e3,
+                ..FlightReport::default()
+            },
+        })
+    }
+
+    /// A sensor frame.
+    #[inline]
+    pub fn sensor(&mut self, f: &SensorFrame) -> Result<()> {
+        self.sensor.push(*f);
+        if let Some((r, _, _)) = &mut self.active {
+            r.write(0, f.sim_time_ns, f.publish_time_ns, f)?;
+        }
+        Ok(())
+    }
+
+    /// A command.
+    #[inline]
+    pub fn command(&mut self, c: &ActuatorCommand) -> Result<()> {
+        self.command.push(*c);
+        if let Some((r, _, _)) = &mut self.active {
+            r.write(1, c.tick * self.period_ns, c.publish_time_ns, c)?;
+        }
+        Ok(())
+    }
+
+    /// A truth sample.
+    #[inline]
+    pub fn truth(&mut self, t: &PlantTruth) -> Result<()> {
+        self.truth.push(*t);
+        if let Some((r, _, _)) = &mut self.active {
+            r.write(2, t.sim_time_ns, t.publish_time_ns, t)?;
+        }
+        Ok(())
+    }
+
+    /// An event: kept, and a capture opened or extended if it is an anomaly.
+    pub fn event(&mut self, e: &Event) -> Result<()> {
+        self.events.push(*e);
+        if let Some((r, _, _)) = &mut self.active {
+            r.write(4, e.sim_time_ns, e.publish_time_ns, e)?;
+        }
+        if let Some(kind) = anomaly(e) {
+            self.trigger(kind, e.tick)?;
+        }
+        Ok(())
+    }
+
+    fn trigger(&mut self, kind: &'static str, tick: u64) -> Result<()> {
+        self.report.anomalies += 1;
+        let until = tick.saturating_add(self.window_ticks);
+        if let Some((_, u, cap)) = &mut self.active {
+            *u = (*u).max(until).min(*cap);
+            if let Some(f) = self.report.files.last_mut() {
+                f.until_tick = *u;
+            }
+            return Ok(());
+        }
+        if self.report.files.len() as u64 >= self.cfg.flight_recorder_max {
+            self.report.not_captured += 1;
+            return Ok(());
+        }
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let file = format!("{tick:012}-{kind}.mcap");
+        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run)?;
+        for f in self.sensor.iter() {
+            r.write(0, f.sim_time_ns, f.publish_time_ns, f)?;
+        }
+        for c in self.command.iter() {
+            r.write(1, c.tick * self.period_ns, c.publish_time_ns, c)?;
+        }
+        for t in self.truth.iter() {
+            r.write(2, t.sim_time_ns, t.publish_time_ns, t)?;
+        }
+        for e in self.events.iter() {
+            r.write(4, e.sim_time_ns, e.publish_time_ns, e)?;
+        }
+        tracing::info!("logger: flight recorder: {kind} at tick {tick}, writing {file}");
+        self.report.files.push(FlightFile {
+            file,
+            tick,
+            anomaly: kind,
+            until_tick: until,
+        });
+        // A capture is at most four windows long: the window before the first
+        // anomaly, then up to three more while anomalies keep coming.
+        let cap = tick.saturating_add(3 * self.window_ticks);
+        self.active = Some((r, until, cap));
+        Ok(())
+    }
+
+    /// Closes the capture once the streams are past its end (`tick`: the newest
+    /// sensor tick seen).
+    pub fn advance(&mut self, tick: u64) -> Result<()> {
+        if self.active.as_ref().is_some_and(|(_, u, _)| tick > *u) {
+            self.finish()?;
+        }
+        Ok(())
+    }
+
+    /// Finishes an open capture.
+    pub fn finish(&mut self) -> Result<()> {
+        if let Some((mut r, _, _)) = self.active.take() {
+            let path = r.path.clone();
+            r.w.finish()
+                .map(|_| ())
+                .with_context(|| format!("finishing {}", path.display()))?;
+        }
+        Ok(())
+    }
+
+    /// What it did.
+    pub fn report(&self) -> &FlightReport {
+        &self.report
+    }
+}
+
+/// The anomaly an event stands for, if any.
+fn anomaly(e: &Event) -> Option<&'static str> {
+    if e.service != service_id::PLANT {
+        return None;
+    }
+    match e.kind {
+        event_kind::DEADLINE_MISS if e.a[0] == 5 => Some("misses"),
+        event_kind::SAFE_STATE_ENTER if e.tick > 0 => Some("safe-state"),
+        event_kind::TOUCHDOWN => Some("touchdown"),
+        event_kind::NON_FINITE_STATE => Some("non-finite"),
+        event_kind::COMMAND_REJECTED => Some("rejected-command"),
+        event_kind::COMMAND_INVALID => Some("invalid-command"),
+        event_kind::CONTROLLER_LOST => Some("controller-lost"),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ring_keeps_the_newest_in_order() {
+        let mut r: Ring<u64> = Ring::new(3);
+        assert_eq!(r.iter().count(), 0);
+        for v in 1..=2 {
+            r.push(v);
+        }
+        assert_eq!(r.iter().copied().collect::<Vec<_>>(), [1, 2]);
+        for v in 3..=7 {
+            r.push(v);
+        }
+        assert_eq!(r.iter().copied().collect::<Vec<_>>(), [5, 6, 7]);
+    }
+
+    #[test]
+    fn plant_anomalies_are_named_and_tick_zero_safe_state_is_not_one() {
+        let ev = |kind, tick, a0| Event {
+            service: service_id::PLANT,
+            kind,
+            tick,
+            a: [a0, 0, 0, 0],
+            ..Event::default()
+        };
+        assert_eq!(anomaly(&ev(event_kind::SAFE_STATE_ENTER, 0, 0)), None);
+        assert_eq!(
+            anomaly(&ev(event_kind::SAFE_STATE_ENTER, 9, 0)),
+            Some("safe-state")
+        );
+        assert_eq!(anomaly(&ev(event_kind::DEADLINE_MISS, 9, 4)), None);
+        assert_eq!(
+            anomaly(&ev(event_kind::DEADLINE_MISS, 9, 5)),
+            Some("misses")
+        );
+        assert_eq!(anomaly(&ev(event_kind::TOUCHDOWN, 9, 1)), Some("touchdown"));
+    }
+}

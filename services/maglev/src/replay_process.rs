@@ -1,0 +1,254 @@
+//! Replay through a controller *process*: `maglev replay DIR --controller-cmd CMD`
+//! (or `--process` for the built-in `maglev controller`).
+//!
+//! The replay plays the plant's part of the contract in lockstep, in a namespace of
+//! its own: it creates the streams, starts the controller with the usual
+//! environment (a copy of the run's config with `mode = "lockstep"`, a fresh
+//! nonce), binds it by its handshake (magic, nonce, contract), then publishes each
+//! recorded frame and waits for the command answering that tick from the bound
+//! publisher. Each replay segment gets a fresh process; the previous one is stopped
+//! with SIGINT (SIGKILL after 2 s). Logs and statistics of the replayed processes go
+//! to `DIR/replay/`.
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use maglev_runtime::{Mode, ipc, now_ns};
+use maglev_types::{
+    ActuatorCommand, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, PlantTruth, SensorFrame, Stream,
+};
+
+use crate::launcher::{ControllerEnv, Proc};
+use crate::replay::ReplayTarget;
+
+type Factory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    iceoryx2::prelude::ipc::Service,
+    T,
+    (),
+>;
+
+/// The streams of the replay's namespace, shared by the processes it starts.
+pub struct Harness {
+    program: Option<String>,
+    out: PathBuf,
+    config: PathBuf,
+    namespace: String,
+    connect_timeout: Duration,
+    answer_timeout: Duration,
+    hello_sub: ipc::Sub<Handshake>,
+    sensor_pub: ipc::Pub<SensorFrame>,
+    command_svc: Factory<ActuatorCommand>,
+    command_sub: ipc::Sub<ActuatorCommand>,
+    sensor_svc: Factory<SensorFrame>,
+    // Kept open for the controller (it opens them), never used here.
+    _truth: Factory<PlantTruth>,
+    _stats: Factory<LoopStats>,
+    _events: Factory<Event>,
+    _hello_svc: Factory<Handshake>,
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    started: RefCell<usize>,
+}
+
+impl Harness {
+    /// Sets up the namespace for replaying the run in `run_dir` through `program`
+    /// (`None`: the built-in `maglev controller` process).
+    pub fn new(run_dir: &Path, program: Option<&str>) -> Result<Rc<Harness>> {
+        let mut cfg = crate::report::read_config(run_dir)?;
+        let namespace = format!("replay-{}-{}", std::process::id(), now_ns());
+        cfg.run.mode = Mode::Lockstep;
+        cfg.run.namespace = namespace.clone();
+        let out = run_dir.join("replay");
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        let config = out.join("config.toml");
+        std::fs::write(&config, toml::to_string_pretty(&cfg)?)
+            .with_context(|| format!("writing {}", config.display()))?;
+        crate::launcher::write_machine(&out, &cfg)?;
+        ipc::quiet_iceoryx();
+        let node = ipc::node("maglev-replay")?;
+        let ns = namespace.as_str();
+        let hello_svc = ipc::create_stream::<Handshake>(&node, ns, Stream::Handshake)?;
+        let hello_sub = ipc::subscriber(&hello_svc, ns, Stream::Handshake)?;
+        let sensor_svc = ipc::create_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
+        let command_svc = ipc::create_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
+        let truth = ipc::create_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+        let stats = ipc::create_stream::<LoopStats>(&node, ns, Stream::Stats)?;
+        let events = ipc::create_stream::<Event>(&node, ns, Stream::Events)?;
+        let sensor_pub = ipc::publisher(&sensor_svc, ns, Stream::Sensor, "replay")?;
+        let command_sub = ipc::subscriber(&command_svc, ns, Stream::Command)?;
+        Ok(Rc::new(Harness {
+            program: program.map(str::to_string),
+            out,
+            config,
+            namespace,
+            connect_timeout: Duration::from_millis(cfg.run.connect_timeout_ms.max(5_000)),
+            answer_timeout: Duration::from_millis(cfg.run.lockstep_timeout_ms.max(5_000)),
+            hello_sub,
+            sensor_pub,
+            command_svc,
+            command_sub,
+            sensor_svc,
+            _truth: truth,
+            _stats: stats,
+            _events: events,
+            _hello_svc: hello_svc,
+            _node: node,
+            started: RefCell::new(0),
+        }))
+    }
+
+    /// Who replays, for the outcome.
+    pub fn describe(&self) -> String {
+        match &self.program {
+            Some(p) => format!("`{p}`, a process in lockstep"),
+            None => "built-in PID, a `maglev controller` process in lockstep".into(),
+        }
+    }
+}
+
+/// One controller process of a replay.
+pub struct ProcessTarget {
+    h: Rc<Harness>,
+    proc: Proc,
+    log: PathBuf,
+    bound: u128,
+}
+
+impl ProcessTarget {
+    /// Starts the next controller process and binds it.
+    pub fn start(h: Rc<Harness>) -> Result<ProcessTarget> {
+        let n = {
+            let mut s = h.started.borrow_mut();
+            *s += 1;
+            *s
+        };
+        let nonce = crate::launcher::random_nonce();
+        let cmd = crate::launcher::controller_command(
+            h.program.as_deref(),
+            &ControllerEnv {
+                config: &h.config,
+                namespace: &h.namespace,
+                stats: h.out.join(format!("controller-{n}.json")),
+                mode: Mode::Lockstep,
+                hist_dir: &h.out,
+                nonce,
+            },
+        )?;
+        let log = h.out.join(format!("controller-{n}.log"));
+        let file =
+            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let mut proc = crate::launcher::spawn_logging("controller", cmd, file, None)?;
+        let deadline = std::time::Instant::now() + h.connect_timeout;
+        let mut bound = None;
+        loop {
+            while let Some(hello) = ipc::receive(&h.hello_sub)? {
+                if hello.magic != HANDSHAKE_MAGIC || hello.nonce != nonce {
+                    continue;
+                }
+                if let Some(why) = maglev_plant::service::contract_mismatch(&hello) {
+                    bail!("the replayed controller's contract does not match: {why}");
+                }
+                bound = Some(hello.publisher_id());
+            }
+            if let Some(id) = bound
+                && ipc::has_publisher(&h.command_svc, id)
+                && ipc::subscriber_count(&h.sensor_svc) >= 1
+            {
+                break;
+            }
+            if proc.poll()? {
+                bail!(
+                    "the replayed controller exited before connecting ({}); last lines of {}:\n{}",
+                    proc.status.map_or("unknown".into(), |s| s.to_string()),
+                    log.display(),
+                    crate::launcher::log_tail(&log, 12)
+                );
+            }
+            if std::time::Instant::now() > deadline {
+                bail!(
+                    "the replayed controller did not announce itself within {:?}; last lines of {}:\n{}",
+                    h.connect_timeout,
+                    log.display(),
+                    crate::launcher::log_tail(&log, 12)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        for r in [
+            ipc::update_connections(&h.sensor_pub),
+            ipc::update_connections(&h.command_sub),
+        ] {
+            if let Err(e) = r {
+                tracing::warn!("replay: {e}");
+            }
+        }
+        Ok(ProcessTarget {
+            bound: bound.unwrap_or_default(),
+            h,
+            proc,
+            log,
+        })
+    }
+}
+
+impl ReplayTarget for ProcessTarget {
+    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand> {
+        let mut f = *frame;
+        f.publish_time_ns = now_ns();
+        ipc::send(&self.h.sensor_pub, f)?;
+        let give_up = f.publish_time_ns + self.h.answer_timeout.as_nanos() as u64;
+        let mut polls = 0u32;
+        loop {
+            while let Some((cmd, from)) = ipc::receive_with_origin(&self.h.command_sub)? {
+                if from == self.bound && cmd.tick == f.tick {
+                    return Ok(cmd);
+                }
+            }
+            polls = polls.wrapping_add(1);
+            if polls.is_multiple_of(1024) {
+                if self.proc.poll()? {
+                    bail!(
+                        "the replayed controller exited ({}) before answering tick {}; last lines of {}:\n{}",
+                        self.proc.status.map_or("unknown".into(), |s| s.to_string()),
+                        f.tick,
+                        self.log.display(),
+                        crate::launcher::log_tail(&self.log, 12)
+                    );
+                }
+                if now_ns() > give_up {
+                    bail!(
+                        "the replayed controller did not answer tick {} within {:?}",
+                        f.tick,
+                        self.h.answer_timeout
+                    );
+                }
+            }
+            std::thread::yield_now();
+        }
+    }
+}
+
+impl Drop for ProcessTarget {
+    fn drop(&mut self) {
+        if let Err(e) =
+            crate::launcher::stop(std::slice::from_mut(&mut self.proc), Duration::from_secs(2))
+        {
+            tracing::warn!("replay: stopping the controller: {e}");
+        }
+        // A killed process leaves its ports: the next one needs the command stream's
+        // one publisher slot.
+        ipc::cleanup_dead_nodes();
+    }
+}
+
+/// Replays the recording in `dir` through a controller process.
+pub fn replay_process(dir: &Path, program: Option<&str>) -> Result<crate::replay::ReplayOutcome> {
+    let rec = crate::replay::read_recording(dir)?;
+    let h = Harness::new(dir, program)?;
+    let who = h.describe();
+    crate::replay::replay(&rec, &who, &mut || {
+        Ok(Box::new(ProcessTarget::start(h.clone())?) as Box<dyn ReplayTarget>)
+    })
+}

@@ -1,0 +1,133 @@
+//! `maglev replay`: recordings replayed through a controller *process* in lockstep
+//! (the built-in `maglev controller`, the Python example), a deliberately
+//! non-deterministic controller caught at the right tick, and corrupt recordings
+//! refused with a clear error. Every run spawns the real binaries with a hard
+//! timeout and a unique namespace.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use maglev_e2e::{bin_dir, python, repo_root, run, run_with_env, scratch_dir, unique};
+use serde_json::Value;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const T: Duration = Duration::from_secs(120);
+
+/// `maglev run` of 0.5 s in lockstep into a fresh folder, with `env`.
+fn record(prefix: &str, args: &[&str], env: &[(&str, &str)]) -> std::path::PathBuf {
+    let dir = scratch_dir(prefix).unwrap();
+    let ns = unique(&format!("e2e-{prefix}"));
+    let d = dir.to_str().unwrap().to_string();
+    let mut full = vec![
+        "run",
+        "--json",
+        "--out",
+        &d,
+        "--namespace",
+        &ns,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.5",
+    ];
+    full.extend_from_slice(args);
+    let out = run_with_env("maglev", &full, env, T).unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", out.stderr);
+    dir
+}
+
+fn replay(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> (Value, i32, String) {
+    let mut full = vec!["replay", dir.to_str().unwrap(), "--json"];
+    full.extend_from_slice(args);
+    let out = run_with_env("maglev", &full, env, T).unwrap();
+    let v = serde_json::from_str(&out.stdout).unwrap_or(Value::Null);
+    (v, out.status.code().unwrap_or(-1), out.stderr)
+}
+
+fn python_cmd(script: &str) -> String {
+    format!(
+        "'{}' '{}'",
+        python().unwrap().display(),
+        repo_root().join(script).display()
+    )
+}
+
+#[test]
+fn the_builtin_controller_process_reproduces_its_recording() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = record("replay-proc", &[], &[]);
+    let (o, code, err) = replay(&dir, &["--process"], &[]);
+    assert_eq!(code, 0, "{o:#}\n{err}");
+    assert_eq!(o["commands"], 5000, "{o:#}");
+    assert_eq!(o["reproduced"], 5000, "{o:#}");
+    assert!(dir.join("replay").join("controller-1.log").is_file());
+}
+
+#[test]
+fn the_python_example_controller_reproduces_its_recording() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cmd = python_cmd("examples/python/pid.py");
+    let dir = record("replay-py", &["--controller-cmd", &cmd], &[]);
+    let (o, code, err) = replay(&dir, &["--controller-cmd", &cmd], &[]);
+    assert_eq!(code, 0, "{o:#}\n{err}");
+    assert_eq!(o["reproduced"], o["commands"], "{o:#}");
+    assert!(o["commands"].as_u64().unwrap() >= 5000, "{o:#}");
+}
+
+#[test]
+fn a_controller_that_reads_the_clock_is_caught_at_its_first_tick() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cmd = bin_dir().join("rogue-controller").display().to_string();
+    let env = [("ROGUE", "clock:2000:1000000")];
+    let dir = record("replay-clock", &["--controller-cmd", &cmd], &env);
+    let (o, code, err) = replay(&dir, &["--controller-cmd", &cmd], &env);
+    assert_eq!(code, 1, "{o:#}\n{err}");
+    assert_eq!(
+        o["reproduced"], 2000,
+        "ticks 0..2000 are deterministic: {o:#}"
+    );
+    let d = &o["first_divergence"];
+    assert_eq!(d[0], 2000, "{o:#}");
+    assert!(
+        d[1][0]
+            .as_str()
+            .unwrap()
+            .starts_with("control_currents_a[0]"),
+        "{o:#}"
+    );
+}
+
+#[test]
+fn a_corrupt_recording_is_refused_naming_the_file() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = record("replay-corrupt", &[], &[]);
+    let mcap = dir.join("run.mcap");
+    let good = std::fs::read(&mcap).unwrap();
+    // Not MCAP at all.
+    std::fs::write(&mcap, b"this is not an mcap file, just text").unwrap();
+    let out = run("maglev", &["replay", dir.to_str().unwrap()], T).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr.contains("run.mcap") && out.stderr.contains("not an MCAP file"),
+        "{}",
+        out.stderr
+    );
+    // Cut in the middle: what was read replays, and the outcome says it was cut.
+    std::fs::write(&mcap, &good[..good.len() / 2]).unwrap();
+    let (o, code, err) = replay(&dir, &[], &[]);
+    assert!(o["truncated"].is_string(), "{o:#}\n{err}");
+    assert!(o["reproduced"].as_u64().unwrap() > 0, "{o:#}");
+    assert_eq!(
+        code, 3,
+        "a truncated recording is not a complete check: {o:#}"
+    );
+    // A missing recording.
+    std::fs::remove_file(&mcap).unwrap();
+    let out = run("maglev", &["replay", dir.to_str().unwrap()], T).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
+    assert!(out.stderr.contains("run.mcap"), "{}", out.stderr);
+}
