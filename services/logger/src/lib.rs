@@ -54,6 +54,9 @@ pub struct LoggerConfig {
     pub flush_ms: u64,
     /// Chunk compression: `zstd`, `lz4` or `none`. Default `zstd`.
     pub compression: String,
+    /// Compression level: 0 the codec's default (zstd 3), else zstd 1 (fastest) to
+    /// 19 or lz4 1 to 16; 0 to 19. Default 1.
+    pub compression_level: u32,
     /// Target uncompressed chunk size, KiB; 16 to 1 048 576. Default 1024.
     pub chunk_kib: u64,
     /// Polling period of the subscribers, µs (or a string: "1ms"); 50 to
@@ -90,6 +93,7 @@ impl Default for LoggerConfig {
             truth_every: 10,
             flush_ms: 1000,
             compression: "zstd".into(),
+            compression_level: 1,
             chunk_kib: 1024,
             poll_us: 1000,
             max_full_rate_mb: 0,
@@ -142,6 +146,13 @@ impl Validate for LoggerConfig {
             "must be \"zstd\", \"lz4\" or \"none\"",
         );
         c.int("chunk_kib", self.chunk_kib, 16, 1_048_576, " KiB");
+        c.int(
+            "compression_level",
+            u64::from(self.compression_level),
+            0,
+            19,
+            "",
+        );
         c.int("poll_us", self.poll_us, 50, 1_000_000, " µs");
         c.int(
             "max_full_rate_mb",
@@ -285,6 +296,7 @@ impl Recorder {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut w = mcap::WriteOptions::new()
             .compression(compression)
+            .compression_level(cfg.compression_level)
             .chunk_size(Some(cfg.chunk_kib.max(16) * 1024))
             .profile("")
             .library(format!("maglev-logger {}", env!("CARGO_PKG_VERSION")))

@@ -543,7 +543,7 @@ impl Watch {
             t.max = 0;
         }
         if !self.args.quiet {
-            live.bar.println(row_line(&row));
+            say(live.bar, row_line(&row));
         }
         self.rows.push(row);
     }
@@ -596,14 +596,17 @@ impl Watch {
             recovered: None,
         });
         if !self.args.quiet {
-            live.bar.println(format!(
-                "chaos: {kind} (pid {pid}{}) at {t:.1} s",
-                if stopped_ms > 0 {
-                    format!(", {stopped_ms} ms")
-                } else {
-                    String::new()
-                }
-            ));
+            say(
+                live.bar,
+                format!(
+                    "chaos: {kind} (pid {pid}{}) at {t:.1} s",
+                    if stopped_ms > 0 {
+                        format!(", {stopped_ms} ms")
+                    } else {
+                        String::new()
+                    }
+                ),
+            );
         }
     }
 
@@ -635,6 +638,16 @@ impl Watch {
             m += &format!(" · faults {}", self.faults.len());
         }
         m
+    }
+}
+
+/// A line above the progress bar, or on stderr when there is no bar to draw (not a
+/// terminal), so that a soak logged to a file keeps its rows.
+fn say(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
     }
 }
 
