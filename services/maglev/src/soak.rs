@@ -1459,3 +1459,78 @@ fn plot(dir: &Path, r: &SoakReport) -> Result<()> {
     .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_take_decimal_and_binary_units() {
+        assert_eq!(parse_size("5GB"), Ok(5_000_000_000));
+        assert_eq!(parse_size("1.5 MiB"), Ok(1_572_864));
+        assert_eq!(parse_size("2000000"), Ok(2_000_000));
+        assert!(parse_size("5 parsecs").is_err_and(|e| e.contains("unknown unit")));
+        assert!(parse_size("100kB").is_err_and(|e| e.contains("between 1 MB")));
+        assert!(parse_size("GB").is_err());
+    }
+
+    fn verdict(pass: Option<bool>, applies: bool) -> Verdict {
+        Verdict {
+            pass,
+            applies,
+            ..Verdict::default()
+        }
+    }
+
+    #[test]
+    fn the_exit_status_counts_only_verdicts_that_apply() {
+        let mut r = SoakReport {
+            determinism: verdict(Some(true), true),
+            resources: verdict(Some(true), true),
+            timing: verdict(None, false),
+            ..SoakReport::default()
+        };
+        assert_eq!(r.exit_code(), 0);
+        r.timing = verdict(Some(false), false);
+        assert_eq!(r.exit_code(), 0, "a failed verdict that does not apply");
+        r.timing = verdict(None, true);
+        assert_eq!(r.exit_code(), 3, "one that applies was not checked");
+        r.determinism = verdict(Some(false), true);
+        assert_eq!(r.exit_code(), 1);
+        r.run_exit_status = 2;
+        assert_eq!(r.exit_code(), 2);
+    }
+
+    #[test]
+    fn resources_that_grow_after_the_warm_up_fail() {
+        let row = |t_s: f64, rss_kib: u64, open_files: u64| Row {
+            t_s,
+            services: [(
+                "plant".to_string(),
+                ServiceRow {
+                    pid: 7,
+                    rss_kib,
+                    open_files,
+                    ..ServiceRow::default()
+                },
+            )]
+            .into_iter()
+            .collect(),
+            ..Row::default()
+        };
+        // Growth during the warm-up does not count.
+        let flat = [
+            row(1.0, 1000, 5),
+            row(20.0, 50_000, 9),
+            row(40.0, 50_100, 9),
+        ];
+        assert_eq!(resource_verdict(&flat, 10.0).pass, Some(true));
+        let leak = [row(20.0, 50_000, 9), row(40.0, 60_000, 9)];
+        let v = resource_verdict(&leak, 10.0);
+        assert_eq!(v.pass, Some(false));
+        assert!(v.detail.contains("grew by 10000 KiB"), "{}", v.detail);
+        let fds = [row(20.0, 50_000, 9), row(40.0, 50_000, 10)];
+        assert_eq!(resource_verdict(&fds, 10.0).pass, Some(false));
+        assert_eq!(resource_verdict(&fds[..1], 10.0).pass, None);
+    }
+}
