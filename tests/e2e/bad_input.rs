@@ -288,6 +288,22 @@ fn bad_command_lines_are_refused() {
         (&["run", "--seed=-1"][..], "invalid value '-1'"),
         (&["report"][..], "required arguments were not provided"),
         (&["frobnicate"][..], "unrecognized subcommand 'frobnicate'"),
+        (
+            &["soak", "--duration", "0s"][..],
+            "--duration must be above 0",
+        ),
+        (
+            &["soak", "--chaos", "--mode", "lockstep"][..],
+            "--chaos needs --mode realtime",
+        ),
+        (&["soak", "--max-disk", "5 parsecs"][..], "unknown unit"),
+        (&["soak", "--max-disk", "10kB"][..], "between 1 MB and 1 PB"),
+        (&["soak", "--row-every", "nan"][..], "is not a duration"),
+        (&["replay", "/no/such/run"][..], "/no/such/run"),
+        (
+            &["replay", "/tmp", "--process", "--controller-cmd", "x"][..],
+            "cannot be used with",
+        ),
     ] {
         let out = run("maglev", args, T).unwrap();
         assert_clear_refusal(&out, want, &format!("{args:?}"));

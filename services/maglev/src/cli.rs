@@ -86,7 +86,7 @@ pub enum Command {
     /// A long run watched live and judged at the end: determinism, resources and
     /// timing verdicts, one row of figures per minute, optional chaos faults.
     #[command(
-        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, determinism of a --controller-cmd program in realtime); 2 the run failed."
+        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, resources when fewer than two rows follow the warm-up); 2 the run failed."
     )]
     Soak(crate::soak::SoakArgs),
     /// Inspect iceoryx2 resources.

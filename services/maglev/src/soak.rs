@@ -41,7 +41,7 @@ use crate::replay::ReplayOutcome;
 #[derive(Debug, Clone, clap::Args)]
 pub struct SoakArgs {
     /// Wall-clock length of the soak: seconds, or a number with a unit (20s, 30min,
-    /// 1h). Default 1h.
+    /// 1h).
     #[arg(long, value_name = "DURATION", default_value = "1h", value_parser = maglev_runtime::config::parse_duration_s)]
     pub duration: f64,
     /// realtime (10 kHz on absolute deadlines) or lockstep (bit-exact, as fast as
