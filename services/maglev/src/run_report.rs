@@ -510,11 +510,16 @@ impl RunReport {
             on_bearings_s: contact_ticks.map(|t| t as f64 * period),
         };
 
-        let within = maxima[0] <= c.radial_limit_m
-            && maxima[1] <= c.tilt_limit_rad
-            && maxima[2] <= c.axial_limit_m
-            && non_finite.is_none()
-            && contacts.unwrap_or(0) == 0;
+        let within = maglev_plant::stable(
+            c,
+            &maglev_plant::Maxima {
+                radial_m: maxima[0],
+                tilt_rad: maxima[1],
+                axial_m: maxima[2],
+            },
+            non_finite.is_some(),
+            contacts.unwrap_or(0),
+        );
         r.stable = if simulated && (finished || !within) {
             Some(within)
         } else {

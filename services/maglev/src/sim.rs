@@ -101,7 +101,9 @@ pub struct RunOutcome {
     pub max_tilt_rad: f64,
     /// Maximum |z| of the CM, m.
     pub max_axial_displacement_m: f64,
-    /// All three maxima within the plant's limits.
+    /// The stability verdict ([`maglev_plant::stable`], the same as the plant
+    /// service's and the run report's): all three maxima within the plant's limits,
+    /// the state always finite, never on the touchdown bearings.
     pub within_limits: bool,
     /// True pose `[x, y, z, θx, θy]` at every tick (after the tick's integration).
     pub pose: Vec<[f64; 5]>,
@@ -228,10 +230,8 @@ pub fn run_closed_loop_with(
     let mut trace = Vec::with_capacity(cap / trace_every as usize + 1);
     let mut hasher = Sha256::new();
     // The limits are checked over the whole run, initial state included.
-    let initial = plant.truth();
-    let mut max_r = initial.position_m[0].hypot(initial.position_m[1]);
-    let mut max_tilt = initial.tilt_rad[0].hypot(initial.tilt_rad[1]);
-    let mut max_z = initial.position_m[2].abs();
+    let mut maxima = maglev_plant::Maxima::of(&plant);
+    let mut non_finite = false;
     let start = Instant::now();
     for _ in 0..ticks {
         let (frame, cmd, truth) = step_once(&mut plant, controller);
@@ -239,11 +239,10 @@ pub fn run_closed_loop_with(
         let p = truth.position_m;
         let th = truth.tilt_rad;
         // NaN wins: a trajectory that went non-finite has no finite maximum.
-        max_r = maglev_plant::worst(max_r, p[0].hypot(p[1]));
-        max_tilt = maglev_plant::worst(max_tilt, th[0].hypot(th[1]));
-        max_z = maglev_plant::worst(max_z, p[2].abs());
+        maxima.include(maglev_plant::Maxima::of(&plant));
         if !maglev_plant::truth_is_finite(&truth) {
-            max_r = f64::NAN;
+            non_finite = true;
+            maxima.poison();
         }
         let sq: f64 = cmd.control_currents_a.iter().map(|i| i * i).sum();
         pose.push([p[0], p[1], p[2], th[0], th[1]]);
@@ -283,12 +282,15 @@ pub fn run_closed_loop_with(
         name: name.to_string(),
         ticks,
         period_s: plant_cfg.period_s(),
-        max_radial_displacement_m: max_r,
-        max_tilt_rad: max_tilt,
-        max_axial_displacement_m: max_z,
-        within_limits: max_r <= plant_cfg.radial_limit_m
-            && max_tilt <= plant_cfg.tilt_limit_rad
-            && max_z <= plant_cfg.axial_limit_m,
+        max_radial_displacement_m: maxima.radial_m,
+        max_tilt_rad: maxima.tilt_rad,
+        max_axial_displacement_m: maxima.axial_m,
+        within_limits: maglev_plant::stable(
+            plant_cfg,
+            &maxima,
+            non_finite,
+            plant.contact().contacts,
+        ),
         pose,
         loss,
         trace,

@@ -28,7 +28,9 @@ pub mod touchdown;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
-pub use plant::{CommandCheck, Plant, check_command, rpm_to_rad_s, truth_is_finite, worst};
+pub use plant::{
+    CommandCheck, Maxima, Plant, check_command, rpm_to_rad_s, stable, truth_is_finite, worst,
+};
 pub use stator::Stator;
 pub use touchdown::{ContactStats, TouchdownConfig};
 

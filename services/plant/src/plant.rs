@@ -85,6 +85,62 @@ pub fn worst(a: f64, b: f64) -> f64 {
     }
 }
 
+/// The largest excursions of the rotor over a run; NaN once the state went
+/// non-finite (NaN wins, see [`worst`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Maxima {
+    /// Largest radial CM displacement, m.
+    pub radial_m: f64,
+    /// Largest tilt magnitude, rad.
+    pub tilt_rad: f64,
+    /// Largest |z| of the CM, m.
+    pub axial_m: f64,
+}
+
+impl Maxima {
+    /// The excursions of `plant`'s state now.
+    #[inline]
+    pub fn of(plant: &Plant) -> Self {
+        Maxima {
+            radial_m: plant.radial_displacement(),
+            tilt_rad: plant.tilt_magnitude(),
+            axial_m: plant.axial_displacement(),
+        }
+    }
+
+    /// Takes the worse of each figure (NaN wins).
+    #[inline]
+    pub fn include(&mut self, other: Maxima) {
+        self.radial_m = worst(self.radial_m, other.radial_m);
+        self.tilt_rad = worst(self.tilt_rad, other.tilt_rad);
+        self.axial_m = worst(self.axial_m, other.axial_m);
+    }
+
+    /// Marks the run non-finite: every maximum NaN.
+    pub fn poison(&mut self) {
+        *self = Maxima {
+            radial_m: f64::NAN,
+            tilt_rad: f64::NAN,
+            axial_m: f64::NAN,
+        };
+    }
+
+    /// Within dmax, θmax and the axial limit of `cfg` (NaN compares false).
+    #[inline]
+    pub fn within(&self, cfg: &PlantConfig) -> bool {
+        self.radial_m <= cfg.radial_limit_m
+            && self.tilt_rad <= cfg.tilt_limit_rad
+            && self.axial_m <= cfg.axial_limit_m
+    }
+}
+
+/// The one stability verdict of every mode (`maglev simulate`, the plant service,
+/// the run report): within the limits over the whole run, never non-finite, never
+/// on the touchdown bearings.
+pub fn stable(cfg: &PlantConfig, maxima: &Maxima, non_finite: bool, touchdowns: u64) -> bool {
+    maxima.within(cfg) && !non_finite && touchdowns == 0
+}
+
 /// Whether every simulated value of a truth sample is finite.
 #[inline]
 pub fn truth_is_finite(t: &maglev_types::PlantTruth) -> bool {
@@ -458,9 +514,7 @@ impl Plant {
 
     /// Whether the rotor is within dmax, θmax and the axial limit now.
     pub fn within_limits(&self) -> bool {
-        self.radial_displacement() <= self.cfg.radial_limit_m
-            && self.tilt_magnitude() <= self.cfg.tilt_limit_rad
-            && self.axial_displacement() <= self.cfg.axial_limit_m
+        Maxima::of(self).within(&self.cfg)
     }
 
     /// Ground truth at the current tick. `disturbance_*` are the values at the end of

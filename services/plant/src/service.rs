@@ -40,7 +40,7 @@ use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::{CommandCheck, Plant, PlantConfig, check_command, truth_is_finite, worst};
+use crate::{CommandCheck, Maxima, Plant, PlantConfig, check_command, truth_is_finite};
 
 /// The part of a run config file the plant reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
@@ -244,9 +244,8 @@ struct Loop<'a> {
     /// Tick at which the current contact began.
     contact_since: u64,
     overruns: u64,
-    max_r: f64,
-    max_tilt: f64,
-    max_z: f64,
+    /// The run's largest excursions (NaN once non-finite).
+    maxima: Maxima,
     next_housekeeping_ns: u64,
 }
 
@@ -461,9 +460,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     let current_limit_a = file.plant.command_current_limit_a();
     let mut lp = Loop {
         run: &run,
-        max_r: plant.radial_displacement(),
-        max_tilt: plant.tilt_magnitude(),
-        max_z: plant.axial_displacement(),
+        maxima: Maxima::of(&plant),
         plant,
         sensor_pub,
         truth_pub,
@@ -540,11 +537,12 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     // NaN maxima (a non-finite state) compare false: NOT STABLE.
     // Any contact with a touchdown bearing is a limit violation.
     let contact = lp.plant.contact();
-    let stable = lp.max_r <= cfg.radial_limit_m
-        && lp.max_tilt <= cfg.tilt_limit_rad
-        && lp.max_z <= cfg.axial_limit_m
-        && lp.non_finite_at.is_none()
-        && contact.contacts == 0;
+    let stable = crate::stable(
+        &cfg,
+        &lp.maxima,
+        lp.non_finite_at.is_some(),
+        contact.contacts,
+    );
     let lp_bound_hello = lp.bound_hello;
     let Loop {
         jitter,
@@ -571,9 +569,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         first_lost_at,
         relevitations,
         n_relevitations,
-        max_r,
-        max_tilt,
-        max_z,
+        maxima,
         ..
     } = lp;
     if send_failures > 0 {
@@ -631,9 +627,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("sensor_to_command_ns", json!(p[2])),
         ("frame_to_command_publish_ns", json!(p[3])),
         ("command_hop_ns", json!(p[4])),
-        ("max_radial_displacement_m", json!(max_r)),
-        ("max_tilt_rad", json!(max_tilt)),
-        ("max_axial_displacement_m", json!(max_z)),
+        ("max_radial_displacement_m", json!(maxima.radial_m)),
+        ("max_tilt_rad", json!(maxima.tilt_rad)),
+        ("max_axial_displacement_m", json!(maxima.axial_m)),
         ("radial_limit_m", json!(cfg.radial_limit_m)),
         ("tilt_limit_rad", json!(cfg.tilt_limit_rad)),
         ("axial_limit_m", json!(cfg.axial_limit_m)),
@@ -687,9 +683,9 @@ impl Loop<'_> {
             safe_state_ticks: self.safe_state_ticks,
             published: self.frames,
             published_aux: self.truths,
-            max_radial_m: self.max_r,
-            max_tilt_rad: self.max_tilt,
-            max_axial_m: self.max_z,
+            max_radial_m: self.maxima.radial_m,
+            max_tilt_rad: self.maxima.tilt_rad,
+            max_axial_m: self.maxima.axial_m,
             rejected_commands: self.rejected.count,
             invalid_commands: self.invalid.count,
             clamped_commands: self.clamped.count,
@@ -887,12 +883,10 @@ impl Loop<'_> {
         let mut truth = self.plant.truth();
         if truth.tick == self.inject_nan_at {
             truth.position_m[0] = f64::NAN;
-            self.max_r = f64::NAN;
+            self.maxima.radial_m = f64::NAN;
         }
         self.hasher.update(truth.canonical_bytes());
-        self.max_r = worst(self.max_r, self.plant.radial_displacement());
-        self.max_tilt = worst(self.max_tilt, self.plant.tilt_magnitude());
-        self.max_z = worst(self.max_z, self.plant.axial_displacement());
+        self.maxima.include(Maxima::of(&self.plant));
         if !truth_is_finite(&truth) {
             self.note_non_finite(truth.tick);
         }
@@ -941,9 +935,7 @@ impl Loop<'_> {
     fn note_non_finite(&mut self, tick: u64) {
         if self.non_finite_at.is_none() {
             self.non_finite_at = Some(tick);
-            self.max_r = f64::NAN;
-            self.max_tilt = f64::NAN;
-            self.max_z = f64::NAN;
+            self.maxima.poison();
             let sim = self.sim_ns();
             self.tel
                 .event(event_kind::NON_FINITE_STATE, tick, sim, 0.0, [0; 4]);
