@@ -211,60 +211,94 @@ fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
     d
 }
 
-/// Reads the sensor frames, commands and restart events of `DIR/run.mcap`. A
-/// truncated file gives what was read before the damage; a file that is not MCAP,
-/// or a message that does not decode, is an error naming the file.
+/// Reads the sensor frames, commands and restart events of `DIR/run.mcap`,
+/// streaming the file (chunk by chunk, never the whole file in memory). A truncated
+/// file gives what was read before the damage, and says so; a file that is not
+/// MCAP, or a message that does not decode, is an error naming the file.
 pub fn read_recording(dir: &Path) -> Result<Recording> {
+    use std::io::Read as _;
     let mcap_path = dir.join("run.mcap");
-    let bytes =
-        std::fs::read(&mcap_path).with_context(|| format!("reading {}", mcap_path.display()))?;
-    if !bytes.starts_with(mcap::MAGIC) {
+    let mut file = std::fs::File::open(&mcap_path)
+        .with_context(|| format!("reading {}", mcap_path.display()))?;
+    let mut magic = [0u8; 8];
+    if file.read_exact(&mut magic).is_err() || magic != mcap::MAGIC {
         anyhow::bail!(
             "{} is not an MCAP file (it does not start with the MCAP magic bytes)",
             mcap_path.display()
         );
     }
+    let mut reader = mcap::sans_io::LinearReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default().with_skip_start_magic(true),
+    );
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{} is not an MCAP file", mcap_path.display()))?;
-    for item in stream {
-        // A truncated file: replay what was read, and say so.
-        let msg = match item {
-            Ok(m) => m,
+    // Channel id → (topic, message encoding).
+    let mut channels: HashMap<u16, (String, String)> = HashMap::new();
+    let wanted = [
+        maglev_logger::topics::SENSOR,
+        maglev_logger::topics::COMMAND,
+        maglev_logger::topics::EVENTS,
+    ];
+    while let Some(event) = reader.next_event() {
+        let event = match event {
+            Ok(e) => e,
+            Err(e) => {
+                // A truncated file: replay what was read, and say so.
+                rec.truncated = Some(format!("{}: {e}", mcap_path.display()));
+                break;
+            }
+        };
+        let (opcode, data) = match event {
+            mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
+                let n = file
+                    .read(reader.insert(need))
+                    .with_context(|| format!("reading {}", mcap_path.display()))?;
+                reader.notify_read(n);
+                continue;
+            }
+            mcap::sans_io::LinearReadEvent::Record { opcode, data } => (opcode, data),
+        };
+        let record = match mcap::parse_record(opcode, data) {
+            Ok(r) => r,
             Err(e) => {
                 rec.truncated = Some(format!("{}: {e}", mcap_path.display()));
                 break;
             }
         };
-        let topic = msg.channel.topic.as_str();
-        let wanted = [
-            maglev_logger::topics::SENSOR,
-            maglev_logger::topics::COMMAND,
-            maglev_logger::topics::EVENTS,
-        ];
+        let (header, data) = match record {
+            mcap::records::Record::Channel(c) => {
+                channels.insert(c.id, (c.topic, c.message_encoding));
+                continue;
+            }
+            mcap::records::Record::Message { header, data } => (header, data),
+            _ => continue,
+        };
+        let Some((topic, encoding)) = channels.get(&header.channel_id) else {
+            continue;
+        };
+        let topic = topic.as_str();
         if !wanted.contains(&topic) {
             continue;
         }
-        if msg.channel.message_encoding != "cdr" {
+        if encoding != "cdr" {
             anyhow::bail!(
                 "{} records {} as {}: replay needs a CDR recording (recordings made before the CDR logger are JSON)",
                 mcap_path.display(),
                 topic,
-                msg.channel.message_encoding
+                encoding
             );
         }
         let at = || format!("{}: a message on {topic}", mcap_path.display());
         match topic {
             maglev_logger::topics::SENSOR => {
-                let f = SensorFrame::read_cdr(&msg.data).with_context(at)?;
+                let f = SensorFrame::read_cdr(&data).with_context(at)?;
                 rec.frames.insert(f.tick, f);
             }
             maglev_logger::topics::COMMAND => {
                 rec.commands
-                    .push(ActuatorCommand::read_cdr(&msg.data).with_context(at)?);
+                    .push(ActuatorCommand::read_cdr(&data).with_context(at)?);
             }
             _ => {
-                let e = Event::read_cdr(&msg.data).with_context(at)?;
+                let e = Event::read_cdr(&data).with_context(at)?;
                 if e.kind == event_kind::CONTROLLER_RESTARTED {
                     rec.restarts_ns.push(e.publish_time_ns);
                 }
