@@ -244,6 +244,8 @@ pub struct SoakReport {
     pub duration_s: f64,
     /// Wall time the services ran, s.
     pub wall_s: f64,
+    /// Stopped by SIGINT/SIGTERM before the duration: the verdicts cover what ran.
+    pub interrupted: bool,
     /// The controller: `builtin` or the command.
     pub controller: String,
     /// The run folder.
@@ -1036,6 +1038,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         mode: mode.as_str().to_string(),
         duration_s: a.duration,
         wall_s,
+        interrupted: run_report.interrupted,
         controller: a.controller_cmd.clone().unwrap_or_else(|| "builtin".into()),
         dir: dir.display().to_string(),
         row_every_s: a.row_every,
@@ -1264,6 +1267,12 @@ fn summary(r: &SoakReport) -> String {
         r.rows.len(),
         r.controller
     );
+    if r.interrupted {
+        s += &format!(
+            "INTERRUPTED after {:.0} s of {:.0} s: the verdicts cover only what ran\n",
+            r.wall_s, r.duration_s
+        );
+    }
     for (name, v) in [
         ("determinism", &r.determinism),
         ("resources", &r.resources),
@@ -1325,7 +1334,7 @@ fn write_outputs(dir: &Path, r: &SoakReport) -> Result<()> {
 
 fn markdown(r: &SoakReport) -> String {
     let mut m = format!(
-        "# Soak: {} mode, {:.0} s\n\nController: `{}`. Machine: {}. Rows every {:.0} s; warm-up {:.0} s.\n\n## Verdicts\n\n| verdict | result | how | found |\n| --- | --- | --- | --- |\n",
+        "# Soak: {} mode, {:.0} s\n\nController: `{}`. Machine: {}. Rows every {:.0} s; warm-up {:.0} s.\n\n",
         r.mode,
         r.wall_s,
         r.controller,
@@ -1333,6 +1342,13 @@ fn markdown(r: &SoakReport) -> String {
         r.row_every_s,
         r.warm_up_s
     );
+    if r.interrupted {
+        m += &format!(
+            "**Interrupted** after {:.0} s of {:.0} s: the verdicts cover only what ran.\n\n",
+            r.wall_s, r.duration_s
+        );
+    }
+    m += "## Verdicts\n\n| verdict | result | how | found |\n| --- | --- | --- | --- |\n";
     for (name, v) in [
         ("determinism", &r.determinism),
         ("resources", &r.resources),
