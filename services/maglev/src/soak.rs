@@ -431,7 +431,6 @@ struct Watch {
     relevitated_at_ns: Vec<u64>,
     reference_target: Option<Arc<AtomicU64>>,
     last_bar_ns: u64,
-    started_ns: u64,
 }
 
 impl Watch {
@@ -707,9 +706,6 @@ impl Supervisor for Watch {
     }
 
     fn poll(&mut self, live: &Live<'_>) -> bool {
-        if self.started_ns == 0 {
-            self.started_ns = maglev_runtime::now_ns();
-        }
         self.connect(&live.config.run.namespace);
         self.receive();
         self.chaos_step(live);
@@ -911,7 +907,6 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         relevitated_at_ns: Vec::new(),
         reference_target: reference.as_ref().map(|r| r.target.clone()),
         last_bar_ns: 0,
-        started_ns: 0,
     };
     let (dir, run_report) = crate::launcher::run_resolved(&req, &cfg, &mut watch)?;
     let run_value = serde_json::to_value(&run_report)?;
