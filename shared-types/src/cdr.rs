@@ -136,7 +136,7 @@ mod tests {
         let s = LoopStats {
             service: 3,
             digest: [0xAB; 32],
-            max_tilt_rad: f64::NAN,
+            max_excursion: [0.0, f64::NAN, -0.0, 1e-300],
             ..LoopStats::default()
         };
         let mut out = Vec::new();
@@ -148,8 +148,8 @@ mod tests {
             vec![0xAB; 32]
         );
         assert_eq!(
-            field_bits(d.field("max_tilt_rad").unwrap(), &out).unwrap(),
-            [f64::NAN.to_bits()]
+            field_bits(d.field("max_excursion").unwrap(), &out).unwrap(),
+            [0.0, f64::NAN, -0.0, 1e-300].map(f64::to_bits)
         );
     }
 

@@ -79,6 +79,12 @@ pub trait WireField: Copy {
     /// Reads the value from a CDR body at `*pos` (aligned first), advancing `*pos`;
     /// `None` if the body is too short.
     fn read_cdr(body: &[u8], pos: &mut usize) -> Option<Self>;
+    /// Whether every floating-point scalar of the value is finite (integers always
+    /// are).
+    fn is_finite(&self) -> bool;
+    /// Writes the value's little-endian bytes into `out` at `*at`, advancing `*at`;
+    /// what does not fit in `out` is left out (callers size `out` to the payload).
+    fn put_le(&self, out: &mut [u8], at: &mut usize);
 }
 
 /// Pads `out` with zeros to a multiple of `align` bytes after `base`.
@@ -90,7 +96,7 @@ fn cdr_align(out: &mut Vec<u8>, base: usize, align: usize) {
 }
 
 macro_rules! scalar {
-    ($t:ty, $k:ident, $zero:expr) => {
+    ($t:ty, $k:ident, $zero:expr, $finite:expr) => {
         impl WireField for $t {
             const KIND: Scalar = Scalar::$k;
             const LEN: usize = 1;
@@ -109,14 +115,27 @@ macro_rules! scalar {
                 *pos = at + N;
                 Some(<$t>::from_le_bytes(bytes))
             }
+            #[inline]
+            fn is_finite(&self) -> bool {
+                let f: fn(&$t) -> bool = $finite;
+                f(self)
+            }
+            #[inline]
+            fn put_le(&self, out: &mut [u8], at: &mut usize) {
+                const N: usize = core::mem::size_of::<$t>();
+                if let Some(dst) = out.get_mut(*at..*at + N) {
+                    dst.copy_from_slice(&self.to_le_bytes());
+                }
+                *at += N;
+            }
         }
     };
 }
 
-scalar!(u8, U8, 0);
-scalar!(u32, U32, 0);
-scalar!(u64, U64, 0);
-scalar!(f64, F64, 0.0);
+scalar!(u8, U8, 0, |_| true);
+scalar!(u32, U32, 0, |_| true);
+scalar!(u64, U64, 0, |_| true);
+scalar!(f64, F64, 0.0, |v| f64::is_finite(*v));
 
 impl<T: WireField, const N: usize> WireField for [T; N] {
     const KIND: Scalar = T::KIND;
@@ -136,6 +155,16 @@ impl<T: WireField, const N: usize> WireField for [T; N] {
             *v = T::read_cdr(body, pos)?;
         }
         Some(out)
+    }
+    #[inline]
+    fn is_finite(&self) -> bool {
+        self.iter().all(T::is_finite)
+    }
+    #[inline]
+    fn put_le(&self, out: &mut [u8], at: &mut usize) {
+        for v in self {
+            v.put_le(out, at);
+        }
     }
 }
 
@@ -222,6 +251,44 @@ pub trait Described {
     fn read_cdr(message: &[u8]) -> Option<Self>
     where
         Self: Sized;
+    /// Whether every floating-point field is finite.
+    fn all_finite(&self) -> bool;
+    /// The simulated content of the sample as little-endian bytes in field order,
+    /// every field but the host stamp `publish_time_ns`, written into `out` (at
+    /// least `DESC.size` bytes); returns the length. Two runs that simulate the same
+    /// thing give the same bytes whatever process or machine ran them: hashing them
+    /// sample after sample gives a run's trajectory digest.
+    fn canonical_bytes(&self, out: &mut [u8]) -> usize;
+}
+
+/// Length of [`Described::canonical_bytes`] of `desc`'s payload.
+pub const fn canonical_len(desc: &PayloadDesc) -> usize {
+    let mut n = 0;
+    let mut i = 0;
+    while i < desc.fields.len() {
+        let f = &desc.fields[i];
+        if !is_publish_stamp(f.name) {
+            n += f.size();
+        }
+        i += 1;
+    }
+    n
+}
+
+/// Whether a field name is the host publish stamp left out of the canonical bytes.
+pub const fn is_publish_stamp(name: &str) -> bool {
+    let (a, b) = (name.as_bytes(), b"publish_time_ns");
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
 }
 
 /// Declares a wire payload once: the `#[repr(C)]` struct with its iceoryx2 type name
@@ -301,6 +368,22 @@ macro_rules! payload {
                 Some($name {
                     $($field: <$ty as $crate::desc::WireField>::read_cdr(body, &mut _pos)?,)*
                 })
+            }
+
+            #[inline]
+            fn all_finite(&self) -> bool {
+                true $(&& $crate::desc::WireField::is_finite(&self.$field))*
+            }
+
+            #[inline]
+            fn canonical_bytes(&self, out: &mut [u8]) -> usize {
+                let mut at = 0usize;
+                $(
+                    if !$crate::desc::is_publish_stamp(stringify!($field)) {
+                        $crate::desc::WireField::put_le(&self.$field, out, &mut at);
+                    }
+                )*
+                at
             }
         }
     };

@@ -35,15 +35,24 @@ use iceoryx2::prelude::ZeroCopySend;
 pub mod cdr;
 pub mod desc;
 pub mod generate;
+pub mod machine;
+pub mod mb;
 
 pub use desc::{Described, FieldDesc, PayloadDesc, Scalar};
+pub use machine::{
+    CanonicalBuf, CommandWire, Cone, Excursion, MAX_EXCURSIONS, Machine, MachineDesc, MachineKind,
+    SensorWire, Stamped, TruthWire,
+};
+pub use mb::MbMotorMachine;
 
 /// Version of the whole contract; bumped together with any `…Vn` type-name suffix.
 /// A controller announces the version it speaks in its [`Handshake`].
 ///
 /// History: 1, the first contract; 2, `LoopStatsV2` (interval percentiles, page
-/// faults, command rejections by kind, per-stream counts) and the handshake.
-pub const CONTRACT_VERSION: u32 = 2;
+/// faults, command rejections by kind, per-stream counts) and the handshake; 3,
+/// `LoopStatsV3` (the machine's excursions as `max_excursion`, named by the
+/// machine's table, instead of the cone machine's three maxima).
+pub const CONTRACT_VERSION: u32 = 3;
 
 /// Number of lateral control currents: phases A, B, C of the upper unit, then of the
 /// lower unit.
@@ -234,52 +243,9 @@ payload! {
     }
 }
 
-/// Length of [`PlantTruth::canonical_bytes`]: every field but `publish_time_ns`.
-pub const TRUTH_CANONICAL_LEN: usize = core::mem::size_of::<PlantTruth>() - 8;
-
-impl PlantTruth {
-    /// The simulated content of this sample as little-endian bytes, in field order,
-    /// leaving out the host timestamp `publish_time_ns`. Two runs that simulate the
-    /// same thing give the same bytes whatever process or machine ran them; hashing
-    /// these bytes sample after sample gives the run's trajectory digest.
-    pub fn canonical_bytes(&self) -> [u8; TRUTH_CANONICAL_LEN] {
-        let mut out = [0u8; TRUTH_CANONICAL_LEN];
-        let mut at = 0;
-        let mut put = |bytes: [u8; 8]| {
-            out[at..at + 8].copy_from_slice(&bytes);
-            at += 8;
-        };
-        put(self.tick.to_le_bytes());
-        put(self.sim_time_ns.to_le_bytes());
-        put(self.command_tick.to_le_bytes());
-        let arrays: [&[f64]; 14] = [
-            &self.position_m,
-            &self.velocity_m_s,
-            &self.orientation_wxyz,
-            &self.angular_velocity_rad_s,
-            &self.linear_momentum,
-            &self.angular_momentum,
-            &self.tilt_rad,
-            &[self.rotor_angle_rad, self.rotor_speed_rad_s],
-            &self.stator_force_n,
-            &self.stator_torque_nm,
-            &self.disturbance_force_n,
-            &self.disturbance_torque_nm,
-            &self.applied_currents_a,
-            &[self.axial_imbalance_a, self.motoring_current_a],
-        ];
-        for v in arrays.iter().flat_map(|a| a.iter()) {
-            put(v.to_le_bytes());
-        }
-        put(self.stale_ticks.to_le_bytes());
-        let mut last = [0u8; 8];
-        last[..4].copy_from_slice(&self.flags.to_le_bytes());
-        last[4..].copy_from_slice(&self.reserved.to_le_bytes());
-        put(last);
-        debug_assert_eq!(at, TRUTH_CANONICAL_LEN);
-        out
-    }
-}
+/// Length of the canonical bytes of [`PlantTruth`] ([`Described::canonical_bytes`]):
+/// every field but `publish_time_ns`.
+pub const TRUTH_CANONICAL_LEN: usize = desc::canonical_len(&PlantTruth::DESC);
 
 /// Which service a [`LoopStats`] or [`Event`] comes from.
 pub mod service_id {
@@ -308,7 +274,7 @@ payload! {
     /// handful of counters and the interval's percentiles; the full distributions go
     /// to the HdrHistogram logs), and once more with `is_final = 1` when the service
     /// stops. A field a service does not measure is 0.
-    #[type_name = "maglev::LoopStatsV2"]
+    #[type_name = "maglev::LoopStatsV3"]
     pub struct LoopStats {
         /// `service_id` of the publisher: 1 plant, 2 controller, 3 logger.
         #[unit = "-"]
@@ -363,15 +329,12 @@ payload! {
         /// 99th percentile of the execution time in the interval.
         #[unit = "ns"]
         pub interval_p99_exec_ns: u64,
-        /// Plant: largest radial CM displacement so far.
-        #[unit = "m"]
-        pub max_radial_m: f64,
-        /// Plant: largest tilt so far.
-        #[unit = "rad"]
-        pub max_tilt_rad: f64,
-        /// Plant: largest |z| so far.
-        #[unit = "m"]
-        pub max_axial_m: f64,
+        /// Plant: the machine's largest excursions so far, in the order, units and
+        /// names of its excursion table (`MachineDesc::excursions`; the cone machine:
+        /// radial CM displacement m, tilt rad, |z| m); unused entries 0, NaN once
+        /// the state was not finite.
+        #[unit = "-"]
+        pub max_excursion: [f64; 4],
         /// CPU time of the process in user mode so far.
         #[unit = "ns"]
         pub cpu_user_ns: u64,
@@ -668,8 +631,26 @@ payload! {
 }
 
 impl Handshake {
-    /// The announcement of a controller of this crate's contract.
+    /// The announcement of a controller of the cone machine.
     pub fn new(runner: u32, runner_name: &str, nonce: u64, command_publisher_id: u128) -> Self {
+        Self::for_machine(
+            &<Cone as Machine>::DESC,
+            runner,
+            runner_name,
+            nonce,
+            command_publisher_id,
+        )
+    }
+
+    /// The announcement of a controller of `machine` (its sensor and command types
+    /// name the plant it speaks to).
+    pub fn for_machine(
+        machine: &MachineDesc,
+        runner: u32,
+        runner_name: &str,
+        nonce: u64,
+        command_publisher_id: u128,
+    ) -> Self {
         Handshake {
             magic: HANDSHAKE_MAGIC,
             contract_version: CONTRACT_VERSION,
@@ -678,10 +659,10 @@ impl Handshake {
             reserved: 0,
             nonce,
             command_publisher_id: split_u128(command_publisher_id),
-            sensor_type_size: SensorFrame::DESC.size as u64,
-            command_type_size: ActuatorCommand::DESC.size as u64,
-            sensor_type_name: fixed_str(SensorFrame::DESC.type_name),
-            command_type_name: fixed_str(ActuatorCommand::DESC.type_name),
+            sensor_type_size: machine.sensor.size as u64,
+            command_type_size: machine.command.size as u64,
+            sensor_type_name: fixed_str(machine.sensor.type_name),
+            command_type_name: fixed_str(machine.command.type_name),
             runner_name: fixed_str(runner_name),
         }
     }
@@ -719,7 +700,7 @@ pub fn fixed_to_string(b: &[u8]) -> String {
     String::from_utf8_lossy(&b[..end]).into_owned()
 }
 
-const _: () = assert!(core::mem::size_of::<LoopStats>() == 304);
+const _: () = assert!(core::mem::size_of::<LoopStats>() == 312);
 const _: () = assert!(core::mem::size_of::<Event>() == 72);
 const _: () = assert!(core::mem::size_of::<Handshake>() == 224);
 
@@ -735,14 +716,18 @@ const _: () = assert!(core::mem::align_of::<ActuatorCommand>() == 8);
 const _: () = assert!(core::mem::size_of::<PlantTruth>() == 392);
 const _: () = assert!(core::mem::align_of::<PlantTruth>() == 8);
 
-/// Every payload of the contract, in the order the documents list them.
-pub const PAYLOADS: [&PayloadDesc; 6] = [
+/// Every payload of the contract, in the order the documents list them: the cone
+/// machine's three, the ones every machine shares, the MB motor's three.
+pub const PAYLOADS: [&PayloadDesc; 9] = [
     &SensorFrame::DESC,
     &ActuatorCommand::DESC,
     &PlantTruth::DESC,
     &LoopStats::DESC,
     &Event::DESC,
     &Handshake::DESC,
+    &mb::MbSensorFrame::DESC,
+    &mb::MbDamperCommand::DESC,
+    &mb::MbPlantTruth::DESC,
 ];
 
 /// The streams of one maglev-rt instance.
@@ -852,7 +837,7 @@ mod tests {
                 "maglev::SensorFrameV1",
                 "maglev::ActuatorCommandV1",
                 "maglev::PlantTruthV1",
-                "maglev::LoopStatsV2",
+                "maglev::LoopStatsV3",
                 "maglev::Handshake",
             ]
         );
@@ -871,17 +856,28 @@ mod tests {
             publish_time_ns: 99,
             ..a
         };
-        assert_eq!(a.canonical_bytes(), b.canonical_bytes());
+        let bytes = |t: &PlantTruth| CanonicalBuf::default().of(t).to_vec();
+        assert_eq!(bytes(&a).len(), TRUTH_CANONICAL_LEN);
+        assert_eq!(TRUTH_CANONICAL_LEN, core::mem::size_of::<PlantTruth>() - 8);
+        assert_eq!(bytes(&a), bytes(&b));
         let c = PlantTruth {
             stale_ticks: 1,
             ..a
         };
-        assert_ne!(a.canonical_bytes(), c.canonical_bytes());
+        assert_ne!(bytes(&a), bytes(&c));
         let d = PlantTruth {
             motoring_current_a: 5.5,
             ..a
         };
-        assert_ne!(a.canonical_bytes(), d.canonical_bytes());
+        assert_ne!(bytes(&a), bytes(&d));
+        // Every float field is checked.
+        assert!(a.all_finite());
+        let mut e = a;
+        e.disturbance_torque_nm[2] = f64::NAN;
+        assert!(!e.all_finite());
+        // Field order, little-endian, the stamp left out.
+        assert_eq!(bytes(&a)[..8], 3u64.to_le_bytes());
+        assert_eq!(bytes(&a)[24..32], 1.0f64.to_le_bytes());
     }
 
     #[test]

@@ -14,22 +14,27 @@
 //! switchable gyroscopic compensation (Eq. 14), current allocation by pseudo-inverse
 //! or basic solution ([`allocation`]), the axial imbalance ΔI_P (Eq. 48) and a thermal
 //! current limit. After construction nothing is allocated.
+//!
+//! A controller names the machine it speaks to: `Controller<M>` for the machine `M`
+//! (the cone machine by default). The MB motor's built-in controller is
+//! [`mb::MbVelocityFeedback`]; [`serve_machine`] serves a controller of any machine.
 
 pub mod allocation;
 pub mod machine;
+pub mod mb;
 pub mod pid;
 pub mod service;
 
 use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
 use maglev_runtime::config::MAX_DURATION_S;
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_types::{ActuatorCommand, SensorFrame, status};
+use maglev_types::{ActuatorCommand, Cone, Machine, SensorFrame, status};
 use serde::{Deserialize, Serialize};
 
 pub use allocation::{AllocationMethod, Allocator};
 pub use machine::{Currents, MachineView};
 pub use pid::{Pid, PidGains};
-pub use service::{Setup, serve};
+pub use service::{Setup, serve, serve_machine};
 
 /// Errors while building a controller.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -45,15 +50,28 @@ pub enum ControllerError {
     InvalidConfig(&'static str),
 }
 
+/// Settings of a machine's built-in controller: the `[controller]` table, which
+/// every controller of that machine reads for its rate.
+pub trait ControllerSettings: maglev_plant::ModelConfig {
+    /// Control rate, Hz (equal to the plant's).
+    fn rate_hz(&self) -> f64;
+}
+
+impl ControllerSettings for ControllerConfig {
+    fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+}
+
 /// The interface every controller implements: one sensor frame in, one command out.
 ///
 /// `step` is called once per control period from the real-time loop: it must not
 /// allocate, lock, block or print. The runner fills the command's `tick`,
 /// `frame_publish_time_ns`, `receive_time_ns` and `publish_time_ns`; the controller
 /// fills the currents, `controller_id` and `status`. Everything else has a default.
-pub trait Controller {
+pub trait Controller<M: Machine = Cone> {
     /// Computes the command answering `frame`.
-    fn step(&mut self, frame: &SensorFrame) -> ActuatorCommand;
+    fn step(&mut self, frame: &M::Sensor) -> M::Command;
     /// Returns to the initial state (integrators, filters, history). Default: nothing.
     fn reset(&mut self) {}
     /// A short name for the handshake and the report (at most 32 bytes are sent).

@@ -30,27 +30,33 @@ use maglev_runtime::config::{Mode, RtSection, RunSection};
 use maglev_runtime::histlog::{HistLog, HistLogs};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt, watchdog};
+use maglev_types::MachineKind;
 use maglev_types::{
-    ActuatorCommand, Handshake, LoopStats, SensorFrame, Stream, event_kind, runner, service_id,
+    CommandWire, Cone, Handshake, LoopStats, Machine, Stamped, Stream, event_kind, runner,
+    service_id,
 };
 use serde::Deserialize;
 use serde_json::json;
 
-use crate::{Controller, ControllerConfig, PidController};
+use crate::{Controller, ControllerConfig, ControllerSettings, PidController};
 
 /// The part of a run config file the controller reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
 #[serde(default)]
-pub struct ControllerFile {
+pub struct ControllerFile<CC = ControllerConfig> {
+    /// `machine`: the plant the controller speaks to.
+    pub machine: MachineKind,
     /// `[run]`.
     pub run: RunSection,
-    /// `[controller]`.
-    pub controller: ControllerConfig,
+    /// `[controller]`: the machine's built-in controller settings.
+    pub controller: CC,
     /// `[rt]`.
     pub rt: RtSection,
 }
 
-impl maglev_runtime::validate::Validate for ControllerFile {
+impl<CC: maglev_runtime::validate::Validate> maglev_runtime::validate::Validate
+    for ControllerFile<CC>
+{
     fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
         c.table("run", |t| self.run.validate(t));
         c.table("controller", |t| self.controller.validate(t));
@@ -101,12 +107,13 @@ pub struct ControllerOptions {
 
 /// What a controller's build closure gets.
 #[derive(Debug)]
-pub struct Setup<'a> {
+pub struct Setup<'a, CC = ControllerConfig> {
     /// `[run]`: mode, namespace, seed, timeouts.
     pub run: &'a RunSection,
-    /// `[controller]`: the built-in PID's settings, whose `rate_hz`, `nominal`
-    /// model, `allocation` and `current_limit_a` any controller may use.
-    pub controller: &'a ControllerConfig,
+    /// `[controller]`: the machine's built-in controller settings (the cone
+    /// machine: the PID's, whose `rate_hz`, `nominal` model, `allocation` and
+    /// `current_limit_a` any controller may use).
+    pub controller: &'a CC,
     /// The whole config file as TOML, for a controller's own tables (empty without
     /// a file).
     pub table: &'a toml::Table,
@@ -115,7 +122,9 @@ pub struct Setup<'a> {
 }
 
 /// Loads the controller's tables from `path`, and the whole file as TOML.
-pub fn load_file(path: Option<&PathBuf>) -> Result<(ControllerFile, toml::Table)> {
+pub fn load_file<CC: ControllerSettings>(
+    path: Option<&PathBuf>,
+) -> Result<(ControllerFile<CC>, toml::Table)> {
     match path {
         None => Ok((ControllerFile::default(), toml::Table::new())),
         Some(p) => {
@@ -124,7 +133,7 @@ pub fn load_file(path: Option<&PathBuf>) -> Result<(ControllerFile, toml::Table)
             let table: toml::Table =
                 toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
             // The same loader as every service: parse, then check every range.
-            let file = maglev_runtime::validate::load::<ControllerFile>(Some(p))?;
+            let file = maglev_runtime::validate::load::<ControllerFile<CC>>(Some(p))?;
             Ok((file, table))
         }
     }
@@ -142,7 +151,8 @@ struct ServeCli {
     opts: ControllerOptions,
 }
 
-/// The whole controller service for the controller `build` makes: parses the
+/// The whole controller service for the cone-machine controller `build` makes
+/// ([`serve_machine`] for any machine): parses the
 /// command line (or the `MAGLEV_*` environment `maglev run --controller-cmd` sets),
 /// runs until SIGINT/SIGTERM, and returns the exit code (0 clean, 2 failed). Call it
 /// from `main`:
@@ -167,6 +177,18 @@ where
     C: Controller,
     F: FnOnce(&Setup) -> Result<C>,
 {
+    serve_machine::<Cone, ControllerConfig, C, F>(build)
+}
+
+/// [`serve`] for a controller of the machine `M`, whose `[controller]` table is
+/// `CC` (the machine's built-in controller settings).
+pub fn serve_machine<M, CC, C, F>(build: F) -> ExitCode
+where
+    M: Machine,
+    CC: ControllerSettings,
+    C: Controller<M>,
+    F: FnOnce(&Setup<CC>) -> Result<C>,
+{
     use clap::Parser as _;
     let cli = ServeCli::parse();
     init_tracing();
@@ -178,7 +200,7 @@ where
                 .map_or(a.clone(), |f| f.to_string_lossy().into_owned())
         })
         .unwrap_or_else(|| "controller".into());
-    match run(&cli.opts, runner::RUST_SDK, build) {
+    match run::<M, CC, C, F>(&cli.opts, runner::RUST_SDK, build) {
         Ok(s) => {
             eprintln!(
                 "{name}: {} frames, {} late, exec p99 {} ns",
@@ -203,22 +225,46 @@ fn init_tracing() {
         .try_init();
 }
 
-/// The built-in PID controller service (`maglev controller`).
+/// The built-in controller service of the config's machine (`maglev controller`):
+/// the cone machine's PID, the MB motor's velocity feedback.
 pub fn run_builtin(opts: &ControllerOptions) -> Result<ServiceStats> {
-    run(opts, runner::BUILTIN, |s| {
-        PidController::new(s.controller).context("building the controller")
-    })
+    match maglev_plant::registry::machine_of(opts.config.as_deref())? {
+        MachineKind::Cone => run::<Cone, ControllerConfig, _, _>(opts, runner::BUILTIN, |s| {
+            PidController::new(s.controller).context("building the controller")
+        }),
+        MachineKind::MbMotor => run::<
+            maglev_types::MbMotorMachine,
+            crate::mb::MbControllerConfig,
+            _,
+            _,
+        >(opts, runner::BUILTIN, |s| {
+            crate::mb::MbVelocityFeedback::new(s.controller).context("building the controller")
+        }),
+    }
 }
 
 /// Runs the controller service for the controller `build` makes until SIGINT or
 /// SIGTERM; `runner_kind` is announced in the handshake
 /// ([`maglev_types::runner`]).
-pub fn run<C, F>(opts: &ControllerOptions, runner_kind: u32, build: F) -> Result<ServiceStats>
+pub fn run<M, CC, C, F>(
+    opts: &ControllerOptions,
+    runner_kind: u32,
+    build: F,
+) -> Result<ServiceStats>
 where
-    C: Controller,
-    F: FnOnce(&Setup) -> Result<C>,
+    M: Machine,
+    CC: ControllerSettings,
+    C: Controller<M>,
+    F: FnOnce(&Setup<CC>) -> Result<C>,
 {
-    let (mut file, table) = load_file(opts.config.as_ref())?;
+    let (mut file, table) = load_file::<CC>(opts.config.as_ref())?;
+    if file.machine.desc().name != M::DESC.name {
+        anyhow::bail!(
+            "this controller speaks to the {} machine; the run config's `machine` is {}",
+            M::DESC.name,
+            file.machine.name()
+        );
+    }
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
@@ -234,7 +280,7 @@ where
         config_path: opts.config.as_deref(),
     };
     let mut controller = build(&setup)?;
-    let rate = file.controller.rate_hz;
+    let rate = file.controller.rate_hz();
     if !(rate.is_finite() && rate > 0.0) {
         anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");
     }
@@ -267,9 +313,9 @@ where
     let stop = || term.requested();
     let hello_svc = ipc::open_existing::<Handshake>(&node, ns, Stream::Handshake, deadline, &stop)?;
     let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
-    let opened = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)
+    let opened = ipc::open_existing::<M::Sensor>(&node, ns, Stream::Sensor, deadline, &stop)
         .and_then(|s| {
-            ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)
+            ipc::open_existing::<M::Command>(&node, ns, Stream::Command, deadline, &stop)
                 .map(|c| (s, c))
         });
     let (sensor_svc, command_svc) = match opened {
@@ -278,8 +324,13 @@ where
             if matches!(e, ipc::IpcError::Mismatch { .. }) {
                 // Say which contract this controller speaks, so that the plant (and
                 // the launcher) report the mismatch naming both sides.
-                let hello =
-                    Handshake::new(runner_kind, controller.name(), opts.nonce.unwrap_or(0), 0);
+                let hello = Handshake::for_machine(
+                    &M::DESC,
+                    runner_kind,
+                    controller.name(),
+                    opts.nonce.unwrap_or(0),
+                    0,
+                );
                 let _ = ipc::send(&hello_pub, hello);
                 let _ = ipc::update_connections(&hello_pub);
             }
@@ -300,7 +351,8 @@ where
             tracing::warn!("controller: {e}; the loop will retry on each send");
         }
     }
-    let hello = Handshake::new(
+    let hello = Handshake::for_machine(
+        &M::DESC,
         runner_kind,
         controller.name(),
         opts.nonce.unwrap_or(0),
@@ -340,7 +392,7 @@ where
             break;
         }
         // Newest frame; older queued ones are stale (we fell behind) and skipped.
-        let mut frame: Option<SensorFrame> = None;
+        let mut frame: Option<M::Sensor> = None;
         while let Some(f) = ipc::receive(&sensor_sub)? {
             if frame.is_some() {
                 skipped += 1;
@@ -376,26 +428,26 @@ where
             continue;
         };
         let t_recv = now_ns();
-        jitter.record(t_recv.saturating_sub(f.publish_time_ns));
+        let f_pub = f.publish_time_ns();
+        jitter.record(t_recv.saturating_sub(f_pub));
         let mut cmd = controller.step(&f);
-        cmd.tick = f.tick;
-        cmd.frame_publish_time_ns = f.publish_time_ns;
-        cmd.receive_time_ns = t_recv;
-        cmd.publish_time_ns = now_ns();
+        cmd.set_tick(f.tick());
+        cmd.set_frame_publish_time_ns(f_pub);
+        cmd.set_receive_time_ns(t_recv);
+        let cmd_pub = now_ns();
+        cmd.set_publish_time_ns(cmd_pub);
         if !ipc::try_send(&command_pub, cmd) {
             send_failures += 1;
         }
-        exec.record(cmd.publish_time_ns.saturating_sub(t_recv));
+        exec.record(cmd_pub.saturating_sub(t_recv));
         // Realtime only: in lockstep the plant waits for the answer, nothing waits
         // on the clock, and a slow answer is no miss.
-        if run.mode == Mode::Realtime
-            && cmd.publish_time_ns.saturating_sub(f.publish_time_ns) > period_ns
-        {
+        if run.mode == Mode::Realtime && cmd_pub.saturating_sub(f_pub) > period_ns {
             misses += 1;
         }
-        last_pub_ns = f.publish_time_ns;
-        last_tick = f.tick;
-        last_sim_ns = f.sim_time_ns;
+        last_pub_ns = f_pub;
+        last_tick = f.tick();
+        last_sim_ns = f.tick().saturating_mul(period_ns);
         frames += 1;
         if opts.die_after_frames.is_some_and(|n| frames >= n) {
             // Simulated crash: no destructors, iceoryx2 resources left behind.

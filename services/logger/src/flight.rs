@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::RunSection;
-use maglev_types::{ActuatorCommand, Event, PlantTruth, SensorFrame, event_kind, service_id};
+use maglev_types::{Event, Machine, Stamped, event_kind, service_id};
 use serde::Serialize;
 
 use crate::{LoggerConfig, Recorder};
@@ -79,30 +79,30 @@ pub struct FlightReport {
     pub not_captured: u64,
 }
 
-/// The flight recorder of a logger.
-pub struct Flight {
+/// The flight recorder of a logger, for the streams of the machine `M`.
+pub struct Flight<M: Machine> {
     dir: PathBuf,
     cfg: LoggerConfig,
     run: RunSection,
     period_ns: u64,
     window_ticks: u64,
-    sensor: Ring<SensorFrame>,
-    command: Ring<ActuatorCommand>,
-    truth: Ring<PlantTruth>,
+    sensor: Ring<M::Sensor>,
+    command: Ring<M::Command>,
+    truth: Ring<M::Truth>,
     events: Ring<Event>,
     /// The open capture: its file, its last tick, its longest possible last tick.
     active: Option<(Recorder, u64, u64)>,
     report: FlightReport,
 }
 
-impl Flight {
+impl<M: Machine> Flight<M> {
     /// A recorder keeping `cfg.flight_recorder_ms` of each stream (`None` when 0).
     pub fn new(
         dir: PathBuf,
         cfg: &LoggerConfig,
         run: &RunSection,
         period_ns: u64,
-    ) -> Option<Flight> {
+    ) -> Option<Flight<M>> {
         if cfg.flight_recorder_ms == 0 {
             return None;
         }
@@ -128,30 +128,30 @@ impl Flight {
 
     /// A sensor frame.
     #[inline]
-    pub fn sensor(&mut self, f: &SensorFrame) -> Result<()> {
+    pub fn sensor(&mut self, f: &M::Sensor) -> Result<()> {
         self.sensor.push(*f);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(0, f.sim_time_ns, f.publish_time_ns, f)?;
+            r.write(0, f.tick() * self.period_ns, f.publish_time_ns(), f)?;
         }
         Ok(())
     }
 
     /// A command.
     #[inline]
-    pub fn command(&mut self, c: &ActuatorCommand) -> Result<()> {
+    pub fn command(&mut self, c: &M::Command) -> Result<()> {
         self.command.push(*c);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(1, c.tick * self.period_ns, c.publish_time_ns, c)?;
+            r.write(1, c.tick() * self.period_ns, c.publish_time_ns(), c)?;
         }
         Ok(())
     }
 
     /// A truth sample.
     #[inline]
-    pub fn truth(&mut self, t: &PlantTruth) -> Result<()> {
+    pub fn truth(&mut self, t: &M::Truth) -> Result<()> {
         self.truth.push(*t);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(2, t.sim_time_ns, t.publish_time_ns, t)?;
+            r.write(2, t.tick() * self.period_ns, t.publish_time_ns(), t)?;
         }
         Ok(())
     }
@@ -185,15 +185,16 @@ impl Flight {
         std::fs::create_dir_all(&self.dir)
             .with_context(|| format!("creating {}", self.dir.display()))?;
         let file = format!("{tick:012}-{kind}.mcap");
-        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run)?;
+        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run, &M::DESC)?;
+        let p = self.period_ns;
         for f in self.sensor.iter() {
-            r.write(0, f.sim_time_ns, f.publish_time_ns, f)?;
+            r.write(0, f.tick() * p, f.publish_time_ns(), f)?;
         }
         for c in self.command.iter() {
-            r.write(1, c.tick * self.period_ns, c.publish_time_ns, c)?;
+            r.write(1, c.tick() * p, c.publish_time_ns(), c)?;
         }
         for t in self.truth.iter() {
-            r.write(2, t.sim_time_ns, t.publish_time_ns, t)?;
+            r.write(2, t.tick() * p, t.publish_time_ns(), t)?;
         }
         for e in self.events.iter() {
             r.write(4, e.sim_time_ns, e.publish_time_ns, e)?;

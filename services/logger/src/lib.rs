@@ -30,8 +30,8 @@ use maglev_runtime::histlog::HistLogs;
 use maglev_runtime::validate::{Checker, Validate};
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt, watchdog};
 use maglev_types::{
-    ActuatorCommand, Described, Event, LoopStats, PayloadDesc, PlantTruth, SensorFrame, Stream,
-    event_kind, service_id,
+    Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc, Stamped, Stream, event_kind,
+    service_id,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -286,7 +286,12 @@ struct Recorder {
 }
 
 impl Recorder {
-    fn create(path: &Path, cfg: &LoggerConfig, run: &RunSection) -> Result<Self> {
+    fn create(
+        path: &Path,
+        cfg: &LoggerConfig,
+        run: &RunSection,
+        machine: &MachineDesc,
+    ) -> Result<Self> {
         let compression = match cfg.compression.as_str() {
             "zstd" => Some(mcap::Compression::Zstd),
             "lz4" => Some(mcap::Compression::Lz4),
@@ -306,6 +311,7 @@ impl Recorder {
         meta.insert("mode".to_string(), run.mode.as_str().to_string());
         meta.insert("seed".to_string(), run.seed.to_string());
         meta.insert("ticks".to_string(), run.ticks.to_string());
+        meta.insert("machine".to_string(), machine.name.to_string());
         meta.insert(
             "log_time".to_string(),
             "simulated time, ns since the start of the run".to_string(),
@@ -316,9 +322,9 @@ impl Recorder {
         })?;
         let mut ids = [0u16; 5];
         let specs: [(&str, &PayloadDesc); 5] = [
-            (topics::SENSOR, &SensorFrame::DESC),
-            (topics::COMMAND, &ActuatorCommand::DESC),
-            (topics::TRUTH, &PlantTruth::DESC),
+            (topics::SENSOR, machine.sensor),
+            (topics::COMMAND, machine.command),
+            (topics::TRUTH, machine.truth),
             (topics::STATS, &LoopStats::DESC),
             (topics::EVENTS, &Event::DESC),
         ];
@@ -383,6 +389,13 @@ const PLANT_GONE_GRACE_NS: u64 = 300_000_000;
 /// Runs the logger until SIGINT/SIGTERM (or shortly after the plant's death), then
 /// drains, finishes the MCAP and reports.
 pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
+    let kind = maglev_runtime::validate::machine_of(opts.config.as_deref())?;
+    maglev_types::with_machine!(kind, M => run_machine::<M>(opts))
+}
+
+/// [`run`] for the streams of the machine `M`: the logger knows a machine only
+/// through its wire types' field tables.
+pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
@@ -397,9 +410,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     // The plant creates every stream; wait for them.
     let deadline = now_ns() + file.run.connect_timeout_ms.saturating_mul(1_000_000);
     let stop = || term.requested();
-    let s_svc = ipc::open_existing::<SensorFrame>(&node, ns, Stream::Sensor, deadline, &stop)?;
-    let c_svc = ipc::open_existing::<ActuatorCommand>(&node, ns, Stream::Command, deadline, &stop)?;
-    let t_svc = ipc::open_existing::<PlantTruth>(&node, ns, Stream::Truth, deadline, &stop)?;
+    let s_svc = ipc::open_existing::<M::Sensor>(&node, ns, Stream::Sensor, deadline, &stop)?;
+    let c_svc = ipc::open_existing::<M::Command>(&node, ns, Stream::Command, deadline, &stop)?;
+    let t_svc = ipc::open_existing::<M::Truth>(&node, ns, Stream::Truth, deadline, &stop)?;
     let st_svc = ipc::open_existing::<LoopStats>(&node, ns, Stream::Stats, deadline, &stop)?;
     let ev_svc = ipc::open_existing::<Event>(&node, ns, Stream::Events, deadline, &stop)?;
     // Sensor last: the plant starts its clock once the sensor stream has its
@@ -415,7 +428,7 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let c_sub = ipc::subscriber(&c_svc, ns, Stream::Command)?;
     let s_sub = ipc::subscriber(&s_svc, ns, Stream::Sensor)?;
     let mcap_path = opts.out.join("run.mcap");
-    let mut rec = Recorder::create(&mcap_path, &cfg, &file.run)?;
+    let mut rec = Recorder::create(&mcap_path, &cfg, &file.run, &M::DESC)?;
     let (hist_logs, hists) =
         HistLogs::start("logger", &["jitter", "exec"], Some(&opts.out), now_ns())?;
     let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
@@ -453,9 +466,9 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
     let budgeted = cfg.max_full_rate_mb > 0 || cfg.max_total_mb > 0;
     let mut passes = 0u64;
     let mut max_batch = 0u64;
-    let mut flight = flight::Flight::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
+    let mut flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
     let mut drain = |rec: &mut Recorder,
-                     fl: &mut Option<flight::Flight>,
+                     fl: &mut Option<flight::Flight<M>>,
                      sl: &mut StreamLog,
                      cl: &mut StreamLog,
                      tl: &mut StreamLog|
@@ -477,27 +490,29 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
         }
         let every = rec.every;
         while let Some(f) = ipc::receive(&s_sub)? {
-            sl.see(f.tick);
+            let tick = f.tick();
+            sl.see(tick);
             if let Some(fr) = fl.as_mut() {
                 fr.sensor(&f)?;
             }
-            if every == 1 || (every > 1 && f.tick.is_multiple_of(every)) {
-                rec.write(0, f.sim_time_ns, f.publish_time_ns, &f)?;
+            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                rec.write(0, tick * period_ns, f.publish_time_ns(), &f)?;
                 if every == 1 {
-                    rec.last_full_rate[0] = f.tick;
+                    rec.last_full_rate[0] = tick;
                 }
             }
             n += 1;
         }
         while let Some(c) = ipc::receive(&c_sub)? {
-            cl.see(c.tick);
+            let tick = c.tick();
+            cl.see(tick);
             if let Some(fr) = fl.as_mut() {
                 fr.command(&c)?;
             }
-            if every == 1 || (every > 1 && c.tick.is_multiple_of(every)) {
-                rec.write(1, c.tick * period_ns, c.publish_time_ns, &c)?;
+            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                rec.write(1, tick * period_ns, c.publish_time_ns(), &c)?;
                 if every == 1 {
-                    rec.last_full_rate[1] = c.tick;
+                    rec.last_full_rate[1] = tick;
                 }
             }
             n += 1;
@@ -508,12 +523,13 @@ pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
             every.max(truth_every)
         };
         while let Some(t) = ipc::receive(&t_sub)? {
-            tl.see(t.tick);
+            let tick = t.tick();
+            tl.see(tick);
             if let Some(fr) = fl.as_mut() {
                 fr.truth(&t)?;
             }
-            if every != 0 && t.tick.is_multiple_of(truth_every) {
-                rec.write(2, t.sim_time_ns, t.publish_time_ns, &t)?;
+            if every != 0 && tick.is_multiple_of(truth_every) {
+                rec.write(2, tick * period_ns, t.publish_time_ns(), &t)?;
             } else {
                 truth_skipped += 1;
             }

@@ -406,7 +406,14 @@ fn allocation(as_json: bool, config: Option<PathBuf>, out: &mut dyn Write) -> Re
         config,
         ..crate::launcher::RunRequest::default()
     })?;
-    let c = &resolved.controller;
+    let c: maglev_controller::ControllerConfig = match resolved.machine {
+        maglev_types::MachineKind::Cone => resolved.controller_config()?,
+        #[allow(unreachable_patterns)]
+        other => anyhow::bail!(
+            "`maglev model allocation` is the cone machine's current allocation; the config's machine is {}",
+            other.name()
+        ),
+    };
     let view = maglev_controller::MachineView::new(&c.nominal, c.allocation, c.current_limit_a)
         .context("building the nominal model")?;
     let j = view.to_json();
@@ -519,6 +526,10 @@ fn significant(v: f64, digits: i32) -> String {
 }
 
 fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
+    let path = crate::scenario::scenario_path(&args.scenario)?;
+    if crate::scenario::scenario_machine(&path)? == maglev_types::MachineKind::MbMotor {
+        return simulate_mb(args, &path, out);
+    }
     let mut scenario = Scenario::resolve(&args.scenario)?;
     if let Some(d) = args.duration {
         let max_s = maglev_runtime::config::MAX_DURATION_S;
@@ -558,6 +569,116 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
         writeln!(out, "{}", serde_json::to_string_pretty(&metrics)?)?;
     } else {
         print_summary(&metrics, out)?;
+    }
+    Ok(0)
+}
+
+/// `maglev simulate` of an MB motor scenario: its figures, the trace, and for a
+/// passive impulse scenario the damping ratio against the impulse.
+fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write) -> Result<u8> {
+    use crate::mb_scenario::{MbAnalysis, MbScenario};
+    use crate::plot::{Line, Panel};
+    let s = MbScenario::load(path)?;
+    if let Some(d) = args.duration {
+        let max_s = maglev_runtime::config::MAX_DURATION_S;
+        if !(d > 0.0 && d <= max_s) {
+            bail!(
+                "--duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
+            );
+        }
+    }
+    let seed = args.seed.unwrap_or(s.seed);
+    let o = crate::mb_scenario::run(&s, seed, args.duration)
+        .with_context(|| format!("scenario {}", s.name))?;
+    let mut metrics = o.metrics.clone();
+    metrics["digest"] = serde_json::json!(o.digest);
+    let passive_impulse =
+        matches!(s.analysis, MbAnalysis::Impulse { controller: false }) && !s.plant.damper.enabled;
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut files = Vec::new();
+        let (x_label, y_label, csv_head) = match s.analysis {
+            MbAnalysis::Impulse { .. } => {
+                ("time [s]", "axis X at the upper bearing [m]", "t_s,x_m")
+            }
+            MbAnalysis::Runup => ("speed [rpm]", "run-out [m]", "speed_rpm,runout_m"),
+        };
+        let csv = dir.join(format!("{}.csv", s.name));
+        let mut text = format!("{csv_head}\n");
+        for (a, b) in &o.trace {
+            text.push_str(&format!("{a:e},{b:e}\n"));
+        }
+        std::fs::write(&csv, text).with_context(|| format!("writing {}", csv.display()))?;
+        files.push(csv);
+        let png = dir.join(format!("{}.png", s.name));
+        let limit = match s.analysis {
+            MbAnalysis::Runup => Some((s.plant.runout_limit_m, "run-out target".to_string())),
+            MbAnalysis::Impulse { .. } => None,
+        };
+        crate::plot::xy_plot(
+            &png,
+            &format!("{} — {}", s.name, s.description),
+            x_label,
+            &[Panel {
+                y_label: y_label.into(),
+                lines: vec![Line {
+                    label: s.name.clone(),
+                    points: o.trace.clone(),
+                }],
+                limit,
+                show_limit_range: false,
+            }],
+        )?;
+        files.push(png);
+        if passive_impulse {
+            // The pivot's Coulomb friction makes the measured damping depend on the
+            // amplitude: ζ against the first peak over two decades of impulse.
+            let impulses = [3e-5, 1e-4, 3e-4, 1e-3, 2e-3];
+            let pts = maglev_plant::mb_motor::analysis::damping_vs_impulse(&s.plant, &impulses)?;
+            metrics["damping_vs_impulse"] = serde_json::json!(pts
+                .iter()
+                .map(|p| serde_json::json!({"impulse_n_s": p.impulse_n_s, "first_peak_m": p.first_peak_m,
+                    "natural_frequency_hz": p.natural_frequency_hz, "damping_ratio": p.damping_ratio}))
+                .collect::<Vec<_>>());
+            let png = dir.join("damping-vs-amplitude.png");
+            crate::plot::xy_plot(
+                &png,
+                "MB motor, passive: damping ratio against the impulse's first peak",
+                "first peak at the upper probe plane [m]",
+                &[Panel {
+                    y_label: "damping ratio ζ [1]".into(),
+                    lines: vec![Line {
+                        label: "log decrement, first 4 cycles".into(),
+                        points: pts
+                            .iter()
+                            .map(|p| (p.first_peak_m, p.damping_ratio))
+                            .collect(),
+                    }],
+                    limit: Some((0.0655, "seed: 0.0655".into())),
+                    show_limit_range: false,
+                }],
+            )?;
+            files.push(png);
+        }
+        let mj = dir.join("metrics.json");
+        std::fs::write(&mj, serde_json::to_string_pretty(&metrics)? + "\n")
+            .with_context(|| format!("writing {}", mj.display()))?;
+        files.push(mj);
+        if !args.json {
+            writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
+        }
+    }
+    if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&metrics)?)?;
+    } else {
+        writeln!(out, "scenario {} (mb-motor): {}", s.name, s.description)?;
+        if let Some(m) = metrics.as_object() {
+            for (k, v) in m {
+                if !v.is_array() && !v.is_object() {
+                    writeln!(out, "{k:<34} {v}")?;
+                }
+            }
+        }
     }
     Ok(0)
 }
@@ -782,20 +903,16 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
     match r["stable"].as_bool() {
         None if r["incomplete"].is_string() => writeln!(
             out,
-            "rotor: NO VERDICT: {}; up to then max r {:.3e} m, max tilt {:.3e} rad, max |z| {:.3e} m",
+            "rotor: NO VERDICT: {}; up to then {}",
             r["incomplete"].as_str().unwrap_or(""),
-            r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-            r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-            r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+            crate::report::excursions_text(r, false),
         )?,
         None => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
         Some(stable) => writeln!(
             out,
-            "rotor: {} (max r {:.3e} m, max tilt {:.3e} rad, max |z| {:.3e} m); stale ticks {}, safe-state ticks {}; lost samples {}",
+            "rotor: {} ({}); stale ticks {}, safe-state ticks {}; lost samples {}",
             if stable { "STABLE" } else { "NOT STABLE" },
-            r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-            r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-            r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
+            crate::report::excursions_text(r, false),
             r["stale_ticks"],
             r["safe_state_ticks"],
             lost_text(r)
@@ -893,7 +1010,7 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
     if !r["stable"].is_null() {
         writeln!(
             out,
-            "commands: {} rejected (not from the bound controller), {} rejected as non-finite, {} clamped to the thermal limit",
+            "commands: {} rejected (not from the bound controller), {} rejected as non-finite, {} clamped to the actuator limit",
             n(&k["rejected"]),
             n(&k["invalid"]),
             n(&k["clamped"])

@@ -9,8 +9,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use maglev_controller::ControllerConfig;
-use maglev_plant::PlantConfig;
+use maglev_plant::PlantModel;
 use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RestartPolicy, RtSection, RunSection};
 use serde::{Deserialize, Serialize};
@@ -19,11 +18,15 @@ use toml::{Table, Value as TomlValue};
 
 use crate::run_report::{ExitRecord, LauncherRecord, RestartRecord};
 use crate::scenario::Scenario;
+use maglev_types::MachineKind;
 
 /// A run configuration file (`deploy/default.toml`).
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 struct RunFile {
+    /// The machine (`cone`, the default): which plant model `[plant]` configures
+    /// and which built-in controller `[controller]` does. A scenario names its own.
+    machine: Option<MachineKind>,
     /// Scenario whose plant and controller configuration the run starts from.
     scenario: Option<String>,
     /// Variant of that scenario (default: its first run).
@@ -43,12 +46,17 @@ struct RunFile {
 /// The fully resolved configuration every child reads (`DIR/config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ResolvedRun {
+    /// The machine: which plant model `[plant]` configures.
+    #[serde(default)]
+    pub machine: MachineKind,
     /// `[run]`.
     pub run: RunSection,
-    /// `[plant]`.
-    pub plant: PlantConfig,
-    /// `[controller]`.
-    pub controller: ControllerConfig,
+    /// `[plant]`: the machine's plant model configuration, every field written out
+    /// (read it typed with [`ResolvedRun::plant_config`]).
+    pub plant: Table,
+    /// `[controller]`: the machine's built-in controller settings, every field
+    /// written out ([`ResolvedRun::controller_config`]).
+    pub controller: Table,
     /// `[logger]`.
     pub logger: maglev_logger::LoggerConfig,
     /// `[rt]`.
@@ -129,30 +137,40 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
             ..RunFile::default()
         },
     };
-    let (mut plant, mut controller) = match &file.scenario {
+    let (machine, mut plant, mut controller) = match &file.scenario {
         Some(name) => {
-            let s = Scenario::resolve(name)?;
-            let spec = match &file.variant {
-                Some(v) => s
-                    .runs
-                    .iter()
-                    .find(|r| &r.name == v)
-                    .with_context(|| format!("scenario {name} has no variant {v}"))?,
-                None => s.runs.first().context("scenario without runs")?,
-            };
-            (to_table(&spec.plant)?, to_table(&spec.controller)?)
+            let (machine, plant, controller) =
+                Scenario::resolve_tables(name, file.variant.as_deref())?;
+            if let Some(m) = file.machine.filter(|m| *m != machine) {
+                bail!(
+                    "scenario {name} is a scenario of the {} machine, but `machine` = \"{}\"",
+                    machine.name(),
+                    m.name()
+                );
+            }
+            (machine, plant, controller)
         }
-        None => (
-            to_table(&PlantConfig::default())?,
-            to_table(&ControllerConfig::default())?,
-        ),
+        None => {
+            let machine = file.machine.unwrap_or_default();
+            crate::with_run!(machine, R => (
+                machine,
+                to_table(&<<R as crate::machines::MachineRun>::Model as PlantModel>::Config::default())?,
+                to_table(&<R as crate::machines::MachineRun>::ControllerConfig::default())?,
+            ))
+        }
     };
     merge(&mut plant, &file.plant);
     merge(&mut controller, &file.controller);
-    let plant: PlantConfig = TomlValue::Table(plant).try_into().context("[plant]")?;
-    let controller: ControllerConfig = TomlValue::Table(controller)
-        .try_into()
-        .context("[controller]")?;
+    // Parsed typed (unknown keys and wrong types are errors naming the table),
+    // then written out again with every field.
+    let (plant, controller, control_rate_hz) = crate::with_run!(machine, R => {
+        use crate::machines::MachineRun;
+        let p: <<R as MachineRun>::Model as PlantModel>::Config =
+            TomlValue::Table(plant).try_into().context("[plant]")?;
+        let c: <R as MachineRun>::ControllerConfig =
+            TomlValue::Table(controller).try_into().context("[controller]")?;
+        (to_table(&p)?, to_table(&c)?, R::control_rate_hz(&p))
+    });
     let mut run: RunSection = TomlValue::Table(file.run.clone())
         .try_into()
         .context("[run]")?;
@@ -178,7 +196,7 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
                     "the duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
                 );
             }
-            (d * plant.control_rate_hz).round() as u64
+            (d * control_rate_hz).round() as u64
         }
         (None, None, None) => run.ticks,
     };
@@ -188,6 +206,7 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         None => format!("run-{}-{}", std::process::id(), maglev_runtime::now_ns()),
     };
     let resolved = ResolvedRun {
+        machine,
         run,
         plant,
         controller,
@@ -203,10 +222,17 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
 /// same range checks each service applies to its tables, and builds the plant
 /// model and the built-in controller once (what each service will do first).
 pub fn validate(r: &ResolvedRun, file: Option<&Path>) -> Result<()> {
+    crate::with_run!(r.machine, R => validate_as::<R>(r, file))
+}
+
+fn validate_as<R: crate::machines::MachineRun>(r: &ResolvedRun, file: Option<&Path>) -> Result<()> {
+    use maglev_controller::ControllerSettings;
     use maglev_runtime::validate::{Invalid, check};
+    let plant: <R::Model as PlantModel>::Config = r.plant_config()?;
+    let controller: R::ControllerConfig = r.controller_config()?;
     let mut violations = check(&r.run, "run");
-    violations.extend(check(&r.plant, "plant"));
-    violations.extend(check(&r.controller, "controller"));
+    violations.extend(check(&plant, "plant"));
+    violations.extend(check(&controller, "controller"));
     violations.extend(check(&r.logger, "logger"));
     violations.extend(check(&r.rt, "rt"));
     if !violations.is_empty() {
@@ -217,18 +243,68 @@ pub fn validate(r: &ResolvedRun, file: Option<&Path>) -> Result<()> {
         .into());
     }
     let from = file.map_or("the defaults".to_string(), |p| p.display().to_string());
-    if (r.plant.control_rate_hz - r.controller.rate_hz).abs() > 1e-9 {
+    let plant_hz = R::control_rate_hz(&plant);
+    if (plant_hz - controller.rate_hz()).abs() > 1e-9 {
         bail!(
             "{from}: `plant.control_rate_hz` = {} differs from `controller.rate_hz` = {}: the two must be equal",
-            r.plant.control_rate_hz,
-            r.controller.rate_hz
+            plant_hz,
+            controller.rate_hz()
         );
     }
-    maglev_plant::Plant::new(&r.plant, r.run.seed)
+    R::Model::new(&plant, r.run.seed)
         .with_context(|| format!("{from}: [plant] does not make a plant model"))?;
-    maglev_controller::PidController::new(&r.controller)
+    R::builtin(&controller)
         .with_context(|| format!("{from}: [controller] does not make a controller"))?;
     Ok(())
+}
+
+impl ResolvedRun {
+    /// `[plant]` as the machine's typed configuration.
+    pub fn plant_config<C: serde::de::DeserializeOwned>(&self) -> Result<C> {
+        TomlValue::Table(self.plant.clone())
+            .try_into()
+            .with_context(|| format!("[plant] of the {} machine", self.machine.name()))
+    }
+
+    /// `[controller]` as the machine's typed built-in controller settings.
+    pub fn controller_config<C: serde::de::DeserializeOwned>(&self) -> Result<C> {
+        TomlValue::Table(self.controller.clone())
+            .try_into()
+            .with_context(|| format!("[controller] of the {} machine", self.machine.name()))
+    }
+
+    /// The plant's control rate, Hz (every machine's `[plant] control_rate_hz`).
+    pub fn control_rate_hz(&self) -> f64 {
+        self.plant
+            .get("control_rate_hz")
+            .and_then(TomlValue::as_float)
+            .unwrap_or(f64::NAN)
+    }
+
+    /// The control period, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.control_rate_hz()
+    }
+
+    /// The limits of the machine's excursions (NaN when `[plant]` does not parse).
+    pub fn limits(&self) -> [f64; maglev_types::MAX_EXCURSIONS] {
+        crate::with_run!(self.machine, R => {
+            use crate::machines::MachineRun;
+            self.plant_config::<<<R as MachineRun>::Model as PlantModel>::Config>()
+                .map(|c| <R as MachineRun>::Model::limits_of(&c))
+                .unwrap_or([f64::NAN; maglev_types::MAX_EXCURSIONS])
+        })
+    }
+
+    /// One line on the plant's set-up, for the report.
+    pub fn describe_plant(&self) -> String {
+        crate::with_run!(self.machine, R => {
+            use crate::machines::MachineRun;
+            self.plant_config::<<<R as MachineRun>::Model as PlantModel>::Config>()
+                .map(|c| R::describe(&c))
+                .unwrap_or_else(|e| format!("{e:#}"))
+        })
+    }
 }
 
 /// Runs `f` on a helper thread and waits at most `limit` for it (`None`: timed out;
@@ -301,18 +377,13 @@ pub fn controller_command(program: Option<&str>, env: &ControllerEnv<'_>) -> Res
 /// for controllers in other languages (`MAGLEV_MACHINE`; the same as `maglev model
 /// allocation --json`).
 pub fn write_machine(dir: &Path, resolved: &ResolvedRun) -> Result<()> {
-    let machine = maglev_controller::MachineView::new(
-        &resolved.controller.nominal,
-        resolved.controller.allocation,
-        resolved.controller.current_limit_a,
-    )
-    .context("[controller] nominal model")?;
+    let view = crate::with_run!(resolved.machine, R => {
+        use crate::machines::MachineRun;
+        R::machine_view(&resolved.controller_config::<<R as MachineRun>::ControllerConfig>()?)?
+    });
     let path = dir.join("machine.json");
-    std::fs::write(
-        &path,
-        serde_json::to_string_pretty(&machine.to_json())? + "\n",
-    )
-    .with_context(|| format!("writing {}", path.display()))
+    std::fs::write(&path, serde_json::to_string_pretty(&view)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// A random nonce for the handshake (from the kernel's random source; the clock
@@ -767,7 +838,7 @@ pub fn run_resolved(
         }
     }
 
-    let period_s = 1.0 / resolved.plant.control_rate_hz;
+    let period_s = resolved.period_s();
     let expected_s = resolved.run.ticks as f64 * period_s;
     let own_bar = supervisor.bar(resolved);
     let supervised_bar = own_bar.is_some() && !req.quiet;

@@ -1,7 +1,7 @@
 //! # maglev: launcher and in-process simulator of maglev-rt
 //!
 //! The `maglev` binary's library: scenario files ([`scenario`]), the closed loop in
-//! one process ([`sim`]), scenario metrics ([`metrics`]), CSV and PNG outputs
+//! one process ([`sim`]), the machines it runs ([`machines`]), scenario metrics ([`metrics`]), CSV and PNG outputs
 //! ([`output`], [`plot`]), the multi-process launcher ([`launcher`], `maglev run`), replay of a
 //! recording ([`replay`]), long supervised runs ([`soak`]) and the command line
 //! ([`cli`]). `main` only parses the
@@ -9,6 +9,8 @@
 
 pub mod cli;
 pub mod launcher;
+pub mod machines;
+pub mod mb_scenario;
 pub mod metrics;
 pub mod output;
 pub mod plot;

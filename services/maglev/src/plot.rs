@@ -91,6 +91,11 @@ const COLORS: [RGBColor; 6] = [
 
 /// Draws `panels` stacked vertically, sharing the time axis, into a PNG at `path`.
 pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
+    xy_plot(path, title, "time [s]", panels)
+}
+
+/// [`time_plot`] with another quantity on the shared x axis (`x_label`).
+pub fn xy_plot(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(), PlotError> {
     ensure_font()?;
     let name = path.display().to_string();
     let err = |e: &dyn std::fmt::Display| PlotError::Draw {
@@ -147,7 +152,7 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
             .map_err(|e| err(&e))?;
         chart
             .configure_mesh()
-            .x_desc("time [s]")
+            .x_desc(x_label)
             .y_desc(panel.y_label.as_str())
             .y_label_formatter(&|v| {
                 if v.abs() < zero_below {

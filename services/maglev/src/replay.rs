@@ -16,18 +16,18 @@ use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use maglev_controller::{Controller, PidController};
-use maglev_types::desc::Described;
-use maglev_types::{ActuatorCommand, Event, SensorFrame, event_kind};
+use maglev_controller::Controller;
+use maglev_types::desc::{Described, Scalar};
+use maglev_types::{Cone, Event, Machine, Stamped, event_kind};
 use serde::Serialize;
 
-/// A recording as replay reads it.
-#[derive(Debug, Clone, Default)]
-pub struct Recording {
+/// A recording of a run of the machine `M` as replay reads it.
+#[derive(Debug, Clone)]
+pub struct Recording<M: Machine = Cone> {
     /// Sensor frames by tick.
-    pub frames: HashMap<u64, SensorFrame>,
+    pub frames: HashMap<u64, M::Sensor>,
     /// Commands in the order they were recorded.
-    pub commands: Vec<ActuatorCommand>,
+    pub commands: Vec<M::Command>,
     /// Host publish times of the launcher's `controller_restarted` events, ns.
     pub restarts_ns: Vec<u64>,
     /// The last tick recorded at full rate, when a disk budget reduced the
@@ -36,6 +36,18 @@ pub struct Recording {
     /// The file ends in the middle of a record (a killed logger, a cut copy): what
     /// was read before is replayed.
     pub truncated: Option<String>,
+}
+
+impl<M: Machine> Default for Recording<M> {
+    fn default() -> Self {
+        Recording {
+            frames: HashMap::new(),
+            commands: Vec::new(),
+            restarts_ns: Vec::new(),
+            full_rate_until: None,
+            truncated: None,
+        }
+    }
 }
 
 /// How a segment ended.
@@ -176,37 +188,51 @@ impl ReplayOutcome {
     }
 }
 
-/// The fields of two commands that differ in any bit (timestamps excluded).
-fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
+/// The host stamps a replay does not compare.
+const HOST_STAMPS: [&str; 3] = [
+    "frame_publish_time_ns",
+    "receive_time_ns",
+    "publish_time_ns",
+];
+
+/// The fields of two commands that differ in any bit (host timestamps excluded),
+/// named from the command's field table: `name` or `name[i]`, with both values.
+fn differing<C: Described>(a: &C, b: &C) -> Vec<String> {
+    let (mut ca, mut cb) = (Vec::new(), Vec::new());
+    a.write_cdr(&mut ca);
+    b.write_cdr(&mut cb);
+    let show = |kind: Scalar, name: &str, bits: u64| match kind {
+        Scalar::F64 => format!("{:e}", f64::from_bits(bits)),
+        _ if name == "status" => format!("{bits:#x}"),
+        _ => bits.to_string(),
+    };
     let mut d = Vec::new();
-    if a.tick != b.tick {
-        d.push(format!("tick (recorded {}, replayed {})", a.tick, b.tick));
-    }
-    for i in 0..a.control_currents_a.len() {
-        if a.control_currents_a[i].to_bits() != b.control_currents_a[i].to_bits() {
-            d.push(format!(
-                "control_currents_a[{i}] (recorded {:e}, replayed {:e})",
-                a.control_currents_a[i], b.control_currents_a[i]
-            ));
+    for f in C::DESC
+        .fields
+        .iter()
+        .filter(|f| !HOST_STAMPS.contains(&f.name))
+    {
+        let (Some(x), Some(y)) = (
+            maglev_types::cdr::field_bits(f, &ca),
+            maglev_types::cdr::field_bits(f, &cb),
+        ) else {
+            d.push(format!("{} (not decodable)", f.name));
+            continue;
+        };
+        for (i, (u, v)) in x.iter().zip(&y).enumerate() {
+            if u != v {
+                let name = if f.array {
+                    format!("{}[{i}]", f.name)
+                } else {
+                    f.name.to_string()
+                };
+                d.push(format!(
+                    "{name} (recorded {}, replayed {})",
+                    show(f.kind, f.name, *u),
+                    show(f.kind, f.name, *v)
+                ));
+            }
         }
-    }
-    if a.axial_imbalance_a.to_bits() != b.axial_imbalance_a.to_bits() {
-        d.push(format!(
-            "axial_imbalance_a (recorded {:e}, replayed {:e})",
-            a.axial_imbalance_a, b.axial_imbalance_a
-        ));
-    }
-    if a.controller_id != b.controller_id {
-        d.push("controller_id".to_string());
-    }
-    if a.status != b.status {
-        d.push(format!(
-            "status (recorded {:#x}, replayed {:#x})",
-            a.status, b.status
-        ));
-    }
-    if a.reserved != b.reserved {
-        d.push("reserved".to_string());
     }
     d
 }
@@ -215,7 +241,7 @@ fn differing(a: &ActuatorCommand, b: &ActuatorCommand) -> Vec<String> {
 /// streaming the file (chunk by chunk, never the whole file in memory). A truncated
 /// file gives what was read before the damage, and says so; a file that is not
 /// MCAP, or a message that does not decode, is an error naming the file.
-pub fn read_recording(dir: &Path) -> Result<Recording> {
+pub fn read_recording<M: Machine>(dir: &Path) -> Result<Recording<M>> {
     use std::io::Read as _;
     let mcap_path = dir.join("run.mcap");
     let mut file = std::fs::File::open(&mcap_path)
@@ -230,7 +256,7 @@ pub fn read_recording(dir: &Path) -> Result<Recording> {
     let mut reader = mcap::sans_io::LinearReader::new_with_options(
         mcap::sans_io::LinearReaderOptions::default().with_skip_start_magic(true),
     );
-    let mut rec = Recording::default();
+    let mut rec = Recording::<M>::default();
     // Channel id → (topic, message encoding).
     let mut channels: HashMap<u16, (String, String)> = HashMap::new();
     let wanted = [
@@ -290,12 +316,12 @@ pub fn read_recording(dir: &Path) -> Result<Recording> {
         let at = || format!("{}: a message on {topic}", mcap_path.display());
         match topic {
             maglev_logger::topics::SENSOR => {
-                let f = SensorFrame::read_cdr(&data).with_context(at)?;
-                rec.frames.insert(f.tick, f);
+                let f = M::Sensor::read_cdr(&data).with_context(at)?;
+                rec.frames.insert(f.tick(), f);
             }
             maglev_logger::topics::COMMAND => {
                 rec.commands
-                    .push(ActuatorCommand::read_cdr(&data).with_context(at)?);
+                    .push(M::Command::read_cdr(&data).with_context(at)?);
             }
             _ => {
                 let e = Event::read_cdr(&data).with_context(at)?;
@@ -314,28 +340,27 @@ pub fn read_recording(dir: &Path) -> Result<Recording> {
 
 /// A controller a replay drives: the built-in or any Rust [`Controller`] in this
 /// process, or a controller process over iceoryx2 in lockstep.
-pub trait ReplayTarget {
+pub trait ReplayTarget<M: Machine = Cone> {
     /// The command for `frame` (its `tick` set to the frame's).
-    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand>;
+    fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command>;
 }
 
 /// A [`Controller`] in this process as a replay target.
-pub struct InProcess(pub Box<dyn Controller>);
+pub struct InProcess<M: Machine = Cone>(pub Box<dyn Controller<M>>);
 
-impl ReplayTarget for InProcess {
-    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand> {
-        let mut cmd = self.0.step(frame);
-        cmd.tick = frame.tick;
-        Ok(cmd)
+impl<M: Machine> ReplayTarget<M> for InProcess<M> {
+    fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
+        // The runner's part of the answer, as in every loop.
+        Ok(crate::sim::answer(self.0.as_mut(), frame))
     }
 }
 
 /// Replays `rec`, one segment per controller process, each through a fresh target
 /// from `fresh`.
-pub fn replay(
-    rec: &Recording,
+pub fn replay<M: Machine>(
+    rec: &Recording<M>,
     controller: &str,
-    fresh: &mut dyn FnMut() -> Result<Box<dyn ReplayTarget>>,
+    fresh: &mut dyn FnMut() -> Result<Box<dyn ReplayTarget<M>>>,
 ) -> Result<ReplayOutcome> {
     let mut out = ReplayOutcome {
         controller: controller.to_string(),
@@ -344,27 +369,27 @@ pub fn replay(
         ..ReplayOutcome::default()
     };
     let cut = rec.full_rate_until.unwrap_or(u64::MAX);
-    let commands: Vec<ActuatorCommand> = rec
+    let commands: Vec<M::Command> = rec
         .commands
         .iter()
-        .filter(|c| c.tick <= cut)
+        .filter(|c| c.tick() <= cut)
         .copied()
         .collect();
     out.full_rate_until = rec.full_rate_until;
     out.truncated = rec.truncated.clone();
     out.beyond_full_rate = out.commands - commands.len() as u64;
-    let answered: HashSet<u64> = commands.iter().map(|c| c.tick).collect();
+    let answered: HashSet<u64> = commands.iter().map(|c| c.tick()).collect();
     let frames_in_span = rec.frames.keys().filter(|&&t| t <= cut).count() as u64;
     out.unanswered_frames = frames_in_span.saturating_sub(answered.len() as u64);
     // Split at the restarts: a command published after restart i belongs to the
     // (i+1)-th controller process.
-    let mut segments: Vec<&[ActuatorCommand]> = Vec::new();
+    let mut segments: Vec<&[M::Command]> = Vec::new();
     let mut start = 0;
     for &t in &rec.restarts_ns {
         let end = start
             + commands[start..]
                 .iter()
-                .position(|c| c.publish_time_ns > t)
+                .position(|c| c.publish_time_ns() > t)
                 .unwrap_or(commands.len() - start);
         if end > start {
             segments.push(&commands[start..end]);
@@ -377,38 +402,34 @@ pub fn replay(
     for seg in segments {
         let mut target = fresh()?;
         let mut s = Segment {
-            first_tick: seg.first().map_or(0, |c| c.tick),
-            last_tick: seg.last().map_or(0, |c| c.tick),
+            first_tick: seg.first().map_or(0, |c| c.tick()),
+            last_tick: seg.last().map_or(0, |c| c.tick()),
             commands: seg.len() as u64,
             reproduced: 0,
             end: SegmentEnd::Complete,
         };
         let mut last_ok: Option<u64> = None;
         for (i, recorded) in seg.iter().enumerate() {
-            let Some(frame) = rec.frames.get(&recorded.tick) else {
-                s.end = SegmentEnd::MissingFrame {
-                    tick: recorded.tick,
-                };
+            let tick = recorded.tick();
+            let Some(frame) = rec.frames.get(&tick) else {
+                s.end = SegmentEnd::MissingFrame { tick };
                 out.missing_frames += 1;
-                out.missing_frame.get_or_insert(recorded.tick);
+                out.missing_frame.get_or_insert(tick);
                 out.excluded += (seg.len() - i) as u64;
                 break;
             };
             let cmd = target
                 .answer(frame)
-                .with_context(|| format!("replaying tick {}", recorded.tick))?;
+                .with_context(|| format!("replaying tick {tick}"))?;
             out.replayed += 1;
             let d = differing(recorded, &cmd);
             if d.is_empty() {
                 s.reproduced += 1;
-                last_ok = Some(recorded.tick);
+                last_ok = Some(tick);
             } else {
                 out.first_divergence
-                    .get_or_insert_with(|| (recorded.tick, d.clone()));
-                s.end = SegmentEnd::Diverged {
-                    tick: recorded.tick,
-                    fields: d,
-                };
+                    .get_or_insert_with(|| (tick, d.clone()));
+                s.end = SegmentEnd::Diverged { tick, fields: d };
                 break;
             }
         }
@@ -429,16 +450,30 @@ pub fn replay(
 /// `config.toml`, in this process.
 pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
     let cfg = crate::report::read_config(dir)?;
-    let rec = read_recording(dir)?;
-    replay(&rec, "built-in PID, in process", &mut || {
-        let c = PidController::new(&cfg.controller).context("building the controller")?;
-        Ok(Box::new(InProcess(Box::new(c))) as Box<dyn ReplayTarget>)
+    crate::with_run!(cfg.machine, R => replay_builtin_as::<R>(dir, &cfg))
+}
+
+fn replay_builtin_as<R: crate::machines::MachineRun>(
+    dir: &Path,
+    cfg: &crate::launcher::ResolvedRun,
+) -> Result<ReplayOutcome> {
+    type W<R> = <<R as crate::machines::MachineRun>::Model as maglev_plant::PlantModel>::Machine;
+    let ccfg: R::ControllerConfig = cfg.controller_config()?;
+    let rec = read_recording::<W<R>>(dir)?;
+    let name = format!(
+        "built-in controller of the {} machine, in process",
+        cfg.machine.name()
+    );
+    replay(&rec, &name, &mut || {
+        let c = R::builtin(&ccfg)?;
+        Ok(Box::new(InProcess::<W<R>>(Box::new(c))) as Box<dyn ReplayTarget<W<R>>>)
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maglev_types::{ActuatorCommand, SensorFrame};
 
     /// A controller whose answer is the frame's tick as a current.
     struct Echo(u64);
@@ -456,7 +491,7 @@ mod tests {
     }
 
     fn recording(ticks: &[u64], restart_after: Option<usize>) -> Recording {
-        let mut rec = Recording::default();
+        let mut rec = Recording::<Cone>::default();
         let mut seen = 0u64;
         for (i, &t) in ticks.iter().enumerate() {
             rec.frames.insert(

@@ -17,9 +17,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use maglev_runtime::{Mode, ipc, now_ns};
-use maglev_types::{
-    ActuatorCommand, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, PlantTruth, SensorFrame, Stream,
-};
+use maglev_types::{Cone, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, Machine, Stamped, Stream};
 
 use crate::launcher::{ControllerEnv, Proc};
 use crate::replay::ReplayTarget;
@@ -31,7 +29,7 @@ type Factory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactor
 >;
 
 /// The streams of the replay's namespace, shared by the processes it starts.
-pub struct Harness {
+pub struct Harness<M: Machine = Cone> {
     program: Option<String>,
     out: PathBuf,
     config: PathBuf,
@@ -39,12 +37,12 @@ pub struct Harness {
     connect_timeout: Duration,
     answer_timeout: Duration,
     hello_sub: ipc::Sub<Handshake>,
-    sensor_pub: ipc::Pub<SensorFrame>,
-    command_svc: Factory<ActuatorCommand>,
-    command_sub: ipc::Sub<ActuatorCommand>,
-    sensor_svc: Factory<SensorFrame>,
+    sensor_pub: ipc::Pub<M::Sensor>,
+    command_svc: Factory<M::Command>,
+    command_sub: ipc::Sub<M::Command>,
+    sensor_svc: Factory<M::Sensor>,
     // Kept open for the controller (it opens them), never used here.
-    _truth: Factory<PlantTruth>,
+    _truth: Factory<M::Truth>,
     _stats: Factory<LoopStats>,
     _events: Factory<Event>,
     _hello_svc: Factory<Handshake>,
@@ -52,10 +50,10 @@ pub struct Harness {
     started: RefCell<usize>,
 }
 
-impl Harness {
+impl<M: Machine> Harness<M> {
     /// Sets up the namespace for replaying the run in `run_dir` through `program`
     /// (`None`: the built-in `maglev controller` process).
-    pub fn new(run_dir: &Path, program: Option<&str>) -> Result<Rc<Harness>> {
+    pub fn new(run_dir: &Path, program: Option<&str>) -> Result<Rc<Harness<M>>> {
         let mut cfg = crate::report::read_config(run_dir)?;
         let namespace = format!("replay-{}-{}", std::process::id(), now_ns());
         cfg.run.mode = Mode::Lockstep;
@@ -71,9 +69,9 @@ impl Harness {
         let ns = namespace.as_str();
         let hello_svc = ipc::create_stream::<Handshake>(&node, ns, Stream::Handshake)?;
         let hello_sub = ipc::subscriber(&hello_svc, ns, Stream::Handshake)?;
-        let sensor_svc = ipc::create_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
-        let command_svc = ipc::create_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-        let truth = ipc::create_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+        let sensor_svc = ipc::create_stream::<M::Sensor>(&node, ns, Stream::Sensor)?;
+        let command_svc = ipc::create_stream::<M::Command>(&node, ns, Stream::Command)?;
+        let truth = ipc::create_stream::<M::Truth>(&node, ns, Stream::Truth)?;
         let stats = ipc::create_stream::<LoopStats>(&node, ns, Stream::Stats)?;
         let events = ipc::create_stream::<Event>(&node, ns, Stream::Events)?;
         let sensor_pub = ipc::publisher(&sensor_svc, ns, Stream::Sensor, "replay")?;
@@ -103,22 +101,25 @@ impl Harness {
     pub fn describe(&self) -> String {
         match &self.program {
             Some(p) => format!("`{p}`, a process in lockstep"),
-            None => "built-in PID, a `maglev controller` process in lockstep".into(),
+            None => format!(
+                "the built-in controller of the {} machine, a `maglev controller` process in lockstep",
+                M::DESC.name
+            ),
         }
     }
 }
 
 /// One controller process of a replay.
-pub struct ProcessTarget {
-    h: Rc<Harness>,
+pub struct ProcessTarget<M: Machine = Cone> {
+    h: Rc<Harness<M>>,
     proc: Proc,
     log: PathBuf,
     bound: u128,
 }
 
-impl ProcessTarget {
+impl<M: Machine> ProcessTarget<M> {
     /// Starts the next controller process and binds it.
-    pub fn start(h: Rc<Harness>) -> Result<ProcessTarget> {
+    pub fn start(h: Rc<Harness<M>>) -> Result<ProcessTarget<M>> {
         let n = {
             let mut s = h.started.borrow_mut();
             *s += 1;
@@ -147,7 +148,7 @@ impl ProcessTarget {
                 if hello.magic != HANDSHAKE_MAGIC || hello.nonce != nonce {
                     continue;
                 }
-                if let Some(why) = maglev_plant::service::contract_mismatch(&hello) {
+                if let Some(why) = maglev_plant::service::contract_mismatch(&hello, &M::DESC) {
                     bail!("the replayed controller's contract does not match: {why}");
                 }
                 bound = Some(hello.publisher_id());
@@ -193,16 +194,18 @@ impl ProcessTarget {
     }
 }
 
-impl ReplayTarget for ProcessTarget {
-    fn answer(&mut self, frame: &SensorFrame) -> Result<ActuatorCommand> {
+impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
+    fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
         let mut f = *frame;
-        f.publish_time_ns = now_ns();
+        let tick = f.tick();
+        let sent = now_ns();
+        f.set_publish_time_ns(sent);
         ipc::send(&self.h.sensor_pub, f)?;
-        let give_up = f.publish_time_ns + self.h.answer_timeout.as_nanos() as u64;
+        let give_up = sent + self.h.answer_timeout.as_nanos() as u64;
         let mut polls = 0u32;
         loop {
             while let Some((cmd, from)) = ipc::receive_with_origin(&self.h.command_sub)? {
-                if from == self.bound && cmd.tick == f.tick {
+                if from == self.bound && cmd.tick() == tick {
                     return Ok(cmd);
                 }
             }
@@ -212,7 +215,7 @@ impl ReplayTarget for ProcessTarget {
                     bail!(
                         "the replayed controller exited ({}) before answering tick {}; last lines of {}:\n{}",
                         self.proc.status.map_or("unknown".into(), |s| s.to_string()),
-                        f.tick,
+                        tick,
                         self.log.display(),
                         crate::launcher::log_tail(&self.log, 12)
                     );
@@ -220,7 +223,7 @@ impl ReplayTarget for ProcessTarget {
                 if now_ns() > give_up {
                     bail!(
                         "the replayed controller did not answer tick {} within {:?}",
-                        f.tick,
+                        tick,
                         self.h.answer_timeout
                     );
                 }
@@ -230,7 +233,7 @@ impl ReplayTarget for ProcessTarget {
     }
 }
 
-impl Drop for ProcessTarget {
+impl<M: Machine> Drop for ProcessTarget<M> {
     fn drop(&mut self) {
         if let Err(e) =
             crate::launcher::stop(std::slice::from_mut(&mut self.proc), Duration::from_secs(2))
@@ -245,10 +248,18 @@ impl Drop for ProcessTarget {
 
 /// Replays the recording in `dir` through a controller process.
 pub fn replay_process(dir: &Path, program: Option<&str>) -> Result<crate::replay::ReplayOutcome> {
-    let rec = crate::replay::read_recording(dir)?;
-    let h = Harness::new(dir, program)?;
+    let cfg = crate::report::read_config(dir)?;
+    maglev_types::with_machine!(cfg.machine, M => replay_process_as::<M>(dir, program))
+}
+
+fn replay_process_as<M: Machine>(
+    dir: &Path,
+    program: Option<&str>,
+) -> Result<crate::replay::ReplayOutcome> {
+    let rec = crate::replay::read_recording::<M>(dir)?;
+    let h = Harness::<M>::new(dir, program)?;
     let who = h.describe();
     crate::replay::replay(&rec, &who, &mut || {
-        Ok(Box::new(ProcessTarget::start(h.clone())?) as Box<dyn ReplayTarget>)
+        Ok(Box::new(ProcessTarget::start(h.clone())?) as Box<dyn ReplayTarget<M>>)
     })
 }

@@ -41,8 +41,8 @@ pub struct McapSummary {
     pub refused: BTreeMap<String, Vec<u32>>,
     /// Truth samples for the figures `(t_s, [x, y, z, θx, θy])`, decimated.
     pub pose: Vec<(f64, [f64; 5])>,
-    /// Largest radial, tilt and axial values seen in the recorded truth.
-    pub truth_max: [f64; 3],
+    /// The machine's largest excursions in the recorded truth (its table's order).
+    pub truth_max: [f64; maglev_types::MAX_EXCURSIONS],
     /// The last tick of the recorded truth.
     pub last_truth_tick: Option<u64>,
     /// The file ended before its footer (a killed logger): read up to its last
@@ -81,17 +81,22 @@ fn named(mut v: Value) -> Value {
 /// One recorded message as JSON with the field tables' names: decoded from CDR
 /// (non-finite floats become null here; use [`maglev_types::cdr::field_bits`] for
 /// the bits), or parsed from the JSON of recordings made before contract 3.
-pub fn message_value(encoding: &str, topic: &str, data: &[u8]) -> Result<Value> {
+pub fn message_value(
+    machine: &maglev_types::MachineDesc,
+    encoding: &str,
+    topic: &str,
+    data: &[u8],
+) -> Result<Value> {
     use maglev_types::desc::{Described, Scalar};
     if encoding != "cdr" {
         return Ok(serde_json::from_slice(data)?);
     }
     let desc = match topic {
-        maglev_logger::topics::SENSOR => maglev_types::SensorFrame::DESC,
-        maglev_logger::topics::COMMAND => maglev_types::ActuatorCommand::DESC,
-        maglev_logger::topics::TRUTH => maglev_types::PlantTruth::DESC,
-        maglev_logger::topics::STATS => maglev_types::LoopStats::DESC,
-        maglev_logger::topics::EVENTS => maglev_types::Event::DESC,
+        maglev_logger::topics::SENSOR => machine.sensor,
+        maglev_logger::topics::COMMAND => machine.command,
+        maglev_logger::topics::TRUTH => machine.truth,
+        maglev_logger::topics::STATS => &maglev_types::LoopStats::DESC,
+        maglev_logger::topics::EVENTS => &maglev_types::Event::DESC,
         other => anyhow::bail!("no payload is recorded on topic {other}"),
     };
     let mut obj = serde_json::Map::new();
@@ -115,8 +120,13 @@ pub fn message_value(encoding: &str, topic: &str, data: &[u8]) -> Result<Value> 
     Ok(Value::Object(obj))
 }
 
-/// Reads `run.mcap` (complete or truncated).
-pub fn read_mcap(path: &Path) -> Result<McapSummary> {
+/// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.
+pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSummary> {
+    crate::with_run!(kind, R => read_mcap_as::<<R as crate::machines::MachineRun>::Model>(path))
+}
+
+fn read_mcap_as<M: maglev_plant::PlantModel>(path: &Path) -> Result<McapSummary> {
+    use maglev_types::desc::Described as _;
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let mut s = McapSummary::default();
     let stream =
@@ -138,16 +148,28 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
         match topic.as_str() {
             maglev_logger::topics::TRUTH => {
                 truth_seen += 1;
-                let v = message_value(&msg.channel.message_encoding, &topic, &msg.data)?;
+                let v = message_value(
+                    &<M::Machine as maglev_types::Machine>::DESC,
+                    &msg.channel.message_encoding,
+                    &topic,
+                    &msg.data,
+                )?;
                 let p = &v["position_m"];
                 let th = &v["tilt_rad"];
                 let g = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
                 let pose = [g(&p[0]), g(&p[1]), g(&p[2]), g(&th[0]), g(&th[1])];
-                // NaN (a non-finite state, written as null) wins over any maximum.
-                let worst = maglev_plant::worst;
-                s.truth_max[0] = worst(s.truth_max[0], pose[0].hypot(pose[1]));
-                s.truth_max[1] = worst(s.truth_max[1], pose[3].hypot(pose[4]));
-                s.truth_max[2] = worst(s.truth_max[2], pose[2].abs());
+                // NaN (a non-finite state) wins over any maximum; a sample of another
+                // layout (a recording of an earlier contract) counts as unknown.
+                let ex = maglev_plant::model::Truth::<M>::read_cdr(&msg.data)
+                    .filter(|_| msg.channel.message_encoding == "cdr")
+                    .map_or([f64::NAN; maglev_types::MAX_EXCURSIONS], |t| {
+                        M::truth_excursions(&t)
+                    });
+                let mut mx = maglev_plant::Maxima {
+                    values: s.truth_max,
+                };
+                mx.include(maglev_plant::Maxima { values: ex });
+                s.truth_max = mx.values;
                 if let Some(t) = v["tick"].as_u64() {
                     s.last_truth_tick = Some(s.last_truth_tick.map_or(t, |l: u64| l.max(t)));
                 }
@@ -162,6 +184,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
             }
             maglev_logger::topics::STATS => {
                 let v = named(message_value(
+                    &<M::Machine as maglev_types::Machine>::DESC,
                     &msg.channel.message_encoding,
                     &topic,
                     &msg.data,
@@ -177,6 +200,7 @@ pub fn read_mcap(path: &Path) -> Result<McapSummary> {
             }
             maglev_logger::topics::EVENTS => {
                 let v = named(message_value(
+                    &<M::Machine as maglev_types::Machine>::DESC,
                     &msg.channel.message_encoding,
                     &topic,
                     &msg.data,
@@ -265,7 +289,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
     let cfg = read_config(dir)?;
     let mcap_path = dir.join("run.mcap");
     let (mcap, mcap_problem) = if mcap_path.exists() {
-        match read_mcap(&mcap_path) {
+        match read_mcap(&mcap_path, cfg.machine) {
             Ok(m) if !m.counts.is_empty() => (Some(m), None),
             Ok(m) => (
                 None,
@@ -335,14 +359,10 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     );
     let _ = writeln!(
         m,
-        "| control rate | {} Hz, plant internal {} Hz |",
-        i.cfg.plant.control_rate_hz,
-        i.cfg.plant.internal_rate_hz()
-    );
-    let _ = writeln!(
-        m,
-        "| disturbance | ±{} N, ±{} N·m |",
-        i.cfg.plant.disturbance.force_amplitude_n, i.cfg.plant.disturbance.torque_amplitude_nm
+        "| plant | {} ({}): {} |",
+        i.cfg.machine.name(),
+        i.cfg.machine.desc().title,
+        i.cfg.describe_plant()
     );
     let _ = writeln!(m, "| truth recorded | every {} tick(s) |", r["truth_every"]);
     if r["interrupted"] == Value::Bool(true) {
@@ -416,29 +436,23 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
         }
     }
     let _ = writeln!(m, "\n## Stability\n");
-    let l = &r["limits"];
     let _ = writeln!(
         m,
-        "**{}**: max radial displacement {:.3e} m (limit {}), max tilt {:.3e} rad (limit {}), max |z| {:.3e} m (limit {}); stale ticks {}, safe-state ticks {}.",
+        "**{}**: {}; stale ticks {}, safe-state ticks {}.",
         match r["stable"].as_bool() {
             Some(true) => "Stable",
             Some(false) => "NOT stable",
             None if r["incomplete"].is_string() => "No verdict (the plant died before the end)",
             None => "Not simulated (the plant did not run)",
         },
-        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-        l["radial_m"],
-        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-        l["tilt_rad"],
-        r["max_axial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-        l["axial_m"],
+        excursions_text(r, true),
         r["stale_ticks"],
         r["safe_state_ticks"]
     );
     let td = &r["touchdown"];
     let _ = writeln!(
         m,
-        "\nTouchdown bearings (2 mm radial clearance at ±0.3 m, 2 mm axial; any contact is a limit violation): {} touchdown(s), {} s on the bearings.",
+        "\nMechanical contact (the machine's touchdown or backup bearings; any contact is a limit violation): {} touchdown(s), {} s in contact.",
         td["contacts"], td["on_bearings_s"]
     );
     let _ = writeln!(m, "\n## Controller and commands\n");
@@ -479,7 +493,7 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     let k = &r["commands"];
     let _ = writeln!(
         m,
-        "\n| commands | count |\n| --- | --- |\n| rejected: not from the bound controller | {} |\n| rejected: non-finite value (handled as missed) | {} |\n| clamped to the thermal limit | {} |\n| for a tick not yet published (ignored) | {} |",
+        "\n| commands | count |\n| --- | --- |\n| rejected: not from the bound controller | {} |\n| rejected: non-finite value (handled as missed) | {} |\n| clamped to the actuator limit | {} |\n| for a tick not yet published (ignored) | {} |",
         k["rejected"], k["invalid"], k["clamped"], k["future_tick"]
     );
     let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
@@ -604,7 +618,8 @@ fn figures(dir: &Path, i: &RunFolder, r: &Value) -> Result<Vec<PathBuf>> {
             label: label.into(),
             points: mcap.pose.iter().map(|(t, p)| (*t, p[k])).collect(),
         };
-        let c = &i.cfg.plant;
+        let limit =
+            |name: &str, label: &str| r["limits"][name].as_f64().map(|l| (l, label.to_string()));
         let path = dir.join("pose.png");
         time_plot(
             &path,
@@ -613,19 +628,19 @@ fn figures(dir: &Path, i: &RunFolder, r: &Value) -> Result<Vec<PathBuf>> {
                 Panel {
                     y_label: "radial position [m]".into(),
                     lines: vec![line("x", 0), line("y", 1)],
-                    limit: Some((c.radial_limit_m, "d_max".into())),
+                    limit: limit("max_radial_displacement_m", "d_max"),
                     show_limit_range: true,
                 },
                 Panel {
                     y_label: "axial position z [m]".into(),
                     lines: vec![line("z", 2)],
-                    limit: Some((c.axial_limit_m, "axial limit".into())),
+                    limit: limit("max_axial_displacement_m", "axial limit"),
                     show_limit_range: false,
                 },
                 Panel {
                     y_label: "tilt [rad]".into(),
                     lines: vec![line("θx", 3), line("θy", 4)],
-                    limit: Some((c.tilt_limit_rad, "θ_max".into())),
+                    limit: limit("max_tilt_rad", "θ_max"),
                     show_limit_range: true,
                 },
             ],
@@ -756,4 +771,33 @@ fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()>
     let md_path = dir.join("report.md");
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     Ok(())
+}
+
+/// The machine's excursions of a report as text: `max r 1.2e-5 m (limit 2e-4), …`
+/// (`with_limits`), or without the limits.
+pub fn excursions_text(r: &Value, with_limits: bool) -> String {
+    let parts: Vec<String> = r["excursions"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|e| {
+                    let v = e["max"]
+                        .as_f64()
+                        .map_or("null".to_string(), |v| format!("{v:.3e}"));
+                    let unit = e["unit"].as_str().unwrap_or("");
+                    let label = e["label"].as_str().unwrap_or("?");
+                    if with_limits {
+                        format!("{label} {v} {unit} (limit {})", e["limit"])
+                    } else {
+                        format!("{label} {v} {unit}")
+                    }
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    if parts.is_empty() {
+        "no excursions recorded".into()
+    } else {
+        parts.join(", ")
+    }
 }

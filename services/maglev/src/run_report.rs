@@ -167,15 +167,20 @@ pub struct StreamCounts {
     pub truth: Option<u64>,
 }
 
-/// Mechanical limits of the verdict.
+/// One of the machine's excursions over the run, against its limit.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Limits {
-    /// Radial limit of the CM, m.
-    pub radial_m: f64,
-    /// Tilt limit, rad.
-    pub tilt_rad: f64,
-    /// Axial limit, m.
-    pub axial_m: f64,
+pub struct ExcursionReport {
+    /// Key (also a top-level key of `report.json` with the maximum), e.g.
+    /// `max_radial_displacement_m`.
+    pub name: String,
+    /// Short label, e.g. `max r`.
+    pub label: String,
+    /// Unit.
+    pub unit: String,
+    /// The run's largest value (null: unknown or non-finite).
+    pub max: Option<f64>,
+    /// Its limit.
+    pub limit: f64,
 }
 
 /// How a service process ended.
@@ -282,14 +287,16 @@ pub struct RunReport {
     pub incomplete: Option<String>,
     /// First tick with a NaN or infinity in the plant's state or sensors.
     pub non_finite_at_tick: Option<u64>,
-    /// Largest radial CM displacement, m (null: unknown or non-finite).
-    pub max_radial_displacement_m: Option<f64>,
-    /// Largest tilt, rad.
-    pub max_tilt_rad: Option<f64>,
-    /// Largest |z|, m.
-    pub max_axial_displacement_m: Option<f64>,
-    /// The limits.
-    pub limits: Limits,
+    /// The plant model (`machine` in the run config), e.g. `cone`.
+    pub model: String,
+    /// The machine's excursions (its table's order) with their limits: what the
+    /// verdict judges.
+    pub excursions: Vec<ExcursionReport>,
+    /// The same maxima as top-level keys, by name (null: unknown or non-finite).
+    #[serde(flatten)]
+    pub maxima: BTreeMap<String, Option<f64>>,
+    /// The limits by excursion name.
+    pub limits: BTreeMap<String, f64>,
     /// Touchdown-bearing contact.
     pub touchdown: TouchdownReport,
     /// Ticks without a fresh command.
@@ -403,9 +410,12 @@ impl RunReport {
         // ones (up to a second old) if it died.
         let plant_rec = m.stats.get("plant");
         let plant_rec_final = plant_rec.is_some_and(|s| s["is_final"] == Value::Bool(true));
-        let period = f.cfg.plant.period_s();
-        let c = &f.cfg.plant;
+        let period = f.cfg.period_s();
+        let machine = f.cfg.machine.desc();
+        let limits = f.cfg.limits();
+        let n_ex = machine.excursions.len();
         let mut r = RunReport {
+            model: machine.name.to_string(),
             machine: crate::report::machine(),
             mode: f.cfg.run.mode.as_str().to_string(),
             namespace: f.cfg.run.namespace.clone(),
@@ -415,11 +425,12 @@ impl RunReport {
                 || (!f.launcher.ended_by_supervisor
                     && pe("interrupted").and_then(|v| v.as_bool()) == Some(true)),
             safe_state_after_ticks: f.cfg.run.safe_state_after_ticks,
-            limits: Limits {
-                radial_m: c.radial_limit_m,
-                tilt_rad: c.tilt_limit_rad,
-                axial_m: c.axial_limit_m,
-            },
+            limits: machine
+                .excursions
+                .iter()
+                .zip(limits)
+                .map(|(e, l)| (e.name.to_string(), l))
+                .collect(),
             early_failure: f.launcher.early_failure.clone(),
             truth_every: f.cfg.logger.truth_every.max(1),
             mcap_messages: m.counts.clone(),
@@ -450,19 +461,16 @@ impl RunReport {
         r.non_finite_at_tick = non_finite;
         let (maxima, plant_ticks, finished) = if let Some(p) = plant_file {
             r.source.verdict = "plant.json (the plant's final statistics)".into();
-            let g = |k: &str| pe(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-            (
-                [
-                    g("max_radial_displacement_m"),
-                    g("max_tilt_rad"),
-                    g("max_axial_displacement_m"),
-                ],
-                Some(p.ticks),
-                true,
-            )
+            let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
+            for (v, e) in mx.iter_mut().zip(machine.excursions) {
+                *v = pe(e.name).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+            }
+            (mx, Some(p.ticks), true)
         } else if let Some(s) = plant_rec {
-            let g = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
-            let mut mx = [g("max_radial_m"), g("max_tilt_rad"), g("max_axial_m")];
+            let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
+            for (i, v) in mx.iter_mut().enumerate().take(n_ex) {
+                *v = s["max_excursion"][i].as_f64().unwrap_or(f64::NAN);
+            }
             let ticks = u(&s["iterations"]);
             if plant_rec_final {
                 r.source.verdict = "run.mcap (the plant's final loop statistics)".into();
@@ -488,12 +496,19 @@ impl RunReport {
             (m.truth_max, m.last_truth_tick.map(|t| t + 1), false)
         } else {
             r.source.verdict = "none: the plant left no statistics and no truth".into();
-            ([f64::NAN; 3], None, false)
+            ([f64::NAN; maglev_types::MAX_EXCURSIONS], None, false)
         };
         let simulated = plant_ticks.is_some();
-        r.max_radial_displacement_m = finite(maxima[0]);
-        r.max_tilt_rad = finite(maxima[1]);
-        r.max_axial_displacement_m = finite(maxima[2]);
+        for (i, e) in machine.excursions.iter().enumerate() {
+            r.maxima.insert(e.name.to_string(), finite(maxima[i]));
+            r.excursions.push(ExcursionReport {
+                name: e.name.to_string(),
+                label: e.label.to_string(),
+                unit: e.unit.to_string(),
+                max: finite(maxima[i]),
+                limit: limits[i],
+            });
+        }
         r.simulated_s = plant_ticks.map(|t| t as f64 * period);
 
         // --- touchdown ---------------------------------------------------------------
@@ -510,13 +525,14 @@ impl RunReport {
             on_bearings_s: contact_ticks.map(|t| t as f64 * period),
         };
 
+        // Unused entries of the table are 0 against +∞.
+        let mut judged = maxima;
+        for v in judged.iter_mut().skip(n_ex) {
+            *v = 0.0;
+        }
         let within = maglev_plant::stable(
-            c,
-            &maglev_plant::Maxima {
-                radial_m: maxima[0],
-                tilt_rad: maxima[1],
-                axial_m: maxima[2],
-            },
+            &limits,
+            &maglev_plant::Maxima { values: judged },
             non_finite.is_some(),
             contacts.unwrap_or(0),
         );

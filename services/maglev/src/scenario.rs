@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 use maglev_controller::{Axis, ControllerConfig};
 use maglev_plant::PlantConfig;
 use maglev_runtime::config::Seconds;
+use maglev_types::MachineKind;
 use serde::Deserialize;
 use toml::{Table, Value};
 
@@ -102,6 +103,10 @@ pub struct CrossAxisPair {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScenario {
+    /// Only the cone machine's scenarios are parsed here.
+    #[serde(default)]
+    #[allow(dead_code)]
+    machine: MachineKind,
     name: String,
     #[serde(default)]
     description: String,
@@ -215,21 +220,84 @@ pub fn builtin_names() -> Vec<String> {
     names
 }
 
+/// The file of a built-in scenario by name, or any scenario file by path.
+pub fn scenario_path(name_or_path: &str) -> Result<PathBuf, ScenarioError> {
+    let as_path = Path::new(name_or_path);
+    if as_path.extension().is_some_and(|e| e == "toml") || as_path.components().count() > 1 {
+        return Ok(as_path.to_path_buf());
+    }
+    let path = scenario_dir().join(format!("{name_or_path}.toml"));
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(ScenarioError::Unknown {
+            name: name_or_path.to_string(),
+            known: builtin_names().join(", "),
+        })
+    }
+}
+
+/// The machine a scenario file is for (its `machine` key; the cone machine
+/// without it).
+pub fn scenario_machine(path: &Path) -> Result<MachineKind, ScenarioError> {
+    #[derive(Deserialize, Default)]
+    #[serde(default)]
+    struct Head {
+        machine: MachineKind,
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let head: Head = toml::from_str(&text).map_err(|e| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        message: format!(
+            "{} (`machine` is one of: {})",
+            e.message(),
+            MachineKind::known()
+        ),
+    })?;
+    Ok(head.machine)
+}
+
 impl Scenario {
     /// Loads a built-in scenario by name, or any scenario file by path.
     pub fn resolve(name_or_path: &str) -> Result<Self, ScenarioError> {
-        let as_path = Path::new(name_or_path);
-        if as_path.extension().is_some_and(|e| e == "toml") || as_path.components().count() > 1 {
-            return Self::load(as_path);
-        }
-        let path = scenario_dir().join(format!("{name_or_path}.toml"));
-        if path.is_file() {
-            Self::load(&path)
-        } else {
-            Err(ScenarioError::Unknown {
-                name: name_or_path.to_string(),
-                known: builtin_names().join(", "),
-            })
+        Self::load(&scenario_path(name_or_path)?)
+    }
+
+    /// The machine, `[plant]` and `[controller]` tables of one run of a scenario
+    /// of any machine (`variant`: its name; default the first run), for `maglev
+    /// run`: the launcher parses and checks them as the machine's types.
+    pub fn resolve_tables(
+        name_or_path: &str,
+        variant: Option<&str>,
+    ) -> Result<(MachineKind, Table, Table), ScenarioError> {
+        let path = scenario_path(name_or_path)?;
+        let machine = scenario_machine(&path)?;
+        let invalid = |message: String| ScenarioError::Invalid {
+            path: path.clone(),
+            message,
+        };
+        let to_table = |v: &dyn erased::Ser| v.table().map_err(|e| invalid(e.to_string()));
+        match machine {
+            MachineKind::Cone => {
+                let s = Self::load(&path)?;
+                let spec = match variant {
+                    Some(v) => s.runs.iter().find(|r| r.name == v).ok_or_else(|| {
+                        invalid(format!("scenario {} has no variant {v}", s.name))
+                    })?,
+                    None => s
+                        .runs
+                        .first()
+                        .ok_or_else(|| invalid("scenario without runs".into()))?,
+                };
+                Ok((machine, to_table(&spec.plant)?, to_table(&spec.controller)?))
+            }
+            MachineKind::MbMotor => {
+                let (plant, controller) = crate::mb_scenario::variant_tables(&path, variant)?;
+                Ok((machine, plant, controller))
+            }
         }
     }
 
@@ -415,5 +483,23 @@ mod tests {
             matches!(&e, Err(ScenarioError::Invalid { message, .. }) if message.contains("`p`")),
             "{e:?}"
         );
+    }
+}
+
+/// Serialising a config into a TOML table, for [`Scenario::resolve_tables`].
+mod erased {
+    /// A config that serialises to a table.
+    pub trait Ser {
+        /// The table.
+        fn table(&self) -> Result<toml::Table, String>;
+    }
+
+    impl<T: serde::Serialize> Ser for T {
+        fn table(&self) -> Result<toml::Table, String> {
+            match toml::Value::try_from(self).map_err(|e| e.to_string())? {
+                toml::Value::Table(t) => Ok(t),
+                _ => Err("configuration did not serialise to a table".into()),
+            }
+        }
     }
 }

@@ -10,8 +10,9 @@ use std::time::Instant;
 use maglev_controller::{
     Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
 };
-use maglev_plant::{ModelError, Plant, PlantConfig};
-use maglev_types::{ActuatorCommand, PlantTruth, SensorFrame};
+use maglev_plant::model::{Command, Sensor, Truth};
+use maglev_plant::{ModelError, Plant, PlantConfig, PlantModel};
+use maglev_types::{CanonicalBuf, CommandWire, Described, Machine, Stamped};
 use sha2::{Digest, Sha256};
 
 /// Errors of a simulation run.
@@ -126,69 +127,103 @@ impl RunOutcome {
     }
 }
 
-/// Updates a digest with one truth sample.
-pub fn digest_truth(hasher: &mut Sha256, truth: &PlantTruth) {
-    hasher.update(truth.canonical_bytes());
+/// Updates a digest with one truth sample (of any machine).
+pub fn digest_truth<T: Described>(hasher: &mut Sha256, truth: &T) {
+    hasher.update(CanonicalBuf::default().of(truth));
+}
+
+/// The runner's part of a controller's answer, the same in every loop (in-process,
+/// the controller service, replay): the command answers the frame's tick and
+/// carries a copy of its publish stamp.
+#[inline]
+pub fn answer<M: Machine>(controller: &mut dyn Controller<M>, frame: &M::Sensor) -> M::Command {
+    let mut cmd = controller.step(frame);
+    cmd.set_tick(frame.tick());
+    cmd.set_frame_publish_time_ns(frame.publish_time_ns());
+    cmd
 }
 
 /// One control tick in one process, the kernel of every in-process loop: sense,
 /// the controller's answer, the zero-order hold, the integration to the next tick.
+/// The plant service runs the same sequence with the command coming over iceoryx2.
 #[inline]
-pub fn step_once(
-    plant: &mut Plant,
-    controller: &mut dyn Controller,
-) -> (SensorFrame, ActuatorCommand, PlantTruth) {
+pub fn step_once<M: PlantModel>(
+    plant: &mut M,
+    controller: &mut dyn Controller<M::Machine>,
+) -> (Sensor<M>, Command<M>, Truth<M>) {
     let frame = plant.sense();
-    let mut cmd = controller.step(&frame);
-    cmd.tick = frame.tick;
-    cmd.frame_publish_time_ns = frame.publish_time_ns;
+    let cmd = answer(controller, &frame);
     plant.apply(&cmd);
     plant.advance();
     (frame, cmd, plant.truth())
 }
 
 /// The lockstep trajectory digest computed on the fly, tick by tick, with no
-/// per-tick storage: what a soak compares the plant service's digest with.
-pub struct DigestReference {
-    plant: Plant,
-    controller: PidController,
+/// per-tick storage: what a soak compares the plant service's digest with. The
+/// machine's model and built-in controller, stepped by [`step_once`].
+pub struct DigestReference<R: crate::machines::MachineRun = crate::machines::ConeRun> {
+    plant: R::Model,
+    controller: R::Builtin,
     hasher: Sha256,
     ticks: u64,
 }
 
-impl DigestReference {
+/// A [`DigestReference`] of any machine.
+pub trait Digesting: Send {
+    /// Runs ticks until `ticks` are done (nothing if already there).
+    fn advance_to(&mut self, ticks: u64);
+    /// Ticks done.
+    fn ticks(&self) -> u64;
+    /// The digest of the ticks done, lower-case hex.
+    fn digest(&self) -> String;
+}
+
+impl<R: crate::machines::MachineRun> DigestReference<R> {
     /// The built-in controller of `controller_cfg` on the plant of `plant_cfg`.
     pub fn new(
-        plant_cfg: &PlantConfig,
-        controller_cfg: &ControllerConfig,
+        plant_cfg: &<R::Model as PlantModel>::Config,
+        controller_cfg: &R::ControllerConfig,
         seed: u64,
-    ) -> Result<Self, SimError> {
+    ) -> anyhow::Result<Self> {
         Ok(DigestReference {
-            plant: Plant::new(plant_cfg, seed)?,
-            controller: PidController::new(controller_cfg)?,
+            plant: R::Model::new(plant_cfg, seed)?,
+            controller: R::builtin(controller_cfg)?,
             hasher: Sha256::new(),
             ticks: 0,
         })
     }
+}
 
-    /// Runs ticks until `ticks` are done (nothing if already there).
-    pub fn advance_to(&mut self, ticks: u64) {
+impl<R: crate::machines::MachineRun> Digesting for DigestReference<R>
+where
+    R::Model: Send,
+{
+    fn advance_to(&mut self, ticks: u64) {
+        let mut buf = CanonicalBuf::default();
         while self.ticks < ticks {
             let (_, _, truth) = step_once(&mut self.plant, &mut self.controller);
-            digest_truth(&mut self.hasher, &truth);
+            self.hasher.update(buf.of(&truth));
             self.ticks += 1;
         }
     }
 
-    /// Ticks done.
-    pub fn ticks(&self) -> u64 {
+    fn ticks(&self) -> u64 {
         self.ticks
     }
 
-    /// The digest of the ticks done, lower-case hex.
-    pub fn digest(&self) -> String {
+    fn digest(&self) -> String {
         hex(&self.hasher.clone().finalize())
     }
+}
+
+/// The digest reference of a resolved run's machine.
+pub fn digest_reference(cfg: &crate::launcher::ResolvedRun) -> anyhow::Result<Box<dyn Digesting>> {
+    crate::with_run!(cfg.machine, R => {
+        use crate::machines::MachineRun;
+        let p: <<R as MachineRun>::Model as PlantModel>::Config = cfg.plant_config()?;
+        let c: <R as MachineRun>::ControllerConfig = cfg.controller_config()?;
+        Ok(Box::new(DigestReference::<R>::new(&p, &c, cfg.run.seed)?) as Box<dyn Digesting>)
+    })
 }
 
 /// Runs the closed loop for `ticks` control periods.
@@ -282,11 +317,11 @@ pub fn run_closed_loop_with(
         name: name.to_string(),
         ticks,
         period_s: plant_cfg.period_s(),
-        max_radial_displacement_m: maxima.radial_m,
-        max_tilt_rad: maxima.tilt_rad,
-        max_axial_displacement_m: maxima.axial_m,
+        max_radial_displacement_m: maxima.values[0],
+        max_tilt_rad: maxima.values[1],
+        max_axial_displacement_m: maxima.values[2],
         within_limits: maglev_plant::stable(
-            plant_cfg,
+            &Plant::limits_of(plant_cfg),
             &maxima,
             non_finite,
             plant.contact().contacts,

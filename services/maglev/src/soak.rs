@@ -745,8 +745,8 @@ struct Reference {
 
 impl Reference {
     fn start(cfg: &ResolvedRun) -> Result<Self> {
-        let mut r = crate::sim::DigestReference::new(&cfg.plant, &cfg.controller, cfg.run.seed)
-            .context("building the in-process reference")?;
+        let mut r =
+            crate::sim::digest_reference(cfg).context("building the in-process reference")?;
         let target = Arc::new(AtomicU64::new(0));
         let done = Arc::new(AtomicBool::new(false));
         let (t, d) = (target.clone(), done.clone());
@@ -855,14 +855,14 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         a.duration
     };
     // The wall clock ends the run: the tick budget only has to be large enough.
-    cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.plant.control_rate_hz) as u64;
+    cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.control_rate_hz()) as u64;
     // The disk budget: 70 % for the full-rate recording, 15 % for the decimated
     // rest, 15 % for the flight recorder (at most four windows per file, about 480
     // bytes per tick).
     cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.70 / 1e6).max(1.0) as u64;
     cfg.logger.max_total_mb = (a.max_disk as f64 * 0.85 / 1e6).max(1.0) as u64;
     cfg.logger.flight_recorder_ms = (a.flight_recorder * 1e3).round() as u64;
-    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.plant.control_rate_hz * 480.0;
+    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.control_rate_hz() * 480.0;
     cfg.logger.flight_recorder_max =
         ((a.max_disk as f64 * 0.15 / flight_file_bytes.max(1.0)) as u64).clamp(1, 100_000);
     if a.chaos {
@@ -1175,7 +1175,7 @@ fn timing_verdict(
             t,
         ));
     }
-    let period_us = (1e6 / cfg.plant.control_rate_hz).round() as u64;
+    let period_us = (1e6 / cfg.control_rate_hz()).round() as u64;
     let secs = a.cyclictest.unwrap_or((a.duration / 10.0).max(60.0));
     let spec = &cfg.rt.plant.spec;
     if secs <= 0.0 {

@@ -12,15 +12,21 @@
 //!   drive, stepped one control period at a time without allocating;
 //! - [`touchdown`]: the backup bearings that catch the rotor at the mechanical limits
 //!   (penalty contact with regularised Coulomb friction);
-//! - [`config`]: every parameter with its unit and default.
+//! - [`mb_motor`]: the passive magnetic-bearing miniature motor (the second plant);
+//! - [`config`]: every parameter with its unit and default;
+//! - [`model`]: the [`PlantModel`] interface every machine implements, and the one
+//!   stability verdict ([`stable`]).
 //!
 //! The plant exchanges the wire types of `maglev-types`, so the same code runs in one
 //! process (`maglev simulate`) and behind iceoryx2 (the plant service).
 
 pub mod coefficients;
 pub mod config;
+pub mod mb_motor;
+pub mod model;
 pub mod noise;
 pub mod plant;
+pub mod registry;
 pub mod rigid_body;
 pub mod service;
 pub mod stator;
@@ -28,9 +34,9 @@ pub mod touchdown;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
-pub use plant::{
-    CommandCheck, Maxima, Plant, check_command, rpm_to_rad_s, stable, truth_is_finite, worst,
-};
+pub use model::{CommandCheck, Maxima, ModelConfig, PlantModel, stable, worst};
+pub use plant::{Plant, check_command, rpm_to_rad_s, truth_is_finite};
+pub use registry::MachineKind;
 pub use stator::Stator;
 pub use touchdown::{ContactStats, TouchdownConfig};
 

@@ -2,12 +2,14 @@
 //! period at a time. Nothing here allocates after [`Plant::new`].
 
 use maglev_types::{
-    ActuatorCommand, PLANT_FLAG_OUT_OF_LIMITS, PLANT_FLAG_SAFE_STATE, PlantTruth, SensorFrame,
+    ActuatorCommand, MAX_EXCURSIONS, PLANT_FLAG_OUT_OF_LIMITS, PLANT_FLAG_SAFE_STATE, PlantTruth,
+    SensorFrame,
 };
 use nalgebra::{Quaternion, Vector3, Vector6};
 
 use crate::ModelError;
 use crate::config::PlantConfig;
+use crate::model::{CommandCheck, Maxima, PlantModel};
 use crate::noise::{BandLimited, streams};
 use crate::rigid_body::{BodyState, RigidBody, rotation, tilt, tilted};
 use crate::stator::Stator;
@@ -74,73 +76,6 @@ fn evaluate_disturbance(
     }
 }
 
-/// The larger of two maxima, where NaN wins (`f64::max` would drop it): a maximum
-/// over a trajectory that went non-finite is NaN, never a finite number.
-#[inline]
-pub fn worst(a: f64, b: f64) -> f64 {
-    if a.is_nan() || b.is_nan() {
-        f64::NAN
-    } else {
-        a.max(b)
-    }
-}
-
-/// The largest excursions of the rotor over a run; NaN once the state went
-/// non-finite (NaN wins, see [`worst`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Maxima {
-    /// Largest radial CM displacement, m.
-    pub radial_m: f64,
-    /// Largest tilt magnitude, rad.
-    pub tilt_rad: f64,
-    /// Largest |z| of the CM, m.
-    pub axial_m: f64,
-}
-
-impl Maxima {
-    /// The excursions of `plant`'s state now.
-    #[inline]
-    pub fn of(plant: &Plant) -> Self {
-        Maxima {
-            radial_m: plant.radial_displacement(),
-            tilt_rad: plant.tilt_magnitude(),
-            axial_m: plant.axial_displacement(),
-        }
-    }
-
-    /// Takes the worse of each figure (NaN wins).
-    #[inline]
-    pub fn include(&mut self, other: Maxima) {
-        self.radial_m = worst(self.radial_m, other.radial_m);
-        self.tilt_rad = worst(self.tilt_rad, other.tilt_rad);
-        self.axial_m = worst(self.axial_m, other.axial_m);
-    }
-
-    /// Marks the run non-finite: every maximum NaN.
-    pub fn poison(&mut self) {
-        *self = Maxima {
-            radial_m: f64::NAN,
-            tilt_rad: f64::NAN,
-            axial_m: f64::NAN,
-        };
-    }
-
-    /// Within dmax, θmax and the axial limit of `cfg` (NaN compares false).
-    #[inline]
-    pub fn within(&self, cfg: &PlantConfig) -> bool {
-        self.radial_m <= cfg.radial_limit_m
-            && self.tilt_rad <= cfg.tilt_limit_rad
-            && self.axial_m <= cfg.axial_limit_m
-    }
-}
-
-/// The one stability verdict of every mode (`maglev simulate`, the plant service,
-/// the run report): within the limits over the whole run, never non-finite, never
-/// on the touchdown bearings.
-pub fn stable(cfg: &PlantConfig, maxima: &Maxima, non_finite: bool, touchdowns: u64) -> bool {
-    maxima.within(cfg) && !non_finite && touchdowns == 0
-}
-
 /// Whether every simulated value of a truth sample is finite.
 #[inline]
 pub fn truth_is_finite(t: &maglev_types::PlantTruth) -> bool {
@@ -157,25 +92,13 @@ pub fn truth_is_finite(t: &maglev_types::PlantTruth) -> bool {
         && t.rotor_speed_rad_s.is_finite()
 }
 
-/// What [`check_command`] found.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum CommandCheck {
-    /// Every value finite and within the limit: apply as it is.
-    Valid,
-    /// A value is NaN or infinite: reject (handle like a missed command).
-    NonFinite,
-    /// Beyond the thermal limit: apply this scaled-down command instead; the value
-    /// is the command's largest current, A.
-    Clamped(ActuatorCommand, f64),
-}
-
 /// Checks a command from a controller against the thermal limit `limit_a` (A): a
 /// non-finite value rejects it; if the largest lateral current exceeds the limit,
 /// the six are scaled down together (direction kept), and ΔI_P is clipped, as the
 /// built-in PID's own limit does. A relative tolerance of 1e-12 lets a command that
 /// a controller already scaled to exactly the limit through. Allocation-free.
 #[inline]
-pub fn check_command(cmd: &ActuatorCommand, limit_a: f64) -> CommandCheck {
+pub fn check_command(cmd: &ActuatorCommand, limit_a: f64) -> CommandCheck<ActuatorCommand> {
     let lat = &cmd.control_currents_a;
     if !(lat.iter().all(|v| v.is_finite()) && cmd.axial_imbalance_a.is_finite()) {
         return CommandCheck::NonFinite;
@@ -514,7 +437,7 @@ impl Plant {
 
     /// Whether the rotor is within dmax, θmax and the axial limit now.
     pub fn within_limits(&self) -> bool {
-        Maxima::of(self).within(&self.cfg)
+        Maxima::of(self).within(&<Self as PlantModel>::limits(self))
     }
 
     /// Ground truth at the current tick. `disturbance_*` are the values at the end of
@@ -557,6 +480,7 @@ impl Plant {
 #[cfg(test)]
 mod command_tests {
     use super::*;
+    use crate::worst;
 
     #[test]
     fn a_nan_maximum_stays_nan() {
@@ -609,6 +533,7 @@ mod command_tests {
 mod tests {
     use super::*;
     use crate::config::PlantConfig;
+    use crate::worst;
 
     #[test]
     fn rejects_configs_that_would_panic_or_hang_the_loop() {
@@ -880,5 +805,87 @@ mod tests {
         assert_eq!(a, run(5).0);
         assert_ne!(a, run(6).0);
         assert!(fmax <= 83.0 && fmax > 10.0, "fmax {fmax}");
+    }
+}
+
+impl PlantModel for Plant {
+    type Machine = maglev_types::Cone;
+    type Config = PlantConfig;
+
+    fn new(cfg: &PlantConfig, seed: u64) -> Result<Self, ModelError> {
+        Plant::new(cfg, seed)
+    }
+    fn config(&self) -> &PlantConfig {
+        &self.cfg
+    }
+    fn period_s(&self) -> f64 {
+        self.cfg.period_s()
+    }
+    #[inline]
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+    #[inline]
+    fn sense(&mut self) -> SensorFrame {
+        Plant::sense(self)
+    }
+    #[inline]
+    fn check(&self, cmd: &ActuatorCommand) -> CommandCheck<ActuatorCommand> {
+        check_command(cmd, self.cfg.command_current_limit_a())
+    }
+    #[inline]
+    fn apply(&mut self, cmd: &ActuatorCommand) -> bool {
+        Plant::apply(self, cmd)
+    }
+    #[inline]
+    fn apply_safe_state(&mut self) {
+        Plant::apply_safe_state(self);
+    }
+    #[inline]
+    fn count_stale(&mut self) {
+        Plant::count_stale(self);
+    }
+    #[inline]
+    fn stale_ticks(&self) -> u64 {
+        self.stale_ticks
+    }
+    #[inline]
+    fn advance(&mut self) {
+        Plant::advance(self);
+    }
+    #[inline]
+    fn truth(&self) -> PlantTruth {
+        Plant::truth(self)
+    }
+    #[inline]
+    fn truth_excursions(t: &PlantTruth) -> [f64; MAX_EXCURSIONS] {
+        let p = &t.position_m;
+        [
+            p[0].hypot(p[1]),
+            t.tilt_rad[0].hypot(t.tilt_rad[1]),
+            p[2].abs(),
+            0.0,
+        ]
+    }
+    fn limits_of(cfg: &PlantConfig) -> [f64; MAX_EXCURSIONS] {
+        [
+            cfg.radial_limit_m,
+            cfg.tilt_limit_rad,
+            cfg.axial_limit_m,
+            f64::INFINITY,
+        ]
+    }
+    #[inline]
+    fn contact(&self) -> ContactStats {
+        self.contact
+    }
+    #[inline]
+    fn levitated(&self, within_m: f64) -> bool {
+        // The CM radially and axially, and the shaft at the touchdown planes.
+        let plane = self.cfg.touchdown.plane_offset_m;
+        !self.contact.in_contact
+            && self.radial_displacement() <= within_m
+            && self.axial_displacement() <= within_m
+            && self.tilt_magnitude() * plane <= within_m
     }
 }

@@ -33,23 +33,28 @@ use maglev_runtime::ipc::{Factory, Pub, Sub};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
 use maglev_types::{
-    ActuatorCommand, CONTRACT_VERSION, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, PlantTruth,
-    SensorFrame, Stream, event_kind, fixed_to_string, runner, service_id,
+    CONTRACT_VERSION, CanonicalBuf, Described, Event, HANDSHAKE_MAGIC, Handshake, LoopStats,
+    Machine, MachineDesc, Stamped, Stream, TruthWire, event_kind, fixed_to_string, runner,
+    service_id,
 };
 use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::{CommandCheck, Maxima, Plant, PlantConfig, check_command, truth_is_finite};
+use crate::model::{Command, Sensor, Truth};
+use crate::{CommandCheck, Maxima, PlantModel};
+use maglev_types::MachineKind;
 
 /// The part of a run config file the plant reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
 #[serde(default)]
-pub struct PlantFile {
+pub struct PlantFile<C> {
+    /// `machine`: which plant model `[plant]` configures.
+    pub machine: MachineKind,
     /// `[run]`.
     pub run: RunSection,
-    /// `[plant]`.
-    pub plant: PlantConfig,
+    /// `[plant]`: the model's configuration.
+    pub plant: C,
     /// `[rt]`.
     pub rt: RtSection,
 }
@@ -101,7 +106,7 @@ pub struct PlantOptions {
     pub inject_nan_at_tick: Option<u64>,
 }
 
-impl maglev_runtime::validate::Validate for PlantFile {
+impl<C: maglev_runtime::validate::Validate> maglev_runtime::validate::Validate for PlantFile<C> {
     fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
         c.table("run", |t| self.run.validate(t));
         c.table("plant", |t| self.plant.validate(t));
@@ -109,10 +114,10 @@ impl maglev_runtime::validate::Validate for PlantFile {
     }
 }
 
-/// Loads `[run]`, `[plant]`, `[rt]` from `path` (missing tables take defaults) and
-/// checks every range, with the loader every service shares.
-pub fn load_file(path: Option<&PathBuf>) -> Result<PlantFile> {
-    Ok(maglev_runtime::validate::load::<PlantFile>(
+/// Loads `machine`, `[run]`, `[plant]`, `[rt]` from `path` (missing tables take
+/// defaults) and checks every range, with the loader every service shares.
+pub fn load_file<C: crate::ModelConfig>(path: Option<&PathBuf>) -> Result<PlantFile<C>> {
+    Ok(maglev_runtime::validate::load::<PlantFile<C>>(
         path.map(PathBuf::as_path),
     )?)
 }
@@ -174,16 +179,18 @@ impl Rejections {
 }
 
 /// Everything the loop touches, allocated before it starts.
-struct Loop<'a> {
+struct Loop<'a, M: PlantModel> {
     run: &'a RunSection,
-    plant: Plant,
-    sensor_pub: Pub<SensorFrame>,
-    truth_pub: Pub<PlantTruth>,
-    command_sub: Sub<ActuatorCommand>,
+    plant: M,
+    /// The plant's control period, ns.
+    period_ns: u64,
+    sensor_pub: Pub<Sensor<M>>,
+    truth_pub: Pub<Truth<M>>,
+    command_sub: Sub<Command<M>>,
     hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     send_failures: u64,
-    command_svc: &'a Factory<ActuatorCommand>,
+    command_svc: &'a Factory<Command<M>>,
     term: &'a Termination,
     tel: Telemetry,
     jitter: HistLog,
@@ -194,6 +201,7 @@ struct Loop<'a> {
     /// When the plant started polling for the current tick's answer (realtime), ns.
     poll_start_ns: u64,
     hasher: Sha256,
+    canonical: CanonicalBuf,
     bound_id: u128,
     bound_pid: u32,
     /// The announcement of the bound controller (the last one, after a re-binding).
@@ -219,7 +227,6 @@ struct Loop<'a> {
     relevitations: [f64; MAX_RELEVITATIONS],
     /// Episodes ended by re-levitation.
     n_relevitations: usize,
-    current_limit_a: f64,
     misses: u64,
     stale_in_a_row: u64,
     safe_state_ticks: u64,
@@ -276,9 +283,10 @@ fn refuse(tel: &mut Telemetry, h: &Handshake, why: u64) {
     );
 }
 
-/// Why an announcement does not match this plant's contract, if it does not.
-pub fn contract_mismatch(h: &Handshake) -> Option<String> {
-    let mine = Handshake::new(runner::OTHER, "", 0, 0);
+/// Why an announcement does not match the contract of a plant of `machine`, if it
+/// does not.
+pub fn contract_mismatch(h: &Handshake, machine: &MachineDesc) -> Option<String> {
+    let mine = Handshake::for_machine(machine, runner::OTHER, "", 0, 0);
     let mut d = Vec::new();
     if h.contract_version != CONTRACT_VERSION {
         d.push(format!(
@@ -314,9 +322,15 @@ pub fn contract_mismatch(h: &Handshake) -> Option<String> {
 }
 
 /// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
-/// stats (also written to `opts.stats`).
+/// stats (also written to `opts.stats`). The config's `machine` picks the model.
 pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
-    let mut file = load_file(opts.config.as_ref())?;
+    let kind = crate::registry::machine_of(opts.config.as_deref())?;
+    crate::with_model!(kind, M => run_model::<M>(opts))
+}
+
+/// [`run`] for the plant model `M`.
+pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<ServiceStats> {
+    let mut file = load_file::<M::Config>(opts.config.as_ref())?;
     let r = &mut file.run;
     if let Some(ns) = &opts.namespace {
         r.namespace = ns.clone();
@@ -332,8 +346,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     }
     r.require_rt |= opts.require_rt;
     let run = file.run.clone();
-    let plant = Plant::new(&file.plant, run.seed).context("building the plant model")?;
-    let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
+    let plant = M::new(&file.plant, run.seed).context("building the plant model")?;
+    let machine = &M::Machine::DESC;
+    let period_ns = (plant.period_s() * 1e9).round() as u64;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-plant")?;
@@ -343,9 +358,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     // that no announcement can precede the subscriber.
     let hello_svc = ipc::create_stream::<Handshake>(&node, ns, Stream::Handshake)?;
     let hello_sub = ipc::subscriber(&hello_svc, ns, Stream::Handshake)?;
-    let sensor_svc = ipc::create_stream::<SensorFrame>(&node, ns, Stream::Sensor)?;
-    let command_svc = ipc::create_stream::<ActuatorCommand>(&node, ns, Stream::Command)?;
-    let truth_svc = ipc::create_stream::<PlantTruth>(&node, ns, Stream::Truth)?;
+    let sensor_svc = ipc::create_stream::<Sensor<M>>(&node, ns, Stream::Sensor)?;
+    let command_svc = ipc::create_stream::<Command<M>>(&node, ns, Stream::Command)?;
+    let truth_svc = ipc::create_stream::<Truth<M>>(&node, ns, Stream::Truth)?;
     let stats_svc = ipc::create_stream::<LoopStats>(&node, ns, Stream::Stats)?;
     let events_svc = ipc::create_stream::<Event>(&node, ns, Stream::Events)?;
     let sensor_pub = ipc::publisher(&sensor_svc, ns, Stream::Sensor, "plant")?;
@@ -388,7 +403,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
                 );
                 continue;
             }
-            if let Some(why) = contract_mismatch(&h) {
+            if let Some(why) = contract_mismatch(&h, machine) {
                 refuse(&mut tel, &h, 2);
                 bail!(
                     "contract mismatch with the controller (pid {}, runner {}): {why}",
@@ -457,11 +472,12 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             tracing::warn!("plant: {e}; the loop will retry on each send");
         }
     }
-    let current_limit_a = file.plant.command_current_limit_a();
     let mut lp = Loop {
         run: &run,
         maxima: Maxima::of(&plant),
+        relevitate_ticks: (RELEVITATED_FOR_S / plant.period_s()).ceil() as u64,
         plant,
+        period_ns,
         sensor_pub,
         truth_pub,
         command_sub,
@@ -477,6 +493,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         hop,
         poll_start_ns: u64::MAX,
         hasher: Sha256::new(),
+        canonical: CanonicalBuf::default(),
         bound_id: bound.id,
         bound_pid: bound.hello.pid,
         bound_hello: bound.hello,
@@ -487,10 +504,8 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         next_controller_check_ns: 0,
         episode_start: None,
         levitated_for: 0,
-        relevitate_ticks: (RELEVITATED_FOR_S * file.plant.control_rate_hz).ceil() as u64,
         relevitations: [0.0; MAX_RELEVITATIONS],
         n_relevitations: 0,
-        current_limit_a,
         misses: 0,
         stale_in_a_row: 0,
         safe_state_ticks: 0,
@@ -528,17 +543,17 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     };
     lp.tel.stats(final_stats);
     let tick = lp.plant.tick();
-    let sim_ns = (lp.plant.time_s() * 1e9) as u64;
+    let sim_ns = lp.sim_ns();
     lp.tel
         .event(event_kind::SERVICE_STOP, tick, sim_ns, 0.0, [tick, 0, 0, 0]);
-    let truth = lp.plant.truth();
-    let sim_s = lp.plant.time_s();
-    let cfg = *lp.plant.config();
+    let stale_ticks = lp.plant.stale_ticks();
+    let sim_s = tick as f64 * lp.plant.period_s();
+    let limits = lp.plant.limits();
     // NaN maxima (a non-finite state) compare false: NOT STABLE.
-    // Any contact with a touchdown bearing is a limit violation.
+    // Any mechanical contact (a touchdown) is a limit violation.
     let contact = lp.plant.contact();
     let stable = crate::stable(
-        &cfg,
+        &limits,
         &lp.maxima,
         lp.non_finite_at.is_some(),
         contact.contacts,
@@ -591,6 +606,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     let h = &lp_bound_hello;
     let mut extra = serde_json::Map::new();
     for (k, v) in [
+        ("machine", json!(machine.name)),
         ("mode", json!(run.mode.as_str())),
         ("namespace", json!(run.namespace)),
         ("seed", json!(run.seed)),
@@ -599,7 +615,7 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
         ("wall_s", json!(wall_s)),
         ("sim_s_per_wall_s", json!(sim_s / wall_s.max(1e-12))),
         ("digest", json!(digest)),
-        ("stale_ticks", json!(truth.stale_ticks)),
+        ("stale_ticks", json!(stale_ticks)),
         ("safe_state_ticks", json!(safe_state_ticks)),
         (
             "controller",
@@ -623,16 +639,9 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
             "refused_announcements_while_running",
             json!(late_announcements),
         ),
-        ("current_limit_a", json!(current_limit_a)),
         ("sensor_to_command_ns", json!(p[2])),
         ("frame_to_command_publish_ns", json!(p[3])),
         ("command_hop_ns", json!(p[4])),
-        ("max_radial_displacement_m", json!(maxima.radial_m)),
-        ("max_tilt_rad", json!(maxima.tilt_rad)),
-        ("max_axial_displacement_m", json!(maxima.axial_m)),
-        ("radial_limit_m", json!(cfg.radial_limit_m)),
-        ("tilt_limit_rad", json!(cfg.tilt_limit_rad)),
-        ("axial_limit_m", json!(cfg.axial_limit_m)),
         ("touchdowns", json!(contact.contacts)),
         ("touchdown_ticks", json!(contact.contact_ticks)),
         ("stable", json!(stable)),
@@ -641,6 +650,13 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     ] {
         extra.insert(k.into(), v);
     }
+    // The machine's excursions under their own names, and their limits.
+    let mut limit_map = serde_json::Map::new();
+    for (i, e) in machine.excursions.iter().enumerate() {
+        extra.insert(e.name.into(), json!(maxima.values[i]));
+        limit_map.insert(e.name.into(), json!(limits[i]));
+    }
+    extra.insert("limits".into(), serde_json::Value::Object(limit_map));
     let stats = ServiceStats {
         service: "plant".into(),
         pid: std::process::id(),
@@ -667,25 +683,23 @@ pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
     Ok(stats)
 }
 
-impl Loop<'_> {
+impl<M: PlantModel> Loop<'_, M> {
     fn loop_stats(&self) -> LoopStats {
-        let t = self.plant.truth();
+        let tick = self.plant.tick();
         let mut s = LoopStats {
             service: service_id::PLANT,
             is_final: 0,
-            tick: t.tick,
-            sim_time_ns: t.sim_time_ns,
+            tick,
+            sim_time_ns: self.sim_ns(),
             publish_time_ns: 0,
-            iterations: t.tick,
+            iterations: tick,
             deadline_misses: self.misses,
             overruns: self.overruns,
-            stale_ticks: t.stale_ticks,
+            stale_ticks: self.plant.stale_ticks(),
             safe_state_ticks: self.safe_state_ticks,
             published: self.frames,
             published_aux: self.truths,
-            max_radial_m: self.maxima.radial_m,
-            max_tilt_rad: self.maxima.tilt_rad,
-            max_axial_m: self.maxima.axial_m,
+            max_excursion: self.maxima.values,
             rejected_commands: self.rejected.count,
             invalid_commands: self.invalid.count,
             clamped_commands: self.clamped.count,
@@ -699,7 +713,7 @@ impl Loop<'_> {
 
     #[inline]
     fn sim_ns(&self) -> u64 {
-        (self.plant.time_s() * 1e9) as u64
+        self.plant.tick().saturating_mul(self.period_ns)
     }
 
     /// About once a second: loop statistics out, histogram intervals rotated, late
@@ -781,7 +795,7 @@ impl Loop<'_> {
                 4
             } else if self.nonce.is_some_and(|n| n != h.nonce) {
                 1
-            } else if contract_mismatch(&h).is_some() {
+            } else if contract_mismatch(&h, &M::Machine::DESC).is_some() {
                 2
             } else {
                 0
@@ -819,15 +833,11 @@ impl Loop<'_> {
         let Some(start) = self.episode_start else {
             return;
         };
-        let plane = self.plant.config().touchdown.plane_offset_m;
-        let levitated = !self.in_safe_state
-            && !in_contact
-            && self.plant.radial_displacement() <= RELEVITATED_WITHIN_M
-            && self.plant.axial_displacement() <= RELEVITATED_WITHIN_M
-            && self.plant.tilt_magnitude() * plane <= RELEVITATED_WITHIN_M;
+        let levitated =
+            !self.in_safe_state && !in_contact && self.plant.levitated(RELEVITATED_WITHIN_M);
         self.levitated_for = if levitated { self.levitated_for + 1 } else { 0 };
         if self.levitated_for >= self.relevitate_ticks {
-            let secs = tick.saturating_sub(start) as f64 * self.plant.config().period_s();
+            let secs = tick.saturating_sub(start) as f64 * self.plant.period_s();
             if self.n_relevitations < MAX_RELEVITATIONS {
                 self.relevitations[self.n_relevitations] = secs;
                 self.n_relevitations += 1;
@@ -847,7 +857,7 @@ impl Loop<'_> {
             if on && self.commands > 0 && self.episode_start.is_none() {
                 // Commands stopped (lost, stopped or crashed controller): the
                 // episode runs from the last command applied.
-                self.episode_start = Some(self.plant.truth().command_tick);
+                self.episode_start = Some(self.plant.truth().command_tick());
             }
             let kind = if on {
                 event_kind::SAFE_STATE_ENTER
@@ -869,7 +879,7 @@ impl Loop<'_> {
     /// Applies `cmd` (checked already); a non-finite current after the plant's own
     /// current noise puts the plant in its safe state, counted as such.
     #[inline]
-    fn apply(&mut self, cmd: &ActuatorCommand, tick: u64) {
+    fn apply(&mut self, cmd: &Command<M>, tick: u64) {
         self.set_safe_state(false, tick);
         if !self.plant.apply(cmd) {
             self.in_safe_state = true;
@@ -881,20 +891,21 @@ impl Loop<'_> {
     #[inline]
     fn after_advance(&mut self) {
         let mut truth = self.plant.truth();
-        if truth.tick == self.inject_nan_at {
-            truth.position_m[0] = f64::NAN;
-            self.maxima.radial_m = f64::NAN;
+        let tick = truth.tick();
+        if tick == self.inject_nan_at {
+            truth.poison();
+            self.maxima.values[0] = f64::NAN;
         }
-        self.hasher.update(truth.canonical_bytes());
-        self.maxima.include(Maxima::of(&self.plant));
-        if !truth_is_finite(&truth) {
-            self.note_non_finite(truth.tick);
+        self.hasher.update(self.canonical.of(&truth));
+        self.maxima.include(Maxima::of_truth::<M>(&truth));
+        if !truth.all_finite() {
+            self.note_non_finite(tick);
         }
         let now = now_ns();
-        self.note_contact(truth.tick, now);
+        self.note_contact(tick, now);
         let in_contact = self.plant.contact().in_contact;
-        self.note_relevitation(truth.tick, in_contact);
-        truth.publish_time_ns = now;
+        self.note_relevitation(tick, in_contact);
+        truth.set_publish_time_ns(now);
         if ipc::try_send(&self.truth_pub, truth) {
             self.truths += 1;
         } else {
@@ -943,12 +954,12 @@ impl Loop<'_> {
     }
 
     #[inline]
-    fn publish_frame(&mut self) -> SensorFrame {
+    fn publish_frame(&mut self) -> Sensor<M> {
         let mut frame = self.plant.sense();
-        if !frame.is_finite() {
-            self.note_non_finite(frame.tick);
+        if !frame.all_finite() {
+            self.note_non_finite(frame.tick());
         }
-        frame.publish_time_ns = now_ns();
+        frame.set_publish_time_ns(now_ns());
         if ipc::try_send(&self.sensor_pub, frame) {
             self.frames += 1;
         } else {
@@ -966,7 +977,7 @@ impl Loop<'_> {
         &mut self,
         tick: u64,
         frame_pub_ns: u64,
-        newest: &mut Option<ActuatorCommand>,
+        newest: &mut Option<Command<M>>,
     ) -> Result<Answer> {
         let mut answer = Answer::None;
         while let Some((cmd, origin)) = ipc::receive_with_origin(&self.command_sub)? {
@@ -986,7 +997,7 @@ impl Loop<'_> {
                 continue;
             }
             self.commands += 1;
-            let cmd = match check_command(&cmd, self.current_limit_a) {
+            let cmd = match self.plant.check(&cmd) {
                 CommandCheck::Valid => cmd,
                 CommandCheck::NonFinite => {
                     if self.invalid.note(now) {
@@ -995,7 +1006,7 @@ impl Loop<'_> {
                         self.tel
                             .event(event_kind::COMMAND_INVALID, t, sim, 0.0, [n, 0, 0, 0]);
                     }
-                    if cmd.tick == tick && answer == Answer::None {
+                    if cmd.tick() == tick && answer == Answer::None {
                         answer = Answer::Invalid;
                     }
                     continue;
@@ -1010,22 +1021,23 @@ impl Loop<'_> {
                     c
                 }
             };
-            if cmd.tick == tick {
+            let (cmd_tick, cmd_pub) = (cmd.tick(), cmd.publish_time_ns());
+            if cmd_tick == tick {
                 answer = Answer::Valid;
                 self.latency.record(now.saturating_sub(frame_pub_ns));
                 // The true round trip, from the command's own stamp, and the hop back
                 // when the plant was already polling as the command was published.
-                if cmd.publish_time_ns >= frame_pub_ns {
-                    self.response.record(cmd.publish_time_ns - frame_pub_ns);
-                    if cmd.publish_time_ns >= self.poll_start_ns {
-                        self.hop.record(now.saturating_sub(cmd.publish_time_ns));
+                if cmd_pub >= frame_pub_ns {
+                    self.response.record(cmd_pub - frame_pub_ns);
+                    if cmd_pub >= self.poll_start_ns {
+                        self.hop.record(now.saturating_sub(cmd_pub));
                     }
                 }
-            } else if cmd.tick > tick {
+            } else if cmd_tick > tick {
                 self.future_tick_commands += 1;
                 continue;
             }
-            if newest.is_none_or(|n| cmd.tick >= n.tick) {
+            if newest.is_none_or(|n| cmd_tick >= n.tick()) {
                 *newest = Some(cmd);
             }
         }
@@ -1036,7 +1048,7 @@ impl Loop<'_> {
     /// this tick's answer was missing or invalid), or the safe state after
     /// `safe_state_after_ticks` ticks without a valid answer in a row.
     #[inline]
-    fn decide(&mut self, k: u64, answer: Answer, newest: Option<ActuatorCommand>) {
+    fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
         match answer {
             Answer::Valid => self.stale_in_a_row = 0,
             Answer::Invalid => self.stale_in_a_row += 1,
@@ -1062,7 +1074,7 @@ impl Loop<'_> {
 
     fn realtime(&mut self, period_ns: u64, wait: maglev_runtime::WaitStrategy) -> Result<()> {
         let mut timer = PeriodicTimer::new(now_ns() + 1_000_000, period_ns, wait);
-        let mut newest: Option<ActuatorCommand> = None;
+        let mut newest: Option<Command<M>> = None;
         let mut answer_prev = Answer::Valid;
         let mut frame_pub_ns = 0u64;
         for k in 0..self.run.ticks {
@@ -1089,7 +1101,7 @@ impl Loop<'_> {
                 self.set_safe_state(true, k);
             }
             let frame = self.publish_frame();
-            frame_pub_ns = frame.publish_time_ns;
+            frame_pub_ns = frame.publish_time_ns();
             self.plant.advance();
             self.after_advance();
             let done = now_ns();
@@ -1117,27 +1129,25 @@ impl Loop<'_> {
 
     fn lockstep(&mut self) -> Result<()> {
         let timeout_ns = self.run.lockstep_timeout_ms.saturating_mul(1_000_000);
-        let mut newest: Option<ActuatorCommand> = None;
+        let mut newest: Option<Command<M>> = None;
         for k in 0..self.run.ticks {
             if self.term.requested() {
                 break;
             }
             let t0 = now_ns();
-            let frame = self.publish_frame();
+            let frame_pub_ns = self.publish_frame().publish_time_ns();
             // Once the controller is lost the plant stops waiting and runs on in its
             // safe state.
             let give_up = if self.controller_lost_at.is_some() {
-                frame.publish_time_ns
+                frame_pub_ns
             } else {
-                frame.publish_time_ns + timeout_ns
+                frame_pub_ns + timeout_ns
             };
             let mut answer = Answer::None;
             let exec_before_wait = now_ns() - t0;
             self.poll_start_ns = now_ns();
             loop {
-                answer = self
-                    .drain(k, frame.publish_time_ns, &mut newest)?
-                    .max_with(answer);
+                answer = self.drain(k, frame_pub_ns, &mut newest)?.max_with(answer);
                 if answer != Answer::None || self.term.requested() || now_ns() >= give_up {
                     break;
                 }

@@ -257,3 +257,29 @@ where
 fn toml_from_str<T: DeserializeOwned>(text: &str) -> Result<T, String> {
     toml::from_str(text).map_err(|e: toml::de::Error| e.to_string().trim_end().to_string())
 }
+
+/// The `machine` of the run config at `path`: which plant model its `[plant]`
+/// table configures (the default machine without a file or without the key). An
+/// unknown name is a parse error naming the known ones.
+pub fn machine_of(path: Option<&Path>) -> Result<maglev_types::MachineKind, LoadError> {
+    #[derive(serde::Deserialize, Default)]
+    #[serde(default)]
+    struct Head {
+        machine: maglev_types::MachineKind,
+    }
+    let Some(p) = path else {
+        return Ok(maglev_types::MachineKind::default());
+    };
+    let text = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
+        path: p.to_path_buf(),
+        source,
+    })?;
+    let head: Head = toml_from_str(&text).map_err(|message| LoadError::Parse {
+        path: p.to_path_buf(),
+        message: format!(
+            "{message} (`machine` is one of: {})",
+            maglev_types::MachineKind::known()
+        ),
+    })?;
+    Ok(head.machine)
+}
