@@ -284,7 +284,7 @@ pub fn python() -> String {
             o,
             "    \"{}\": (\"{}\", {}, {}),  # (payload, history, max publishers)",
             s.suffix(),
-            s.payload().name,
+            s.payload_for(crate::MachineKind::Cone.desc()).name,
             s.history(),
             s.max_publishers()
         );
@@ -422,12 +422,28 @@ pub fn markdown() -> String {
          padding. How a controller uses these streams: [controllers.md](controllers.md).\n\n",
     );
     o.push_str("## Streams\n\nService name `maglev/<namespace>/<stream>`; all are created by the plant.\n\n");
-    o.push_str("| stream | payload | iceoryx2 type name | size | history | max publishers |\n| --- | --- | --- | ---: | ---: | ---: |\n");
-    for s in Stream::ALL {
-        let p = s.payload();
+    o.push_str(
+        "The sensor, command and truth streams carry the types of the run's machine \
+                (the run config's `machine`); the others are the same for every machine.\n\n",
+    );
+    o.push_str("| stream | machine | payload | iceoryx2 type name | size | history | max publishers |\n| --- | --- | --- | --- | ---: | ---: | ---: |\n");
+    for (s, machine, p) in Stream::ALL.iter().flat_map(|s| {
+        let shared = s.payload_for(crate::MachineKind::Cone.desc())
+            == s.payload_for(crate::MachineKind::MbMotor.desc());
+        crate::MachineKind::ALL
+            .iter()
+            .filter(move |m| !shared || **m == crate::MachineKind::Cone)
+            .map(move |m| {
+                (
+                    s,
+                    if shared { "all" } else { m.name() },
+                    s.payload_for(m.desc()),
+                )
+            })
+    }) {
         let _ = writeln!(
             o,
-            "| `{}` | [`{}`](#{}) | `{}` | {} | {} | {} |",
+            "| `{}` | {machine} | [`{}`](#{}) | `{}` | {} | {} | {} |",
             s.suffix(),
             p.name,
             p.name.to_lowercase(),

@@ -770,12 +770,13 @@ impl Stream {
         }
     }
 
-    /// The payload the stream carries.
-    pub const fn payload(self) -> &'static PayloadDesc {
+    /// The payload the stream carries in a run of `machine` (the sensor, command
+    /// and truth streams carry the machine's own types).
+    pub const fn payload_for(self, machine: &MachineDesc) -> &'static PayloadDesc {
         match self {
-            Stream::Sensor => &SensorFrame::DESC,
-            Stream::Command => &ActuatorCommand::DESC,
-            Stream::Truth => &PlantTruth::DESC,
+            Stream::Sensor => machine.sensor,
+            Stream::Command => machine.command,
+            Stream::Truth => machine.truth,
             Stream::Stats => &LoopStats::DESC,
             Stream::Events => &Event::DESC,
             Stream::Handshake => &Handshake::DESC,

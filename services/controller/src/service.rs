@@ -257,14 +257,28 @@ where
     C: Controller<M>,
     F: FnOnce(&Setup<CC>) -> Result<C>,
 {
-    let (mut file, table) = load_file::<CC>(opts.config.as_ref())?;
-    if file.machine.desc().name != M::DESC.name {
-        anyhow::bail!(
-            "this controller speaks to the {} machine; the run config's `machine` is {}",
+    let machine = maglev_runtime::validate::machine_of(opts.config.as_deref())?;
+    let (mut file, table) = if machine.desc().name == M::DESC.name {
+        load_file::<CC>(opts.config.as_ref())?
+    } else {
+        // Another machine's tables: this controller cannot read its [controller];
+        // it runs with its defaults up to opening the streams, whose types do not
+        // match, and announces its contract there, so that the plant refuses it
+        // naming both sides.
+        tracing::warn!(
+            "controller: this controller speaks to the {} machine, the run config's `machine` is {}",
             M::DESC.name,
-            file.machine.name()
+            machine.name()
         );
-    }
+        let (_, table) = load_file::<ControllerConfig>(None)?;
+        let mut file = ControllerFile::<CC>::default();
+        if let Some(p) = &opts.config {
+            let run: maglev_runtime::config::RunAndRt = maglev_runtime::validate::load(Some(p))?;
+            file.run = run.run;
+            file.rt = run.rt;
+        }
+        (file, table)
+    };
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }

@@ -357,7 +357,10 @@ fn contract(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
             let streams: Vec<Value> = maglev_types::Stream::ALL
                 .iter()
                 .map(|s| {
-                    json!({"stream": s.suffix(), "payload": s.payload().name,
+                    json!({"stream": s.suffix(), "payload": s.payload_for(&<maglev_types::Cone as maglev_types::Machine>::DESC).name,
+                           "payload_by_machine": maglev_types::MachineKind::ALL.iter()
+                               .map(|m| (m.name().to_string(), json!(s.payload_for(m.desc()).name)))
+                               .collect::<serde_json::Map<_, _>>(),
                            "history": s.history(), "max_publishers": s.max_publishers()})
                 })
                 .collect();

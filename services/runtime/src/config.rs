@@ -545,3 +545,21 @@ mod tests {
         assert_eq!(v.len(), 2, "{v:?}");
     }
 }
+
+/// Only `[run]` and `[rt]` of a run config (any other table ignored): what a
+/// service reads of a config whose machine-specific tables it cannot parse.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RunAndRt {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[rt]`.
+    pub rt: RtSection,
+}
+
+impl Validate for RunAndRt {
+    fn validate(&self, c: &mut Checker) {
+        c.table("run", |t| self.run.validate(t));
+        c.table("rt", |t| self.rt.validate(t));
+    }
+}

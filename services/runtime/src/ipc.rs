@@ -282,9 +282,8 @@ pub struct ServiceAttributes {
 }
 
 impl ServiceAttributes {
-    /// The attributes every maglev process expects of `stream` carrying `desc`.
-    pub fn expected(stream: Stream) -> Self {
-        let p = stream.payload();
+    /// The attributes every maglev process expects of `stream` carrying `p`.
+    pub fn expected(stream: Stream, p: &maglev_types::PayloadDesc) -> Self {
         ServiceAttributes {
             type_name: p.type_name.to_string(),
             size: p.size,
@@ -386,7 +385,7 @@ pub fn open_existing<T>(
     stop: &dyn Fn() -> bool,
 ) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
 where
-    T: ZeroCopySend + core::fmt::Debug + 'static,
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
     let service = service_name(namespace, stream);
@@ -408,15 +407,36 @@ where
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
             Err(E::IncompatibleTypes) => {
-                let want = stream.payload();
-                let found = existing_service(&service).map_or_else(
+                let want = &T::DESC;
+                let found = existing_service(&service);
+                let why = match &found {
+                    Some(a)
+                        if maglev_types::MachineKind::ALL
+                            .iter()
+                            .any(|m| stream.payload_for(m.desc()).type_name == a.type_name) =>
+                    {
+                        let theirs = maglev_types::MachineKind::ALL
+                            .iter()
+                            .find(|m| stream.payload_for(m.desc()).type_name == a.type_name)
+                            .map_or("another", |m| m.name());
+                        let mine = maglev_types::MachineKind::ALL
+                            .iter()
+                            .find(|m| stream.payload_for(m.desc()).type_name == want.type_name)
+                            .map_or("another", |m| m.name());
+                        format!(
+                            "this process is for the {mine} machine, the plant simulates the {theirs} machine"
+                        )
+                    }
+                    _ => "the two sides were built against different contract versions".to_string(),
+                };
+                let found = found.map_or_else(
                     || "a different payload".to_string(),
                     |a| format!("`{}` ({} bytes)", a.type_name, a.size),
                 );
                 return Err(IpcError::Mismatch {
                     service,
                     message: format!(
-                        "this process speaks `{}` ({} bytes), the stream carries {found}: the two sides were built against different contract versions",
+                        "this process speaks `{}` ({} bytes), the stream carries {found}: {why}",
                         want.type_name, want.size
                     ),
                 });
@@ -435,7 +455,7 @@ pub fn create_stream<T>(
     stream: Stream,
 ) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
 where
-    T: ZeroCopySend + core::fmt::Debug + 'static,
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as E;
     let service = service_name(namespace, stream);
@@ -459,7 +479,7 @@ where
     {
         Ok(f) => Ok(f),
         Err(E::AlreadyExists) | Err(E::IsBeingCreatedByAnotherInstance) => {
-            let want = ServiceAttributes::expected(stream);
+            let want = ServiceAttributes::expected(stream, &T::DESC);
             let diff = existing_service(&service)
                 .map(|a| a.differences(&want))
                 .unwrap_or_default();
@@ -523,7 +543,7 @@ where
 /// `node name (pid N)`, if the stream exists (set-up code: allocates).
 fn attached<T>(node: &Node<ipc::Service>, namespace: &str, stream: Stream) -> Option<Vec<String>>
 where
-    T: ZeroCopySend + core::fmt::Debug + 'static,
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
     use iceoryx2::node::{NodeState, NodeView as _};
     use iceoryx2::prelude::CallbackProgression;
@@ -554,13 +574,21 @@ where
 /// processes attached (empty when the namespace is free). For refusing a second
 /// run on a live namespace before anything starts.
 pub fn namespace_users(node: &Node<ipc::Service>, namespace: &str) -> Vec<(String, Vec<String>)> {
-    use maglev_types::{ActuatorCommand, Event, Handshake, LoopStats, PlantTruth, SensorFrame};
+    use maglev_types::{Event, Handshake, LoopStats, Machine, MachineKind};
+    // The machine streams: whichever machine's types they carry.
+    let any = |stream: Stream| {
+        MachineKind::ALL.iter().find_map(|m| {
+            maglev_types::with_machine!(*m, M => match stream {
+                Stream::Sensor => attached::<<M as Machine>::Sensor>(node, namespace, stream),
+                Stream::Command => attached::<<M as Machine>::Command>(node, namespace, stream),
+                _ => attached::<<M as Machine>::Truth>(node, namespace, stream),
+            })
+        })
+    };
     let mut out = Vec::new();
     for stream in Stream::ALL {
         let who = match stream {
-            Stream::Sensor => attached::<SensorFrame>(node, namespace, stream),
-            Stream::Command => attached::<ActuatorCommand>(node, namespace, stream),
-            Stream::Truth => attached::<PlantTruth>(node, namespace, stream),
+            Stream::Sensor | Stream::Command | Stream::Truth => any(stream),
             Stream::Stats => attached::<LoopStats>(node, namespace, stream),
             Stream::Events => attached::<Event>(node, namespace, stream),
             Stream::Handshake => attached::<Handshake>(node, namespace, stream),
