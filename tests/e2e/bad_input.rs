@@ -178,6 +178,32 @@ const CONFIGS: &[(&str, &str)] = &[
         "[plant.touchdown]\nstiffness_n_m = -1.0\n",
         "`plant.touchdown.stiffness_n_m` = -1",
     ),
+    // The machine: an unknown one, a scenario of another, and the MB motor's own
+    // tables checked as its types.
+    (
+        "machine = \"mb-moter\"\n",
+        "unknown variant `mb-moter`, expected `cone` or `mb-motor`",
+    ),
+    (
+        "machine = \"cone\"\nscenario = \"mb-runup\"\n",
+        "scenario mb-runup is a scenario of the mb-motor machine, but `machine` = \"cone\"",
+    ),
+    (
+        "machine = \"mb-motor\"\n[plant]\nrunout_limit_m = -1.0\n",
+        "`plant.runout_limit_m` = -1: must be above 0",
+    ),
+    (
+        "machine = \"mb-motor\"\n[controller]\ngain_n_s_m = nan\n",
+        "`controller.gain_n_s_m` = NaN",
+    ),
+    (
+        "machine = \"mb-motor\"\n[plant]\nposition_limit = 1\n",
+        "unknown field `position_limit`",
+    ),
+    (
+        "scenario = \"mb-impulse\"\nvariant = \"x\"\n",
+        "an mb-motor scenario has no variants (asked for `x`)",
+    ),
 ];
 
 /// Scenario files: (content, what the message must name).
