@@ -270,14 +270,13 @@ where
             M::DESC.name,
             machine.name()
         );
-        let (_, table) = load_file::<ControllerConfig>(None)?;
         let mut file = ControllerFile::<CC>::default();
         if let Some(p) = &opts.config {
             let run: maglev_runtime::config::RunAndRt = maglev_runtime::validate::load(Some(p))?;
             file.run = run.run;
             file.rt = run.rt;
         }
-        (file, table)
+        (file, toml::Table::new())
     };
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();

@@ -646,7 +646,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
             let png = dir.join("damping-vs-amplitude.png");
             crate::plot::xy_plot(
                 &png,
-                "MB motor, passive: damping ratio against the impulse's first peak",
+                "MB motor, passive: damping ratio against the impulse's first peak (seed: 0.0655)",
                 "first peak at the upper probe plane [m]",
                 &[Panel {
                     y_label: "damping ratio ζ [1]".into(),
@@ -657,7 +657,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
                             .map(|p| (p.first_peak_m, p.damping_ratio))
                             .collect(),
                     }],
-                    limit: Some((0.0655, "seed: 0.0655".into())),
+                    limit: None,
                     show_limit_range: false,
                 }],
             )?;
