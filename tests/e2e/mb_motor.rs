@@ -50,6 +50,20 @@ fn impulse_scenarios_give_the_seeds_frequency_and_damping() {
     assert!(within(f(&c, "natural_frequency_hz"), 22.0, 0.10), "{c}");
     // The controller adds damping: more than the passive machine's, by far.
     assert!(f(&c, "damping_ratio") > 2.0 * f(&p, "damping_ratio"));
+    // The list names each scenario's machine.
+    let out = run("maglev", &["scenarios"], Duration::from_secs(30)).unwrap();
+    assert!(out.status.success(), "{}", out.stderr);
+    let line = out
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("mb-runup"))
+        .unwrap();
+    assert!(line.contains("mb-motor"), "{line}");
+    assert!(
+        out.stdout
+            .lines()
+            .any(|l| l.starts_with("step-position") && l.contains("cone"))
+    );
 }
 
 /// The run-up passes a critical speed (a peak of the unbalance response below the

@@ -326,8 +326,15 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
                 bail!("no scenarios found in {}", scenario_dir().display());
             }
             for n in names {
-                let s = Scenario::resolve(&n)?;
-                writeln!(out, "{n:<22} {}", s.description)?;
+                let path = crate::scenario::scenario_path(&n)?;
+                let machine = crate::scenario::scenario_machine(&path)?;
+                let description = match machine {
+                    maglev_types::MachineKind::MbMotor => {
+                        crate::mb_scenario::MbScenario::load(&path)?.description
+                    }
+                    maglev_types::MachineKind::Cone => Scenario::load(&path)?.description,
+                };
+                writeln!(out, "{n:<22} {:<9} {description}", machine.name())?;
             }
             Ok(0)
         }

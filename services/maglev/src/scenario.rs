@@ -301,8 +301,19 @@ impl Scenario {
         }
     }
 
-    /// Loads a scenario file.
+    /// Loads a scenario file of the cone machine (an MB motor scenario is refused,
+    /// naming its machine: `crate::mb_scenario::MbScenario::load` reads those).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let machine = scenario_machine(path)?;
+        if machine != MachineKind::Cone {
+            return Err(ScenarioError::Invalid {
+                path: path.to_path_buf(),
+                message: format!(
+                    "a scenario of the {} machine, where one of the cone machine is needed",
+                    machine.name()
+                ),
+            });
+        }
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
             path: path.to_path_buf(),
             source,
