@@ -163,3 +163,45 @@ fn a_controller_of_the_other_machine_is_refused_naming_both() {
     );
     assert_ne!(r["stable"], true);
 }
+
+/// A Python controller of the MB motor (`examples/python/mb_damper.py` on the SDK,
+/// speaking `MbSensorFrame`/`MbDamperCommand`) drives the plant in lockstep, and
+/// its recording replays bit-exact through it.
+#[test]
+fn a_python_controller_of_the_mb_motor_runs_and_replays() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let py = maglev_e2e::python().unwrap();
+    let root = maglev_e2e::repo_root();
+    let cmd = format!(
+        "'{}' '{}'",
+        py.display(),
+        root.join("examples/python/mb_damper.py").display()
+    );
+    let (r, code) = maglev_e2e::maglev_run(
+        "mb-python",
+        &[
+            "--config",
+            "deploy/mb-motor.toml",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.3",
+            "--controller-cmd",
+            &cmd,
+        ],
+    )
+    .unwrap();
+    assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
+    assert_eq!(r["stable"], true, "{r:#}");
+    assert_eq!(r["controller"]["runner"], "python-sdk", "{r:#}");
+    let dir = r["run_dir"].as_str().unwrap().to_string();
+    let out = run(
+        "maglev",
+        &["replay", &dir, "--json", "--controller-cmd", &cmd],
+        Duration::from_secs(120),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    let o: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(o["reproduced"], 3000, "{o}");
+}

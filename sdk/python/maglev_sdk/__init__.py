@@ -30,6 +30,8 @@ from .contract import (
     STATUS_SAFE_STATE,
     STATUS_SATURATED,
     ActuatorCommand,
+    MbDamperCommand,
+    MbSensorFrame,
     SensorFrame,
 )
 from .machine import Machine
@@ -46,6 +48,8 @@ __all__ = [
     "ActuatorCommand",
     "Context",
     "Machine",
+    "MbDamperCommand",
+    "MbSensorFrame",
     "SensorFrame",
     "__version__",
     "run",

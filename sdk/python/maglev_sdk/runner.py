@@ -81,10 +81,15 @@ class Context:
         mode: `"realtime"` or `"lockstep"`.
         namespace: the iceoryx2 namespace.
         name: the controller's name.
+        machine_json: the machine description as JSON (`MAGLEV_MACHINE`; `{}`
+            without one): for the MB motor its probe and actuator planes and force
+            limit (`machine` is the cone machine's view only).
     """
 
-    def __init__(self, settings: Settings, machine: Machine | None, name: str) -> None:
+    def __init__(self, settings: Settings, machine: Machine | None, name: str,
+                 machine_json: dict | None = None) -> None:
         """The context of a run with `settings` and `machine` (None: not given)."""
+        self.machine_json = machine_json or {}
         self.config = settings.table
         self.controller = settings.table.get("controller", {})
         self.rate_hz = settings.rate_hz
@@ -538,20 +543,35 @@ def run(step: Step, setup: Callable[[Context], None] | None = None, name: str | 
     raise SystemExit(code)
 
 
+def _machine(path: str | None) -> tuple[Machine | None, dict]:
+    """The machine description at `path` (`MAGLEV_MACHINE`): the cone machine's as a
+    `Machine` view and its JSON; another machine's (the MB motor's: probe and
+    actuator planes, force limit) as JSON only."""
+    if not path:
+        return None, {}
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a maglev machine description (not a JSON object)")
+    if data.get("machine", "cone") != "cone":
+        return None, data
+    return Machine(data, str(path)), data
+
+
 def _serve(step: Step, setup, name: str, argv, sensor_type: type, command_type: type) -> int:
     """The whole service; returns the exit status."""
     opts = parse_options(argv, prog=name)
     ipc.quiet()
     try:
         settings = resolve(opts)
-        machine = Machine.from_json(opts.machine) if opts.machine else None
+        machine, machine_json = _machine(opts.machine)
     except (ValueError, OSError) as e:
         print(f"{name}: error: {e}", file=sys.stderr)
         return 2
     r = _Runner(settings, opts, name, step, sensor_type, command_type)
     if setup is not None:
         try:
-            setup(Context(settings, machine, name))
+            setup(Context(settings, machine, name, machine_json))
         except Exception:
             r.log("error: the controller's set-up failed:\n" + traceback.format_exc().rstrip())
             return 2
