@@ -269,6 +269,20 @@ pub mod topics {
     pub const STATS: &str = "/maglev/stats";
     /// Events.
     pub const EVENTS: &str = "/maglev/events";
+
+    /// The stream a topic records (`Err(topic)` for a topic the logger does not
+    /// write).
+    pub fn stream(topic: &str) -> Result<maglev_types::Stream, &str> {
+        use maglev_types::Stream;
+        match topic {
+            SENSOR => Ok(Stream::Sensor),
+            COMMAND => Ok(Stream::Command),
+            TRUTH => Ok(Stream::Truth),
+            STATS => Ok(Stream::Stats),
+            EVENTS => Ok(Stream::Events),
+            other => Err(other),
+        }
+    }
 }
 
 struct Recorder {

@@ -589,6 +589,11 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
     use crate::mb_scenario::{MbAnalysis, MbScenario};
     use crate::plot::{Line, Panel};
     let s = MbScenario::load(path)?;
+    if args.trace_every != 0 {
+        bail!(
+            "--trace-every applies to the cone machine's scenarios; an mb-motor scenario's trace is its response (at most 10 000 points)"
+        );
+    }
     if let Some(d) = args.duration {
         let max_s = maglev_runtime::config::MAX_DURATION_S;
         if !(d > 0.0 && d <= max_s) {

@@ -145,6 +145,19 @@ fn read_mcap_as<M: maglev_plant::PlantModel>(path: &Path) -> Result<McapSummary>
         };
         let topic = msg.channel.topic.clone();
         *s.counts.entry(topic.clone()).or_insert(0) += 1;
+        // A recording of another contract or machine: say so, naming both types.
+        let machine = &<M::Machine as maglev_types::Machine>::DESC;
+        if let (Some(recorded), Ok(stream)) = (
+            msg.channel.metadata.get("maglev_type"),
+            maglev_logger::topics::stream(&topic),
+        ) && recorded != stream.payload_for(machine).type_name
+        {
+            anyhow::bail!(
+                "not readable by this build: {topic} was recorded as `{recorded}`, this build reads `{}` (a recording of an earlier contract, or of another machine than the config's `{}`)",
+                stream.payload_for(machine).type_name,
+                machine.name
+            );
+        }
         match topic.as_str() {
             maglev_logger::topics::TRUTH => {
                 truth_seen += 1;
