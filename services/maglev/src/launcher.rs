@@ -222,6 +222,11 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
 /// same range checks each service applies to its tables, and builds the plant
 /// model and the built-in controller once (what each service will do first).
 pub fn validate(r: &ResolvedRun, file: Option<&Path>) -> Result<()> {
+    // The iceoryx2 domain every service inherits (MAGLEV_IOX_DOMAIN).
+    maglev_runtime::ipc::domain().map_err(|e| match e {
+        maglev_runtime::ipc::IpcError::Node { message, .. } => anyhow::anyhow!(message),
+        other => other.into(),
+    })?;
     crate::with_run!(r.machine, R => validate_as::<R>(r, file))
 }
 

@@ -242,8 +242,45 @@ pub fn config() -> &'static iceoryx2::prelude::Config {
     CONFIG.get_or_init(|| {
         let mut c = iceoryx2::prelude::Config::default();
         c.global.node.cleanup_dead_nodes_on_destruction = false;
+        if let Ok(Some(domain)) = domain() {
+            let prefix = format!("iox2_{domain}_");
+            use iceoryx2::prelude::SemanticString as _;
+            if let Ok(p) = iceoryx2::prelude::FileName::new(prefix.as_bytes()) {
+                c.global.prefix = p;
+            }
+        }
         c
     })
+}
+
+/// The environment variable naming this process's iceoryx2 domain.
+pub const DOMAIN_ENV: &str = "MAGLEV_IOX_DOMAIN";
+
+/// The iceoryx2 domain of this process, from [`DOMAIN_ENV`]: processes of
+/// different domains on one host do not see each other's services (their shared
+/// memory and files carry the prefix `iox2_<domain>_`; unset or empty: the default
+/// domain, prefix `iox2_`). A name is 1 to 16 characters of a-z, 0-9 and `_`.
+pub fn domain() -> Result<Option<String>, IpcError> {
+    let Some(v) = std::env::var_os(DOMAIN_ENV) else {
+        return Ok(None);
+    };
+    let v = v.to_string_lossy().into_owned();
+    if v.is_empty() {
+        return Ok(None);
+    }
+    let ok = v.len() <= 16
+        && v.bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_');
+    if ok {
+        Ok(Some(v))
+    } else {
+        Err(IpcError::Node {
+            name: DOMAIN_ENV.to_string(),
+            message: format!(
+                "{DOMAIN_ENV} = {v:?}: an iceoryx2 domain is 1 to 16 characters of a-z, 0-9 and _"
+            ),
+        })
+    }
 }
 
 /// Creates this process's node.
@@ -253,6 +290,8 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
         message,
     };
     let node_name = name.try_into().map_err(|e| err(format!("{e:?}")))?;
+    // An invalid domain is refused here, before any stream exists.
+    domain()?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config())
