@@ -102,3 +102,84 @@ fn a_bad_domain_name_is_refused_before_anything_starts() {
     );
     assert!(!dir.join("plant.log").exists(), "no service was started");
 }
+
+/// A run in domain A, its stats and events bridged by `maglev bridge` over Zenoh
+/// TCP on localhost into domain B, where a second bridge republishes them: both
+/// bridges count what crossed, and nothing of another type.
+#[test]
+fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
+    let pid = std::process::id() % 100_000;
+    let (a_dom, b_dom) = (format!("e2e_za{pid}"), format!("e2e_zb{pid}"));
+    let ns = unique("e2e-zenoh");
+    let port = 30_000 + pid % 20_000;
+    let dir = scratch_dir("zenoh-bridge").unwrap();
+    let write = |name: &str, role: &str| {
+        let (endpoints, direction) = if role == "a" {
+            (format!("listen = [\"tcp/127.0.0.1:{port}\"]"), "to-zenoh")
+        } else {
+            (
+                format!("connect = [\"tcp/127.0.0.1:{port}\"]"),
+                "from-zenoh",
+            )
+        };
+        let text = format!(
+            "[run]\nnamespace = \"{ns}\"\n\n[bridge]\n{endpoints}\nstreams = [\n  {{ stream = \"stats\", direction = \"{direction}\" }},\n  {{ stream = \"events\", direction = \"{direction}\" }},\n]\n"
+        );
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let (cfg_a, cfg_b) = (write("bridge-a.toml", "a"), write("bridge-b.toml", "b"));
+    let run_dir = dir.join("run");
+    let (rd, ns2, ad) = (run_dir.clone(), ns.clone(), a_dom.clone());
+    let run = std::thread::spawn(move || run_in(&rd, &ad, &ns2, "realtime", "4"));
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(run_dir.join("plant.log"))
+        .unwrap_or_default()
+        .contains("bound the controller")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let bridge = |cfg: std::path::PathBuf, domain: String, stats: std::path::PathBuf| {
+        std::thread::spawn(move || {
+            let c = cfg.to_string_lossy().to_string();
+            let s = stats.to_string_lossy().to_string();
+            run_with_env(
+                "maglev",
+                &["bridge", "--config", &c, "--seconds", "2.5", "--stats", &s],
+                &[("MAGLEV_IOX_DOMAIN", domain.as_str())],
+                Duration::from_secs(60),
+            )
+            .unwrap()
+        })
+    };
+    let (stats_a, stats_b) = (dir.join("a.json"), dir.join("b.json"));
+    let b = bridge(cfg_b, b_dom, stats_b.clone());
+    let a = bridge(cfg_a, a_dom, stats_a.clone());
+    let (out_a, out_b) = (a.join().unwrap(), b.join().unwrap());
+    assert!(out_a.status.success(), "{}", out_a.stderr);
+    assert!(out_b.status.success(), "{}", out_b.stderr);
+    let (code, out, _) = run.join().unwrap();
+    assert_eq!(code, 0, "{out}");
+    let counts = |p: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (ca, cb) = (counts(&stats_a), counts(&stats_b));
+    for (c, side) in [(&ca, "a"), (&cb, "b")] {
+        assert_eq!(c[0]["counts"]["wrong_type"], 0, "{side}: {c:#}");
+        assert_eq!(c[1]["counts"]["wrong_type"], 0, "{side}: {c:#}");
+    }
+    // B republishes what reached it: at most what A sent (samples A sent before
+    // the sessions met are gone), and at least one of each.
+    let fwd = |c: &serde_json::Value, i: usize| c[i]["counts"]["forwarded"].as_u64().unwrap();
+    for i in 0..2 {
+        assert!(
+            fwd(&cb, i) >= 1 && fwd(&cb, i) <= fwd(&ca, i),
+            "{ca:#}\n{cb:#}"
+        );
+    }
+}

@@ -101,6 +101,10 @@ pub enum Command {
     Controller(maglev_controller::service::ControllerOptions),
     /// Run the logging service alone (`maglev run` starts it).
     Logger(maglev_logger::LoggerOptions),
+    /// Forward chosen streams of a namespace between iceoryx2 and Zenoh (TCP), both
+    /// ways, as the run config's `[bridge]` says (streams, directions, decimation,
+    /// peer or client, endpoints); counts what it forwards and drops.
+    Bridge(maglev_bridge::BridgeOptions),
 }
 
 impl Command {
@@ -109,7 +113,7 @@ impl Command {
     pub fn is_service(&self) -> bool {
         matches!(
             self,
-            Command::Plant(_) | Command::Controller(_) | Command::Logger(_)
+            Command::Plant(_) | Command::Controller(_) | Command::Logger(_) | Command::Bridge(_)
         )
     }
 }
@@ -285,6 +289,15 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         }
         Command::Logger(opts) => {
             maglev_logger::run(&opts)?;
+            Ok(0)
+        }
+        Command::Bridge(opts) => {
+            for (route, c) in maglev_bridge::run(&opts)? {
+                eprintln!(
+                    "maglev bridge: {route}: {} forwarded, {} decimated, {} of another type, {} undecodable, {} send failures",
+                    c.forwarded, c.decimated, c.wrong_type, c.undecodable, c.send_failures
+                );
+            }
             Ok(0)
         }
         Command::Soak(a) => crate::soak::soak(&a, out),
