@@ -11,7 +11,8 @@
 //!
 //! The iceoryx2 side is one thread that polls (`[bridge] poll_us`), not a task
 //! paced by an async timer; Zenoh's own runtime threads do the network I/O. Zenoh
-//! is built with the TCP transport only.
+//! is built with the TCP transport only. Each forwarded sample costs one allocation
+//! (Zenoh takes its payload as owned bytes); the iceoryx2 side never blocks.
 //!
 //! Status (issue 12, first step): forwarding of any stream in either direction,
 //! with decimation, the type checks and the counts. Not yet: the handshake and the
@@ -429,26 +430,14 @@ pub fn routes<M: Machine>(
         let Some(s) = stream_named(&r.stream) else {
             bail!("[bridge] unknown stream {:?}", r.stream);
         };
-        let args = (node, session, ns, cfg.key_prefix.as_str(), s, r, cfg.queue);
+        let k = cfg.key_prefix.as_str();
         out.push(match s {
-            Stream::Sensor => {
-                route_for::<M::Sensor>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
-            Stream::Command => {
-                route_for::<M::Command>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
-            Stream::Truth => {
-                route_for::<M::Truth>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
-            Stream::Stats => {
-                route_for::<LoopStats>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
-            Stream::Events => {
-                route_for::<Event>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
-            Stream::Handshake => {
-                route_for::<Handshake>(args.0, args.1, args.2, args.3, args.4, args.5, args.6)?
-            }
+            Stream::Sensor => route_for::<M::Sensor>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Command => route_for::<M::Command>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Truth => route_for::<M::Truth>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Stats => route_for::<LoopStats>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Events => route_for::<Event>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Handshake => route_for::<Handshake>(node, session, ns, k, s, r, cfg.queue)?,
         });
     }
     Ok(out)
