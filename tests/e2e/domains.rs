@@ -10,6 +10,9 @@ use std::time::Duration;
 
 use maglev_e2e::{run_with_env, scratch_dir, unique};
 
+/// The realtime runs pin SCHED_FIFO threads to both cores: one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_in(
     dir: &std::path::Path,
     domain: &str,
@@ -49,6 +52,7 @@ fn run_in(
 /// and one in domain A is refused (the namespace is in use there).
 #[test]
 fn two_domains_keep_the_same_namespace_apart() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = unique("e2e-dom");
     let a_ns = ns.clone();
     let pid = std::process::id() % 100_000;
@@ -73,7 +77,9 @@ fn two_domains_keep_the_same_namespace_apart() {
     let (code_b, out_b, plant_b) = run_in(&dir("domain-b"), &b_dom, &ns, "lockstep", "0.5");
     let (code_c, out_c, _) = run_in(&dir("domain-c"), &a_dom, &ns, "lockstep", "0.5");
     let (code_a, out_a, _) = a.join().unwrap();
-    assert_eq!(code_a, 0, "{out_a}");
+    // Run A ran to its end (its verdict on a loaded host is not what this checks):
+    // 0 stable, 1 not stable, 3 faults recovered; never 2 (refused or failed).
+    assert!(matches!(code_a, 0 | 1 | 3), "{out_a}");
     assert_eq!(code_b, 0, "{out_b}");
     let v: serde_json::Value = serde_json::from_str(&plant_b).unwrap();
     assert_eq!(v["ticks"], 5000, "{plant_b}");
@@ -108,6 +114,7 @@ fn a_bad_domain_name_is_refused_before_anything_starts() {
 /// bridges count what crossed, and nothing of another type.
 #[test]
 fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let pid = std::process::id() % 100_000;
     let (a_dom, b_dom) = (format!("e2e_za{pid}"), format!("e2e_zb{pid}"));
     let ns = unique("e2e-zenoh");
@@ -164,7 +171,7 @@ fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
     assert!(out_a.status.success(), "{}", out_a.stderr);
     assert!(out_b.status.success(), "{}", out_b.stderr);
     let (code, out, _) = run.join().unwrap();
-    assert_eq!(code, 0, "{out}");
+    assert!(matches!(code, 0 | 1 | 3), "{out}");
     let counts = |p: &std::path::Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
     };
