@@ -2,22 +2,27 @@
 //!
 //! `maglev bridge` forwards streams of one iceoryx2 namespace to Zenoh key
 //! expressions (`<key_prefix>/<stream>`, by default `maglev/<namespace>/<stream>`)
-//! and back, so that processes on
-//! another host (or in another iceoryx2 domain of this one, `MAGLEV_IOX_DOMAIN`)
-//! see them. What crosses is the contract's bytes: each sample as its CDR message
-//! (every bit kept, `Described::write_cdr`), with a Zenoh attachment
-//! `type name;size;contract version` checked at the receiving end, where a sample
-//! of another type, size or contract is dropped and counted, never published.
+//! and back, so that processes on another host (or in another iceoryx2 domain of
+//! this one, `MAGLEV_IOX_DOMAIN`) see them. What crosses is the contract's bytes:
+//! each sample as its CDR message (every bit kept, `Described::write_cdr`), with a
+//! Zenoh attachment `type name;size;contract version` checked at the receiving
+//! end, where a sample of another type, size or contract is dropped and counted,
+//! never published.
+//!
+//! A bridge is on one of two sides (`[bridge] side`): the **plant** side, where
+//! the plant runs (it opens the plant's streams), or the **remote** side, where a
+//! controller or a viewer runs (it stands in for the plant there, creating the
+//! streams). When the controller's `handshake` and `command` cross, the two sides
+//! carry the binding and the controller's liveness end to end ([`proxy`]): the
+//! plant binds the plant-side bridge as the announced controller, and sees it lost
+//! when the remote controller goes.
 //!
 //! The iceoryx2 side is one thread that polls (`[bridge] poll_us`), not a task
-//! paced by an async timer; Zenoh's own runtime threads do the network I/O. Zenoh
-//! is built with the TCP transport only. Each forwarded sample costs one allocation
-//! (Zenoh takes its payload as owned bytes); the iceoryx2 side never blocks.
-//!
-//! Status (issue 12, first step): forwarding of any stream in either direction,
-//! with decimation, the type checks and the counts. Not yet: the handshake and the
-//! controller's liveness across the bridge (a remote controller cannot yet be
-//! bound by a plant), `maglev run --via-zenoh`, the RT placement of the thread.
+//! paced by an async timer, with its own `[bridge.rt]` placement; Zenoh's runtime
+//! threads (created before that placement, so unpinned at normal priority) do the
+//! network I/O. Zenoh is built with the TCP transport only. Each forwarded sample
+//! costs one allocation (Zenoh takes its payload as owned bytes); the iceoryx2
+//! side never blocks.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -26,9 +31,29 @@ use anyhow::{Context, Result, bail};
 use maglev_runtime::config::RunSection;
 use maglev_runtime::ipc;
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_types::{CONTRACT_VERSION, Described, Event, Handshake, LoopStats, Machine, Stream};
+use maglev_runtime::rt::RtSpec;
+use maglev_types::{Event, Handshake, LoopStats, Machine, Stream};
 use serde::{Deserialize, Serialize};
 use zenoh::Wait as _;
+
+pub mod proxy;
+pub mod route;
+
+pub use route::{Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
+
+/// Which side of the link a bridge is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Side {
+    /// Where the plant runs: the bridge opens the plant's streams (waiting up to
+    /// `[run] connect_timeout_ms` for the plant to create them) and stands in for a
+    /// remote controller. The default.
+    #[default]
+    Plant,
+    /// Where a controller or a viewer runs, without a plant: the bridge creates the
+    /// namespace's streams (with the plant's settings) and stands in for the plant.
+    Remote,
+}
 
 /// Which way a stream crosses the bridge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,6 +97,9 @@ pub enum ZenohMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BridgeConfig {
+    /// `plant` (the plant runs on this host) or `remote` (a controller or a viewer
+    /// does). Default `plant`.
+    pub side: Side,
     /// `peer` or `client`. Default `peer`.
     pub mode: ZenohMode,
     /// Zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`. Default none.
@@ -89,6 +117,32 @@ pub struct BridgeConfig {
     /// Samples a Zenoh subscriber keeps before dropping the oldest (a ring).
     /// Range: 1 to 1 000 000. Default 1024.
     pub queue: usize,
+    /// Zenoh link lease, ms: a peer not heard from for this long is gone (its
+    /// liveliness tokens end; a crashed process's TCP close ends them at once).
+    /// Range: 100 to 60 000. Default 2000 (Zenoh's own default is 10 000).
+    pub lease_ms: u64,
+    /// `[bridge.rt]`: placement of the polling thread (core, SCHED_FIFO priority,
+    /// mlockall, timer slack, as in `[rt.*]`). Default: unpinned, SCHED_OTHER,
+    /// memory locked, slack 1 ns. Zenoh's threads are made before it is applied
+    /// and keep the process's original placement.
+    pub rt: RtSpec,
+}
+
+impl BridgeConfig {
+    /// Whether the controller's handshake and commands cross, proxied: on the plant
+    /// side both `from-zenoh`, on the remote side both `to-zenoh`.
+    pub fn proxies_controller(&self) -> bool {
+        let dir = match self.side {
+            Side::Plant => Direction::FromZenoh,
+            Side::Remote => Direction::ToZenoh,
+        };
+        let has = |name: &str| {
+            self.streams
+                .iter()
+                .any(|r| r.stream == name && r.direction == dir)
+        };
+        has("handshake") && has("command")
+    }
 }
 
 impl Default for BridgeConfig {
@@ -101,6 +155,9 @@ impl Default for BridgeConfig {
             streams: Vec::new(),
             poll_us: 50,
             queue: 1024,
+            lease_ms: 2000,
+            rt: RtSpec::default(),
+            side: Side::Plant,
         }
     }
 }
@@ -114,6 +171,8 @@ impl Validate for BridgeConfig {
     fn validate(&self, c: &mut Checker) {
         c.int("poll_us", self.poll_us, 1, 100_000, " µs");
         c.int("queue", self.queue as u64, 1, 1_000_000, " samples");
+        c.int("lease_ms", self.lease_ms, 100, 60_000, " ms");
+        c.table("rt", |t| self.rt.validate(t));
         let key_ok = self.key_prefix.is_empty()
             || self
                 .key_prefix
@@ -143,6 +202,45 @@ impl Validate for BridgeConfig {
                 "must be sensor, command, truth, stats, events or handshake",
             );
             c.int(&format!("streams[{i}].every"), r.every, 1, 1_000_000, "");
+            c.require(
+                !self.streams[..i].iter().any(|o| o.stream == r.stream),
+                &format!("streams[{i}].stream"),
+                format!("{:?}", r.stream),
+                "is listed twice: a stream crosses a bridge once, in one direction (both ways would loop)",
+            );
+        }
+        // The controller's binding crosses only as a pair: an announcement without
+        // its commands (or commands without the announcement the plant binds) would
+        // leave the plant waiting, or refusing every command.
+        let (proxy_dir, side) = match self.side {
+            Side::Plant => (Direction::FromZenoh, "plant"),
+            Side::Remote => (Direction::ToZenoh, "remote"),
+        };
+        let dir_of = |name: &str| self.streams.iter().find(|r| r.stream == name).map(|r| r.direction);
+        let (h, cmd) = (dir_of("handshake"), dir_of("command"));
+        let dir_name = |d: Direction| match d {
+            Direction::ToZenoh => "to-zenoh",
+            Direction::FromZenoh => "from-zenoh",
+        };
+        if (h == Some(proxy_dir)) != (cmd == Some(proxy_dir)) {
+            c.require(
+                false,
+                "streams",
+                format!("handshake {:?}, command {:?}", h.map(dir_name), cmd.map(dir_name)),
+                &format!(
+                    "on the {side} side, handshake and command cross together, both {}",
+                    dir_name(proxy_dir)
+                ),
+            );
+        }
+        for r in &self.streams {
+            let every_one = r.every == 1;
+            c.require(
+                every_one || !matches!(r.stream.as_str(), "handshake" | "command"),
+                &format!("streams.{}.every", r.stream),
+                r.every,
+                "must be 1: a controller's announcement and commands are never decimated",
+            );
         }
     }
 }
@@ -163,149 +261,6 @@ impl Validate for BridgeFile {
     fn validate(&self, c: &mut Checker) {
         c.table("run", |t| self.run.validate(t));
         c.table("bridge", |t| self.bridge.validate(t));
-    }
-}
-
-/// The attachment of a sample of `T`: `type name;size;contract version`.
-pub fn tag<T: Described>() -> String {
-    format!(
-        "{};{};{}",
-        T::DESC.type_name,
-        T::DESC.size,
-        CONTRACT_VERSION
-    )
-}
-
-/// What one route did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct Counts {
-    /// Samples forwarded.
-    pub forwarded: u64,
-    /// Samples skipped by the decimation.
-    pub decimated: u64,
-    /// Samples dropped: another type, size or contract (or no attachment).
-    pub wrong_type: u64,
-    /// Samples dropped: the bytes did not decode as the type.
-    pub undecodable: u64,
-    /// Samples the sending side refused.
-    pub send_failures: u64,
-}
-
-/// One direction of one stream.
-pub trait Forward {
-    /// Forwards what is waiting; returns how many samples were forwarded.
-    fn poll(&mut self) -> Result<u64>;
-    /// The counts so far.
-    fn counts(&self) -> Counts;
-    /// The stream and direction, for messages.
-    fn what(&self) -> String;
-}
-
-type Factory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-    iceoryx2::prelude::ipc::Service,
-    T,
-    (),
->;
-
-struct ToZenoh<T: Described + iceoryx2::prelude::ZeroCopySend + Copy + core::fmt::Debug + 'static> {
-    stream: Stream,
-    _svc: Factory<T>,
-    sub: ipc::Sub<T>,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    tag: String,
-    every: u64,
-    seen: u64,
-    buf: Vec<u8>,
-    counts: Counts,
-}
-
-impl<T> Forward for ToZenoh<T>
-where
-    T: Described + iceoryx2::prelude::ZeroCopySend + Copy + core::fmt::Debug + Send + 'static,
-{
-    fn poll(&mut self) -> Result<u64> {
-        let mut n = 0;
-        while let Some(v) = ipc::receive(&self.sub)? {
-            self.seen += 1;
-            if !(self.seen - 1).is_multiple_of(self.every) {
-                self.counts.decimated += 1;
-                continue;
-            }
-            self.buf.clear();
-            v.write_cdr(&mut self.buf);
-            match self
-                .publisher
-                .put(self.buf.clone())
-                .attachment(self.tag.clone())
-                .wait()
-            {
-                Ok(()) => {
-                    self.counts.forwarded += 1;
-                    n += 1;
-                }
-                Err(_) => self.counts.send_failures += 1,
-            }
-        }
-        Ok(n)
-    }
-    fn counts(&self) -> Counts {
-        self.counts
-    }
-    fn what(&self) -> String {
-        format!("{} → zenoh", self.stream.suffix())
-    }
-}
-
-struct FromZenoh<T: Described + iceoryx2::prelude::ZeroCopySend + Copy + core::fmt::Debug + 'static>
-{
-    stream: Stream,
-    _svc: Factory<T>,
-    publisher: ipc::Pub<T>,
-    sub: zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>,
-    tag: String,
-    every: u64,
-    seen: u64,
-    counts: Counts,
-}
-
-impl<T> Forward for FromZenoh<T>
-where
-    T: Described + iceoryx2::prelude::ZeroCopySend + Copy + core::fmt::Debug + Send + 'static,
-{
-    fn poll(&mut self) -> Result<u64> {
-        let mut n = 0;
-        while let Ok(Some(sample)) = self.sub.try_recv() {
-            let ok_tag = sample
-                .attachment()
-                .is_some_and(|a| a.to_bytes().as_ref() == self.tag.as_bytes());
-            if !ok_tag {
-                self.counts.wrong_type += 1;
-                continue;
-            }
-            let bytes = sample.payload().to_bytes();
-            let Some(v) = T::read_cdr(&bytes) else {
-                self.counts.undecodable += 1;
-                continue;
-            };
-            self.seen += 1;
-            if !(self.seen - 1).is_multiple_of(self.every) {
-                self.counts.decimated += 1;
-                continue;
-            }
-            if ipc::try_send(&self.publisher, v) {
-                self.counts.forwarded += 1;
-                n += 1;
-            } else {
-                self.counts.send_failures += 1;
-            }
-        }
-        Ok(n)
-    }
-    fn counts(&self) -> Counts {
-        self.counts
-    }
-    fn what(&self) -> String {
-        format!("zenoh → {}", self.stream.suffix())
     }
 }
 
@@ -334,110 +289,60 @@ pub fn zenoh_config(b: &BridgeConfig) -> Result<zenoh::Config> {
     set(&mut c, "listen/endpoints", list(&b.listen))?;
     set(&mut c, "connect/endpoints", list(&b.connect))?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    set(&mut c, "transport/link/tx/lease", b.lease_ms.to_string())?;
+    // A peer that is not listening yet (the other bridge starts later) is retried
+    // every 100 ms at first, not every second.
+    set(&mut c, "connect/retry", "{ period_init_ms: 100 }".into())?;
     Ok(c)
 }
 
-/// Opens or creates the local iceoryx2 stream (the side that receives from Zenoh
-/// may be on a host without the plant that would create it).
-fn local_stream<T>(
-    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    ns: &str,
-    s: Stream,
-    create: bool,
-) -> Result<Factory<T>>
-where
-    T: Described + iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + 'static,
-{
-    match ipc::open_existing::<T>(node, ns, s, maglev_runtime::now_ns(), &|| false) {
-        Ok(f) => Ok(f),
-        Err(ipc::IpcError::NotCreated { .. }) if create => {
-            Ok(ipc::create_stream::<T>(node, ns, s)?)
-        }
-        Err(e) => Err(e.into()),
+/// The Zenoh key base of a namespace: `key_prefix`, or `maglev/<namespace>`.
+pub fn key_base(cfg: &BridgeConfig, ns: &str) -> String {
+    if cfg.key_prefix.is_empty() {
+        format!("maglev/{ns}")
+    } else {
+        cfg.key_prefix.clone()
     }
 }
 
-fn route_for<T>(
-    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    session: &zenoh::Session,
-    ns: &str,
-    key_prefix: &str,
-    stream: Stream,
-    r: &Route,
-    queue: usize,
-) -> Result<Box<dyn Forward>>
-where
-    T: Described + iceoryx2::prelude::ZeroCopySend + Copy + core::fmt::Debug + Send + 'static,
-{
-    let key = if key_prefix.is_empty() {
-        format!("maglev/{ns}/{}", stream.suffix())
-    } else {
-        format!("{key_prefix}/{}", stream.suffix())
-    };
-    let zerr = |e: zenoh::Error| anyhow::anyhow!("zenoh key {key}: {e}");
+fn plain<T: Wire>(cx: &Ctx<'_>, s: Stream, r: &Route) -> Result<Box<dyn Forward>> {
     Ok(match r.direction {
-        Direction::ToZenoh => {
-            let svc = local_stream::<T>(node, ns, stream, false)
-                .with_context(|| format!("opening {} to forward it", stream.suffix()))?;
-            let sub = ipc::subscriber(&svc, ns, stream)?;
-            let publisher = session
-                .declare_publisher(key.clone())
-                .wait()
-                .map_err(zerr)?;
-            Box::new(ToZenoh::<T> {
-                stream,
-                _svc: svc,
-                sub,
-                publisher,
-                tag: tag::<T>(),
-                every: r.every.max(1),
-                seen: 0,
-                buf: Vec::with_capacity(1024),
-                counts: Counts::default(),
-            })
-        }
-        Direction::FromZenoh => {
-            let svc = local_stream::<T>(node, ns, stream, true)?;
-            let publisher = ipc::publisher(&svc, ns, stream, "bridge")?;
-            let sub = session
-                .declare_subscriber(key.clone())
-                .with(zenoh::handlers::RingChannel::new(queue))
-                .wait()
-                .map_err(zerr)?;
-            Box::new(FromZenoh::<T> {
-                stream,
-                _svc: svc,
-                publisher,
-                sub,
-                tag: tag::<T>(),
-                every: r.every.max(1),
-                seen: 0,
-                counts: Counts::default(),
-            })
-        }
+        Direction::ToZenoh => Box::new(ToZenoh::<T>::new(cx, s, r.every)?),
+        Direction::FromZenoh => Box::new(FromZenoh::<T>::new(cx, s, r.every)?),
     })
 }
 
-/// The routes of `cfg` for the machine `M`, on `node` and `session`.
-pub fn routes<M: Machine>(
-    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    session: &zenoh::Session,
-    ns: &str,
-    cfg: &BridgeConfig,
-) -> Result<Vec<Box<dyn Forward>>> {
-    let mut out = Vec::with_capacity(cfg.streams.len());
+/// The routes of `cfg` for the machine `M`. On the plant side, `handshake` and
+/// `command` from Zenoh are one [`proxy::RemoteController`] (plus
+/// [`proxy::PlantPresence`]); on the remote side, `handshake` and `command` to
+/// Zenoh are one [`proxy::LocalController`], and a `sensor` from Zenoh comes
+/// with a [`proxy::PlantWatch`]. Every other stream is a plain route.
+pub fn routes<M: Machine>(cx: &Ctx<'_>, cfg: &BridgeConfig) -> Result<Vec<Box<dyn Forward>>> {
+    let mut out: Vec<Box<dyn Forward>> = Vec::with_capacity(cfg.streams.len() + 2);
+    let proxied = cfg.proxies_controller();
+    if proxied {
+        match cx.side {
+            Side::Plant => {
+                out.push(Box::new(proxy::RemoteController::<M>::new(cx)?));
+                out.push(Box::new(proxy::PlantPresence::<M>::new(cx)?));
+            }
+            Side::Remote => out.push(Box::new(proxy::LocalController::<M>::new(cx)?)),
+        }
+    }
     for r in &cfg.streams {
         let Some(s) = stream_named(&r.stream) else {
             bail!("[bridge] unknown stream {:?}", r.stream);
         };
-        let k = cfg.key_prefix.as_str();
+        if proxied && matches!(s, Stream::Handshake | Stream::Command) {
+            continue;
+        }
         out.push(match s {
-            Stream::Sensor => route_for::<M::Sensor>(node, session, ns, k, s, r, cfg.queue)?,
-            Stream::Command => route_for::<M::Command>(node, session, ns, k, s, r, cfg.queue)?,
-            Stream::Truth => route_for::<M::Truth>(node, session, ns, k, s, r, cfg.queue)?,
-            Stream::Stats => route_for::<LoopStats>(node, session, ns, k, s, r, cfg.queue)?,
-            Stream::Events => route_for::<Event>(node, session, ns, k, s, r, cfg.queue)?,
-            Stream::Handshake => route_for::<Handshake>(node, session, ns, k, s, r, cfg.queue)?,
+            Stream::Sensor => plain::<M::Sensor>(cx, s, r)?,
+            Stream::Command => plain::<M::Command>(cx, s, r)?,
+            Stream::Truth => plain::<M::Truth>(cx, s, r)?,
+            Stream::Stats => plain::<LoopStats>(cx, s, r)?,
+            Stream::Events => plain::<Event>(cx, s, r)?,
+            Stream::Handshake => plain::<Handshake>(cx, s, r)?,
         });
     }
     Ok(out)
@@ -476,25 +381,89 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
     let term = maglev_runtime::Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-bridge")?;
-    let session = zenoh::open(zenoh_config(&file.bridge)?)
+    let cfg = &file.bridge;
+    let session = zenoh::open(zenoh_config(cfg)?)
         .wait()
         .map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))?;
     let ns = file.run.namespace.clone();
-    let mut routes = maglev_types::with_machine!(file.machine, M => routes::<M>(&node, &session, &ns, &file.bridge))?;
+    let stop = || term.requested();
+    let timeout_ms = file.run.connect_timeout_ms;
+    let cx = Ctx {
+        node: &node,
+        session: &session,
+        ns: &ns,
+        base: key_base(cfg, &ns),
+        queue: cfg.queue,
+        side: cfg.side,
+        deadline_ns: maglev_runtime::now_ns() + timeout_ms.saturating_mul(1_000_000),
+        stop: &stop,
+    };
+    let mut all: Vec<Box<dyn Forward>> = Vec::new();
+    let sensor_in = cfg
+        .streams
+        .iter()
+        .any(|r| r.stream == "sensor" && r.direction == Direction::FromZenoh);
+    if cfg.side == Side::Remote && sensor_in {
+        // The local streams appear only once the plant is seen across the link, so
+        // that a controller here never starts against a bridge that reaches nothing
+        // (and its first events are not sent before the other side listens).
+        let mut watch = proxy::PlantWatch::new(&cx)?;
+        if !watch.wait_seen(cx.deadline_ns, &stop) {
+            if term.requested() {
+                return Ok(Vec::new());
+            }
+            bail!(
+                "no plant seen across the bridge within {timeout_ms} ms ([run] connect_timeout_ms): \
+                 is the plant side's bridge running, with the plant, and reachable at {:?}?",
+                cfg.connect
+            );
+        }
+        tracing::info!("bridge: the plant is seen across the link (key {}/alive/plant)", cx.base);
+        all.push(Box::new(watch));
+    }
+    all.extend(maglev_types::with_machine!(file.machine, M => routes::<M>(&cx, cfg))?);
+    let mut routes = all;
+    // The polling thread's placement, after Zenoh made its threads.
+    let grant = maglev_runtime::rt::apply("bridge", &cfg.rt, false)
+        .map_err(|e| anyhow::anyhow!("bridge: {e}"))?;
+    tracing::info!(
+        "bridge: {} route(s) up; polling thread: core {:?}, {} {}, mlocked {}{}",
+        routes.len(),
+        grant.core,
+        grant.sched,
+        grant.priority,
+        grant.mlocked,
+        if grant.refused.is_empty() {
+            String::new()
+        } else {
+            format!("; refused: {}", maglev_runtime::rt::join(&grant.refused))
+        }
+    );
     let end = opts
         .seconds
         .map(|s| maglev_runtime::now_ns() + (s.max(0.0) * 1e9) as u64);
-    let pause = Duration::from_micros(file.bridge.poll_us);
-    while !term.requested() && end.is_none_or(|e| maglev_runtime::now_ns() < e) {
+    let pause = Duration::from_micros(cfg.poll_us);
+    let mut finished = None;
+    while !term.requested() && finished.is_none() {
+        let now = maglev_runtime::now_ns();
+        if end.is_some_and(|e| now >= e) {
+            break;
+        }
         let mut n = 0;
         for r in &mut routes {
-            n += r.poll()?;
+            n += r.poll(now)?;
+            if finished.is_none() {
+                finished = r.finished();
+            }
         }
         if n == 0 {
             std::thread::sleep(pause);
         }
     }
-    let counts: Vec<(String, Counts)> = routes.iter().map(|r| (r.what(), r.counts())).collect();
+    if let Some(why) = &finished {
+        tracing::warn!("bridge: stopping: {why}");
+    }
+    let counts: Vec<(String, Counts)> = routes.iter().flat_map(|r| r.report()).collect();
     for (what, c) in &counts {
         tracing::info!("bridge: {what}: {c:?}");
     }
@@ -565,8 +534,19 @@ mod tests {
             .unwrap();
         let a_cfg = cfg(&[], &[], Direction::ToZenoh);
         let b_cfg = cfg(&[], &[], Direction::FromZenoh);
-        let mut a = routes::<maglev_types::Cone>(&node, &za, &ns_a, &a_cfg).unwrap();
-        let mut b = routes::<maglev_types::Cone>(&node, &zb, &ns_b, &b_cfg).unwrap();
+        let never = || false;
+        let cx = |session, ns, side| Ctx {
+            node: &node,
+            session,
+            ns,
+            base: a_cfg.key_prefix.clone(),
+            queue: 1024,
+            side,
+            deadline_ns: maglev_runtime::now_ns() + 2_000_000_000,
+            stop: &never,
+        };
+        let mut a = routes::<maglev_types::Cone>(&cx(&za, &ns_a, Side::Plant), &a_cfg).unwrap();
+        let mut b = routes::<maglev_types::Cone>(&cx(&zb, &ns_b, Side::Remote), &b_cfg).unwrap();
         // B created namespace B's streams; a reader there.
         let ev_b = ipc::open_existing::<Event>(&node, &ns_b, Stream::Events, 0, &|| false).unwrap();
         let st_b =
@@ -588,7 +568,7 @@ mod tests {
             );
             ipc::send(&ev_pub, probe).unwrap();
             for r in a.iter_mut().chain(b.iter_mut()) {
-                r.poll().unwrap();
+                r.poll(maglev_runtime::now_ns()).unwrap();
             }
             while let Some(e) = ipc::receive(&ev_sub).unwrap() {
                 got_probe |= e.kind == 999;
@@ -623,7 +603,7 @@ mod tests {
         let t1 = std::time::Instant::now();
         while (events.len() < 5 || stats.len() < 3) && t1.elapsed() < Duration::from_secs(10) {
             for r in a.iter_mut().chain(b.iter_mut()) {
-                r.poll().unwrap();
+                r.poll(maglev_runtime::now_ns()).unwrap();
             }
             while let Some(e) = ipc::receive(&ev_sub).unwrap() {
                 if e.kind == 7 {
@@ -637,7 +617,7 @@ mod tests {
         }
         std::thread::sleep(Duration::from_millis(50));
         for r in a.iter_mut().chain(b.iter_mut()) {
-            r.poll().unwrap();
+            r.poll(maglev_runtime::now_ns()).unwrap();
         }
         assert_eq!(events.len(), 5, "{events:?}");
         assert_eq!(events[3].tick, 3);
@@ -648,9 +628,10 @@ mod tests {
         );
         // The stats every 2nd: ticks 0, 2, 4.
         assert_eq!(stats.iter().map(|s| s.tick).collect::<Vec<_>>(), [0, 2, 4]);
-        let b_events = b[0].counts();
+        let b_events = b[0].report()[0].1;
         assert_eq!(b_events.wrong_type, 1, "{b_events:?}");
-        assert!(a[1].counts().decimated >= 3, "{:?}", a[1].counts());
+        let a_stats = a[1].report()[0].1;
+        assert!(a_stats.decimated >= 3, "{a_stats:?}");
     }
 
     #[test]

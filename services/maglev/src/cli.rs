@@ -203,6 +203,14 @@ pub struct RunArgs {
     /// plant's timing.
     #[arg(long)]
     pub no_logger: bool,
+    /// Run the controller as on another host: in its own iceoryx2 domain
+    /// (MAGLEV_IOX_DOMAIN=z<pid>), its streams carried by two `maglev bridge`
+    /// processes over Zenoh TCP on localhost. The bridges' configs
+    /// (bridge-plant.toml, bridge-remote.toml) and the controller's own files
+    /// (remote/) land in the run folder; the report takes the controller's row from
+    /// its bridged statistics and events.
+    #[arg(long)]
+    pub via_zenoh: bool,
 }
 
 /// `maglev model …`
@@ -731,6 +739,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
         grace_ms: a.grace_ms,
         quiet: a.json,
         no_logger: a.no_logger,
+        via_zenoh: a.via_zenoh,
     };
     let (dir, report) = crate::launcher::run(&req)?;
     let report = serde_json::to_value(&report)?;

@@ -94,6 +94,9 @@ pub struct RunRequest {
     pub quiet: bool,
     /// Run without the logger (no MCAP; for measuring its effect on the plant).
     pub no_logger: bool,
+    /// Run the controller in its own iceoryx2 domain, bridged over Zenoh TCP on
+    /// localhost ([`crate::via_zenoh`]).
+    pub via_zenoh: bool,
 }
 
 fn merge(base: &mut Table, over: &Table) {
@@ -354,6 +357,9 @@ pub struct ControllerEnv<'a> {
     pub hist_dir: &'a Path,
     /// `MAGLEV_NONCE`: what its handshake must carry.
     pub nonce: u64,
+    /// `MAGLEV_IOX_DOMAIN`, when it runs in another iceoryx2 domain than the
+    /// launcher's (`--via-zenoh`).
+    pub domain: Option<&'a str>,
 }
 
 /// The command of a controller process: the built-in (`maglev controller`) or a
@@ -375,6 +381,9 @@ pub fn controller_command(program: Option<&str>, env: &ControllerEnv<'_>) -> Res
         .env("MAGLEV_HIST_DIR", env.hist_dir)
         .env("MAGLEV_MACHINE", env.hist_dir.join("machine.json"))
         .env("MAGLEV_NONCE", env.nonce.to_string());
+    if let Some(d) = env.domain {
+        cmd.env(maglev_runtime::ipc::DOMAIN_ENV, d);
+    }
     Ok(cmd)
 }
 
@@ -800,16 +809,24 @@ pub fn run_resolved(
     // it starts (memory locking is its runner's job).
     let ctl_spec =
         maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
+    // --via-zenoh: the controller's side of the link, with its own files.
+    let via = if req.via_zenoh {
+        Some(crate::via_zenoh::ViaZenoh::prepare(&dir, resolved)?)
+    } else {
+        None
+    };
+    let ctl_dir = via.as_ref().map_or(dir.clone(), |v| v.remote_dir.clone());
     let make_controller = || -> Result<_> {
         let cmd = controller_command(
             req.controller_cmd.as_deref(),
             &ControllerEnv {
                 config: &config_path,
                 namespace: &ns,
-                stats: stats("controller"),
+                stats: ctl_dir.join("controller.json"),
                 mode: resolved.run.mode,
-                hist_dir: &dir,
+                hist_dir: &ctl_dir,
                 nonce,
+                domain: via.as_ref().map(|v| v.record.domain.as_str()),
             },
         )?;
         let placement = req
@@ -819,6 +836,18 @@ pub fn run_resolved(
         Ok((cmd, placement))
     };
     let (controller, placement) = make_controller()?;
+    // With --via-zenoh the bridges start before the controller: the remote one
+    // creates the streams the controller opens, once it sees the plant across.
+    let mut bridge_ix = Vec::new();
+    if let Some(v) = &via {
+        for (name, side) in [
+            ("bridge-plant", maglev_bridge::Side::Plant),
+            ("bridge-remote", maglev_bridge::Side::Remote),
+        ] {
+            procs.push(spawn(name, v.bridge(&dir, side)?, &dir, None)?);
+            bridge_ix.push(procs.len() - 1);
+        }
+    }
     procs.push(spawn("controller", controller, &dir, placement)?);
     let controller_ix = procs.len() - 1;
     let controller_placement =
@@ -870,6 +899,7 @@ pub fn run_resolved(
     let mut interrupted = false;
     let mut ended_by_supervisor = false;
     let mut logger_gone = false;
+    let mut bridge_gone: Vec<usize> = Vec::new();
     let mut plant_done_at: Option<Instant> = None;
     let mut watch = BindWatch::new(&ns);
     let mut early_failure: Option<String> = None;
@@ -954,6 +984,17 @@ pub fn run_resolved(
             logger_gone = true;
             bar.println("maglev run: the logger exited early");
         }
+        for &b in &bridge_ix {
+            if !bridge_gone.contains(&b) && procs[b].poll()? {
+                bridge_gone.push(b);
+                bar.println(format!(
+                    "maglev run: the {} exited early ({}); last lines of its log:\n{}",
+                    procs[b].name,
+                    exit_record(&procs[b]).describe(),
+                    log_tail(&dir.join(format!("{}.log", procs[b].name)), 6)
+                ));
+            }
+        }
         let live = Live {
             dir: &dir,
             config: resolved,
@@ -988,6 +1029,11 @@ pub fn run_resolved(
     let grace = Duration::from_millis(req.grace_ms.max(100));
     stop(&mut procs[plant_ix..=plant_ix], grace)?;
     stop(&mut procs[controller_ix..=controller_ix], grace)?;
+    // The bridges after the controller (its final statistics cross them), the
+    // remote one first.
+    for &b in bridge_ix.iter().rev() {
+        stop(&mut procs[b..=b], grace)?;
+    }
     if let Some(l) = logger_ix {
         stop(&mut procs[l..=l], grace)?;
     }
@@ -1013,6 +1059,7 @@ pub fn run_resolved(
         wall_s,
         dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
         restarts,
+        via_zenoh: via.map(|v| v.record),
     };
     let launcher_path = dir.join("launcher.json");
     let saved = serde_json::to_string_pretty(&launcher)

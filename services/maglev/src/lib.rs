@@ -21,3 +21,4 @@ pub mod run_report;
 pub mod scenario;
 pub mod sim;
 pub mod soak;
+pub mod via_zenoh;

@@ -135,6 +135,7 @@ impl<M: Machine> ProcessTarget<M> {
                 mode: Mode::Lockstep,
                 hist_dir: &h.out,
                 nonce,
+                domain: None,
             },
         )?;
         let log = h.out.join(format!("controller-{n}.log"));

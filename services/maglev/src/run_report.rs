@@ -250,6 +250,9 @@ pub struct LauncherRecord {
     pub dead_nodes_cleaned: Value,
     /// Controller restarts: (exit of the process that ended, new pid).
     pub restarts: Vec<RestartRecord>,
+    /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub via_zenoh: Option<crate::via_zenoh::ViaZenohRecord>,
 }
 
 /// One controller restart by the launcher.

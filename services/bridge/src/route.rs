@@ -1,0 +1,303 @@
+//! One stream, one direction: the plain routes, and what every route shares (the
+//! local side's streams, the Zenoh keys and their QoS, the type tag, the counts).
+
+use anyhow::{Context, Result};
+use maglev_runtime::ipc;
+use maglev_types::{CONTRACT_VERSION, Described, Stream};
+use serde::Serialize;
+use zenoh::Wait as _;
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::Side;
+
+/// A local stream's factory.
+pub type Factory<T> = ipc::Factory<T>;
+/// A Zenoh publisher.
+pub type ZPub = zenoh::pubsub::Publisher<'static>;
+/// A Zenoh subscriber that keeps the newest samples in a ring.
+pub type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+
+/// The wire types a route carries.
+pub trait Wire: Described + ipc::Payload + Send {}
+impl<T: Described + ipc::Payload + Send> Wire for T {}
+
+/// The attachment of a sample of `T`: `type name;size;contract version`.
+pub fn tag<T: Described>() -> String {
+    format!(
+        "{};{};{}",
+        T::DESC.type_name,
+        T::DESC.size,
+        CONTRACT_VERSION
+    )
+}
+
+/// What follows `tag` in an attachment (empty, or `;…` for a command's origin),
+/// or `None` if the attachment is not `tag`'s.
+pub fn tag_rest<'a>(attachment: &'a [u8], tag: &str) -> Option<&'a [u8]> {
+    let rest = attachment.strip_prefix(tag.as_bytes())?;
+    (rest.is_empty() || rest.starts_with(b";")).then_some(rest)
+}
+
+/// What one route did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    /// Samples forwarded.
+    pub forwarded: u64,
+    /// Samples skipped by the decimation.
+    pub decimated: u64,
+    /// Samples dropped: another type, size or contract (or no attachment).
+    pub wrong_type: u64,
+    /// Samples dropped: the bytes did not decode as the type.
+    pub undecodable: u64,
+    /// Samples dropped: from a controller that is not the bound one.
+    pub foreign: u64,
+    /// Samples the sending side refused.
+    pub send_failures: u64,
+}
+
+/// What the bridge's loop drives: one or more routes.
+pub trait Forward {
+    /// Forwards what is waiting; returns how many samples were forwarded. `now`
+    /// is CLOCK_MONOTONIC, ns.
+    fn poll(&mut self, now: u64) -> Result<u64>;
+    /// The counts so far, per route.
+    fn report(&self) -> Vec<(String, Counts)>;
+    /// Why the bridge must stop, once it must.
+    fn finished(&self) -> Option<String> {
+        None
+    }
+}
+
+/// What the routes of one bridge share.
+pub struct Ctx<'a> {
+    /// The local iceoryx2 node.
+    pub node: &'a iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    /// The Zenoh session.
+    pub session: &'a zenoh::Session,
+    /// The iceoryx2 namespace.
+    pub ns: &'a str,
+    /// The Zenoh key base: `<base>/<stream>`.
+    pub base: String,
+    /// Ring size of the Zenoh subscribers.
+    pub queue: usize,
+    /// Which side of the link this bridge is on.
+    pub side: Side,
+    /// Until when the plant side waits for the plant's streams, CLOCK_MONOTONIC ns.
+    pub deadline_ns: u64,
+    /// Stop waiting when this says so (a signal).
+    pub stop: &'a dyn Fn() -> bool,
+}
+
+impl Ctx<'_> {
+    /// The Zenoh key `<base>/<leaf>`.
+    pub fn key(&self, leaf: &str) -> String {
+        format!("{}/{leaf}", self.base)
+    }
+
+    /// The local stream. On the plant side it is the plant's: opened, waiting for
+    /// the plant to create it (never created here: the plant refuses a namespace
+    /// whose streams exist). On the remote side the bridge stands in for the
+    /// plant: it opens the stream or creates it with the plant's settings.
+    pub fn local<T: Wire>(&self, s: Stream) -> Result<Factory<T>> {
+        match self.side {
+            Side::Plant => ipc::open_existing::<T>(self.node, self.ns, s, self.deadline_ns, self.stop)
+                .with_context(|| {
+                    format!(
+                        "opening the plant's {} stream (the plant side: start the plant first)",
+                        s.suffix()
+                    )
+                }),
+            Side::Remote => match ipc::open_existing::<T>(self.node, self.ns, s, 0, &|| true) {
+                Ok(f) => Ok(f),
+                Err(ipc::IpcError::NotCreated { .. }) => Ok(ipc::create_stream::<T>(self.node, self.ns, s)?),
+                Err(e) => Err(e.into()),
+            },
+        }
+    }
+
+    /// A Zenoh publisher on `<base>/<stream>`, with the stream's QoS: the 10 kHz
+    /// streams at real-time priority and dropped under congestion (a late sample is
+    /// worth nothing), the rest blocking (nothing lost); none batched.
+    pub fn zpub(&self, s: Stream) -> Result<ZPub> {
+        let key = self.key(s.suffix());
+        let (prio, cc) = match s {
+            Stream::Sensor | Stream::Command => (Priority::RealTime, CongestionControl::Drop),
+            Stream::Truth => (Priority::DataHigh, CongestionControl::Drop),
+            Stream::Stats | Stream::Events | Stream::Handshake => {
+                (Priority::Data, CongestionControl::Block)
+            }
+        };
+        self.session
+            .declare_publisher(key.clone())
+            .priority(prio)
+            .congestion_control(cc)
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("zenoh key {key}: {e}"))
+    }
+
+    /// A Zenoh subscriber on `<base>/<leaf>` keeping the newest `n` samples.
+    pub fn zsub(&self, leaf: &str, n: usize) -> Result<ZSub> {
+        let key = self.key(leaf);
+        self.session
+            .declare_subscriber(key.clone())
+            .with(zenoh::handlers::RingChannel::new(n.max(1)))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("zenoh key {key}: {e}"))
+    }
+
+    /// A subscriber to the liveliness tokens on `<base>/<leaf>`, with those alive
+    /// now.
+    pub fn alive_sub(&self, leaf: &str) -> Result<ZSub> {
+        let key = self.key(leaf);
+        self.session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .with(zenoh::handlers::RingChannel::new(64))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("zenoh liveliness {key}: {e}"))
+    }
+}
+
+/// Local iceoryx2 samples out to Zenoh.
+pub struct ToZenoh<T: Wire> {
+    stream: Stream,
+    _svc: Factory<T>,
+    sub: ipc::Sub<T>,
+    publisher: ZPub,
+    tag: String,
+    every: u64,
+    seen: u64,
+    buf: Vec<u8>,
+    counts: Counts,
+}
+
+impl<T: Wire> ToZenoh<T> {
+    /// Subscribes to the local stream `s`, publishing every `every`-th sample.
+    pub fn new(cx: &Ctx<'_>, s: Stream, every: u64) -> Result<Self> {
+        let svc = cx.local::<T>(s)?;
+        let sub = ipc::subscriber(&svc, cx.ns, s)?;
+        Ok(ToZenoh {
+            stream: s,
+            _svc: svc,
+            sub,
+            publisher: cx.zpub(s)?,
+            tag: tag::<T>(),
+            every: every.max(1),
+            seen: 0,
+            buf: Vec::with_capacity(1024),
+            counts: Counts::default(),
+        })
+    }
+}
+
+impl<T: Wire> Forward for ToZenoh<T> {
+    fn poll(&mut self, _now: u64) -> Result<u64> {
+        let mut n = 0;
+        while let Some(v) = ipc::receive(&self.sub)? {
+            self.seen += 1;
+            if !(self.seen - 1).is_multiple_of(self.every) {
+                self.counts.decimated += 1;
+                continue;
+            }
+            self.buf.clear();
+            v.write_cdr(&mut self.buf);
+            // Zenoh takes the payload as owned bytes: one copy per sample.
+            match self
+                .publisher
+                .put(self.buf.clone())
+                .attachment(self.tag.clone())
+                .wait()
+            {
+                Ok(()) => {
+                    self.counts.forwarded += 1;
+                    n += 1;
+                }
+                Err(_) => self.counts.send_failures += 1,
+            }
+        }
+        Ok(n)
+    }
+    fn report(&self) -> Vec<(String, Counts)> {
+        vec![(format!("{} → zenoh", self.stream.suffix()), self.counts)]
+    }
+}
+
+/// Zenoh samples in to the local iceoryx2 stream.
+pub struct FromZenoh<T: Wire> {
+    stream: Stream,
+    _svc: Factory<T>,
+    publisher: ipc::Pub<T>,
+    sub: ZSub,
+    tag: String,
+    every: u64,
+    seen: u64,
+    counts: Counts,
+}
+
+impl<T: Wire> FromZenoh<T> {
+    /// Publishes on the local stream `s` every `every`-th sample from Zenoh.
+    pub fn new(cx: &Ctx<'_>, s: Stream, every: u64) -> Result<Self> {
+        let svc = cx.local::<T>(s)?;
+        let publisher = ipc::publisher(&svc, cx.ns, s, "bridge")?;
+        Ok(FromZenoh {
+            stream: s,
+            _svc: svc,
+            publisher,
+            sub: cx.zsub(s.suffix(), cx.queue)?,
+            tag: tag::<T>(),
+            every: every.max(1),
+            seen: 0,
+            counts: Counts::default(),
+        })
+    }
+}
+
+impl<T: Wire> Forward for FromZenoh<T> {
+    fn poll(&mut self, _now: u64) -> Result<u64> {
+        let mut n = 0;
+        while let Ok(Some(sample)) = self.sub.try_recv() {
+            let ok_tag = sample
+                .attachment()
+                .is_some_and(|a| tag_rest(&a.to_bytes(), &self.tag).is_some());
+            if !ok_tag {
+                self.counts.wrong_type += 1;
+                continue;
+            }
+            let Some(v) = T::read_cdr(&sample.payload().to_bytes()) else {
+                self.counts.undecodable += 1;
+                continue;
+            };
+            self.seen += 1;
+            if !(self.seen - 1).is_multiple_of(self.every) {
+                self.counts.decimated += 1;
+                continue;
+            }
+            if ipc::try_send(&self.publisher, v) {
+                self.counts.forwarded += 1;
+                n += 1;
+            } else {
+                self.counts.send_failures += 1;
+            }
+        }
+        Ok(n)
+    }
+    fn report(&self) -> Vec<(String, Counts)> {
+        vec![(format!("zenoh → {}", self.stream.suffix()), self.counts)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tag_matches_alone_or_followed_by_a_field() {
+        let t = "maglev::X;8;3";
+        assert_eq!(tag_rest(b"maglev::X;8;3", t), Some(&b""[..]));
+        assert_eq!(tag_rest(b"maglev::X;8;3;ff", t), Some(&b";ff"[..]));
+        assert_eq!(tag_rest(b"maglev::X;8;31", t), None, "contract 31 is not 3");
+        assert_eq!(tag_rest(b"maglev::Y;8;3", t), None);
+    }
+}

@@ -1,0 +1,147 @@
+//! `maglev run --via-zenoh`: the controller runs in its own iceoryx2 domain, and
+//! two bridges carry its streams over Zenoh TCP on localhost. This is what a
+//! two-host deployment does (plant and logger on one host, the controller on the
+//! other, a bridge on each), on one machine:
+//!
+//! - the plant side (the launcher's domain): plant, logger and a `side = "plant"`
+//!   bridge listening on a free localhost port;
+//! - the remote side (domain `z<launcher pid>`): a `side = "remote"` bridge that
+//!   connects to it, and the controller, whose statistics and interval logs go to
+//!   `remote/` (its host's files: the report takes its row from the bridged
+//!   statistics and events, as it would with two hosts).
+//!
+//! The bridges' configs are written to the run folder (`bridge-plant.toml`,
+//! `bridge-remote.toml`): they are the two-host configs with the addresses filled
+//! in.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result};
+use maglev_bridge::{BridgeConfig, BridgeFile, Direction, Route, Side};
+use serde::{Deserialize, Serialize};
+
+use crate::launcher::ResolvedRun;
+
+/// What `--via-zenoh` set up, for `launcher.json` and the report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ViaZenohRecord {
+    /// The remote side's iceoryx2 domain (`MAGLEV_IOX_DOMAIN` of the controller and
+    /// its bridge).
+    pub domain: String,
+    /// The Zenoh endpoint the plant side listens on and the remote side connects to.
+    pub endpoint: String,
+    /// The remote side's files (the controller's statistics and `.hlog`), relative
+    /// to the run folder.
+    pub remote_dir: String,
+    /// The bridges' configs, relative to the run folder.
+    pub configs: Vec<String>,
+}
+
+/// The two sides, ready to start.
+pub struct ViaZenoh {
+    /// What was set up.
+    pub record: ViaZenohRecord,
+    /// The remote side's folder (absolute).
+    pub remote_dir: PathBuf,
+    plant_cfg: PathBuf,
+    remote_cfg: PathBuf,
+}
+
+/// The streams each side forwards: frames out from the plant, the controller's
+/// announcement, commands, statistics and events back.
+fn routes(side: Side) -> Vec<Route> {
+    let (out, back) = match side {
+        Side::Plant => (Direction::ToZenoh, Direction::FromZenoh),
+        Side::Remote => (Direction::FromZenoh, Direction::ToZenoh),
+    };
+    let r = |stream: &str, direction| Route {
+        stream: stream.into(),
+        direction,
+        every: 1,
+    };
+    vec![
+        r("sensor", out),
+        r("handshake", back),
+        r("command", back),
+        r("stats", back),
+        r("events", back),
+    ]
+}
+
+/// A free TCP port on localhost (bound and released: another process could take
+/// it in between, and the bridge then fails naming the address).
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free localhost port")?;
+    Ok(l.local_addr()?.port())
+}
+
+impl ViaZenoh {
+    /// Writes the bridges' configs and the remote side's folder (with its
+    /// `machine.json`) into `dir`.
+    pub fn prepare(dir: &Path, resolved: &ResolvedRun) -> Result<Self> {
+        let domain = format!("z{}", std::process::id());
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let remote_dir = dir.join("remote");
+        std::fs::create_dir_all(&remote_dir)
+            .with_context(|| format!("creating {}", remote_dir.display()))?;
+        crate::launcher::write_machine(&remote_dir, resolved)?;
+        let write = |name: &str, side: Side| -> Result<PathBuf> {
+            let (listen, connect) = match side {
+                Side::Plant => (vec![endpoint.clone()], Vec::new()),
+                Side::Remote => (Vec::new(), vec![endpoint.clone()]),
+            };
+            let file = BridgeFile {
+                machine: resolved.machine,
+                run: resolved.run.clone(),
+                bridge: BridgeConfig {
+                    side,
+                    listen,
+                    connect,
+                    streams: routes(side),
+                    ..BridgeConfig::default()
+                },
+            };
+            let path = dir.join(name);
+            std::fs::write(&path, toml::to_string_pretty(&file)?)
+                .with_context(|| format!("writing {}", path.display()))?;
+            Ok(path)
+        };
+        let plant_cfg = write("bridge-plant.toml", Side::Plant)?;
+        let remote_cfg = write("bridge-remote.toml", Side::Remote)?;
+        Ok(ViaZenoh {
+            record: ViaZenohRecord {
+                domain,
+                endpoint,
+                remote_dir: "remote".into(),
+                configs: vec!["bridge-plant.toml".into(), "bridge-remote.toml".into()],
+            },
+            remote_dir,
+            plant_cfg,
+            remote_cfg,
+        })
+    }
+
+    /// `maglev bridge` of one side, writing its counts to `DIR/bridge-<side>.json`
+    /// (the remote side's into `remote/`) and, on the remote side, in the remote
+    /// domain.
+    pub fn bridge(&self, dir: &Path, side: Side) -> Result<Command> {
+        let exe = std::env::current_exe().context("locating the maglev executable")?;
+        let mut cmd = Command::new(exe);
+        let (cfg, stats) = match side {
+            Side::Plant => (&self.plant_cfg, dir.join("bridge-plant.json")),
+            Side::Remote => (&self.remote_cfg, self.remote_dir.join("bridge-remote.json")),
+        };
+        cmd.arg("bridge").arg("--config").arg(cfg).arg("--stats").arg(stats);
+        if side == Side::Remote {
+            self.remote_env(&mut cmd);
+        }
+        Ok(cmd)
+    }
+
+    /// Puts `cmd` in the remote side's iceoryx2 domain.
+    pub fn remote_env(&self, cmd: &mut Command) {
+        cmd.env(maglev_runtime::ipc::DOMAIN_ENV, &self.record.domain);
+    }
+}
