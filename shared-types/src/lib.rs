@@ -257,6 +257,8 @@ pub mod service_id {
     pub const LOGGER: u32 = 3;
     /// The launcher (`maglev run`): only events, such as a controller restart.
     pub const LAUNCHER: u32 = 4;
+    /// A bridge (`maglev bridge`): only events, such as `controller_bridged`.
+    pub const BRIDGE: u32 = 5;
     /// Name of a service id.
     pub const fn name(id: u32) -> &'static str {
         match id {
@@ -264,6 +266,7 @@ pub mod service_id {
             CONTROLLER => "controller",
             LOGGER => "logger",
             LAUNCHER => "launcher",
+            BRIDGE => "bridge",
             _ => "unknown",
         }
     }
@@ -440,6 +443,13 @@ pub mod event_kind {
     /// commands), the decimation from then on (every Nth tick; 0: the 10 kHz
     /// streams are no longer recorded), the recording's size in bytes]`.
     pub const RECORDING_REDUCED: u32 = 20;
+    /// A plant-side bridge announced a controller of another host (or iceoryx2
+    /// domain) to the plant as itself: the plant binds the bridge's process and
+    /// command publisher. `value` = the bridge's process id, `a = [the
+    /// controller's process id on its host, its runner kind, its command publisher
+    /// id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each
+    /// binding.
+    pub const CONTROLLER_BRIDGED: u32 = 21;
     /// Name of a kind.
     pub const fn name(kind: u32) -> &'static str {
         match kind {
@@ -463,11 +473,12 @@ pub mod event_kind {
             RELEVITATED => "relevitated",
             PLANT_LOST => "plant_lost",
             RECORDING_REDUCED => "recording_reduced",
+            CONTROLLER_BRIDGED => "controller_bridged",
             _ => "unknown",
         }
     }
     /// Every kind, in number order.
-    pub const ALL: [u32; 20] = [
+    pub const ALL: [u32; 21] = [
         SERVICE_START,
         SERVICE_STOP,
         DEADLINE_MISS,
@@ -488,6 +499,7 @@ pub mod event_kind {
         RELEVITATED,
         PLANT_LOST,
         RECORDING_REDUCED,
+        CONTROLLER_BRIDGED,
     ];
 }
 

@@ -41,6 +41,9 @@ pub mod route;
 
 pub use route::{Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
 
+/// How long a stopping bridge keeps forwarding what is still in flight, ms.
+pub const DRAIN_MS: u64 = 200;
+
 /// Which side of the link a bridge is on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -462,6 +465,17 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
     }
     if let Some(why) = &finished {
         tracing::warn!("bridge: stopping: {why}");
+    }
+    // What is in flight when the stop comes (a controller's final statistics and
+    // stop event, sent just before its bridge is stopped) still crosses: the
+    // routes are drained for DRAIN_MS more.
+    let drain_end = maglev_runtime::now_ns() + DRAIN_MS * 1_000_000;
+    while maglev_runtime::now_ns() < drain_end {
+        let now = maglev_runtime::now_ns();
+        for r in &mut routes {
+            r.poll(now)?;
+        }
+        std::thread::sleep(pause);
     }
     let counts: Vec<(String, Counts)> = routes.iter().flat_map(|r| r.report()).collect();
     for (what, c) in &counts {

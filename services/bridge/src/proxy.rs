@@ -32,7 +32,10 @@
 
 use anyhow::Result;
 use maglev_runtime::{ipc, now_ns, rt};
-use maglev_types::{Described, HANDSHAKE_MAGIC, Handshake, Machine, Stream, split_u128};
+use maglev_types::{
+    Described, Event, HANDSHAKE_MAGIC, Handshake, Machine, Stream, event_kind, service_id,
+    split_u128,
+};
 use zenoh::Wait as _;
 use zenoh::sample::{Sample, SampleKind};
 
@@ -73,6 +76,8 @@ pub struct RemoteController<M: Machine> {
     ns: String,
     _hello_svc: Factory<Handshake>,
     hello_pub: ipc::Pub<Handshake>,
+    _events_svc: Factory<Event>,
+    events_pub: ipc::Pub<Event>,
     command_svc: Factory<M::Command>,
     command_pub: Option<ipc::Pub<M::Command>>,
     hello_sub: ZSub,
@@ -98,10 +103,14 @@ impl<M: Machine> RemoteController<M> {
         let hello_svc = cx.local::<Handshake>(Stream::Handshake)?;
         let hello_pub = ipc::publisher(&hello_svc, cx.ns, Stream::Handshake, "bridge")?;
         let command_svc = cx.local::<M::Command>(Stream::Command)?;
+        let events_svc = cx.local::<Event>(Stream::Events)?;
+        let events_pub = ipc::publisher(&events_svc, cx.ns, Stream::Events, "bridge")?;
         Ok(RemoteController {
             ns: cx.ns.to_string(),
             _hello_svc: hello_svc,
             hello_pub,
+            _events_svc: events_svc,
+            events_pub,
             command_svc,
             command_pub: None,
             hello_sub: cx.zsub("handshake", 64)?,
@@ -162,6 +171,18 @@ impl<M: Machine> RemoteController<M> {
         self.bound_at_ns = now_ns();
         self.bindings += 1;
         self.hello.forwarded += 1;
+        let [lo, hi] = split_u128(remote.publisher_id);
+        let e = Event {
+            service: service_id::BRIDGE,
+            kind: event_kind::CONTROLLER_BRIDGED,
+            publish_time_ns: now_ns(),
+            value: f64::from(local.pid),
+            a: [u64::from(h.pid), u64::from(h.runner), lo, hi],
+            ..Event::default()
+        };
+        if let Err(err) = ipc::send(&self.events_pub, e) {
+            tracing::warn!("bridge: could not publish controller_bridged: {err}");
+        }
         tracing::info!(
             "bridge: the remote controller `{}` (pid {} there, command publisher {:032x}) is announced to the plant as this bridge (pid {})",
             runner_of(h),

@@ -302,8 +302,8 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Bridge(opts) => {
             for (route, c) in maglev_bridge::run(&opts)? {
                 eprintln!(
-                    "maglev bridge: {route}: {} forwarded, {} decimated, {} of another type, {} undecodable, {} send failures",
-                    c.forwarded, c.decimated, c.wrong_type, c.undecodable, c.send_failures
+                    "maglev bridge: {route}: {} forwarded, {} decimated, {} of another type, {} undecodable, {} not from the bound controller, {} send failures",
+                    c.forwarded, c.decimated, c.wrong_type, c.undecodable, c.foreign, c.send_failures
                 );
             }
             Ok(0)
@@ -1029,8 +1029,8 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
     if c["bound"] == Value::Bool(true) {
         writeln!(
             out,
-            "controller: pid {}, runner {}, contract v{}; {}",
-            c["pid"],
+            "controller: {}, runner {}, contract v{}; {}",
+            crate::run_report::controller_pid_text(c),
             c["runner"].as_str().unwrap_or("?"),
             c["contract_version"],
             match (
@@ -1042,6 +1042,33 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
                 (None, _) => "connected to the end".to_string(),
             }
         )?;
+        let b = &c["bridged"];
+        if let Some(f) = b["files"].as_str() {
+            writeln!(out, "controller files (statistics, .hlog): {f}")?;
+        }
+        if let Some(routes) = b["routes"].as_array() {
+            let parts: Vec<String> = routes
+                .iter()
+                .map(|x| {
+                    let k = &x["counts"];
+                    let dropped = ["wrong_type", "undecodable", "foreign", "send_failures"]
+                        .iter()
+                        .map(|n| k[*n].as_u64().unwrap_or(0))
+                        .sum::<u64>();
+                    format!(
+                        "{} {}{}",
+                        x["route"].as_str().unwrap_or("?"),
+                        k["forwarded"],
+                        if dropped > 0 {
+                            format!(" ({dropped} dropped)")
+                        } else {
+                            String::new()
+                        }
+                    )
+                })
+                .collect();
+            writeln!(out, "bridge (plant side): {}", parts.join(", "))?;
+        }
     }
     let k = &r["commands"];
     if !r["stable"].is_null() {

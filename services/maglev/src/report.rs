@@ -35,6 +35,8 @@ pub struct McapSummary {
     pub first_plant_events: BTreeMap<String, Value>,
     /// The plant's last event of each kind.
     pub last_plant_events: BTreeMap<String, Value>,
+    /// A plant-side bridge's last `controller_bridged` event.
+    pub last_bridged: Option<Value>,
     /// Events per service and kind.
     pub events: BTreeMap<String, BTreeMap<String, u64>>,
     /// Refused RT requests per service (`maglev_types::rt_request` codes).
@@ -234,6 +236,9 @@ fn read_mcap_as<M: maglev_plant::PlantModel>(path: &Path) -> Result<McapSummary>
                         .or_insert_with(|| v.clone());
                     s.last_plant_events.insert(kind.clone(), v.clone());
                 }
+                if kind == "controller_bridged" {
+                    s.last_bridged = Some(v.clone());
+                }
                 if kind == "rt_refused" {
                     let code = v["a"][0].as_u64().and_then(|c| u32::try_from(c).ok());
                     s.refused.entry(svc).or_default().push(code.unwrap_or(0));
@@ -336,6 +341,9 @@ fn load(dir: &Path) -> Result<RunFolder> {
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or_default();
+    let bridge = std::fs::read_to_string(dir.join("bridge-plant.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
     Ok(RunFolder {
         cfg,
         mcap,
@@ -343,6 +351,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
         stats: RunFolder::read_stats(dir),
         hists,
         launcher,
+        bridge,
     })
 }
 
@@ -480,11 +489,14 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     if c["bound"] == Value::Bool(true) {
         let _ = writeln!(
             m,
-            "Bound controller: pid {}, runner {}, contract v{}.",
-            c["pid"],
+            "Bound controller: {}, runner {}, contract v{}.",
+            crate::run_report::controller_pid_text(c),
             c["runner"].as_str().unwrap_or("?"),
             c["contract_version"]
         );
+        if let Some(f) = c["bridged"]["files"].as_str() {
+            let _ = writeln!(m, "\nIts statistics and `.hlog` files: {f}.");
+        }
     } else {
         let _ = writeln!(m, "No controller was bound.");
     }

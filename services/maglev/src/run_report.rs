@@ -116,6 +116,37 @@ pub struct ControllerReport {
     pub bindings: u64,
     /// Seconds from each loss to re-levitation, in order.
     pub relevitation_s: Vec<f64>,
+    /// Set when the bound process was a bridge standing in for a controller of
+    /// another host or iceoryx2 domain (its `controller_bridged` event).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bridged: Option<BridgedController>,
+}
+
+/// A controller bound through a bridge.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BridgedController {
+    /// The plant-side bridge's process id (what the plant bound).
+    pub bridge_pid: u64,
+    /// The controller's process id on its own host.
+    pub host_pid: Option<u64>,
+    /// Where its statistics file and interval logs are: on its own host.
+    pub files: String,
+    /// The plant-side bridge's counts per route (`bridge-plant.json`).
+    pub routes: Value,
+}
+
+/// `pid N`, or for a bridged controller `pid N on its host, through the bridge
+/// (pid M here)`.
+pub fn controller_pid_text(c: &Value) -> String {
+    let b = &c["bridged"];
+    if b.is_object() {
+        format!(
+            "pid {} on its host, through the bridge (pid {} here)",
+            b["host_pid"], b["bridge_pid"]
+        )
+    } else {
+        format!("pid {}", c["pid"])
+    }
 }
 
 /// Commands the plant did not apply as sent.
@@ -366,6 +397,8 @@ pub struct RunFolder {
     pub hists: BTreeMap<(String, String), Histogram<u64>>,
     /// launcher.json.
     pub launcher: LauncherRecord,
+    /// A plant-side bridge's counts (`bridge-plant.json`), if it ran.
+    pub bridge: Option<Value>,
 }
 
 impl RunFolder {
@@ -618,7 +651,27 @@ impl RunReport {
             relevitation_s: pe("relevitation_s")
                 .and_then(|v| serde_json::from_value(v).ok())
                 .unwrap_or_default(),
+            bridged: None,
         };
+        // The bound process is a bridge if a bridge said so with this pid.
+        if let Some(b) = m.last_bridged.as_ref()
+            && let Some(bridge_pid) = b["value"].as_f64().map(|v| v as u64)
+            && r.controller.pid.is_none_or(|p| p == bridge_pid)
+        {
+            let files = match &f.launcher.via_zenoh {
+                Some(v) => format!(
+                    "on its side of the link: {}/ of the run folder (iceoryx2 domain {}, Zenoh {})",
+                    v.remote_dir, v.domain, v.endpoint
+                ),
+                None => "on the controller's host (its MAGLEV_STATS and MAGLEV_HIST_DIR there)".into(),
+            };
+            r.controller.bridged = Some(BridgedController {
+                bridge_pid,
+                host_pid: u(&b["a"][0]),
+                files,
+                routes: f.bridge.clone().unwrap_or(Value::Null),
+            });
+        }
 
         // --- services --------------------------------------------------------------
         let mut from_hlog = 0;
