@@ -30,8 +30,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use maglev_runtime::config::RunSection;
 use maglev_runtime::ipc;
-use maglev_runtime::validate::{Checker, Validate};
 use maglev_runtime::rt::RtSpec;
+use maglev_runtime::validate::{Checker, Validate};
 use maglev_types::{Event, Handshake, LoopStats, Machine, Stream};
 use serde::{Deserialize, Serialize};
 use zenoh::Wait as _;
@@ -124,10 +124,10 @@ pub struct BridgeConfig {
     /// liveliness tokens end; a crashed process's TCP close ends them at once).
     /// Range: 100 to 60 000. Default 2000 (Zenoh's own default is 10 000).
     pub lease_ms: u64,
-    /// `[bridge.rt]`: placement of the polling thread (core, SCHED_FIFO priority,
-    /// mlockall, timer slack, as in `[rt.*]`). Default: unpinned, SCHED_OTHER,
-    /// memory locked, slack 1 ns. Zenoh's threads are made before it is applied
-    /// and keep the process's original placement.
+    /// `[bridge.rt]`: placement of the bridge (core, SCHED_FIFO priority,
+    /// mlockall, timer slack, as in `[rt.*]`), applied before the Zenoh session
+    /// opens, so that Zenoh's threads (which do the network I/O) share it with the
+    /// polling thread. Default: unpinned, SCHED_OTHER, memory locked, slack 1 ns.
     pub rt: RtSpec,
 }
 
@@ -219,7 +219,12 @@ impl Validate for BridgeConfig {
             Side::Plant => (Direction::FromZenoh, "plant"),
             Side::Remote => (Direction::ToZenoh, "remote"),
         };
-        let dir_of = |name: &str| self.streams.iter().find(|r| r.stream == name).map(|r| r.direction);
+        let dir_of = |name: &str| {
+            self.streams
+                .iter()
+                .find(|r| r.stream == name)
+                .map(|r| r.direction)
+        };
         let (h, cmd) = (dir_of("handshake"), dir_of("command"));
         let dir_name = |d: Direction| match d {
             Direction::ToZenoh => "to-zenoh",
@@ -229,7 +234,11 @@ impl Validate for BridgeConfig {
             c.require(
                 false,
                 "streams",
-                format!("handshake {:?}, command {:?}", h.map(dir_name), cmd.map(dir_name)),
+                format!(
+                    "handshake {:?}, command {:?}",
+                    h.map(dir_name),
+                    cmd.map(dir_name)
+                ),
                 &format!(
                     "on the {side} side, handshake and command cross together, both {}",
                     dir_name(proxy_dir)
@@ -385,6 +394,9 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-bridge")?;
     let cfg = &file.bridge;
+    // Placement first: Zenoh's threads, made when the session opens, inherit it.
+    let grant = maglev_runtime::rt::apply("bridge", &cfg.rt, false)
+        .map_err(|e| anyhow::anyhow!("bridge: {e}"))?;
     let session = zenoh::open(zenoh_config(cfg)?)
         .wait()
         .map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))?;
@@ -421,16 +433,16 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
                 cfg.connect
             );
         }
-        tracing::info!("bridge: the plant is seen across the link (key {}/alive/plant)", cx.base);
+        tracing::info!(
+            "bridge: the plant is seen across the link (key {}/alive/plant)",
+            cx.base
+        );
         all.push(Box::new(watch));
     }
     all.extend(maglev_types::with_machine!(file.machine, M => routes::<M>(&cx, cfg))?);
     let mut routes = all;
-    // The polling thread's placement, after Zenoh made its threads.
-    let grant = maglev_runtime::rt::apply("bridge", &cfg.rt, false)
-        .map_err(|e| anyhow::anyhow!("bridge: {e}"))?;
     tracing::info!(
-        "bridge: {} route(s) up; polling thread: core {:?}, {} {}, mlocked {}{}",
+        "bridge: {} route(s) up; placement: core {:?}, {} {}, mlocked {}{}",
         routes.len(),
         grant.core,
         grant.sched,

@@ -15,7 +15,8 @@ pub type Factory<T> = ipc::Factory<T>;
 /// A Zenoh publisher.
 pub type ZPub = zenoh::pubsub::Publisher<'static>;
 /// A Zenoh subscriber that keeps the newest samples in a ring.
-pub type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+pub type ZSub =
+    zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
 
 /// The wire types a route carries.
 pub trait Wire: Described + ipc::Payload + Send {}
@@ -100,16 +101,20 @@ impl Ctx<'_> {
     /// plant: it opens the stream or creates it with the plant's settings.
     pub fn local<T: Wire>(&self, s: Stream) -> Result<Factory<T>> {
         match self.side {
-            Side::Plant => ipc::open_existing::<T>(self.node, self.ns, s, self.deadline_ns, self.stop)
-                .with_context(|| {
-                    format!(
-                        "opening the plant's {} stream (the plant side: start the plant first)",
-                        s.suffix()
-                    )
-                }),
+            Side::Plant => {
+                ipc::open_existing::<T>(self.node, self.ns, s, self.deadline_ns, self.stop)
+                    .with_context(|| {
+                        format!(
+                            "opening the plant's {} stream (the plant side: start the plant first)",
+                            s.suffix()
+                        )
+                    })
+            }
             Side::Remote => match ipc::open_existing::<T>(self.node, self.ns, s, 0, &|| true) {
                 Ok(f) => Ok(f),
-                Err(ipc::IpcError::NotCreated { .. }) => Ok(ipc::create_stream::<T>(self.node, self.ns, s)?),
+                Err(ipc::IpcError::NotCreated { .. }) => {
+                    Ok(ipc::create_stream::<T>(self.node, self.ns, s)?)
+                }
                 Err(e) => Err(e.into()),
             },
         }

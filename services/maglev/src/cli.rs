@@ -303,7 +303,12 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             for (route, c) in maglev_bridge::run(&opts)? {
                 eprintln!(
                     "maglev bridge: {route}: {} forwarded, {} decimated, {} of another type, {} undecodable, {} not from the bound controller, {} send failures",
-                    c.forwarded, c.decimated, c.wrong_type, c.undecodable, c.foreign, c.send_failures
+                    c.forwarded,
+                    c.decimated,
+                    c.wrong_type,
+                    c.undecodable,
+                    c.foreign,
+                    c.send_failures
                 );
             }
             Ok(0)

@@ -663,7 +663,9 @@ impl RunReport {
                     "on its side of the link: {}/ of the run folder (iceoryx2 domain {}, Zenoh {})",
                     v.remote_dir, v.domain, v.endpoint
                 ),
-                None => "on the controller's host (its MAGLEV_STATS and MAGLEV_HIST_DIR there)".into(),
+                None => {
+                    "on the controller's host (its MAGLEV_STATS and MAGLEV_HIST_DIR there)".into()
+                }
             };
             r.controller.bridged = Some(BridgedController {
                 bridge_pid,

@@ -100,6 +100,10 @@ impl ViaZenoh {
                     listen,
                     connect,
                     streams: routes(side),
+                    rt: maglev_runtime::config::effective_spec(
+                        &resolved.rt.bridge,
+                        resolved.run.mode,
+                    ),
                     ..BridgeConfig::default()
                 },
             };
@@ -133,7 +137,11 @@ impl ViaZenoh {
             Side::Plant => (&self.plant_cfg, dir.join("bridge-plant.json")),
             Side::Remote => (&self.remote_cfg, self.remote_dir.join("bridge-remote.json")),
         };
-        cmd.arg("bridge").arg("--config").arg(cfg).arg("--stats").arg(stats);
+        cmd.arg("bridge")
+            .arg("--config")
+            .arg(cfg)
+            .arg("--stats")
+            .arg(stats);
         if side == Side::Remote {
             self.remote_env(&mut cmd);
         }

@@ -162,21 +162,32 @@ pub struct RtSection {
     pub controller: ServiceRt,
     /// Logger: core 0, SCHED_OTHER, sleeps between polls.
     pub logger: ServiceRt,
+    /// The bridges of `maglev run --via-zenoh` (their `[bridge.rt]`): the whole
+    /// bridge process, its polling thread and Zenoh's threads alike. Default
+    /// unpinned, SCHED_FIFO 85 in realtime (above the services' 80, so that a
+    /// sample that arrives preempts their spin windows; the bridge sleeps between
+    /// polls and Zenoh's threads block on their sockets, so it takes little of
+    /// either core), SCHED_OTHER in lockstep.
+    pub bridge: RtSpec,
 }
 
 impl<'de> Deserialize<'de> for RtSection {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::Error as _;
         #[derive(Deserialize)]
         #[serde(deny_unknown_fields)]
         struct Partial {
             plant: Option<toml::Table>,
             controller: Option<toml::Table>,
             logger: Option<toml::Table>,
+            bridge: Option<toml::Table>,
         }
         let p = Partial::deserialize(d)?;
         let def = RtSection::default();
-        let merge = |base: ServiceRt, over: Option<toml::Table>, name: &str| {
+        fn merge<T, E>(base: T, over: Option<toml::Table>, name: &str) -> Result<T, E>
+        where
+            T: Serialize + serde::de::DeserializeOwned,
+            E: serde::de::Error,
+        {
             let Some(over) = over else {
                 return Ok(base);
             };
@@ -193,13 +204,14 @@ impl<'de> Deserialize<'de> for RtSection {
                 }
             }
             toml::Value::Table(t)
-                .try_into::<ServiceRt>()
-                .map_err(|e| D::Error::custom(format!("[rt.{name}]: {}", e.message())))
-        };
+                .try_into::<T>()
+                .map_err(|e| E::custom(format!("[rt.{name}]: {}", e.message())))
+        }
         Ok(RtSection {
-            plant: merge(def.plant, p.plant, "plant")?,
-            controller: merge(def.controller, p.controller, "controller")?,
-            logger: merge(def.logger, p.logger, "logger")?,
+            plant: merge::<_, D::Error>(def.plant, p.plant, "plant")?,
+            controller: merge::<_, D::Error>(def.controller, p.controller, "controller")?,
+            logger: merge::<_, D::Error>(def.logger, p.logger, "logger")?,
+            bridge: merge::<_, D::Error>(def.bridge, p.bridge, "bridge")?,
         })
     }
 }
@@ -229,6 +241,11 @@ impl Default for RtSection {
                     kind: WaitKind::Sleep,
                     spin_us: 0,
                 },
+            },
+            bridge: RtSpec {
+                core: None,
+                priority: 85,
+                ..RtSpec::default()
             },
         }
     }
@@ -345,6 +362,7 @@ impl Validate for RtSection {
         c.table("plant", |t| self.plant.validate(t));
         c.table("controller", |t| self.controller.validate(t));
         c.table("logger", |t| self.logger.validate(t));
+        c.table("bridge", |t| self.bridge.validate(t));
     }
 }
 

@@ -1,0 +1,181 @@
+//! `maglev run --via-zenoh`: the controller in its own iceoryx2 domain, bridged
+//! over Zenoh TCP on localhost by two `maglev bridge` processes, as on another
+//! host. Lockstep gives the digest of a local run; the report takes the remote
+//! controller's row from its bridged statistics and events; a killed remote
+//! controller is seen lost by the plant through the bridges, and its restarted
+//! successor is bound through them.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use maglev_e2e::{maglev_run, run_logs, services_left};
+use serde_json::Value;
+
+/// The realtime run pins SCHED_FIFO threads to both cores: one run at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn logs(r: &Value) -> String {
+    let dir = Path::new(r["run_dir"].as_str().unwrap());
+    let mut s = run_logs(r);
+    for b in ["bridge-plant", "bridge-remote"] {
+        s += &format!(
+            "--- {b}.log\n{}",
+            std::fs::read_to_string(dir.join(format!("{b}.log"))).unwrap_or_default()
+        );
+    }
+    s
+}
+
+#[test]
+fn lockstep_over_the_bridge_gives_the_local_digest_and_the_remote_row() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--mode", "lockstep", "--duration", "0.3"];
+    let (local, code_l) = maglev_run("vz-local", &args).unwrap();
+    assert_eq!(code_l, 0, "{}", run_logs(&local));
+    let mut via_args = args.to_vec();
+    via_args.push("--via-zenoh");
+    let (r, code) = maglev_run("vz-lockstep", &via_args).unwrap();
+    assert_eq!(code, 0, "{}", logs(&r));
+    let d = r["digest"].as_str().unwrap();
+    assert_eq!(d.len(), 64, "{r:#}");
+    assert_eq!(
+        d,
+        local["digest"].as_str().unwrap(),
+        "the digest over the bridge"
+    );
+    // The plant bound the bridge; the report names the controller behind it.
+    let c = &r["controller"];
+    let b = &c["bridged"];
+    assert_eq!(c["pid"], b["bridge_pid"], "{c:#}");
+    assert_ne!(b["host_pid"], b["bridge_pid"], "{c:#}");
+    assert!(b["files"].as_str().unwrap().contains("remote/"), "{c:#}");
+    // The controller's row comes from its bridged statistics: its own files are
+    // on its side, not in the run folder.
+    let dir = Path::new(r["run_dir"].as_str().unwrap());
+    assert!(!dir.join("controller.json").exists());
+    assert!(dir.join("remote/controller.json").is_file());
+    assert!(dir.join("remote/controller-jitter.hlog").is_file());
+    let row = &r["services"]["controller"];
+    assert_eq!(row["ticks"], 3000, "{row:#}");
+    assert_eq!(row["pid"], b["host_pid"], "{row:#}");
+    assert_eq!(row["final_stats"], Value::Bool(true), "{row:#}");
+    // Every frame out and every command back crossed; nothing dropped.
+    let routes = b["routes"].as_array().unwrap();
+    let count = |name: &str, k: &str| {
+        routes
+            .iter()
+            .find(|x| x["route"].as_str().unwrap().starts_with(name))
+            .map(|x| x["counts"][k].as_u64().unwrap())
+            .unwrap()
+    };
+    assert_eq!(count("sensor → zenoh", "forwarded"), 3000, "{routes:#?}");
+    assert_eq!(count("zenoh → command", "forwarded"), 3000, "{routes:#?}");
+    for k in ["wrong_type", "undecodable", "foreign", "send_failures"] {
+        assert_eq!(count("zenoh → command", k), 0, "{routes:#?}");
+    }
+    assert_eq!(r["lost_samples"], 0, "{r:#}");
+    let ns = r["namespace"].as_str().unwrap();
+    assert_eq!(services_left(ns).unwrap(), None);
+    // Nor in the remote side's domain.
+    let l: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("launcher.json")).unwrap()).unwrap();
+    let domain = l["via_zenoh"]["domain"].as_str().unwrap();
+    let left = maglev_e2e::run_with_env(
+        "maglev",
+        &["ipc", "list", "--namespace", ns],
+        &[("MAGLEV_IOX_DOMAIN", domain)],
+        Duration::from_secs(30),
+    )
+    .unwrap();
+    assert!(
+        left.status.success() && left.stdout.trim().is_empty(),
+        "{}",
+        left.stdout
+    );
+}
+
+#[test]
+fn a_killed_remote_controller_is_lost_through_the_bridge_and_its_successor_bound() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg_dir = maglev_e2e::scratch_dir("vz-restart-cfg").unwrap();
+    let cfg = cfg_dir.join("restart.toml");
+    std::fs::write(
+        &cfg,
+        "[run]\ncontroller_restart = \"on-failure\"\ncontroller_restart_max = 1\n",
+    )
+    .unwrap();
+    let dir = maglev_e2e::scratch_dir("vz-kill").unwrap();
+    let ns = maglev_e2e::unique("e2e-vz-kill");
+    let mut child = std::process::Command::new(maglev_e2e::binary("maglev").unwrap())
+        .args([
+            "run",
+            "--json",
+            "--via-zenoh",
+            "--duration",
+            "4",
+            "--namespace",
+            &ns,
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The remote side's bridge names the controller it forwards.
+    let t0 = Instant::now();
+    let pid = loop {
+        let log = std::fs::read_to_string(dir.join("bridge-remote.log")).unwrap_or_default();
+        if let Some(p) = log
+            .split("announced itself")
+            .next()
+            .filter(|_| log.contains("announced itself"))
+            .and_then(|head| head.rsplit("(pid ").next())
+            .and_then(|t| t.split(')').next())
+            .and_then(|p| p.parse::<i32>().ok())
+        {
+            break p;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no controller announced:\n{log}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-KILL", &pid.to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("the run did not end");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let c = &r["controller"];
+    // Its verdict at 10 kHz over Zenoh on this host is not what this checks (the
+    // commands arrive late); the loss and the rebinding are. Never 2 (a failure).
+    assert!(matches!(status.code(), Some(1 | 3)), "{status:?} {r:#}");
+    assert!(c["lost_at_tick"].as_u64().is_some(), "{c:#}");
+    assert_eq!(c["restarts"], 1, "{c:#}");
+    assert_eq!(c["bindings"], 2, "{c:#}");
+    let b = &c["bridged"];
+    assert_ne!(b["host_pid"], pid, "the successor is bound: {c:#}");
+    assert_eq!(c["pid"], b["bridge_pid"], "{c:#}");
+    assert_eq!(services_left(&ns).unwrap(), None);
+}
