@@ -412,6 +412,7 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
         side: cfg.side,
         deadline_ns: maglev_runtime::now_ns() + timeout_ms.saturating_mul(1_000_000),
         stop: &stop,
+        waker: std::thread::current(),
     };
     let mut all: Vec<Box<dyn Forward>> = Vec::new();
     let sensor_in = cfg
@@ -472,7 +473,8 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
             }
         }
         if n == 0 {
-            std::thread::sleep(pause);
+            // Woken early by a sample from Zenoh; the iceoryx2 side is polled.
+            std::thread::park_timeout(pause);
         }
     }
     if let Some(why) = &finished {
@@ -570,6 +572,7 @@ mod tests {
             side,
             deadline_ns: maglev_runtime::now_ns() + 2_000_000_000,
             stop: &never,
+            waker: std::thread::current(),
         };
         let mut a = routes::<maglev_types::Cone>(&cx(&za, &ns_a, Side::Plant), &a_cfg).unwrap();
         let mut b = routes::<maglev_types::Cone>(&cx(&zb, &ns_b, Side::Remote), &b_cfg).unwrap();

@@ -197,7 +197,7 @@ impl<M: Machine> RemoteController<M> {
 impl<M: Machine> Forward for RemoteController<M> {
     fn poll(&mut self, now: u64) -> Result<u64> {
         let mut n = 0;
-        while let Ok(Some(s)) = self.alive_sub.try_recv() {
+        while let Some(s) = self.alive_sub.try_recv() {
             match s.kind() {
                 SampleKind::Put => self.token_seen = true,
                 SampleKind::Delete => {
@@ -209,7 +209,7 @@ impl<M: Machine> Forward for RemoteController<M> {
         if self.bound.is_some() && !self.token_seen && now > self.bound_at_ns + NO_TOKEN_NS {
             self.unbind("no liveliness token from its side within 3 s of its announcement");
         }
-        while let Ok(Some(s)) = self.hello_sub.try_recv() {
+        while let Some(s) = self.hello_sub.try_recv() {
             let Some(h) = decode::<Handshake>(&s, &self.hello_tag, &mut self.hello) else {
                 continue;
             };
@@ -239,7 +239,7 @@ impl<M: Machine> Forward for RemoteController<M> {
                 }
             }
         }
-        while let Ok(Some(s)) = self.command_sub.try_recv() {
+        while let Some(s) = self.command_sub.try_recv() {
             let att = s.attachment().map(|a| a.to_bytes().into_owned());
             let Some(rest) = att.as_deref().and_then(|a| tag_rest(a, &self.command_tag)) else {
                 self.command.wrong_type += 1;
@@ -538,7 +538,7 @@ impl PlantWatch {
 
 impl Forward for PlantWatch {
     fn poll(&mut self, _now: u64) -> Result<u64> {
-        while let Ok(Some(s)) = self.sub.try_recv() {
+        while let Some(s) = self.sub.try_recv() {
             match s.kind() {
                 SampleKind::Put => self.seen = true,
                 SampleKind::Delete => self.gone |= self.seen,
@@ -616,6 +616,7 @@ mod tests {
             side,
             deadline_ns: maglev_runtime::now_ns() + 2_000_000_000,
             stop: &never,
+            waker: std::thread::current(),
         };
         let mut plant_side: Vec<Box<dyn Forward>> = vec![
             Box::new(RemoteController::<Cone>::new(&cx(&za, &ns_a, Side::Plant)).unwrap()),

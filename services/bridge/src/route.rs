@@ -1,7 +1,10 @@
 //! One stream, one direction: the plain routes, and what every route shares (the
 //! local side's streams, the Zenoh keys and their QoS, the type tag, the counts).
 
+use std::sync::Arc;
+
 use anyhow::{Context, Result};
+use crossbeam::queue::ArrayQueue;
 use maglev_runtime::ipc;
 use maglev_types::{CONTRACT_VERSION, Described, Stream};
 use serde::Serialize;
@@ -14,9 +17,37 @@ use crate::Side;
 pub type Factory<T> = ipc::Factory<T>;
 /// A Zenoh publisher.
 pub type ZPub = zenoh::pubsub::Publisher<'static>;
-/// A Zenoh subscriber that keeps the newest samples in a ring.
-pub type ZSub =
-    zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+/// A Zenoh subscriber whose callback (on a Zenoh thread) queues each sample,
+/// dropping the oldest when full, and wakes the polling thread: a sample from
+/// Zenoh is handled at once, not at the next poll.
+pub struct ZSub {
+    _sub: zenoh::pubsub::Subscriber<()>,
+    queue: Arc<ArrayQueue<zenoh::sample::Sample>>,
+}
+
+/// The callback a [`ZSub`] hands to Zenoh.
+type OnSample = Box<dyn Fn(zenoh::sample::Sample) + Send + Sync + 'static>;
+
+impl ZSub {
+    fn new(
+        declare: impl FnOnce(OnSample) -> zenoh::Result<zenoh::pubsub::Subscriber<()>>,
+        n: usize,
+        waker: &std::thread::Thread,
+    ) -> zenoh::Result<ZSub> {
+        let queue = Arc::new(ArrayQueue::new(n.max(1)));
+        let (q, w) = (queue.clone(), waker.clone());
+        let sub = declare(Box::new(move |s| {
+            let _ = q.force_push(s);
+            w.unpark();
+        }))?;
+        Ok(ZSub { _sub: sub, queue })
+    }
+
+    /// The oldest queued sample.
+    pub fn try_recv(&self) -> Option<zenoh::sample::Sample> {
+        self.queue.pop()
+    }
+}
 
 /// The wire types a route carries.
 pub trait Wire: Described + ipc::Payload + Send {}
@@ -87,6 +118,8 @@ pub struct Ctx<'a> {
     pub deadline_ns: u64,
     /// Stop waiting when this says so (a signal).
     pub stop: &'a dyn Fn() -> bool,
+    /// The polling thread, woken by the Zenoh callbacks when a sample arrives.
+    pub waker: std::thread::Thread,
 }
 
 impl Ctx<'_> {
@@ -144,24 +177,33 @@ impl Ctx<'_> {
     /// A Zenoh subscriber on `<base>/<leaf>` keeping the newest `n` samples.
     pub fn zsub(&self, leaf: &str, n: usize) -> Result<ZSub> {
         let key = self.key(leaf);
-        self.session
-            .declare_subscriber(key.clone())
-            .with(zenoh::handlers::RingChannel::new(n.max(1)))
-            .wait()
-            .map_err(|e| anyhow::anyhow!("zenoh key {key}: {e}"))
+        let k = key.clone();
+        ZSub::new(
+            |cb| self.session.declare_subscriber(k).callback(cb).wait(),
+            n,
+            &self.waker,
+        )
+        .map_err(|e| anyhow::anyhow!("zenoh key {key}: {e}"))
     }
 
     /// A subscriber to the liveliness tokens on `<base>/<leaf>`, with those alive
     /// now.
     pub fn alive_sub(&self, leaf: &str) -> Result<ZSub> {
         let key = self.key(leaf);
-        self.session
-            .liveliness()
-            .declare_subscriber(key.clone())
-            .history(true)
-            .with(zenoh::handlers::RingChannel::new(64))
-            .wait()
-            .map_err(|e| anyhow::anyhow!("zenoh liveliness {key}: {e}"))
+        let k = key.clone();
+        ZSub::new(
+            |cb| {
+                self.session
+                    .liveliness()
+                    .declare_subscriber(k)
+                    .history(true)
+                    .callback(cb)
+                    .wait()
+            },
+            64,
+            &self.waker,
+        )
+        .map_err(|e| anyhow::anyhow!("zenoh liveliness {key}: {e}"))
     }
 }
 
@@ -262,7 +304,7 @@ impl<T: Wire> FromZenoh<T> {
 impl<T: Wire> Forward for FromZenoh<T> {
     fn poll(&mut self, _now: u64) -> Result<u64> {
         let mut n = 0;
-        while let Ok(Some(sample)) = self.sub.try_recv() {
+        while let Some(sample) = self.sub.try_recv() {
             let ok_tag = sample
                 .attachment()
                 .is_some_and(|a| tag_rest(&a.to_bytes(), &self.tag).is_some());

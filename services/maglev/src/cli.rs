@@ -998,9 +998,25 @@ fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> R
     if r["stable"] == Value::Bool(false)
         && let Some(safe) = r["safe_state_ticks"].as_u64().filter(|n| *n > 1)
     {
+        // Answers that leave the controller a period or more after their frame as a
+        // rule (a controller too far away, such as across a bridge) are another
+        // cause than a stall.
+        let (late, answered, skipped) = (
+            ctl["deadline_misses"].as_u64().unwrap_or(0),
+            ctl["ticks"].as_u64().unwrap_or(0),
+            ctl["overruns"].as_u64().unwrap_or(0),
+        );
+        let cause = if answered > 0 && (late + skipped) * 2 > answered + skipped {
+            format!(
+                "of {} frames the controller saw, it skipped {skipped} that came in a bunch and answered {late} a period or more after publication: its frames reach it too late for the plant's deadline",
+                answered + skipped
+            )
+        } else {
+            "a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md".to_string()
+        };
         writeln!(
             out,
-            "why: for {safe} ticks the plant had no valid command for {} ticks in a row and applied its safe state (zero currents); controller misses {}, frames skipped {} (a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md)",
+            "why: for {safe} ticks the plant had no valid command for {} ticks in a row and applied its safe state (zero currents); controller misses {}, frames skipped {} ({cause})",
             r["safe_state_after_ticks"]
                 .as_u64()
                 .map_or("?".to_string(), |n| n.to_string()),

@@ -163,11 +163,11 @@ pub struct RtSection {
     /// Logger: core 0, SCHED_OTHER, sleeps between polls.
     pub logger: ServiceRt,
     /// The bridges of `maglev run --via-zenoh` (their `[bridge.rt]`): the whole
-    /// bridge process, its polling thread and Zenoh's threads alike. Default
-    /// unpinned, SCHED_FIFO 85 in realtime (above the services' 80, so that a
-    /// sample that arrives preempts their spin windows; the bridge sleeps between
-    /// polls and Zenoh's threads block on their sockets, so it takes little of
-    /// either core), SCHED_OTHER in lockstep.
+    /// bridge process, its polling thread and Zenoh's threads alike. Default core
+    /// 1 (the controller's), SCHED_FIFO 90 in realtime, SCHED_OTHER in lockstep:
+    /// above the controller's 80, so that a sample preempts its spin window, and
+    /// off the plant's core, whose timing it would otherwise spoil. The
+    /// placements measured are in ARCHITECTURE.md ("Beyond one host").
     pub bridge: RtSpec,
 }
 
@@ -243,8 +243,8 @@ impl Default for RtSection {
                 },
             },
             bridge: RtSpec {
-                core: None,
-                priority: 85,
+                core: Some(1),
+                priority: 90,
                 ..RtSpec::default()
             },
         }
