@@ -121,11 +121,16 @@ fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
     let port = 30_000 + pid % 20_000;
     let dir = scratch_dir("zenoh-bridge").unwrap();
     let write = |name: &str, role: &str| {
+        // A is on the plant's side (it opens the run's streams), B on the remote
+        // side (it creates the streams it republishes).
         let (endpoints, direction) = if role == "a" {
-            (format!("listen = [\"tcp/127.0.0.1:{port}\"]"), "to-zenoh")
+            (
+                format!("side = \"plant\"\nlisten = [\"tcp/127.0.0.1:{port}\"]"),
+                "to-zenoh",
+            )
         } else {
             (
-                format!("connect = [\"tcp/127.0.0.1:{port}\"]"),
+                format!("side = \"remote\"\nconnect = [\"tcp/127.0.0.1:{port}\"]"),
                 "from-zenoh",
             )
         };

@@ -375,11 +375,47 @@ pub struct BridgeOptions {
     /// Write the counts per route as JSON to this file at exit.
     #[arg(long, value_name = "PATH")]
     pub stats: Option<PathBuf>,
+    /// Check the config and print what would cross, then exit (nothing is opened).
+    #[arg(long)]
+    pub check: bool,
 }
 
-/// Runs the bridge until SIGINT/SIGTERM (or `--seconds`); returns the counts per
-/// route.
-pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
+/// `maglev bridge --check`: loads and validates the config and says what would
+/// cross, without opening anything.
+pub fn check(opts: &BridgeOptions) -> Result<String> {
+    let file = load(opts)?;
+    let b = &file.bridge;
+    let dir = |d: Direction| match d {
+        Direction::ToZenoh => "→ zenoh",
+        Direction::FromZenoh => "← zenoh",
+    };
+    let routes: Vec<String> = b
+        .streams
+        .iter()
+        .map(|r| format!("{} {} (every {})", r.stream, dir(r.direction), r.every))
+        .collect();
+    Ok(format!(
+        "{}: valid. side {}, machine {}, namespace {}, keys {}/<stream>, listen {:?}, connect {:?}; {}{}",
+        opts.config.display(),
+        match b.side {
+            Side::Plant => "plant",
+            Side::Remote => "remote",
+        },
+        file.machine.name(),
+        file.run.namespace,
+        key_base(b, &file.run.namespace),
+        b.listen,
+        b.connect,
+        routes.join(", "),
+        if b.proxies_controller() {
+            "; the controller's handshake and liveness cross"
+        } else {
+            ""
+        }
+    ))
+}
+
+fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     let mut file = maglev_runtime::validate::load::<BridgeFile>(Some(&opts.config))?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
@@ -390,6 +426,13 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
             opts.config.display()
         );
     }
+    Ok(file)
+}
+
+/// Runs the bridge until SIGINT/SIGTERM (or `--seconds`); returns the counts per
+/// route.
+pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
+    let file = load(opts)?;
     let term = maglev_runtime::Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-bridge")?;

@@ -299,6 +299,10 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             maglev_logger::run(&opts)?;
             Ok(0)
         }
+        Command::Bridge(opts) if opts.check => {
+            writeln!(out, "{}", maglev_bridge::check(&opts)?)?;
+            Ok(0)
+        }
         Command::Bridge(opts) => {
             for (route, c) in maglev_bridge::run(&opts)? {
                 eprintln!(
