@@ -100,6 +100,11 @@ fn main() -> Result<()> {
     let exe = std::env::current_exe()?;
     let dir = exe.parent().context("exe folder")?.to_path_buf();
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    let bridge_args = if a.brief {
+        s(&["--seconds", "0.5"])
+    } else {
+        s(&["--seconds", "5"])
+    };
     let (transport_args, timer_args, loop_args, plant_args) = if a.brief {
         (
             s(&["--messages", "1000", "--interval-us", "50"]),
@@ -126,6 +131,7 @@ fn main() -> Result<()> {
     let timer = run(&dir, "timer", &timer_args, &a.out)?;
     let lp = run(&dir, "loop", &loop_args, &a.out)?;
     let plant = run(&dir, "plant", &plant_args, &a.out)?;
+    let bridge = run(&dir, "bridge", &bridge_args, &a.out)?;
     let m_json = machine();
 
     let mut m = String::new();
@@ -305,7 +311,43 @@ fn main() -> Result<()> {
             );
         }
     }
+    let _ = writeln!(
+        m,
+        "\n## bridge: frame → controller → command over Zenoh (two bridges, TCP localhost) next to iceoryx2\n"
+    );
+    let _ = writeln!(
+        m,
+        "A frame every {} µs; the built-in controller answers.\n",
+        bridge["rate_hz"]
+            .as_f64()
+            .map_or("?".into(), |r| format!("{:.0}", 1e6 / r))
+    );
+    let _ = writeln!(m, "{PCT_HEAD}");
+    let mut bridge_lines = Vec::new();
+    for c in bridge["cases"].as_array().cloned().unwrap_or_default() {
+        let path = c["path"].as_str().unwrap_or("?");
+        for (k, what) in [
+            ("there_ns", "there"),
+            ("back_ns", "back"),
+            ("round_trip_ns", "round trip"),
+        ] {
+            pct_row(&mut m, &format!("{path}: {what}"), &c[k], "");
+        }
+        bridge_lines.push(curve(&format!("{path}: round trip"), &c["round_trip_ns"]));
+        let _ = writeln!(
+            m,
+            "| {path}: frames answered | {} of {} | | | | | | |",
+            c["answered"], c["sent"]
+        );
+    }
     let mut figs = Vec::new();
+    let path = a.out.join("bridge.png");
+    percentile_plot(
+        &path,
+        "round trip through the bridge vs iceoryx2",
+        &bridge_lines,
+    )?;
+    figs.push(path);
     for (payload, lines) in &by_payload {
         let path = a
             .out
@@ -336,7 +378,7 @@ fn main() -> Result<()> {
     std::fs::write(a.out.join("results.md"), &m)?;
     write_json(
         &a.out.join("results.json"),
-        &json!({"machine": m_json, "brief": a.brief, "transport": transport, "timer": timer, "loop": lp, "plant": plant}),
+        &json!({"machine": m_json, "brief": a.brief, "transport": transport, "timer": timer, "loop": lp, "plant": plant, "bridge": bridge}),
     )?;
     print!("{m}");
     Ok(())

@@ -335,10 +335,21 @@ fn bounded<T: Send + 'static>(limit: Duration, f: fn() -> T) -> Option<T> {
 /// (`maglev plant`, `maglev controller`, `maglev logger`): one binary carries every
 /// service, so `cargo run --bin maglev -- run` needs nothing else built.
 fn service_command(service: &str) -> Result<Command> {
-    let exe = std::env::current_exe().context("locating the maglev executable")?;
+    let exe = maglev_exe()?;
     let mut cmd = Command::new(exe);
     cmd.arg(service);
     Ok(cmd)
+}
+
+/// The `maglev` executable: this one, or, for a program built from this crate
+/// under another name (a benchmark), the `maglev` next to it.
+pub fn maglev_exe() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the maglev executable")?;
+    if exe.file_stem().is_some_and(|n| n == "maglev") {
+        return Ok(exe);
+    }
+    let sibling = exe.with_file_name("maglev");
+    Ok(if sibling.is_file() { sibling } else { exe })
 }
 
 /// What a controller process is told through its environment

@@ -131,8 +131,7 @@ impl ViaZenoh {
     /// (the remote side's into `remote/`) and, on the remote side, in the remote
     /// domain.
     pub fn bridge(&self, dir: &Path, side: Side) -> Result<Command> {
-        let exe = std::env::current_exe().context("locating the maglev executable")?;
-        let mut cmd = Command::new(exe);
+        let mut cmd = Command::new(crate::launcher::maglev_exe()?);
         let (cfg, stats) = match side {
             Side::Plant => (&self.plant_cfg, dir.join("bridge-plant.json")),
             Side::Remote => (&self.remote_cfg, self.remote_dir.join("bridge-remote.json")),
