@@ -178,7 +178,9 @@ fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
     let (code, out, _) = run.join().unwrap();
     assert!(matches!(code, 0 | 1 | 3), "{out}");
     let counts = |p: &std::path::Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["routes"].clone()
     };
     let (ca, cb) = (counts(&stats_a), counts(&stats_b));
     for (c, side) in [(&ca, "a"), (&cb, "b")] {

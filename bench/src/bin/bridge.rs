@@ -143,7 +143,7 @@ fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
 
     let mut kids = Children(Vec::new());
     let via = if bridged {
-        let v = ViaZenoh::prepare(&dir, &resolved)?;
+        let v = ViaZenoh::prepare(&dir, &resolved, None)?;
         kids.spawn(
             "bridge-plant",
             v.bridge(&dir, maglev_bridge::Side::Plant)?,

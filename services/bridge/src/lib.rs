@@ -36,6 +36,7 @@ use maglev_types::{Event, Handshake, LoopStats, Machine, Stream};
 use serde::{Deserialize, Serialize};
 use zenoh::Wait as _;
 
+pub mod live;
 pub mod proxy;
 pub mod route;
 
@@ -129,6 +130,9 @@ pub struct BridgeConfig {
     /// opens, so that Zenoh's threads (which do the network I/O) share it with the
     /// polling thread. Default: unpinned, SCHED_OTHER, memory locked, slack 1 ns.
     pub rt: RtSpec,
+    /// `[bridge.live]`: a Foxglove WebSocket live view of the local streams
+    /// ([`live::LiveConfig`]). Default off.
+    pub live: live::LiveConfig,
 }
 
 impl BridgeConfig {
@@ -161,6 +165,7 @@ impl Default for BridgeConfig {
             lease_ms: 2000,
             rt: RtSpec::default(),
             side: Side::Plant,
+            live: live::LiveConfig::default(),
         }
     }
 }
@@ -176,6 +181,7 @@ impl Validate for BridgeConfig {
         c.int("queue", self.queue as u64, 1, 1_000_000, " samples");
         c.int("lease_ms", self.lease_ms, 100, 60_000, " ms");
         c.table("rt", |t| self.rt.validate(t));
+        c.table("live", |t| self.live.validate(t));
         let key_ok = self.key_prefix.is_empty()
             || self
                 .key_prefix
@@ -357,6 +363,9 @@ pub fn routes<M: Machine>(cx: &Ctx<'_>, cfg: &BridgeConfig) -> Result<Vec<Box<dy
             Stream::Handshake => plain::<Handshake>(cx, s, r)?,
         });
     }
+    if cfg.live.enabled {
+        out.push(Box::new(live::LiveView::<M>::start(cx, &cfg.live)?));
+    }
     Ok(out)
 }
 
@@ -395,7 +404,7 @@ pub fn check(opts: &BridgeOptions) -> Result<String> {
         .map(|r| format!("{} {} (every {})", r.stream, dir(r.direction), r.every))
         .collect();
     Ok(format!(
-        "{}: valid. side {}, machine {}, namespace {}, keys {}/<stream>, listen {:?}, connect {:?}; {}{}",
+        "{}: valid. side {}, machine {}, namespace {}, keys {}/<stream>, listen {:?}, connect {:?}; {}{}{}",
         opts.config.display(),
         match b.side {
             Side::Plant => "plant",
@@ -411,6 +420,14 @@ pub fn check(opts: &BridgeOptions) -> Result<String> {
             "; the controller's handshake and liveness cross"
         } else {
             ""
+        },
+        if b.live.enabled {
+            format!(
+                "; live view on ws://{} at {} Hz",
+                b.live.listen, b.live.rate_hz
+            )
+        } else {
+            String::new()
         }
     ))
 }
@@ -420,9 +437,9 @@ fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
-    if file.bridge.streams.is_empty() {
+    if file.bridge.streams.is_empty() && !file.bridge.live.enabled {
         bail!(
-            "{}: [bridge] streams is empty: nothing to forward",
+            "{}: [bridge] streams is empty and [bridge.live] is off: nothing to do",
             opts.config.display()
         );
     }
@@ -432,6 +449,7 @@ fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
 /// Runs the bridge until SIGINT/SIGTERM (or `--seconds`); returns the counts per
 /// route.
 pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
+    let started_ns = maglev_runtime::now_ns();
     let file = load(opts)?;
     let term = maglev_runtime::Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
@@ -539,12 +557,16 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
         tracing::info!("bridge: {what}: {c:?}");
     }
     if let Some(p) = &opts.stats {
-        let j = serde_json::json!(
-            counts
+        let u = maglev_runtime::telemetry::rusage();
+        let j = serde_json::json!({
+            "routes": counts
                 .iter()
                 .map(|(w, c)| serde_json::json!({"route": w, "counts": c}))
-                .collect::<Vec<_>>()
-        );
+                .collect::<Vec<_>>(),
+            "cpu_s": (u.user_ns + u.sys_ns) as f64 * 1e-9,
+            "wall_s": maglev_runtime::now_ns().saturating_sub(started_ns) as f64 * 1e-9,
+            "max_rss_kib": u.max_rss_kib,
+        });
         std::fs::write(p, serde_json::to_string_pretty(&j)? + "\n")
             .with_context(|| format!("writing {}", p.display()))?;
     }

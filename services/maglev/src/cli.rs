@@ -211,6 +211,16 @@ pub struct RunArgs {
     /// its bridged statistics and events.
     #[arg(long)]
     pub via_zenoh: bool,
+    /// Serve a live view of the run for Foxglove (WebSocket, JSON channels with
+    /// schemas: /maglev/truth, /maglev/command, /maglev/latency, /maglev/stats) on
+    /// ADDR (default 127.0.0.1:8765), decimated to --live-rate-hz; in Foxglove:
+    /// "Open connection", ws://ADDR. Served by a `maglev bridge` process
+    /// (bridge-live.toml in the run folder; with --via-zenoh, by the plant side's).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
+    /// Messages per second per live-view channel, 1 to 1000.
+    #[arg(long, value_name = "HZ", default_value_t = 100.0, requires = "live")]
+    pub live_rate_hz: f64,
 }
 
 /// `maglev model …`
@@ -749,6 +759,11 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
         quiet: a.json,
         no_logger: a.no_logger,
         via_zenoh: a.via_zenoh,
+        live: a.live.as_ref().map(|l| maglev_bridge::live::LiveConfig {
+            enabled: true,
+            listen: l.clone(),
+            rate_hz: a.live_rate_hz,
+        }),
     };
     let (dir, report) = crate::launcher::run(&req)?;
     let report = serde_json::to_value(&report)?;

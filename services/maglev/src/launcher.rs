@@ -97,6 +97,8 @@ pub struct RunRequest {
     /// Run the controller in its own iceoryx2 domain, bridged over Zenoh TCP on
     /// localhost ([`crate::via_zenoh`]).
     pub via_zenoh: bool,
+    /// Serve a Foxglove live view of the run ([`maglev_bridge::live`]).
+    pub live: Option<maglev_bridge::live::LiveConfig>,
 }
 
 fn merge(base: &mut Table, over: &Table) {
@@ -744,6 +746,13 @@ pub fn run_resolved(
     supervisor: &mut dyn Supervisor,
 ) -> Result<(PathBuf, crate::run_report::RunReport)> {
     validate(resolved, req.config.as_deref())?;
+    if let Some(l) = &req.live {
+        let v = maglev_runtime::validate::check(l, "--live");
+        if !v.is_empty() {
+            let msgs: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+            bail!("the live view: {}", msgs.join("; "));
+        }
+    }
     let dir = match &req.out {
         Some(d) => d.clone(),
         None => default_out_dir(resolved.run.mode.as_str()),
@@ -822,7 +831,11 @@ pub fn run_resolved(
         maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
     // --via-zenoh: the controller's side of the link, with its own files.
     let via = if req.via_zenoh {
-        Some(crate::via_zenoh::ViaZenoh::prepare(&dir, resolved)?)
+        Some(crate::via_zenoh::ViaZenoh::prepare(
+            &dir,
+            resolved,
+            req.live.as_ref(),
+        )?)
     } else {
         None
     };
@@ -858,6 +871,10 @@ pub fn run_resolved(
             procs.push(spawn(name, v.bridge(&dir, side)?, &dir, None)?);
             bridge_ix.push(procs.len() - 1);
         }
+    } else if let Some(live) = &req.live {
+        let cmd = crate::via_zenoh::live_bridge(&dir, resolved, live)?;
+        procs.push(spawn("bridge-live", cmd, &dir, None)?);
+        bridge_ix.push(procs.len() - 1);
     }
     procs.push(spawn("controller", controller, &dir, placement)?);
     let controller_ix = procs.len() - 1;

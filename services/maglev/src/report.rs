@@ -89,7 +89,7 @@ pub fn message_value(
     topic: &str,
     data: &[u8],
 ) -> Result<Value> {
-    use maglev_types::desc::{Described, Scalar};
+    use maglev_types::desc::Described;
     if encoding != "cdr" {
         return Ok(serde_json::from_slice(data)?);
     }
@@ -101,25 +101,8 @@ pub fn message_value(
         maglev_logger::topics::EVENTS => &maglev_types::Event::DESC,
         other => anyhow::bail!("no payload is recorded on topic {other}"),
     };
-    let mut obj = serde_json::Map::new();
-    for f in desc.fields {
-        let bits = maglev_types::cdr::field_bits(f, data)
-            .with_context(|| format!("{topic}: a message too short for {}", desc.type_name))?;
-        let vals: Vec<Value> = bits
-            .iter()
-            .map(|b| match f.kind {
-                Scalar::F64 => json!(f64::from_bits(*b)),
-                _ => json!(b),
-            })
-            .collect();
-        let v = if f.array {
-            Value::Array(vals)
-        } else {
-            vals.into_iter().next().unwrap_or(Value::Null)
-        };
-        obj.insert(f.name.to_string(), v);
-    }
-    Ok(Value::Object(obj))
+    maglev_runtime::json::cdr_json(desc, data)
+        .with_context(|| format!("{topic}: a message too short for {}", desc.type_name))
 }
 
 /// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.

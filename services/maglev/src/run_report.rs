@@ -671,7 +671,10 @@ impl RunReport {
                 bridge_pid,
                 host_pid: u(&b["a"][0]),
                 files,
-                routes: f.bridge.clone().unwrap_or(Value::Null),
+                routes: f
+                    .bridge
+                    .as_ref()
+                    .map_or(Value::Null, |b| b["routes"].clone()),
             });
         }
 

@@ -80,7 +80,11 @@ fn free_port() -> Result<u16> {
 impl ViaZenoh {
     /// Writes the bridges' configs and the remote side's folder (with its
     /// `machine.json`) into `dir`.
-    pub fn prepare(dir: &Path, resolved: &ResolvedRun) -> Result<Self> {
+    pub fn prepare(
+        dir: &Path,
+        resolved: &ResolvedRun,
+        live: Option<&maglev_bridge::live::LiveConfig>,
+    ) -> Result<Self> {
         let domain = format!("z{}", std::process::id());
         let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let remote_dir = dir.join("remote");
@@ -92,25 +96,20 @@ impl ViaZenoh {
                 Side::Plant => (vec![endpoint.clone()], Vec::new()),
                 Side::Remote => (Vec::new(), vec![endpoint.clone()]),
             };
-            let file = BridgeFile {
-                machine: resolved.machine,
-                run: resolved.run.clone(),
-                bridge: BridgeConfig {
-                    side,
-                    listen,
-                    connect,
-                    streams: routes(side),
-                    rt: maglev_runtime::config::effective_spec(
-                        &resolved.rt.bridge,
-                        resolved.run.mode,
-                    ),
-                    ..BridgeConfig::default()
-                },
+            // The live view, if asked for, is served by the plant side's bridge.
+            let live = live
+                .filter(|_| side == Side::Plant)
+                .cloned()
+                .unwrap_or_default();
+            let cfg = BridgeConfig {
+                side,
+                listen,
+                connect,
+                streams: routes(side),
+                live,
+                ..bridge_defaults(resolved)
             };
-            let path = dir.join(name);
-            std::fs::write(&path, toml::to_string_pretty(&file)?)
-                .with_context(|| format!("writing {}", path.display()))?;
-            Ok(path)
+            write_bridge(&dir.join(name), resolved, cfg)
         };
         let plant_cfg = write("bridge-plant.toml", Side::Plant)?;
         let remote_cfg = write("bridge-remote.toml", Side::Remote)?;
@@ -131,16 +130,11 @@ impl ViaZenoh {
     /// (the remote side's into `remote/`) and, on the remote side, in the remote
     /// domain.
     pub fn bridge(&self, dir: &Path, side: Side) -> Result<Command> {
-        let mut cmd = Command::new(crate::launcher::maglev_exe()?);
         let (cfg, stats) = match side {
             Side::Plant => (&self.plant_cfg, dir.join("bridge-plant.json")),
             Side::Remote => (&self.remote_cfg, self.remote_dir.join("bridge-remote.json")),
         };
-        cmd.arg("bridge")
-            .arg("--config")
-            .arg(cfg)
-            .arg("--stats")
-            .arg(stats);
+        let mut cmd = bridge_command(cfg, &stats)?;
         if side == Side::Remote {
             self.remote_env(&mut cmd);
         }
@@ -151,4 +145,54 @@ impl ViaZenoh {
     pub fn remote_env(&self, cmd: &mut Command) {
         cmd.env(maglev_runtime::ipc::DOMAIN_ENV, &self.record.domain);
     }
+}
+
+/// A bridge config of this run: the placement of `[rt.bridge]` for its mode.
+fn bridge_defaults(resolved: &ResolvedRun) -> BridgeConfig {
+    BridgeConfig {
+        rt: maglev_runtime::config::effective_spec(&resolved.rt.bridge, resolved.run.mode),
+        ..BridgeConfig::default()
+    }
+}
+
+/// Writes a bridge's config file for this run (its `machine` and `[run]`).
+fn write_bridge(path: &Path, resolved: &ResolvedRun, bridge: BridgeConfig) -> Result<PathBuf> {
+    let file = BridgeFile {
+        machine: resolved.machine,
+        run: resolved.run.clone(),
+        bridge,
+    };
+    std::fs::write(path, toml::to_string_pretty(&file)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path.to_path_buf())
+}
+
+/// `maglev bridge --config CFG --stats STATS`.
+fn bridge_command(cfg: &Path, stats: &Path) -> Result<Command> {
+    let mut cmd = Command::new(crate::launcher::maglev_exe()?);
+    cmd.arg("bridge")
+        .arg("--config")
+        .arg(cfg)
+        .arg("--stats")
+        .arg(stats);
+    Ok(cmd)
+}
+
+/// `maglev run --live` without `--via-zenoh`: a bridge with no Zenoh route that
+/// serves the live view of the run's streams (`DIR/bridge-live.toml`, its counts
+/// in `DIR/bridge-live.json`).
+pub fn live_bridge(
+    dir: &Path,
+    resolved: &ResolvedRun,
+    live: &maglev_bridge::live::LiveConfig,
+) -> Result<Command> {
+    let cfg = write_bridge(
+        &dir.join("bridge-live.toml"),
+        resolved,
+        BridgeConfig {
+            live: live.clone(),
+            ..bridge_defaults(resolved)
+        },
+    )?;
+    bridge_command(&cfg, &dir.join("bridge-live.json"))
 }

@@ -22,6 +22,7 @@ pub mod hist;
 pub mod histlog;
 pub mod host;
 pub mod ipc;
+pub mod json;
 pub mod rt;
 pub mod signal;
 pub mod stats;
