@@ -189,9 +189,12 @@ pub fn live_bridge(
     let cfg = write_bridge(
         &dir.join("bridge-live.toml"),
         resolved,
+        // A view, not a link: normal priority, unpinned, polling every ms (it
+        // forwards at most a few hundred messages a second, the newest of each).
         BridgeConfig {
             live: live.clone(),
-            ..bridge_defaults(resolved)
+            poll_us: 1000,
+            ..BridgeConfig::default()
         },
     )?;
     bridge_command(&cfg, &dir.join("bridge-live.json"))
