@@ -527,3 +527,97 @@ fn corrupt_run_folders_get_a_clear_error_or_a_true_report() {
         "no exit records invented: {r:#}"
     );
 }
+
+/// Bridge configs and live-view options that are not valid: each refused with a
+/// message naming the problem (`maglev bridge --check` loads and validates only),
+/// and a bridge that cannot reach its plant ends with an error saying so.
+#[test]
+fn bad_bridge_configs_and_live_options_are_refused() {
+    let dir = scratch_dir("bad-bridge").unwrap();
+    let ev = r#"{ stream = "events", direction = "to-zenoh" }"#;
+    for (i, (content, want)) in [
+        (
+            "[bridge]\nstreams = [{ stream = \"handshake\", direction = \"from-zenoh\" }]\n",
+            "handshake and command cross together",
+        ),
+        ("[bridge]\nside = \"sideways\"\n", "unknown variant `sideways`"),
+        (
+            &*format!(
+                "[bridge]\nstreams = [{ev}, {{ stream = \"events\", direction = \"from-zenoh\" }}]\n"
+            ),
+            "is listed twice",
+        ),
+        (
+            "[bridge]\nstreams = [{ stream = \"command\", direction = \"from-zenoh\", every = 2 }, { stream = \"handshake\", direction = \"from-zenoh\" }]\n",
+            "never decimated",
+        ),
+        ("[bridge]\nstreams = []\n", "nothing to do"),
+        (
+            &*format!("[bridge]\nlease_ms = 5\nstreams = [{ev}]\n"),
+            "`bridge.lease_ms` = 5",
+        ),
+        (
+            &*format!("[bridge]\nstreams = [{ev}]\n[bridge.live]\nenabled = true\nrate_hz = 0\n"),
+            "`bridge.live.rate_hz` = 0",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"udp/1.2.3.4:5\"]\nstreams = [{ev}]\n"),
+            "this build has the TCP transport only",
+        ),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let cfg = dir.join(format!("bridge-{i}.toml"));
+        std::fs::write(&cfg, content).unwrap();
+        let out = run(
+            "maglev",
+            &["bridge", "--config", cfg.to_str().unwrap(), "--check"],
+            T,
+        )
+        .unwrap();
+        assert_clear_refusal(&out, want, &format!("bridge config {content:?}"));
+    }
+    // No plant behind the plant side; no plant across the link for the remote side.
+    for (content, want) in [
+        (
+            "[run]\nconnect_timeout_ms = 200\n[bridge]\nstreams = [{ stream = \"sensor\", direction = \"to-zenoh\" }]\n",
+            "start the plant first",
+        ),
+        (
+            "[run]\nconnect_timeout_ms = 300\n[bridge]\nside = \"remote\"\nconnect = [\"tcp/127.0.0.1:9\"]\nstreams = [{ stream = \"sensor\", direction = \"from-zenoh\" }]\n",
+            "no plant seen across the bridge within 300 ms",
+        ),
+    ] {
+        let cfg = dir.join("bridge-alone.toml");
+        std::fs::write(&cfg, content).unwrap();
+        let ns = maglev_e2e::unique("e2e-bad-bridge");
+        let out = run(
+            "maglev",
+            &[
+                "bridge",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--namespace",
+                &ns,
+            ],
+            T,
+        )
+        .unwrap();
+        assert_clear_refusal(&out, want, &format!("bridge {content:?}"));
+    }
+    for (args, want) in [
+        (
+            &["run", "--live", "nonsense"][..],
+            "`--live.listen` = \"nonsense\"",
+        ),
+        (
+            &["run", "--live", "127.0.0.1:8765", "--live-rate-hz", "5000"][..],
+            "`--live.rate_hz` = 5000",
+        ),
+        (&["run", "--live-rate-hz", "50"][..], "--live"),
+    ] {
+        let out = run("maglev", args, T).unwrap();
+        assert_clear_refusal(&out, want, &format!("{args:?}"));
+    }
+}

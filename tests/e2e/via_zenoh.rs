@@ -179,3 +179,76 @@ fn a_killed_remote_controller_is_lost_through_the_bridge_and_its_successor_bound
     assert_eq!(c["pid"], b["bridge_pid"], "{c:#}");
     assert_eq!(services_left(&ns).unwrap(), None);
 }
+
+/// A Python controller (the SDK's runner reads `MAGLEV_IOX_DOMAIN`) behind the
+/// bridge: bound through it, bit-exact with the same controller run locally.
+#[test]
+fn a_python_controller_behind_the_bridge_is_bound_through_it_and_bit_exact() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let py = maglev_e2e::python().unwrap_or_else(|e| panic!("{e}"));
+    let cmd = format!(
+        "'{}' '{}'",
+        py.display(),
+        maglev_e2e::repo_root()
+            .join("examples/python/pid.py")
+            .display()
+    );
+    let args = [
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.2",
+        "--controller-cmd",
+        &cmd,
+    ];
+    let (local, code_l) = maglev_run("vz-py-local", &args).unwrap();
+    assert_eq!(code_l, 0, "{}", run_logs(&local));
+    let mut via_args = args.to_vec();
+    via_args.push("--via-zenoh");
+    let (r, code) = maglev_run("vz-py", &via_args).unwrap();
+    assert_eq!(code, 0, "{}", logs(&r));
+    let c = &r["controller"];
+    assert_eq!(c["runner"], "python-sdk", "{c:#}");
+    assert!(c["bridged"].is_object(), "bound through the bridge: {c:#}");
+    assert_eq!(r["digest"], local["digest"]);
+    assert_eq!(r["services"]["controller"]["ticks"], 2000, "{r:#}");
+}
+
+/// A controller that ignores `MAGLEV_IOX_DOMAIN` reaches the plant directly, not
+/// through the bridge: the run says so and fails, never passing for a bridged one.
+#[test]
+fn a_controller_that_bypasses_the_bridge_fails_the_run_naming_why() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let maglev = maglev_e2e::binary("maglev").unwrap();
+    let cmd = format!("env -u MAGLEV_IOX_DOMAIN '{}' controller", maglev.display());
+    let dir = maglev_e2e::scratch_dir("vz-bypass").unwrap();
+    let d = dir.to_string_lossy().to_string();
+    let ns = maglev_e2e::unique("e2e-vz-bypass");
+    let out = maglev_e2e::run(
+        "maglev",
+        &[
+            "run",
+            "--via-zenoh",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.1",
+            "--namespace",
+            &ns,
+            "--out",
+            &d,
+            "--controller-cmd",
+            &cmd,
+        ],
+        Duration::from_secs(120),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout
+            .contains("--via-zenoh, but the plant bound the controller")
+            && out.stdout.contains("not through the bridge"),
+        "{}",
+        out.stdout
+    );
+}

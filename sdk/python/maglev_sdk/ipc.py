@@ -15,6 +15,7 @@ received sample is released at once: holding loans across iterations would end i
 
 from __future__ import annotations
 
+import os
 import ctypes
 import time
 from typing import Callable
@@ -56,6 +57,24 @@ def service_name(namespace: str, stream: str) -> str:
     return f"maglev/{namespace}/{stream}"
 
 
+DOMAIN_ENV = "MAGLEV_IOX_DOMAIN"
+
+
+def domain():
+    """This process's iceoryx2 domain, from `MAGLEV_IOX_DOMAIN` (as the Rust
+    services read it): processes of different domains on one host do not see each
+    other (`maglev run --via-zenoh` puts the controller in its own). None when
+    unset or empty; a name is 1 to 16 characters of a-z, 0-9 and `_`."""
+    v = os.environ.get(DOMAIN_ENV, "")
+    if not v:
+        return None
+    if len(v) > 16 or not all(c.islower() and c.isascii() or c.isdigit() or c == "_" for c in v):
+        raise IpcError(
+            f"{DOMAIN_ENV} = {v!r}: an iceoryx2 domain is 1 to 16 characters of a-z, 0-9 and _"
+        )
+    return v
+
+
 def node(name: str):
     """This process's node, configured like the Rust services' nodes: iceoryx2's
     defaults, except that a node does not clean up other, dead nodes when it is
@@ -63,6 +82,9 @@ def node(name: str):
     runner handles SIGINT and SIGTERM itself)."""
     config = iox2.config.default()
     config.global_cfg.node.cleanup_dead_nodes_on_destruction = False
+    d = domain()
+    if d is not None:
+        config.global_cfg.prefix = iox2.FileName.new(f"iox2_{d}_")
     try:
         return (
             iox2.NodeBuilder.new()

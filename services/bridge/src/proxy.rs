@@ -388,6 +388,15 @@ impl<M: Machine> Forward for LocalController<M> {
                 );
                 continue;
             }
+            // A successor (its predecessor is dead): end the predecessor's token
+            // before declaring one for it, so that the plant side unbinds the
+            // predecessor even if this comes before the 100 ms check saw it die.
+            if self
+                .bound
+                .is_some_and(|b| b.publisher_id() != h.publisher_id())
+            {
+                self.token = None;
+            }
             if self.token.is_none() {
                 match self
                     .session
@@ -734,6 +743,21 @@ mod tests {
         let b = again.unwrap();
         assert_ne!(b.publisher_id(), a.publisher_id());
         assert!(ipc::has_publisher(&cmd_a, b.publisher_id()));
+        // A successor that announces itself at once, before the remote side's
+        // check has seen its predecessor go: bound all the same.
+        drop(ctl2);
+        let ctl3 = ipc::publisher(&cmd_b, &ns_b, Stream::Command, "test").unwrap();
+        announce(&ctl3);
+        let mut third: Option<Handshake> = None;
+        until("the immediate successor's announcement in A", || {
+            poll(&mut plant_side, &mut remote);
+            while let Some(x) = ipc::receive(&hello_a_sub).unwrap() {
+                third = Some(x);
+            }
+            third.is_some_and(|t| t.publisher_id() != b.publisher_id())
+        });
+        assert!(ipc::has_publisher(&cmd_a, third.unwrap().publisher_id()));
+        assert!(!ipc::has_publisher(&cmd_a, b.publisher_id()));
     }
 
     #[test]

@@ -828,6 +828,20 @@ pub fn run_exit_code(
     if unsaved.is_some() {
         return Ok(EXIT_SERVICE_FAILED);
     }
+    // --via-zenoh asked for a controller behind the bridge: one the plant bound
+    // directly did not run the way the user asked (it ignored MAGLEV_IOX_DOMAIN).
+    if report["via_zenoh"].is_object()
+        && report["controller"]["bound"] == Value::Bool(true)
+        && !report["controller"]["bridged"].is_object()
+    {
+        writeln!(
+            out,
+            "FAILED: --via-zenoh, but the plant bound the controller (pid {}) directly, not through the bridge: it ignores MAGLEV_IOX_DOMAIN={} (docs/controllers.md: create the iceoryx2 node with the prefix iox2_<domain>_)",
+            report["controller"]["pid"],
+            report["via_zenoh"]["domain"].as_str().unwrap_or("?")
+        )?;
+        return Ok(EXIT_SERVICE_FAILED);
+    }
     let c = &report["controller"];
     let restarts = c["restarts"].as_u64().unwrap_or(0);
     if restarts > 0 {

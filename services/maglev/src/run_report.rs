@@ -345,6 +345,9 @@ pub struct RunReport {
     pub commands: CommandCounts,
     /// The run failed before it started.
     pub early_failure: Option<String>,
+    /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub via_zenoh: Option<crate::via_zenoh::ViaZenohRecord>,
     /// Per service.
     pub services: BTreeMap<String, Option<ServiceReport>>,
     /// Closed-loop latencies.
@@ -468,6 +471,7 @@ impl RunReport {
                 .map(|(e, l)| (e.name.to_string(), l))
                 .collect(),
             early_failure: f.launcher.early_failure.clone(),
+            via_zenoh: f.launcher.via_zenoh.clone(),
             truth_every: f.cfg.logger.truth_every.max(1),
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,

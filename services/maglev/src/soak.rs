@@ -60,6 +60,10 @@ pub struct SoakArgs {
     /// each kill. Faulted stretches are excluded from the determinism verdict.
     #[arg(long)]
     pub chaos: bool,
+    /// Run the controller as on another host, bridged over Zenoh (as `maglev run
+    /// --via-zenoh`): a soak of the link as well as of the controller.
+    #[arg(long)]
+    pub via_zenoh: bool,
     /// Mean time between chaos faults (uniform between half and 1.5 times it).
     #[arg(long, value_name = "DURATION", default_value = "10s", value_parser = maglev_runtime::config::parse_duration_s)]
     pub chaos_every: f64,
@@ -839,6 +843,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         controller_cmd: a.controller_cmd.clone(),
         grace_ms: a.grace_ms,
         quiet: a.quiet || a.json,
+        via_zenoh: a.via_zenoh,
         ..RunRequest::default()
     };
     let mut cfg = crate::launcher::resolve(&req)?;
