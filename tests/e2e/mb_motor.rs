@@ -170,13 +170,7 @@ fn a_controller_of_the_other_machine_is_refused_naming_both() {
 #[test]
 fn a_python_controller_of_the_mb_motor_runs_and_replays() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let py = maglev_e2e::python().unwrap();
-    let root = maglev_e2e::repo_root();
-    let cmd = format!(
-        "'{}' '{}'",
-        py.display(),
-        root.join("examples/python/mb_damper.py").display()
-    );
+    let cmd = maglev_e2e::python_cmd("examples/python/mb_damper.py").unwrap();
     let (r, code) = maglev_e2e::maglev_run(
         "mb-python",
         &[

@@ -14,7 +14,7 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use maglev_e2e::{python, repo_root, scratch_dir};
+use maglev_e2e::scratch_dir;
 use serde_json::Value;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -22,12 +22,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// The shell command running `script` (relative to the repository) with the test
 /// environment's Python.
 fn python_cmd(script: &str) -> String {
-    let py = python().unwrap_or_else(|e| panic!("{e}"));
-    format!(
-        "'{}' '{}'",
-        py.display(),
-        repo_root().join(script).display()
-    )
+    maglev_e2e::python_cmd(script).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// `maglev run --json ARGS`: the report (with `run_dir` added), the exit code and

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use maglev_e2e::{bin_dir, python, repo_root, run, run_with_env, scratch_dir, unique};
+use maglev_e2e::{bin_dir, run, run_with_env, scratch_dir, unique};
 use serde_json::Value;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -49,11 +49,7 @@ fn replay(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> (Value, i32, Strin
 }
 
 fn python_cmd(script: &str) -> String {
-    format!(
-        "'{}' '{}'",
-        python().unwrap().display(),
-        repo_root().join(script).display()
-    )
+    maglev_e2e::python_cmd(script).unwrap()
 }
 
 #[test]

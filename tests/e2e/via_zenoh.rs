@@ -185,14 +185,7 @@ fn a_killed_remote_controller_is_lost_through_the_bridge_and_its_successor_bound
 #[test]
 fn a_python_controller_behind_the_bridge_is_bound_through_it_and_bit_exact() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let py = maglev_e2e::python().unwrap_or_else(|e| panic!("{e}"));
-    let cmd = format!(
-        "'{}' '{}'",
-        py.display(),
-        maglev_e2e::repo_root()
-            .join("examples/python/pid.py")
-            .display()
-    );
+    let cmd = maglev_e2e::python_cmd("examples/python/pid.py").unwrap_or_else(|e| panic!("{e}"));
     let args = [
         "--mode",
         "lockstep",

@@ -103,6 +103,16 @@ pub fn python() -> Result<PathBuf, E2eError> {
     }
 }
 
+/// A `--controller-cmd` running the repository's Python `script` with the test
+/// environment's interpreter (quoted for `sh`).
+pub fn python_cmd(script: &str) -> Result<String, E2eError> {
+    Ok(format!(
+        "'{}' '{}'",
+        python()?.display(),
+        repo_root().join(script).display()
+    ))
+}
+
 /// The repository root (where `deploy/` is).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
