@@ -18,11 +18,13 @@
 //! when the remote controller goes.
 //!
 //! The iceoryx2 side is one thread that polls (`[bridge] poll_us`), not a task
-//! paced by an async timer, with its own `[bridge.rt]` placement; Zenoh's runtime
-//! threads (created before that placement, so unpinned at normal priority) do the
-//! network I/O. Zenoh is built with the TCP transport only. Each forwarded sample
-//! costs one allocation (Zenoh takes its payload as owned bytes); the iceoryx2
-//! side never blocks.
+//! paced by an async timer; a sample from Zenoh wakes it at once (the subscribers'
+//! callbacks queue it and unpark the thread). Zenoh's runtime threads do the
+//! network I/O; `[bridge.rt]` is applied before the session opens, so they share
+//! the polling thread's placement. Zenoh is built with the TCP transport only.
+//! Each forwarded sample costs one allocation (Zenoh takes its payload as owned
+//! bytes); the iceoryx2 side never blocks. `[bridge.live]` adds a Foxglove live
+//! view ([`live`]).
 
 use std::path::PathBuf;
 use std::time::Duration;
