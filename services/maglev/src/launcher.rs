@@ -1051,7 +1051,17 @@ pub fn run_resolved(
     bar.finish_and_clear();
     watch.poll();
     let watch_bound = watch.bound;
-    drop(watch);
+    // The launcher's ports go now, its iceoryx2 node only once the services are
+    // stopped: dropping the node while they run stalled the stop for 5-30 s now
+    // and then (1 in about 10 lockstep soaks via Zenoh, none in 12 after this).
+    let BindWatch {
+        node,
+        sub,
+        publisher,
+        ..
+    } = watch;
+    drop(sub);
+    drop(publisher);
     // Plant first (it owns the clock), then the controller, the logger last, so
     // that it records everyone's final statistics and stop events.
     let grace = Duration::from_millis(req.grace_ms.max(100));
@@ -1065,6 +1075,7 @@ pub fn run_resolved(
     if let Some(l) = logger_ix {
         stop(&mut procs[l..=l], grace)?;
     }
+    drop(node);
     let wall_s = started.elapsed().as_secs_f64();
     // A service that crashed (or was SIGKILLed) left its node behind: clean it, but
     // never let a stuck clean-up hang the launcher.
