@@ -15,56 +15,72 @@
 #define MAGLEV_TYPE_NAME_LEN 64ULL /* bytes of the NUL-padded type names of the handshake */
 
 /* ActuatorCommand.status bits */
-#define MAGLEV_STATUS_SATURATED 1ULL /* a PID output hit its limit */
-#define MAGLEV_STATUS_CURRENT_LIMITED 2ULL /* the thermal limit scaled the currents down */
-#define MAGLEV_STATUS_SAFE_STATE 4ULL /* the controller asks for its safe state */
-#define MAGLEV_STATUS_BAD_INPUT 8ULL /* the frame was invalid; the last good output is held */
-
-/* PlantTruth.flags bits */
-#define MAGLEV_PLANT_FLAG_SAFE_STATE 1ULL /* the plant applied its safe state (zero currents) this tick */
-#define MAGLEV_PLANT_FLAG_OUT_OF_LIMITS 2ULL /* the rotor is beyond a mechanical limit */
+#define MAGLEV_STATUS_SATURATED 1ULL /* `saturated`: At least one PID output hit its saturation limit this tick. */
+#define MAGLEV_STATUS_CURRENT_LIMITED 2ULL /* `current_limited`: The thermal current limit scaled the currents down this tick. */
+#define MAGLEV_STATUS_SAFE_STATE 4ULL /* `safe_state`: The controller is in (or asks for) its safe state: currents are zero. */
+#define MAGLEV_STATUS_BAD_INPUT 8ULL /* `bad_input`: The sensor frame looked invalid (non-finite values); the command holds the last good output. */
 
 /* service ids (LoopStats.service, Event.service) */
-#define MAGLEV_SERVICE_PLANT 1ULL /* the plant */
-#define MAGLEV_SERVICE_CONTROLLER 2ULL /* the controller */
-#define MAGLEV_SERVICE_LOGGER 3ULL /* the logger */
-#define MAGLEV_SERVICE_LAUNCHER 4ULL /* the launcher (events only) */
+#define MAGLEV_SERVICE_PLANT 1ULL /* `plant`: The plant integrator. */
+#define MAGLEV_SERVICE_CONTROLLER 2ULL /* `controller`: The controller. */
+#define MAGLEV_SERVICE_LOGGER 3ULL /* `logger`: The logger. */
+#define MAGLEV_SERVICE_LAUNCHER 4ULL /* `launcher`: The launcher (`maglev run`): only events, such as a controller restart. */
+#define MAGLEV_SERVICE_BRIDGE 5ULL /* `bridge`: A bridge (`maglev bridge`): only events, such as `controller_bridged`. */
 
 /* runner kinds (Handshake.runner) */
-#define MAGLEV_RUNNER_OTHER 0ULL /* unknown or hand-written */
-#define MAGLEV_RUNNER_BUILTIN 1ULL /* maglev controller */
-#define MAGLEV_RUNNER_RUST_SDK 2ULL /* maglev_controller::serve */
-#define MAGLEV_RUNNER_PYTHON_SDK 3ULL /* maglev_sdk.run */
-#define MAGLEV_RUNNER_C 4ULL /* C or C++ with maglev_contract.h */
+#define MAGLEV_RUNNER_OTHER 0ULL /* `other`: Unknown or hand-written. */
+#define MAGLEV_RUNNER_BUILTIN 1ULL /* `builtin`: The built-in controller (`maglev controller`). */
+#define MAGLEV_RUNNER_RUST_SDK 2ULL /* `rust-sdk`: A Rust controller through `maglev_controller::serve`. */
+#define MAGLEV_RUNNER_PYTHON_SDK 3ULL /* `python-sdk`: A Python controller through `maglev_sdk.run`. */
+#define MAGLEV_RUNNER_C 4ULL /* `c`: A C or C++ controller using `maglev_contract.h`. */
 
 /* event kinds (Event.kind) */
-#define MAGLEV_EVENT_SERVICE_START 1ULL /* a service started */
-#define MAGLEV_EVENT_SERVICE_STOP 2ULL /* a service stopped */
-#define MAGLEV_EVENT_DEADLINE_MISS 3ULL /* no command by the next deadline */
-#define MAGLEV_EVENT_SAFE_STATE_ENTER 4ULL /* the plant entered its safe state */
-#define MAGLEV_EVENT_SAFE_STATE_EXIT 5ULL /* the plant left its safe state */
-#define MAGLEV_EVENT_CONTROLLER_LOST 6ULL /* the bound controller disappeared */
-#define MAGLEV_EVENT_OVERRUN 7ULL /* the loop overran */
-#define MAGLEV_EVENT_RT_REFUSED 8ULL /* a real-time request was refused */
-#define MAGLEV_EVENT_CONTROLLER_BOUND 9ULL /* the plant bound the announced controller */
-#define MAGLEV_EVENT_COMMAND_REJECTED 10ULL /* a command from another publisher was rejected */
-#define MAGLEV_EVENT_COMMAND_INVALID 11ULL /* a non-finite command was rejected */
-#define MAGLEV_EVENT_COMMAND_CLAMPED 12ULL /* a command beyond the thermal limit was scaled down */
-#define MAGLEV_EVENT_HANDSHAKE_REFUSED 13ULL /* an announcement was refused */
-#define MAGLEV_EVENT_NON_FINITE_STATE 14ULL /* the plant state or a sensor became non-finite */
-#define MAGLEV_EVENT_TOUCHDOWN 15ULL /* the rotor touched a backup bearing */
-#define MAGLEV_EVENT_LIFTOFF 16ULL /* the rotor left the backup bearings */
-#define MAGLEV_EVENT_CONTROLLER_RESTARTED 17ULL /* the launcher restarted the controller */
-#define MAGLEV_EVENT_RELEVITATED 18ULL /* the rotor is levitated again after a controller loss */
-#define MAGLEV_EVENT_PLANT_LOST 19ULL /* a service saw the plant's process end */
+#define MAGLEV_EVENT_SERVICE_START 1ULL /* `service_start`: A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority, mlocked]`, `value` = process id. */
+#define MAGLEV_EVENT_SERVICE_STOP 2ULL /* `service_stop`: A service stopped; `a[0]` = iterations. */
+#define MAGLEV_EVENT_DEADLINE_MISS 3ULL /* `deadline_miss`: The command answering `tick` had not arrived by the next deadline; `a[0]` = misses in a row. */
+#define MAGLEV_EVENT_SAFE_STATE_ENTER 4ULL /* `safe_state_enter`: The plant entered its safe state at `tick`. */
+#define MAGLEV_EVENT_SAFE_STATE_EXIT 5ULL /* `safe_state_exit`: The plant left its safe state at `tick` (a controller answers again). */
+#define MAGLEV_EVENT_CONTROLLER_LOST 6ULL /* `controller_lost`: The bound controller's command publisher disappeared at `tick` (it exited or crashed); the plant runs on in its safe state. */
+#define MAGLEV_EVENT_OVERRUN 7ULL /* `overrun`: The loop overran; `a[0]` = periods skipped. */
+#define MAGLEV_EVENT_RT_REFUSED 8ULL /* `rt_refused`: A real-time request was refused; `a[0]` = the request (see `rt_request`). */
+#define MAGLEV_EVENT_CONTROLLER_BOUND 9ULL /* `controller_bound`: The plant bound the controller that announced itself; `value` = its process id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`. */
+#define MAGLEV_EVENT_COMMAND_REJECTED 10ULL /* `command_rejected`: A command from a publisher other than the bound controller was rejected; `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits). Published for the first rejection, then at most once a second. */
+#define MAGLEV_EVENT_COMMAND_INVALID 11ULL /* `command_invalid`: A command with a non-finite value was rejected; `a[0]` = so far. First, then at most once a second. */
+#define MAGLEV_EVENT_COMMAND_CLAMPED 12ULL /* `command_clamped`: A command beyond the thermal current limit was scaled down; `a[0]` = so far, `value` = its peak current, A. First, then at most once a second. */
+#define MAGLEV_EVENT_HANDSHAKE_REFUSED 13ULL /* `handshake_refused`: An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong nonce, contract mismatch, already bound, not a maglev handshake), `value` = the announcer's process id. */
+#define MAGLEV_EVENT_NON_FINITE_STATE 14ULL /* `non_finite_state`: The plant's state or a sensor reading became non-finite (NaN or infinite) at `tick`: nothing after it is physics, and the run is NOT STABLE. Published once. */
+#define MAGLEV_EVENT_TOUCHDOWN 15ULL /* `touchdown`: The rotor touched a touchdown (backup) bearing at `tick`: a limit violation, the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown, at most once a second. */
+#define MAGLEV_EVENT_LIFTOFF 16ULL /* `liftoff`: The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them this time]`. Published with each published touchdown's end. */
+#define MAGLEV_EVENT_CONTROLLER_RESTARTED 17ULL /* `controller_restarted`: The launcher restarted the controller (`[run] controller_restart`); `a = [restart number, exit code or u64::MAX when killed by a signal, signal]`, `value` = the new process id. */
+#define MAGLEV_EVENT_RELEVITATED 18ULL /* `relevitated`: After a controller was lost, the rotor is back within 0.1 mm of the reference for 50 ms at `tick`; `value` = seconds from the loss to re-levitation. */
+#define MAGLEV_EVENT_PLANT_LOST 19ULL /* `plant_lost`: The publishing service saw the plant's process end (its watchdog: an exit at the end of the run, or a death); `value` = the plant's process id. The service then stops. */
+#define MAGLEV_EVENT_RECORDING_REDUCED 20ULL /* `recording_reduced`: The logger's recording reached a disk budget (`[logger] max_full_rate_mb`, `max_total_mb`): `a = [last tick recorded at full rate (sensor frames and commands), the decimation from then on (every Nth tick; 0: the 10 kHz streams are no longer recorded), the recording's size in bytes]`. */
+#define MAGLEV_EVENT_CONTROLLER_BRIDGED 21ULL /* `controller_bridged`: A plant-side bridge announced a controller of another host (or iceoryx2 domain) to the plant as itself: the plant binds the bridge's process and command publisher. `value` = the bridge's process id, `a = [the controller's process id on its host, its runner kind, its command publisher id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each binding. */
 
 /* real-time requests (Event.a[0] of rt_refused) */
-#define MAGLEV_RT_REQUEST_CORE_AFFINITY 1ULL /* core affinity */
-#define MAGLEV_RT_REQUEST_SCHED_FIFO 2ULL /* SCHED_FIFO */
-#define MAGLEV_RT_REQUEST_MLOCKALL 3ULL /* mlockall */
-#define MAGLEV_RT_REQUEST_TIMER_SLACK 4ULL /* timer slack */
-#define MAGLEV_RT_REQUEST_CPU_DMA_LATENCY 5ULL /* cpu_dma_latency */
-#define MAGLEV_RT_REQUEST_SCHED_OTHER 6ULL /* SCHED_OTHER */
+#define MAGLEV_RT_REQUEST_CORE_AFFINITY 1ULL /* `core affinity`: Pinning to the configured core. */
+#define MAGLEV_RT_REQUEST_SCHED_FIFO 2ULL /* `SCHED_FIFO`: SCHED_FIFO at the configured priority. */
+#define MAGLEV_RT_REQUEST_MLOCKALL 3ULL /* `mlockall`: `mlockall(MCL_CURRENT | MCL_FUTURE)`. */
+#define MAGLEV_RT_REQUEST_TIMER_SLACK 4ULL /* `timer slack`: The timer slack (`PR_SET_TIMERSLACK`). */
+#define MAGLEV_RT_REQUEST_CPU_DMA_LATENCY 5ULL /* `cpu_dma_latency`: A CPU wake-up latency bound through `/dev/cpu_dma_latency`. */
+#define MAGLEV_RT_REQUEST_SCHED_OTHER 6ULL /* `SCHED_OTHER`: An explicit SCHED_OTHER (priority 0). */
+
+/* handshake refusal reasons (Event.a[0] of handshake_refused) */
+#define MAGLEV_REFUSAL_WRONG_NONCE 1ULL /* `wrong_nonce`: The nonce is not the one the launcher gave the controller it started. */
+#define MAGLEV_REFUSAL_CONTRACT_MISMATCH 2ULL /* `contract_mismatch`: The contract version, or a type name or size, differs from the plant's. */
+#define MAGLEV_REFUSAL_ALREADY_BOUND 3ULL /* `already_bound`: The plant has bound a controller already. */
+#define MAGLEV_REFUSAL_NOT_MAGLEV 4ULL /* `not_maglev`: The magic is not `MAGLEVHS`: not a maglev handshake. */
+
+/* exit statuses of maglev run, soak, replay and report */
+#define MAGLEV_EXIT_CLEAN 0ULL /* `clean`: Every service exited cleanly and every verdict passed (STABLE). */
+#define MAGLEV_EXIT_NOT_STABLE 1ULL /* `not_stable`: The run completed, but the rotor went beyond a limit (NOT STABLE) or a verdict failed. */
+#define MAGLEV_EXIT_SERVICE_FAILED 2ULL /* `service_failed`: A service failed (did not start, could not connect, crashed, exited with an error) or the results could not be saved, whatever the rotor did. */
+#define MAGLEV_EXIT_RECOVERED 3ULL /* `recovered`: Faults occurred and were recovered, or a verdict could not be fully checked. */
+#define MAGLEV_EXIT_DAMAGED_RECORDING 4ULL /* `damaged_recording`: A recording is damaged (truncated, failed checksums, undecodable). */
+
+/* PlantTruth.flags bits */
+#define MAGLEV_PLANT_FLAG_SAFE_STATE 1ULL /* `safe_state`: No valid command: the plant applied its safe state (zero currents) this tick. */
+#define MAGLEV_PLANT_FLAG_OUT_OF_LIMITS 2ULL /* `out_of_limits`: The rotor left the mechanical limits (touch-down on the backup bearing). */
 
 /* One sample of the five position sensors and the speed sensor (thesis Eqs.
  * 21-22), published by the plant once per control period (default 100 µs).

@@ -5,11 +5,11 @@
 
 use std::fmt::Write as _;
 
+use crate::codes::meaning_line;
 use crate::desc::{FieldDesc, PayloadDesc};
 use crate::{
-    CONTRACT_VERSION, HANDSHAKE_MAGIC, LATERAL_CURRENTS, PAYLOADS, PLANT_FLAG_OUT_OF_LIMITS,
-    PLANT_FLAG_SAFE_STATE, Stream, TYPE_NAME_LEN, event_kind, rt_request, runner, service_id,
-    status,
+    CODE_TABLES, CONTRACT_VERSION, HANDSHAKE_MAGIC, LATERAL_CURRENTS, PAYLOADS, Stream,
+    TYPE_NAME_LEN,
 };
 
 /// A named integer constant of the contract, with its meaning.
@@ -19,218 +19,53 @@ pub struct Constant {
     pub name: String,
     /// Value.
     pub value: u64,
-    /// Meaning.
-    pub doc: &'static str,
+    /// Meaning, one line.
+    pub doc: String,
 }
 
-fn c(name: &str, value: u64, doc: &'static str) -> Constant {
+fn c(name: &str, value: u64, doc: &str) -> Constant {
     Constant {
         name: name.to_string(),
         value,
-        doc,
+        doc: doc.to_string(),
     }
 }
 
-/// Groups of constants: (group title, constants).
+/// Groups of constants: (group title, constants). The contract's sizes first, then
+/// every code table ([`CODE_TABLES`]) as declared.
 pub fn constants() -> Vec<(&'static str, Vec<Constant>)> {
-    let ek = |k: u32, doc| {
-        let name = format!("EVENT_{}", event_kind::name(k).to_uppercase());
-        c(&name, u64::from(k), doc)
-    };
-    let rq = |r: u32| {
-        let name = rt_request::name(r).to_uppercase().replace(' ', "_");
+    let contract = vec![
         c(
-            &format!("RT_REQUEST_{name}"),
-            u64::from(r),
-            rt_request::name(r),
-        )
-    };
-    vec![
-        (
-            "contract",
-            vec![
-                c(
-                    "CONTRACT_VERSION",
-                    u64::from(CONTRACT_VERSION),
-                    "version of the whole contract",
-                ),
-                c(
-                    "HANDSHAKE_MAGIC",
-                    HANDSHAKE_MAGIC,
-                    "Handshake.magic: MAGLEVHS as a little-endian u64",
-                ),
-                c(
-                    "LATERAL_CURRENTS",
-                    LATERAL_CURRENTS as u64,
-                    "control currents per command: A_U, B_U, C_U, A_L, B_L, C_L",
-                ),
-                c(
-                    "TYPE_NAME_LEN",
-                    TYPE_NAME_LEN as u64,
-                    "bytes of the NUL-padded type names of the handshake",
-                ),
-            ],
+            "CONTRACT_VERSION",
+            u64::from(CONTRACT_VERSION),
+            "version of the whole contract",
         ),
-        (
-            "ActuatorCommand.status bits",
-            vec![
-                c(
-                    "STATUS_SATURATED",
-                    u64::from(status::SATURATED),
-                    "a PID output hit its limit",
-                ),
-                c(
-                    "STATUS_CURRENT_LIMITED",
-                    u64::from(status::CURRENT_LIMITED),
-                    "the thermal limit scaled the currents down",
-                ),
-                c(
-                    "STATUS_SAFE_STATE",
-                    u64::from(status::SAFE_STATE),
-                    "the controller asks for its safe state",
-                ),
-                c(
-                    "STATUS_BAD_INPUT",
-                    u64::from(status::BAD_INPUT),
-                    "the frame was invalid; the last good output is held",
-                ),
-            ],
+        c(
+            "HANDSHAKE_MAGIC",
+            HANDSHAKE_MAGIC,
+            "Handshake.magic: MAGLEVHS as a little-endian u64",
         ),
-        (
-            "PlantTruth.flags bits",
-            vec![
-                c(
-                    "PLANT_FLAG_SAFE_STATE",
-                    u64::from(PLANT_FLAG_SAFE_STATE),
-                    "the plant applied its safe state (zero currents) this tick",
-                ),
-                c(
-                    "PLANT_FLAG_OUT_OF_LIMITS",
-                    u64::from(PLANT_FLAG_OUT_OF_LIMITS),
-                    "the rotor is beyond a mechanical limit",
-                ),
-            ],
+        c(
+            "LATERAL_CURRENTS",
+            LATERAL_CURRENTS as u64,
+            "control currents per command: A_U, B_U, C_U, A_L, B_L, C_L",
         ),
-        (
-            "service ids (LoopStats.service, Event.service)",
-            vec![
-                c("SERVICE_PLANT", u64::from(service_id::PLANT), "the plant"),
-                c(
-                    "SERVICE_CONTROLLER",
-                    u64::from(service_id::CONTROLLER),
-                    "the controller",
-                ),
-                c(
-                    "SERVICE_LOGGER",
-                    u64::from(service_id::LOGGER),
-                    "the logger",
-                ),
-                c(
-                    "SERVICE_LAUNCHER",
-                    u64::from(service_id::LAUNCHER),
-                    "the launcher (events only)",
-                ),
-            ],
+        c(
+            "TYPE_NAME_LEN",
+            TYPE_NAME_LEN as u64,
+            "bytes of the NUL-padded type names of the handshake",
         ),
-        (
-            "runner kinds (Handshake.runner)",
-            vec![
-                c(
-                    "RUNNER_OTHER",
-                    u64::from(runner::OTHER),
-                    "unknown or hand-written",
-                ),
-                c(
-                    "RUNNER_BUILTIN",
-                    u64::from(runner::BUILTIN),
-                    "maglev controller",
-                ),
-                c(
-                    "RUNNER_RUST_SDK",
-                    u64::from(runner::RUST_SDK),
-                    "maglev_controller::serve",
-                ),
-                c(
-                    "RUNNER_PYTHON_SDK",
-                    u64::from(runner::PYTHON_SDK),
-                    "maglev_sdk.run",
-                ),
-                c(
-                    "RUNNER_C",
-                    u64::from(runner::C),
-                    "C or C++ with maglev_contract.h",
-                ),
-            ],
-        ),
-        (
-            "event kinds (Event.kind)",
-            vec![
-                ek(event_kind::SERVICE_START, "a service started"),
-                ek(event_kind::SERVICE_STOP, "a service stopped"),
-                ek(event_kind::DEADLINE_MISS, "no command by the next deadline"),
-                ek(
-                    event_kind::SAFE_STATE_ENTER,
-                    "the plant entered its safe state",
-                ),
-                ek(event_kind::SAFE_STATE_EXIT, "the plant left its safe state"),
-                ek(
-                    event_kind::CONTROLLER_LOST,
-                    "the bound controller disappeared",
-                ),
-                ek(event_kind::OVERRUN, "the loop overran"),
-                ek(event_kind::RT_REFUSED, "a real-time request was refused"),
-                ek(
-                    event_kind::CONTROLLER_BOUND,
-                    "the plant bound the announced controller",
-                ),
-                ek(
-                    event_kind::COMMAND_REJECTED,
-                    "a command from another publisher was rejected",
-                ),
-                ek(
-                    event_kind::COMMAND_INVALID,
-                    "a non-finite command was rejected",
-                ),
-                ek(
-                    event_kind::COMMAND_CLAMPED,
-                    "a command beyond the thermal limit was scaled down",
-                ),
-                ek(event_kind::HANDSHAKE_REFUSED, "an announcement was refused"),
-                ek(
-                    event_kind::NON_FINITE_STATE,
-                    "the plant state or a sensor became non-finite",
-                ),
-                ek(event_kind::TOUCHDOWN, "the rotor touched a backup bearing"),
-                ek(event_kind::LIFTOFF, "the rotor left the backup bearings"),
-                ek(
-                    event_kind::CONTROLLER_RESTARTED,
-                    "the launcher restarted the controller",
-                ),
-                ek(
-                    event_kind::RELEVITATED,
-                    "the rotor is levitated again after a controller loss",
-                ),
-                ek(
-                    event_kind::PLANT_LOST,
-                    "a service saw the plant's process end",
-                ),
-            ],
-        ),
-        (
-            "real-time requests (Event.a[0] of rt_refused)",
-            [
-                rt_request::CORE_AFFINITY,
-                rt_request::SCHED_FIFO,
-                rt_request::MLOCKALL,
-                rt_request::TIMER_SLACK,
-                rt_request::CPU_DMA_LATENCY,
-                rt_request::SCHED_OTHER,
-            ]
-            .into_iter()
-            .map(rq)
-            .collect(),
-        ),
-    ]
+    ];
+    let mut groups = vec![("contract", contract)];
+    for t in CODE_TABLES {
+        let codes = t.codes.iter().map(|k| {
+            let name = format!("{}_{}", t.prefix, k.ident);
+            let doc = format!("`{}`: {}", k.name, meaning_line(k.meaning));
+            c(&name, u64::from(k.value), &doc)
+        });
+        groups.push((t.title, codes.collect()));
+    }
+    groups
 }
 
 fn wrap(text: &str, width: usize, prefix: &str) -> String {
@@ -487,7 +322,13 @@ pub fn markdown() -> String {
             "### {group}\n\n| name | value | meaning |\n| --- | ---: | --- |"
         );
         for k in consts {
-            let _ = writeln!(o, "| `{}` | {} | {} |", k.name, k.value, k.doc);
+            let _ = writeln!(
+                o,
+                "| `{}` | {} | {} |",
+                k.name,
+                k.value,
+                k.doc.replace('|', "\\|")
+            );
         }
         o.push('\n');
     }
@@ -510,6 +351,29 @@ pub fn payload(name: &str) -> Option<&'static PayloadDesc> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn every_mirror_lists_every_code_of_every_table() {
+        let (py, c, md) = (super::python(), super::c_header(), super::markdown());
+        for t in crate::CODE_TABLES {
+            for k in t.codes {
+                let name = format!("{}_{}", t.prefix, k.ident);
+                let v = k.value;
+                assert!(
+                    py.contains(&format!("\n{name} = {v}  # `{}`", k.name)),
+                    "{name} in Python"
+                );
+                assert!(
+                    c.contains(&format!("#define MAGLEV_{name} {v}ULL")),
+                    "{name} in C"
+                );
+                assert!(
+                    md.contains(&format!("| `{name}` | {v} | `{}`", k.name)),
+                    "{name} in md"
+                );
+            }
+        }
+    }
+
     #[test]
     fn checked_in_mirrors_and_docs_match_the_field_tables() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

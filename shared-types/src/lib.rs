@@ -33,6 +33,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod cdr;
+pub mod codes;
 pub mod desc;
 pub mod generate;
 pub mod machine;
@@ -116,17 +117,20 @@ impl SensorFrame {
     }
 }
 
-/// Status bits of [`ActuatorCommand::status`].
-pub mod status {
-    /// At least one PID output hit its saturation limit this tick.
-    pub const SATURATED: u32 = 1 << 0;
-    /// The thermal current limit scaled the currents down this tick.
-    pub const CURRENT_LIMITED: u32 = 1 << 1;
-    /// The controller is in (or asks for) its safe state: currents are zero.
-    pub const SAFE_STATE: u32 = 1 << 2;
-    /// The sensor frame looked invalid (non-finite values); the command holds the last
-    /// good output.
-    pub const BAD_INPUT: u32 = 1 << 3;
+codes! {
+    /// Status bits of [`ActuatorCommand::status`].
+    pub mod status {
+        title = "ActuatorCommand.status bits", prefix = "STATUS", unknown = "unknown";
+        /// At least one PID output hit its saturation limit this tick.
+        SATURATED = 1 << 0 => "saturated";
+        /// The thermal current limit scaled the currents down this tick.
+        CURRENT_LIMITED = 1 << 1 => "current_limited";
+        /// The controller is in (or asks for) its safe state: currents are zero.
+        SAFE_STATE = 1 << 2 => "safe_state";
+        /// The sensor frame looked invalid (non-finite values); the command holds the
+        /// last good output.
+        BAD_INPUT = 1 << 3 => "bad_input";
+    }
 }
 
 payload! {
@@ -247,28 +251,20 @@ payload! {
 /// every field but `publish_time_ns`.
 pub const TRUTH_CANONICAL_LEN: usize = desc::canonical_len(&PlantTruth::DESC);
 
-/// Which service a [`LoopStats`] or [`Event`] comes from.
-pub mod service_id {
-    /// The plant integrator.
-    pub const PLANT: u32 = 1;
-    /// The controller.
-    pub const CONTROLLER: u32 = 2;
-    /// The logger.
-    pub const LOGGER: u32 = 3;
-    /// The launcher (`maglev run`): only events, such as a controller restart.
-    pub const LAUNCHER: u32 = 4;
-    /// A bridge (`maglev bridge`): only events, such as `controller_bridged`.
-    pub const BRIDGE: u32 = 5;
-    /// Name of a service id.
-    pub const fn name(id: u32) -> &'static str {
-        match id {
-            PLANT => "plant",
-            CONTROLLER => "controller",
-            LOGGER => "logger",
-            LAUNCHER => "launcher",
-            BRIDGE => "bridge",
-            _ => "unknown",
-        }
+codes! {
+    /// Which service a [`LoopStats`] or [`Event`] comes from.
+    pub mod service_id {
+        title = "service ids (LoopStats.service, Event.service)", prefix = "SERVICE", unknown = "unknown";
+        /// The plant integrator.
+        PLANT = 1 => "plant";
+        /// The controller.
+        CONTROLLER = 2 => "controller";
+        /// The logger.
+        LOGGER = 3 => "logger";
+        /// The launcher (`maglev run`): only events, such as a controller restart.
+        LAUNCHER = 4 => "launcher";
+        /// A bridge (`maglev bridge`): only events, such as `controller_bridged`.
+        BRIDGE = 5 => "bridge";
     }
 }
 
@@ -380,155 +376,99 @@ payload! {
     }
 }
 
-/// Kinds of [`Event`].
-pub mod event_kind {
-    /// A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority,
-    /// mlocked]`, `value` = process id.
-    pub const SERVICE_START: u32 = 1;
-    /// A service stopped; `a[0]` = iterations.
-    pub const SERVICE_STOP: u32 = 2;
-    /// The command answering `tick` had not arrived by the next deadline; `a[0]` =
-    /// misses in a row.
-    pub const DEADLINE_MISS: u32 = 3;
-    /// The plant entered its safe state at `tick`.
-    pub const SAFE_STATE_ENTER: u32 = 4;
-    /// The plant left its safe state at `tick` (a controller answers again).
-    pub const SAFE_STATE_EXIT: u32 = 5;
-    /// The bound controller's command publisher disappeared at `tick` (it exited or
-    /// crashed); the plant runs on in its safe state.
-    pub const CONTROLLER_LOST: u32 = 6;
-    /// The loop overran; `a[0]` = periods skipped.
-    pub const OVERRUN: u32 = 7;
-    /// A real-time request was refused; `a[0]` = the request (see `rt_request`).
-    pub const RT_REFUSED: u32 = 8;
-    /// The plant bound the controller that announced itself; `value` = its process
-    /// id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
-    pub const CONTROLLER_BOUND: u32 = 9;
-    /// A command from a publisher other than the bound controller was rejected;
-    /// `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits).
-    /// Published for the first rejection, then at most once a second.
-    pub const COMMAND_REJECTED: u32 = 10;
-    /// A command with a non-finite value was rejected; `a[0]` = so far. First, then at
-    /// most once a second.
-    pub const COMMAND_INVALID: u32 = 11;
-    /// A command beyond the thermal current limit was scaled down; `a[0]` = so far,
-    /// `value` = its peak current, A. First, then at most once a second.
-    pub const COMMAND_CLAMPED: u32 = 12;
-    /// An announcement was refused; `a[0]`: 1 wrong nonce, 2 contract mismatch, 3
-    /// already bound; `value` = the announcer's process id.
-    pub const HANDSHAKE_REFUSED: u32 = 13;
-    /// The plant's state or a sensor reading became non-finite (NaN or infinite) at
-    /// `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
-    pub const NON_FINITE_STATE: u32 = 14;
-    /// The rotor touched a touchdown (backup) bearing at `tick`: a limit violation,
-    /// the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown,
-    /// at most once a second.
-    pub const TOUCHDOWN: u32 = 15;
-    /// The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them
-    /// this time]`. Published with each published touchdown's end.
-    pub const LIFTOFF: u32 = 16;
-    /// The launcher restarted the controller (`[run] controller_restart`); `a =
-    /// [restart number, exit code or u64::MAX when killed by a signal, signal]`,
-    /// `value` = the new process id.
-    pub const CONTROLLER_RESTARTED: u32 = 17;
-    /// After a controller was lost, the rotor is back within 0.1 mm of the reference
-    /// for 50 ms at `tick`; `value` = seconds from the loss to re-levitation.
-    pub const RELEVITATED: u32 = 18;
-    /// The publishing service saw the plant's process end (its watchdog: an exit at
-    /// the end of the run, or a death); `value` = the plant's process id. The
-    /// service then stops.
-    pub const PLANT_LOST: u32 = 19;
-    /// The logger's recording reached a disk budget (`[logger] max_full_rate_mb`,
-    /// `max_total_mb`): `a = [last tick recorded at full rate (sensor frames and
-    /// commands), the decimation from then on (every Nth tick; 0: the 10 kHz
-    /// streams are no longer recorded), the recording's size in bytes]`.
-    pub const RECORDING_REDUCED: u32 = 20;
-    /// A plant-side bridge announced a controller of another host (or iceoryx2
-    /// domain) to the plant as itself: the plant binds the bridge's process and
-    /// command publisher. `value` = the bridge's process id, `a = [the
-    /// controller's process id on its host, its runner kind, its command publisher
-    /// id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each
-    /// binding.
-    pub const CONTROLLER_BRIDGED: u32 = 21;
-    /// Name of a kind.
-    pub const fn name(kind: u32) -> &'static str {
-        match kind {
-            SERVICE_START => "service_start",
-            SERVICE_STOP => "service_stop",
-            DEADLINE_MISS => "deadline_miss",
-            SAFE_STATE_ENTER => "safe_state_enter",
-            SAFE_STATE_EXIT => "safe_state_exit",
-            CONTROLLER_LOST => "controller_lost",
-            OVERRUN => "overrun",
-            RT_REFUSED => "rt_refused",
-            CONTROLLER_BOUND => "controller_bound",
-            COMMAND_REJECTED => "command_rejected",
-            COMMAND_INVALID => "command_invalid",
-            COMMAND_CLAMPED => "command_clamped",
-            HANDSHAKE_REFUSED => "handshake_refused",
-            NON_FINITE_STATE => "non_finite_state",
-            TOUCHDOWN => "touchdown",
-            LIFTOFF => "liftoff",
-            CONTROLLER_RESTARTED => "controller_restarted",
-            RELEVITATED => "relevitated",
-            PLANT_LOST => "plant_lost",
-            RECORDING_REDUCED => "recording_reduced",
-            CONTROLLER_BRIDGED => "controller_bridged",
-            _ => "unknown",
-        }
+codes! {
+    /// Kinds of [`Event`].
+    pub mod event_kind {
+        title = "event kinds (Event.kind)", prefix = "EVENT", unknown = "unknown";
+        /// A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority,
+        /// mlocked]`, `value` = process id.
+        SERVICE_START = 1 => "service_start";
+        /// A service stopped; `a[0]` = iterations.
+        SERVICE_STOP = 2 => "service_stop";
+        /// The command answering `tick` had not arrived by the next deadline; `a[0]` =
+        /// misses in a row.
+        DEADLINE_MISS = 3 => "deadline_miss";
+        /// The plant entered its safe state at `tick`.
+        SAFE_STATE_ENTER = 4 => "safe_state_enter";
+        /// The plant left its safe state at `tick` (a controller answers again).
+        SAFE_STATE_EXIT = 5 => "safe_state_exit";
+        /// The bound controller's command publisher disappeared at `tick` (it exited or
+        /// crashed); the plant runs on in its safe state.
+        CONTROLLER_LOST = 6 => "controller_lost";
+        /// The loop overran; `a[0]` = periods skipped.
+        OVERRUN = 7 => "overrun";
+        /// A real-time request was refused; `a[0]` = the request (see `rt_request`).
+        RT_REFUSED = 8 => "rt_refused";
+        /// The plant bound the controller that announced itself; `value` = its process
+        /// id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
+        CONTROLLER_BOUND = 9 => "controller_bound";
+        /// A command from a publisher other than the bound controller was rejected;
+        /// `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits).
+        /// Published for the first rejection, then at most once a second.
+        COMMAND_REJECTED = 10 => "command_rejected";
+        /// A command with a non-finite value was rejected; `a[0]` = so far. First, then at
+        /// most once a second.
+        COMMAND_INVALID = 11 => "command_invalid";
+        /// A command beyond the thermal current limit was scaled down; `a[0]` = so far,
+        /// `value` = its peak current, A. First, then at most once a second.
+        COMMAND_CLAMPED = 12 => "command_clamped";
+        /// An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong
+        /// nonce, contract mismatch, already bound, not a maglev handshake), `value` =
+        /// the announcer's process id.
+        HANDSHAKE_REFUSED = 13 => "handshake_refused";
+        /// The plant's state or a sensor reading became non-finite (NaN or infinite) at
+        /// `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
+        NON_FINITE_STATE = 14 => "non_finite_state";
+        /// The rotor touched a touchdown (backup) bearing at `tick`: a limit violation,
+        /// the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown,
+        /// at most once a second.
+        TOUCHDOWN = 15 => "touchdown";
+        /// The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them
+        /// this time]`. Published with each published touchdown's end.
+        LIFTOFF = 16 => "liftoff";
+        /// The launcher restarted the controller (`[run] controller_restart`); `a =
+        /// [restart number, exit code or u64::MAX when killed by a signal, signal]`,
+        /// `value` = the new process id.
+        CONTROLLER_RESTARTED = 17 => "controller_restarted";
+        /// After a controller was lost, the rotor is back within 0.1 mm of the reference
+        /// for 50 ms at `tick`; `value` = seconds from the loss to re-levitation.
+        RELEVITATED = 18 => "relevitated";
+        /// The publishing service saw the plant's process end (its watchdog: an exit at
+        /// the end of the run, or a death); `value` = the plant's process id. The
+        /// service then stops.
+        PLANT_LOST = 19 => "plant_lost";
+        /// The logger's recording reached a disk budget (`[logger] max_full_rate_mb`,
+        /// `max_total_mb`): `a = [last tick recorded at full rate (sensor frames and
+        /// commands), the decimation from then on (every Nth tick; 0: the 10 kHz
+        /// streams are no longer recorded), the recording's size in bytes]`.
+        RECORDING_REDUCED = 20 => "recording_reduced";
+        /// A plant-side bridge announced a controller of another host (or iceoryx2
+        /// domain) to the plant as itself: the plant binds the bridge's process and
+        /// command publisher. `value` = the bridge's process id, `a = [the
+        /// controller's process id on its host, its runner kind, its command publisher
+        /// id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each
+        /// binding.
+        CONTROLLER_BRIDGED = 21 => "controller_bridged";
     }
-    /// Every kind, in number order.
-    pub const ALL: [u32; 21] = [
-        SERVICE_START,
-        SERVICE_STOP,
-        DEADLINE_MISS,
-        SAFE_STATE_ENTER,
-        SAFE_STATE_EXIT,
-        CONTROLLER_LOST,
-        OVERRUN,
-        RT_REFUSED,
-        CONTROLLER_BOUND,
-        COMMAND_REJECTED,
-        COMMAND_INVALID,
-        COMMAND_CLAMPED,
-        HANDSHAKE_REFUSED,
-        NON_FINITE_STATE,
-        TOUCHDOWN,
-        LIFTOFF,
-        CONTROLLER_RESTARTED,
-        RELEVITATED,
-        PLANT_LOST,
-        RECORDING_REDUCED,
-        CONTROLLER_BRIDGED,
-    ];
 }
 
-/// Real-time requests a service makes at start, as named in `Event.a[0]` of an
-/// `rt_refused` event.
-pub mod rt_request {
-    /// Pinning to the configured core.
-    pub const CORE_AFFINITY: u32 = 1;
-    /// SCHED_FIFO at the configured priority.
-    pub const SCHED_FIFO: u32 = 2;
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
-    pub const MLOCKALL: u32 = 3;
-    /// The timer slack (`PR_SET_TIMERSLACK`).
-    pub const TIMER_SLACK: u32 = 4;
-    /// A CPU wake-up latency bound through `/dev/cpu_dma_latency`.
-    pub const CPU_DMA_LATENCY: u32 = 5;
-    /// An explicit SCHED_OTHER (priority 0).
-    pub const SCHED_OTHER: u32 = 6;
-    /// Name of a request.
-    pub const fn name(code: u32) -> &'static str {
-        match code {
-            CORE_AFFINITY => "core affinity",
-            SCHED_FIFO => "SCHED_FIFO",
-            MLOCKALL => "mlockall",
-            TIMER_SLACK => "timer slack",
-            CPU_DMA_LATENCY => "cpu_dma_latency",
-            SCHED_OTHER => "SCHED_OTHER",
-            _ => "unknown",
-        }
+codes! {
+    /// Real-time requests a service makes at start, as named in `Event.a[0]` of an
+    /// `rt_refused` event.
+    pub mod rt_request {
+        title = "real-time requests (Event.a[0] of rt_refused)", prefix = "RT_REQUEST", unknown = "unknown";
+        /// Pinning to the configured core.
+        CORE_AFFINITY = 1 => "core affinity";
+        /// SCHED_FIFO at the configured priority.
+        SCHED_FIFO = 2 => "SCHED_FIFO";
+        /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+        MLOCKALL = 3 => "mlockall";
+        /// The timer slack (`PR_SET_TIMERSLACK`).
+        TIMER_SLACK = 4 => "timer slack";
+        /// A CPU wake-up latency bound through `/dev/cpu_dma_latency`.
+        CPU_DMA_LATENCY = 5 => "cpu_dma_latency";
+        /// An explicit SCHED_OTHER (priority 0).
+        SCHED_OTHER = 6 => "SCHED_OTHER";
     }
 }
 
@@ -560,29 +500,71 @@ payload! {
     }
 }
 
-/// Who runs a controller, as announced in [`Handshake::runner`].
-pub mod runner {
-    /// Unknown or hand-written.
-    pub const OTHER: u32 = 0;
-    /// The built-in PID (`maglev controller`).
-    pub const BUILTIN: u32 = 1;
-    /// A Rust controller through `maglev_controller::serve`.
-    pub const RUST_SDK: u32 = 2;
-    /// A Python controller through `maglev_sdk.run`.
-    pub const PYTHON_SDK: u32 = 3;
-    /// A C or C++ controller using `maglev_contract.h`.
-    pub const C: u32 = 4;
-    /// Name of a runner kind.
-    pub const fn name(kind: u32) -> &'static str {
-        match kind {
-            BUILTIN => "builtin",
-            RUST_SDK => "rust-sdk",
-            PYTHON_SDK => "python-sdk",
-            C => "c",
-            _ => "other",
-        }
+codes! {
+    /// Who runs a controller, as announced in [`Handshake::runner`].
+    pub mod runner {
+        title = "runner kinds (Handshake.runner)", prefix = "RUNNER", unknown = "unknown";
+        /// Unknown or hand-written.
+        OTHER = 0 => "other";
+        /// The built-in controller (`maglev controller`).
+        BUILTIN = 1 => "builtin";
+        /// A Rust controller through `maglev_controller::serve`.
+        RUST_SDK = 2 => "rust-sdk";
+        /// A Python controller through `maglev_sdk.run`.
+        PYTHON_SDK = 3 => "python-sdk";
+        /// A C or C++ controller using `maglev_contract.h`.
+        C = 4 => "c";
     }
 }
+
+codes! {
+    /// Why an announcement ([`Handshake`]) was refused: `Event.a[0]` of
+    /// `handshake_refused`, and [`Refusal::reason`].
+    pub mod refusal {
+        title = "handshake refusal reasons (Event.a[0] of handshake_refused)", prefix = "REFUSAL", unknown = "unknown";
+        /// The nonce is not the one the launcher gave the controller it started.
+        WRONG_NONCE = 1 => "wrong_nonce";
+        /// The contract version, or a type name or size, differs from the plant's.
+        CONTRACT_MISMATCH = 2 => "contract_mismatch";
+        /// The plant has bound a controller already.
+        ALREADY_BOUND = 3 => "already_bound";
+        /// The magic is not `MAGLEVHS`: not a maglev handshake.
+        NOT_MAGLEV = 4 => "not_maglev";
+    }
+}
+
+codes! {
+    /// Exit status of `maglev run`, `maglev soak`, `maglev replay` and `maglev
+    /// report`: one table for the whole project.
+    pub mod exit_status {
+        title = "exit statuses of maglev run, soak, replay and report", prefix = "EXIT", unknown = "unknown";
+        /// Every service exited cleanly and every verdict passed (STABLE).
+        CLEAN = 0 => "clean";
+        /// The run completed, but the rotor went beyond a limit (NOT STABLE) or a
+        /// verdict failed.
+        NOT_STABLE = 1 => "not_stable";
+        /// A service failed (did not start, could not connect, crashed, exited with
+        /// an error) or the results could not be saved, whatever the rotor did.
+        SERVICE_FAILED = 2 => "service_failed";
+        /// Faults occurred and were recovered, or a verdict could not be fully
+        /// checked.
+        RECOVERED = 3 => "recovered";
+        /// A recording is damaged (truncated, failed checksums, undecodable).
+        DAMAGED_RECORDING = 4 => "damaged_recording";
+    }
+}
+
+/// Every code table, in the order of the mirrors and the contract document.
+pub const CODE_TABLES: [&codes::CodeTable; 8] = [
+    &status::TABLE,
+    &service_id::TABLE,
+    &runner::TABLE,
+    &event_kind::TABLE,
+    &rt_request::TABLE,
+    &refusal::TABLE,
+    &exit_status::TABLE,
+    &plant_flag::TABLE,
+];
 
 /// [`Handshake::magic`]: the bytes `MAGLEVHS` read as a little-endian `u64`.
 pub const HANDSHAKE_MAGIC: u64 = u64::from_le_bytes(*b"MAGLEVHS");
@@ -683,6 +665,90 @@ impl Handshake {
     pub fn publisher_id(&self) -> u128 {
         join_u128(self.command_publisher_id)
     }
+
+    /// The one check of an announcement, for the plant, process replay and the
+    /// bridge: the maglev magic, the launcher's nonce (when the run has one) and the
+    /// contract of a plant of `machine` (version, sensor and command type names and
+    /// sizes), in that order. Whether a controller is bound already is the caller's
+    /// state ([`refusal::ALREADY_BOUND`]).
+    pub fn validate(&self, machine: &MachineDesc, nonce: Option<u64>) -> Result<(), Refusal> {
+        if self.magic != HANDSHAKE_MAGIC {
+            return Err(Refusal::new(
+                refusal::NOT_MAGLEV,
+                format!("magic {:#018x} is not MAGLEVHS", self.magic),
+            ));
+        }
+        if let Some(n) = nonce
+            && n != self.nonce
+        {
+            return Err(Refusal::new(
+                refusal::WRONG_NONCE,
+                format!(
+                    "nonce {} is not this run's: not the controller the launcher started",
+                    self.nonce
+                ),
+            ));
+        }
+        match self.contract_mismatch(machine) {
+            Some(why) => Err(Refusal::new(refusal::CONTRACT_MISMATCH, why)),
+            None => Ok(()),
+        }
+    }
+
+    /// What differs between this announcement and the contract of a plant of
+    /// `machine`, if anything.
+    fn contract_mismatch(&self, machine: &MachineDesc) -> Option<String> {
+        let mut d = Vec::new();
+        if self.contract_version != CONTRACT_VERSION {
+            d.push(format!(
+                "contract version: controller {}, plant {CONTRACT_VERSION}",
+                self.contract_version
+            ));
+        }
+        let sides = [
+            (
+                "sensor type",
+                &self.sensor_type_name,
+                self.sensor_type_size,
+                &machine.sensor,
+            ),
+            (
+                "command type",
+                &self.command_type_name,
+                self.command_type_size,
+                &machine.command,
+            ),
+        ];
+        for (what, theirs, their_size, ours) in sides {
+            let our_name: [u8; TYPE_NAME_LEN] = fixed_str(ours.type_name);
+            if *theirs != our_name || their_size != ours.size as u64 {
+                d.push(format!(
+                    "{what}: controller expects `{}` ({their_size} B), plant speaks `{}` ({} B)",
+                    fixed_to_string(theirs),
+                    ours.type_name,
+                    ours.size
+                ));
+            }
+        }
+        (!d.is_empty()).then(|| d.join("; "))
+    }
+}
+
+/// Why an announcement was refused: a [`refusal`] code and what was wrong.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{} ({detail})", refusal::name(*reason))]
+pub struct Refusal {
+    /// The [`refusal`] code (recorded in `handshake_refused` as `a[0]`).
+    pub reason: u32,
+    /// What was wrong, in words.
+    pub detail: String,
+}
+
+impl Refusal {
+    /// A refusal for `reason` ([`refusal`]) with `detail`.
+    pub fn new(reason: u32, detail: String) -> Self {
+        Refusal { reason, detail }
+    }
 }
 
 /// `[low 64 bits, high 64 bits]` of `v`.
@@ -716,10 +782,22 @@ const _: () = assert!(core::mem::size_of::<LoopStats>() == 312);
 const _: () = assert!(core::mem::size_of::<Event>() == 72);
 const _: () = assert!(core::mem::size_of::<Handshake>() == 224);
 
-/// Plant flag: no valid command, the plant applied its safe state (zero currents).
-pub const PLANT_FLAG_SAFE_STATE: u32 = 1 << 0;
-/// Plant flag: the rotor left the mechanical limits (touch-down on the backup bearing).
-pub const PLANT_FLAG_OUT_OF_LIMITS: u32 = 1 << 1;
+codes! {
+    /// Bits of [`PlantTruth::flags`] (and the MB motor's truth flags).
+    pub mod plant_flag {
+        title = "PlantTruth.flags bits", prefix = "PLANT_FLAG", unknown = "unknown";
+        /// No valid command: the plant applied its safe state (zero currents) this
+        /// tick.
+        SAFE_STATE = 1 << 0 => "safe_state";
+        /// The rotor left the mechanical limits (touch-down on the backup bearing).
+        OUT_OF_LIMITS = 1 << 1 => "out_of_limits";
+    }
+}
+
+/// [`plant_flag::SAFE_STATE`].
+pub const PLANT_FLAG_SAFE_STATE: u32 = plant_flag::SAFE_STATE;
+/// [`plant_flag::OUT_OF_LIMITS`].
+pub const PLANT_FLAG_OUT_OF_LIMITS: u32 = plant_flag::OUT_OF_LIMITS;
 
 const _: () = assert!(core::mem::size_of::<SensorFrame>() == 72);
 const _: () = assert!(core::mem::align_of::<SensorFrame>() == 8);
@@ -933,9 +1011,39 @@ mod tests {
 
     #[test]
     fn every_event_kind_has_a_name() {
-        for k in event_kind::ALL {
+        for &k in event_kind::ALL {
             assert_ne!(event_kind::name(k), "unknown", "{k}");
         }
+    }
+
+    #[test]
+    fn a_handshake_is_refused_for_the_first_rule_it_breaks() {
+        let cone = &<Cone as Machine>::DESC;
+        let mb = &<MbMotorMachine as Machine>::DESC;
+        let h = Handshake::for_machine(cone, runner::BUILTIN, "t", 7, 1);
+        assert_eq!(h.validate(cone, Some(7)), Ok(()));
+        assert_eq!(h.validate(cone, None), Ok(()));
+        let reason = |h: &Handshake, m, n| h.validate(m, n).map_err(|r| r.reason);
+        assert_eq!(reason(&h, cone, Some(8)), Err(refusal::WRONG_NONCE));
+        assert_eq!(reason(&h, mb, Some(7)), Err(refusal::CONTRACT_MISMATCH));
+        let mut old = h;
+        old.contract_version = CONTRACT_VERSION - 1;
+        let r = old.validate(cone, Some(7)).unwrap_err();
+        assert_eq!(r.reason, refusal::CONTRACT_MISMATCH);
+        assert!(
+            r.detail.contains("contract version: controller 2, plant 3"),
+            "{r}"
+        );
+        let mut junk = old;
+        junk.magic = 0;
+        assert_eq!(reason(&junk, cone, Some(8)), Err(refusal::NOT_MAGLEV));
+        let r = h.validate(mb, None).unwrap_err();
+        assert!(
+            r.to_string().starts_with(
+                "contract_mismatch (sensor type: controller expects `maglev::SensorFrameV1`"
+            ),
+            "{r}"
+        );
     }
 
     #[test]

@@ -259,6 +259,60 @@ fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
     assert_eq!(r.code == 0, rep["stable"] == Value::Bool(true));
 }
 
+/// The trajectory digest of the rogue controller `spec` on the plant of the run in
+/// `dir`, in one process through `maglev::sim::step_once` (the same config, seed
+/// and ticks as the run).
+fn in_process_digest(dir: &Path, spec: &str) -> String {
+    let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let resolved: maglev::launcher::ResolvedRun = toml::from_str(&text).unwrap();
+    assert_eq!(
+        resolved.run.safe_state_after_ticks,
+        maglev_runtime::config::DEFAULT_SAFE_STATE_AFTER_TICKS,
+        "the in-process kernel of run_closed_loop_with holds for the default"
+    );
+    let plant: maglev_plant::PlantConfig = resolved.plant_config().unwrap();
+    let ctl: maglev_controller::ControllerConfig = resolved.controller_config().unwrap();
+    let pid = maglev_controller::PidController::new(&ctl).unwrap();
+    let mut rogue = maglev_e2e::rogue::Rogue::new(pid, spec).unwrap();
+    let (seed, ticks) = (resolved.run.seed, resolved.run.ticks);
+    let out = maglev::sim::run_closed_loop_with("rogue", &plant, &mut rogue, seed, ticks, 0);
+    out.unwrap().digest
+}
+
+#[test]
+fn an_over_limit_or_non_finite_controller_gives_one_digest_in_and_across_processes() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("kernel-cfg").unwrap();
+    let cfg = config(&dir, "");
+    // Scaled down for 20 ticks; then rejected for 150 ticks in a row (held for
+    // 100, then the safe state), and the rotor caught again.
+    for (spec, clamped, invalid) in [("amps:1000:20", 20, 0), ("nan:1000:150", 0, 150)] {
+        let r = maglev_run(
+            &unique("untrusted-kernel"),
+            &[
+                "--config",
+                &cfg,
+                "--mode",
+                "lockstep",
+                "--duration",
+                "0.3",
+                "--controller-cmd",
+                &rogue(spec),
+            ],
+        );
+        let rep = &r.report;
+        assert_eq!(rep["commands"]["clamped"], clamped, "{spec}: {rep:#}");
+        assert_eq!(rep["commands"]["invalid"], invalid, "{spec}: {rep:#}");
+        let across = rep["digest"].as_str().unwrap();
+        assert_eq!(
+            in_process_digest(&r.dir, spec),
+            across,
+            "{spec}: {}",
+            r.stdout
+        );
+    }
+}
+
 #[test]
 fn currents_beyond_the_thermal_limit_are_scaled_down_and_counted() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -5,6 +5,8 @@
 //! timeout so that a hanging binary fails the test instead of hanging CI, and each
 //! with a unique name (namespace, output folder) so tests never collide.
 
+pub mod rogue;
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};

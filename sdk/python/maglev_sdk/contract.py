@@ -14,56 +14,72 @@ LATERAL_CURRENTS = 6  # control currents per command: A_U, B_U, C_U, A_L, B_L, C
 TYPE_NAME_LEN = 64  # bytes of the NUL-padded type names of the handshake
 
 # ActuatorCommand.status bits
-STATUS_SATURATED = 1  # a PID output hit its limit
-STATUS_CURRENT_LIMITED = 2  # the thermal limit scaled the currents down
-STATUS_SAFE_STATE = 4  # the controller asks for its safe state
-STATUS_BAD_INPUT = 8  # the frame was invalid; the last good output is held
-
-# PlantTruth.flags bits
-PLANT_FLAG_SAFE_STATE = 1  # the plant applied its safe state (zero currents) this tick
-PLANT_FLAG_OUT_OF_LIMITS = 2  # the rotor is beyond a mechanical limit
+STATUS_SATURATED = 1  # `saturated`: At least one PID output hit its saturation limit this tick.
+STATUS_CURRENT_LIMITED = 2  # `current_limited`: The thermal current limit scaled the currents down this tick.
+STATUS_SAFE_STATE = 4  # `safe_state`: The controller is in (or asks for) its safe state: currents are zero.
+STATUS_BAD_INPUT = 8  # `bad_input`: The sensor frame looked invalid (non-finite values); the command holds the last good output.
 
 # service ids (LoopStats.service, Event.service)
-SERVICE_PLANT = 1  # the plant
-SERVICE_CONTROLLER = 2  # the controller
-SERVICE_LOGGER = 3  # the logger
-SERVICE_LAUNCHER = 4  # the launcher (events only)
+SERVICE_PLANT = 1  # `plant`: The plant integrator.
+SERVICE_CONTROLLER = 2  # `controller`: The controller.
+SERVICE_LOGGER = 3  # `logger`: The logger.
+SERVICE_LAUNCHER = 4  # `launcher`: The launcher (`maglev run`): only events, such as a controller restart.
+SERVICE_BRIDGE = 5  # `bridge`: A bridge (`maglev bridge`): only events, such as `controller_bridged`.
 
 # runner kinds (Handshake.runner)
-RUNNER_OTHER = 0  # unknown or hand-written
-RUNNER_BUILTIN = 1  # maglev controller
-RUNNER_RUST_SDK = 2  # maglev_controller::serve
-RUNNER_PYTHON_SDK = 3  # maglev_sdk.run
-RUNNER_C = 4  # C or C++ with maglev_contract.h
+RUNNER_OTHER = 0  # `other`: Unknown or hand-written.
+RUNNER_BUILTIN = 1  # `builtin`: The built-in controller (`maglev controller`).
+RUNNER_RUST_SDK = 2  # `rust-sdk`: A Rust controller through `maglev_controller::serve`.
+RUNNER_PYTHON_SDK = 3  # `python-sdk`: A Python controller through `maglev_sdk.run`.
+RUNNER_C = 4  # `c`: A C or C++ controller using `maglev_contract.h`.
 
 # event kinds (Event.kind)
-EVENT_SERVICE_START = 1  # a service started
-EVENT_SERVICE_STOP = 2  # a service stopped
-EVENT_DEADLINE_MISS = 3  # no command by the next deadline
-EVENT_SAFE_STATE_ENTER = 4  # the plant entered its safe state
-EVENT_SAFE_STATE_EXIT = 5  # the plant left its safe state
-EVENT_CONTROLLER_LOST = 6  # the bound controller disappeared
-EVENT_OVERRUN = 7  # the loop overran
-EVENT_RT_REFUSED = 8  # a real-time request was refused
-EVENT_CONTROLLER_BOUND = 9  # the plant bound the announced controller
-EVENT_COMMAND_REJECTED = 10  # a command from another publisher was rejected
-EVENT_COMMAND_INVALID = 11  # a non-finite command was rejected
-EVENT_COMMAND_CLAMPED = 12  # a command beyond the thermal limit was scaled down
-EVENT_HANDSHAKE_REFUSED = 13  # an announcement was refused
-EVENT_NON_FINITE_STATE = 14  # the plant state or a sensor became non-finite
-EVENT_TOUCHDOWN = 15  # the rotor touched a backup bearing
-EVENT_LIFTOFF = 16  # the rotor left the backup bearings
-EVENT_CONTROLLER_RESTARTED = 17  # the launcher restarted the controller
-EVENT_RELEVITATED = 18  # the rotor is levitated again after a controller loss
-EVENT_PLANT_LOST = 19  # a service saw the plant's process end
+EVENT_SERVICE_START = 1  # `service_start`: A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority, mlocked]`, `value` = process id.
+EVENT_SERVICE_STOP = 2  # `service_stop`: A service stopped; `a[0]` = iterations.
+EVENT_DEADLINE_MISS = 3  # `deadline_miss`: The command answering `tick` had not arrived by the next deadline; `a[0]` = misses in a row.
+EVENT_SAFE_STATE_ENTER = 4  # `safe_state_enter`: The plant entered its safe state at `tick`.
+EVENT_SAFE_STATE_EXIT = 5  # `safe_state_exit`: The plant left its safe state at `tick` (a controller answers again).
+EVENT_CONTROLLER_LOST = 6  # `controller_lost`: The bound controller's command publisher disappeared at `tick` (it exited or crashed); the plant runs on in its safe state.
+EVENT_OVERRUN = 7  # `overrun`: The loop overran; `a[0]` = periods skipped.
+EVENT_RT_REFUSED = 8  # `rt_refused`: A real-time request was refused; `a[0]` = the request (see `rt_request`).
+EVENT_CONTROLLER_BOUND = 9  # `controller_bound`: The plant bound the controller that announced itself; `value` = its process id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
+EVENT_COMMAND_REJECTED = 10  # `command_rejected`: A command from a publisher other than the bound controller was rejected; `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits). Published for the first rejection, then at most once a second.
+EVENT_COMMAND_INVALID = 11  # `command_invalid`: A command with a non-finite value was rejected; `a[0]` = so far. First, then at most once a second.
+EVENT_COMMAND_CLAMPED = 12  # `command_clamped`: A command beyond the thermal current limit was scaled down; `a[0]` = so far, `value` = its peak current, A. First, then at most once a second.
+EVENT_HANDSHAKE_REFUSED = 13  # `handshake_refused`: An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong nonce, contract mismatch, already bound, not a maglev handshake), `value` = the announcer's process id.
+EVENT_NON_FINITE_STATE = 14  # `non_finite_state`: The plant's state or a sensor reading became non-finite (NaN or infinite) at `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
+EVENT_TOUCHDOWN = 15  # `touchdown`: The rotor touched a touchdown (backup) bearing at `tick`: a limit violation, the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown, at most once a second.
+EVENT_LIFTOFF = 16  # `liftoff`: The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them this time]`. Published with each published touchdown's end.
+EVENT_CONTROLLER_RESTARTED = 17  # `controller_restarted`: The launcher restarted the controller (`[run] controller_restart`); `a = [restart number, exit code or u64::MAX when killed by a signal, signal]`, `value` = the new process id.
+EVENT_RELEVITATED = 18  # `relevitated`: After a controller was lost, the rotor is back within 0.1 mm of the reference for 50 ms at `tick`; `value` = seconds from the loss to re-levitation.
+EVENT_PLANT_LOST = 19  # `plant_lost`: The publishing service saw the plant's process end (its watchdog: an exit at the end of the run, or a death); `value` = the plant's process id. The service then stops.
+EVENT_RECORDING_REDUCED = 20  # `recording_reduced`: The logger's recording reached a disk budget (`[logger] max_full_rate_mb`, `max_total_mb`): `a = [last tick recorded at full rate (sensor frames and commands), the decimation from then on (every Nth tick; 0: the 10 kHz streams are no longer recorded), the recording's size in bytes]`.
+EVENT_CONTROLLER_BRIDGED = 21  # `controller_bridged`: A plant-side bridge announced a controller of another host (or iceoryx2 domain) to the plant as itself: the plant binds the bridge's process and command publisher. `value` = the bridge's process id, `a = [the controller's process id on its host, its runner kind, its command publisher id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each binding.
 
 # real-time requests (Event.a[0] of rt_refused)
-RT_REQUEST_CORE_AFFINITY = 1  # core affinity
-RT_REQUEST_SCHED_FIFO = 2  # SCHED_FIFO
-RT_REQUEST_MLOCKALL = 3  # mlockall
-RT_REQUEST_TIMER_SLACK = 4  # timer slack
-RT_REQUEST_CPU_DMA_LATENCY = 5  # cpu_dma_latency
-RT_REQUEST_SCHED_OTHER = 6  # SCHED_OTHER
+RT_REQUEST_CORE_AFFINITY = 1  # `core affinity`: Pinning to the configured core.
+RT_REQUEST_SCHED_FIFO = 2  # `SCHED_FIFO`: SCHED_FIFO at the configured priority.
+RT_REQUEST_MLOCKALL = 3  # `mlockall`: `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+RT_REQUEST_TIMER_SLACK = 4  # `timer slack`: The timer slack (`PR_SET_TIMERSLACK`).
+RT_REQUEST_CPU_DMA_LATENCY = 5  # `cpu_dma_latency`: A CPU wake-up latency bound through `/dev/cpu_dma_latency`.
+RT_REQUEST_SCHED_OTHER = 6  # `SCHED_OTHER`: An explicit SCHED_OTHER (priority 0).
+
+# handshake refusal reasons (Event.a[0] of handshake_refused)
+REFUSAL_WRONG_NONCE = 1  # `wrong_nonce`: The nonce is not the one the launcher gave the controller it started.
+REFUSAL_CONTRACT_MISMATCH = 2  # `contract_mismatch`: The contract version, or a type name or size, differs from the plant's.
+REFUSAL_ALREADY_BOUND = 3  # `already_bound`: The plant has bound a controller already.
+REFUSAL_NOT_MAGLEV = 4  # `not_maglev`: The magic is not `MAGLEVHS`: not a maglev handshake.
+
+# exit statuses of maglev run, soak, replay and report
+EXIT_CLEAN = 0  # `clean`: Every service exited cleanly and every verdict passed (STABLE).
+EXIT_NOT_STABLE = 1  # `not_stable`: The run completed, but the rotor went beyond a limit (NOT STABLE) or a verdict failed.
+EXIT_SERVICE_FAILED = 2  # `service_failed`: A service failed (did not start, could not connect, crashed, exited with an error) or the results could not be saved, whatever the rotor did.
+EXIT_RECOVERED = 3  # `recovered`: Faults occurred and were recovered, or a verdict could not be fully checked.
+EXIT_DAMAGED_RECORDING = 4  # `damaged_recording`: A recording is damaged (truncated, failed checksums, undecodable).
+
+# PlantTruth.flags bits
+PLANT_FLAG_SAFE_STATE = 1  # `safe_state`: No valid command: the plant applied its safe state (zero currents) this tick.
+PLANT_FLAG_OUT_OF_LIMITS = 2  # `out_of_limits`: The rotor left the mechanical limits (touch-down on the backup bearing).
 
 STREAMS = {
     "sensor": ("SensorFrame", 0, 1),  # (payload, history, max publishers)

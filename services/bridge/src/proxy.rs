@@ -33,8 +33,7 @@
 use anyhow::Result;
 use maglev_runtime::{ipc, now_ns, rt};
 use maglev_types::{
-    Described, Event, HANDSHAKE_MAGIC, Handshake, Machine, Stream, event_kind, service_id,
-    split_u128,
+    Described, Event, Handshake, Machine, Stream, event_kind, refusal, service_id, split_u128,
 };
 use zenoh::Wait as _;
 use zenoh::sample::{Sample, SampleKind};
@@ -213,7 +212,7 @@ impl<M: Machine> Forward for RemoteController<M> {
             let Some(h) = decode::<Handshake>(&s, &self.hello_tag, &mut self.hello) else {
                 continue;
             };
-            if h.magic != HANDSHAKE_MAGIC {
+            if is_not_maglev::<M>(&h) {
                 self.hello.undecodable += 1;
                 continue;
             }
@@ -368,11 +367,19 @@ impl<M: Machine> LocalController<M> {
     }
 }
 
+/// Whether `h` is no maglev handshake at all ([`Handshake::validate`]'s first
+/// rule). A bridge drops only those: the nonce and the contract are the plant's to
+/// judge, and it refuses them loudly, naming what differs.
+fn is_not_maglev<M: Machine>(h: &Handshake) -> bool {
+    h.validate(&M::DESC, None)
+        .is_err_and(|r| r.reason == refusal::NOT_MAGLEV)
+}
+
 impl<M: Machine> Forward for LocalController<M> {
     fn poll(&mut self, now: u64) -> Result<u64> {
         let mut n = 0;
         while let Some(h) = ipc::receive(&self.hello_sub)? {
-            if h.magic != HANDSHAKE_MAGIC {
+            if is_not_maglev::<M>(&h) {
                 self.hello.undecodable += 1;
                 continue;
             }

@@ -8,6 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use maglev_plant::config::MachineGeometry;
 use maglev_plant::{Coefficients, MachineCoefficients};
+use maglev_types::exit_status;
 use serde_json::{Value, json};
 
 use crate::metrics::scenario_metrics;
@@ -860,14 +861,12 @@ pub fn run_exit_code(
     Ok(0)
 }
 
-/// `maglev run` exit status: faults occurred (controller failures) and were
-/// recovered (restart and re-levitation after each).
-pub const EXIT_RECOVERED: u8 = 3;
-
-/// `maglev run` exit status: the run completed, the rotor went beyond a limit.
-pub const EXIT_NOT_STABLE: u8 = 1;
-/// `maglev run` exit status: a service failed.
-pub const EXIT_SERVICE_FAILED: u8 = 2;
+/// [`exit_status::RECOVERED`] as a process exit status.
+pub const EXIT_RECOVERED: u8 = exit_status::RECOVERED as u8;
+/// [`exit_status::NOT_STABLE`] as a process exit status.
+pub const EXIT_NOT_STABLE: u8 = exit_status::NOT_STABLE as u8;
+/// [`exit_status::SERVICE_FAILED`] as a process exit status.
+pub const EXIT_SERVICE_FAILED: u8 = exit_status::SERVICE_FAILED as u8;
 
 /// Lost samples for the summary: the total, or per stream when a count is unknown.
 fn lost_text(r: &Value) -> String {

@@ -219,8 +219,9 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     let mut after = Vec::with_capacity(ticks as usize);
     let mut trace = Vec::with_capacity(ticks as usize);
     let (mut crit, mut peak, mut at_speed) = (f64::NAN, 0.0f64, 0.0f64);
+    let mut kernel = crate::sim::default_kernel::<MbPlant>();
     for _ in 0..ticks {
-        let (_, _, truth) = crate::sim::step_once(&mut plant, controller.as_mut());
+        let (_, _, truth) = crate::sim::step_once(&mut plant, &mut kernel, controller.as_mut());
         crate::sim::digest_truth(&mut hasher, &truth);
         maxima.include(maglev_plant::Maxima::of_truth::<MbPlant>(&truth));
         non_finite |= !maglev_types::Described::all_finite(&truth);

@@ -17,7 +17,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use maglev_runtime::{Mode, ipc, now_ns};
-use maglev_types::{Cone, Event, HANDSHAKE_MAGIC, Handshake, LoopStats, Machine, Stamped, Stream};
+use maglev_types::{Cone, Event, Handshake, LoopStats, Machine, Stamped, Stream, refusal};
 
 use crate::launcher::{ControllerEnv, Proc};
 use crate::replay::ReplayTarget;
@@ -146,11 +146,15 @@ impl<M: Machine> ProcessTarget<M> {
         let mut bound = None;
         loop {
             while let Some(hello) = ipc::receive(&h.hello_sub)? {
-                if hello.magic != HANDSHAKE_MAGIC || hello.nonce != nonce {
-                    continue;
-                }
-                if let Some(why) = maglev_plant::service::contract_mismatch(&hello, &M::DESC) {
-                    bail!("the replayed controller's contract does not match: {why}");
+                match hello.validate(&M::DESC, Some(nonce)) {
+                    Err(r) if r.reason == refusal::CONTRACT_MISMATCH => {
+                        bail!(
+                            "the replayed controller's contract does not match: {}",
+                            r.detail
+                        );
+                    }
+                    Err(_) => continue,
+                    Ok(()) => {}
                 }
                 bound = Some(hello.publisher_id());
             }

@@ -11,7 +11,7 @@ use maglev_controller::{
     Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
 };
 use maglev_plant::model::{Command, Sensor, Truth};
-use maglev_plant::{ModelError, Plant, PlantConfig, PlantModel};
+use maglev_plant::{Kernel, ModelError, Plant, PlantConfig, PlantModel};
 use maglev_types::{CanonicalBuf, CommandWire, Described, Machine, Stamped};
 use sha2::{Digest, Sha256};
 
@@ -144,18 +144,28 @@ pub fn answer<M: Machine>(controller: &mut dyn Controller<M>, frame: &M::Sensor)
 }
 
 /// One control tick in one process, the kernel of every in-process loop: sense,
-/// the controller's answer, the zero-order hold, the integration to the next tick.
-/// The plant service runs the same sequence with the command coming over iceoryx2.
+/// the controller's answer, the model's `check` and the hold rule ([`Kernel`]:
+/// rejected, scaled down, held or the safe state, as the plant service does), the
+/// zero-order hold, the integration to the next tick. The plant service runs the
+/// same sequence with the command coming over iceoryx2. Returns the controller's
+/// command as it answered (before the check).
 #[inline]
 pub fn step_once<M: PlantModel>(
     plant: &mut M,
+    kernel: &mut Kernel<M>,
     controller: &mut dyn Controller<M::Machine>,
 ) -> (Sensor<M>, Command<M>, Truth<M>) {
     let frame = plant.sense();
     let cmd = answer(controller, &frame);
-    plant.apply(&cmd);
+    kernel.apply_answer(plant, &cmd);
     plant.advance();
     (frame, cmd, plant.truth())
+}
+
+/// The in-process kernel of a loop with no `[run]` table (scenarios):
+/// `safe_state_after_ticks` at its default.
+pub fn default_kernel<M: PlantModel>() -> Kernel<M> {
+    Kernel::new(maglev_runtime::config::DEFAULT_SAFE_STATE_AFTER_TICKS)
 }
 
 /// The lockstep trajectory digest computed on the fly, tick by tick, with no
@@ -163,6 +173,7 @@ pub fn step_once<M: PlantModel>(
 /// machine's model and built-in controller, stepped by [`step_once`].
 pub struct DigestReference<R: crate::machines::MachineRun = crate::machines::ConeRun> {
     plant: R::Model,
+    kernel: Kernel<R::Model>,
     controller: R::Builtin,
     hasher: Sha256,
     ticks: u64,
@@ -184,9 +195,11 @@ impl<R: crate::machines::MachineRun> DigestReference<R> {
         plant_cfg: &<R::Model as PlantModel>::Config,
         controller_cfg: &R::ControllerConfig,
         seed: u64,
+        safe_after: u64,
     ) -> anyhow::Result<Self> {
         Ok(DigestReference {
             plant: R::Model::new(plant_cfg, seed)?,
+            kernel: Kernel::new(safe_after),
             controller: R::builtin(controller_cfg)?,
             hasher: Sha256::new(),
             ticks: 0,
@@ -201,7 +214,7 @@ where
     fn advance_to(&mut self, ticks: u64) {
         let mut buf = CanonicalBuf::default();
         while self.ticks < ticks {
-            let (_, _, truth) = step_once(&mut self.plant, &mut self.controller);
+            let (_, _, truth) = step_once(&mut self.plant, &mut self.kernel, &mut self.controller);
             self.hasher.update(buf.of(&truth));
             self.ticks += 1;
         }
@@ -222,7 +235,9 @@ pub fn digest_reference(cfg: &crate::launcher::ResolvedRun) -> anyhow::Result<Bo
         use crate::machines::MachineRun;
         let p: <<R as MachineRun>::Model as PlantModel>::Config = cfg.plant_config()?;
         let c: <R as MachineRun>::ControllerConfig = cfg.controller_config()?;
-        Ok(Box::new(DigestReference::<R>::new(&p, &c, cfg.run.seed)?) as Box<dyn Digesting>)
+        let safe_after = cfg.run.safe_state_after_ticks;
+        let r = DigestReference::<R>::new(&p, &c, cfg.run.seed, safe_after)?;
+        Ok(Box::new(r) as Box<dyn Digesting>)
     })
 }
 
@@ -254,6 +269,7 @@ pub fn run_closed_loop_with(
     trace_every: u64,
 ) -> Result<RunOutcome, SimError> {
     let mut plant = Plant::new(plant_cfg, seed)?;
+    let mut kernel = default_kernel::<Plant>();
     let trace_every = if trace_every == 0 {
         ticks.div_ceil(50_000).max(1)
     } else {
@@ -269,7 +285,7 @@ pub fn run_closed_loop_with(
     let mut non_finite = false;
     let start = Instant::now();
     for _ in 0..ticks {
-        let (frame, cmd, truth) = step_once(&mut plant, controller);
+        let (frame, cmd, truth) = step_once(&mut plant, &mut kernel, controller);
         digest_truth(&mut hasher, &truth);
         let p = truth.position_m;
         let th = truth.tilt_rad;

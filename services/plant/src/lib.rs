@@ -34,7 +34,9 @@ pub mod touchdown;
 
 pub use coefficients::{Coefficients, MachineCoefficients};
 pub use config::PlantConfig;
-pub use model::{CommandCheck, Maxima, ModelConfig, PlantModel, stable, worst};
+pub use model::{
+    Answer, CommandCheck, Decision, Hold, Kernel, Maxima, ModelConfig, PlantModel, stable, worst,
+};
 pub use plant::{Plant, check_command, rpm_to_rad_s, truth_is_finite};
 pub use registry::MachineKind;
 pub use stator::Stator;

@@ -172,3 +172,128 @@ pub fn stable(
 ) -> bool {
     maxima.within(limits) && !non_finite && touchdowns == 0
 }
+
+/// What arrived for the tick being answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Answer {
+    /// Nothing (yet).
+    None,
+    /// Only a command with a non-finite value.
+    Invalid,
+    /// A valid command (possibly clamped).
+    Valid,
+}
+
+impl Answer {
+    /// The better of two answers (a valid command beats an invalid one beats none).
+    #[inline]
+    pub fn max_with(self, other: Answer) -> Answer {
+        match (self, other) {
+            (Answer::Valid, _) | (_, Answer::Valid) => Answer::Valid,
+            (Answer::Invalid, _) | (_, Answer::Invalid) => Answer::Invalid,
+            _ => Answer::None,
+        }
+    }
+}
+
+/// How a tick's answer is applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decision {
+    /// Apply the newest valid command; `fresh` when it answered this tick (else it
+    /// is held, and the tick counts as stale).
+    Apply {
+        /// It answered this tick.
+        fresh: bool,
+    },
+    /// Apply the safe state: no valid command yet, or none for too long.
+    SafeState,
+}
+
+/// The hold rule of every loop (the plant service in both modes, the in-process
+/// kernel): a missing or invalid answer holds the newest valid command, and after
+/// `safe_after` such ticks in a row the plant applies its safe state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Hold {
+    /// Ticks in a row without a valid answer.
+    pub stale_in_a_row: u64,
+    /// `[run] safe_state_after_ticks`.
+    pub safe_after: u64,
+}
+
+impl Hold {
+    /// The rule with `[run] safe_state_after_ticks` = `safe_after`.
+    pub fn new(safe_after: u64) -> Self {
+        Hold {
+            stale_in_a_row: 0,
+            safe_after,
+        }
+    }
+
+    /// Counts `answer` and decides, given whether a valid command was ever received.
+    #[inline]
+    pub fn decide(&mut self, answer: Answer, have_command: bool) -> Decision {
+        if answer == Answer::Valid {
+            self.stale_in_a_row = 0;
+        } else {
+            self.stale_in_a_row = self.stale_in_a_row.saturating_add(1);
+        }
+        if have_command && self.stale_in_a_row <= self.safe_after {
+            Decision::Apply {
+                fresh: answer == Answer::Valid,
+            }
+        } else {
+            Decision::SafeState
+        }
+    }
+}
+
+/// The plant's half of the tick kernel in one process: the model's `check` of the
+/// controller's answer (a non-finite command rejected, one beyond the actuators'
+/// limit scaled down), then the [`Hold`] rule, then `apply` or `apply_safe_state`.
+/// The plant service applies the same `check` and [`Hold`] to commands that come
+/// over iceoryx2, so a controller gives one trajectory in process and across
+/// processes in lockstep.
+#[derive(Debug, Clone)]
+pub struct Kernel<M: PlantModel> {
+    hold: Hold,
+    newest: Option<Command<M>>,
+}
+
+impl<M: PlantModel> Kernel<M> {
+    /// The kernel with `[run] safe_state_after_ticks` = `safe_after`.
+    pub fn new(safe_after: u64) -> Self {
+        Kernel {
+            hold: Hold::new(safe_after),
+            newest: None,
+        }
+    }
+
+    /// Checks `cmd` (the answer to the current frame) and applies what the rule
+    /// says; returns what the model found.
+    #[inline]
+    pub fn apply_answer(&mut self, plant: &mut M, cmd: &Command<M>) -> CommandCheck<Command<M>> {
+        let check = plant.check(cmd);
+        let answer = match check {
+            CommandCheck::Valid => {
+                self.newest = Some(*cmd);
+                Answer::Valid
+            }
+            CommandCheck::Clamped(c, _) => {
+                self.newest = Some(c);
+                Answer::Valid
+            }
+            CommandCheck::NonFinite => Answer::Invalid,
+        };
+        match (self.hold.decide(answer, self.newest.is_some()), self.newest) {
+            (Decision::Apply { fresh }, Some(c)) => {
+                // A non-finite actuation makes the model apply its safe state itself.
+                let _ = plant.apply(&c);
+                if !fresh {
+                    plant.count_stale();
+                }
+            }
+            _ => plant.apply_safe_state(),
+        }
+        check
+    }
+}

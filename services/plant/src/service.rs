@@ -33,16 +33,15 @@ use maglev_runtime::ipc::{Factory, Pub, Sub};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
 use maglev_types::{
-    CONTRACT_VERSION, CanonicalBuf, Described, Event, HANDSHAKE_MAGIC, Handshake, LoopStats,
-    Machine, MachineDesc, Stamped, Stream, TruthWire, event_kind, fixed_to_string, runner,
-    service_id,
+    CanonicalBuf, Described, Event, Handshake, LoopStats, Machine, Stamped, Stream, TruthWire,
+    event_kind, fixed_to_string, refusal, runner, service_id,
 };
 use serde::Deserialize;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
 use crate::model::{Command, Sensor, Truth};
-use crate::{CommandCheck, Maxima, PlantModel};
+use crate::{Answer, CommandCheck, Decision, Hold, Maxima, PlantModel};
 use maglev_types::MachineKind;
 
 /// The part of a run config file the plant reads.
@@ -146,17 +145,6 @@ struct Bound {
     id: u128,
 }
 
-/// What arrived for the tick being answered.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Answer {
-    /// Nothing (yet).
-    None,
-    /// Only a command with a non-finite value.
-    Invalid,
-    /// A valid command (possibly clamped).
-    Valid,
-}
-
 /// Counters and rate limiting of one rejection kind.
 #[derive(Debug, Clone, Copy, Default)]
 struct Rejections {
@@ -228,7 +216,7 @@ struct Loop<'a, M: PlantModel> {
     /// Episodes ended by re-levitation.
     n_relevitations: usize,
     misses: u64,
-    stale_in_a_row: u64,
+    hold: Hold,
     safe_state_ticks: u64,
     in_safe_state: bool,
     frames: u64,
@@ -271,54 +259,15 @@ fn describe(h: &Handshake) -> String {
     )
 }
 
-/// Publishes `handshake_refused` for `h` with reason `why` (1 wrong nonce, 2
-/// contract mismatch, 3 already bound, 4 not a maglev handshake).
-fn refuse(tel: &mut Telemetry, h: &Handshake, why: u64) {
+/// Publishes `handshake_refused` for `h` with the `refusal` code `why`.
+fn refuse(tel: &mut Telemetry, h: &Handshake, why: u32) {
     tel.event(
         event_kind::HANDSHAKE_REFUSED,
         0,
         0,
         f64::from(h.pid),
-        [why, 0, 0, 0],
+        [u64::from(why), 0, 0, 0],
     );
-}
-
-/// Why an announcement does not match the contract of a plant of `machine`, if it
-/// does not.
-pub fn contract_mismatch(h: &Handshake, machine: &MachineDesc) -> Option<String> {
-    let mine = Handshake::for_machine(machine, runner::OTHER, "", 0, 0);
-    let mut d = Vec::new();
-    if h.contract_version != CONTRACT_VERSION {
-        d.push(format!(
-            "contract version: controller {}, plant {}",
-            h.contract_version, CONTRACT_VERSION
-        ));
-    }
-    for (what, theirs, their_size, ours, our_size) in [
-        (
-            "sensor type",
-            &h.sensor_type_name,
-            h.sensor_type_size,
-            &mine.sensor_type_name,
-            mine.sensor_type_size,
-        ),
-        (
-            "command type",
-            &h.command_type_name,
-            h.command_type_size,
-            &mine.command_type_name,
-            mine.command_type_size,
-        ),
-    ] {
-        if theirs != ours || their_size != our_size {
-            d.push(format!(
-                "{what}: controller expects `{}` ({their_size} B), plant speaks `{}` ({our_size} B)",
-                fixed_to_string(theirs),
-                fixed_to_string(ours),
-            ));
-        }
-    }
-    (!d.is_empty()).then(|| d.join("; "))
 }
 
 /// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
@@ -390,29 +339,21 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<ServiceStats> {
     let mut subscribers_ready = false;
     while now_ns() < connect_deadline && !term.requested() {
         while let Some(h) = ipc::receive(&hello_sub)? {
-            if h.magic != HANDSHAKE_MAGIC {
-                refuse(&mut tel, &h, 4);
-                tracing::warn!("plant: ignored a handshake without the maglev magic");
+            if let Err(r) = h.validate(machine, opts.nonce) {
+                refuse(&mut tel, &h, r.reason);
+                if r.reason == refusal::CONTRACT_MISMATCH {
+                    bail!(
+                        "contract mismatch with the controller (pid {}, runner {}): {}",
+                        h.pid,
+                        runner::name(h.runner),
+                        r.detail
+                    );
+                }
+                tracing::warn!("plant: refused an announcement ({}): {r}", describe(&h));
                 continue;
-            }
-            if opts.nonce.is_some_and(|n| n != h.nonce) {
-                refuse(&mut tel, &h, 1);
-                tracing::warn!(
-                    "plant: refused an announcement with the wrong nonce ({}): not the controller this run started",
-                    describe(&h)
-                );
-                continue;
-            }
-            if let Some(why) = contract_mismatch(&h, machine) {
-                refuse(&mut tel, &h, 2);
-                bail!(
-                    "contract mismatch with the controller (pid {}, runner {}): {why}",
-                    h.pid,
-                    runner::name(h.runner)
-                );
             }
             if bound.is_some() {
-                refuse(&mut tel, &h, 3);
+                refuse(&mut tel, &h, refusal::ALREADY_BOUND);
                 tracing::warn!(
                     "plant: a second controller announced itself ({}); refused",
                     describe(&h)
@@ -507,7 +448,7 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<ServiceStats> {
         relevitations: [0.0; MAX_RELEVITATIONS],
         n_relevitations: 0,
         misses: 0,
-        stale_in_a_row: 0,
+        hold: Hold::new(run.safe_state_after_ticks),
         safe_state_ticks: 0,
         in_safe_state: false,
         frames: 0,
@@ -752,7 +693,7 @@ impl<M: PlantModel> Loop<'_, M> {
                 tick,
                 sim,
                 f64::from(h.pid),
-                [3, 0, 0, 0],
+                [u64::from(refusal::ALREADY_BOUND), 0, 0, 0],
             );
         }
         self.check_controller();
@@ -791,17 +732,8 @@ impl<M: PlantModel> Loop<'_, M> {
     /// only in the safe state, every 10 ms.
     fn rebind(&mut self) {
         while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
-            let why = if h.magic != HANDSHAKE_MAGIC {
-                4
-            } else if self.nonce.is_some_and(|n| n != h.nonce) {
-                1
-            } else if contract_mismatch(&h, &M::Machine::DESC).is_some() {
-                2
-            } else {
-                0
-            };
-            if why != 0 {
-                refuse(&mut self.tel, &h, why);
+            if let Err(r) = h.validate(&M::Machine::DESC, self.nonce) {
+                refuse(&mut self.tel, &h, r.reason);
                 continue;
             }
             let tick = self.plant.tick();
@@ -1049,22 +981,18 @@ impl<M: PlantModel> Loop<'_, M> {
     /// `safe_state_after_ticks` ticks without a valid answer in a row.
     #[inline]
     fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
-        match answer {
-            Answer::Valid => self.stale_in_a_row = 0,
-            Answer::Invalid => self.stale_in_a_row += 1,
-            Answer::None => {
-                self.misses += 1;
-                self.stale_in_a_row += 1;
-                let sim = self.sim_ns();
-                let a = [self.stale_in_a_row, 0, 0, 0];
-                self.tel
-                    .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
-            }
+        let decision = self.hold.decide(answer, newest.is_some());
+        if answer == Answer::None {
+            self.misses += 1;
+            let sim = self.sim_ns();
+            let a = [self.hold.stale_in_a_row, 0, 0, 0];
+            self.tel
+                .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
         }
-        match newest {
-            Some(cmd) if self.stale_in_a_row <= self.run.safe_state_after_ticks => {
+        match (decision, newest) {
+            (Decision::Apply { fresh }, Some(cmd)) => {
                 self.apply(&cmd, k);
-                if answer != Answer::Valid {
+                if !fresh {
                     self.plant.count_stale();
                 }
             }
@@ -1162,7 +1090,7 @@ impl<M: PlantModel> Loop<'_, M> {
             if answer == Answer::None {
                 // A timeout is not held over: the safe state at once.
                 self.misses += 1;
-                self.stale_in_a_row = self.run.safe_state_after_ticks.saturating_add(1);
+                self.hold.stale_in_a_row = self.hold.safe_after.saturating_add(1);
                 self.set_safe_state(true, k);
                 if self.controller_lost_at.is_none() {
                     // Off the hot path (only after a timeout): reap crashed peers, then
@@ -1186,18 +1114,6 @@ impl<M: PlantModel> Loop<'_, M> {
             self.housekeeping(done);
         }
         Ok(())
-    }
-}
-
-impl Answer {
-    /// The better of two answers (a valid command beats an invalid one beats none).
-    #[inline]
-    fn max_with(self, other: Answer) -> Answer {
-        match (self, other) {
-            (Answer::Valid, _) | (_, Answer::Valid) => Answer::Valid,
-            (Answer::Invalid, _) | (_, Answer::Invalid) => Answer::Invalid,
-            _ => Answer::None,
-        }
     }
 }
 

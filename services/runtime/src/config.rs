@@ -105,6 +105,11 @@ pub enum RestartPolicy {
     OnFailure,
 }
 
+/// Default of `[run] safe_state_after_ticks`: ticks without a valid command before
+/// the plant applies its safe state (also the in-process kernel's, for scenarios
+/// that have no `[run]` table).
+pub const DEFAULT_SAFE_STATE_AFTER_TICKS: u64 = 100;
+
 impl Default for RunSection {
     fn default() -> Self {
         RunSection {
@@ -113,7 +118,7 @@ impl Default for RunSection {
             ticks: 50_000,
             seed: 1,
             require_rt: false,
-            safe_state_after_ticks: 100,
+            safe_state_after_ticks: DEFAULT_SAFE_STATE_AFTER_TICKS,
             lockstep_timeout_ms: 1000,
             command_poll_us: 40,
             connect_timeout_ms: 5000,
