@@ -316,7 +316,7 @@ fn bad_command_lines_are_refused() {
         (&["frobnicate"][..], "unrecognized subcommand 'frobnicate'"),
         (
             &["soak", "--duration", "0s"][..],
-            "--duration must be above 0",
+            "--duration must be a number of seconds above 0",
         ),
         (
             &["soak", "--chaos", "--mode", "lockstep"][..],

@@ -28,7 +28,7 @@ pub mod service;
 use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
 use maglev_runtime::config::MAX_DURATION_S;
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_types::{ActuatorCommand, Cone, Machine, SensorFrame, status};
+use maglev_types::{ActuatorCommand, CommandWire, Cone, Machine, SensorFrame, Stamped, status};
 use serde::{Deserialize, Serialize};
 
 pub use allocation::{AllocationMethod, Allocator};
@@ -83,6 +83,20 @@ pub trait Controller<M: Machine = Cone> {
     fn internals(&self) -> Option<&ControllerInternals> {
         None
     }
+}
+
+/// The runner's part of a controller's answer, the same in every loop (in process,
+/// the controller service, replay): the command answers the frame's tick and
+/// carries a copy of its publish stamp.
+#[inline]
+pub fn answer<M: Machine, C: Controller<M> + ?Sized>(
+    controller: &mut C,
+    frame: &M::Sensor,
+) -> M::Command {
+    let mut cmd = controller.step(frame);
+    cmd.set_tick(frame.tick());
+    cmd.set_frame_publish_time_ns(frame.publish_time_ns());
+    cmd
 }
 
 /// An axis of the rotor pose.

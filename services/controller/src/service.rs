@@ -443,9 +443,7 @@ where
         let t_recv = now_ns();
         let f_pub = f.publish_time_ns();
         jitter.record(t_recv.saturating_sub(f_pub));
-        let mut cmd = controller.step(&f);
-        cmd.set_tick(f.tick());
-        cmd.set_frame_publish_time_ns(f_pub);
+        let mut cmd = crate::answer(&mut controller, &f);
         cmd.set_receive_time_ns(t_recv);
         let cmd_pub = now_ns();
         cmd.set_publish_time_ns(cmd_pub);

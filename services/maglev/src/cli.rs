@@ -583,12 +583,7 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
     }
     let mut scenario = Scenario::resolve(&args.scenario)?;
     if let Some(d) = args.duration {
-        let max_s = maglev_runtime::config::MAX_DURATION_S;
-        if !(d > 0.0 && d <= max_s) {
-            bail!(
-                "--duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
-            );
-        }
+        maglev_runtime::config::check_duration_s("--duration", d).map_err(anyhow::Error::msg)?;
         scenario.duration_s = d;
         for r in &mut scenario.runs {
             r.duration_s = d;
@@ -636,12 +631,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
         );
     }
     if let Some(d) = args.duration {
-        let max_s = maglev_runtime::config::MAX_DURATION_S;
-        if !(d > 0.0 && d <= max_s) {
-            bail!(
-                "--duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
-            );
-        }
+        maglev_runtime::config::check_duration_s("--duration", d).map_err(anyhow::Error::msg)?;
     }
     let seed = args.seed.unwrap_or(s.seed);
     let o = crate::mb_scenario::run(&s, seed, args.duration)

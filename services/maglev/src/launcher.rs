@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use maglev_plant::PlantModel;
 use maglev_runtime::Termination;
-use maglev_runtime::config::{Mode, RestartPolicy, RtSection, RunSection};
+use maglev_runtime::config::{Mode, RestartPolicy, RtSection, RunSection, check_duration_s};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use toml::{Table, Value as TomlValue};
@@ -192,15 +192,10 @@ pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
         run.seed = s;
     }
     run.require_rt |= req.require_rt;
-    let max_s = maglev_runtime::config::MAX_DURATION_S;
     run.ticks = match (req.ticks, req.duration_s, file.duration_s.map(|d| d.0)) {
         (Some(t), _, _) => t,
         (None, Some(d), _) | (None, None, Some(d)) => {
-            if !(d > 0.0 && d <= max_s) {
-                bail!(
-                    "the duration must be a number of seconds above 0 and at most {max_s} (10 days), got {d}"
-                );
-            }
+            let d = check_duration_s("the duration", d).map_err(anyhow::Error::msg)?;
             (d * control_rate_hz).round() as u64
         }
         (None, None, None) => run.ticks,

@@ -123,14 +123,8 @@ impl MbScenario {
             let lines: Vec<String> = bad.iter().map(ToString::to_string).collect();
             return Err(invalid(path, lines.join("; ")));
         }
-        let d = raw.duration_s.0;
-        let max_s = maglev_runtime::config::MAX_DURATION_S;
-        if !(d > 0.0 && d <= max_s) {
-            return Err(invalid(
-                path,
-                format!("`duration_s` = {d}: must be above 0 and at most {max_s} s"),
-            ));
-        }
+        let d = maglev_runtime::config::check_duration_s("`duration_s`", raw.duration_s.0)
+            .map_err(|e| invalid(path, e))?;
         if (plant.control_rate_hz - controller.rate_hz).abs() > 1e-9 {
             return Err(invalid(
                 path,

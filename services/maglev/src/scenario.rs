@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 
 use maglev_controller::{Axis, ControllerConfig};
 use maglev_plant::PlantConfig;
-use maglev_runtime::config::Seconds;
+use maglev_runtime::config::{Seconds, check_duration_s};
 use maglev_types::MachineKind;
 use serde::Deserialize;
 use toml::{Table, Value};
@@ -328,14 +328,7 @@ impl Scenario {
             message,
         };
         let raw: RawScenario = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
-        let max_s = maglev_runtime::config::MAX_DURATION_S;
-        let duration_ok = |d: f64| d > 0.0 && d <= max_s;
-        let base_s = raw.duration_s.0;
-        if !duration_ok(base_s) {
-            return Err(invalid(format!(
-                "`duration_s` = {base_s}: must be a number of seconds above 0 and at most {max_s} (10 days)"
-            )));
-        }
+        let base_s = check_duration_s("`duration_s`", raw.duration_s.0).map_err(invalid)?;
         let resolve = |name: &str, plant: &Table, controller: &Table, duration: Option<f64>| {
             // A variant names its output files: no path, no surprise.
             let name_ok = !name.is_empty()
@@ -350,12 +343,9 @@ impl Scenario {
                     "variant name {name:?}: must be 1 to 64 characters of A-Z, a-z, 0-9, '-', '_', '.' (it names output files)"
                 )));
             }
-            let duration_s = duration.unwrap_or(base_s);
-            if !duration_ok(duration_s) {
-                return Err(invalid(format!(
-                    "[{name}] `duration_s` = {duration_s}: must be a number of seconds above 0 and at most {max_s} (10 days)"
-                )));
-            }
+            let what = format!("[{name}] `duration_s`");
+            let duration_s =
+                check_duration_s(&what, duration.unwrap_or(base_s)).map_err(invalid)?;
             let mut p = raw.plant.clone();
             merge(&mut p, plant);
             let mut c = raw.controller.clone();

@@ -12,7 +12,7 @@ use maglev_controller::{
 };
 use maglev_plant::model::{Command, Sensor, Truth};
 use maglev_plant::{Kernel, ModelError, Plant, PlantConfig, PlantModel};
-use maglev_types::{CanonicalBuf, CommandWire, Described, Machine, Stamped};
+use maglev_types::{CanonicalBuf, Described};
 use sha2::{Digest, Sha256};
 
 /// Errors of a simulation run.
@@ -132,16 +132,7 @@ pub fn digest_truth<T: Described>(hasher: &mut Sha256, truth: &T) {
     hasher.update(CanonicalBuf::default().of(truth));
 }
 
-/// The runner's part of a controller's answer, the same in every loop (in-process,
-/// the controller service, replay): the command answers the frame's tick and
-/// carries a copy of its publish stamp.
-#[inline]
-pub fn answer<M: Machine>(controller: &mut dyn Controller<M>, frame: &M::Sensor) -> M::Command {
-    let mut cmd = controller.step(frame);
-    cmd.set_tick(frame.tick());
-    cmd.set_frame_publish_time_ns(frame.publish_time_ns());
-    cmd
-}
+pub use maglev_controller::answer;
 
 /// One control tick in one process, the kernel of every in-process loop: sense,
 /// the controller's answer, the model's `check` and the hold rule ([`Kernel`]:

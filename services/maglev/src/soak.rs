@@ -820,15 +820,12 @@ fn dir_bytes(dir: &Path) -> u64 {
 
 /// Runs a soak and writes its report.
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
-    let max_s = maglev_runtime::config::MAX_DURATION_S;
     for (name, v) in [
         ("--duration", a.duration),
         ("--row-every", a.row_every),
         ("--chaos-every", a.chaos_every),
     ] {
-        if !(v > 0.0 && v <= max_s) {
-            bail!("{name} must be above 0 and at most {max_s} s (10 days), got {v} s");
-        }
+        maglev_runtime::config::check_duration_s(name, v).map_err(anyhow::Error::msg)?;
     }
     let mode = match a.mode.as_deref() {
         Some("lockstep") => Some(Mode::Lockstep),

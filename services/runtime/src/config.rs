@@ -371,6 +371,19 @@ impl Validate for RtSection {
     }
 }
 
+/// The one range check of a run length (`--duration`, a scenario's `duration_s`,
+/// a run config's `duration_s`, a soak's periods): above 0 s and at most
+/// [`MAX_DURATION_S`] (10 days); `what` names the setting in the error.
+pub fn check_duration_s(what: &str, d: f64) -> Result<f64, String> {
+    if d > 0.0 && d <= MAX_DURATION_S {
+        Ok(d)
+    } else {
+        Err(format!(
+            "{what} must be a number of seconds above 0 and at most {MAX_DURATION_S} (10 days), got {d}"
+        ))
+    }
+}
+
 /// Parses a duration: plain seconds (`20`, `0.5`) or a number with a unit: `ns`,
 /// `us`/`µs`, `ms`, `s`, `min`, `h` (`250ms`, `20s`, `5min`, `1.5h`). Returns
 /// seconds; the caller checks the range.
