@@ -153,6 +153,18 @@ fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
     assert!(!reduced.is_empty(), "{logger:#}");
     let mcap = std::fs::metadata(dir.join("run.mcap")).unwrap().len();
     assert!(mcap < 12_000_000, "run.mcap is {mcap} bytes");
+    // One count of lost samples: what the budget left out is not lost, and the
+    // soak prints the run report's count.
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["lost_samples"], 0, "{:#}", report["lost_by_stream"]);
+    assert_eq!(r["lost_samples"], report["lost_samples"]);
+    let left_out = &report["not_recorded_by_stream"];
+    assert!(left_out["sensor"].as_u64().unwrap() > 0, "{left_out}");
+    let streams = &logger["extra"]["streams"];
+    for s in ["sensor", "command", "truth"] {
+        assert_eq!(left_out[s], streams[s]["not_recorded"], "{s}");
+    }
     // The recording's full-rate span replays bit-exact, and no further.
     let out = run(
         "maglev",

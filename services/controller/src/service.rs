@@ -28,15 +28,15 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
 use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::stats::{ControllerFigures, ControllerStats};
 use maglev_runtime::telemetry::Telemetry;
-use maglev_runtime::{ServiceStats, Termination, ipc, now_ns, rt, watchdog};
+use maglev_runtime::{Termination, ipc, now_ns, rt, watchdog};
 use maglev_types::MachineKind;
 use maglev_types::{
     CommandWire, Cone, Handshake, LoopStats, Machine, Stamped, Stream, event_kind, runner,
     service_id,
 };
 use serde::Deserialize;
-use serde_json::json;
 
 use crate::{Controller, ControllerConfig, ControllerSettings, PidController};
 
@@ -227,7 +227,7 @@ fn init_tracing() {
 
 /// The built-in controller service of the config's machine (`maglev controller`):
 /// the cone machine's PID, the MB motor's velocity feedback.
-pub fn run_builtin(opts: &ControllerOptions) -> Result<ServiceStats> {
+pub fn run_builtin(opts: &ControllerOptions) -> Result<ControllerStats> {
     match maglev_plant::registry::machine_of(opts.config.as_deref())? {
         MachineKind::Cone => run::<Cone, ControllerConfig, _, _>(opts, runner::BUILTIN, |s| {
             PidController::new(s.controller).context("building the controller")
@@ -250,7 +250,7 @@ pub fn run<M, CC, C, F>(
     opts: &ControllerOptions,
     runner_kind: u32,
     build: F,
-) -> Result<ServiceStats>
+) -> Result<ControllerStats>
 where
     M: Machine,
     CC: ControllerSettings,
@@ -498,25 +498,19 @@ where
         [frames, 0, 0, 0],
     );
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
-    let mut extra = serde_json::Map::new();
-    extra.insert("frames_skipped".into(), json!(skipped));
-    extra.insert(
-        "stopped_because".into(),
-        json!(plant_died.map(|pid| format!("the plant (pid {pid}) ended (exited or died)"))),
-    );
-    extra.insert(
-        "plant_death_seen_unix_s".into(),
-        json!(plant_watch.as_ref().and_then(|w| w.died_at_unix_s())),
-    );
-    extra.insert("send_failures".into(), json!(send_failures));
-    extra.insert("mode".into(), json!(run.mode.as_str()));
-    extra.insert("runner".into(), json!(runner::name(runner_kind)));
-    extra.insert("controller_name".into(), json!(controller.name()));
-    extra.insert(
-        "command_publisher_id".into(),
-        json!(format!("{:032x}", hello.publisher_id())),
-    );
-    let stats = ServiceStats {
+    let extra = ControllerFigures {
+        frames_skipped: skipped,
+        stopped_because: plant_died
+            .map(|pid| format!("the plant (pid {pid}) ended (exited or died)")),
+        plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
+        send_failures,
+        mode: run.mode.as_str().into(),
+        runner: runner::name(runner_kind).into(),
+        controller_name: controller.name().into(),
+        command_publisher_id: format!("{:032x}", hello.publisher_id()),
+        ..ControllerFigures::default()
+    };
+    let stats = ControllerStats {
         service: "controller".into(),
         pid: std::process::id(),
         rt: grant,

@@ -14,8 +14,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::RunSection;
+pub use maglev_runtime::stats::{FlightFile, FlightReport};
 use maglev_types::{Event, Machine, Stamped, event_kind, service_id};
-use serde::Serialize;
 
 use crate::{LoggerConfig, Recorder};
 
@@ -51,32 +51,6 @@ impl<T: Copy + Default> Ring<T> {
         let older: &[T] = if self.full { older } else { &[] };
         older.iter().chain(newer.iter())
     }
-}
-
-/// One file the flight recorder wrote.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FlightFile {
-    /// File name in `DIR/flight/`.
-    pub file: String,
-    /// Tick of the anomaly that opened it.
-    pub tick: u64,
-    /// What it was.
-    pub anomaly: &'static str,
-    /// Last tick it covers (the capture was extended by later anomalies).
-    pub until_tick: u64,
-}
-
-/// What the logger reports of its flight recorder.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct FlightReport {
-    /// Seconds kept before and recorded after each anomaly.
-    pub window_s: f64,
-    /// The files written.
-    pub files: Vec<FlightFile>,
-    /// Anomalies seen.
-    pub anomalies: u64,
-    /// Anomalies that opened no file because `flight_recorder_max` were written.
-    pub not_captured: u64,
 }
 
 /// The flight recorder of a logger, for the streams of the machine `M`.
@@ -203,7 +177,7 @@ impl<M: Machine> Flight<M> {
         self.report.files.push(FlightFile {
             file,
             tick,
-            anomaly: kind,
+            anomaly: kind.to_string(),
             until_tick: until,
         });
         // A capture is at most four windows long: the window before the first

@@ -27,14 +27,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
 use maglev_runtime::histlog::HistLogs;
+pub use maglev_runtime::stats::StreamLog;
+use maglev_runtime::stats::{LoggedStreams, LoggerFigures, LoggerStats, RecordingReduced};
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt, watchdog};
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt, watchdog};
 use maglev_types::{
     Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc, Stamped, Stream, event_kind,
     service_id,
 };
 use serde::{Deserialize, Serialize};
-use serde_json::json;
 
 pub mod flight;
 
@@ -221,42 +222,6 @@ pub struct LoggerOptions {
     pub stats: Option<PathBuf>,
 }
 
-/// Per-stream bookkeeping: counts, and gaps in the tick sequence.
-#[derive(Debug, Clone, Default)]
-pub struct StreamLog {
-    /// Samples received.
-    pub received: u64,
-    /// Ticks missing between consecutive received samples.
-    pub gaps: u64,
-    /// Samples whose tick did not increase (duplicates, reordering).
-    pub out_of_order: u64,
-    /// First tick seen.
-    pub first: Option<u64>,
-    /// Last tick seen.
-    pub last: Option<u64>,
-}
-
-impl StreamLog {
-    /// Accounts for a sample of tick `t`.
-    #[inline]
-    pub fn see(&mut self, t: u64) {
-        self.received += 1;
-        match self.last {
-            Some(l) if t > l => self.gaps += t - l - 1,
-            Some(_) => self.out_of_order += 1,
-            None => self.first = Some(t),
-        }
-        if self.last.is_none_or(|l| t > l) {
-            self.last = Some(t);
-        }
-    }
-
-    fn json(&self) -> serde_json::Value {
-        json!({"received": self.received, "gaps": self.gaps, "out_of_order": self.out_of_order,
-               "first_tick": self.first, "last_tick": self.last})
-    }
-}
-
 /// Topics of the MCAP channels.
 pub mod topics {
     /// Sensor frames.
@@ -402,14 +367,14 @@ const PLANT_GONE_GRACE_NS: u64 = 300_000_000;
 
 /// Runs the logger until SIGINT/SIGTERM (or shortly after the plant's death), then
 /// drains, finishes the MCAP and reports.
-pub fn run(opts: &LoggerOptions) -> Result<ServiceStats> {
+pub fn run(opts: &LoggerOptions) -> Result<LoggerStats> {
     let kind = maglev_runtime::validate::machine_of(opts.config.as_deref())?;
     maglev_types::with_machine!(kind, M => run_machine::<M>(opts))
 }
 
 /// [`run`] for the streams of the machine `M`: the logger knows a machine only
 /// through its wire types' field tables.
-pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
+pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
@@ -470,7 +435,6 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
         StreamLog::default(),
         StreamLog::default(),
     );
-    let mut truth_skipped = 0u64;
     let poll_ns = cfg.poll_us.max(50) * 1000;
     let flush_ns = cfg.flush_ms.max(10) * 1_000_000;
     let mut timer = PeriodicTimer::new(now_ns(), poll_ns, file.rt.logger.wait);
@@ -481,11 +445,11 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
     let mut passes = 0u64;
     let mut max_batch = 0u64;
     let mut flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
-    let mut drain = |rec: &mut Recorder,
-                     fl: &mut Option<flight::Flight<M>>,
-                     sl: &mut StreamLog,
-                     cl: &mut StreamLog,
-                     tl: &mut StreamLog|
+    let drain = |rec: &mut Recorder,
+                 fl: &mut Option<flight::Flight<M>>,
+                 sl: &mut StreamLog,
+                 cl: &mut StreamLog,
+                 tl: &mut StreamLog|
      -> Result<u64> {
         let mut n = 0;
         while let Some(s) = ipc::receive(&st_sub)? {
@@ -514,6 +478,8 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
                 if every == 1 {
                     rec.last_full_rate[0] = tick;
                 }
+            } else {
+                sl.not_recorded += 1;
             }
             n += 1;
         }
@@ -528,6 +494,8 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
                 if every == 1 {
                     rec.last_full_rate[1] = tick;
                 }
+            } else {
+                cl.not_recorded += 1;
             }
             n += 1;
         }
@@ -545,7 +513,7 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
             if every != 0 && tick.is_multiple_of(truth_every) {
                 rec.write(2, tick * period_ns, t.publish_time_ns(), &t)?;
             } else {
-                truth_skipped += 1;
+                tl.not_recorded += 1;
             }
             n += 1;
         }
@@ -713,45 +681,34 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<ServiceStats> {
         .finish()
         .with_context(|| format!("finishing {}", mcap_path.display()))?;
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
-    let mut extra = serde_json::Map::new();
-    extra.insert(
-        "streams".into(),
-        json!({"sensor": sl.json(), "command": cl.json(), "truth": tl.json()}),
-    );
     if let Some((pid, _)) = plant_died {
         tracing::warn!("logger: the plant (pid {pid}) ended (exited or died); stopped recording");
     }
-    extra.insert(
-        "stopped_because".into(),
-        json!(plant_died.map(|(pid, _)| format!("the plant (pid {pid}) ended (exited or died)"))),
-    );
-    extra.insert(
-        "plant_death_seen_unix_s".into(),
-        json!(plant_watch.as_ref().and_then(|w| w.died_at_unix_s())),
-    );
-    extra.insert("truth_every".into(), json!(truth_every));
-    extra.insert(
-        "truth_not_recorded_by_decimation".into(),
-        json!(truth_skipped),
-    );
-    extra.insert("messages_written".into(), json!(written));
-    extra.insert("send_failures".into(), json!(send_failures));
-    extra.insert(
-        "flight_recorder".into(),
-        json!(flight.as_ref().map(|f| f.report())),
-    );
-    extra.insert(
-        "recording_reduced".into(),
-        json!(
-            reduced
-                .iter()
-                .map(|(t, e, b)| json!({"last_full_rate_tick": t, "every": e, "bytes": b}))
-                .collect::<Vec<_>>()
-        ),
-    );
-    extra.insert("max_samples_per_pass".into(), json!(max_batch));
-    extra.insert("mcap".into(), json!(mcap_path.display().to_string()));
-    let stats = ServiceStats {
+    let extra = LoggerFigures {
+        streams: LoggedStreams {
+            sensor: sl,
+            command: cl,
+            truth: tl,
+        },
+        stopped_because: plant_died
+            .map(|(pid, _)| format!("the plant (pid {pid}) ended (exited or died)")),
+        plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
+        truth_every,
+        messages_written: written,
+        send_failures,
+        flight_recorder: flight.as_ref().map(|f| f.report().clone()),
+        recording_reduced: reduced
+            .iter()
+            .map(|&(last_full_rate_tick, every, bytes)| RecordingReduced {
+                last_full_rate_tick,
+                every,
+                bytes,
+            })
+            .collect(),
+        max_samples_per_pass: max_batch,
+        mcap: mcap_path.display().to_string(),
+    };
+    let stats = LoggerStats {
         service: "logger".into(),
         pid: std::process::id(),
         rt: grant,

@@ -331,7 +331,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
         cfg,
         mcap,
         mcap_problem,
-        stats: RunFolder::read_stats(dir),
+        stats: crate::run_report::StatsFiles::read(dir),
         hists,
         launcher,
         bridge,
@@ -596,17 +596,20 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
 }
 
 fn lost_table(m: &mut String, r: &Value) {
-    let _ = writeln!(m, "| stream | recorded | lost |\n| --- | --- | --- |");
+    let _ = writeln!(
+        m,
+        "| stream | recorded | left out on purpose | lost |\n| --- | --- | --- | --- |"
+    );
     for s in ["sensor", "command", "truth"] {
         let _ = writeln!(
             m,
-            "| {s} | {} | {} |",
-            r["recorded_by_stream"][s], r["lost_by_stream"][s]
+            "| {s} | {} | {} | {} |",
+            r["recorded_by_stream"][s], r["not_recorded_by_stream"][s], r["lost_by_stream"][s]
         );
     }
     let _ = writeln!(
         m,
-        "\nTotal lost: **{}** (published by the producer minus recorded; truth counted against every {} tick(s)). Counts: {}.",
+        "\nTotal lost: **{}** (published by the producer, less recorded, less left out on purpose: the truth decimation, every {} tick(s), and a disk budget's cut). Counts: {}.",
         r["lost_samples"],
         r["truth_every"],
         r["source"]["losses"].as_str().unwrap_or("?")

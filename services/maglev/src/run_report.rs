@@ -21,7 +21,9 @@ use hdrhistogram::Histogram;
 use maglev_runtime::Percentiles;
 use maglev_runtime::config::Mode;
 use maglev_runtime::histlog::percentiles;
-use maglev_runtime::stats::ServiceStats;
+use maglev_runtime::stats::{
+    ControllerStats, LoggerStats, PlantFigures, PlantStats, ServiceStats, StreamLog,
+};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -358,6 +360,9 @@ pub struct RunReport {
     pub lost_by_stream: StreamCounts,
     /// Recorded per stream (null: unknown).
     pub recorded_by_stream: StreamCounts,
+    /// Received by the logger but left out of the recording on purpose (the truth
+    /// decimation, the disk budget), per stream (null: unknown).
+    pub not_recorded_by_stream: StreamCounts,
     /// Truth recorded every N ticks.
     pub truth_every: u64,
     /// Messages per MCAP topic.
@@ -395,7 +400,7 @@ pub struct RunFolder {
     /// Why the recording was not used, if it exists.
     pub mcap_problem: Option<String>,
     /// The services' final statistics files.
-    pub stats: BTreeMap<String, ServiceStats>,
+    pub stats: StatsFiles,
     /// Whole-run histograms `(service, name)`.
     pub hists: BTreeMap<(String, String), Histogram<u64>>,
     /// launcher.json.
@@ -411,18 +416,54 @@ impl RunFolder {
             .get(&(svc.to_string(), name.to_string()))
             .map(percentiles)
     }
+}
 
-    /// Reads the final statistics file of each service in `dir`; an unreadable one
-    /// counts as missing.
-    pub fn read_stats(dir: &Path) -> BTreeMap<String, ServiceStats> {
-        SERVICES
-            .iter()
-            .filter_map(|s| {
-                ServiceStats::read(&dir.join(format!("{s}.json")))
-                    .ok()
-                    .map(|st| (s.to_string(), st))
-            })
-            .collect()
+/// The services' final statistics files, each read as its own typed record.
+#[derive(Debug, Clone, Default)]
+pub struct StatsFiles {
+    /// `plant.json`.
+    pub plant: Option<PlantStats>,
+    /// `controller.json`.
+    pub controller: Option<ControllerStats>,
+    /// `logger.json`.
+    pub logger: Option<LoggerStats>,
+}
+
+impl StatsFiles {
+    /// Reads the final statistics file of each service in `dir`. A missing one is
+    /// missing; one that is not its service's record counts as missing too, and
+    /// says so on the console, naming the file and the field.
+    pub fn read(dir: &Path) -> StatsFiles {
+        StatsFiles {
+            plant: read_one(dir, "plant"),
+            controller: read_one(dir, "controller"),
+            logger: read_one(dir, "logger"),
+        }
+    }
+
+    /// The common part of the file of service `svc`.
+    pub fn common(&self, svc: &str) -> Option<ServiceStats<()>> {
+        match svc {
+            "plant" => self.plant.as_ref().map(ServiceStats::common),
+            "controller" => self.controller.as_ref().map(ServiceStats::common),
+            "logger" => self.logger.as_ref().map(ServiceStats::common),
+            _ => None,
+        }
+    }
+}
+
+fn read_one<X: serde::de::DeserializeOwned>(dir: &Path, svc: &str) -> Option<ServiceStats<X>> {
+    let path = dir.join(format!("{svc}.json"));
+    match ServiceStats::read(&path) {
+        Ok(s) => Some(s),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            tracing::warn!(
+                "{} is not the {svc}'s statistics record ({e}): ignored",
+                path.display()
+            );
+            None
+        }
     }
 }
 
@@ -443,8 +484,8 @@ impl RunReport {
     pub fn build(f: &RunFolder) -> RunReport {
         let empty = McapSummary::default();
         let m = f.mcap.as_ref().unwrap_or(&empty);
-        let plant_file = f.stats.get("plant");
-        let pe = |k: &str| plant_file.and_then(|p| p.extra.get(k)).cloned();
+        let plant_file = f.stats.plant.as_ref();
+        let pf = plant_file.map(|p| &p.extra);
         // The plant's loop statistics in the recording: its final ones, or its last
         // ones (up to a second old) if it died.
         let plant_rec = m.stats.get("plant");
@@ -461,8 +502,7 @@ impl RunReport {
             seed: f.cfg.run.seed,
             ticks_requested: f.cfg.run.ticks,
             interrupted: f.launcher.interrupted
-                || (!f.launcher.ended_by_supervisor
-                    && pe("interrupted").and_then(|v| v.as_bool()) == Some(true)),
+                || (!f.launcher.ended_by_supervisor && pf.is_some_and(|p| p.interrupted)),
             safe_state_after_ticks: f.cfg.run.safe_state_after_ticks,
             limits: machine
                 .excursions
@@ -491,19 +531,17 @@ impl RunReport {
         };
 
         // --- verdict, maxima, simulated time -------------------------------------
-        let non_finite = pe("non_finite_at_tick")
-            .and_then(|v| v.as_u64())
-            .or_else(|| {
-                m.first_plant_events
-                    .get("non_finite_state")
-                    .and_then(|e| u(&e["tick"]))
-            });
+        let non_finite = pf.and_then(|p| p.non_finite_at_tick).or_else(|| {
+            m.first_plant_events
+                .get("non_finite_state")
+                .and_then(|e| u(&e["tick"]))
+        });
         r.non_finite_at_tick = non_finite;
         let (maxima, plant_ticks, finished) = if let Some(p) = plant_file {
             r.source.verdict = "plant.json (the plant's final statistics)".into();
             let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
             for (v, e) in mx.iter_mut().zip(machine.excursions) {
-                *v = pe(e.name).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+                *v = p.extra.excursion(e.name);
             }
             (mx, Some(p.ticks), true)
         } else if let Some(s) = plant_rec {
@@ -552,13 +590,13 @@ impl RunReport {
         r.simulated_s = plant_ticks.map(|t| t as f64 * period);
 
         // --- touchdown ---------------------------------------------------------------
-        let contacts = pe("touchdowns").and_then(|v| v.as_u64()).or_else(|| {
+        let contacts = pf.map(|p| p.touchdowns).or_else(|| {
             m.last_plant_events
                 .get("touchdown")
                 .and_then(|e| u(&e["a"][0]))
                 .or(simulated.then_some(0).filter(|_| f.mcap.is_some()))
         });
-        let contact_ticks = pe("touchdown_ticks").and_then(|v| v.as_u64());
+        let contact_ticks = pf.map(|p| p.touchdown_ticks);
         r.touchdown = TouchdownReport {
             contacts,
             contact_ticks,
@@ -588,27 +626,25 @@ impl RunReport {
             ));
         }
         let rec_u = |k: &str| plant_rec.and_then(|s| u(&s[k]));
-        let pick = |file_key: &str, rec_key: &str| {
-            pe(file_key)
-                .and_then(|v| v.as_u64())
-                .or_else(|| rec_u(rec_key))
-        };
-        r.stale_ticks = pick("stale_ticks", "stale_ticks");
-        r.safe_state_ticks = pick("safe_state_ticks", "safe_state_ticks");
+        // The plant's file, else its recorded loop statistics (the same counters).
+        let pick =
+            |file: fn(&PlantFigures) -> u64, rec_key: &str| pf.map(file).or_else(|| rec_u(rec_key));
+        r.stale_ticks = pick(|p| p.stale_ticks, "stale_ticks");
+        r.safe_state_ticks = pick(|p| p.safe_state_ticks, "safe_state_ticks");
         r.commands = CommandCounts {
-            rejected: pick("rejected_commands", "rejected_commands"),
-            invalid: pick("invalid_commands", "invalid_commands"),
-            clamped: pick("clamped_commands", "clamped_commands"),
-            future_tick: pick("future_tick_commands", "future_tick_commands"),
+            rejected: pick(|p| p.rejected_commands, "rejected_commands"),
+            invalid: pick(|p| p.invalid_commands, "invalid_commands"),
+            clamped: pick(|p| p.clamped_commands, "clamped_commands"),
+            future_tick: pick(|p| p.future_tick_commands, "future_tick_commands"),
         };
-        let digest = pe("digest")
-            .as_ref()
-            .and_then(digest_of)
+        let digest = pf
+            .map(|p| p.digest.clone())
+            .filter(|d| !d.is_empty())
             .or_else(|| plant_rec.and_then(|s| digest_of(&s["digest"])));
         r.digest = digest.clone().filter(|_| f.cfg.run.mode == Mode::Lockstep);
         r.trajectory_digest = digest;
-        r.wall_s = pe("wall_s")
-            .and_then(|v| v.as_f64())
+        r.wall_s = pf
+            .map(|p| p.wall_s)
             .or_else(|| {
                 let end = plant_rec.and_then(|s| u(&s["publish_time_ns"]))?;
                 let start = m
@@ -624,37 +660,37 @@ impl RunReport {
         };
 
         // --- controller ----------------------------------------------------------
-        let ctl = pe("controller").unwrap_or(Value::Null);
+        let ctl = pf.map(|p| &p.controller);
         let bound_ev = m.last_plant_events.get("controller_bound");
         r.controller = ControllerReport {
-            bound: !ctl.is_null() || bound_ev.is_some() || f.launcher.controller_bound,
-            pid: u(&ctl["pid"])
+            bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,
+            pid: ctl
+                .map(|c| u64::from(c.pid))
                 .or_else(|| bound_ev.and_then(|b| b["value"].as_f64()).map(|v| v as u64)),
-            runner: ctl["runner"]
-                .as_u64()
-                .or_else(|| bound_ev.and_then(|b| u(&b["a"][0])))
-                .and_then(|r| u32::try_from(r).ok())
-                .map(|r| maglev_types::runner::name(r).to_string())
-                .or_else(|| ctl["runner"].as_str().map(str::to_string)),
-            contract_version: u(&ctl["contract_version"])
+            runner: ctl.map(|c| c.runner.clone()).or_else(|| {
+                bound_ev
+                    .and_then(|b| u(&b["a"][0]))
+                    .and_then(|r| u32::try_from(r).ok())
+                    .map(|r| maglev_types::runner::name(r).to_string())
+            }),
+            contract_version: ctl
+                .map(|c| u64::from(c.contract_version))
                 .or_else(|| bound_ev.and_then(|b| u(&b["a"][1]))),
-            lost_at_tick: u(&ctl["lost_at_tick"]).or_else(|| {
+            lost_at_tick: ctl.and_then(|c| c.lost_at_tick).or_else(|| {
                 m.first_plant_events
                     .get("controller_lost")
                     .and_then(|l| u(&l["tick"]))
             }),
             placement: f.launcher.controller_placement.clone(),
             restarts: f.launcher.restarts.len() as u64,
-            bindings: pe("bindings").and_then(|v| v.as_u64()).unwrap_or_else(|| {
+            bindings: ctl.map(|c| c.bindings).unwrap_or_else(|| {
                 m.events
                     .get("plant")
                     .and_then(|e| e.get("controller_bound"))
                     .copied()
                     .unwrap_or(0)
             }),
-            relevitation_s: pe("relevitation_s")
-                .and_then(|v| serde_json::from_value(v).ok())
-                .unwrap_or_default(),
+            relevitation_s: pf.map(|p| p.relevitation_s.clone()).unwrap_or_default(),
             bridged: None,
         };
         // The bound process is a bridge if a bridge said so with this pid.
@@ -686,7 +722,8 @@ impl RunReport {
         let mut from_hlog = 0;
         let mut from_file = 0;
         for svc in SERVICES {
-            let file = f.stats.get(svc);
+            let common = f.stats.common(svc);
+            let file = common.as_ref();
             let rec = m.stats.get(svc);
             let start = m.starts.get(svc);
             if file.is_none() && rec.is_none() && start.is_none() {
@@ -782,95 +819,296 @@ impl RunReport {
             (0, _) => "the statistics files (p50/p99/p99.9/max only; no .hlog)".into(),
             _ => "*.hlog, and the statistics files where a .hlog is missing".into(),
         };
-        let pl = |n: &str, file_key: &str| {
-            f.pct("plant", n).or_else(|| {
-                pe(file_key).and_then(|v| serde_json::from_value::<Percentiles>(v).ok())
-            })
+        let pl = |n: &str, file: fn(&PlantFigures) -> Percentiles| {
+            f.pct("plant", n).or_else(|| pf.map(file))
         };
         r.closed_loop = ClosedLoop {
-            sensor_to_command_ns: pl("latency", "sensor_to_command_ns"),
-            frame_to_command_publish_ns: pl("response", "frame_to_command_publish_ns"),
-            command_hop_ns: pl("hop", "command_hop_ns"),
+            sensor_to_command_ns: pl("latency", |p| p.sensor_to_command_ns),
+            frame_to_command_publish_ns: pl("response", |p| p.frame_to_command_publish_ns),
+            command_hop_ns: pl("hop", |p| p.command_hop_ns),
             controller_compute_ns: f
                 .pct("controller", "exec")
-                .or_else(|| f.stats.get("controller").map(|c| c.exec_ns)),
+                .or_else(|| f.stats.controller.as_ref().map(|c| c.exec_ns)),
         };
 
-        // --- losses: the producers' own counts against what was recorded --------
+        r.losses(f, m, plant_rec);
+        r
+    }
+}
+
+impl RunReport {
+    /// The one count of lost samples, per stream: published by the producer
+    /// (plant.json, controller.json; else their last loop statistics) minus
+    /// recorded in run.mcap minus what the logger left out on purpose (the truth
+    /// decimation, the disk budget: its `not_recorded`, logger.json). Without
+    /// logger.json, the truth decimation is taken from the config and a disk
+    /// budget's cut counts as lost (the source says so). Without a recording, the
+    /// logger's received counts stand in for it.
+    fn losses(&mut self, f: &RunFolder, m: &McapSummary, plant_rec: Option<&Value>) {
+        let rec_u = |k: &str| plant_rec.and_then(|s| u(&s[k]));
+        let pf = f.stats.plant.as_ref().map(|p| &p.extra);
         let mut published_from = Vec::new();
-        let frames = pe("frames_published")
-            .and_then(|v| v.as_u64())
-            .map(|v| (v, "plant.json"))
+        let frames = pf
+            .map(|p| (p.frames_published, "plant.json"))
             .or_else(|| rec_u("published").map(|v| (v, "the plant's last loop statistics")));
-        let truths = pe("truth_published")
-            .and_then(|v| v.as_u64())
+        let truths = pf
+            .map(|p| p.truth_published)
             .or_else(|| rec_u("published_aux"));
-        let ctl_file = f.stats.get("controller");
-        let commands = ctl_file.map(|c| (c.ticks, "controller.json")).or_else(|| {
-            m.stats
-                .get("controller")
-                .and_then(|s| u(&s["published"]))
-                .map(|v| (v, "the controller's loop statistics"))
-        });
-        if let Some((_, src)) = frames {
-            published_from.push(src);
-        }
-        if let Some((_, src)) = commands {
-            published_from.push(src);
-        }
-        let logger_streams = f
+        let commands = f
             .stats
-            .get("logger")
-            .and_then(|l| l.extra.get("streams"))
-            .cloned()
-            .unwrap_or(Value::Null);
+            .controller
+            .as_ref()
+            .map(|c| (c.ticks, "controller.json"))
+            .or_else(|| {
+                m.stats
+                    .get("controller")
+                    .and_then(|s| u(&s["published"]))
+                    .map(|v| (v, "the controller's loop statistics"))
+            });
+        for (_, src) in [frames, commands].into_iter().flatten() {
+            published_from.push(src);
+        }
+        let logged = f.stats.logger.as_ref().map(|l| l.extra.streams);
+        let pick = |g: fn(&StreamLog) -> u64| {
+            logged.map(|s| StreamCounts {
+                sensor: Some(g(&s.sensor)),
+                command: Some(g(&s.command)),
+                truth: Some(g(&s.truth)),
+            })
+        };
         let (recorded, recorded_from) = if f.mcap.is_some() {
             let cnt = |t: &str| Some(m.counts.get(t).copied().unwrap_or(0));
+            let counts = StreamCounts {
+                sensor: cnt(maglev_logger::topics::SENSOR),
+                command: cnt(maglev_logger::topics::COMMAND),
+                truth: cnt(maglev_logger::topics::TRUTH),
+            };
+            (counts, "messages in run.mcap")
+        } else if let Some(received) = pick(|s| s.received.saturating_sub(s.not_recorded)) {
             (
-                StreamCounts {
-                    sensor: cnt(maglev_logger::topics::SENSOR),
-                    command: cnt(maglev_logger::topics::COMMAND),
-                    truth: cnt(maglev_logger::topics::TRUTH),
-                },
-                "messages in run.mcap",
-            )
-        } else if !logger_streams.is_null() {
-            let g = |s: &str| u(&logger_streams[s]["received"]);
-            (
-                StreamCounts {
-                    sensor: g("sensor"),
-                    command: g("command"),
-                    truth: g("truth"),
-                },
-                "the logger's received counts (logger.json)",
+                received,
+                "the logger's received counts less those it left out (logger.json)",
             )
         } else {
             (StreamCounts::default(), "nothing recorded")
         };
-        let every = r.truth_every;
-        let lost = |p: Option<u64>, rec: Option<u64>| match (p, rec) {
-            (Some(p), Some(rc)) => Some(p.saturating_sub(rc)),
+        let every = self.truth_every;
+        let left_out = pick(|s| s.not_recorded).unwrap_or(StreamCounts {
+            sensor: Some(0),
+            command: Some(0),
+            truth: truths.map(|t| t - t / every),
+        });
+        let lost = |p: Option<u64>, rec: Option<u64>, out: Option<u64>| match (p, rec, out) {
+            (Some(p), Some(rc), Some(o)) => Some(p.saturating_sub(rc).saturating_sub(o)),
             _ => None,
         };
-        r.lost_by_stream = StreamCounts {
-            sensor: lost(frames.map(|x| x.0), recorded.sensor),
-            command: lost(commands.map(|x| x.0), recorded.command),
-            truth: lost(truths.map(|t| t / every), recorded.truth),
+        self.lost_by_stream = StreamCounts {
+            sensor: lost(frames.map(|x| x.0), recorded.sensor, left_out.sensor),
+            command: lost(commands.map(|x| x.0), recorded.command, left_out.command),
+            truth: lost(truths, recorded.truth, left_out.truth),
         };
-        let l = &r.lost_by_stream;
-        r.lost_samples = match (l.sensor, l.command, l.truth) {
+        let l = &self.lost_by_stream;
+        self.lost_samples = match (l.sensor, l.command, l.truth) {
             (Some(a), Some(b), Some(t)) => Some(a + b + t),
             _ => None,
         };
-        r.recorded_by_stream = recorded;
-        r.source.losses = if published_from.is_empty() {
-            format!("unknown: no producer counts; recorded: {recorded_from}")
+        let nothing_recorded = recorded.sensor.is_none();
+        self.recorded_by_stream = recorded;
+        self.not_recorded_by_stream = left_out;
+        let left_out_from = if logged.is_some() {
+            "left out on purpose: the logger's count (logger.json)"
         } else {
+            "left out on purpose: the truth decimation of the config (no logger.json: a disk budget's cut counts as lost)"
+        };
+        self.source.losses = if published_from.is_empty() {
+            format!("unknown: no producer counts; recorded: {recorded_from}")
+        } else if nothing_recorded {
             format!(
                 "published: {}; recorded: {recorded_from}",
                 published_from.join(", ")
             )
+        } else {
+            format!(
+                "published: {}; recorded: {recorded_from}; {left_out_from}",
+                published_from.join(", ")
+            )
         };
-        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use maglev_runtime::config::Mode;
+    use maglev_runtime::stats::{
+        BoundController, ControllerFigures, LoggerFigures, PlantFigures, StreamLog,
+    };
+
+    use super::*;
+
+    fn pct(base: u64) -> Percentiles {
+        Percentiles {
+            count: 10,
+            p50: base,
+            p90: base + 1,
+            p99: base + 2,
+            p999: base + 3,
+            p9999: base + 4,
+            max: base + 5,
+            min: base - 1,
+        }
+    }
+
+    fn stats<X>(service: &str, pid: u32, ticks: u64, extra: X) -> ServiceStats<X> {
+        ServiceStats {
+            service: service.into(),
+            pid,
+            rt: Default::default(),
+            ticks,
+            deadline_misses: u64::from(pid) + 1,
+            overruns: u64::from(pid) + 2,
+            period_jitter_ns: pct(u64::from(pid) * 10),
+            exec_ns: pct(u64::from(pid) * 100),
+            extra,
+        }
+    }
+
+    /// A lockstep run folder of the default config, no recording, with every
+    /// figure of the three statistics files set to a distinct value.
+    fn folder() -> RunFolder {
+        let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/default.toml");
+        let req = crate::launcher::RunRequest {
+            config: Some(config),
+            mode: Some(Mode::Lockstep),
+            ticks: Some(1000),
+            ..Default::default()
+        };
+        let cfg = crate::launcher::resolve(&req).unwrap();
+        let names: Vec<&str> = cfg
+            .machine
+            .desc()
+            .excursions
+            .iter()
+            .map(|e| e.name)
+            .collect();
+        let plant = PlantFigures {
+            digest: "ab".repeat(32),
+            wall_s: 0.25,
+            stale_ticks: 17,
+            safe_state_ticks: 3,
+            controller: BoundController {
+                pid: 42,
+                runner: "rust-sdk".into(),
+                contract_version: 3,
+                lost_at_tick: Some(600),
+                bindings: 2,
+                ..Default::default()
+            },
+            frames_published: 1000,
+            truth_published: 1000,
+            rejected_commands: 4,
+            invalid_commands: 5,
+            clamped_commands: 6,
+            future_tick_commands: 7,
+            relevitation_s: vec![0.125],
+            sensor_to_command_ns: pct(1000),
+            frame_to_command_publish_ns: pct(2000),
+            command_hop_ns: pct(3000),
+            touchdowns: 0,
+            touchdown_ticks: 0,
+            excursions: names.iter().map(|n| (n.to_string(), Some(1e-6))).collect(),
+            ..Default::default()
+        };
+        let log = |received, not_recorded| StreamLog {
+            received,
+            not_recorded,
+            ..Default::default()
+        };
+        let logger = LoggerFigures {
+            streams: maglev_runtime::stats::LoggedStreams {
+                sensor: log(995, 0),
+                command: log(990, 0),
+                truth: log(1000, 900),
+            },
+            truth_every: 10,
+            ..Default::default()
+        };
+        RunFolder {
+            cfg,
+            mcap: None,
+            mcap_problem: None,
+            stats: StatsFiles {
+                plant: Some(stats("plant", 7, 1000, plant)),
+                controller: Some(stats("controller", 8, 990, ControllerFigures::default())),
+                logger: Some(stats("logger", 9, 321, logger)),
+            },
+            hists: BTreeMap::new(),
+            launcher: LauncherRecord::default(),
+            bridge: None,
+        }
+    }
+
+    #[test]
+    fn every_figure_comes_from_the_file_it_was_written_to() {
+        let r = RunReport::build(&folder());
+        assert_eq!(r.mode, "lockstep");
+        assert_eq!(r.ticks_requested, 1000);
+        assert_eq!(r.stable, Some(true));
+        assert_eq!(r.simulated_s, Some(0.1));
+        assert_eq!(r.wall_s, Some(0.25));
+        assert_eq!(r.digest.as_deref(), Some("ab".repeat(32).as_str()));
+        assert_eq!((r.stale_ticks, r.safe_state_ticks), (Some(17), Some(3)));
+        let c = &r.commands;
+        let counts = (c.rejected, c.invalid, c.clamped, c.future_tick);
+        assert_eq!(counts, (Some(4), Some(5), Some(6), Some(7)));
+        let ctl = &r.controller;
+        assert!(ctl.bound);
+        assert_eq!((ctl.pid, ctl.contract_version), (Some(42), Some(3)));
+        assert_eq!(ctl.runner.as_deref(), Some("rust-sdk"));
+        assert_eq!((ctl.lost_at_tick, ctl.bindings), (Some(600), 2));
+        assert_eq!(ctl.relevitation_s, [0.125]);
+        assert_eq!(r.touchdown.contacts, Some(0));
+        for e in &r.excursions {
+            assert_eq!(e.max, Some(1e-6), "{}", e.name);
+        }
+        for (svc, pid) in [("plant", 7), ("controller", 8), ("logger", 9)] {
+            let s = r.services[svc].as_ref().unwrap();
+            assert_eq!(s.pid, Some(pid), "{svc}");
+            assert_eq!(s.deadline_misses, Some(pid + 1), "{svc}");
+            assert_eq!(s.overruns, Some(pid + 2), "{svc}");
+            assert_eq!(s.period_jitter_ns, Some(pct(pid * 10)), "{svc}");
+            assert_eq!(s.exec_ns, Some(pct(pid * 100)), "{svc}");
+            assert!(s.final_stats, "{svc}");
+        }
+        let l = &r.closed_loop;
+        assert_eq!(l.sensor_to_command_ns, Some(pct(1000)));
+        assert_eq!(l.frame_to_command_publish_ns, Some(pct(2000)));
+        assert_eq!(l.command_hop_ns, Some(pct(3000)));
+        assert_eq!(l.controller_compute_ns, Some(pct(800)));
+    }
+
+    #[test]
+    fn lost_is_published_less_recorded_less_left_out_on_purpose() {
+        let r = RunReport::build(&folder());
+        // No recording: recorded = received less left out (995, 990, 100).
+        let rec = &r.recorded_by_stream;
+        assert_eq!(
+            (rec.sensor, rec.command, rec.truth),
+            (Some(995), Some(990), Some(100))
+        );
+        let out = &r.not_recorded_by_stream;
+        assert_eq!(
+            (out.sensor, out.command, out.truth),
+            (Some(0), Some(0), Some(900))
+        );
+        let lost = &r.lost_by_stream;
+        assert_eq!(
+            (lost.sensor, lost.command, lost.truth),
+            (Some(5), Some(0), Some(0))
+        );
+        assert_eq!(r.lost_samples, Some(5));
+        // Without the logger's file nothing can be called lost or not.
+        let mut f = folder();
+        f.stats.logger = None;
+        assert_eq!(RunReport::build(&f).lost_samples, None);
     }
 }

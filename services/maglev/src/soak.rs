@@ -30,6 +30,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use maglev_runtime::Mode;
 use maglev_runtime::config::RestartPolicy;
+use maglev_runtime::stats::{
+    ControllerStats, FlightReport, LoggerStats, PlantStats, RecordingReduced, ServiceStats,
+};
 use maglev_types::{Event, LoopStats, Stream, event_kind, service_id};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
@@ -149,10 +152,11 @@ pub struct Row {
     pub ticks: u64,
     /// Plant safe-state ticks in the row.
     pub safe_state_ticks: u64,
-    /// Sensor frames and truth samples the logger missed in the row (gaps in their
-    /// tick sequences; command gaps are not counted: a realtime controller skips
-    /// frames when it falls behind).
-    pub lost_samples: u64,
+    /// Sensor frames and truth samples missing in the logger's received tick
+    /// sequences in the row, seen live (command gaps are not counted: a realtime
+    /// controller skips frames when it falls behind). A live sign, not the run's
+    /// lost count: that is [`SoakReport::lost_samples`], from the run report.
+    pub gaps: u64,
     /// Chaos faults injected in the row.
     pub faults: u32,
     /// Per service: `plant`, `controller`, `logger`.
@@ -279,12 +283,14 @@ pub struct SoakReport {
     pub run_exit_status: u8,
     /// Bytes in the run folder at the end.
     pub disk_bytes: u64,
-    /// Samples the logger missed over the run.
-    pub lost_samples: u64,
+    /// Samples lost over the run: the run report's one count (`report.json`
+    /// `lost_samples`: published, less recorded, less what the logger left out on
+    /// purpose); null when unknown (no logger, or no producer counts).
+    pub lost_samples: Option<u64>,
     /// The logger's flight recorder: the files it wrote around anomalies.
-    pub flight_recorder: serde_json::Value,
-    /// Where the full-rate recording ended (the disk budget), if it did.
-    pub recording_reduced: serde_json::Value,
+    pub flight_recorder: Option<FlightReport>,
+    /// Each step down of the recording at the disk budget.
+    pub recording_reduced: Vec<RecordingReduced>,
 }
 
 impl SoakReport {
@@ -540,7 +546,7 @@ impl Watch {
             if i == 2 {
                 // Sensor and truth gaps are samples lost; command gaps are mostly
                 // frames a realtime controller skipped, not losses.
-                row.lost_samples = delta(now.gaps[0] + now.gaps[2], then.gaps[0] + then.gaps[2]);
+                row.gaps = delta(now.gaps[0] + now.gaps[2], then.gaps[0] + then.gaps[2]);
             }
             t.row_start = Some(now);
             t.p99 = 0;
@@ -630,12 +636,12 @@ impl Watch {
         let misses = l(0).map_or(0, |s| s.deadline_misses);
         let ticks = l(0).map_or(0, |s| s.tick);
         let p99 = l(0).map_or(0.0, |s| s.interval_p99_jitter_ns as f64 / 1e3);
-        let lost: u64 = l(2).map_or(0, |s| s.gaps[0] + s.gaps[2]);
+        let gaps: u64 = l(2).map_or(0, |s| s.gaps[0] + s.gaps[2]);
         let rss: Vec<String> = (0..3)
             .map(|i| l(i).map_or("-".into(), |s| format!("{:.0}", mib(s.max_rss_kib))))
             .collect();
         let mut m = format!(
-            "ticks {} · misses {misses} · plant p99 {p99:.1} µs · peak RSS {} MiB · lost {lost}",
+            "ticks {} · misses {misses} · plant p99 {p99:.1} µs · peak RSS {} MiB · gaps {gaps}",
             si(ticks),
             rss.join("/")
         );
@@ -670,7 +676,7 @@ fn row_line(r: &Row) -> String {
     let s = |n: &str| r.services.get(n).cloned().unwrap_or_default();
     let (p, c, l) = (s("plant"), s("controller"), s("logger"));
     format!(
-        "{:>7.0} s  ticks {:>9}  misses {:>4}/{:<4}  p99/p99.9/max µs plant {:.1}/{:.1}/{:.0} controller {:.1}/{:.1}/{:.0}  RSS MiB {:.1}/{:.1}/{:.1}  lost {}{}",
+        "{:>7.0} s  ticks {:>9}  misses {:>4}/{:<4}  p99/p99.9/max µs plant {:.1}/{:.1}/{:.0} controller {:.1}/{:.1}/{:.0}  RSS MiB {:.1}/{:.1}/{:.1}  gaps {}{}",
         r.t_s,
         r.ticks,
         p.misses,
@@ -684,7 +690,7 @@ fn row_line(r: &Row) -> String {
         p.rss_kib as f64 / 1024.0,
         c.rss_kib as f64 / 1024.0,
         l.rss_kib as f64 / 1024.0,
-        r.lost_samples,
+        r.gaps,
         if r.faults > 0 {
             format!("  faults {}", r.faults)
         } else {
@@ -794,15 +800,12 @@ impl Reference {
 /// The plant's final tick count and digest from `DIR/plant.json`.
 fn plant_digest(dir: &Path) -> Result<(u64, String)> {
     let path = dir.join("plant.json");
-    let s = maglev_runtime::ServiceStats::read(&path)
-        .with_context(|| format!("reading {}", path.display()))?;
-    let digest = s
-        .extra
-        .get("digest")
-        .and_then(|v| v.as_str())
-        .with_context(|| format!("{} has no digest", path.display()))?
-        .to_string();
-    Ok((s.ticks, digest))
+    let s: PlantStats =
+        ServiceStats::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    if s.extra.digest.is_empty() {
+        bail!("{} has no digest", path.display());
+    }
+    Ok((s.ticks, s.extra.digest))
 }
 
 fn dir_bytes(dir: &Path) -> u64 {
@@ -1023,14 +1026,11 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     let resources = resource_verdict(&watch.rows, warm_up_s);
     let (timing, timing_figures) =
         timing_verdict(a, &cfg, &dir, mode, run_report.interrupted, out)?;
-    let lost_samples = watch.rows.iter().map(|r| r.lost_samples).sum();
-    let logger = maglev_runtime::ServiceStats::read(&dir.join("logger.json")).ok();
-    let logger_extra = |k: &str| {
-        logger
-            .as_ref()
-            .and_then(|l| l.extra.get(k).cloned())
-            .unwrap_or(serde_json::Value::Null)
-    };
+    let lost_samples = run_report.lost_samples;
+    let logger: Option<LoggerStats> = ServiceStats::read(&dir.join("logger.json")).ok();
+    let (flight_recorder, recording_reduced) = logger
+        .map(|l| (l.extra.flight_recorder, l.extra.recording_reduced))
+        .unwrap_or_default();
     let report = SoakReport {
         mode: mode.as_str().to_string(),
         duration_s: a.duration,
@@ -1050,8 +1050,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         run_exit_status,
         disk_bytes: dir_bytes(&dir),
         lost_samples,
-        flight_recorder: logger_extra("flight_recorder"),
-        recording_reduced: logger_extra("recording_reduced"),
+        flight_recorder,
+        recording_reduced,
     };
     write_outputs(&dir, &report)?;
     if a.json {
@@ -1145,8 +1145,8 @@ fn timing_verdict(
     interrupted: bool,
     out: &mut dyn std::io::Write,
 ) -> Result<(Verdict, Timing)> {
-    let plant = maglev_runtime::ServiceStats::read(&dir.join("plant.json")).ok();
-    let ctl = maglev_runtime::ServiceStats::read(&dir.join("controller.json")).ok();
+    let plant: Option<PlantStats> = ServiceStats::read(&dir.join("plant.json")).ok();
+    let ctl: Option<ControllerStats> = ServiceStats::read(&dir.join("controller.json")).ok();
     let ticks = plant.as_ref().map_or(0, |p| p.ticks);
     let misses = plant.as_ref().map_or(0, |p| p.deadline_misses);
     let per_million = |n: u64, of: u64| {
@@ -1294,23 +1294,23 @@ fn summary(r: &SoakReport) -> String {
             r.faults.len()
         );
     }
-    if let Some(files) = r.flight_recorder["files"].as_array() {
+    if let Some(f) = &r.flight_recorder {
         s += &format!(
             "flight recorder {} file{} in flight/ ({} anomalies)\n",
-            files.len(),
-            if files.len() == 1 { "" } else { "s" },
-            r.flight_recorder["anomalies"]
+            f.files.len(),
+            if f.files.len() == 1 { "" } else { "s" },
+            f.anomalies
         );
     }
-    if let Some(first) = r.recording_reduced.as_array().and_then(|a| a.first()) {
+    if let Some(first) = r.recording_reduced.first() {
         s += &format!(
             "disk budget: full rate until tick {}, then every {} ticks\n",
-            first["last_full_rate_tick"], first["every"]
+            first.last_full_rate_tick, first.every
         );
     }
     s += &format!(
-        "lost samples {}; disk used {:.1} MB; run exit status {}\nfiles in {} (soak.md, soak.json, soak-timeline.png)\n",
-        r.lost_samples,
+        "lost samples {} (the run report's count); disk used {:.1} MB; run exit status {}\nfiles in {} (soak.md, soak.json, soak-timeline.png)\n",
+        lost_text(r.lost_samples),
         r.disk_bytes as f64 / 1e6,
         r.run_exit_status,
         r.dir
@@ -1385,18 +1385,18 @@ fn markdown(r: &SoakReport) -> String {
         m += &format!(" cyclictest: {why}.");
     }
     m += &format!(
-        "\n\nLost samples: {}. Disk used: {:.1} MB. The run's own report: report.md (exit status {}).\n\n![timeline](soak-timeline.png)\n\n## Rows\n\n",
-        r.lost_samples,
+        "\n\nLost samples: {} (the run report's count; the rows' gaps are the logger's live sign of them). Disk used: {:.1} MB. The run's own report: report.md (exit status {}).\n\n![timeline](soak-timeline.png)\n\n## Rows\n\n",
+        lost_text(r.lost_samples),
         r.disk_bytes as f64 / 1e6,
         r.run_exit_status
     );
-    m += "| t s | ticks | safe | lost | faults | service | misses | jitter p99 / p99.9 / max µs | RSS MiB | files | minor / major faults | CPU % |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    m += "| t s | ticks | safe | gaps | faults | service | misses | jitter p99 / p99.9 / max µs | RSS MiB | files | minor / major faults | CPU % |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for row in &r.rows {
         for (i, (name, s)) in row.services.iter().enumerate() {
             let lead = if i == 0 {
                 format!(
                     "| {:.0} | {} | {} | {} | {} ",
-                    row.t_s, row.ticks, row.safe_state_ticks, row.lost_samples, row.faults
+                    row.t_s, row.ticks, row.safe_state_ticks, row.gaps, row.faults
                 )
             } else {
                 "| | | | | ".to_string()
@@ -1471,6 +1471,11 @@ fn plot(dir: &Path, r: &SoakReport) -> Result<()> {
     )
     .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
+}
+
+/// A lost-sample count for the console and soak.md ("unknown" when unknown).
+fn lost_text(n: Option<u64>) -> String {
+    n.map_or_else(|| "unknown".into(), |n| n.to_string())
 }
 
 #[cfg(test)]

@@ -30,14 +30,14 @@ use anyhow::{Context, Result, bail};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
 use maglev_runtime::histlog::{HistLog, HistLogs};
 use maglev_runtime::ipc::{Factory, Pub, Sub};
+use maglev_runtime::stats::{BoundController, PlantFigures, PlantStats};
 use maglev_runtime::telemetry::Telemetry;
-use maglev_runtime::{PeriodicTimer, ServiceStats, Termination, ipc, now_ns, rt};
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
 use maglev_types::{
     CanonicalBuf, Described, Event, Handshake, LoopStats, Machine, Stamped, Stream, TruthWire,
     event_kind, fixed_to_string, refusal, runner, service_id,
 };
 use serde::Deserialize;
-use serde_json::json;
 use sha2::{Digest, Sha256};
 
 use crate::model::{Command, Sensor, Truth};
@@ -272,13 +272,13 @@ fn refuse(tel: &mut Telemetry, h: &Handshake, why: u32) {
 
 /// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
 /// stats (also written to `opts.stats`). The config's `machine` picks the model.
-pub fn run(opts: &PlantOptions) -> Result<ServiceStats> {
+pub fn run(opts: &PlantOptions) -> Result<PlantStats> {
     let kind = crate::registry::machine_of(opts.config.as_deref())?;
     crate::with_model!(kind, M => run_model::<M>(opts))
 }
 
 /// [`run`] for the plant model `M`.
-pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<ServiceStats> {
+pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     let mut file = load_file::<M::Config>(opts.config.as_ref())?;
     let r = &mut file.run;
     if let Some(ns) = &opts.namespace {
@@ -545,60 +545,62 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<ServiceStats> {
     }
     let p = hist_logs.finish(vec![jitter, exec, latency, response, hop], ended)?;
     let h = &lp_bound_hello;
-    let mut extra = serde_json::Map::new();
-    for (k, v) in [
-        ("machine", json!(machine.name)),
-        ("mode", json!(run.mode.as_str())),
-        ("namespace", json!(run.namespace)),
-        ("seed", json!(run.seed)),
-        ("ticks_requested", json!(run.ticks)),
-        ("simulated_s", json!(sim_s)),
-        ("wall_s", json!(wall_s)),
-        ("sim_s_per_wall_s", json!(sim_s / wall_s.max(1e-12))),
-        ("digest", json!(digest)),
-        ("stale_ticks", json!(stale_ticks)),
-        ("safe_state_ticks", json!(safe_state_ticks)),
-        (
-            "controller",
-            json!({"pid": h.pid, "runner": runner::name(h.runner), "name": fixed_to_string(&h.runner_name),
-                   "contract_version": h.contract_version,
-                   "command_publisher_id": format!("{:032x}", h.publisher_id()),
-                   "lost_at_tick": first_lost_at.or(controller_lost_at),
-                   "losses": losses, "bindings": bindings}),
-        ),
-        ("bindings", json!(bindings)),
-        ("relevitation_s", json!(relevitations[..n_relevitations])),
-        ("frames_published", json!(frames)),
-        ("truth_published", json!(truths)),
-        ("send_failures", json!(send_failures)),
-        ("commands_received", json!(commands)),
-        ("rejected_commands", json!(rejected.count)),
-        ("invalid_commands", json!(invalid.count)),
-        ("clamped_commands", json!(clamped.count)),
-        ("future_tick_commands", json!(future_tick_commands)),
-        (
-            "refused_announcements_while_running",
-            json!(late_announcements),
-        ),
-        ("sensor_to_command_ns", json!(p[2])),
-        ("frame_to_command_publish_ns", json!(p[3])),
-        ("command_hop_ns", json!(p[4])),
-        ("touchdowns", json!(contact.contacts)),
-        ("touchdown_ticks", json!(contact.contact_ticks)),
-        ("stable", json!(stable)),
-        ("non_finite_at_tick", json!(non_finite_at)),
-        ("interrupted", json!(term.requested())),
-    ] {
-        extra.insert(k.into(), v);
-    }
-    // The machine's excursions under their own names, and their limits.
-    let mut limit_map = serde_json::Map::new();
-    for (i, e) in machine.excursions.iter().enumerate() {
-        extra.insert(e.name.into(), json!(maxima.values[i]));
-        limit_map.insert(e.name.into(), json!(limits[i]));
-    }
-    extra.insert("limits".into(), serde_json::Value::Object(limit_map));
-    let stats = ServiceStats {
+    let controller = BoundController {
+        pid: h.pid,
+        runner: runner::name(h.runner).into(),
+        name: fixed_to_string(&h.runner_name),
+        contract_version: h.contract_version,
+        command_publisher_id: format!("{:032x}", h.publisher_id()),
+        lost_at_tick: first_lost_at.or(controller_lost_at),
+        losses,
+        bindings,
+    };
+    let excursions = machine.excursions.iter().enumerate();
+    let extra = PlantFigures {
+        machine: machine.name.into(),
+        mode: run.mode.as_str().into(),
+        namespace: run.namespace.clone(),
+        seed: run.seed,
+        ticks_requested: run.ticks,
+        simulated_s: sim_s,
+        wall_s,
+        sim_s_per_wall_s: sim_s / wall_s.max(1e-12),
+        digest,
+        stale_ticks,
+        safe_state_ticks,
+        controller,
+        frames_published: frames,
+        truth_published: truths,
+        send_failures,
+        commands_received: commands,
+        rejected_commands: rejected.count,
+        invalid_commands: invalid.count,
+        clamped_commands: clamped.count,
+        future_tick_commands,
+        refused_announcements_while_running: late_announcements,
+        relevitation_s: relevitations[..n_relevitations].to_vec(),
+        sensor_to_command_ns: p[2],
+        frame_to_command_publish_ns: p[3],
+        command_hop_ns: p[4],
+        touchdowns: contact.contacts,
+        touchdown_ticks: contact.contact_ticks,
+        stable,
+        non_finite_at_tick: non_finite_at,
+        interrupted: term.requested(),
+        excursions: excursions
+            .clone()
+            .map(|(i, e)| {
+                (
+                    e.name.to_string(),
+                    Some(maxima.values[i]).filter(|v| v.is_finite()),
+                )
+            })
+            .collect(),
+        limits: excursions
+            .map(|(i, e)| (e.name.to_string(), limits[i]))
+            .collect(),
+    };
+    let stats = PlantStats {
         service: "plant".into(),
         pid: std::process::id(),
         rt: grant,
