@@ -94,6 +94,10 @@ fn curve(label: &str, p: &Value) -> Line {
     }
 }
 
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 fn main() -> Result<()> {
     let a = Args::parse();
     std::fs::create_dir_all(&a.out)?;

@@ -246,6 +246,10 @@ pub fn run_builtin(opts: &ControllerOptions) -> Result<ControllerStats> {
 /// Runs the controller service for the controller `build` makes until SIGINT or
 /// SIGTERM; `runner_kind` is announced in the handshake
 /// ([`maglev_types::runner`]).
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 pub fn run<M, CC, C, F>(
     opts: &ControllerOptions,
     runner_kind: u32,

@@ -374,6 +374,10 @@ pub fn run(opts: &LoggerOptions) -> Result<LoggerStats> {
 
 /// [`run`] for the streams of the machine `M`: the logger knows a machine only
 /// through its wire types' field tables.
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {

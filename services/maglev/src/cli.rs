@@ -885,6 +885,10 @@ fn exit_text(e: &Value) -> String {
         .map_or_else(|_| "unknown".to_string(), |r| r.describe())
 }
 
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 fn print_run_summary(dir: &std::path::Path, r: &Value, out: &mut dyn Write) -> Result<()> {
     let ns = |v: &Value| {
         v.as_u64()

@@ -735,6 +735,10 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> 
 /// [`run`] with a configuration already resolved (and perhaps adjusted: a soak sets
 /// its own tick budget and restart policy; it is validated again here) and a
 /// supervisor.
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 pub fn run_resolved(
     req: &RunRequest,
     resolved: &ResolvedRun,

@@ -343,6 +343,10 @@ fn us(v: &Value) -> String {
         .map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
 }
 
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
     let mut m = String::new();
     let _ = writeln!(m, "# maglev-rt run report\n");

@@ -481,6 +481,10 @@ fn digest_of(v: &Value) -> Option<String> {
 
 impl RunReport {
     /// The report of a run folder: the one place it is built.
+    #[expect(
+        clippy::too_many_lines,
+        reason = "to be split (issue 19): over the 150-line limit"
+    )]
     pub fn build(f: &RunFolder) -> RunReport {
         let empty = McapSummary::default();
         let m = f.mcap.as_ref().unwrap_or(&empty);

@@ -822,6 +822,10 @@ fn dir_bytes(dir: &Path) -> u64 {
 }
 
 /// Runs a soak and writes its report.
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     for (name, v) in [
         ("--duration", a.duration),

@@ -278,6 +278,10 @@ pub fn run(opts: &PlantOptions) -> Result<PlantStats> {
 }
 
 /// [`run`] for the plant model `M`.
+#[expect(
+    clippy::too_many_lines,
+    reason = "to be split (issue 19): over the 150-line limit"
+)]
 pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     let mut file = load_file::<M::Config>(opts.config.as_ref())?;
     let r = &mut file.run;
