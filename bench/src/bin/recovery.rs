@@ -101,8 +101,8 @@ fn plant_pid(dir: &Path) -> Result<u32> {
 }
 
 /// ms from `t0_ns` to the publish stamp of event `e`.
-fn after_ms(e: Option<&Value>, t0_ns: u64) -> Option<f64> {
-    let t = e?["publish_time_ns"].as_u64()?;
+fn after_ms(e: Option<&maglev_types::Event>, t0_ns: u64) -> Option<f64> {
+    let t = e?.publish_time_ns;
     Some((t as f64 - t0_ns as f64) * 1e-6)
 }
 

@@ -13,6 +13,7 @@ use hdrhistogram::Histogram;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use maglev_runtime::Percentiles;
+use maglev_types::{Event, LoopStats, event_kind};
 use serde_json::{Value, json};
 
 use crate::launcher::ResolvedRun;
@@ -27,16 +28,19 @@ const PLOT_POINTS: usize = 20_000;
 pub struct McapSummary {
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
-    /// Last loop statistics per service (the final one if present).
-    pub stats: BTreeMap<String, Value>,
-    /// The start event per service.
-    pub starts: BTreeMap<String, Value>,
-    /// The plant's first event of each kind.
-    pub first_plant_events: BTreeMap<String, Value>,
-    /// The plant's last event of each kind.
-    pub last_plant_events: BTreeMap<String, Value>,
+    /// Last loop statistics per service name (the final one if present), decoded.
+    pub stats: BTreeMap<String, LoopStats>,
+    /// The start event per service name.
+    pub starts: BTreeMap<String, Event>,
+    /// The plant's first event of each kind (by the kind's name).
+    pub first_plant_events: BTreeMap<String, Event>,
+    /// The plant's last event of each kind (by the kind's name).
+    pub last_plant_events: BTreeMap<String, Event>,
     /// A plant-side bridge's last `controller_bridged` event.
-    pub last_bridged: Option<Value>,
+    pub last_bridged: Option<Event>,
+    /// Statistics and event messages that did not decode as this build's
+    /// `LoopStats` and `Event` (another encoding, or too short): counted, not used.
+    pub undecodable: u64,
     /// Events per service and kind.
     pub events: BTreeMap<String, BTreeMap<String, u64>>,
     /// Refused RT requests per service (`maglev_types::rt_request` codes).
@@ -54,30 +58,41 @@ pub struct McapSummary {
     pub stop_reason: Option<String>,
 }
 
-/// A recorded stats or event message with its codes spelled out for the report:
-/// `service` and `kind` by name, `is_final` as a boolean, the digest in hex ("" when
-/// all zero).
-fn named(mut v: Value) -> Value {
-    let code = |v: &Value, k: &str| v[k].as_u64().and_then(|n| u32::try_from(n).ok());
-    if let Some(s) = code(&v, "service") {
-        v["service"] = json!(maglev_types::service_id::name(s));
+impl McapSummary {
+    /// A service's loop statistics: the newest, unless its final one is in.
+    fn note_stats(&mut self, v: LoopStats) {
+        let svc = maglev_types::service_id::name(v.service).to_string();
+        if self.stats.get(&svc).is_none_or(|o| o.is_final != 1) {
+            self.stats.insert(svc, v);
+        }
     }
-    if let Some(k) = code(&v, "kind") {
-        v["kind"] = json!(maglev_types::event_kind::name(k));
+
+    /// An event: counted by service and kind, and kept where the report looks.
+    fn note_event(&mut self, e: Event) {
+        let svc = maglev_types::service_id::name(e.service).to_string();
+        let kind = event_kind::name(e.kind).to_string();
+        *self
+            .events
+            .entry(svc.clone())
+            .or_default()
+            .entry(kind.clone())
+            .or_insert(0) += 1;
+        match e.kind {
+            event_kind::SERVICE_START => {
+                self.starts.insert(svc.clone(), e);
+            }
+            event_kind::CONTROLLER_BRIDGED => self.last_bridged = Some(e),
+            event_kind::RT_REFUSED => {
+                let code = u32::try_from(e.a[0]).unwrap_or(0);
+                self.refused.entry(svc.clone()).or_default().push(code);
+            }
+            _ => {}
+        }
+        if e.service == maglev_types::service_id::PLANT {
+            self.first_plant_events.entry(kind.clone()).or_insert(e);
+            self.last_plant_events.insert(kind, e);
+        }
     }
-    if let Some(f) = v["is_final"].as_u64() {
-        v["is_final"] = json!(f == 1);
-    }
-    if let Some(d) = v["digest"].as_array() {
-        let bytes: Vec<u64> = d.iter().filter_map(Value::as_u64).collect();
-        let hex: String = if bytes.iter().all(|b| *b == 0) {
-            String::new()
-        } else {
-            bytes.iter().map(|b| format!("{b:02x}")).collect()
-        };
-        v["digest"] = json!(hex);
-    }
-    v
 }
 
 /// One recorded message as JSON with the field tables' names: decoded from CDR
@@ -181,50 +196,17 @@ fn read_mcap_as<M: maglev_plant::PlantModel>(path: &Path) -> Result<McapSummary>
                 }
             }
             maglev_logger::topics::STATS => {
-                let v = named(message_value(
-                    &<M::Machine as maglev_types::Machine>::DESC,
-                    &msg.channel.message_encoding,
-                    &topic,
-                    &msg.data,
-                )?);
-                let svc = v["service"].as_str().unwrap_or("unknown").to_string();
-                let keep_old = s
-                    .stats
-                    .get(&svc)
-                    .is_some_and(|o| o["is_final"] == Value::Bool(true));
-                if !keep_old {
-                    s.stats.insert(svc, v);
+                match LoopStats::read_cdr(&msg.data)
+                    .filter(|_| msg.channel.message_encoding == "cdr")
+                {
+                    Some(v) => s.note_stats(v),
+                    None => s.undecodable += 1,
                 }
             }
             maglev_logger::topics::EVENTS => {
-                let v = named(message_value(
-                    &<M::Machine as maglev_types::Machine>::DESC,
-                    &msg.channel.message_encoding,
-                    &topic,
-                    &msg.data,
-                )?);
-                let svc = v["service"].as_str().unwrap_or("unknown").to_string();
-                let kind = v["kind"].as_str().unwrap_or("unknown").to_string();
-                *s.events
-                    .entry(svc.clone())
-                    .or_default()
-                    .entry(kind.clone())
-                    .or_insert(0) += 1;
-                if kind == "service_start" {
-                    s.starts.insert(svc.clone(), v.clone());
-                }
-                if svc == "plant" {
-                    s.first_plant_events
-                        .entry(kind.clone())
-                        .or_insert_with(|| v.clone());
-                    s.last_plant_events.insert(kind.clone(), v.clone());
-                }
-                if kind == "controller_bridged" {
-                    s.last_bridged = Some(v.clone());
-                }
-                if kind == "rt_refused" {
-                    let code = v["a"][0].as_u64().and_then(|c| u32::try_from(c).ok());
-                    s.refused.entry(svc).or_default().push(code.unwrap_or(0));
+                match Event::read_cdr(&msg.data).filter(|_| msg.channel.message_encoding == "cdr") {
+                    Some(e) => s.note_event(e),
+                    None => s.undecodable += 1,
                 }
             }
             _ => {}

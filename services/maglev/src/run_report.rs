@@ -24,6 +24,7 @@ use maglev_runtime::histlog::percentiles;
 use maglev_runtime::stats::{
     ControllerStats, LoggerStats, PlantFigures, PlantStats, ServiceStats, StreamLog,
 };
+use maglev_types::LoopStats;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -467,16 +468,13 @@ fn read_one<X: serde::de::DeserializeOwned>(dir: &Path, svc: &str) -> Option<Ser
     }
 }
 
-fn u(v: &Value) -> Option<u64> {
-    v.as_u64()
-}
-
 fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-fn digest_of(v: &Value) -> Option<String> {
-    v.as_str().filter(|d| !d.is_empty()).map(str::to_string)
+/// A recorded digest in hex; `None` when all zero (not a final sample).
+fn digest_of(d: &[u8; 32]) -> Option<String> {
+    d.iter().any(|b| *b != 0).then(|| crate::sim::hex(d))
 }
 
 impl RunReport {
@@ -493,7 +491,7 @@ impl RunReport {
         // The plant's loop statistics in the recording: its final ones, or its last
         // ones (up to a second old) if it died.
         let plant_rec = m.stats.get("plant");
-        let plant_rec_final = plant_rec.is_some_and(|s| s["is_final"] == Value::Bool(true));
+        let plant_rec_final = plant_rec.is_some_and(|s| s.is_final == 1);
         let period = f.cfg.period_s();
         let machine = f.cfg.machine.desc();
         let limits = f.cfg.limits();
@@ -535,11 +533,9 @@ impl RunReport {
         };
 
         // --- verdict, maxima, simulated time -------------------------------------
-        let non_finite = pf.and_then(|p| p.non_finite_at_tick).or_else(|| {
-            m.first_plant_events
-                .get("non_finite_state")
-                .and_then(|e| u(&e["tick"]))
-        });
+        let non_finite = pf
+            .and_then(|p| p.non_finite_at_tick)
+            .or_else(|| m.first_plant_events.get("non_finite_state").map(|e| e.tick));
         r.non_finite_at_tick = non_finite;
         let (maxima, plant_ticks, finished) = if let Some(p) = plant_file {
             r.source.verdict = "plant.json (the plant's final statistics)".into();
@@ -551,9 +547,9 @@ impl RunReport {
         } else if let Some(s) = plant_rec {
             let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
             for (i, v) in mx.iter_mut().enumerate().take(n_ex) {
-                *v = s["max_excursion"][i].as_f64().unwrap_or(f64::NAN);
+                *v = s.max_excursion[i];
             }
-            let ticks = u(&s["iterations"]);
+            let ticks = Some(s.iterations);
             if plant_rec_final {
                 r.source.verdict = "run.mcap (the plant's final loop statistics)".into();
                 (mx, ticks, true)
@@ -597,7 +593,7 @@ impl RunReport {
         let contacts = pf.map(|p| p.touchdowns).or_else(|| {
             m.last_plant_events
                 .get("touchdown")
-                .and_then(|e| u(&e["a"][0]))
+                .map(|e| e.a[0])
                 .or(simulated.then_some(0).filter(|_| f.mcap.is_some()))
         });
         let contact_ticks = pf.map(|p| p.touchdown_ticks);
@@ -629,32 +625,29 @@ impl RunReport {
                 plant_ticks.unwrap_or(0).saturating_sub(1)
             ));
         }
-        let rec_u = |k: &str| plant_rec.and_then(|s| u(&s[k]));
         // The plant's file, else its recorded loop statistics (the same counters).
-        let pick =
-            |file: fn(&PlantFigures) -> u64, rec_key: &str| pf.map(file).or_else(|| rec_u(rec_key));
-        r.stale_ticks = pick(|p| p.stale_ticks, "stale_ticks");
-        r.safe_state_ticks = pick(|p| p.safe_state_ticks, "safe_state_ticks");
+        let pick = |file: fn(&PlantFigures) -> u64, rec: fn(&LoopStats) -> u64| {
+            pf.map(file).or_else(|| plant_rec.map(rec))
+        };
+        r.stale_ticks = pick(|p| p.stale_ticks, |s| s.stale_ticks);
+        r.safe_state_ticks = pick(|p| p.safe_state_ticks, |s| s.safe_state_ticks);
         r.commands = CommandCounts {
-            rejected: pick(|p| p.rejected_commands, "rejected_commands"),
-            invalid: pick(|p| p.invalid_commands, "invalid_commands"),
-            clamped: pick(|p| p.clamped_commands, "clamped_commands"),
-            future_tick: pick(|p| p.future_tick_commands, "future_tick_commands"),
+            rejected: pick(|p| p.rejected_commands, |s| s.rejected_commands),
+            invalid: pick(|p| p.invalid_commands, |s| s.invalid_commands),
+            clamped: pick(|p| p.clamped_commands, |s| s.clamped_commands),
+            future_tick: pick(|p| p.future_tick_commands, |s| s.future_tick_commands),
         };
         let digest = pf
             .map(|p| p.digest.clone())
             .filter(|d| !d.is_empty())
-            .or_else(|| plant_rec.and_then(|s| digest_of(&s["digest"])));
+            .or_else(|| plant_rec.and_then(|s| digest_of(&s.digest)));
         r.digest = digest.clone().filter(|_| f.cfg.run.mode == Mode::Lockstep);
         r.trajectory_digest = digest;
         r.wall_s = pf
             .map(|p| p.wall_s)
             .or_else(|| {
-                let end = plant_rec.and_then(|s| u(&s["publish_time_ns"]))?;
-                let start = m
-                    .starts
-                    .get("plant")
-                    .and_then(|s| u(&s["publish_time_ns"]))?;
+                let end = plant_rec?.publish_time_ns;
+                let start = m.starts.get("plant")?.publish_time_ns;
                 (end > start).then(|| (end - start) as f64 * 1e-9)
             })
             .or((f.launcher.wall_s > 0.0).then_some(f.launcher.wall_s));
@@ -670,21 +663,18 @@ impl RunReport {
             bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,
             pid: ctl
                 .map(|c| u64::from(c.pid))
-                .or_else(|| bound_ev.and_then(|b| b["value"].as_f64()).map(|v| v as u64)),
+                .or_else(|| bound_ev.map(|b| b.value as u64)),
             runner: ctl.map(|c| c.runner.clone()).or_else(|| {
                 bound_ev
-                    .and_then(|b| u(&b["a"][0]))
-                    .and_then(|r| u32::try_from(r).ok())
+                    .and_then(|b| u32::try_from(b.a[0]).ok())
                     .map(|r| maglev_types::runner::name(r).to_string())
             }),
             contract_version: ctl
                 .map(|c| u64::from(c.contract_version))
-                .or_else(|| bound_ev.and_then(|b| u(&b["a"][1]))),
-            lost_at_tick: ctl.and_then(|c| c.lost_at_tick).or_else(|| {
-                m.first_plant_events
-                    .get("controller_lost")
-                    .and_then(|l| u(&l["tick"]))
-            }),
+                .or_else(|| bound_ev.map(|b| b.a[1])),
+            lost_at_tick: ctl
+                .and_then(|c| c.lost_at_tick)
+                .or_else(|| m.first_plant_events.get("controller_lost").map(|l| l.tick)),
             placement: f.launcher.controller_placement.clone(),
             restarts: f.launcher.restarts.len() as u64,
             bindings: ctl.map(|c| c.bindings).unwrap_or_else(|| {
@@ -699,7 +689,7 @@ impl RunReport {
         };
         // The bound process is a bridge if a bridge said so with this pid.
         if let Some(b) = m.last_bridged.as_ref()
-            && let Some(bridge_pid) = b["value"].as_f64().map(|v| v as u64)
+            && let bridge_pid = b.value as u64
             && r.controller.pid.is_none_or(|p| p == bridge_pid)
         {
             let files = match &f.launcher.via_zenoh {
@@ -713,7 +703,7 @@ impl RunReport {
             };
             r.controller.bridged = Some(BridgedController {
                 bridge_pid,
-                host_pid: u(&b["a"][0]),
+                host_pid: Some(b.a[0]),
                 files,
                 routes: f
                     .bridge
@@ -734,20 +724,20 @@ impl RunReport {
                 r.services.insert(svc.to_string(), None);
                 continue;
             }
-            let a = start.map(|s| &s["a"]);
+            let a = start.map(|s| s.a);
             let mut s = ServiceReport {
                 pid: file
                     .map(|f| u64::from(f.pid))
-                    .or_else(|| start.and_then(|s| s["value"].as_f64()).map(|v| v as u64)),
+                    .or_else(|| start.map(|s| s.value as u64)),
                 core: file
                     .map(|f| f.rt.core.map(|c| c as u64))
-                    .unwrap_or_else(|| a.and_then(|a| u(&a[0])).filter(|c| *c != u64::MAX)),
+                    .unwrap_or_else(|| a.map(|a| a[0]).filter(|c| *c != u64::MAX)),
                 sched: file
                     .map(|f| f.rt.sched.clone())
                     .or_else(|| a.map(|a| if a[1] == 1 { "fifo" } else { "other" }.to_string())),
                 priority: file
                     .map(|f| u64::from(f.rt.priority))
-                    .or_else(|| a.and_then(|a| u(&a[2]))),
+                    .or_else(|| a.map(|a| a[2])),
                 mlocked: file.map(|f| f.rt.mlocked).or_else(|| a.map(|a| a[3] == 1)),
                 timer_slack_ns: file.map(|f| f.rt.timer_slack_ns),
                 rt_refused: match file {
@@ -774,22 +764,15 @@ impl RunReport {
                         })
                         .unwrap_or_default(),
                 },
-                ticks: file
-                    .map(|f| f.ticks)
-                    .or_else(|| rec.and_then(|s| u(&s["iterations"]))),
+                ticks: file.map(|f| f.ticks).or_else(|| rec.map(|s| s.iterations)),
                 deadline_misses: file
                     .map(|f| f.deadline_misses)
-                    .or_else(|| rec.and_then(|s| u(&s["deadline_misses"]))),
-                overruns: file
-                    .map(|f| f.overruns)
-                    .or_else(|| rec.and_then(|s| u(&s["overruns"]))),
-                final_stats: file.is_some()
-                    || rec.is_some_and(|s| s["is_final"] == Value::Bool(true)),
+                    .or_else(|| rec.map(|s| s.deadline_misses)),
+                overruns: file.map(|f| f.overruns).or_else(|| rec.map(|s| s.overruns)),
+                final_stats: file.is_some() || rec.is_some_and(|s| s.is_final == 1),
                 events: m.events.get(svc).cloned().unwrap_or_default(),
-                cpu_s: rec.and_then(|s| {
-                    Some((s["cpu_user_ns"].as_u64()? + s["cpu_sys_ns"].as_u64()?) as f64 * 1e-9)
-                }),
-                max_rss_kib: rec.and_then(|s| u(&s["max_rss_kib"])),
+                cpu_s: rec.map(|s| (s.cpu_user_ns + s.cpu_sys_ns) as f64 * 1e-9),
+                max_rss_kib: rec.map(|s| s.max_rss_kib),
                 ..ServiceReport::default()
             };
             // Every percentile from the interval log; a missing or unreadable .hlog
@@ -848,16 +831,15 @@ impl RunReport {
     /// logger.json, the truth decimation is taken from the config and a disk
     /// budget's cut counts as lost (the source says so). Without a recording, the
     /// logger's received counts stand in for it.
-    fn losses(&mut self, f: &RunFolder, m: &McapSummary, plant_rec: Option<&Value>) {
-        let rec_u = |k: &str| plant_rec.and_then(|s| u(&s[k]));
+    fn losses(&mut self, f: &RunFolder, m: &McapSummary, plant_rec: Option<&LoopStats>) {
         let pf = f.stats.plant.as_ref().map(|p| &p.extra);
         let mut published_from = Vec::new();
         let frames = pf
             .map(|p| (p.frames_published, "plant.json"))
-            .or_else(|| rec_u("published").map(|v| (v, "the plant's last loop statistics")));
+            .or_else(|| plant_rec.map(|s| (s.published, "the plant's last loop statistics")));
         let truths = pf
             .map(|p| p.truth_published)
-            .or_else(|| rec_u("published_aux"));
+            .or_else(|| plant_rec.map(|s| s.published_aux));
         let commands = f
             .stats
             .controller
@@ -866,7 +848,7 @@ impl RunReport {
             .or_else(|| {
                 m.stats
                     .get("controller")
-                    .and_then(|s| u(&s["published"]))
+                    .map(|s| s.published)
                     .map(|v| (v, "the controller's loop statistics"))
             });
         for (_, src) in [frames, commands].into_iter().flatten() {
