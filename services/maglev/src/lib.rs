@@ -21,4 +21,5 @@ pub mod run_report;
 pub mod scenario;
 pub mod sim;
 pub mod soak;
+pub mod summary;
 pub mod via_zenoh;

@@ -329,7 +329,7 @@ fn us(v: &Value) -> String {
     clippy::too_many_lines,
     reason = "to be split (issue 19): over the 150-line limit"
 )]
-fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
+fn build_md(i: &RunFolder, report: &RunReport, r: &Value, figures: &[PathBuf]) -> String {
     let mut m = String::new();
     let _ = writeln!(m, "# maglev-rt run report\n");
     let _ = writeln!(m, "| | |\n| --- | --- |");
@@ -436,7 +436,7 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
             None if r["incomplete"].is_string() => "No verdict (the plant died before the end)",
             None => "Not simulated (the plant did not run)",
         },
-        excursions_text(r, true),
+        report.excursions_text(true),
         r["stale_ticks"],
         r["safe_state_ticks"]
     );
@@ -459,7 +459,7 @@ fn build_md(i: &RunFolder, r: &Value, figures: &[PathBuf]) -> String {
         let _ = writeln!(
             m,
             "Bound controller: {}, runner {}, contract v{}.",
-            crate::run_report::controller_pid_text(c),
+            report.controller.pid_text(),
             c["runner"].as_str().unwrap_or("?"),
             c["contract_version"]
         );
@@ -751,7 +751,7 @@ fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()>
     let saved = dir.join("report.json");
     let value = serde_json::to_value(report)?;
     let figs = figures(dir, inputs, &value).context("writing the figures")?;
-    let mut md = build_md(inputs, &value, &figs);
+    let mut md = build_md(inputs, report, &value, &figs);
     if inputs.mcap.is_none() {
         let note = format!(
             "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
@@ -768,33 +768,4 @@ fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()>
     let md_path = dir.join("report.md");
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     Ok(())
-}
-
-/// The machine's excursions of a report as text: `max r 1.2e-5 m (limit 2e-4), …`
-/// (`with_limits`), or without the limits.
-pub fn excursions_text(r: &Value, with_limits: bool) -> String {
-    let parts: Vec<String> = r["excursions"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .map(|e| {
-                    let v = e["max"]
-                        .as_f64()
-                        .map_or("null".to_string(), |v| format!("{v:.3e}"));
-                    let unit = e["unit"].as_str().unwrap_or("");
-                    let label = e["label"].as_str().unwrap_or("?");
-                    if with_limits {
-                        format!("{label} {v} {unit} (limit {})", e["limit"])
-                    } else {
-                        format!("{label} {v} {unit}")
-                    }
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    if parts.is_empty() {
-        "no excursions recorded".into()
-    } else {
-        parts.join(", ")
-    }
 }

@@ -138,20 +138,6 @@ pub struct BridgedController {
     pub routes: Value,
 }
 
-/// `pid N`, or for a bridged controller `pid N on its host, through the bridge
-/// (pid M here)`.
-pub fn controller_pid_text(c: &Value) -> String {
-    let b = &c["bridged"];
-    if b.is_object() {
-        format!(
-            "pid {} on its host, through the bridge (pid {} here)",
-            b["host_pid"], b["bridge_pid"]
-        )
-    } else {
-        format!("pid {}", c["pid"])
-    }
-}
-
 /// Commands the plant did not apply as sent.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CommandCounts {
@@ -479,23 +465,14 @@ fn digest_of(d: &[u8; 32]) -> Option<String> {
 
 impl RunReport {
     /// The report of a run folder: the one place it is built.
-    #[expect(
-        clippy::too_many_lines,
-        reason = "to be split (issue 19): over the 150-line limit"
-    )]
     pub fn build(f: &RunFolder) -> RunReport {
         let empty = McapSummary::default();
         let m = f.mcap.as_ref().unwrap_or(&empty);
         let plant_file = f.stats.plant.as_ref();
         let pf = plant_file.map(|p| &p.extra);
-        // The plant's loop statistics in the recording: its final ones, or its last
-        // ones (up to a second old) if it died.
         let plant_rec = m.stats.get("plant");
-        let plant_rec_final = plant_rec.is_some_and(|s| s.is_final == 1);
-        let period = f.cfg.period_s();
         let machine = f.cfg.machine.desc();
         let limits = f.cfg.limits();
-        let n_ex = machine.excursions.len();
         let mut r = RunReport {
             model: machine.name.to_string(),
             machine: crate::report::machine(),
@@ -532,295 +509,317 @@ impl RunReport {
             (None, None) => "none (no run.mcap)".into(),
         };
 
-        // --- verdict, maxima, simulated time -------------------------------------
-        let non_finite = pf
-            .and_then(|p| p.non_finite_at_tick)
-            .or_else(|| m.first_plant_events.get("non_finite_state").map(|e| e.tick));
-        r.non_finite_at_tick = non_finite;
-        let (maxima, plant_ticks, finished) = if let Some(p) = plant_file {
-            r.source.verdict = "plant.json (the plant's final statistics)".into();
-            let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
-            for (v, e) in mx.iter_mut().zip(machine.excursions) {
-                *v = p.extra.excursion(e.name);
-            }
-            (mx, Some(p.ticks), true)
-        } else if let Some(s) = plant_rec {
-            let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
-            for (i, v) in mx.iter_mut().enumerate().take(n_ex) {
-                *v = s.max_excursion[i];
-            }
-            let ticks = Some(s.iterations);
-            if plant_rec_final {
-                r.source.verdict = "run.mcap (the plant's final loop statistics)".into();
-                (mx, ticks, true)
-            } else {
-                // Died: the recorded truth may go further than its last statistics.
-                for (k, v) in mx.iter_mut().enumerate() {
-                    *v = maglev_plant::worst(*v, m.truth_max[k]);
-                }
-                r.source.verdict =
-                    "run.mcap (the plant's last loop statistics and the recorded truth)".into();
-                let last = m.last_truth_tick.map(|t| t + 1).max(ticks);
-                (mx, last, false)
-            }
-        } else if m
-            .counts
-            .get(maglev_logger::topics::TRUTH)
-            .copied()
-            .unwrap_or(0)
-            > 0
-        {
-            r.source.verdict = "run.mcap (the recorded truth only)".into();
-            (m.truth_max, m.last_truth_tick.map(|t| t + 1), false)
-        } else {
-            r.source.verdict = "none: the plant left no statistics and no truth".into();
-            ([f64::NAN; maglev_types::MAX_EXCURSIONS], None, false)
-        };
-        let simulated = plant_ticks.is_some();
-        for (i, e) in machine.excursions.iter().enumerate() {
-            r.maxima.insert(e.name.to_string(), finite(maxima[i]));
-            r.excursions.push(ExcursionReport {
-                name: e.name.to_string(),
-                label: e.label.to_string(),
-                unit: e.unit.to_string(),
-                max: finite(maxima[i]),
-                limit: limits[i],
-            });
-        }
-        r.simulated_s = plant_ticks.map(|t| t as f64 * period);
-
-        // --- touchdown ---------------------------------------------------------------
-        let contacts = pf.map(|p| p.touchdowns).or_else(|| {
-            m.last_plant_events
-                .get("touchdown")
-                .map(|e| e.a[0])
-                .or(simulated.then_some(0).filter(|_| f.mcap.is_some()))
-        });
-        let contact_ticks = pf.map(|p| p.touchdown_ticks);
-        r.touchdown = TouchdownReport {
-            contacts,
-            contact_ticks,
-            on_bearings_s: contact_ticks.map(|t| t as f64 * period),
-        };
-
-        // Unused entries of the table are 0 against +∞.
-        let mut judged = maxima;
-        for v in judged.iter_mut().skip(n_ex) {
-            *v = 0.0;
-        }
-        let within = maglev_plant::stable(
-            &limits,
-            &maglev_plant::Maxima { values: judged },
-            non_finite.is_some(),
-            contacts.unwrap_or(0),
-        );
-        r.stable = if simulated && (finished || !within) {
-            Some(within)
-        } else {
-            None
-        };
-        if simulated && !finished {
-            r.incomplete = Some(format!(
-                "the plant stopped without its final statistics (it died or was killed); the recording ends at tick {}",
-                plant_ticks.unwrap_or(0).saturating_sub(1)
-            ));
-        }
-        // The plant's file, else its recorded loop statistics (the same counters).
-        let pick = |file: fn(&PlantFigures) -> u64, rec: fn(&LoopStats) -> u64| {
-            pf.map(file).or_else(|| plant_rec.map(rec))
-        };
-        r.stale_ticks = pick(|p| p.stale_ticks, |s| s.stale_ticks);
-        r.safe_state_ticks = pick(|p| p.safe_state_ticks, |s| s.safe_state_ticks);
-        r.commands = CommandCounts {
-            rejected: pick(|p| p.rejected_commands, |s| s.rejected_commands),
-            invalid: pick(|p| p.invalid_commands, |s| s.invalid_commands),
-            clamped: pick(|p| p.clamped_commands, |s| s.clamped_commands),
-            future_tick: pick(|p| p.future_tick_commands, |s| s.future_tick_commands),
-        };
-        let digest = pf
-            .map(|p| p.digest.clone())
-            .filter(|d| !d.is_empty())
-            .or_else(|| plant_rec.and_then(|s| digest_of(&s.digest)));
-        r.digest = digest.clone().filter(|_| f.cfg.run.mode == Mode::Lockstep);
-        r.trajectory_digest = digest;
-        r.wall_s = pf
-            .map(|p| p.wall_s)
-            .or_else(|| {
-                let end = plant_rec?.publish_time_ns;
-                let start = m.starts.get("plant")?.publish_time_ns;
-                (end > start).then(|| (end - start) as f64 * 1e-9)
-            })
-            .or((f.launcher.wall_s > 0.0).then_some(f.launcher.wall_s));
-        r.sim_s_per_wall_s = match (r.simulated_s, r.wall_s) {
-            (Some(s), Some(w)) if w > 0.0 => Some(s / w),
-            _ => None,
-        };
-
-        // --- controller ----------------------------------------------------------
-        let ctl = pf.map(|p| &p.controller);
-        let bound_ev = m.last_plant_events.get("controller_bound");
-        r.controller = ControllerReport {
-            bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,
-            pid: ctl
-                .map(|c| u64::from(c.pid))
-                .or_else(|| bound_ev.map(|b| b.value as u64)),
-            runner: ctl.map(|c| c.runner.clone()).or_else(|| {
-                bound_ev
-                    .and_then(|b| u32::try_from(b.a[0]).ok())
-                    .map(|r| maglev_types::runner::name(r).to_string())
-            }),
-            contract_version: ctl
-                .map(|c| u64::from(c.contract_version))
-                .or_else(|| bound_ev.map(|b| b.a[1])),
-            lost_at_tick: ctl
-                .and_then(|c| c.lost_at_tick)
-                .or_else(|| m.first_plant_events.get("controller_lost").map(|l| l.tick)),
-            placement: f.launcher.controller_placement.clone(),
-            restarts: f.launcher.restarts.len() as u64,
-            bindings: ctl.map(|c| c.bindings).unwrap_or_else(|| {
-                m.events
-                    .get("plant")
-                    .and_then(|e| e.get("controller_bound"))
-                    .copied()
-                    .unwrap_or(0)
-            }),
-            relevitation_s: pf.map(|p| p.relevitation_s.clone()).unwrap_or_default(),
-            bridged: None,
-        };
-        // The bound process is a bridge if a bridge said so with this pid.
-        if let Some(b) = m.last_bridged.as_ref()
-            && let bridge_pid = b.value as u64
-            && r.controller.pid.is_none_or(|p| p == bridge_pid)
-        {
-            let files = match &f.launcher.via_zenoh {
-                Some(v) => format!(
-                    "on its side of the link: {}/ of the run folder (iceoryx2 domain {}, Zenoh {})",
-                    v.remote_dir, v.domain, v.endpoint
-                ),
-                None => {
-                    "on the controller's host (its MAGLEV_STATS and MAGLEV_HIST_DIR there)".into()
-                }
-            };
-            r.controller.bridged = Some(BridgedController {
-                bridge_pid,
-                host_pid: Some(b.a[0]),
-                files,
-                routes: f
-                    .bridge
-                    .as_ref()
-                    .map_or(Value::Null, |b| b["routes"].clone()),
-            });
-        }
-
-        // --- services --------------------------------------------------------------
-        let mut from_hlog = 0;
-        let mut from_file = 0;
-        for svc in SERVICES {
-            let common = f.stats.common(svc);
-            let file = common.as_ref();
-            let rec = m.stats.get(svc);
-            let start = m.starts.get(svc);
-            if file.is_none() && rec.is_none() && start.is_none() {
-                r.services.insert(svc.to_string(), None);
-                continue;
-            }
-            let a = start.map(|s| s.a);
-            let mut s = ServiceReport {
-                pid: file
-                    .map(|f| u64::from(f.pid))
-                    .or_else(|| start.map(|s| s.value as u64)),
-                core: file
-                    .map(|f| f.rt.core.map(|c| c as u64))
-                    .unwrap_or_else(|| a.map(|a| a[0]).filter(|c| *c != u64::MAX)),
-                sched: file
-                    .map(|f| f.rt.sched.clone())
-                    .or_else(|| a.map(|a| if a[1] == 1 { "fifo" } else { "other" }.to_string())),
-                priority: file
-                    .map(|f| u64::from(f.rt.priority))
-                    .or_else(|| a.map(|a| a[2])),
-                mlocked: file.map(|f| f.rt.mlocked).or_else(|| a.map(|a| a[3] == 1)),
-                timer_slack_ns: file.map(|f| f.rt.timer_slack_ns),
-                rt_refused: match file {
-                    Some(f) => {
-                        f.rt.refused
-                            .iter()
-                            .map(|x| RefusedRequest {
-                                request: x.request_name().to_string(),
-                                detail: Some(x.detail.clone()),
-                            })
-                            .collect()
-                    }
-                    None => m
-                        .refused
-                        .get(svc)
-                        .map(|codes| {
-                            codes
-                                .iter()
-                                .map(|c| RefusedRequest {
-                                    request: maglev_types::rt_request::name(*c).to_string(),
-                                    detail: None,
-                                })
-                                .collect()
-                        })
-                        .unwrap_or_default(),
-                },
-                ticks: file.map(|f| f.ticks).or_else(|| rec.map(|s| s.iterations)),
-                deadline_misses: file
-                    .map(|f| f.deadline_misses)
-                    .or_else(|| rec.map(|s| s.deadline_misses)),
-                overruns: file.map(|f| f.overruns).or_else(|| rec.map(|s| s.overruns)),
-                final_stats: file.is_some() || rec.is_some_and(|s| s.is_final == 1),
-                events: m.events.get(svc).cloned().unwrap_or_default(),
-                cpu_s: rec.map(|s| (s.cpu_user_ns + s.cpu_sys_ns) as f64 * 1e-9),
-                max_rss_kib: rec.map(|s| s.max_rss_kib),
-                ..ServiceReport::default()
-            };
-            // Every percentile from the interval log; a missing or unreadable .hlog
-            // falls back to the statistics file, else unknown (never zeros).
-            for (name, slot) in [("jitter", 0), ("exec", 1)] {
-                let v = match f.pct(svc, name) {
-                    Some(p) => {
-                        from_hlog += 1;
-                        Some(p)
-                    }
-                    None => file.map(|f| {
-                        from_file += 1;
-                        if slot == 0 {
-                            f.period_jitter_ns
-                        } else {
-                            f.exec_ns
-                        }
-                    }),
-                };
-                if slot == 0 {
-                    s.period_jitter_ns = v;
-                } else {
-                    s.exec_ns = v;
-                }
-            }
-            r.services.insert(svc.to_string(), Some(s));
-        }
-        r.source.percentiles = match (from_hlog, from_file) {
-            (0, 0) => "none".into(),
-            (_, 0) => "*.hlog".into(),
-            (0, _) => "the statistics files (p50/p99/p99.9/max only; no .hlog)".into(),
-            _ => "*.hlog, and the statistics files where a .hlog is missing".into(),
-        };
-        let pl = |n: &str, file: fn(&PlantFigures) -> Percentiles| {
-            f.pct("plant", n).or_else(|| pf.map(file))
-        };
-        r.closed_loop = ClosedLoop {
-            sensor_to_command_ns: pl("latency", |p| p.sensor_to_command_ns),
-            frame_to_command_publish_ns: pl("response", |p| p.frame_to_command_publish_ns),
-            command_hop_ns: pl("hop", |p| p.command_hop_ns),
-            controller_compute_ns: f
-                .pct("controller", "exec")
-                .or_else(|| f.stats.controller.as_ref().map(|c| c.exec_ns)),
-        };
-
+        verdict(&mut r, f, m);
+        controller_section(&mut r, f, m);
+        services_section(&mut r, f, m);
         r.losses(f, m, plant_rec);
         r
     }
+}
+
+/// The verdict, the maxima, the simulated time, touchdowns, the plant's counters,
+/// the digest and the wall time: the plant's file first, else the recording.
+fn verdict(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
+    let pf = f.stats.plant.as_ref().map(|p| &p.extra);
+    let plant_file = f.stats.plant.as_ref();
+    let plant_rec = m.stats.get("plant");
+    let plant_rec_final = plant_rec.is_some_and(|s| s.is_final == 1);
+    let period = f.cfg.period_s();
+    let machine = f.cfg.machine.desc();
+    let limits = f.cfg.limits();
+    let n_ex = machine.excursions.len();
+    // --- verdict, maxima, simulated time -------------------------------------
+    let non_finite = pf
+        .and_then(|p| p.non_finite_at_tick)
+        .or_else(|| m.first_plant_events.get("non_finite_state").map(|e| e.tick));
+    r.non_finite_at_tick = non_finite;
+    let (maxima, plant_ticks, finished) = if let Some(p) = plant_file {
+        r.source.verdict = "plant.json (the plant's final statistics)".into();
+        let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
+        for (v, e) in mx.iter_mut().zip(machine.excursions) {
+            *v = p.extra.excursion(e.name);
+        }
+        (mx, Some(p.ticks), true)
+    } else if let Some(s) = plant_rec {
+        let mut mx = [0.0; maglev_types::MAX_EXCURSIONS];
+        for (i, v) in mx.iter_mut().enumerate().take(n_ex) {
+            *v = s.max_excursion[i];
+        }
+        let ticks = Some(s.iterations);
+        if plant_rec_final {
+            r.source.verdict = "run.mcap (the plant's final loop statistics)".into();
+            (mx, ticks, true)
+        } else {
+            // Died: the recorded truth may go further than its last statistics.
+            for (k, v) in mx.iter_mut().enumerate() {
+                *v = maglev_plant::worst(*v, m.truth_max[k]);
+            }
+            r.source.verdict =
+                "run.mcap (the plant's last loop statistics and the recorded truth)".into();
+            let last = m.last_truth_tick.map(|t| t + 1).max(ticks);
+            (mx, last, false)
+        }
+    } else if m
+        .counts
+        .get(maglev_logger::topics::TRUTH)
+        .copied()
+        .unwrap_or(0)
+        > 0
+    {
+        r.source.verdict = "run.mcap (the recorded truth only)".into();
+        (m.truth_max, m.last_truth_tick.map(|t| t + 1), false)
+    } else {
+        r.source.verdict = "none: the plant left no statistics and no truth".into();
+        ([f64::NAN; maglev_types::MAX_EXCURSIONS], None, false)
+    };
+    let simulated = plant_ticks.is_some();
+    for (i, e) in machine.excursions.iter().enumerate() {
+        r.maxima.insert(e.name.to_string(), finite(maxima[i]));
+        r.excursions.push(ExcursionReport {
+            name: e.name.to_string(),
+            label: e.label.to_string(),
+            unit: e.unit.to_string(),
+            max: finite(maxima[i]),
+            limit: limits[i],
+        });
+    }
+    r.simulated_s = plant_ticks.map(|t| t as f64 * period);
+
+    // --- touchdown ---------------------------------------------------------------
+    let contacts = pf.map(|p| p.touchdowns).or_else(|| {
+        m.last_plant_events
+            .get("touchdown")
+            .map(|e| e.a[0])
+            .or(simulated.then_some(0).filter(|_| f.mcap.is_some()))
+    });
+    let contact_ticks = pf.map(|p| p.touchdown_ticks);
+    r.touchdown = TouchdownReport {
+        contacts,
+        contact_ticks,
+        on_bearings_s: contact_ticks.map(|t| t as f64 * period),
+    };
+
+    // Unused entries of the table are 0 against +∞.
+    let mut judged = maxima;
+    for v in judged.iter_mut().skip(n_ex) {
+        *v = 0.0;
+    }
+    let within = maglev_plant::stable(
+        &limits,
+        &maglev_plant::Maxima { values: judged },
+        non_finite.is_some(),
+        contacts.unwrap_or(0),
+    );
+    r.stable = if simulated && (finished || !within) {
+        Some(within)
+    } else {
+        None
+    };
+    if simulated && !finished {
+        r.incomplete = Some(format!(
+            "the plant stopped without its final statistics (it died or was killed); the recording ends at tick {}",
+            plant_ticks.unwrap_or(0).saturating_sub(1)
+        ));
+    }
+    // The plant's file, else its recorded loop statistics (the same counters).
+    let pick = |file: fn(&PlantFigures) -> u64, rec: fn(&LoopStats) -> u64| {
+        pf.map(file).or_else(|| plant_rec.map(rec))
+    };
+    r.stale_ticks = pick(|p| p.stale_ticks, |s| s.stale_ticks);
+    r.safe_state_ticks = pick(|p| p.safe_state_ticks, |s| s.safe_state_ticks);
+    r.commands = CommandCounts {
+        rejected: pick(|p| p.rejected_commands, |s| s.rejected_commands),
+        invalid: pick(|p| p.invalid_commands, |s| s.invalid_commands),
+        clamped: pick(|p| p.clamped_commands, |s| s.clamped_commands),
+        future_tick: pick(|p| p.future_tick_commands, |s| s.future_tick_commands),
+    };
+    let digest = pf
+        .map(|p| p.digest.clone())
+        .filter(|d| !d.is_empty())
+        .or_else(|| plant_rec.and_then(|s| digest_of(&s.digest)));
+    r.digest = digest.clone().filter(|_| f.cfg.run.mode == Mode::Lockstep);
+    r.trajectory_digest = digest;
+    r.wall_s = pf
+        .map(|p| p.wall_s)
+        .or_else(|| {
+            let end = plant_rec?.publish_time_ns;
+            let start = m.starts.get("plant")?.publish_time_ns;
+            (end > start).then(|| (end - start) as f64 * 1e-9)
+        })
+        .or((f.launcher.wall_s > 0.0).then_some(f.launcher.wall_s));
+    r.sim_s_per_wall_s = match (r.simulated_s, r.wall_s) {
+        (Some(s), Some(w)) if w > 0.0 => Some(s / w),
+        _ => None,
+    };
+}
+
+/// The bound controller: the plant's file first, else its recorded events.
+fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
+    let pf = f.stats.plant.as_ref().map(|p| &p.extra);
+    // --- controller ----------------------------------------------------------
+    let ctl = pf.map(|p| &p.controller);
+    let bound_ev = m.last_plant_events.get("controller_bound");
+    r.controller = ControllerReport {
+        bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,
+        pid: ctl
+            .map(|c| u64::from(c.pid))
+            .or_else(|| bound_ev.map(|b| b.value as u64)),
+        runner: ctl.map(|c| c.runner.clone()).or_else(|| {
+            bound_ev
+                .and_then(|b| u32::try_from(b.a[0]).ok())
+                .map(|r| maglev_types::runner::name(r).to_string())
+        }),
+        contract_version: ctl
+            .map(|c| u64::from(c.contract_version))
+            .or_else(|| bound_ev.map(|b| b.a[1])),
+        lost_at_tick: ctl
+            .and_then(|c| c.lost_at_tick)
+            .or_else(|| m.first_plant_events.get("controller_lost").map(|l| l.tick)),
+        placement: f.launcher.controller_placement.clone(),
+        restarts: f.launcher.restarts.len() as u64,
+        bindings: ctl.map(|c| c.bindings).unwrap_or_else(|| {
+            m.events
+                .get("plant")
+                .and_then(|e| e.get("controller_bound"))
+                .copied()
+                .unwrap_or(0)
+        }),
+        relevitation_s: pf.map(|p| p.relevitation_s.clone()).unwrap_or_default(),
+        bridged: None,
+    };
+    // The bound process is a bridge if a bridge said so with this pid.
+    if let Some(b) = m.last_bridged.as_ref()
+        && let bridge_pid = b.value as u64
+        && r.controller.pid.is_none_or(|p| p == bridge_pid)
+    {
+        let files = match &f.launcher.via_zenoh {
+            Some(v) => format!(
+                "on its side of the link: {}/ of the run folder (iceoryx2 domain {}, Zenoh {})",
+                v.remote_dir, v.domain, v.endpoint
+            ),
+            None => "on the controller's host (its MAGLEV_STATS and MAGLEV_HIST_DIR there)".into(),
+        };
+        r.controller.bridged = Some(BridgedController {
+            bridge_pid,
+            host_pid: Some(b.a[0]),
+            files,
+            routes: f
+                .bridge
+                .as_ref()
+                .map_or(Value::Null, |b| b["routes"].clone()),
+        });
+    }
+}
+
+/// Each service's row and the closed-loop latencies: the statistics files and the
+/// interval logs first, else the recording.
+fn services_section(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
+    let pf = f.stats.plant.as_ref().map(|p| &p.extra);
+    // --- services --------------------------------------------------------------
+    let mut from_hlog = 0;
+    let mut from_file = 0;
+    for svc in SERVICES {
+        let common = f.stats.common(svc);
+        let file = common.as_ref();
+        let rec = m.stats.get(svc);
+        let start = m.starts.get(svc);
+        if file.is_none() && rec.is_none() && start.is_none() {
+            r.services.insert(svc.to_string(), None);
+            continue;
+        }
+        let a = start.map(|s| s.a);
+        let mut s = ServiceReport {
+            pid: file
+                .map(|f| u64::from(f.pid))
+                .or_else(|| start.map(|s| s.value as u64)),
+            core: file
+                .map(|f| f.rt.core.map(|c| c as u64))
+                .unwrap_or_else(|| a.map(|a| a[0]).filter(|c| *c != u64::MAX)),
+            sched: file
+                .map(|f| f.rt.sched.clone())
+                .or_else(|| a.map(|a| if a[1] == 1 { "fifo" } else { "other" }.to_string())),
+            priority: file
+                .map(|f| u64::from(f.rt.priority))
+                .or_else(|| a.map(|a| a[2])),
+            mlocked: file.map(|f| f.rt.mlocked).or_else(|| a.map(|a| a[3] == 1)),
+            timer_slack_ns: file.map(|f| f.rt.timer_slack_ns),
+            rt_refused: match file {
+                Some(f) => {
+                    f.rt.refused
+                        .iter()
+                        .map(|x| RefusedRequest {
+                            request: x.request_name().to_string(),
+                            detail: Some(x.detail.clone()),
+                        })
+                        .collect()
+                }
+                None => m
+                    .refused
+                    .get(svc)
+                    .map(|codes| {
+                        codes
+                            .iter()
+                            .map(|c| RefusedRequest {
+                                request: maglev_types::rt_request::name(*c).to_string(),
+                                detail: None,
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default(),
+            },
+            ticks: file.map(|f| f.ticks).or_else(|| rec.map(|s| s.iterations)),
+            deadline_misses: file
+                .map(|f| f.deadline_misses)
+                .or_else(|| rec.map(|s| s.deadline_misses)),
+            overruns: file.map(|f| f.overruns).or_else(|| rec.map(|s| s.overruns)),
+            final_stats: file.is_some() || rec.is_some_and(|s| s.is_final == 1),
+            events: m.events.get(svc).cloned().unwrap_or_default(),
+            cpu_s: rec.map(|s| (s.cpu_user_ns + s.cpu_sys_ns) as f64 * 1e-9),
+            max_rss_kib: rec.map(|s| s.max_rss_kib),
+            ..ServiceReport::default()
+        };
+        // Every percentile from the interval log; a missing or unreadable .hlog
+        // falls back to the statistics file, else unknown (never zeros).
+        for (name, slot) in [("jitter", 0), ("exec", 1)] {
+            let v = match f.pct(svc, name) {
+                Some(p) => {
+                    from_hlog += 1;
+                    Some(p)
+                }
+                None => file.map(|f| {
+                    from_file += 1;
+                    if slot == 0 {
+                        f.period_jitter_ns
+                    } else {
+                        f.exec_ns
+                    }
+                }),
+            };
+            if slot == 0 {
+                s.period_jitter_ns = v;
+            } else {
+                s.exec_ns = v;
+            }
+        }
+        r.services.insert(svc.to_string(), Some(s));
+    }
+    r.source.percentiles = match (from_hlog, from_file) {
+        (0, 0) => "none".into(),
+        (_, 0) => "*.hlog".into(),
+        (0, _) => "the statistics files (p50/p99/p99.9/max only; no .hlog)".into(),
+        _ => "*.hlog, and the statistics files where a .hlog is missing".into(),
+    };
+    let pl = |n: &str, file: fn(&PlantFigures) -> Percentiles| {
+        f.pct("plant", n).or_else(|| pf.map(file))
+    };
+    r.closed_loop = ClosedLoop {
+        sensor_to_command_ns: pl("latency", |p| p.sensor_to_command_ns),
+        frame_to_command_publish_ns: pl("response", |p| p.frame_to_command_publish_ns),
+        command_hop_ns: pl("hop", |p| p.command_hop_ns),
+        controller_compute_ns: f
+            .pct("controller", "exec")
+            .or_else(|| f.stats.controller.as_ref().map(|c| c.exec_ns)),
+    };
 }
 
 impl RunReport {

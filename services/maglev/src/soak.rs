@@ -918,9 +918,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         last_bar_ns: 0,
     };
     let (dir, run_report) = crate::launcher::run_resolved(&req, &cfg, &mut watch)?;
-    let run_value = serde_json::to_value(&run_report)?;
     let mut sink = Vec::new();
-    let run_exit_status = crate::cli::run_exit_code(&dir, &run_value, false, &mut sink)?;
+    let run_exit_status = run_report.print_exit_status(&dir, false, &mut sink)?;
     let wall_s = run_report.wall_s.unwrap_or(0.0);
 
     // Chaos recovery: after each fault, a safe state (if any) must be followed by

@@ -1,0 +1,494 @@
+//! The console summary of a run and its exit status, both from the typed
+//! [`RunReport`]: what `maglev run` and `maglev report` print, and the one
+//! exit-status rule (`maglev_types::exit_status`) that `maglev run` and the soak
+//! apply.
+
+use std::fmt::Display;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Result;
+use maglev_runtime::Percentiles;
+use maglev_types::exit_status;
+
+use crate::run_report::{ControllerReport, RunReport, ServiceReport};
+
+/// Why a run did not end cleanly: what the exit status says, in words.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Failure {
+    /// The run failed before it started.
+    Early(String),
+    /// The results could not be saved.
+    Unsaved(String),
+    /// The plant never ran.
+    PlantDidNotRun,
+    /// A service did not exit cleanly: its name and how it ended.
+    Exited(&'static str, String),
+    /// `--via-zenoh`, but the plant bound a controller directly.
+    BypassedBridge {
+        /// The controller's process id.
+        pid: Option<u64>,
+        /// The iceoryx2 domain it should have used.
+        domain: String,
+    },
+    /// Controller restarts without as many re-levitations.
+    NotRecovered {
+        /// Restarts.
+        restarts: u64,
+        /// Re-levitations.
+        relevitated: u64,
+    },
+}
+
+/// The exit status of a run and the failures behind it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Judgement {
+    /// A code of `maglev_types::exit_status`.
+    pub status: u32,
+    /// What went wrong, in the order it was found.
+    pub failures: Vec<Failure>,
+}
+
+impl RunReport {
+    /// The exit status of the run (`maglev_types::exit_status`): 0 every service
+    /// exited cleanly and the rotor stayed within its limits; 1 the run completed
+    /// but the rotor went beyond a limit (NOT STABLE); 2 a service failed (did not
+    /// start, could not connect, crashed, exited with an error, or the results
+    /// could not be saved), whatever the rotor did; 3 faults occurred and were
+    /// recovered (every controller restart followed by a re-levitation, and every
+    /// service exited cleanly at the end). `no_logger`: the run had no logger.
+    pub fn exit_status(&self, no_logger: bool) -> Judgement {
+        let mut failures = Vec::new();
+        let failed = |failures: Vec<Failure>| Judgement {
+            status: exit_status::SERVICE_FAILED,
+            failures,
+        };
+        if let Some(f) = &self.early_failure {
+            return failed(vec![Failure::Early(f.clone())]);
+        }
+        if let Some(e) = &self.write_error {
+            failures.push(Failure::Unsaved(e.clone()));
+        }
+        if self.services.get("plant").is_none_or(Option::is_none) {
+            failures.push(Failure::PlantDidNotRun);
+            return failed(failures);
+        }
+        let before = failures.len();
+        for n in ["plant", "controller", "logger"] {
+            if no_logger && n == "logger" {
+                continue;
+            }
+            match self.exit.get(n) {
+                Some(e) if e.success => {}
+                Some(e) => failures.push(Failure::Exited(n, e.describe())),
+                None => failures.push(Failure::Exited(n, "not started".into())),
+            }
+        }
+        if failures.len() > before || self.write_error.is_some() {
+            return failed(failures);
+        }
+        if let Some(v) = &self.via_zenoh
+            && self.controller.bound
+            && self.controller.bridged.is_none()
+        {
+            failures.push(Failure::BypassedBridge {
+                pid: self.controller.pid,
+                domain: v.domain.clone(),
+            });
+            return failed(failures);
+        }
+        let restarts = self.controller.restarts;
+        if restarts > 0 {
+            let relevitated = self.controller.relevitation_s.len() as u64;
+            if relevitated >= restarts && self.stable.is_some() {
+                return Judgement {
+                    status: exit_status::RECOVERED,
+                    failures,
+                };
+            }
+            failures.push(Failure::NotRecovered {
+                restarts,
+                relevitated,
+            });
+        }
+        let status = if self.stable == Some(true) {
+            exit_status::CLEAN
+        } else {
+            exit_status::NOT_STABLE
+        };
+        Judgement { status, failures }
+    }
+
+    /// Prints the failures of [`RunReport::exit_status`] (with the last lines of a
+    /// failed service's log in `dir`) and returns the status as a process exit code.
+    pub fn print_exit_status(
+        &self,
+        dir: &Path,
+        no_logger: bool,
+        out: &mut dyn Write,
+    ) -> Result<u8> {
+        let j = self.exit_status(no_logger);
+        for f in &j.failures {
+            match f {
+                Failure::Early(f) => writeln!(out, "FAILED: {f}")?,
+                Failure::Unsaved(e) => writeln!(
+                    out,
+                    "FAILED: the run's results could not be saved ({e}); the summary above is all there is"
+                )?,
+                Failure::PlantDidNotRun => writeln!(
+                    out,
+                    "FAILED: the plant did not run; last lines of {}:\n{}",
+                    dir.join("plant.log").display(),
+                    crate::launcher::log_tail(&dir.join("plant.log"), 12)
+                )?,
+                Failure::Exited(n, how) => {
+                    let log = dir.join(format!("{n}.log"));
+                    writeln!(
+                        out,
+                        "FAILED: the {n} did not exit cleanly ({how}); last lines of {}:\n{}",
+                        log.display(),
+                        crate::launcher::log_tail(&log, 6)
+                    )?;
+                }
+                Failure::BypassedBridge { pid, domain } => writeln!(
+                    out,
+                    "FAILED: --via-zenoh, but the plant bound the controller (pid {}) directly, not through the bridge: it ignores MAGLEV_IOX_DOMAIN={domain} (docs/controllers.md: create the iceoryx2 node with the prefix iox2_<domain>_)",
+                    opt(*pid)
+                )?,
+                Failure::NotRecovered {
+                    restarts,
+                    relevitated,
+                } => writeln!(
+                    out,
+                    "NOT RECOVERED: {restarts} controller restart(s), {relevitated} re-levitation(s)"
+                )?,
+            }
+        }
+        Ok(u8::try_from(j.status).unwrap_or(u8::MAX))
+    }
+
+    /// The excursions against their limits (`with_limits`), one phrase each.
+    pub fn excursions_text(&self, with_limits: bool) -> String {
+        let parts: Vec<String> = self
+            .excursions
+            .iter()
+            .map(|e| {
+                let v = e.max.map_or("null".to_string(), |v| format!("{v:.3e}"));
+                if with_limits {
+                    format!("{} {v} {} (limit {})", e.label, e.unit, e.limit)
+                } else {
+                    format!("{} {v} {}", e.label, e.unit)
+                }
+            })
+            .collect();
+        if parts.is_empty() {
+            "no excursions recorded".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+
+    /// Lost samples: the total, or per stream when a count is unknown.
+    pub fn lost_text(&self) -> String {
+        if let Some(n) = self.lost_samples {
+            return n.to_string();
+        }
+        let l = &self.lost_by_stream;
+        let part = |s: &str, n: Option<u64>| match n {
+            Some(n) => format!("{s} {n}"),
+            None => format!("{s} unknown"),
+        };
+        format!(
+            "{}, {}, {} ({})",
+            part("sensor", l.sensor),
+            part("command", l.command),
+            part("truth", l.truth),
+            self.source.losses
+        )
+    }
+
+    /// The console summary of the run in `dir`.
+    pub fn print_summary(&self, dir: &Path, out: &mut dyn Write) -> Result<()> {
+        writeln!(
+            out,
+            "maglev run: {} mode, {} s simulated, namespace {}",
+            self.mode,
+            // rounded to the µs: ticks × period is not exact in binary
+            (self.simulated_s.unwrap_or(0.0) * 1e6).round() / 1e6,
+            self.namespace
+        )?;
+        self.print_services(dir, out)?;
+        self.print_verdict(out)?;
+        self.print_why(out)?;
+        self.print_controller(out)?;
+        if self.stable.is_some() {
+            let k = &self.commands;
+            writeln!(
+                out,
+                "commands: {} rejected (not from the bound controller), {} rejected as non-finite, {} clamped to the actuator limit",
+                opt(k.rejected),
+                opt(k.invalid),
+                opt(k.clamped)
+            )?;
+        }
+        if let Some(d) = &self.digest {
+            writeln!(out, "digest {d}")?;
+        }
+        writeln!(out, "files in {}", dir.display())?;
+        Ok(())
+    }
+
+    fn print_services(&self, dir: &Path, out: &mut dyn Write) -> Result<()> {
+        writeln!(
+            out,
+            "{:<11}{:>7}{:>5}{:>7}{:>5}{:>8}{:>9}{:>8}  jitter µs p50/p99/p99.9/max    exec µs p50/p99/max",
+            "service", "pid", "core", "sched", "prio", "mlocked", "ticks", "misses"
+        )?;
+        for name in ["plant", "controller", "logger"] {
+            let Some(Some(s)) = self.services.get(name) else {
+                let log = dir.join(format!("{name}.log"));
+                if log.is_file() {
+                    writeln!(out, "{name:<11} (no report: see {})", log.display())?;
+                } else {
+                    writeln!(out, "{name:<11} (not run)")?;
+                }
+                continue;
+            };
+            service_row(name, s, out)?;
+        }
+        let cl = &self.closed_loop;
+        for (label, l) in [
+            (
+                "round trip frame → command publish",
+                cl.frame_to_command_publish_ns,
+            ),
+            ("hop back command → plant", cl.command_hop_ns),
+            ("frame → plant applies", cl.sensor_to_command_ns),
+        ] {
+            if let Some(l) = l {
+                writeln!(
+                    out,
+                    "{label:<36} µs: p50 {} p99 {} p99.9 {} max {}",
+                    us(l.p50),
+                    us(l.p99),
+                    us(l.p999),
+                    us(l.max)
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    fn print_verdict(&self, out: &mut dyn Write) -> Result<()> {
+        match (self.stable, &self.incomplete) {
+            (None, Some(why)) => writeln!(
+                out,
+                "rotor: NO VERDICT: {why}; up to then {}",
+                self.excursions_text(false),
+            )?,
+            (None, None) => writeln!(out, "rotor: NOT SIMULATED (the plant did not run)")?,
+            (Some(stable), _) => writeln!(
+                out,
+                "rotor: {} ({}); stale ticks {}, safe-state ticks {}; lost samples {}",
+                if stable { "STABLE" } else { "NOT STABLE" },
+                self.excursions_text(false),
+                opt(self.stale_ticks),
+                opt(self.safe_state_ticks),
+                self.lost_text()
+            )?,
+        }
+        Ok(())
+    }
+
+    fn print_why(&self, out: &mut dyn Write) -> Result<()> {
+        if let Some(t) = self.non_finite_at_tick {
+            writeln!(
+                out,
+                "why: the plant state or a sensor reading became non-finite (NaN or infinite) at tick {t}; nothing after it is physics"
+            )?;
+        }
+        if let Some(n) = self.touchdown.contacts.filter(|n| *n > 0) {
+            writeln!(
+                out,
+                "why: the rotor touched the backup bearings {n} time(s){} (any contact is a limit violation)",
+                self.touchdown
+                    .on_bearings_s
+                    .map_or(String::new(), |s| format!(", {s:.4} s on them in all"))
+            )?;
+        }
+        let service = |n: &str| self.services.get(n).cloned().flatten();
+        // A stall of the plant (SIGSTOP, a host stall) is not a death: say how long.
+        if let Some(max) = service("plant")
+            .and_then(|p| p.period_jitter_ns)
+            .map(|j| j.max)
+            .filter(|ns| *ns >= 10_000_000)
+        {
+            writeln!(
+                out,
+                "plant: its loop stalled for up to {:.1} ms (largest wake-up lateness; a stopped process or a host stall), then went on",
+                max as f64 * 1e-6
+            )?;
+        }
+        let ctl = service("controller").unwrap_or_default();
+        if let Some(skipped) = ctl.overruns.filter(|n| *n > 0) {
+            writeln!(
+                out,
+                "controller skipped {skipped} frames (it fell behind and answered the newest)"
+            )?;
+        }
+        if self.stable == Some(false)
+            && let Some(safe) = self.safe_state_ticks.filter(|n| *n > 1)
+        {
+            writeln!(
+                out,
+                "why: for {safe} ticks the plant had no valid command for {} ticks in a row and applied its safe state (zero currents); controller misses {}, frames skipped {} ({})",
+                self.safe_state_after_ticks,
+                opt(ctl.deadline_misses),
+                opt(ctl.overruns),
+                safe_state_cause(&ctl)
+            )?;
+        }
+        Ok(())
+    }
+
+    fn print_controller(&self, out: &mut dyn Write) -> Result<()> {
+        let c = &self.controller;
+        if c.restarts > 0 {
+            let times: Vec<String> = c
+                .relevitation_s
+                .iter()
+                .map(|s| format!("{:.0} ms", s * 1e3))
+                .collect();
+            writeln!(
+                out,
+                "faults: the controller failed and was restarted {} time(s); bound {} time(s); re-levitated {} time(s) ({}; from its last command to 50 ms within 0.1 mm)",
+                c.restarts,
+                c.bindings,
+                times.len(),
+                if times.is_empty() {
+                    "never".to_string()
+                } else {
+                    times.join(", ")
+                }
+            )?;
+        }
+        if !c.bound {
+            return Ok(());
+        }
+        writeln!(
+            out,
+            "controller: {}, runner {}, contract v{}; {}",
+            c.pid_text(),
+            c.runner.as_deref().unwrap_or("?"),
+            opt(c.contract_version),
+            match (c.lost_at_tick, c.restarts) {
+                (Some(t), 0) => format!("LOST at tick {t} (the plant ran on in its safe state)"),
+                (Some(t), _) => format!("first lost at tick {t}; the last one bound is this one"),
+                (None, _) => "connected to the end".to_string(),
+            }
+        )?;
+        if let Some(b) = &c.bridged {
+            writeln!(out, "controller files (statistics, .hlog): {}", b.files)?;
+            if let Some(routes) = b.routes.as_array() {
+                let parts: Vec<String> = routes.iter().map(route_text).collect();
+                writeln!(out, "bridge (plant side): {}", parts.join(", "))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ControllerReport {
+    /// `pid N`, or for a bridged controller `pid N on its host, through the bridge
+    /// (pid M here)`.
+    pub fn pid_text(&self) -> String {
+        match &self.bridged {
+            Some(b) => format!(
+                "pid {} on its host, through the bridge (pid {} here)",
+                opt(b.host_pid),
+                b.bridge_pid
+            ),
+            None => format!("pid {}", opt(self.pid)),
+        }
+    }
+}
+
+/// One route of the plant-side bridge's counts (`bridge-plant.json`, the bridge's
+/// own JSON file): `route forwarded (dropped)`.
+fn route_text(x: &serde_json::Value) -> String {
+    let k = &x["counts"];
+    let dropped = ["wrong_type", "undecodable", "foreign", "send_failures"]
+        .iter()
+        .map(|n| k[*n].as_u64().unwrap_or(0))
+        .sum::<u64>();
+    format!(
+        "{} {}{}",
+        x["route"].as_str().unwrap_or("?"),
+        k["forwarded"],
+        if dropped > 0 {
+            format!(" ({dropped} dropped)")
+        } else {
+            String::new()
+        }
+    )
+}
+
+/// Why a plant held its safe state, from the controller's counts: answers that
+/// leave the controller a period or more after their frame as a rule (a
+/// controller too far away, such as across a bridge) are another cause than a
+/// stall.
+fn safe_state_cause(ctl: &ServiceReport) -> String {
+    let late = ctl.deadline_misses.unwrap_or(0);
+    let answered = ctl.ticks.unwrap_or(0);
+    let skipped = ctl.overruns.unwrap_or(0);
+    if answered > 0 && (late + skipped) * 2 > answered + skipped {
+        format!(
+            "of {} frames the controller saw, it skipped {skipped} that came in a bunch and answered {late} a period or more after publication: its frames reach it too late for the plant's deadline",
+            answered + skipped
+        )
+    } else {
+        "a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md".to_string()
+    }
+}
+
+fn service_row(name: &str, s: &ServiceReport, out: &mut dyn Write) -> Result<()> {
+    let pct =
+        |p: Option<Percentiles>, f: fn(&Percentiles) -> u64| p.map_or("-".into(), |p| us(f(&p)));
+    writeln!(
+        out,
+        "{:<11}{:>7}{:>5}{:>7}{:>5}{:>8}{:>9}{:>8}  {:>6} {:>6} {:>7} {:>8}   {:>6} {:>6} {:>7}",
+        name,
+        opt(s.pid),
+        s.core.map_or("-".into(), |c| c.to_string()),
+        s.sched.as_deref().unwrap_or("?"),
+        opt(s.priority),
+        opt(s.mlocked),
+        opt(s.ticks),
+        opt(s.deadline_misses),
+        pct(s.period_jitter_ns, |p| p.p50),
+        pct(s.period_jitter_ns, |p| p.p99),
+        pct(s.period_jitter_ns, |p| p.p999),
+        pct(s.period_jitter_ns, |p| p.max),
+        pct(s.exec_ns, |p| p.p50),
+        pct(s.exec_ns, |p| p.p99),
+        pct(s.exec_ns, |p| p.max),
+    )?;
+    for x in &s.rt_refused {
+        writeln!(
+            out,
+            "  REFUSED: {}",
+            x.detail.as_deref().unwrap_or(&x.request)
+        )?;
+    }
+    Ok(())
+}
+
+/// ns as µs with one decimal.
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1000.0)
+}
+
+/// A figure, or `?` when unknown.
+fn opt<T: Display>(v: Option<T>) -> String {
+    v.map_or("?".to_string(), |v| v.to_string())
+}
