@@ -310,9 +310,10 @@ macro_rules! payload {
         }
     ) => {
         $(#[doc = $sdoc])*
-        #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
         #[repr(C)]
-        #[type_name($tn)]
+        #[cfg_attr(feature = "iceoryx2", type_name($tn))]
         pub struct $name {
             $(
                 $(#[doc = $fdoc])*

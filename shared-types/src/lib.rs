@@ -30,6 +30,7 @@
 //!   stamps taken from the host are `CLOCK_MONOTONIC` in nanoseconds, 0 when unused
 //!   (for example in the in-process simulator).
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod cdr;
@@ -906,10 +907,11 @@ pub fn service_name(namespace: &str, stream: Stream) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use iceoryx2::prelude::ZeroCopySend;
 
+    #[cfg(feature = "iceoryx2")]
     #[test]
     fn type_names_are_versioned() {
+        use iceoryx2::prelude::ZeroCopySend;
         // SAFETY: `type_name` is unsafe only because a wrong manual impl could lie; the
         // derive generates it from the attribute.
         #[allow(unsafe_code)]

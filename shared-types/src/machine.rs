@@ -17,13 +17,24 @@
 
 use core::fmt::Debug;
 
-use iceoryx2::prelude::ZeroCopySend;
-
 use crate::desc::{Described, PayloadDesc};
+
+/// What a payload needs to cross iceoryx2: `ZeroCopySend` with the `iceoryx2`
+/// feature, nothing without it (the plant models).
+#[cfg(feature = "iceoryx2")]
+pub trait WireSend: iceoryx2::prelude::ZeroCopySend {}
+#[cfg(feature = "iceoryx2")]
+impl<T: iceoryx2::prelude::ZeroCopySend> WireSend for T {}
+/// What a payload needs to cross iceoryx2: `ZeroCopySend` with the `iceoryx2`
+/// feature, nothing without it (the plant models).
+#[cfg(not(feature = "iceoryx2"))]
+pub trait WireSend {}
+#[cfg(not(feature = "iceoryx2"))]
+impl<T> WireSend for T {}
 
 /// The stamps every machine payload carries.
 pub trait Stamped:
-    Described + ZeroCopySend + Copy + Default + Debug + PartialEq + Send + Sync + 'static
+    Described + WireSend + Copy + Default + Debug + PartialEq + Send + Sync + 'static
 {
     /// Control tick the sample belongs to (a command: the tick it answers).
     fn tick(&self) -> u64;

@@ -4,6 +4,7 @@
 //! Same conventions as the cone machine's payloads: world frame `z` up, origin at
 //! the rotor's rest-centred CM, SI units, host stamps `CLOCK_MONOTONIC` ns.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::desc::Described;

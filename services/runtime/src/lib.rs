@@ -28,7 +28,7 @@ pub mod signal;
 pub mod stats;
 pub mod telemetry;
 pub mod timer;
-pub mod validate;
+pub use maglev_validate as validate;
 pub mod watchdog;
 
 pub use clock::now_ns;

@@ -1,7 +1,7 @@
 //! Plant configuration. Every field states its meaning, unit and default; the defaults
 //! (in `impl Default`) are the thesis's values (Tables 1-4, section 4.5).
 
-use maglev_runtime::validate::{Checker, Validate};
+use maglev_validate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
 /// Standard gravity, m/s².

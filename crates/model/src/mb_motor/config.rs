@@ -8,7 +8,7 @@
 //! symmetry (spin) axis; axial offsets below are measured from the CM along body z,
 //! positive upwards.
 
-use maglev_runtime::validate::{Checker, Validate};
+use maglev_validate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
 /// Rated speed of the seed's motor, rpm (Chapter 2: "rated speed 3840 rpm"; the
@@ -627,7 +627,7 @@ impl Validate for MbMotorConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use maglev_runtime::validate::check;
+    use maglev_validate::check;
 
     #[test]
     fn defaults_are_valid_and_round_trip() {

@@ -4,8 +4,8 @@
 //! Adding a machine: a [`MachineKind`] variant and its wire types in
 //! `maglev_types::machine`, and its [`crate::PlantModel`] type in [`with_model!`].
 
-pub use maglev_runtime::validate::machine_of;
 pub use maglev_types::MachineKind;
+pub use maglev_validate::machine_of;
 
 /// Runs `$body` with `$M` the [`crate::PlantModel`] type of `$kind`.
 #[macro_export]

@@ -17,8 +17,8 @@
 
 use core::fmt::Debug;
 
-use maglev_runtime::validate::Validate;
 use maglev_types::{MAX_EXCURSIONS, Machine};
+use maglev_validate::Validate;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 

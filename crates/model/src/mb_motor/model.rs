@@ -327,16 +327,16 @@ impl MbMotor {
     /// The motor at tick 0 in its configured initial state (by default resting
     /// centred on its pivot, in static equilibrium), the probe noise seeded from
     /// `seed`. Rejects a configuration out of its documented ranges (the
-    /// [`maglev_runtime::validate::Validate`] implementation names the fields) and one
+    /// [`maglev_validate::Validate`] implementation names the fields) and one
     /// whose stiffest modes RK4 cannot integrate at the substep h: the contact's
     /// `√(k_p/m)·h`, `c_p/m·h`, the friction's viscous rate `(μ·N0/v_s)/m_lat·h` and
     /// the lateral damping rate `(2c_b + c_d)/m_lat·h` must be ≤ 0.5, with
     /// `N0 = m·g + Fa` and `m_lat = (1/m + l²/Ix)⁻¹` the effective mass at the
     /// farthest plane l.
     pub fn new(cfg: &MbMotorConfig, seed: u64) -> Result<Self, ModelError> {
-        if !maglev_runtime::validate::check(cfg, "").is_empty() {
+        if !maglev_validate::check(cfg, "").is_empty() {
             return Err(ModelError::InvalidConfig(
-                "MB motor: a configuration value is out of range (maglev_runtime::validate::check names it)",
+                "MB motor: a configuration value is out of range (maglev_validate::check names it)",
             ));
         }
         let m = cfg.rotor.mass_kg;

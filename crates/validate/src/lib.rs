@@ -1,4 +1,7 @@
-//! Ranges of the configuration, checked before anything starts.
+//! # maglev-validate: ranges of the configuration, checked before anything starts
+//!
+//! Below the runtime and the plant models, so that both check their tables with
+//! the same code (the runtime re-exports it as `maglev_runtime::validate`).
 //!
 //! Every config struct implements [`Validate`]: it names each field that is out of
 //! its documented range. The launcher checks the whole resolved configuration with
