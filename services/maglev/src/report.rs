@@ -320,254 +320,31 @@ fn load(dir: &Path) -> Result<RunFolder> {
     })
 }
 
-fn us(v: &Value) -> String {
-    v.as_u64()
-        .map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
+/// ns as µs with one decimal, "–" when unknown.
+fn us(ns: Option<u64>) -> String {
+    ns.map_or("–".to_string(), |n| format!("{:.1}", n as f64 / 1000.0))
 }
 
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
-fn build_md(i: &RunFolder, report: &RunReport, r: &Value, figures: &[PathBuf]) -> String {
+/// A figure, or "unknown".
+fn known<T: std::fmt::Display>(v: Option<T>) -> String {
+    v.map_or("unknown".to_string(), |v| v.to_string())
+}
+
+/// `report.md`, from the typed report.
+fn build_md(i: &RunFolder, r: &RunReport, figures: &[PathBuf]) -> String {
     let mut m = String::new();
-    let _ = writeln!(m, "# maglev-rt run report\n");
-    let _ = writeln!(m, "| | |\n| --- | --- |");
-    let _ = writeln!(m, "| machine | {} |", r["machine"].as_str().unwrap_or("?"));
-    let _ = writeln!(m, "| mode | {} |", r["mode"].as_str().unwrap_or("?"));
-    let _ = writeln!(
-        m,
-        "| simulated | {:.3} s ({} ticks requested) |",
-        r["simulated_s"].as_f64().unwrap_or(0.0),
-        r["ticks_requested"]
-    );
-    let _ = writeln!(m, "| wall | {:.3} s |", r["wall_s"].as_f64().unwrap_or(0.0));
-    let _ = writeln!(m, "| seed | {} |", r["seed"]);
-    let _ = writeln!(
-        m,
-        "| namespace | `{}` |",
-        r["namespace"].as_str().unwrap_or("?")
-    );
-    let _ = writeln!(
-        m,
-        "| plant | {} ({}): {} |",
-        i.cfg.machine.name(),
-        i.cfg.machine.desc().title,
-        i.cfg.describe_plant()
-    );
-    let _ = writeln!(m, "| truth recorded | every {} tick(s) |", r["truth_every"]);
-    if r["interrupted"] == Value::Bool(true) {
-        let _ = writeln!(
-            m,
-            "| **interrupted** | stopped by SIGINT/SIGTERM before the end |"
-        );
-    }
-    if r["mcap_truncated"] == Value::Bool(true) {
-        let _ = writeln!(
-            m,
-            "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |"
-        );
-    }
-    let _ = writeln!(m, "\n## Real-time grants\n");
-    let _ = writeln!(
-        m,
-        "| service | pid | core | sched | priority | mlocked | refused |\n| --- | --- | --- | --- | --- | --- | --- |"
-    );
-    for svc in ["plant", "controller", "logger"] {
-        let s = &r["services"][svc];
-        if s.is_null() {
-            let _ = writeln!(m, "| {svc} | – | – | – | – | – | no data |");
-            continue;
-        }
-        let refused = s["rt_refused"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|x| x["request"].as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            })
-            .unwrap_or_default();
-        let _ = writeln!(
-            m,
-            "| {svc} | {} | {} | {} | {} | {} | {} |",
-            s["pid"],
-            s["core"],
-            s["sched"].as_str().unwrap_or("?"),
-            s["priority"],
-            s["mlocked"],
-            if refused.is_empty() {
-                "none".into()
-            } else {
-                refused
-            }
-        );
-    }
-    let _ = writeln!(m, "\n## Resources\n");
-    let _ = writeln!(
-        m,
-        "| service | CPU time | CPU share of the run | peak RSS |\n| --- | --- | --- | --- |"
-    );
-    let wall = r["wall_s"].as_f64().unwrap_or(0.0);
-    for svc in ["plant", "controller", "logger"] {
-        let s = &r["services"][svc];
-        if let Some(cpu) = s["cpu_s"].as_f64() {
-            let share = if wall > 0.0 {
-                format!("{:.1} %", 100.0 * cpu / wall)
-            } else {
-                "–".into()
-            };
-            let _ = writeln!(
-                m,
-                "| {svc} | {cpu:.2} s | {share} | {} MiB |",
-                s["max_rss_kib"]
-                    .as_u64()
-                    .map_or("–".into(), |k| format!("{:.1}", k as f64 / 1024.0))
-            );
-        }
-    }
-    let _ = writeln!(m, "\n## Stability\n");
-    let _ = writeln!(
-        m,
-        "**{}**: {}; stale ticks {}, safe-state ticks {}.",
-        match r["stable"].as_bool() {
-            Some(true) => "Stable",
-            Some(false) => "NOT stable",
-            None if r["incomplete"].is_string() => "No verdict (the plant died before the end)",
-            None => "Not simulated (the plant did not run)",
-        },
-        report.excursions_text(true),
-        r["stale_ticks"],
-        r["safe_state_ticks"]
-    );
-    let td = &r["touchdown"];
-    let _ = writeln!(
-        m,
-        "\nMechanical contact (the machine's touchdown or backup bearings; any contact is a limit violation): {} touchdown(s), {} s in contact.",
-        td["contacts"], td["on_bearings_s"]
-    );
-    let _ = writeln!(m, "\n## Controller and commands\n");
-    if let Some(f) = r["early_failure"].as_str() {
-        let _ = writeln!(
-            m,
-            "**The run failed before it started**: {}\n",
-            f.replace('\n', " / ")
-        );
-    }
-    let c = &r["controller"];
-    if c["bound"] == Value::Bool(true) {
-        let _ = writeln!(
-            m,
-            "Bound controller: {}, runner {}, contract v{}.",
-            report.controller.pid_text(),
-            c["runner"].as_str().unwrap_or("?"),
-            c["contract_version"]
-        );
-        if let Some(f) = c["bridged"]["files"].as_str() {
-            let _ = writeln!(m, "\nIts statistics and `.hlog` files: {f}.");
-        }
-    } else {
-        let _ = writeln!(m, "No controller was bound.");
-    }
-    if let Some(t) = c["lost_at_tick"].as_u64() {
-        let _ = writeln!(
-            m,
-            "\n**controller lost** at tick {t}: its command publisher disappeared (it exited or crashed); the plant ran on in its safe state."
-        );
-    }
-    if let Some(p) = c["placement"].as_object() {
-        let _ = writeln!(
-            m,
-            "\nThe launcher started the controller program on CPUs {}, {} priority {}.",
-            p.get("cpus").map_or("?".to_string(), |v| v.to_string()),
-            p.get("sched").and_then(Value::as_str).unwrap_or("?"),
-            p.get("priority").map_or("?".to_string(), |v| v.to_string()),
-        );
-    }
-    let k = &r["commands"];
-    let _ = writeln!(
-        m,
-        "\n| commands | count |\n| --- | --- |\n| rejected: not from the bound controller | {} |\n| rejected: non-finite value (handled as missed) | {} |\n| clamped to the actuator limit | {} |\n| for a tick not yet published (ignored) | {} |",
-        k["rejected"], k["invalid"], k["clamped"], k["future_tick"]
-    );
-    let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
-    let _ = writeln!(
-        m,
-        "| quantity | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
-    );
-    let mut row = |name: &str, v: &Value| {
-        let _ = writeln!(
-            m,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} |",
-            v["count"],
-            us(&v["p50"]),
-            us(&v["p90"]),
-            us(&v["p99"]),
-            us(&v["p999"]),
-            us(&v["p9999"]),
-            us(&v["max"])
-        );
-    };
-    for svc in ["plant", "controller", "logger"] {
-        let s = &r["services"][svc];
-        if !s.is_null() {
-            row(&format!("{svc} period jitter"), &s["period_jitter_ns"]);
-            row(&format!("{svc} execution time"), &s["exec_ns"]);
-        }
-    }
-    let cl = &r["closed_loop"];
-    row(
-        "round trip: frame publish → command publish (command's stamp)",
-        &cl["frame_to_command_publish_ns"],
-    );
-    row("of which controller compute", &cl["controller_compute_ns"]);
-    row(
-        "hop back: command publish → plant sees it (plant polling)",
-        &cl["command_hop_ns"],
-    );
-    row(
-        "frame publish → plant applies (after its own integration)",
-        &cl["sensor_to_command_ns"],
-    );
-    let _ = writeln!(
-        m,
-        "\nDeadline misses: plant {}, controller {}. (Plant: the command answering tick k had not arrived by tick k+1; controller: answered later than one period after the frame was published. Controller \"jitter\" is frame publish to frame received.)",
-        r["services"]["plant"]["deadline_misses"], r["services"]["controller"]["deadline_misses"]
-    );
+    md_header(&mut m, i, r);
+    md_grants(&mut m, r);
+    md_stability(&mut m, r);
+    md_controller(&mut m, r);
+    md_latency(&mut m, r);
     let _ = writeln!(m, "\n## Lost samples\n");
-    if r["lost_samples"].is_null() {
-        let _ = writeln!(
-            m,
-            "Losses unknown ({}).",
-            r["source"]["losses"].as_str().unwrap_or("no counts")
-        );
+    if r.lost_samples.is_none() {
+        let _ = writeln!(m, "Losses unknown ({}).", r.source.losses);
     } else {
         lost_table(&mut m, r);
     }
-    let _ = writeln!(m, "\n## Events\n");
-
-    for (svc, events) in [
-        ("plant", &r["services"]["plant"]["events"]),
-        ("controller", &r["services"]["controller"]["events"]),
-        ("logger", &r["services"]["logger"]["events"]),
-        ("launcher", &r["launcher_events"]),
-    ] {
-        if let Some(ev) = events.as_object().filter(|e| !e.is_empty()) {
-            let list: Vec<String> = ev.iter().map(|(k, v)| format!("{k} × {v}")).collect();
-            let _ = writeln!(m, "- {svc}: {}", list.join(", "));
-        }
-    }
-    if let Some(d) = r["trajectory_digest"].as_str() {
-        let _ = writeln!(
-            m,
-            "\nTrajectory digest (SHA-256 of every truth sample{}): `{d}`",
-            if r["mode"] == "lockstep" {
-                ", reproducible in lockstep"
-            } else {
-                "; realtime runs are not reproducible"
-            }
-        );
-    }
+    md_events(&mut m, r);
     let _ = writeln!(m, "\n## Figures\n");
     for f in figures {
         if let Some(name) = f.file_name().and_then(|n| n.to_str()) {
@@ -581,42 +358,309 @@ fn build_md(i: &RunFolder, report: &RunReport, r: &Value, figures: &[PathBuf]) -
     m
 }
 
-fn lost_table(m: &mut String, r: &Value) {
+fn md_header(m: &mut String, i: &RunFolder, r: &RunReport) {
+    let _ = writeln!(m, "# maglev-rt run report\n");
+    let _ = writeln!(m, "| | |\n| --- | --- |");
+    let _ = writeln!(m, "| machine | {} |", r.machine);
+    let _ = writeln!(m, "| mode | {} |", r.mode);
+    let _ = writeln!(
+        m,
+        "| simulated | {:.3} s ({} ticks requested) |",
+        r.simulated_s.unwrap_or(0.0),
+        r.ticks_requested
+    );
+    let _ = writeln!(m, "| wall | {:.3} s |", r.wall_s.unwrap_or(0.0));
+    let _ = writeln!(m, "| seed | {} |", r.seed);
+    let _ = writeln!(m, "| namespace | `{}` |", r.namespace);
+    let _ = writeln!(
+        m,
+        "| plant | {} ({}): {} |",
+        i.cfg.machine.name(),
+        i.cfg.machine.desc().title,
+        i.cfg.describe_plant()
+    );
+    let _ = writeln!(m, "| truth recorded | every {} tick(s) |", r.truth_every);
+    if r.interrupted {
+        let _ = writeln!(
+            m,
+            "| **interrupted** | stopped by SIGINT/SIGTERM before the end |"
+        );
+    }
+    if r.mcap_truncated {
+        let _ = writeln!(
+            m,
+            "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |"
+        );
+    }
+}
+
+fn md_grants(m: &mut String, r: &RunReport) {
+    let _ = writeln!(m, "\n## Real-time grants\n");
+    let _ = writeln!(
+        m,
+        "| service | pid | core | sched | priority | mlocked | refused |\n| --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for svc in ["plant", "controller", "logger"] {
+        let Some(Some(s)) = r.services.get(svc) else {
+            let _ = writeln!(m, "| {svc} | – | – | – | – | – | no data |");
+            continue;
+        };
+        let refused: Vec<&str> = s.rt_refused.iter().map(|x| x.request.as_str()).collect();
+        let _ = writeln!(
+            m,
+            "| {svc} | {} | {} | {} | {} | {} | {} |",
+            known(s.pid),
+            s.core.map_or("none".to_string(), |c| c.to_string()),
+            s.sched.as_deref().unwrap_or("?"),
+            known(s.priority),
+            known(s.mlocked),
+            if refused.is_empty() {
+                "none".into()
+            } else {
+                refused.join(", ")
+            }
+        );
+    }
+    let _ = writeln!(m, "\n## Resources\n");
+    let _ = writeln!(
+        m,
+        "| service | CPU time | CPU share of the run | peak RSS |\n| --- | --- | --- | --- |"
+    );
+    let wall = r.wall_s.unwrap_or(0.0);
+    for svc in ["plant", "controller", "logger"] {
+        let Some(Some(s)) = r.services.get(svc) else {
+            continue;
+        };
+        if let Some(cpu) = s.cpu_s {
+            let share = if wall > 0.0 {
+                format!("{:.1} %", 100.0 * cpu / wall)
+            } else {
+                "–".into()
+            };
+            let _ = writeln!(
+                m,
+                "| {svc} | {cpu:.2} s | {share} | {} MiB |",
+                s.max_rss_kib
+                    .map_or("–".into(), |k| format!("{:.1}", k as f64 / 1024.0))
+            );
+        }
+    }
+}
+
+fn md_stability(m: &mut String, r: &RunReport) {
+    let _ = writeln!(m, "\n## Stability\n");
+    let _ = writeln!(
+        m,
+        "**{}**: {}; stale ticks {}, safe-state ticks {}.",
+        match (r.stable, &r.incomplete) {
+            (Some(true), _) => "Stable",
+            (Some(false), _) => "NOT stable",
+            (None, Some(_)) => "No verdict (the plant died before the end)",
+            (None, None) => "Not simulated (the plant did not run)",
+        },
+        r.excursions_text(true),
+        known(r.stale_ticks),
+        known(r.safe_state_ticks)
+    );
+    let _ = writeln!(
+        m,
+        "\nMechanical contact (the machine's touchdown or backup bearings; any contact is a limit violation): {} touchdown(s), {} s in contact.",
+        known(r.touchdown.contacts),
+        known(r.touchdown.on_bearings_s)
+    );
+}
+
+fn md_controller(m: &mut String, r: &RunReport) {
+    let _ = writeln!(m, "\n## Controller and commands\n");
+    if let Some(f) = &r.early_failure {
+        let _ = writeln!(
+            m,
+            "**The run failed before it started**: {}\n",
+            f.replace('\n', " / ")
+        );
+    }
+    let c = &r.controller;
+    if c.bound {
+        let _ = writeln!(
+            m,
+            "Bound controller: {}, runner {}, contract v{}.",
+            c.pid_text(),
+            c.runner.as_deref().unwrap_or("?"),
+            known(c.contract_version)
+        );
+        if let Some(b) = &c.bridged {
+            let _ = writeln!(m, "\nIts statistics and `.hlog` files: {}.", b.files);
+        }
+    } else {
+        let _ = writeln!(m, "No controller was bound.");
+    }
+    if let Some(t) = c.lost_at_tick {
+        let _ = writeln!(
+            m,
+            "\n**controller lost** at tick {t}: its command publisher disappeared (it exited or crashed); the plant ran on in its safe state."
+        );
+    }
+    // The launcher's own record of where it placed the program (launcher.json).
+    if let Some(p) = c.placement.as_object() {
+        let _ = writeln!(
+            m,
+            "\nThe launcher started the controller program on CPUs {}, {} priority {}.",
+            p.get("cpus").map_or("?".to_string(), |v| v.to_string()),
+            p.get("sched").and_then(Value::as_str).unwrap_or("?"),
+            p.get("priority").map_or("?".to_string(), |v| v.to_string()),
+        );
+    }
+    let k = &r.commands;
+    let _ = writeln!(
+        m,
+        "\n| commands | count |\n| --- | --- |\n| rejected: not from the bound controller | {} |\n| rejected: non-finite value (handled as missed) | {} |\n| clamped to the actuator limit | {} |\n| for a tick not yet published (ignored) | {} |",
+        known(k.rejected),
+        known(k.invalid),
+        known(k.clamped),
+        known(k.future_tick)
+    );
+}
+
+fn md_latency(m: &mut String, r: &RunReport) {
+    let _ = writeln!(m, "\n## Latency and jitter (µs)\n");
+    let _ = writeln!(
+        m,
+        "| quantity | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    let mut row = |name: &str, v: Option<Percentiles>| {
+        let f = |g: fn(&Percentiles) -> u64| us(v.as_ref().map(g));
+        let _ = writeln!(
+            m,
+            "| {name} | {} | {} | {} | {} | {} | {} | {} |",
+            known(v.map(|p| p.count)),
+            f(|p| p.p50),
+            f(|p| p.p90),
+            f(|p| p.p99),
+            f(|p| p.p999),
+            f(|p| p.p9999),
+            f(|p| p.max)
+        );
+    };
+    let service = |n: &str| r.services.get(n).cloned().flatten();
+    for svc in ["plant", "controller", "logger"] {
+        if let Some(s) = service(svc) {
+            row(&format!("{svc} period jitter"), s.period_jitter_ns);
+            row(&format!("{svc} execution time"), s.exec_ns);
+        }
+    }
+    let cl = &r.closed_loop;
+    row(
+        "round trip: frame publish → command publish (command's stamp)",
+        cl.frame_to_command_publish_ns,
+    );
+    row("of which controller compute", cl.controller_compute_ns);
+    row(
+        "hop back: command publish → plant sees it (plant polling)",
+        cl.command_hop_ns,
+    );
+    row(
+        "frame publish → plant applies (after its own integration)",
+        cl.sensor_to_command_ns,
+    );
+    let misses = |n: &str| known(service(n).and_then(|s| s.deadline_misses));
+    let _ = writeln!(
+        m,
+        "\nDeadline misses: plant {}, controller {}. (Plant: the command answering tick k had not arrived by tick k+1; controller: answered later than one period after the frame was published. Controller \"jitter\" is frame publish to frame received.)",
+        misses("plant"),
+        misses("controller")
+    );
+}
+
+fn md_events(m: &mut String, r: &RunReport) {
+    let _ = writeln!(m, "\n## Events\n");
+    let service_events = |n: &str| {
+        r.services
+            .get(n)
+            .cloned()
+            .flatten()
+            .map(|s| s.events)
+            .unwrap_or_default()
+    };
+    for (svc, events) in [
+        ("plant", service_events("plant")),
+        ("controller", service_events("controller")),
+        ("logger", service_events("logger")),
+        ("launcher", r.launcher_events.clone()),
+    ] {
+        if !events.is_empty() {
+            let list: Vec<String> = events.iter().map(|(k, v)| format!("{k} × {v}")).collect();
+            let _ = writeln!(m, "- {svc}: {}", list.join(", "));
+        }
+    }
+    if let Some(d) = &r.trajectory_digest {
+        let _ = writeln!(
+            m,
+            "\nTrajectory digest (SHA-256 of every truth sample{}): `{d}`",
+            if r.mode == "lockstep" {
+                ", reproducible in lockstep"
+            } else {
+                "; realtime runs are not reproducible"
+            }
+        );
+    }
+}
+
+fn lost_table(m: &mut String, r: &RunReport) {
     let _ = writeln!(
         m,
         "| stream | recorded | left out on purpose | lost |\n| --- | --- | --- | --- |"
     );
-    for s in ["sensor", "command", "truth"] {
+    for (s, rec, out, lost) in [
+        (
+            "sensor",
+            r.recorded_by_stream.sensor,
+            r.not_recorded_by_stream.sensor,
+            r.lost_by_stream.sensor,
+        ),
+        (
+            "command",
+            r.recorded_by_stream.command,
+            r.not_recorded_by_stream.command,
+            r.lost_by_stream.command,
+        ),
+        (
+            "truth",
+            r.recorded_by_stream.truth,
+            r.not_recorded_by_stream.truth,
+            r.lost_by_stream.truth,
+        ),
+    ] {
         let _ = writeln!(
             m,
             "| {s} | {} | {} | {} |",
-            r["recorded_by_stream"][s], r["not_recorded_by_stream"][s], r["lost_by_stream"][s]
+            known(rec),
+            known(out),
+            known(lost)
         );
     }
     let _ = writeln!(
         m,
         "\nTotal lost: **{}** (published by the producer, less recorded, less left out on purpose: the truth decimation, every {} tick(s), and a disk budget's cut). Counts: {}.",
-        r["lost_samples"],
-        r["truth_every"],
-        r["source"]["losses"].as_str().unwrap_or("?")
+        known(r.lost_samples),
+        r.truth_every,
+        r.source.losses
     );
 }
 
-fn figures(dir: &Path, i: &RunFolder, r: &Value) -> Result<Vec<PathBuf>> {
+fn figures(dir: &Path, i: &RunFolder, r: &RunReport) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let title_tail = format!(
         "{} mode, {:.1} s — {}",
-        r["mode"].as_str().unwrap_or("?"),
-        r["simulated_s"].as_f64().unwrap_or(0.0),
-        r["machine"].as_str().unwrap_or("?")
+        r.mode,
+        r.simulated_s.unwrap_or(0.0),
+        r.machine
     );
     if let Some(mcap) = i.mcap.as_ref().filter(|m| !m.pose.is_empty()) {
         let line = |label: &str, k: usize| Line {
             label: label.into(),
             points: mcap.pose.iter().map(|(t, p)| (*t, p[k])).collect(),
         };
-        let limit =
-            |name: &str, label: &str| r["limits"][name].as_f64().map(|l| (l, label.to_string()));
+        let limit = |name: &str, label: &str| r.limits.get(name).map(|&l| (l, label.to_string()));
         let path = dir.join("pose.png");
         time_plot(
             &path,
@@ -749,9 +793,8 @@ pub fn build(
 /// Writes `report.json`, `report.md` and the figures; every error names its file.
 fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()> {
     let saved = dir.join("report.json");
-    let value = serde_json::to_value(report)?;
-    let figs = figures(dir, inputs, &value).context("writing the figures")?;
-    let mut md = build_md(inputs, report, &value, &figs);
+    let figs = figures(dir, inputs, report).context("writing the figures")?;
+    let mut md = build_md(inputs, report, &figs);
     if inputs.mcap.is_none() {
         let note = format!(
             "> No recording: {}. Figures from the `.hlog` files only; no pose plot.\n\n",
@@ -763,7 +806,7 @@ fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()>
             None => format!("{note}{md}"),
         };
     }
-    std::fs::write(&saved, serde_json::to_string_pretty(&value)? + "\n")
+    std::fs::write(&saved, serde_json::to_string_pretty(report)? + "\n")
         .with_context(|| format!("writing {}", saved.display()))?;
     let md_path = dir.join("report.md");
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
