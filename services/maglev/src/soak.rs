@@ -821,11 +821,152 @@ fn dir_bytes(dir: &Path) -> u64 {
         .sum()
 }
 
+/// The resolved configuration of a soak: the run's, with the wall clock ending it
+/// (the tick budget the 10-day maximum), the disk budget split 70 / 15 / 15 and,
+/// under `--chaos`, controller restarts on.
+fn soak_config(a: &SoakArgs, req: &RunRequest) -> Result<ResolvedRun> {
+    let mut cfg = crate::launcher::resolve(req)?;
+    let mode = cfg.run.mode;
+    if a.chaos && mode != Mode::Realtime {
+        bail!("--chaos needs --mode realtime: faults make a lockstep run wait, not recover");
+    }
+    // The wall clock ends the run: the tick budget only has to be large enough.
+    cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.control_rate_hz()) as u64;
+    // The disk budget: 70 % for the full-rate recording, 15 % for the decimated
+    // rest, 15 % for the flight recorder (at most four windows per file, about 480
+    // bytes per tick).
+    cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.70 / 1e6).max(1.0) as u64;
+    cfg.logger.max_total_mb = (a.max_disk as f64 * 0.85 / 1e6).max(1.0) as u64;
+    cfg.logger.flight_recorder_ms = (a.flight_recorder * 1e3).round() as u64;
+    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.control_rate_hz() * 480.0;
+    cfg.logger.flight_recorder_max =
+        ((a.max_disk as f64 * 0.15 / flight_file_bytes.max(1.0)) as u64).clamp(1, 100_000);
+    if a.chaos {
+        cfg.run.controller_restart = RestartPolicy::OnFailure;
+        cfg.run.controller_restart_max = maglev_runtime::config::MAX_CONTROLLER_RESTARTS;
+    }
+    Ok(cfg)
+}
+
+/// Chaos recovery: after each fault, a safe state (if any) must be followed by a
+/// re-levitation before the next fault or the end.
+fn judge_recovery(watch: &mut Watch) {
+    let end_ns = u64::MAX;
+    for i in 0..watch.faults.len() {
+        let from = watch.fault_at_ns[i];
+        let to = watch.fault_at_ns.get(i + 1).copied().unwrap_or(end_ns);
+        let safe = watch.safe_state_at_ns.iter().any(|&t| t >= from && t < to);
+        watch.faults[i].safe_state = safe;
+        if safe {
+            let last_safe = watch
+                .safe_state_at_ns
+                .iter()
+                .filter(|&&t| t >= from && t < to)
+                .max()
+                .copied()
+                .unwrap_or(from);
+            watch.faults[i].recovered = Some(
+                watch
+                    .relevitated_at_ns
+                    .iter()
+                    .any(|&t| t >= last_safe && t < to),
+            );
+        }
+    }
+}
+
+/// The determinism verdict, and the replay behind it in realtime.
+fn determinism_verdict(
+    a: &SoakArgs,
+    cfg: &ResolvedRun,
+    req: &RunRequest,
+    dir: &Path,
+    reference: Option<Reference>,
+    out: &mut dyn std::io::Write,
+) -> Result<(Verdict, Option<ReplayOutcome>)> {
+    let two_passes = cfg.run.mode == Mode::Lockstep && a.controller_cmd.is_some();
+    let mut replay = None;
+    let determinism = if let Some(r) = reference {
+        let (ticks, digest) = plant_digest(dir)?;
+        let (rt, rd) = r.finish(ticks)?;
+        Verdict {
+            pass: Some(rt == ticks && rd == digest),
+            method: "lockstep: the plant's trajectory digest against an in-process reference computed on the fly (built-in controller, same seed)".into(),
+            detail: if rd == digest {
+                format!("digest {digest} equal over {ticks} ticks")
+            } else {
+                format!("the plant's digest {digest} over {ticks} ticks differs from the reference's {rd} over {rt}")
+            },
+            ticks_covered: if rd == digest { ticks } else { 0 },
+            applies: true,
+        }
+    } else if two_passes {
+        let (ticks, digest) = plant_digest(dir)?;
+        let second = dir.join("second-pass");
+        let mut cfg2 = cfg.clone();
+        cfg2.run.ticks = ticks;
+        cfg2.run.namespace = format!("{}-2", cfg.run.namespace);
+        let req2 = RunRequest {
+            out: Some(second.clone()),
+            ..req.clone()
+        };
+        if !a.quiet && !a.json {
+            writeln!(
+                out,
+                "maglev soak: second lockstep pass, {ticks} ticks, into {}",
+                second.display()
+            )?;
+        }
+        crate::launcher::run_resolved(&req2, &cfg2, &mut crate::launcher::NoSupervisor)?;
+        let (t2, d2) = plant_digest(&second)?;
+        Verdict {
+            pass: Some(t2 == ticks && d2 == digest),
+            method: "lockstep, controller of the user's: two passes of the same number of ticks, digests compared".into(),
+            detail: if t2 == ticks && d2 == digest {
+                format!("digest {digest} equal in both passes over {ticks} ticks")
+            } else {
+                format!("pass 1: {digest} over {ticks} ticks; pass 2: {d2} over {t2} ticks")
+            },
+            ticks_covered: if d2 == digest { ticks } else { 0 },
+            applies: true,
+        }
+    } else {
+        if !a.quiet && !a.json {
+            writeln!(out, "maglev soak: replaying the recording")?;
+        }
+        let replayed = match &a.controller_cmd {
+            Some(c) => crate::replay_process::replay_process(dir, Some(c)),
+            None => crate::replay::replay_builtin(dir),
+        };
+        match replayed {
+            Ok(o) => {
+                let v = Verdict {
+                    pass: Some(o.first_divergence.is_none() && o.reproduced > 0),
+                    method: format!(
+                        "realtime: the recording's sensor frames replayed through {}, every command compared bit for bit (one segment per controller process)",
+                        o.controller
+                    ),
+                    detail: o.describe().replace('\n', "; "),
+                    ticks_covered: o.ticks_covered,
+                    applies: true,
+                };
+                replay = Some(o);
+                v
+            }
+            Err(e) => Verdict {
+                pass: Some(false),
+                method: "realtime: replay of the recording".into(),
+                detail: format!("the recording could not be replayed: {e:#}"),
+                ticks_covered: 0,
+                applies: true,
+            },
+        }
+    };
+
+    Ok((determinism, replay))
+}
+
 /// Runs a soak and writes its report.
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     for (name, v) in [
         ("--duration", a.duration),
@@ -850,11 +991,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         via_zenoh: a.via_zenoh,
         ..RunRequest::default()
     };
-    let mut cfg = crate::launcher::resolve(&req)?;
+    let cfg = soak_config(a, &req)?;
     let mode = cfg.run.mode;
-    if a.chaos && mode != Mode::Realtime {
-        bail!("--chaos needs --mode realtime: faults make a lockstep run wait, not recover");
-    }
     let external = a.controller_cmd.is_some();
     // Lockstep with a controller of the user's: two passes, half the time each.
     let two_passes = mode == Mode::Lockstep && external;
@@ -863,21 +1001,6 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     } else {
         a.duration
     };
-    // The wall clock ends the run: the tick budget only has to be large enough.
-    cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.control_rate_hz()) as u64;
-    // The disk budget: 70 % for the full-rate recording, 15 % for the decimated
-    // rest, 15 % for the flight recorder (at most four windows per file, about 480
-    // bytes per tick).
-    cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.70 / 1e6).max(1.0) as u64;
-    cfg.logger.max_total_mb = (a.max_disk as f64 * 0.85 / 1e6).max(1.0) as u64;
-    cfg.logger.flight_recorder_ms = (a.flight_recorder * 1e3).round() as u64;
-    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.control_rate_hz() * 480.0;
-    cfg.logger.flight_recorder_max =
-        ((a.max_disk as f64 * 0.15 / flight_file_bytes.max(1.0)) as u64).clamp(1, 100_000);
-    if a.chaos {
-        cfg.run.controller_restart = RestartPolicy::OnFailure;
-        cfg.run.controller_restart_max = maglev_runtime::config::MAX_CONTROLLER_RESTARTS;
-    }
     let dir = match &a.out {
         Some(d) => d.clone(),
         None => crate::launcher::default_out_dir(&format!("soak-{}", mode.as_str())),
@@ -922,109 +1045,9 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     let run_exit_status = run_report.print_exit_status(&dir, false, &mut sink)?;
     let wall_s = run_report.wall_s.unwrap_or(0.0);
 
-    // Chaos recovery: after each fault, a safe state (if any) must be followed by
-    // a re-levitation before the next fault or the end.
-    let end_ns = u64::MAX;
-    for i in 0..watch.faults.len() {
-        let from = watch.fault_at_ns[i];
-        let to = watch.fault_at_ns.get(i + 1).copied().unwrap_or(end_ns);
-        let safe = watch.safe_state_at_ns.iter().any(|&t| t >= from && t < to);
-        watch.faults[i].safe_state = safe;
-        if safe {
-            let last_safe = watch
-                .safe_state_at_ns
-                .iter()
-                .filter(|&&t| t >= from && t < to)
-                .max()
-                .copied()
-                .unwrap_or(from);
-            watch.faults[i].recovered = Some(
-                watch
-                    .relevitated_at_ns
-                    .iter()
-                    .any(|&t| t >= last_safe && t < to),
-            );
-        }
-    }
+    judge_recovery(&mut watch);
 
-    // Determinism.
-    let mut replay = None;
-    let determinism = if let Some(r) = reference {
-        let (ticks, digest) = plant_digest(&dir)?;
-        let (rt, rd) = r.finish(ticks)?;
-        Verdict {
-            pass: Some(rt == ticks && rd == digest),
-            method: "lockstep: the plant's trajectory digest against an in-process reference computed on the fly (built-in controller, same seed)".into(),
-            detail: if rd == digest {
-                format!("digest {digest} equal over {ticks} ticks")
-            } else {
-                format!("the plant's digest {digest} over {ticks} ticks differs from the reference's {rd} over {rt}")
-            },
-            ticks_covered: if rd == digest { ticks } else { 0 },
-            applies: true,
-        }
-    } else if two_passes {
-        let (ticks, digest) = plant_digest(&dir)?;
-        let second = dir.join("second-pass");
-        let mut cfg2 = cfg.clone();
-        cfg2.run.ticks = ticks;
-        cfg2.run.namespace = format!("{}-2", cfg.run.namespace);
-        let req2 = RunRequest {
-            out: Some(second.clone()),
-            ..req.clone()
-        };
-        if !a.quiet && !a.json {
-            writeln!(
-                out,
-                "maglev soak: second lockstep pass, {ticks} ticks, into {}",
-                second.display()
-            )?;
-        }
-        crate::launcher::run_resolved(&req2, &cfg2, &mut crate::launcher::NoSupervisor)?;
-        let (t2, d2) = plant_digest(&second)?;
-        Verdict {
-            pass: Some(t2 == ticks && d2 == digest),
-            method: "lockstep, controller of the user's: two passes of the same number of ticks, digests compared".into(),
-            detail: if t2 == ticks && d2 == digest {
-                format!("digest {digest} equal in both passes over {ticks} ticks")
-            } else {
-                format!("pass 1: {digest} over {ticks} ticks; pass 2: {d2} over {t2} ticks")
-            },
-            ticks_covered: if d2 == digest { ticks } else { 0 },
-            applies: true,
-        }
-    } else {
-        if !a.quiet && !a.json {
-            writeln!(out, "maglev soak: replaying the recording")?;
-        }
-        let replayed = match &a.controller_cmd {
-            Some(c) => crate::replay_process::replay_process(&dir, Some(c)),
-            None => crate::replay::replay_builtin(&dir),
-        };
-        match replayed {
-            Ok(o) => {
-                let v = Verdict {
-                    pass: Some(o.first_divergence.is_none() && o.reproduced > 0),
-                    method: format!(
-                        "realtime: the recording's sensor frames replayed through {}, every command compared bit for bit (one segment per controller process)",
-                        o.controller
-                    ),
-                    detail: o.describe().replace('\n', "; "),
-                    ticks_covered: o.ticks_covered,
-                    applies: true,
-                };
-                replay = Some(o);
-                v
-            }
-            Err(e) => Verdict {
-                pass: Some(false),
-                method: "realtime: replay of the recording".into(),
-                detail: format!("the recording could not be replayed: {e:#}"),
-                ticks_covered: 0,
-                applies: true,
-            },
-        }
-    };
+    let (determinism, replay) = determinism_verdict(a, &cfg, &req, &dir, reference, out)?;
 
     let resources = resource_verdict(&watch.rows, warm_up_s);
     let (timing, timing_figures) =
