@@ -94,10 +94,6 @@ fn curve(label: &str, p: &Value) -> Line {
     }
 }
 
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
 fn main() -> Result<()> {
     let a = Args::parse();
     std::fs::create_dir_all(&a.out)?;
@@ -154,196 +150,11 @@ fn main() -> Result<()> {
             "full"
         }
     );
-    let _ = writeln!(m, "## transport: one-way latency between two processes\n");
-    let _ = writeln!(
-        m,
-        "Sender: {}. Receivers: busy-polling ones SCHED_OTHER (a 100 % spinning SCHED_FIFO thread is throttled), blocking ones at the sender's priority, on core 1.\n",
-        transport["sender_rt"].as_str().unwrap_or("?")
-    );
-    let _ = writeln!(
-        m,
-        "| case | p50 µs | p90 | p99 | p99.9 | p99.99 | max | n | send call p50 µs | lost |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
-    );
-    let results = transport["results"].as_array().cloned().unwrap_or_default();
-    let mut by_payload: Vec<(String, Vec<Line>)> = Vec::new();
-    for r in &results {
-        let label = format!(
-            "{} / {} B",
-            r["transport"].as_str().unwrap_or("?"),
-            r["bytes"]
-        );
-        let extra = format!(
-            " | {} | {}",
-            us(&r["send_cost"]["p50"]),
-            r["lost"].as_u64().map_or("–".into(), |l| l.to_string())
-        );
-        pct_row(&mut m, &label, &r["latency"], &extra);
-        let key = format!("{} B", r["bytes"]);
-        match by_payload.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, v)) => v.push(curve(r["transport"].as_str().unwrap_or("?"), &r["latency"])),
-            None => by_payload.push((
-                key,
-                vec![curve(r["transport"].as_str().unwrap_or("?"), &r["latency"])],
-            )),
-        }
-    }
-    let _ = writeln!(
-        m,
-        "\nRatios, baseline ÷ iceoryx2 busy-poll, same payload (>1: iceoryx2 faster):\n"
-    );
-    let _ = writeln!(
-        m,
-        "| payload | baseline | p50 ratio | p99 ratio |\n| --- | --- | --- | --- |"
-    );
-    for r in &results {
-        if r["transport"] == "iceoryx2-poll" {
-            continue;
-        }
-        if let Some(base) = results
-            .iter()
-            .find(|x| x["transport"] == "iceoryx2-poll" && x["bytes"] == r["bytes"])
-        {
-            let ratio = |k: &str| match (r["latency"][k].as_f64(), base["latency"][k].as_f64()) {
-                (Some(x), Some(y)) if y > 0.0 => format!("{:.1}", x / y),
-                _ => "–".into(),
-            };
-            let _ = writeln!(
-                m,
-                "| {} B | {} | {} | {} |",
-                r["bytes"],
-                r["transport"].as_str().unwrap_or("?"),
-                ratio("p50"),
-                ratio("p99")
-            );
-        }
-    }
-    let _ = writeln!(
-        m,
-        "\n## timer: the periodic loop at 10 kHz against the machine's limit\n"
-    );
-    let _ = writeln!(
-        m,
-        "Core {}, priority {} ({}).\n",
-        timer["core"],
-        timer["priority"],
-        timer["rt"].as_str().unwrap_or("?")
-    );
-    let _ = writeln!(m, "{PCT_HEAD}");
-    let mut timer_lines = Vec::new();
-    for r in timer["results"].as_array().cloned().unwrap_or_default() {
-        pct_row(&mut m, r["case"].as_str().unwrap_or("?"), &r["jitter"], "");
-        timer_lines.push(curve(r["case"].as_str().unwrap_or("?"), &r["jitter"]));
-    }
-    match timer["ratio_to_cyclictest"].as_object() {
-        Some(ratios) => {
-            let _ = writeln!(
-                m,
-                "\nProject ÷ cyclictest (<1: the project's loop wakes closer to its deadline than cyclictest's sleep):\n"
-            );
-            let _ = writeln!(m, "| case | p99 ratio | p99.9 ratio |\n| --- | --- | --- |");
-            for (case, r) in ratios {
-                let f = |k: &str| r[k].as_f64().map_or("–".into(), |v| format!("{v:.3}"));
-                let _ = writeln!(m, "| {case} | {} | {} |", f("p99"), f("p999"));
-            }
-            let _ = writeln!(m);
-        }
-        None => {
-            let _ = writeln!(m, "\ncyclictest not installed: no ratio.\n");
-        }
-    }
-    let _ = writeln!(m, "## loop: the closed loop of `maglev run`\n");
-    let _ = writeln!(m, "{PCT_HEAD}");
-    pct_row(
-        &mut m,
-        "sensor → command (plant to plant)",
-        &lp["sensor_to_command"],
-        "",
-    );
-    pct_row(
-        &mut m,
-        "controller compute + publish",
-        &lp["controller_exec"],
-        "",
-    );
-    pct_row(
-        &mut m,
-        "controller frame receive latency",
-        &lp["controller_receive"],
-        "",
-    );
-    pct_row(&mut m, "plant period jitter", &lp["plant_jitter"], "");
-    let _ = writeln!(
-        m,
-        "\nPlant deadline misses {} of {} ticks; lost samples {}.\n",
-        lp["deadline_misses"], lp["ticks"], lp["lost_samples"]
-    );
-    let _ = writeln!(m, "## plant: model throughput\n");
-    let _ = writeln!(m, "| case | figure |\n| --- | --- |");
-    let _ = writeln!(
-        m,
-        "| RK4 steps/s, plant only | {:.3e} |",
-        plant["plant_only_steps_per_s"].as_f64().unwrap_or(0.0)
-    );
-    let _ = writeln!(
-        m,
-        "| RK4 steps/s, with disturbances | {:.3e} |",
-        plant["plant_only_disturbed_steps_per_s"]
-            .as_f64()
-            .unwrap_or(0.0)
-    );
-    for c in plant["closed_loop"].as_array().cloned().unwrap_or_default() {
-        let _ = writeln!(
-            m,
-            "| in-process closed loop, {} ({} s), sim s / wall s | {:.1} |",
-            c["scenario"].as_str().unwrap_or("?"),
-            c["simulated_s"],
-            c["sim_s_per_wall_s"].as_f64().unwrap_or(0.0)
-        );
-    }
-    for (key, what) in [
-        (
-            "lockstep_processes_sim_s_per_wall_s",
-            "logger recording every sample",
-        ),
-        ("lockstep_processes_no_logger_sim_s_per_wall_s", "no logger"),
-    ] {
-        if let Some(f) = plant[key].as_f64() {
-            let _ = writeln!(
-                m,
-                "| lockstep across processes, {what} ({} s), sim s / wall s | {f:.1} |",
-                plant["lockstep_seconds"]
-            );
-        }
-    }
-    let _ = writeln!(
-        m,
-        "\n## bridge: frame → controller → command over Zenoh (two bridges, TCP localhost) next to iceoryx2\n"
-    );
-    let _ = writeln!(
-        m,
-        "A frame every {} µs; the built-in controller answers.\n",
-        bridge["rate_hz"]
-            .as_f64()
-            .map_or("?".into(), |r| format!("{:.0}", 1e6 / r))
-    );
-    let _ = writeln!(m, "{PCT_HEAD}");
-    let mut bridge_lines = Vec::new();
-    for c in bridge["cases"].as_array().cloned().unwrap_or_default() {
-        let path = c["path"].as_str().unwrap_or("?");
-        for (k, what) in [
-            ("there_ns", "there"),
-            ("back_ns", "back"),
-            ("round_trip_ns", "round trip"),
-        ] {
-            pct_row(&mut m, &format!("{path}: {what}"), &c[k], "");
-        }
-        bridge_lines.push(curve(&format!("{path}: round trip"), &c["round_trip_ns"]));
-        let _ = writeln!(
-            m,
-            "| {path}: frames answered | {} of {} | | | | | | |",
-            c["answered"], c["sent"]
-        );
-    }
+    let by_payload = transport_section(&mut m, &transport);
+    let timer_lines = timer_section(&mut m, &timer);
+    loop_section(&mut m, &lp);
+    plant_section(&mut m, &plant);
+    let bridge_lines = bridge_section(&mut m, &bridge);
     let mut figs = Vec::new();
     let path = a.out.join("bridge.png");
     percentile_plot(
@@ -386,4 +197,217 @@ fn main() -> Result<()> {
     )?;
     print!("{m}");
     Ok(())
+}
+
+/// The transport benchmark's table and ratios; its curves by payload.
+fn transport_section(m: &mut String, transport: &Value) -> Vec<(String, Vec<Line>)> {
+    let _ = writeln!(m, "## transport: one-way latency between two processes\n");
+    let _ = writeln!(
+        m,
+        "Sender: {}. Receivers: busy-polling ones SCHED_OTHER (a 100 % spinning SCHED_FIFO thread is throttled), blocking ones at the sender's priority, on core 1.\n",
+        transport["sender_rt"].as_str().unwrap_or("?")
+    );
+    let _ = writeln!(
+        m,
+        "| case | p50 µs | p90 | p99 | p99.9 | p99.99 | max | n | send call p50 µs | lost |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    let results = transport["results"].as_array().cloned().unwrap_or_default();
+    let mut by_payload: Vec<(String, Vec<Line>)> = Vec::new();
+    for r in &results {
+        let label = format!(
+            "{} / {} B",
+            r["transport"].as_str().unwrap_or("?"),
+            r["bytes"]
+        );
+        let extra = format!(
+            " | {} | {}",
+            us(&r["send_cost"]["p50"]),
+            r["lost"].as_u64().map_or("–".into(), |l| l.to_string())
+        );
+        pct_row(m, &label, &r["latency"], &extra);
+        let key = format!("{} B", r["bytes"]);
+        match by_payload.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, v)) => v.push(curve(r["transport"].as_str().unwrap_or("?"), &r["latency"])),
+            None => by_payload.push((
+                key,
+                vec![curve(r["transport"].as_str().unwrap_or("?"), &r["latency"])],
+            )),
+        }
+    }
+    let _ = writeln!(
+        m,
+        "\nRatios, baseline ÷ iceoryx2 busy-poll, same payload (>1: iceoryx2 faster):\n"
+    );
+    let _ = writeln!(
+        m,
+        "| payload | baseline | p50 ratio | p99 ratio |\n| --- | --- | --- | --- |"
+    );
+    for r in &results {
+        if r["transport"] == "iceoryx2-poll" {
+            continue;
+        }
+        if let Some(base) = results
+            .iter()
+            .find(|x| x["transport"] == "iceoryx2-poll" && x["bytes"] == r["bytes"])
+        {
+            let ratio = |k: &str| match (r["latency"][k].as_f64(), base["latency"][k].as_f64()) {
+                (Some(x), Some(y)) if y > 0.0 => format!("{:.1}", x / y),
+                _ => "–".into(),
+            };
+            let _ = writeln!(
+                m,
+                "| {} B | {} | {} | {} |",
+                r["bytes"],
+                r["transport"].as_str().unwrap_or("?"),
+                ratio("p50"),
+                ratio("p99")
+            );
+        }
+    }
+    by_payload
+}
+
+/// The timer benchmark's table and its ratio to cyclictest; its curves.
+fn timer_section(m: &mut String, timer: &Value) -> Vec<Line> {
+    let _ = writeln!(
+        m,
+        "\n## timer: the periodic loop at 10 kHz against the machine's limit\n"
+    );
+    let _ = writeln!(
+        m,
+        "Core {}, priority {} ({}).\n",
+        timer["core"],
+        timer["priority"],
+        timer["rt"].as_str().unwrap_or("?")
+    );
+    let _ = writeln!(m, "{PCT_HEAD}");
+    let mut timer_lines = Vec::new();
+    for r in timer["results"].as_array().cloned().unwrap_or_default() {
+        pct_row(m, r["case"].as_str().unwrap_or("?"), &r["jitter"], "");
+        timer_lines.push(curve(r["case"].as_str().unwrap_or("?"), &r["jitter"]));
+    }
+    match timer["ratio_to_cyclictest"].as_object() {
+        Some(ratios) => {
+            let _ = writeln!(
+                m,
+                "\nProject ÷ cyclictest (<1: the project's loop wakes closer to its deadline than cyclictest's sleep):\n"
+            );
+            let _ = writeln!(m, "| case | p99 ratio | p99.9 ratio |\n| --- | --- | --- |");
+            for (case, r) in ratios {
+                let f = |k: &str| r[k].as_f64().map_or("–".into(), |v| format!("{v:.3}"));
+                let _ = writeln!(m, "| {case} | {} | {} |", f("p99"), f("p999"));
+            }
+            let _ = writeln!(m);
+        }
+        None => {
+            let _ = writeln!(m, "\ncyclictest not installed: no ratio.\n");
+        }
+    }
+    timer_lines
+}
+
+/// The closed-loop benchmark's table.
+fn loop_section(m: &mut String, lp: &Value) {
+    let _ = writeln!(m, "## loop: the closed loop of `maglev run`\n");
+    let _ = writeln!(m, "{PCT_HEAD}");
+    pct_row(
+        m,
+        "sensor → command (plant to plant)",
+        &lp["sensor_to_command"],
+        "",
+    );
+    pct_row(
+        m,
+        "controller compute + publish",
+        &lp["controller_exec"],
+        "",
+    );
+    pct_row(
+        m,
+        "controller frame receive latency",
+        &lp["controller_receive"],
+        "",
+    );
+    pct_row(m, "plant period jitter", &lp["plant_jitter"], "");
+    let _ = writeln!(
+        m,
+        "\nPlant deadline misses {} of {} ticks; lost samples {}.\n",
+        lp["deadline_misses"], lp["ticks"], lp["lost_samples"]
+    );
+}
+
+/// The plant throughput benchmark's table.
+fn plant_section(m: &mut String, plant: &Value) {
+    let _ = writeln!(m, "## plant: model throughput\n");
+    let _ = writeln!(m, "| case | figure |\n| --- | --- |");
+    let _ = writeln!(
+        m,
+        "| RK4 steps/s, plant only | {:.3e} |",
+        plant["plant_only_steps_per_s"].as_f64().unwrap_or(0.0)
+    );
+    let _ = writeln!(
+        m,
+        "| RK4 steps/s, with disturbances | {:.3e} |",
+        plant["plant_only_disturbed_steps_per_s"]
+            .as_f64()
+            .unwrap_or(0.0)
+    );
+    for c in plant["closed_loop"].as_array().cloned().unwrap_or_default() {
+        let _ = writeln!(
+            m,
+            "| in-process closed loop, {} ({} s), sim s / wall s | {:.1} |",
+            c["scenario"].as_str().unwrap_or("?"),
+            c["simulated_s"],
+            c["sim_s_per_wall_s"].as_f64().unwrap_or(0.0)
+        );
+    }
+    for (key, what) in [
+        (
+            "lockstep_processes_sim_s_per_wall_s",
+            "logger recording every sample",
+        ),
+        ("lockstep_processes_no_logger_sim_s_per_wall_s", "no logger"),
+    ] {
+        if let Some(f) = plant[key].as_f64() {
+            let _ = writeln!(
+                m,
+                "| lockstep across processes, {what} ({} s), sim s / wall s | {f:.1} |",
+                plant["lockstep_seconds"]
+            );
+        }
+    }
+}
+
+/// The bridge benchmark's table; its round-trip curves.
+fn bridge_section(m: &mut String, bridge: &Value) -> Vec<Line> {
+    let _ = writeln!(
+        m,
+        "\n## bridge: frame → controller → command over Zenoh (two bridges, TCP localhost) next to iceoryx2\n"
+    );
+    let _ = writeln!(
+        m,
+        "A frame every {} µs; the built-in controller answers.\n",
+        bridge["rate_hz"]
+            .as_f64()
+            .map_or("?".into(), |r| format!("{:.0}", 1e6 / r))
+    );
+    let _ = writeln!(m, "{PCT_HEAD}");
+    let mut bridge_lines = Vec::new();
+    for c in bridge["cases"].as_array().cloned().unwrap_or_default() {
+        let path = c["path"].as_str().unwrap_or("?");
+        for (k, what) in [
+            ("there_ns", "there"),
+            ("back_ns", "back"),
+            ("round_trip_ns", "round trip"),
+        ] {
+            pct_row(m, &format!("{path}: {what}"), &c[k], "");
+        }
+        bridge_lines.push(curve(&format!("{path}: round trip"), &c["round_trip_ns"]));
+        let _ = writeln!(
+            m,
+            "| {path}: frames answered | {} of {} | | | | | | |",
+            c["answered"], c["sent"]
+        );
+    }
+    bridge_lines
 }
