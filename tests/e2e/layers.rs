@@ -105,3 +105,122 @@ fn no_crate_reaches_above_its_layer_and_the_models_have_no_ipc() {
         }
     }
 }
+
+/// The top-level modules of the crate at `src` (files and folders) and, for each,
+/// the other modules it names through `crate::` (comment lines left out).
+fn module_graph(src: &std::path::Path) -> std::collections::BTreeMap<String, Vec<String>> {
+    let mut files: Vec<(String, Vec<std::path::PathBuf>)> = Vec::new();
+    for e in std::fs::read_dir(src).unwrap().flatten() {
+        let p = e.path();
+        let name = p.file_stem().unwrap().to_string_lossy().to_string();
+        if p.is_dir() {
+            let rs = std::fs::read_dir(&p).unwrap().flatten().map(|f| f.path());
+            files.push((
+                name,
+                rs.filter(|f| f.extension().is_some_and(|x| x == "rs"))
+                    .collect(),
+            ));
+        } else if p.extension().is_some_and(|x| x == "rs") && name != "lib" && name != "main" {
+            files.push((name, vec![p]));
+        }
+    }
+    let names: Vec<String> = files.iter().map(|(n, _)| n.clone()).collect();
+    let mut graph = std::collections::BTreeMap::new();
+    for (m, paths) in &files {
+        let text: String = paths
+            .iter()
+            .flat_map(|p| {
+                let t = std::fs::read_to_string(p).unwrap();
+                t.lines()
+                    .filter(|l| !l.trim_start().starts_with("//"))
+                    .map(|l| format!("{l}\n"))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let mut to: Vec<String> = Vec::new();
+        for (i, _) in text.match_indices("crate::") {
+            let rest = &text[i + 7..];
+            let idents: Vec<&str> = if let Some(group) = rest.strip_prefix('{') {
+                let end = group.find('}').unwrap_or(group.len());
+                group[..end]
+                    .split(',')
+                    .map(|x| x.trim().split("::").next().unwrap_or(""))
+                    .collect()
+            } else {
+                let end = rest
+                    .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                    .unwrap_or(rest.len());
+                vec![&rest[..end]]
+            };
+            for x in idents {
+                if x != m && names.iter().any(|n| n == x) && !to.iter().any(|t| t == x) {
+                    to.push(x.to_string());
+                }
+            }
+        }
+        to.sort();
+        graph.insert(m.clone(), to);
+    }
+    graph
+}
+
+/// The modules of `graph` that reach themselves (lie on an import circle).
+fn on_a_circle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Vec<String> {
+    let reaches_itself = |start: &String| {
+        let mut seen: Vec<&String> = Vec::new();
+        let mut stack: Vec<&String> = graph[start].iter().collect();
+        while let Some(v) = stack.pop() {
+            if v == start {
+                return true;
+            }
+            if !seen.contains(&v) {
+                seen.push(v);
+                stack.extend(graph.get(v).into_iter().flatten());
+            }
+        }
+        false
+    };
+    graph
+        .keys()
+        .filter(|m| reaches_itself(m))
+        .cloned()
+        .collect()
+}
+
+/// The import circles between top-level modules that exist today, crate by crate:
+/// a ratchet. A new circle fails the test; so does breaking one without taking it
+/// off this list (issue 19 removes them).
+const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
+    ("shared-types/src", &["cdr", "desc", "machine", "mb"]),
+    ("crates/model/src", &[]),
+    ("services/runtime/src", &["config", "timer"]),
+    ("services/plant/src", &[]),
+    ("services/controller/src", &[]),
+    ("services/logger/src", &[]),
+    ("services/bridge/src", &[]),
+    (
+        "services/maglev/src",
+        &[
+            "launcher",
+            "mb_scenario",
+            "report",
+            "run_report",
+            "scenario",
+            "sim",
+            "via_zenoh",
+        ],
+    ),
+];
+
+#[test]
+fn no_import_circle_between_modules_beyond_the_known_ones() {
+    for (src, known) in KNOWN_CIRCLES {
+        let graph = module_graph(&repo_root().join(src));
+        assert!(!graph.is_empty(), "{src}: no modules found");
+        let circle = on_a_circle(&graph);
+        assert_eq!(
+            circle, *known,
+            "{src}: modules on an import circle (the graph: {graph:?})"
+        );
+    }
+}
