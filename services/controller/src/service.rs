@@ -28,6 +28,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
 use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
 use maglev_runtime::stats::{ControllerFigures, ControllerStats};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{Termination, ipc, now_ns, rt, watchdog};
@@ -243,24 +244,124 @@ pub fn run_builtin(opts: &ControllerOptions) -> Result<ControllerStats> {
     }
 }
 
-/// Runs the controller service for the controller `build` makes until SIGINT or
-/// SIGTERM; `runner_kind` is announced in the handshake
-/// ([`maglev_types::runner`]).
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
-pub fn run<M, CC, C, F>(
-    opts: &ControllerOptions,
+/// What the controller announces: its runner, its name, the launcher's nonce.
+struct Announce<'a> {
     runner_kind: u32,
-    build: F,
-) -> Result<ControllerStats>
-where
-    M: Machine,
-    CC: ControllerSettings,
-    C: Controller<M>,
-    F: FnOnce(&Setup<CC>) -> Result<C>,
-{
+    name: &'a str,
+    nonce: u64,
+}
+
+/// The controller's ports on the plant's streams.
+struct Ports<M: Machine> {
+    hello_pub: Pub<Handshake>,
+    sensor_svc: Factory<M::Sensor>,
+    sensor_sub: Sub<M::Sensor>,
+    command_pub: Pub<M::Command>,
+    tel: Telemetry,
+    hello: Handshake,
+}
+
+/// Opens the plant's streams (waiting for them until `deadline`), creates the
+/// command publisher and announces the controller. On streams of another contract
+/// it announces its own first, so that the plant names both sides.
+fn open_ports<M: Machine>(
+    node: &IpcNode,
+    ns: &str,
+    deadline: u64,
+    stop: &dyn Fn() -> bool,
+    a: &Announce<'_>,
+) -> Result<Ports<M>> {
+    let hello_svc = ipc::open_existing::<Handshake>(node, ns, Stream::Handshake, deadline, stop)?;
+    let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
+    let opened = ipc::open_existing::<M::Sensor>(node, ns, Stream::Sensor, deadline, stop)
+        .and_then(|s| {
+            ipc::open_existing::<M::Command>(node, ns, Stream::Command, deadline, stop)
+                .map(|c| (s, c))
+        });
+    let (sensor_svc, command_svc) = match opened {
+        Ok(v) => v,
+        Err(e) => {
+            if matches!(e, ipc::IpcError::Mismatch { .. }) {
+                // Say which contract this controller speaks, so that the plant (and
+                // the launcher) report the mismatch naming both sides.
+                let hello = Handshake::for_machine(&M::DESC, a.runner_kind, a.name, a.nonce, 0);
+                let _ = ipc::send(&hello_pub, hello);
+                let _ = ipc::update_connections(&hello_pub);
+            }
+            return Err(e.into());
+        }
+    };
+    let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
+    let tel = Telemetry::open(node, ns, service_id::CONTROLLER, deadline, stop)?;
+    // A second controller fails here, with the stream's "already has a publisher".
+    let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
+    for r in [
+        ipc::update_connections(&command_pub),
+        ipc::update_connections(&sensor_sub),
+        ipc::update_connections(&hello_pub),
+        tel.update_connections(),
+    ] {
+        if let Err(e) = r {
+            tracing::warn!("controller: {e}; the loop will retry on each send");
+        }
+    }
+    let id = ipc::publisher_id(&command_pub);
+    let hello = Handshake::for_machine(&M::DESC, a.runner_kind, a.name, a.nonce, id);
+    ipc::send(&hello_pub, hello).context("announcing the controller on the handshake stream")?;
+    Ok(Ports {
+        hello_pub,
+        sensor_svc,
+        sensor_sub,
+        command_pub,
+        tel,
+        hello,
+    })
+}
+
+/// The controller loop's counters.
+#[derive(Debug, Clone, Copy, Default)]
+struct Counts {
+    /// Frames answered.
+    frames: u64,
+    /// Tick of the last frame answered.
+    last_tick: u64,
+    /// Its simulated time, ns.
+    last_sim_ns: u64,
+    /// Frames skipped (a newer one was queued).
+    skipped: u64,
+    /// Commands that could not be sent.
+    send_failures: u64,
+    /// Answers later than a period after the frame's publication (realtime).
+    misses: u64,
+    /// Publish stamp of the last frame answered, ns.
+    last_pub_ns: u64,
+}
+
+impl Counts {
+    /// The loop statistics now, with the interval's percentiles of `j` and `e`.
+    fn loop_stats(&self, j: &HistLog, e: &HistLog) -> LoopStats {
+        let mut s = LoopStats {
+            tick: self.last_tick,
+            sim_time_ns: self.last_sim_ns,
+            iterations: self.frames,
+            deadline_misses: self.misses,
+            overruns: self.skipped,
+            published: self.frames,
+            ..LoopStats::default()
+        };
+        j.fill_jitter(&mut s);
+        e.fill_exec(&mut s);
+        s
+    }
+}
+
+/// The controller's configuration: its machine's `[controller]` (with the command
+/// line's overrides), or, for another machine's config, the defaults with the
+/// run's `[run]` and `[rt]`, so that it announces its contract and the plant
+/// refuses it naming both sides.
+fn load_config<M: Machine, CC: ControllerSettings>(
+    opts: &ControllerOptions,
+) -> Result<(ControllerFile<CC>, toml::Table)> {
     let machine = maglev_runtime::validate::machine_of(opts.config.as_deref())?;
     let (mut file, table) = if machine.desc().name == M::DESC.name {
         load_file::<CC>(opts.config.as_ref())?
@@ -289,6 +390,24 @@ where
         file.run.mode = m;
     }
     file.run.require_rt |= opts.require_rt;
+    Ok((file, table))
+}
+
+/// Runs the controller service for the controller `build` makes until SIGINT or
+/// SIGTERM; `runner_kind` is announced in the handshake
+/// ([`maglev_types::runner`]).
+pub fn run<M, CC, C, F>(
+    opts: &ControllerOptions,
+    runner_kind: u32,
+    build: F,
+) -> Result<ControllerStats>
+where
+    M: Machine,
+    CC: ControllerSettings,
+    C: Controller<M>,
+    F: FnOnce(&Setup<CC>) -> Result<C>,
+{
+    let (file, table) = load_config::<M, CC>(opts)?;
     let run = &file.run;
     let setup = Setup {
         run,
@@ -297,11 +416,7 @@ where
         config_path: opts.config.as_deref(),
     };
     let mut controller = build(&setup)?;
-    let rate = file.controller.rate_hz();
-    if !(rate.is_finite() && rate > 0.0) {
-        anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");
-    }
-    let period_ns = (1e9 / rate).round() as u64;
+    let period_ns = period_ns(file.controller.rate_hz())?;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
@@ -321,86 +436,28 @@ where
     let node = ipc::node("maglev-controller")?;
     // A predecessor that crashed (this may be a restart) still holds the command
     // stream's one publisher slot until its node is cleaned up.
-    let cleaned = ipc::cleanup_dead_nodes();
-    if cleaned > 0 {
-        tracing::info!("controller: removed the resources of {cleaned} dead iceoryx2 node(s)");
-    }
+    ipc::cleanup_dead_nodes_logged("controller");
     let ns = run.namespace.as_str();
     let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
     let stop = || term.requested();
-    let hello_svc = ipc::open_existing::<Handshake>(&node, ns, Stream::Handshake, deadline, &stop)?;
-    let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
-    let opened = ipc::open_existing::<M::Sensor>(&node, ns, Stream::Sensor, deadline, &stop)
-        .and_then(|s| {
-            ipc::open_existing::<M::Command>(&node, ns, Stream::Command, deadline, &stop)
-                .map(|c| (s, c))
-        });
-    let (sensor_svc, command_svc) = match opened {
-        Ok(v) => v,
-        Err(e) => {
-            if matches!(e, ipc::IpcError::Mismatch { .. }) {
-                // Say which contract this controller speaks, so that the plant (and
-                // the launcher) report the mismatch naming both sides.
-                let hello = Handshake::for_machine(
-                    &M::DESC,
-                    runner_kind,
-                    controller.name(),
-                    opts.nonce.unwrap_or(0),
-                    0,
-                );
-                let _ = ipc::send(&hello_pub, hello);
-                let _ = ipc::update_connections(&hello_pub);
-            }
-            return Err(e.into());
-        }
-    };
-    let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
-    let mut tel = Telemetry::open(&node, ns, service_id::CONTROLLER, deadline, &stop)?;
-    // A second controller fails here, with the stream's "already has a publisher".
-    let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
-    for r in [
-        ipc::update_connections(&command_pub),
-        ipc::update_connections(&sensor_sub),
-        ipc::update_connections(&hello_pub),
-        tel.update_connections(),
-    ] {
-        if let Err(e) = r {
-            tracing::warn!("controller: {e}; the loop will retry on each send");
-        }
-    }
-    let hello = Handshake::for_machine(
-        &M::DESC,
+    let announce = Announce {
         runner_kind,
-        controller.name(),
-        opts.nonce.unwrap_or(0),
-        ipc::publisher_id(&command_pub),
-    );
-    ipc::send(&hello_pub, hello).context("announcing the controller on the handshake stream")?;
+        name: controller.name(),
+        nonce: opts.nonce.unwrap_or(0),
+    };
+    let Ports {
+        hello_pub,
+        sensor_svc,
+        sensor_sub,
+        command_pub,
+        mut tel,
+        hello,
+    } = open_ports::<M>(&node, ns, deadline, &stop, &announce)?;
     tel.started(&grant);
 
-    let mut frames = 0u64;
-    let mut last_tick = 0u64;
-    let mut last_sim_ns = 0u64;
+    let mut c = Counts::default();
     let mut next_housekeeping = now_ns() + 1_000_000_000;
-    let mut skipped = 0u64;
-    let mut send_failures = 0u64;
-    let mut misses = 0u64;
-    let mut last_pub_ns = 0u64;
     let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
-    let stats = |frames, misses, skipped, last_tick, last_sim_ns, j: &HistLog, e: &HistLog| {
-        let mut s = LoopStats {
-            tick: last_tick,
-            sim_time_ns: last_sim_ns,
-            iterations: frames,
-            deadline_misses: misses,
-            overruns: skipped,
-            published: frames,
-            ..LoopStats::default()
-        };
-        j.fill_jitter(&mut s);
-        e.fill_exec(&mut s);
-        s
-    };
     let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
     let mut plant_died: Option<u32> = None;
     while !term.requested() {
@@ -412,22 +469,14 @@ where
         let mut frame: Option<M::Sensor> = None;
         while let Some(f) = ipc::receive(&sensor_sub)? {
             if frame.is_some() {
-                skipped += 1;
+                c.skipped += 1;
             }
             frame = Some(f);
         }
         let now = now_ns();
         if now >= next_housekeeping {
             next_housekeeping = now + 1_000_000_000;
-            tel.stats(stats(
-                frames,
-                misses,
-                skipped,
-                last_tick,
-                last_sim_ns,
-                &jitter,
-                &exec,
-            ));
+            tel.stats(c.loop_stats(&jitter, &exec));
             jitter.rotate(now);
             exec.rotate(now);
             if plant_watch.is_none() {
@@ -435,13 +484,13 @@ where
             }
         }
         let Some(f) = frame else {
-            if frames == 0 {
+            if c.frames == 0 {
                 // Until the first frame: keep the announcement reaching the plant (a
                 // subscriber that appeared after it was sent gets it from the
                 // history when the publisher updates its connections).
                 let _ = ipc::update_connections(&hello_pub);
             }
-            idle_wait(run.mode, last_pub_ns, period_ns, spin_ns);
+            idle_wait(run.mode, c.last_pub_ns, period_ns, spin_ns);
             continue;
         };
         let t_recv = now_ns();
@@ -452,23 +501,23 @@ where
         let cmd_pub = now_ns();
         cmd.set_publish_time_ns(cmd_pub);
         if !ipc::try_send(&command_pub, cmd) {
-            send_failures += 1;
+            c.send_failures += 1;
         }
         exec.record(cmd_pub.saturating_sub(t_recv));
         // Realtime only: in lockstep the plant waits for the answer, nothing waits
         // on the clock, and a slow answer is no miss.
         if run.mode == Mode::Realtime && cmd_pub.saturating_sub(f_pub) > period_ns {
-            misses += 1;
+            c.misses += 1;
         }
-        last_pub_ns = f_pub;
-        last_tick = f.tick();
-        last_sim_ns = f.tick().saturating_mul(period_ns);
-        frames += 1;
-        if opts.die_after_frames.is_some_and(|n| frames >= n) {
+        c.last_pub_ns = f_pub;
+        c.last_tick = f.tick();
+        c.last_sim_ns = f.tick().saturating_mul(period_ns);
+        c.frames += 1;
+        if opts.die_after_frames.is_some_and(|n| c.frames >= n) {
             // Simulated crash: no destructors, iceoryx2 resources left behind.
             std::process::abort();
         }
-        if opts.exit_after_frames.is_some_and(|n| frames >= n) {
+        if opts.exit_after_frames.is_some_and(|n| c.frames >= n) {
             break;
         }
     }
@@ -476,38 +525,30 @@ where
         tracing::warn!("controller: the plant (pid {pid}) ended (exited or died); stopping");
         tel.event(
             event_kind::PLANT_LOST,
-            last_tick,
-            last_sim_ns,
+            c.last_tick,
+            c.last_sim_ns,
             f64::from(pid),
             [0; 4],
         );
     }
     tel.stats(LoopStats {
         is_final: 1,
-        ..stats(
-            frames,
-            misses,
-            skipped,
-            last_tick,
-            last_sim_ns,
-            &jitter,
-            &exec,
-        )
+        ..c.loop_stats(&jitter, &exec)
     });
     tel.event(
         event_kind::SERVICE_STOP,
-        last_tick,
-        last_sim_ns,
+        c.last_tick,
+        c.last_sim_ns,
         0.0,
-        [frames, 0, 0, 0],
+        [c.frames, 0, 0, 0],
     );
     let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
     let extra = ControllerFigures {
-        frames_skipped: skipped,
+        frames_skipped: c.skipped,
         stopped_because: plant_died
             .map(|pid| format!("the plant (pid {pid}) ended (exited or died)")),
         plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
-        send_failures,
+        send_failures: c.send_failures,
         mode: run.mode.as_str().into(),
         runner: runner::name(runner_kind).into(),
         controller_name: controller.name().into(),
@@ -518,19 +559,32 @@ where
         service: "controller".into(),
         pid: std::process::id(),
         rt: grant,
-        ticks: frames,
-        deadline_misses: misses,
-        overruns: skipped,
+        ticks: c.frames,
+        deadline_misses: c.misses,
+        overruns: c.skipped,
         period_jitter_ns: p[0],
         exec_ns: p[1],
         extra,
     };
-    if let Some(p) = &opts.stats {
+    write_stats(opts.stats.as_deref(), stats)
+}
+
+/// Writes `stats` to `path` (`--stats`), if given; returns them.
+fn write_stats(path: Option<&Path>, stats: ControllerStats) -> Result<ControllerStats> {
+    if let Some(p) = path {
         stats
             .write(p)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(stats)
+}
+
+/// The control period of `[controller] rate_hz`, ns.
+fn period_ns(rate: f64) -> Result<u64> {
+    if !(rate.is_finite() && rate > 0.0) {
+        anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");
+    }
+    Ok((1e9 / rate).round() as u64)
 }
 
 /// Waits for the next frame without spinning a whole period.

@@ -618,10 +618,7 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     // A participant that died (a SIGKILLed launcher, a crashed controller) still
     // holds its ports: the streams' owner removes them, so that nothing of the
     // namespace outlives the run.
-    let cleaned = ipc::cleanup_dead_nodes();
-    if cleaned > 0 {
-        tracing::info!("plant: removed the resources of {cleaned} dead iceoryx2 node(s)");
-    }
+    ipc::cleanup_dead_nodes_logged("plant");
     if let Some(p) = &opts.stats {
         stats
             .write(p)

@@ -19,6 +19,8 @@ use maglev_types::{Stream, service_name};
 pub type Pub<T> = Publisher<ipc::Service, T, ()>;
 /// A subscriber of one of our streams.
 pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
+/// A process's iceoryx2 node (made by [`node`]).
+pub type IpcNode = Node<ipc::Service>;
 
 /// What our payloads are: plain, copyable, shareable.
 pub trait Payload: ZeroCopySend + core::fmt::Debug + Copy + 'static {}
@@ -130,6 +132,16 @@ pub fn publisher_count<T: Payload>(f: &Factory<T>) -> usize {
 pub fn subscriber_count<T: Payload>(f: &Factory<T>) -> usize {
     use iceoryx2::service::port_factory::PortFactory as _;
     f.dynamic_config().number_of_subscribers()
+}
+
+/// [`cleanup_dead_nodes`], saying on the console how many `service` removed (off
+/// the loops: at start and at the end).
+pub fn cleanup_dead_nodes_logged(service: &str) -> usize {
+    let cleaned = cleanup_dead_nodes();
+    if cleaned > 0 {
+        tracing::info!("{service}: removed the resources of {cleaned} dead iceoryx2 node(s)");
+    }
+    cleaned
 }
 
 /// Removes the stale resources of every dead iceoryx2 node on this host (processes
