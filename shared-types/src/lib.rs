@@ -673,27 +673,52 @@ impl Handshake {
     /// sizes), in that order. Whether a controller is bound already is the caller's
     /// state ([`refusal::ALREADY_BOUND`]).
     pub fn validate(&self, machine: &MachineDesc, nonce: Option<u64>) -> Result<(), Refusal> {
+        let Some(reason) = self.refusal(machine, nonce) else {
+            return Ok(());
+        };
+        let detail = match reason {
+            refusal::NOT_MAGLEV => format!("magic {:#018x} is not MAGLEVHS", self.magic),
+            refusal::WRONG_NONCE => format!(
+                "nonce {} is not this run's: not the controller the launcher started",
+                self.nonce
+            ),
+            _ => self.contract_mismatch(machine).unwrap_or_default(),
+        };
+        Err(Refusal::new(reason, detail))
+    }
+
+    /// [`Handshake::validate`]'s verdict alone, the `refusal` code of the first
+    /// rule broken: no allocation, for the plant's loop (a stream of foreign
+    /// announcements must not make it allocate).
+    pub fn refusal(&self, machine: &MachineDesc, nonce: Option<u64>) -> Option<u32> {
         if self.magic != HANDSHAKE_MAGIC {
-            return Err(Refusal::new(
-                refusal::NOT_MAGLEV,
-                format!("magic {:#018x} is not MAGLEVHS", self.magic),
-            ));
+            Some(refusal::NOT_MAGLEV)
+        } else if nonce.is_some_and(|n| n != self.nonce) {
+            Some(refusal::WRONG_NONCE)
+        } else if !self.speaks(machine) {
+            Some(refusal::CONTRACT_MISMATCH)
+        } else {
+            None
         }
-        if let Some(n) = nonce
-            && n != self.nonce
-        {
-            return Err(Refusal::new(
-                refusal::WRONG_NONCE,
-                format!(
-                    "nonce {} is not this run's: not the controller the launcher started",
-                    self.nonce
-                ),
-            ));
-        }
-        match self.contract_mismatch(machine) {
-            Some(why) => Err(Refusal::new(refusal::CONTRACT_MISMATCH, why)),
-            None => Ok(()),
-        }
+    }
+
+    /// Whether the contract version and the sensor and command types (names and
+    /// sizes) are those of a plant of `machine`.
+    fn speaks(&self, machine: &MachineDesc) -> bool {
+        let same = |theirs: &[u8; TYPE_NAME_LEN], size: u64, ours: &PayloadDesc| {
+            *theirs == fixed_str::<TYPE_NAME_LEN>(ours.type_name) && size == ours.size as u64
+        };
+        self.contract_version == CONTRACT_VERSION
+            && same(
+                &self.sensor_type_name,
+                self.sensor_type_size,
+                machine.sensor,
+            )
+            && same(
+                &self.command_type_name,
+                self.command_type_size,
+                machine.command,
+            )
     }
 
     /// What differs between this announcement and the contract of a plant of
@@ -1039,6 +1064,11 @@ mod tests {
         let mut junk = old;
         junk.magic = 0;
         assert_eq!(reason(&junk, cone, Some(8)), Err(refusal::NOT_MAGLEV));
+        // The allocation-free verdict is the same rule.
+        for (m, n) in [(cone, Some(7)), (cone, Some(8)), (mb, None)] {
+            assert_eq!(h.refusal(m, n), reason(&h, m, n).err());
+        }
+        assert_eq!(junk.refusal(cone, None), Some(refusal::NOT_MAGLEV));
         let r = h.validate(mb, None).unwrap_err();
         assert!(
             r.to_string().starts_with(

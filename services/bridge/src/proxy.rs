@@ -371,8 +371,7 @@ impl<M: Machine> LocalController<M> {
 /// rule). A bridge drops only those: the nonce and the contract are the plant's to
 /// judge, and it refuses them loudly, naming what differs.
 fn is_not_maglev<M: Machine>(h: &Handshake) -> bool {
-    h.validate(&M::DESC, None)
-        .is_err_and(|r| r.reason == refusal::NOT_MAGLEV)
+    h.refusal(&M::DESC, None) == Some(refusal::NOT_MAGLEV)
 }
 
 impl<M: Machine> Forward for LocalController<M> {

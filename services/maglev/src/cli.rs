@@ -8,7 +8,6 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use maglev_plant::config::MachineGeometry;
 use maglev_plant::{Coefficients, MachineCoefficients};
-use maglev_types::exit_status;
 use serde_json::{Value, json};
 
 use crate::metrics::scenario_metrics;
@@ -764,13 +763,6 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
     }
     report.print_exit_status(&dir, a.no_logger, out)
 }
-
-/// [`exit_status::RECOVERED`] as a process exit status.
-pub const EXIT_RECOVERED: u8 = exit_status::RECOVERED as u8;
-/// [`exit_status::NOT_STABLE`] as a process exit status.
-pub const EXIT_NOT_STABLE: u8 = exit_status::NOT_STABLE as u8;
-/// [`exit_status::SERVICE_FAILED`] as a process exit status.
-pub const EXIT_SERVICE_FAILED: u8 = exit_status::SERVICE_FAILED as u8;
 
 fn ipc_list(namespace: Option<&str>, out: &mut dyn Write) -> Result<u8> {
     use iceoryx2::prelude::*;

@@ -18,7 +18,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use maglev_controller::Controller;
 use maglev_types::desc::{Described, Scalar};
-use maglev_types::{Cone, Event, Machine, Stamped, event_kind};
+use maglev_types::{Cone, Event, Machine, Stamped, event_kind, exit_status};
 use serde::Serialize;
 
 /// A recording of a run of the machine `M` as replay reads it.
@@ -137,13 +137,14 @@ impl ReplayOutcome {
     /// differed, 3 no command differed but the recording lacks frames or ends early
     /// (the commands after could not be checked).
     pub fn exit_code(&self) -> u8 {
-        if self.first_divergence.is_some() || self.commands == 0 {
-            1
+        let status = if self.first_divergence.is_some() || self.commands == 0 {
+            exit_status::NOT_STABLE
         } else if self.reproduced == self.replayable() && self.truncated.is_none() {
-            0
+            exit_status::CLEAN
         } else {
-            3
-        }
+            exit_status::RECOVERED
+        };
+        u8::try_from(status).unwrap_or(u8::MAX)
     }
 
     /// The outcome in a few lines of text.

@@ -33,7 +33,7 @@ use maglev_runtime::config::RestartPolicy;
 use maglev_runtime::stats::{
     ControllerStats, FlightReport, LoggerStats, PlantStats, RecordingReduced, ServiceStats,
 };
-use maglev_types::{Event, LoopStats, Stream, event_kind, service_id};
+use maglev_types::{Event, LoopStats, Stream, event_kind, exit_status, service_id};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
@@ -299,15 +299,16 @@ impl SoakReport {
     pub fn exit_code(&self) -> u8 {
         let all = [&self.determinism, &self.resources, &self.timing];
         let v: Vec<&&Verdict> = all.iter().filter(|v| v.applies).collect();
-        if self.run_exit_status == 2 {
-            2
+        let status = if u32::from(self.run_exit_status) == exit_status::SERVICE_FAILED {
+            exit_status::SERVICE_FAILED
         } else if v.iter().any(|v| v.pass == Some(false)) {
-            1
+            exit_status::NOT_STABLE
         } else if v.iter().any(|v| v.pass.is_none()) {
-            3
+            exit_status::RECOVERED
         } else {
-            0
-        }
+            exit_status::CLEAN
+        };
+        u8::try_from(status).unwrap_or(u8::MAX)
     }
 }
 

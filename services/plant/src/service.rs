@@ -735,8 +735,8 @@ impl<M: PlantModel> Loop<'_, M> {
     /// only in the safe state, every 10 ms.
     fn rebind(&mut self) {
         while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
-            if let Err(r) = h.validate(&M::Machine::DESC, self.nonce) {
-                refuse(&mut self.tel, &h, r.reason);
+            if let Some(reason) = h.refusal(&M::Machine::DESC, self.nonce) {
+                refuse(&mut self.tel, &h, reason);
                 continue;
             }
             let tick = self.plant.tick();
