@@ -191,15 +191,15 @@ fn on_a_circle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Vec<S
 /// a ratchet. A new circle fails the test; so does breaking one without taking it
 /// off this list (issue 19 removes them).
 const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
-    ("shared-types/src", &["cdr", "desc", "machine", "mb"]),
+    ("crates/types/src", &["cdr", "desc", "machine", "mb"]),
     ("crates/model/src", &[]),
-    ("services/runtime/src", &["config", "timer"]),
+    ("crates/runtime/src", &["config", "timer"]),
     ("services/plant/src", &[]),
     ("services/controller/src", &[]),
     ("services/logger/src", &[]),
     ("services/bridge/src", &[]),
     (
-        "services/maglev/src",
+        "cli/maglev/src",
         &[
             "launcher",
             "mb_scenario",
