@@ -79,12 +79,23 @@ const RULES: &[(&str, &[&str])] = &[
         ],
     ),
     (
+        "maglev-sim",
+        &[
+            "maglev-plant",
+            "maglev-bridge",
+            "zenoh",
+            "maglev-report",
+            "maglev-harness",
+            "maglev",
+        ],
+    ),
+    (
         "maglev-logger",
         &["maglev-plant", "maglev-controller", "maglev"],
     ),
     (
         "maglev-controller",
-        &["maglev-logger", "maglev-bridge", "maglev"],
+        &["maglev-plant", "maglev-logger", "maglev-bridge", "maglev"],
     ),
     (
         "maglev-bridge",
@@ -194,21 +205,14 @@ const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
     ("crates/types/src", &["cdr", "desc", "machine", "mb"]),
     ("crates/model/src", &[]),
     ("crates/runtime/src", &["config", "timer"]),
+    ("crates/sim/src", &[]),
     ("services/plant/src", &[]),
     ("services/controller/src", &[]),
     ("services/logger/src", &[]),
     ("services/bridge/src", &[]),
     (
         "cli/maglev/src",
-        &[
-            "launcher",
-            "mb_scenario",
-            "report",
-            "run_report",
-            "scenario",
-            "sim",
-            "via_zenoh",
-        ],
+        &["launcher", "report", "run_report", "via_zenoh"],
     ),
 ];
 

@@ -260,11 +260,11 @@ fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
 }
 
 /// The trajectory digest of the rogue controller `spec` on the plant of the run in
-/// `dir`, in one process through `maglev::sim::step_once` (the same config, seed
+/// `dir`, in one process through `maglev_sim::closed_loop::step_once` (the same config, seed
 /// and ticks as the run).
 fn in_process_digest(dir: &Path, spec: &str) -> String {
     let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
-    let resolved: maglev::launcher::ResolvedRun = toml::from_str(&text).unwrap();
+    let resolved: maglev_sim::run::ResolvedRun = toml::from_str(&text).unwrap();
     assert_eq!(
         resolved.run.safe_state_after_ticks,
         maglev_runtime::config::DEFAULT_SAFE_STATE_AFTER_TICKS,
@@ -275,7 +275,8 @@ fn in_process_digest(dir: &Path, spec: &str) -> String {
     let pid = maglev_controller::PidController::new(&ctl).unwrap();
     let mut rogue = maglev_e2e::rogue::Rogue::new(pid, spec).unwrap();
     let (seed, ticks) = (resolved.run.seed, resolved.run.ticks);
-    let out = maglev::sim::run_closed_loop_with("rogue", &plant, &mut rogue, seed, ticks, 0);
+    let out =
+        maglev_sim::closed_loop::run_closed_loop_with("rogue", &plant, &mut rogue, seed, ticks, 0);
     out.unwrap().digest
 }
 

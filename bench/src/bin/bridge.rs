@@ -30,10 +30,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use maglev::launcher::{ControllerEnv, RunRequest};
+use maglev::launcher::ControllerEnv;
 use maglev::via_zenoh::ViaZenoh;
 use maglev_bench::{header, hist, machine, pct, row, setup_thread, write_json};
 use maglev_runtime::{Mode, ipc, now_ns};
+use maglev_sim::run::ConfigRequest;
 use maglev_types::{ActuatorCommand, Event, Handshake, LoopStats, SensorFrame, Stream};
 use serde_json::{Value, json};
 
@@ -120,15 +121,15 @@ fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
     let dir = dir.join(label);
     std::fs::create_dir_all(&dir)?;
     let ns = format!("bench-bridge-{}-{label}", std::process::id());
-    let mut resolved = maglev::launcher::resolve(&RunRequest {
+    let mut resolved = maglev_sim::run::resolve(&ConfigRequest {
         mode: Some(Mode::Realtime),
-        ..RunRequest::default()
+        ..ConfigRequest::default()
     })?;
     resolved.run.namespace = ns.clone();
     resolved.run.connect_timeout_ms = 20_000;
     let config = dir.join("config.toml");
     std::fs::write(&config, toml::to_string_pretty(&resolved)?)?;
-    maglev::launcher::write_machine(&dir, &resolved)?;
+    maglev_sim::run::write_machine(&dir, &resolved)?;
 
     // The plant's streams, as the plant makes them.
     let node = ipc::node("bench-bridge")?;

@@ -16,9 +16,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use maglev::scenario::Scenario;
-use maglev::sim::run_closed_loop;
 use maglev_plant::{Plant, PlantConfig};
+use maglev_sim::closed_loop::run_closed_loop;
+use maglev_sim::scenario::Scenario;
 use maglev_types::ActuatorCommand;
 use serde_json::json;
 

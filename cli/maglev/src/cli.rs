@@ -10,10 +10,10 @@ use maglev_plant::config::MachineGeometry;
 use maglev_plant::{Coefficients, MachineCoefficients};
 use serde_json::{Value, json};
 
-use crate::metrics::scenario_metrics;
 use crate::output::write_outputs;
-use crate::scenario::{Scenario, builtin_names, scenario_dir};
-use crate::sim::run_closed_loop;
+use maglev_sim::closed_loop::run_closed_loop;
+use maglev_sim::metrics::scenario_metrics;
+use maglev_sim::scenario::{Scenario, builtin_names, scenario_dir};
 
 /// maglev-rt: a real-time control testbed for the self-bearing cone-shaped
 /// Lorentz-type flywheel machine.
@@ -366,11 +366,11 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
                 bail!("no scenarios found in {}", scenario_dir().display());
             }
             for n in names {
-                let path = crate::scenario::scenario_path(&n)?;
-                let machine = crate::scenario::scenario_machine(&path)?;
+                let path = maglev_sim::scenario::scenario_path(&n)?;
+                let machine = maglev_sim::scenario::scenario_machine(&path)?;
                 let description = match machine {
                     maglev_types::MachineKind::MbMotor => {
-                        crate::mb_scenario::MbScenario::load(&path)?.description
+                        maglev_sim::scenario::mb::MbScenario::load(&path)?.description
                     }
                     maglev_types::MachineKind::Cone => Scenario::load(&path)?.description,
                 };
@@ -424,7 +424,7 @@ fn contract(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
         ContractCommand::Write { root } => {
             let root = match root {
                 Some(r) => r,
-                None => crate::launcher::default_config_path()
+                None => maglev_sim::run::default_config_path()
                     .and_then(|p| p.parent().and_then(|d| d.parent()).map(PathBuf::from))
                     .context("no repository found above the working directory (it has deploy/default.toml); pass --root")?,
             };
@@ -452,9 +452,9 @@ fn contract(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
 }
 
 fn allocation(as_json: bool, config: Option<PathBuf>, out: &mut dyn Write) -> Result<u8> {
-    let resolved = crate::launcher::resolve(&crate::launcher::RunRequest {
-        config,
-        ..crate::launcher::RunRequest::default()
+    let resolved = maglev_sim::run::resolve(&maglev_sim::run::ConfigRequest {
+        file: config,
+        ..maglev_sim::run::ConfigRequest::default()
     })?;
     let c: maglev_controller::ControllerConfig = match resolved.machine {
         maglev_types::MachineKind::Cone => resolved.controller_config()?,
@@ -576,8 +576,8 @@ fn significant(v: f64, digits: i32) -> String {
 }
 
 fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
-    let path = crate::scenario::scenario_path(&args.scenario)?;
-    if crate::scenario::scenario_machine(&path)? == maglev_types::MachineKind::MbMotor {
+    let path = maglev_sim::scenario::scenario_path(&args.scenario)?;
+    if maglev_sim::scenario::scenario_machine(&path)? == maglev_types::MachineKind::MbMotor {
         return simulate_mb(args, &path, out);
     }
     let mut scenario = Scenario::resolve(&args.scenario)?;
@@ -621,8 +621,8 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
 /// `maglev simulate` of an MB motor scenario: its figures, the trace, and for a
 /// passive impulse scenario the damping ratio against the impulse.
 fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write) -> Result<u8> {
-    use crate::mb_scenario::{MbAnalysis, MbScenario};
     use crate::plot::{Line, Panel};
+    use maglev_sim::scenario::mb::{MbAnalysis, MbScenario};
     let s = MbScenario::load(path)?;
     if args.trace_every != 0 {
         bail!(
@@ -633,7 +633,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
         maglev_runtime::config::check_duration_s("--duration", d).map_err(anyhow::Error::msg)?;
     }
     let seed = args.seed.unwrap_or(s.seed);
-    let o = crate::mb_scenario::run(&s, seed, args.duration)
+    let o = maglev_sim::scenario::mb::run(&s, seed, args.duration)
         .with_context(|| format!("scenario {}", s.name))?;
     let mut metrics = o.metrics.clone();
     metrics["digest"] = serde_json::json!(o.digest);
@@ -730,21 +730,23 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
 
 fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
     let req = crate::launcher::RunRequest {
-        config: a.config.clone(),
-        duration_s: a.duration,
-        ticks: a.ticks,
-        mode: a.mode.as_deref().map(|m| {
-            if m == "lockstep" {
-                maglev_runtime::Mode::Lockstep
-            } else {
-                maglev_runtime::Mode::Realtime
-            }
-        }),
+        config: maglev_sim::run::ConfigRequest {
+            file: a.config.clone(),
+            duration_s: a.duration,
+            ticks: a.ticks,
+            mode: a.mode.as_deref().map(|m| {
+                if m == "lockstep" {
+                    maglev_runtime::Mode::Lockstep
+                } else {
+                    maglev_runtime::Mode::Realtime
+                }
+            }),
+            seed: a.seed,
+            namespace: a.namespace.clone(),
+            require_rt: a.require_rt,
+        },
         out: a.out.clone(),
-        seed: a.seed,
-        namespace: a.namespace.clone(),
         controller_cmd: a.controller_cmd.clone(),
-        require_rt: a.require_rt,
         grace_ms: a.grace_ms,
         quiet: a.json,
         no_logger: a.no_logger,

@@ -9,17 +9,12 @@
 
 pub mod cli;
 pub mod launcher;
-pub mod machines;
-pub mod mb_scenario;
-pub mod metrics;
 pub mod output;
 pub mod plot;
 pub mod replay;
 pub mod replay_process;
 pub mod report;
 pub mod run_report;
-pub mod scenario;
-pub mod sim;
 pub mod soak;
 pub mod summary;
 pub mod via_zenoh;

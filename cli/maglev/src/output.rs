@@ -7,8 +7,8 @@ use anyhow::{Context, Result};
 use serde_json::Value;
 
 use crate::plot::{Line, Panel, time_plot};
-use crate::scenario::{Analysis, RunSpec, Scenario};
-use crate::sim::{CSV_HEADER, RunOutcome, Sample};
+use maglev_sim::closed_loop::{CSV_HEADER, RunOutcome, Sample};
+use maglev_sim::scenario::{Analysis, RunSpec, Scenario};
 
 const POSE_NAMES: [&str; 5] = ["x", "y", "z", "θx", "θy"];
 const POSE_UNITS: [&str; 5] = ["m", "m", "m", "rad", "rad"];

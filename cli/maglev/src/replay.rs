@@ -352,7 +352,7 @@ pub struct InProcess<M: Machine = Cone>(pub Box<dyn Controller<M>>);
 impl<M: Machine> ReplayTarget<M> for InProcess<M> {
     fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
         // The runner's part of the answer, as in every loop.
-        Ok(crate::sim::answer(self.0.as_mut(), frame))
+        Ok(maglev_sim::closed_loop::answer(self.0.as_mut(), frame))
     }
 }
 
@@ -450,15 +450,16 @@ pub fn replay<M: Machine>(
 /// Replays the recording in `dir` through the built-in controller of its
 /// `config.toml`, in this process.
 pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
-    let cfg = crate::report::read_config(dir)?;
-    crate::with_run!(cfg.machine, R => replay_builtin_as::<R>(dir, &cfg))
+    let cfg = maglev_sim::run::read_config(dir)?;
+    maglev_sim::with_run!(cfg.machine, R => replay_builtin_as::<R>(dir, &cfg))
 }
 
-fn replay_builtin_as<R: crate::machines::MachineRun>(
+fn replay_builtin_as<R: maglev_sim::machines::MachineRun>(
     dir: &Path,
-    cfg: &crate::launcher::ResolvedRun,
+    cfg: &maglev_sim::run::ResolvedRun,
 ) -> Result<ReplayOutcome> {
-    type W<R> = <<R as crate::machines::MachineRun>::Model as maglev_plant::PlantModel>::Machine;
+    type W<R> =
+        <<R as maglev_sim::machines::MachineRun>::Model as maglev_plant::PlantModel>::Machine;
     let ccfg: R::ControllerConfig = cfg.controller_config()?;
     let rec = read_recording::<W<R>>(dir)?;
     let name = format!(

@@ -54,7 +54,7 @@ impl<M: Machine> Harness<M> {
     /// Sets up the namespace for replaying the run in `run_dir` through `program`
     /// (`None`: the built-in `maglev controller` process).
     pub fn new(run_dir: &Path, program: Option<&str>) -> Result<Rc<Harness<M>>> {
-        let mut cfg = crate::report::read_config(run_dir)?;
+        let mut cfg = maglev_sim::run::read_config(run_dir)?;
         let namespace = format!("replay-{}-{}", std::process::id(), now_ns());
         cfg.run.mode = Mode::Lockstep;
         cfg.run.namespace = namespace.clone();
@@ -63,7 +63,7 @@ impl<M: Machine> Harness<M> {
         let config = out.join("config.toml");
         std::fs::write(&config, toml::to_string_pretty(&cfg)?)
             .with_context(|| format!("writing {}", config.display()))?;
-        crate::launcher::write_machine(&out, &cfg)?;
+        maglev_sim::run::write_machine(&out, &cfg)?;
         ipc::quiet_iceoryx();
         let node = ipc::node("maglev-replay")?;
         let ns = namespace.as_str();
@@ -253,7 +253,7 @@ impl<M: Machine> Drop for ProcessTarget<M> {
 
 /// Replays the recording in `dir` through a controller process.
 pub fn replay_process(dir: &Path, program: Option<&str>) -> Result<crate::replay::ReplayOutcome> {
-    let cfg = crate::report::read_config(dir)?;
+    let cfg = maglev_sim::run::read_config(dir)?;
     maglev_types::with_machine!(cfg.machine, M => replay_process_as::<M>(dir, program))
 }
 

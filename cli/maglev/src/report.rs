@@ -16,9 +16,9 @@ use maglev_runtime::Percentiles;
 use maglev_types::{Event, LoopStats, event_kind};
 use serde_json::{Value, json};
 
-use crate::launcher::ResolvedRun;
 use crate::plot::{Line, Panel, percentile_plot, time_plot};
 use crate::run_report::{RunFolder, RunReport};
+use maglev_sim::run::ResolvedRun;
 
 /// Most points of a time series in a figure.
 const PLOT_POINTS: usize = 20_000;
@@ -122,7 +122,7 @@ pub fn message_value(
 
 /// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.
 pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSummary> {
-    crate::with_run!(kind, R => read_mcap_as::<<R as crate::machines::MachineRun>::Model>(path))
+    maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_sim::machines::MachineRun>::Model>(path))
 }
 
 fn read_mcap_as<M: maglev_plant::PlantModel>(path: &Path) -> Result<McapSummary> {

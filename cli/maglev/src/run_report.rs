@@ -28,8 +28,8 @@ use maglev_types::LoopStats;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::launcher::ResolvedRun;
 use crate::report::McapSummary;
+use maglev_sim::run::ResolvedRun;
 
 /// The three services, in report order.
 pub const SERVICES: [&str; 3] = ["plant", "controller", "logger"];
@@ -460,7 +460,9 @@ fn finite(v: f64) -> Option<f64> {
 
 /// A recorded digest in hex; `None` when all zero (not a final sample).
 fn digest_of(d: &[u8; 32]) -> Option<String> {
-    d.iter().any(|b| *b != 0).then(|| crate::sim::hex(d))
+    d.iter()
+        .any(|b| *b != 0)
+        .then(|| maglev_sim::closed_loop::hex(d))
 }
 
 impl RunReport {
@@ -961,13 +963,13 @@ mod tests {
     /// figure of the three statistics files set to a distinct value.
     fn folder() -> RunFolder {
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/default.toml");
-        let req = crate::launcher::RunRequest {
-            config: Some(config),
+        let req = maglev_sim::run::ConfigRequest {
+            file: Some(config),
             mode: Some(Mode::Lockstep),
             ticks: Some(1000),
             ..Default::default()
         };
-        let cfg = crate::launcher::resolve(&req).unwrap();
+        let cfg = maglev_sim::run::resolve(&req).unwrap();
         let names: Vec<&str> = cfg
             .machine
             .desc()

@@ -37,8 +37,9 @@ use maglev_types::{Event, LoopStats, Stream, event_kind, exit_status, service_id
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
-use crate::launcher::{Live, ResolvedRun, RunRequest, Supervisor};
+use crate::launcher::{Live, RunRequest, Supervisor};
 use crate::replay::ReplayOutcome;
+use maglev_sim::run::ResolvedRun;
 
 /// `maglev soak …`
 #[derive(Debug, Clone, clap::Args)]
@@ -756,8 +757,9 @@ struct Reference {
 
 impl Reference {
     fn start(cfg: &ResolvedRun) -> Result<Self> {
-        let mut r =
-            crate::sim::digest_reference(cfg).context("building the in-process reference")?;
+        let mut r = cfg
+            .digest_reference()
+            .context("building the in-process reference")?;
         let target = Arc::new(AtomicU64::new(0));
         let done = Arc::new(AtomicBool::new(false));
         let (t, d) = (target.clone(), done.clone());
@@ -982,10 +984,13 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         None => None,
     };
     let mut req = RunRequest {
-        config: a.config.clone(),
-        mode,
-        seed: a.seed,
-        namespace: a.namespace.clone(),
+        config: maglev_sim::run::ConfigRequest {
+            file: a.config.clone(),
+            mode,
+            seed: a.seed,
+            namespace: a.namespace.clone(),
+            ..maglev_sim::run::ConfigRequest::default()
+        },
         controller_cmd: a.controller_cmd.clone(),
         grace_ms: a.grace_ms,
         quiet: a.quiet || a.json,

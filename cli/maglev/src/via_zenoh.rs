@@ -21,7 +21,7 @@ use anyhow::{Context, Result};
 use maglev_bridge::{BridgeConfig, BridgeFile, Direction, Route, Side};
 use serde::{Deserialize, Serialize};
 
-use crate::launcher::ResolvedRun;
+use maglev_sim::run::ResolvedRun;
 
 /// What `--via-zenoh` set up, for `launcher.json` and the report.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -90,7 +90,7 @@ impl ViaZenoh {
         let remote_dir = dir.join("remote");
         std::fs::create_dir_all(&remote_dir)
             .with_context(|| format!("creating {}", remote_dir.display()))?;
-        crate::launcher::write_machine(&remote_dir, resolved)?;
+        maglev_sim::run::write_machine(&remote_dir, resolved)?;
         let write = |name: &str, side: Side| -> Result<PathBuf> {
             let (listen, connect) = match side {
                 Side::Plant => (vec![endpoint.clone()], Vec::new()),

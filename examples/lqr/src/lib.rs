@@ -2,7 +2,7 @@
 //!
 //! A different control law than the thesis's five PIDs, written against the
 //! controller SDK of `maglev-controller` ([`maglev_controller::serve`] runs it as the
-//! `maglev-lqr` binary; [`maglev::sim::run_closed_loop_with`] runs it in process, see
+//! `maglev-lqr` binary; [`maglev_sim::closed_loop::run_closed_loop_with`] runs it in process, see
 //! the `compare` binary). At start-up [`LqrController::new`] designs, with nalgebra:
 //!
 //! - **Translation x, y, z** (one design, the three axes are the same model): the
@@ -1052,7 +1052,7 @@ mod tests {
 
     #[test]
     fn the_observers_track_the_true_rates_under_disturbances() {
-        let s = match maglev::scenario::Scenario::resolve("dynamic-environment") {
+        let s = match maglev_sim::scenario::Scenario::resolve("dynamic-environment") {
             Ok(s) => s,
             Err(e) => unreachable!("{e}"),
         };
@@ -1135,13 +1135,15 @@ mod tests {
 
     #[test]
     fn follows_a_reference_step_in_the_closed_loop() {
-        let s = match maglev::scenario::Scenario::resolve("step-position") {
+        let s = match maglev_sim::scenario::Scenario::resolve("step-position") {
             Ok(s) => s,
             Err(e) => unreachable!("{e}"),
         };
         let spec = &s.runs[0];
         let mut c = ctl(&spec.controller);
-        let r = maglev::sim::run_closed_loop_with("lqr", &spec.plant, &mut c, 1, 4000, 0).unwrap();
+        let r =
+            maglev_sim::closed_loop::run_closed_loop_with("lqr", &spec.plant, &mut c, 1, 4000, 0)
+                .unwrap();
         assert!(r.within_limits);
         let x = r.pose.last().map(|p| p[0]).unwrap_or(f64::NAN);
         assert!((x - 1e-3).abs() < 2e-5, "x after 0.4 s: {x}");
@@ -1149,7 +1151,7 @@ mod tests {
 
     #[test]
     fn follows_a_tilt_step_at_another_speed_than_designed() {
-        let s = match maglev::scenario::Scenario::resolve("step-orientation") {
+        let s = match maglev_sim::scenario::Scenario::resolve("step-orientation") {
             Ok(s) => s,
             Err(e) => unreachable!("{e}"),
         };
@@ -1157,7 +1159,8 @@ mod tests {
         let mut plant = spec.plant;
         plant.drive.speed_rpm = 300.0;
         let mut c = ctl(&spec.controller);
-        let r = maglev::sim::run_closed_loop_with("lqr", &plant, &mut c, 1, 4000, 0).unwrap();
+        let r = maglev_sim::closed_loop::run_closed_loop_with("lqr", &plant, &mut c, 1, 4000, 0)
+            .unwrap();
         assert!(r.within_limits);
         let th = r.pose.last().map(|p| p[3]).unwrap_or(f64::NAN);
         assert!((th - 3e-3).abs() < 6e-5, "θx after 0.4 s: {th}");

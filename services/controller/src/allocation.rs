@@ -119,8 +119,8 @@ fn pivot_columns(a: &Matrix4x6<f64>) -> [usize; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use maglev_plant::Stator;
-    use maglev_plant::config::MachineGeometry;
+    use maglev_model::Stator;
+    use maglev_model::config::MachineGeometry;
 
     fn a() -> Matrix4x6<f64> {
         match Stator::nominal(&MachineGeometry::default()) {

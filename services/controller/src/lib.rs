@@ -25,7 +25,7 @@ pub mod mb;
 pub mod pid;
 pub mod service;
 
-use maglev_plant::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
+use maglev_model::config::{GRAVITY_M_S2, MachineGeometry, RotorParams, SensorGeometry};
 use maglev_runtime::config::MAX_DURATION_S;
 use maglev_runtime::validate::{Checker, Validate};
 use maglev_types::{ActuatorCommand, CommandWire, Cone, Machine, SensorFrame, Stamped, status};
@@ -41,7 +41,7 @@ pub use service::{Setup, serve, serve_machine};
 pub enum ControllerError {
     /// The nominal model cannot be built.
     #[error("nominal model: {0}")]
-    Model(#[from] maglev_plant::ModelError),
+    Model(#[from] maglev_model::ModelError),
     /// The lateral coefficient matrix does not have full row rank.
     #[error("the lateral coefficient matrix (Eq. 50) is rank deficient")]
     RankDeficient,
@@ -52,7 +52,7 @@ pub enum ControllerError {
 
 /// Settings of a machine's built-in controller: the `[controller]` table, which
 /// every controller of that machine reads for its rate.
-pub trait ControllerSettings: maglev_plant::ModelConfig {
+pub trait ControllerSettings: maglev_model::ModelConfig {
     /// Control rate, Hz (equal to the plant's).
     fn rate_hz(&self) -> f64;
 }
@@ -454,7 +454,7 @@ impl Controller for PidController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use maglev_plant::Stator;
+    use maglev_model::Stator;
 
     #[test]
     fn rejects_a_current_limit_that_is_not_a_positive_number() {

@@ -10,8 +10,8 @@
 //! forces and torques act on the rotor; tilt `θx` is the rotation of the rotor axis
 //! about x (its top moves to −y), `θy` about y (its top moves to +x).
 
-use maglev_plant::Stator;
-use maglev_plant::config::GRAVITY_M_S2;
+use maglev_model::Stator;
+use maglev_model::config::GRAVITY_M_S2;
 use maglev_types::{LATERAL_CURRENTS, SensorFrame};
 use nalgebra::{Vector4, Vector6};
 use serde_json::{Value, json};

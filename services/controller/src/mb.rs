@@ -8,8 +8,8 @@
 //! −gain. The geometry is the controller's own nominal copy (`[controller]`), as
 //! with the cone machine's PID.
 
-use maglev_plant::mb_motor::VelocityFeedback;
-use maglev_plant::mb_motor::analysis::{VELOCITY_CUTOFF_HZ, VELOCITY_FEEDBACK_GAIN_N_S_M};
+use maglev_model::mb_motor::VelocityFeedback;
+use maglev_model::mb_motor::analysis::{VELOCITY_CUTOFF_HZ, VELOCITY_FEEDBACK_GAIN_N_S_M};
 use maglev_runtime::validate::{Checker, Validate};
 use maglev_types::mb::{MbDamperCommand, MbSensorFrame};
 use maglev_types::{MbMotorMachine, status};

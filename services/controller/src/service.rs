@@ -229,7 +229,7 @@ fn init_tracing() {
 /// The built-in controller service of the config's machine (`maglev controller`):
 /// the cone machine's PID, the MB motor's velocity feedback.
 pub fn run_builtin(opts: &ControllerOptions) -> Result<ControllerStats> {
-    match maglev_plant::registry::machine_of(opts.config.as_deref())? {
+    match maglev_model::registry::machine_of(opts.config.as_deref())? {
         MachineKind::Cone => run::<Cone, ControllerConfig, _, _>(opts, runner::BUILTIN, |s| {
             PidController::new(s.controller).context("building the controller")
         }),

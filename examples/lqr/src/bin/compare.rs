@@ -6,16 +6,16 @@
 //!
 //! Runs the scenarios step-position, step-orientation and dynamic-environment
 //! (`deploy/scenarios/*.toml`) once with the thesis PID and once with the LQR, same
-//! seed and same plant, through `maglev::sim::run_closed_loop_with` (the in-process
+//! seed and same plant, through `maglev_sim::closed_loop::run_closed_loop_with` (the in-process
 //! loop that lockstep mode reproduces across processes), and prints a markdown table
 //! of the metrics side by side, then the LQR design. `--json` prints JSON instead.
 
 use anyhow::{Context, Result, bail};
-use maglev::metrics::scenario_metrics;
-use maglev::scenario::Scenario;
-use maglev::sim::{RunOutcome, run_closed_loop_with};
 use maglev_controller::{Controller, PidController};
 use maglev_example_lqr::{LqrConfig, LqrController, LqrDesign, Pole};
+use maglev_sim::closed_loop::{RunOutcome, run_closed_loop_with};
+use maglev_sim::metrics::scenario_metrics;
+use maglev_sim::scenario::Scenario;
 use maglev_types::{ActuatorCommand, SensorFrame};
 use serde_json::{Value, json};
 

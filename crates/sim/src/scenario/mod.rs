@@ -23,10 +23,12 @@
 //! Every variant's `plant` and `controller` tables are merged key by key over the base
 //! tables, then parsed; unknown keys are errors.
 
+pub mod mb;
+
 use std::path::{Path, PathBuf};
 
 use maglev_controller::{Axis, ControllerConfig};
-use maglev_plant::PlantConfig;
+use maglev_model::PlantConfig;
 use maglev_runtime::config::{Seconds, check_duration_s};
 use maglev_types::MachineKind;
 use serde::Deserialize;
@@ -295,14 +297,14 @@ impl Scenario {
                 Ok((machine, to_table(&spec.plant)?, to_table(&spec.controller)?))
             }
             MachineKind::MbMotor => {
-                let (plant, controller) = crate::mb_scenario::variant_tables(&path, variant)?;
+                let (plant, controller) = crate::scenario::mb::variant_tables(&path, variant)?;
                 Ok((machine, plant, controller))
             }
         }
     }
 
     /// Loads a scenario file of the cone machine (an MB motor scenario is refused,
-    /// naming its machine: `crate::mb_scenario::MbScenario::load` reads those).
+    /// naming its machine: `crate::scenario::mb::MbScenario::load` reads those).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let machine = scenario_machine(path)?;
         if machine != MachineKind::Cone {

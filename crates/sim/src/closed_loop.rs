@@ -10,8 +10,8 @@ use std::time::Instant;
 use maglev_controller::{
     Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
 };
-use maglev_plant::model::{Command, Sensor, Truth};
-use maglev_plant::{Kernel, ModelError, Plant, PlantConfig, PlantModel};
+use maglev_model::model::{Command, Sensor, Truth};
+use maglev_model::{Kernel, ModelError, Plant, PlantConfig, PlantModel};
 use maglev_types::{CanonicalBuf, Described};
 use sha2::{Digest, Sha256};
 
@@ -102,7 +102,7 @@ pub struct RunOutcome {
     pub max_tilt_rad: f64,
     /// Maximum |z| of the CM, m.
     pub max_axial_displacement_m: f64,
-    /// The stability verdict ([`maglev_plant::stable`], the same as the plant
+    /// The stability verdict ([`maglev_model::stable`], the same as the plant
     /// service's and the run report's): all three maxima within the plant's limits,
     /// the state always finite, never on the touchdown bearings.
     pub within_limits: bool,
@@ -220,18 +220,6 @@ where
     }
 }
 
-/// The digest reference of a resolved run's machine.
-pub fn digest_reference(cfg: &crate::launcher::ResolvedRun) -> anyhow::Result<Box<dyn Digesting>> {
-    crate::with_run!(cfg.machine, R => {
-        use crate::machines::MachineRun;
-        let p: <<R as MachineRun>::Model as PlantModel>::Config = cfg.plant_config()?;
-        let c: <R as MachineRun>::ControllerConfig = cfg.controller_config()?;
-        let safe_after = cfg.run.safe_state_after_ticks;
-        let r = DigestReference::<R>::new(&p, &c, cfg.run.seed, safe_after)?;
-        Ok(Box::new(r) as Box<dyn Digesting>)
-    })
-}
-
 /// Runs the closed loop for `ticks` control periods.
 ///
 /// `trace_every` = 0 picks a decimation that keeps the trace under 50 000 samples.
@@ -272,7 +260,7 @@ pub fn run_closed_loop_with(
     let mut trace = Vec::with_capacity(cap / trace_every as usize + 1);
     let mut hasher = Sha256::new();
     // The limits are checked over the whole run, initial state included.
-    let mut maxima = maglev_plant::Maxima::of(&plant);
+    let mut maxima = maglev_model::Maxima::of(&plant);
     let mut non_finite = false;
     let start = Instant::now();
     for _ in 0..ticks {
@@ -281,8 +269,8 @@ pub fn run_closed_loop_with(
         let p = truth.position_m;
         let th = truth.tilt_rad;
         // NaN wins: a trajectory that went non-finite has no finite maximum.
-        maxima.include(maglev_plant::Maxima::of(&plant));
-        if !maglev_plant::truth_is_finite(&truth) {
+        maxima.include(maglev_model::Maxima::of(&plant));
+        if !maglev_model::truth_is_finite(&truth) {
             non_finite = true;
             maxima.poison();
         }
@@ -327,7 +315,7 @@ pub fn run_closed_loop_with(
         max_radial_displacement_m: maxima.values[0],
         max_tilt_rad: maxima.values[1],
         max_axial_displacement_m: maxima.values[2],
-        within_limits: maglev_plant::stable(
+        within_limits: maglev_model::stable(
             &Plant::limits_of(plant_cfg),
             &maxima,
             non_finite,

@@ -3,8 +3,8 @@
 
 use serde_json::{Map, Value, json};
 
+use crate::closed_loop::RunOutcome;
 use crate::scenario::{Analysis, Scenario};
-use crate::sim::RunOutcome;
 
 /// Step-response figures on one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]

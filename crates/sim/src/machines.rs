@@ -8,7 +8,7 @@
 
 use anyhow::{Context, Result};
 use maglev_controller::{Controller, ControllerConfig, ControllerSettings, PidController};
-use maglev_plant::{Plant, PlantConfig, PlantModel};
+use maglev_model::{Plant, PlantConfig, PlantModel};
 use serde_json::Value;
 
 /// A machine as `maglev` runs it: its plant model and its built-in controller.
@@ -72,7 +72,7 @@ impl MachineRun for ConeRun {
 pub struct MbMotorRun;
 
 impl MachineRun for MbMotorRun {
-    type Model = maglev_plant::mb_motor::MbPlant;
+    type Model = maglev_model::mb_motor::MbPlant;
     type ControllerConfig = maglev_controller::mb::MbControllerConfig;
     type Builtin = maglev_controller::mb::MbVelocityFeedback;
 
@@ -92,7 +92,7 @@ impl MachineRun for MbMotorRun {
         }))
     }
 
-    fn describe(p: &maglev_plant::mb_motor::MbMotorConfig) -> String {
+    fn describe(p: &maglev_model::mb_motor::MbMotorConfig) -> String {
         format!(
             "control {} Hz, RK4 {} Hz, drive {} → {} rpm, magnetic damper {}, impulse {}",
             p.control_rate_hz,
@@ -112,7 +112,7 @@ impl MachineRun for MbMotorRun {
         )
     }
 
-    fn control_rate_hz(p: &maglev_plant::mb_motor::MbMotorConfig) -> f64 {
+    fn control_rate_hz(p: &maglev_model::mb_motor::MbMotorConfig) -> f64 {
         p.control_rate_hz
     }
 }

@@ -1,6 +1,6 @@
 //! Scenarios of the MB motor (`machine = "mb-motor"` in the scenario file): the
 //! seed's impulse method and a run-up through the critical speed, run in one
-//! process through the same tick kernel as every loop ([`crate::sim::step_once`]).
+//! process through the same tick kernel as every loop ([`crate::closed_loop::step_once`]).
 //!
 //! ```toml
 //! machine = "mb-motor"
@@ -29,16 +29,16 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use maglev_controller::Controller;
 use maglev_controller::mb::{MbControllerConfig, MbVelocityFeedback};
-use maglev_plant::PlantModel;
-use maglev_plant::mb_motor::analysis::{RUNUP_MEASURE_S, log_decrement};
-use maglev_plant::mb_motor::{MbMotorConfig, MbPlant};
+use maglev_model::PlantModel;
+use maglev_model::mb_motor::analysis::{RUNUP_MEASURE_S, log_decrement};
+use maglev_model::mb_motor::{MbMotorConfig, MbPlant};
 use maglev_types::MbMotorMachine;
 use maglev_types::mb::{MbDamperCommand, MbSensorFrame};
 use serde::Deserialize;
 use serde_json::{Value, json};
 use toml::Table;
 
-use crate::scenario::ScenarioError;
+use super::ScenarioError;
 
 /// What an MB scenario measures.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -202,7 +202,7 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     let dt = plant.period_s();
     let ticks = (duration / dt).round() as u64;
     let mut hasher = <sha2::Sha256 as sha2::Digest>::new();
-    let mut maxima = maglev_plant::Maxima::of(&plant);
+    let mut maxima = maglev_model::Maxima::of(&plant);
     let mut non_finite = false;
     let pulse_end = s.plant.impulse.at_s + s.plant.impulse.duration_s;
     let ramp_s = if s.plant.drive.ramp_rpm_per_s > 0.0 {
@@ -213,11 +213,12 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     let mut after = Vec::with_capacity(ticks as usize);
     let mut trace = Vec::with_capacity(ticks as usize);
     let (mut crit, mut peak, mut at_speed) = (f64::NAN, 0.0f64, 0.0f64);
-    let mut kernel = crate::sim::default_kernel::<MbPlant>();
+    let mut kernel = crate::closed_loop::default_kernel::<MbPlant>();
     for _ in 0..ticks {
-        let (_, _, truth) = crate::sim::step_once(&mut plant, &mut kernel, controller.as_mut());
-        crate::sim::digest_truth(&mut hasher, &truth);
-        maxima.include(maglev_plant::Maxima::of_truth::<MbPlant>(&truth));
+        let (_, _, truth) =
+            crate::closed_loop::step_once(&mut plant, &mut kernel, controller.as_mut());
+        crate::closed_loop::digest_truth(&mut hasher, &truth);
+        maxima.include(maglev_model::Maxima::of_truth::<MbPlant>(&truth));
         non_finite |= !maglev_types::Described::all_finite(&truth);
         let t = truth.sim_time_ns as f64 * 1e-9;
         match s.analysis {
@@ -242,7 +243,7 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
         }
     }
     let limits = MbPlant::limits_of(&s.plant);
-    let stable = maglev_plant::stable(&limits, &maxima, non_finite, plant.contact().contacts);
+    let stable = maglev_model::stable(&limits, &maxima, non_finite, plant.contact().contacts);
     let mut m = json!({
         "scenario": s.name,
         "machine": "mb-motor",
@@ -286,6 +287,6 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     Ok(MbOutcome {
         metrics: m,
         trace: trace.into_iter().step_by(step).collect(),
-        digest: crate::sim::hex(&sha2::Digest::finalize(hasher)),
+        digest: crate::closed_loop::hex(&sha2::Digest::finalize(hasher)),
     })
 }
