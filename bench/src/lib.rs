@@ -11,7 +11,7 @@ use maglev_runtime::{LatencyHist, Percentiles, RtSpec, rt};
 use serde_json::Value;
 
 /// Percentiles as JSON (ns), the shape every benchmark writes (the run report's).
-pub use maglev::report::pct_json as pct;
+pub use maglev_report::recording::pct_json as pct;
 
 /// One table row: label then p50 p90 p99 p99.9 p99.99 max in µs.
 pub fn row(label: &str, p: &Percentiles) -> String {

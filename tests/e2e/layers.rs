@@ -90,6 +90,16 @@ const RULES: &[(&str, &[&str])] = &[
         ],
     ),
     (
+        "maglev-report",
+        &[
+            "maglev-plant",
+            "maglev-bridge",
+            "zenoh",
+            "maglev-harness",
+            "maglev",
+        ],
+    ),
+    (
         "maglev-logger",
         &["maglev-plant", "maglev-controller", "maglev"],
     ),
@@ -206,14 +216,12 @@ const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
     ("crates/model/src", &[]),
     ("crates/runtime/src", &["config", "timer"]),
     ("crates/sim/src", &[]),
+    ("crates/report/src", &[]),
     ("services/plant/src", &[]),
     ("services/controller/src", &[]),
     ("services/logger/src", &[]),
     ("services/bridge/src", &[]),
-    (
-        "cli/maglev/src",
-        &["launcher", "report", "run_report", "via_zenoh"],
-    ),
+    ("cli/maglev/src", &["launcher", "via_zenoh"]),
 ];
 
 #[test]

@@ -152,7 +152,10 @@ fn main() -> Result<()> {
         let t_kill = now_ns();
         kill(pid)?;
         child.wait()?;
-        let m = maglev::report::read_mcap(&dir.join("run.mcap"), maglev_types::MachineKind::Cone)?;
+        let m = maglev_report::recording::read_mcap(
+            &dir.join("run.mcap"),
+            maglev_types::MachineKind::Cone,
+        )?;
         let r: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
         if let Some(v) = after_ms(m.first_plant_events.get("controller_lost"), t_kill) {
             lost.push(v);

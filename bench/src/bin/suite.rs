@@ -16,8 +16,8 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use maglev::plot::{Line, percentile_plot};
 use maglev_bench::{machine, write_json};
+use maglev_report::plot::{Line, percentile_plot};
 use serde_json::{Value, json};
 
 /// Runs all benchmarks.

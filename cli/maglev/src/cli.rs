@@ -10,7 +10,7 @@ use maglev_plant::config::MachineGeometry;
 use maglev_plant::{Coefficients, MachineCoefficients};
 use serde_json::{Value, json};
 
-use crate::output::write_outputs;
+use maglev_report::output::write_outputs;
 use maglev_sim::closed_loop::run_closed_loop;
 use maglev_sim::metrics::scenario_metrics;
 use maglev_sim::scenario::{Scenario, builtin_names, scenario_dir};
@@ -347,7 +347,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             Ok(o.exit_code())
         }
         Command::Report { dir, json, force } => {
-            let r = crate::report::write_all(&dir, force)?;
+            let r = maglev_report::files::write_all(&dir, force)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
@@ -621,7 +621,7 @@ fn simulate(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
 /// `maglev simulate` of an MB motor scenario: its figures, the trace, and for a
 /// passive impulse scenario the damping ratio against the impulse.
 fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write) -> Result<u8> {
-    use crate::plot::{Line, Panel};
+    use maglev_report::plot::{Line, Panel};
     use maglev_sim::scenario::mb::{MbAnalysis, MbScenario};
     let s = MbScenario::load(path)?;
     if args.trace_every != 0 {
@@ -660,7 +660,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
             MbAnalysis::Runup => Some((s.plant.runout_limit_m, "run-out target".to_string())),
             MbAnalysis::Impulse { .. } => None,
         };
-        crate::plot::xy_plot(
+        maglev_report::plot::xy_plot(
             &png,
             &format!("{} — {}", s.name, s.description),
             x_label,
@@ -686,7 +686,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
                     "natural_frequency_hz": p.natural_frequency_hz, "damping_ratio": p.damping_ratio}))
                 .collect::<Vec<_>>());
             let png = dir.join("damping-vs-amplitude.png");
-            crate::plot::xy_plot(
+            maglev_report::plot::xy_plot(
                 &png,
                 "MB motor, passive: damping ratio against the impulse's first peak (seed: 0.0655)",
                 "first peak at the upper probe plane [m]",

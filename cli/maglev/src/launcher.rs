@@ -13,7 +13,7 @@ use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RestartPolicy};
 use serde_json::json;
 
-use crate::run_report::{ExitRecord, LauncherRecord, RestartRecord};
+use maglev_report::run_report::{ExitRecord, LauncherRecord, RestartRecord};
 use maglev_sim::run::{ConfigRequest, ResolvedRun};
 
 /// What `maglev run` was asked.
@@ -139,23 +139,6 @@ pub fn random_nonce() -> u64 {
         n
     } else {
         maglev_runtime::now_ns() ^ (u64::from(std::process::id()) << 32) | 1
-    }
-}
-
-/// The last `n` lines of a log file (or a note that it cannot be read).
-pub fn log_tail(path: &Path, n: usize) -> String {
-    match std::fs::read_to_string(path) {
-        Ok(text) => {
-            let lines: Vec<&str> = text.lines().collect();
-            let from = lines.len().saturating_sub(n);
-            let tail = lines[from..].join("\n");
-            if tail.is_empty() {
-                "(empty)".to_string()
-            } else {
-                tail
-            }
-        }
-        Err(e) => format!("({} cannot be read: {e})", path.display()),
     }
 }
 
@@ -445,7 +428,7 @@ pub struct NoSupervisor;
 impl Supervisor for NoSupervisor {}
 
 /// Runs the three services and returns the report.
-pub fn run(req: &RunRequest) -> Result<(PathBuf, crate::run_report::RunReport)> {
+pub fn run(req: &RunRequest) -> Result<(PathBuf, maglev_report::run_report::RunReport)> {
     let resolved = resolve(req)?;
     run_resolved(req, &resolved, &mut NoSupervisor)
 }
@@ -461,7 +444,7 @@ pub fn run_resolved(
     req: &RunRequest,
     resolved: &ResolvedRun,
     supervisor: &mut dyn Supervisor,
-) -> Result<(PathBuf, crate::run_report::RunReport)> {
+) -> Result<(PathBuf, maglev_report::run_report::RunReport)> {
     maglev_sim::run::validate(resolved, req.config.file.as_deref())?;
     if let Some(l) = &req.live {
         let v = maglev_runtime::validate::check(l, "--live");
@@ -672,7 +655,7 @@ pub fn run_resolved(
             let msg = format!(
                 "the controller exited before connecting ({status}); last lines of {}:\n{}",
                 dir.join("controller.log").display(),
-                log_tail(&dir.join("controller.log"), 12)
+                maglev_report::files::log_tail(&dir.join("controller.log"), 12)
             );
             bar.println(format!("maglev run: {msg}"));
             early_failure = Some(msg);
@@ -736,7 +719,7 @@ pub fn run_resolved(
                     "maglev run: the {} exited early ({}); last lines of its log:\n{}",
                     procs[b].name,
                     exit_record(&procs[b]).describe(),
-                    log_tail(&dir.join(format!("{}.log", procs[b].name)), 6)
+                    maglev_report::files::log_tail(&dir.join(format!("{}.log", procs[b].name)), 6)
                 ));
             }
         }
@@ -824,7 +807,7 @@ pub fn run_resolved(
         .with_context(|| format!("writing {}", launcher_path.display()));
     // One builder for every case: the services' statistics files, the recording
     // if there is a usable one, the interval logs and the launcher's record.
-    let mut report = crate::report::build(&dir, true, Some(launcher))?;
+    let mut report = maglev_report::files::build(&dir, true, Some(launcher))?;
     if let Err(e) = saved {
         report.write_error.get_or_insert(format!("{e:#}"));
     }

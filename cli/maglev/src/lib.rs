@@ -9,12 +9,7 @@
 
 pub mod cli;
 pub mod launcher;
-pub mod output;
-pub mod plot;
 pub mod replay;
 pub mod replay_process;
-pub mod report;
-pub mod run_report;
 pub mod soak;
-pub mod summary;
 pub mod via_zenoh;

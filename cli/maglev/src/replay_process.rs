@@ -169,7 +169,7 @@ impl<M: Machine> ProcessTarget<M> {
                     "the replayed controller exited before connecting ({}); last lines of {}:\n{}",
                     proc.status.map_or("unknown".into(), |s| s.to_string()),
                     log.display(),
-                    crate::launcher::log_tail(&log, 12)
+                    maglev_report::files::log_tail(&log, 12)
                 );
             }
             if std::time::Instant::now() > deadline {
@@ -177,7 +177,7 @@ impl<M: Machine> ProcessTarget<M> {
                     "the replayed controller did not announce itself within {:?}; last lines of {}:\n{}",
                     h.connect_timeout,
                     log.display(),
-                    crate::launcher::log_tail(&log, 12)
+                    maglev_report::files::log_tail(&log, 12)
                 );
             }
             std::thread::sleep(Duration::from_millis(1));
@@ -222,7 +222,7 @@ impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
                         self.proc.status.map_or("unknown".into(), |s| s.to_string()),
                         tick,
                         self.log.display(),
-                        crate::launcher::log_tail(&self.log, 12)
+                        maglev_report::files::log_tail(&self.log, 12)
                     );
                 }
                 if now_ns() > give_up {

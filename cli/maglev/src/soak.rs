@@ -1367,7 +1367,7 @@ fn markdown(r: &SoakReport) -> String {
         r.mode,
         r.wall_s,
         r.controller,
-        crate::report::machine(),
+        maglev_report::run_report::host_description(),
         r.row_every_s,
         r.warm_up_s
     );
@@ -1465,7 +1465,7 @@ fn markdown(r: &SoakReport) -> String {
 }
 
 fn plot(dir: &Path, r: &SoakReport) -> Result<()> {
-    use crate::plot::{Line, Panel, time_plot};
+    use maglev_report::plot::{Line, Panel, time_plot};
     let series = |f: &dyn Fn(&ServiceRow) -> f64| -> Vec<Line> {
         SERVICES
             .iter()

@@ -19,25 +19,9 @@ use std::process::Command;
 
 use anyhow::{Context, Result};
 use maglev_bridge::{BridgeConfig, BridgeFile, Direction, Route, Side};
-use serde::{Deserialize, Serialize};
 
+use maglev_report::run_report::ViaZenohRecord;
 use maglev_sim::run::ResolvedRun;
-
-/// What `--via-zenoh` set up, for `launcher.json` and the report.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct ViaZenohRecord {
-    /// The remote side's iceoryx2 domain (`MAGLEV_IOX_DOMAIN` of the controller and
-    /// its bridge).
-    pub domain: String,
-    /// The Zenoh endpoint the plant side listens on and the remote side connects to.
-    pub endpoint: String,
-    /// The remote side's files (the controller's statistics and `.hlog`), relative
-    /// to the run folder.
-    pub remote_dir: String,
-    /// The bridges' configs, relative to the run folder.
-    pub configs: Vec<String>,
-}
 
 /// The two sides, ready to start.
 pub struct ViaZenoh {

@@ -139,7 +139,7 @@ impl RunReport {
                     out,
                     "FAILED: the plant did not run; last lines of {}:\n{}",
                     dir.join("plant.log").display(),
-                    crate::launcher::log_tail(&dir.join("plant.log"), 12)
+                    crate::files::log_tail(&dir.join("plant.log"), 12)
                 )?,
                 Failure::Exited(n, how) => {
                     let log = dir.join(format!("{n}.log"));
@@ -147,7 +147,7 @@ impl RunReport {
                         out,
                         "FAILED: the {n} did not exit cleanly ({how}); last lines of {}:\n{}",
                         log.display(),
-                        crate::launcher::log_tail(&log, 6)
+                        crate::files::log_tail(&log, 6)
                     )?;
                 }
                 Failure::BypassedBridge { pid, domain } => writeln!(

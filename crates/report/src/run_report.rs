@@ -28,7 +28,7 @@ use maglev_types::LoopStats;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::report::McapSummary;
+use crate::recording::McapSummary;
 use maglev_sim::run::ResolvedRun;
 
 /// The three services, in report order.
@@ -272,7 +272,7 @@ pub struct LauncherRecord {
     pub restarts: Vec<RestartRecord>,
     /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub via_zenoh: Option<crate::via_zenoh::ViaZenohRecord>,
+    pub via_zenoh: Option<ViaZenohRecord>,
 }
 
 /// One controller restart by the launcher.
@@ -336,7 +336,7 @@ pub struct RunReport {
     pub early_failure: Option<String>,
     /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub via_zenoh: Option<crate::via_zenoh::ViaZenohRecord>,
+    pub via_zenoh: Option<ViaZenohRecord>,
     /// Per service.
     pub services: BTreeMap<String, Option<ServiceReport>>,
     /// Closed-loop latencies.
@@ -465,6 +465,27 @@ fn digest_of(d: &[u8; 32]) -> Option<String> {
         .then(|| maglev_sim::closed_loop::hex(d))
 }
 
+/// What `--via-zenoh` set up, for `launcher.json` and the report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ViaZenohRecord {
+    /// The remote side's iceoryx2 domain (`MAGLEV_IOX_DOMAIN` of the controller and
+    /// its bridge).
+    pub domain: String,
+    /// The Zenoh endpoint the plant side listens on and the remote side connects to.
+    pub endpoint: String,
+    /// The remote side's files (the controller's statistics and `.hlog`), relative
+    /// to the run folder.
+    pub remote_dir: String,
+    /// The bridges' configs, relative to the run folder.
+    pub configs: Vec<String>,
+}
+
+/// Host description for titles: hostname, CPU model, cores, kernel.
+pub fn host_description() -> String {
+    maglev_runtime::host::Host::probe().describe()
+}
+
 impl RunReport {
     /// The report of a run folder: the one place it is built.
     pub fn build(f: &RunFolder) -> RunReport {
@@ -477,7 +498,7 @@ impl RunReport {
         let limits = f.cfg.limits();
         let mut r = RunReport {
             model: machine.name.to_string(),
-            machine: crate::report::machine(),
+            machine: host_description(),
             mode: f.cfg.run.mode.as_str().to_string(),
             namespace: f.cfg.run.namespace.clone(),
             seed: f.cfg.run.seed,
@@ -554,7 +575,7 @@ fn verdict(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
         } else {
             // Died: the recorded truth may go further than its last statistics.
             for (k, v) in mx.iter_mut().enumerate() {
-                *v = maglev_plant::worst(*v, m.truth_max[k]);
+                *v = maglev_model::worst(*v, m.truth_max[k]);
             }
             r.source.verdict =
                 "run.mcap (the plant's last loop statistics and the recorded truth)".into();
@@ -606,9 +627,9 @@ fn verdict(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
     for v in judged.iter_mut().skip(n_ex) {
         *v = 0.0;
     }
-    let within = maglev_plant::stable(
+    let within = maglev_model::stable(
         &limits,
-        &maglev_plant::Maxima { values: judged },
+        &maglev_model::Maxima { values: judged },
         non_finite.is_some(),
         contacts.unwrap_or(0),
     );
