@@ -99,6 +99,7 @@ const RULES: &[(&str, &[&str])] = &[
             "maglev",
         ],
     ),
+    ("maglev-harness", &["maglev"]),
     (
         "maglev-logger",
         &["maglev-plant", "maglev-controller", "maglev"],
@@ -210,7 +211,7 @@ fn on_a_circle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Vec<S
 
 /// The import circles between top-level modules that exist today, crate by crate:
 /// a ratchet. A new circle fails the test; so does breaking one without taking it
-/// off this list (issue 19 removes them).
+/// off this list.
 const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
     ("crates/types/src", &["cdr", "desc", "machine", "mb"]),
     ("crates/model/src", &[]),
@@ -221,7 +222,8 @@ const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
     ("services/controller/src", &[]),
     ("services/logger/src", &[]),
     ("services/bridge/src", &[]),
-    ("cli/maglev/src", &["launcher", "via_zenoh"]),
+    ("crates/harness/src", &[]),
+    ("cli/maglev/src", &[]),
 ];
 
 #[test]

@@ -30,9 +30,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use maglev::launcher::ControllerEnv;
-use maglev::via_zenoh::ViaZenoh;
 use maglev_bench::{header, hist, machine, pct, row, setup_thread, write_json};
+use maglev_harness::procs::ControllerEnv;
+use maglev_harness::via_zenoh::ViaZenoh;
 use maglev_runtime::{Mode, ipc, now_ns};
 use maglev_sim::run::ConfigRequest;
 use maglev_types::{ActuatorCommand, Event, Handshake, LoopStats, SensorFrame, Stream};
@@ -160,7 +160,7 @@ fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
         None
     };
     let ctl_dir = via.as_ref().map_or(dir.clone(), |v| v.remote_dir.clone());
-    let ctl = maglev::launcher::controller_command(
+    let ctl = maglev_harness::procs::controller_command(
         None,
         &ControllerEnv {
             config: &config,

@@ -88,7 +88,7 @@ pub enum Command {
     #[command(
         after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, resources when fewer than two rows follow the warm-up); 2 the run failed."
     )]
-    Soak(crate::soak::SoakArgs),
+    Soak(maglev_harness::soak::SoakArgs),
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(IpcCommand),
@@ -327,7 +327,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             }
             Ok(0)
         }
-        Command::Soak(a) => crate::soak::soak(&a, out),
+        Command::Soak(a) => maglev_harness::soak::soak(&a, out),
         Command::Replay {
             dir,
             controller_cmd,
@@ -335,9 +335,9 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
             json,
         } => {
             let o = if controller_cmd.is_some() || process {
-                crate::replay_process::replay_process(&dir, controller_cmd.as_deref())?
+                maglev_harness::replay_process::replay_process(&dir, controller_cmd.as_deref())?
             } else {
-                crate::replay::replay_builtin(&dir)?
+                maglev_harness::replay::replay_builtin(&dir)?
             };
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&o)?)?;
@@ -729,7 +729,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
 }
 
 fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
-    let req = crate::launcher::RunRequest {
+    let req = maglev_harness::launcher::RunRequest {
         config: maglev_sim::run::ConfigRequest {
             file: a.config.clone(),
             duration_s: a.duration,
@@ -757,7 +757,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
             rate_hz: a.live_rate_hz,
         }),
     };
-    let (dir, report) = crate::launcher::run(&req)?;
+    let (dir, report) = maglev_harness::launcher::run(&req)?;
     if a.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
     } else {
@@ -767,22 +767,7 @@ fn run_services(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
 }
 
 fn ipc_list(namespace: Option<&str>, out: &mut dyn Write) -> Result<u8> {
-    use iceoryx2::prelude::*;
-    maglev_runtime::ipc::quiet_iceoryx();
-    let prefix = match namespace {
-        Some(n) => format!("maglev/{n}/"),
-        None => "maglev/".to_string(),
-    };
-    let mut found = Vec::new();
-    ipc::Service::list(maglev_runtime::ipc::config(), |s| {
-        let name = s.static_details.name().to_string();
-        if name.starts_with(&prefix) {
-            found.push(name);
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| anyhow::anyhow!("listing iceoryx2 services: {e:?}"))?;
-    found.sort();
+    let found = maglev_runtime::ipc::list_services(namespace)?;
     for n in &found {
         writeln!(out, "{n}")?;
     }

@@ -1,14 +1,17 @@
 //! `maglev`: the command-line entry point, and the one binary that carries every
 //! service (`maglev plant`, `maglev controller`, `maglev logger`; `maglev run`
-//! starts them as child processes of itself). Parses, calls [`maglev::cli::run`],
-//! maps the result to an exit code.
+//! starts them as child processes of itself). Parses, calls [`cli::run`], maps
+//! the result to an exit code. The work is done by the library crates under
+//! `crates/`; each subcommand is one file under `cli/`.
+
+mod cli;
 
 use std::process::ExitCode;
 
 use clap::Parser;
 
 fn main() -> ExitCode {
-    let cli = maglev::cli::Cli::parse();
+    let cli = cli::Cli::parse();
     let level = if cli.command.is_service() {
         "info"
     } else {
@@ -23,13 +26,13 @@ fn main() -> ExitCode {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let who = match &cli.command {
-        maglev::cli::Command::Plant(_) => "maglev plant",
-        maglev::cli::Command::Controller(_) => "maglev controller",
-        maglev::cli::Command::Logger(_) => "maglev logger",
+        cli::Command::Plant(_) => "maglev plant",
+        cli::Command::Controller(_) => "maglev controller",
+        cli::Command::Logger(_) => "maglev logger",
         _ => "maglev",
     };
     let mut stdout = std::io::stdout().lock();
-    match maglev::cli::run(cli, &mut stdout) {
+    match cli::run(cli, &mut stdout) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("{who}: error: {e:#}");

@@ -169,6 +169,9 @@ pub const SUBSCRIBER_BUFFER: usize = 4096;
 /// iceoryx2 errors, with the context of what was being set up.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
+    /// The services of this host could not be listed.
+    #[error("listing iceoryx2 services: {0}")]
+    List(String),
     /// Node creation failed.
     #[error("creating the iceoryx2 node `{name}`: {message}")]
     Node {
@@ -243,6 +246,28 @@ pub enum IpcError {
 /// Sets iceoryx2's own log level to errors (its warnings about the default config are noise here).
 pub fn quiet_iceoryx() {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// The names of the maglev iceoryx2 services on this host (of one namespace, if
+/// given), sorted.
+pub fn list_services(namespace: Option<&str>) -> Result<Vec<String>, IpcError> {
+    use iceoryx2::prelude::{CallbackProgression, Service as _};
+    quiet_iceoryx();
+    let prefix = match namespace {
+        Some(n) => format!("maglev/{n}/"),
+        None => "maglev/".to_string(),
+    };
+    let mut found = Vec::new();
+    ipc::Service::list(config(), |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            found.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List(format!("{e:?}")))?;
+    found.sort();
+    Ok(found)
 }
 
 /// The iceoryx2 configuration of every maglev process: the defaults (no config-file

@@ -19,7 +19,7 @@ use anyhow::{Context, Result, bail};
 use maglev_runtime::{Mode, ipc, now_ns};
 use maglev_types::{Cone, Event, Handshake, LoopStats, Machine, Stamped, Stream, refusal};
 
-use crate::launcher::{ControllerEnv, Proc};
+use crate::procs::{ControllerEnv, Proc};
 use crate::replay::ReplayTarget;
 
 type Factory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
@@ -125,8 +125,8 @@ impl<M: Machine> ProcessTarget<M> {
             *s += 1;
             *s
         };
-        let nonce = crate::launcher::random_nonce();
-        let cmd = crate::launcher::controller_command(
+        let nonce = crate::procs::random_nonce();
+        let cmd = crate::procs::controller_command(
             h.program.as_deref(),
             &ControllerEnv {
                 config: &h.config,
@@ -141,7 +141,7 @@ impl<M: Machine> ProcessTarget<M> {
         let log = h.out.join(format!("controller-{n}.log"));
         let file =
             std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let mut proc = crate::launcher::spawn_logging("controller", cmd, file, None)?;
+        let mut proc = crate::procs::spawn_logging("controller", cmd, file, None)?;
         let deadline = std::time::Instant::now() + h.connect_timeout;
         let mut bound = None;
         loop {
@@ -241,7 +241,7 @@ impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
 impl<M: Machine> Drop for ProcessTarget<M> {
     fn drop(&mut self) {
         if let Err(e) =
-            crate::launcher::stop(std::slice::from_mut(&mut self.proc), Duration::from_secs(2))
+            crate::procs::stop(std::slice::from_mut(&mut self.proc), Duration::from_secs(2))
         {
             tracing::warn!("replay: stopping the controller: {e}");
         }

@@ -153,7 +153,7 @@ fn write_bridge(path: &Path, resolved: &ResolvedRun, bridge: BridgeConfig) -> Re
 
 /// `maglev bridge --config CFG --stats STATS`.
 fn bridge_command(cfg: &Path, stats: &Path) -> Result<Command> {
-    let mut cmd = Command::new(crate::launcher::maglev_exe()?);
+    let mut cmd = Command::new(crate::procs::maglev_exe()?);
     cmd.arg("bridge")
         .arg("--config")
         .arg(cfg)
