@@ -34,9 +34,19 @@ fn main() -> ExitCode {
     let mut stdout = std::io::stdout().lock();
     match cli::run(cli, &mut stdout) {
         Ok(code) => ExitCode::from(code),
+        // A reader that stops early (`maglev scenarios | head`) is not an error.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{who}: error: {e:#}");
             ExitCode::from(2)
         }
     }
+}
+
+/// Whether `e` is the standard output closed by its reader.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -1,0 +1,117 @@
+//! The `maglev` command line: the subcommands (clap) and [`run`], which `main`
+//! calls. One file per subcommand: [`model`], [`simulate`] (and `scenarios`),
+//! [`run`], [`report`], [`replay`], [`ipc`], [`contract`], and [`services`] for
+//! the four services `maglev run` starts; `soak`'s arguments live with the soak
+//! (`maglev_harness::soak`). Each parses nothing itself and calls the library
+//! crates.
+
+mod contract;
+mod ipc;
+mod model;
+mod replay;
+mod report;
+mod run;
+mod services;
+mod simulate;
+
+use std::io::Write;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// maglev-rt: a real-time control testbed for the self-bearing cone-shaped
+/// Lorentz-type flywheel machine.
+#[derive(Debug, Parser)]
+#[command(name = "maglev", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Inspect the machine model.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
+    /// Run a scenario's closed loop in one process, faster than real time and
+    /// bit-exact for a seed.
+    Simulate(simulate::SimulateArgs),
+    /// List the built-in scenarios.
+    Scenarios,
+    /// Run the plant, the controller and the logger as separate processes over
+    /// iceoryx2, pinned and timed, and write DIR/report.json. With no arguments: the
+    /// dynamic-environment scenario for 5 s in realtime mode (deploy/default.toml).
+    #[command(
+        after_help = "Exit status: 0 every service exited cleanly and the rotor stayed within its limits; \
+1 the run completed but the rotor went beyond a limit (NOT STABLE); \
+2 a service failed (did not start, could not connect, crashed or exited with an error), or the run could not be set up; \
+3 faults occurred and were recovered: the controller failed, was restarted ([run] controller_restart = \"on-failure\") and the rotor re-levitated after every failure, and every service exited cleanly at the end."
+    )]
+    Run(run::RunArgs),
+    /// Regenerate report.json, report.md and the figures of a run folder from its
+    /// run.mcap and HdrHistogram logs (a run without run.mcap, --no-logger: report.md
+    /// and latency figures from its report.json and HdrHistogram logs).
+    Report(report::ReportArgs),
+    /// Replay a recording's sensor frames through a controller (the built-in in
+    /// this process by default, or a controller process), in the order the
+    /// recorded controller answered them, and compare every command bit for bit
+    /// with the recorded one (host timestamps excluded).
+    #[command(
+        after_help = "The recording is replayed in segments, one per controller process (a restart by the launcher starts a fresh controller); a frame the recording lacks ends its segment, and the commands after it are counted as not checked.\n\nExit status: 0 every recorded command reproduced bit-exact; 1 a command diverged (or the recording has no command); 3 none diverged but the recording lacks frames the controller answered, so some commands were not checked; 2 the folder could not be read."
+    )]
+    Replay(replay::ReplayArgs),
+    /// A long run watched live and judged at the end: determinism, resources and
+    /// timing verdicts, one row of figures per minute, optional chaos faults.
+    #[command(
+        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, resources when fewer than two rows follow the warm-up); 2 the run failed."
+    )]
+    Soak(maglev_harness::soak::SoakArgs),
+    /// Inspect iceoryx2 resources.
+    #[command(subcommand)]
+    Ipc(ipc::IpcCommand),
+    /// The wire contract: its field tables and the files generated from them.
+    #[command(subcommand)]
+    Contract(contract::ContractCommand),
+    /// Run the plant integrator service alone (`maglev run` starts it for you).
+    Plant(maglev_plant::service::PlantOptions),
+    /// Run the built-in 10 kHz controller service alone (`maglev run` starts it).
+    Controller(maglev_controller::service::ControllerOptions),
+    /// Run the logging service alone (`maglev run` starts it).
+    Logger(maglev_logger::LoggerOptions),
+    /// Forward chosen streams of a namespace between iceoryx2 and Zenoh (TCP), both
+    /// ways, as the run config's `[bridge]` says (streams, directions, decimation,
+    /// peer or client, endpoints); counts what it forwards and drops.
+    Bridge(maglev_bridge::BridgeOptions),
+}
+
+impl Command {
+    /// Whether this subcommand is one of the services (they log at `info` by
+    /// default, the user-facing commands at `warn`).
+    pub fn is_service(&self) -> bool {
+        matches!(
+            self,
+            Command::Plant(_) | Command::Controller(_) | Command::Logger(_) | Command::Bridge(_)
+        )
+    }
+}
+
+/// Runs the CLI; returns the process exit code.
+pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
+    match cli.command {
+        Command::Model(c) => model::run(c, out),
+        Command::Simulate(args) => simulate::run(&args, out),
+        Command::Scenarios => simulate::scenarios(out),
+        Command::Run(args) => run::run(&args, out),
+        Command::Report(args) => report::run(&args, out),
+        Command::Replay(args) => replay::run(&args, out),
+        Command::Soak(a) => maglev_harness::soak::soak(&a, out),
+        Command::Ipc(c) => ipc::run(c, out),
+        Command::Contract(c) => contract::run(c, out),
+        Command::Plant(opts) => services::plant(&opts),
+        Command::Controller(opts) => services::controller(&opts),
+        Command::Logger(opts) => services::logger(&opts),
+        Command::Bridge(opts) => services::bridge(&opts, out),
+    }
+}

@@ -1,0 +1,38 @@
+//! `maglev report DIR`: rebuilds a run folder's report.json, report.md and figures
+//! from its files alone, and prints the summary.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+/// `maglev report …`
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The run folder (written by `maglev run`).
+    pub dir: PathBuf,
+    /// Print report.json instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Replace a report built from the complete recording by one of a truncated
+    /// run.mcap (without it, a truncated file never overwrites a better report).
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs `maglev report`.
+pub fn run(a: &ReportArgs, out: &mut dyn Write) -> Result<u8> {
+    let r = maglev_report::files::write_all(&a.dir, a.force)?;
+    if a.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
+    } else {
+        r.print_summary(&a.dir, out)?;
+        writeln!(
+            out,
+            "wrote report.json, report.md and figures to {}",
+            a.dir.display()
+        )?;
+    }
+    Ok(0)
+}
