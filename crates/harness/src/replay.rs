@@ -458,17 +458,15 @@ fn replay_builtin_as<R: maglev_sim::machines::MachineRun>(
     dir: &Path,
     cfg: &maglev_sim::run::ResolvedRun,
 ) -> Result<ReplayOutcome> {
-    type W<R> =
-        <<R as maglev_sim::machines::MachineRun>::Model as maglev_plant::PlantModel>::Machine;
-    let ccfg: R::ControllerConfig = cfg.controller_config()?;
-    let rec = read_recording::<W<R>>(dir)?;
+    let ccfg: R::Settings = cfg.controller_config()?;
+    let rec = read_recording::<R>(dir)?;
     let name = format!(
         "built-in controller of the {} machine, in process",
         cfg.machine.name()
     );
     replay(&rec, &name, &mut || {
         let c = R::builtin(&ccfg)?;
-        Ok(Box::new(InProcess::<W<R>>(Box::new(c))) as Box<dyn ReplayTarget<W<R>>>)
+        Ok(Box::new(InProcess::<R>(Box::new(c))) as Box<dyn ReplayTarget<R>>)
     })
 }
 

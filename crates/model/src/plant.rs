@@ -808,6 +808,10 @@ mod tests {
     }
 }
 
+impl crate::registry::MachineModel for maglev_types::Cone {
+    type Model = Plant;
+}
+
 impl PlantModel for Plant {
     type Machine = maglev_types::Cone;
     type Config = PlantConfig;

@@ -116,7 +116,7 @@ pub fn message_value(
 
 /// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.
 pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSummary> {
-    maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_sim::machines::MachineRun>::Model>(path))
+    maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_model::registry::MachineModel>::Model>(path))
 }
 
 fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary> {

@@ -162,7 +162,7 @@ pub fn default_kernel<M: PlantModel>() -> Kernel<M> {
 /// The lockstep trajectory digest computed on the fly, tick by tick, with no
 /// per-tick storage: what a soak compares the plant service's digest with. The
 /// machine's model and built-in controller, stepped by [`step_once`].
-pub struct DigestReference<R: crate::machines::MachineRun = crate::machines::ConeRun> {
+pub struct DigestReference<R: crate::machines::MachineRun = maglev_types::Cone> {
     plant: R::Model,
     kernel: Kernel<R::Model>,
     controller: R::Builtin,
@@ -184,7 +184,7 @@ impl<R: crate::machines::MachineRun> DigestReference<R> {
     /// The built-in controller of `controller_cfg` on the plant of `plant_cfg`.
     pub fn new(
         plant_cfg: &<R::Model as PlantModel>::Config,
-        controller_cfg: &R::ControllerConfig,
+        controller_cfg: &R::Settings,
         seed: u64,
         safe_after: u64,
     ) -> anyhow::Result<Self> {

@@ -1,31 +1,31 @@
 //! The machines `maglev` runs, each a plant model with its built-in controller.
 //!
-//! Everything else in this crate (launcher, report, replay, soak) handles a
-//! machine only through [`MachineRun`] and the wire types' field tables; the
-//! `with_run!` macro turns the run config's `machine` into the type. Adding a
-//! machine: a [`MachineRun`] impl here and an arm in `with_run!` (see
-//! ARCHITECTURE.md, "Adding a machine").
+//! The machines are listed once, in the contract (`maglev_types::MachineKind` and
+//! `maglev_types::with_machine!`). Each layer then asks the machine's wire type
+//! for its own part through a trait: its plant model
+//! (`maglev_model::registry::MachineModel`), its built-in controller
+//! (`maglev_controller::BuiltinController`) and, here, what a run needs besides
+//! ([`MachineRun`]). Everything else in the harness (launcher, report, replay,
+//! soak) handles a machine only through [`MachineRun`] and the wire types' field
+//! tables; [`with_run!`] turns the run config's `machine` into the type, and a
+//! machine that lacks one of the parts does not compile (see ARCHITECTURE.md,
+//! "Adding a machine").
 
 use anyhow::{Context, Result};
-use maglev_controller::{Controller, ControllerConfig, ControllerSettings, PidController};
-use maglev_model::{Plant, PlantConfig, PlantModel};
+use maglev_controller::{BuiltinController, ControllerConfig};
+use maglev_model::registry::MachineModel;
+use maglev_model::{PlantConfig, PlantModel};
+pub use maglev_types::with_machine;
+use maglev_types::{Cone, MbMotorMachine};
 use serde_json::Value;
 
-/// A machine as `maglev` runs it: its plant model and its built-in controller.
-pub trait MachineRun: 'static {
-    /// The plant model.
-    type Model: PlantModel;
-    /// The `[controller]` table: the built-in controller's settings.
-    type ControllerConfig: ControllerSettings;
-    /// The built-in controller.
-    type Builtin: Controller<<Self::Model as PlantModel>::Machine> + Send + 'static;
-
-    /// The built-in controller of `cfg`.
-    fn builtin(cfg: &Self::ControllerConfig) -> Result<Self::Builtin>;
+/// A machine as `maglev` runs it: its plant model and its built-in controller
+/// (the supertraits), and what the launcher and the report need of it.
+pub trait MachineRun: MachineModel + BuiltinController + 'static {
     /// What a controller of another language gets as `DIR/machine.json`
     /// (`MAGLEV_MACHINE`): the machine as the built-in controller's nominal model
     /// sees it.
-    fn machine_view(cfg: &Self::ControllerConfig) -> Result<Value>;
+    fn machine_view(cfg: &Self::Settings) -> Result<Value>;
     /// One line on the plant model's set-up, for the report.
     fn describe(cfg: &<Self::Model as PlantModel>::Config) -> String;
     /// The plant's control rate, Hz.
@@ -33,18 +33,7 @@ pub trait MachineRun: 'static {
 }
 
 /// The cone machine with the PID of the thesis.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct ConeRun;
-
-impl MachineRun for ConeRun {
-    type Model = Plant;
-    type ControllerConfig = ControllerConfig;
-    type Builtin = PidController;
-
-    fn builtin(cfg: &ControllerConfig) -> Result<PidController> {
-        PidController::new(cfg).context("building the controller")
-    }
-
+impl MachineRun for Cone {
     fn machine_view(cfg: &ControllerConfig) -> Result<Value> {
         let v =
             maglev_controller::MachineView::new(&cfg.nominal, cfg.allocation, cfg.current_limit_a)
@@ -68,19 +57,8 @@ impl MachineRun for ConeRun {
 }
 
 /// The passive magnetic-bearing motor with its velocity-feedback damper.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct MbMotorRun;
-
-impl MachineRun for MbMotorRun {
-    type Model = maglev_model::mb_motor::MbPlant;
-    type ControllerConfig = maglev_controller::mb::MbControllerConfig;
-    type Builtin = maglev_controller::mb::MbVelocityFeedback;
-
-    fn builtin(cfg: &Self::ControllerConfig) -> Result<Self::Builtin> {
-        maglev_controller::mb::MbVelocityFeedback::new(cfg).context("building the controller")
-    }
-
-    fn machine_view(cfg: &Self::ControllerConfig) -> Result<Value> {
+impl MachineRun for MbMotorMachine {
+    fn machine_view(cfg: &Self::Settings) -> Result<Value> {
         Ok(serde_json::json!({
             "machine": "mb-motor",
             "sensors": "probes_m = [x_upper, y_upper, x_lower, y_lower] at ±probe_offset_m",
@@ -117,19 +95,11 @@ impl MachineRun for MbMotorRun {
     }
 }
 
-/// Runs `$body` with `$R` the [`MachineRun`] type of the `MachineKind` `$kind`.
+/// Runs `$body` with `$R` the [`MachineRun`] type (the wire type) of the
+/// `MachineKind` `$kind`.
 #[macro_export]
 macro_rules! with_run {
     ($kind:expr, $R:ident => $body:expr) => {
-        match $kind {
-            maglev_types::MachineKind::Cone => {
-                type $R = $crate::machines::ConeRun;
-                $body
-            }
-            maglev_types::MachineKind::MbMotor => {
-                type $R = $crate::machines::MbMotorRun;
-                $body
-            }
-        }
+        $crate::machines::with_machine!($kind, $R => $body)
     };
 }

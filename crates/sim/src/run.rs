@@ -138,8 +138,8 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
             let machine = file.machine.unwrap_or_default();
             crate::with_run!(machine, R => (
                 machine,
-                to_table(&<<R as crate::machines::MachineRun>::Model as PlantModel>::Config::default())?,
-                to_table(&<R as crate::machines::MachineRun>::ControllerConfig::default())?,
+                to_table(&<<R as maglev_model::registry::MachineModel>::Model as PlantModel>::Config::default())?,
+                to_table(&<R as maglev_controller::BuiltinController>::Settings::default())?,
             ))
         }
     };
@@ -149,9 +149,9 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
     // then written out again with every field.
     let (plant, controller, control_rate_hz) = crate::with_run!(machine, R => {
         use crate::machines::MachineRun;
-        let p: <<R as MachineRun>::Model as PlantModel>::Config =
+        let p: <<R as maglev_model::registry::MachineModel>::Model as PlantModel>::Config =
             TomlValue::Table(plant).try_into().context("[plant]")?;
-        let c: <R as MachineRun>::ControllerConfig =
+        let c: <R as maglev_controller::BuiltinController>::Settings =
             TomlValue::Table(controller).try_into().context("[controller]")?;
         (to_table(&p)?, to_table(&c)?, R::control_rate_hz(&p))
     });
@@ -213,7 +213,7 @@ fn validate_as<R: crate::machines::MachineRun>(r: &ResolvedRun, file: Option<&Pa
     use maglev_controller::ControllerSettings;
     use maglev_runtime::validate::{Invalid, check};
     let plant: <R::Model as PlantModel>::Config = r.plant_config()?;
-    let controller: R::ControllerConfig = r.controller_config()?;
+    let controller: R::Settings = r.controller_config()?;
     let mut violations = check(&r.run, "run");
     violations.extend(check(&plant, "plant"));
     violations.extend(check(&controller, "controller"));
@@ -273,9 +273,8 @@ impl ResolvedRun {
     /// The limits of the machine's excursions (NaN when `[plant]` does not parse).
     pub fn limits(&self) -> [f64; maglev_types::MAX_EXCURSIONS] {
         crate::with_run!(self.machine, R => {
-            use crate::machines::MachineRun;
-            self.plant_config::<<<R as MachineRun>::Model as PlantModel>::Config>()
-                .map(|c| <R as MachineRun>::Model::limits_of(&c))
+            self.plant_config::<<<R as maglev_model::registry::MachineModel>::Model as PlantModel>::Config>()
+                .map(|c| <R as maglev_model::registry::MachineModel>::Model::limits_of(&c))
                 .unwrap_or([f64::NAN; maglev_types::MAX_EXCURSIONS])
         })
     }
@@ -284,9 +283,8 @@ impl ResolvedRun {
     /// ([`crate::closed_loop::DigestReference`]).
     pub fn digest_reference(&self) -> Result<Box<dyn crate::closed_loop::Digesting>> {
         crate::with_run!(self.machine, R => {
-            use crate::machines::MachineRun;
-            let p: <<R as MachineRun>::Model as PlantModel>::Config = self.plant_config()?;
-            let c: <R as MachineRun>::ControllerConfig = self.controller_config()?;
+            let p: <<R as maglev_model::registry::MachineModel>::Model as PlantModel>::Config = self.plant_config()?;
+            let c: <R as maglev_controller::BuiltinController>::Settings = self.controller_config()?;
             let safe_after = self.run.safe_state_after_ticks;
             let r = crate::closed_loop::DigestReference::<R>::new(&p, &c, self.run.seed, safe_after)?;
             Ok(Box::new(r) as Box<dyn crate::closed_loop::Digesting>)
@@ -297,7 +295,7 @@ impl ResolvedRun {
     pub fn describe_plant(&self) -> String {
         crate::with_run!(self.machine, R => {
             use crate::machines::MachineRun;
-            self.plant_config::<<<R as MachineRun>::Model as PlantModel>::Config>()
+            self.plant_config::<<<R as maglev_model::registry::MachineModel>::Model as PlantModel>::Config>()
                 .map(|c| R::describe(&c))
                 .unwrap_or_else(|e| format!("{e:#}"))
         })
@@ -310,7 +308,7 @@ impl ResolvedRun {
 pub fn write_machine(dir: &Path, resolved: &ResolvedRun) -> Result<()> {
     let view = crate::with_run!(resolved.machine, R => {
         use crate::machines::MachineRun;
-        R::machine_view(&resolved.controller_config::<<R as MachineRun>::ControllerConfig>()?)?
+        R::machine_view(&resolved.controller_config::<<R as maglev_controller::BuiltinController>::Settings>()?)?
     });
     let path = dir.join("machine.json");
     std::fs::write(&path, serde_json::to_string_pretty(&view)? + "\n")

@@ -268,30 +268,61 @@ crate::stamps!(truth crate::PlantTruth);
 const _: () = assert!(crate::PlantTruth::DESC.size <= CANONICAL_MAX);
 const _: () = assert!(CONE_EXCURSIONS.len() <= MAX_EXCURSIONS);
 
-/// Which machine a run simulates: the run config's top-level `machine` key
-/// (`"cone"`, the default).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MachineKind {
+/// Declares the machines of this build from one list: [`MachineKind`],
+/// [`MachineKind::ALL`], [`MachineKind::desc`] and `with_machine!`, one line per
+/// machine (its variant and its [`Machine`] type, a path from this crate's root).
+/// `$d` is a `$` handed in, so that the macro this one defines has
+/// metavariables of its own.
+macro_rules! machines {
+    ($d:tt $( $(#[$attr:meta])* $variant:ident => $($seg:ident)::+ ),+ $(,)?) => {
+        /// Which machine a run simulates: the run config's top-level `machine` key
+        /// (`"cone"`, the default).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+        #[serde(rename_all = "kebab-case")]
+        pub enum MachineKind {
+            $( $(#[$attr])* $variant, )+
+        }
+
+        impl MachineKind {
+            /// Every machine this build knows.
+            pub const ALL: [MachineKind; [$(stringify!($variant)),+].len()] =
+                [$(MachineKind::$variant),+];
+
+            /// The machine's description.
+            pub const fn desc(self) -> &'static MachineDesc {
+                match self {
+                    $( MachineKind::$variant => &<crate::$($seg)::+ as Machine>::DESC, )+
+                }
+            }
+        }
+
+        /// Runs `$body` with `$M` the [`Machine`] type (the wire types) of `$kind`.
+        #[macro_export]
+        macro_rules! with_machine {
+            ($d kind:expr, $d M:ident => $d body:expr) => {
+                match $d kind {
+                    $( $d crate::machine::MachineKind::$variant => {
+                        type $d M = $d crate::$($seg)::+;
+                        $d body
+                    } )+
+                }
+            };
+        }
+    };
+}
+
+// The machines: adding one is its wire types (a module like `mb.rs`) and one line
+// here; each layer above asks the wire type for its part through a trait
+// (ARCHITECTURE.md, "Adding a machine").
+machines! {$
     /// The self-bearing cone-shaped Lorentz-type machine.
     #[default]
-    Cone,
+    Cone => machine::Cone,
     /// The passive magnetic-bearing miniature motor.
-    MbMotor,
+    MbMotor => mb::MbMotorMachine,
 }
 
 impl MachineKind {
-    /// Every machine this build knows.
-    pub const ALL: [MachineKind; 2] = [MachineKind::Cone, MachineKind::MbMotor];
-
-    /// The machine's description.
-    pub const fn desc(self) -> &'static MachineDesc {
-        match self {
-            MachineKind::Cone => &Cone::DESC,
-            MachineKind::MbMotor => &crate::mb::MbMotorMachine::DESC,
-        }
-    }
-
     /// Its name in configs.
     pub const fn name(self) -> &'static str {
         self.desc().name
@@ -306,21 +337,4 @@ impl MachineKind {
     pub fn known() -> String {
         Self::ALL.map(MachineKind::name).join(", ")
     }
-}
-
-/// Runs `$body` with `$M` the [`Machine`] type (the wire types) of `$kind`.
-#[macro_export]
-macro_rules! with_machine {
-    ($kind:expr, $M:ident => $body:expr) => {
-        match $kind {
-            $crate::machine::MachineKind::Cone => {
-                type $M = $crate::machine::Cone;
-                $body
-            }
-            $crate::machine::MachineKind::MbMotor => {
-                type $M = $crate::mb::MbMotorMachine;
-                $body
-            }
-        }
-    };
 }

@@ -309,6 +309,27 @@ pub struct ControllerInternals {
     pub wrench_ref: [f64; 5],
 }
 
+/// A machine's built-in controller (what `maglev controller` runs), implemented by
+/// the machine's wire type beside the controller. The machines themselves are
+/// listed once, in the contract (`maglev_types::with_machine!`).
+pub trait BuiltinController: Machine + Sized {
+    /// Its `[controller]` table.
+    type Settings: ControllerSettings;
+    /// The controller.
+    type Builtin: Controller<Self> + Send + 'static;
+    /// The built-in controller of `settings`.
+    fn builtin(settings: &Self::Settings) -> Result<Self::Builtin, ControllerError>;
+}
+
+impl BuiltinController for Cone {
+    type Settings = ControllerConfig;
+    type Builtin = PidController;
+
+    fn builtin(settings: &ControllerConfig) -> Result<PidController, ControllerError> {
+        PidController::new(settings)
+    }
+}
+
 /// The thesis's PID controller.
 #[derive(Debug, Clone)]
 pub struct PidController {

@@ -84,6 +84,15 @@ pub struct MbVelocityFeedback {
     dt: f64,
 }
 
+impl crate::BuiltinController for MbMotorMachine {
+    type Settings = MbControllerConfig;
+    type Builtin = MbVelocityFeedback;
+
+    fn builtin(settings: &MbControllerConfig) -> Result<MbVelocityFeedback, ControllerError> {
+        MbVelocityFeedback::new(settings)
+    }
+}
+
 impl MbVelocityFeedback {
     /// The controller of `cfg`.
     pub fn new(cfg: &MbControllerConfig) -> Result<Self, ControllerError> {

@@ -39,7 +39,7 @@ use maglev_types::{
 };
 use serde::Deserialize;
 
-use crate::{Controller, ControllerConfig, ControllerSettings, PidController};
+use crate::{BuiltinController, Controller, ControllerConfig, ControllerSettings};
 
 /// The part of a run config file the controller reads.
 #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
@@ -229,19 +229,12 @@ fn init_tracing() {
 /// The built-in controller service of the config's machine (`maglev controller`):
 /// the cone machine's PID, the MB motor's velocity feedback.
 pub fn run_builtin(opts: &ControllerOptions) -> Result<ControllerStats> {
-    match maglev_model::registry::machine_of(opts.config.as_deref())? {
-        MachineKind::Cone => run::<Cone, ControllerConfig, _, _>(opts, runner::BUILTIN, |s| {
-            PidController::new(s.controller).context("building the controller")
-        }),
-        MachineKind::MbMotor => run::<
-            maglev_types::MbMotorMachine,
-            crate::mb::MbControllerConfig,
-            _,
-            _,
-        >(opts, runner::BUILTIN, |s| {
-            crate::mb::MbVelocityFeedback::new(s.controller).context("building the controller")
-        }),
-    }
+    let kind = maglev_model::registry::machine_of(opts.config.as_deref())?;
+    maglev_types::with_machine!(kind, M => {
+        run::<M, <M as BuiltinController>::Settings, _, _>(opts, runner::BUILTIN, |s| {
+            M::builtin(s.controller).context("building the controller")
+        })
+    })
 }
 
 /// What the controller announces: its runner, its name, the launcher's nonce.

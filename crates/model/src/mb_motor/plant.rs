@@ -28,6 +28,10 @@ impl MbPlant {
     }
 }
 
+impl crate::registry::MachineModel for maglev_types::MbMotorMachine {
+    type Model = MbPlant;
+}
+
 impl PlantModel for MbPlant {
     type Machine = MbMotorMachine;
     type Config = MbMotorConfig;
