@@ -270,11 +270,11 @@ const _: () = assert!(CONE_EXCURSIONS.len() <= MAX_EXCURSIONS);
 
 /// Declares the machines of this build from one list: [`MachineKind`],
 /// [`MachineKind::ALL`], [`MachineKind::desc`] and `with_machine!`, one line per
-/// machine (its variant and its [`Machine`] type, a path from this crate's root).
+/// machine (its variant and its [`Machine`] type, a `crate::` path).
 /// `$d` is a `$` handed in, so that the macro this one defines has
 /// metavariables of its own.
 macro_rules! machines {
-    ($d:tt $( $(#[$attr:meta])* $variant:ident => $($seg:ident)::+ ),+ $(,)?) => {
+    ($d:tt $( $(#[$attr:meta])* $variant:ident => crate $(:: $seg:ident)+ ),+ $(,)?) => {
         /// Which machine a run simulates: the run config's top-level `machine` key
         /// (`"cone"`, the default).
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -291,7 +291,7 @@ macro_rules! machines {
             /// The machine's description.
             pub const fn desc(self) -> &'static MachineDesc {
                 match self {
-                    $( MachineKind::$variant => &<crate::$($seg)::+ as Machine>::DESC, )+
+                    $( MachineKind::$variant => &<crate $(:: $seg)+ as Machine>::DESC, )+
                 }
             }
         }
@@ -302,7 +302,7 @@ macro_rules! machines {
             ($d kind:expr, $d M:ident => $d body:expr) => {
                 match $d kind {
                     $( $d crate::machine::MachineKind::$variant => {
-                        type $d M = $d crate::$($seg)::+;
+                        type $d M = $d crate $(:: $seg)+;
                         $d body
                     } )+
                 }
@@ -317,9 +317,9 @@ macro_rules! machines {
 machines! {$
     /// The self-bearing cone-shaped Lorentz-type machine.
     #[default]
-    Cone => machine::Cone,
+    Cone => crate::machine::Cone,
     /// The passive magnetic-bearing miniature motor.
-    MbMotor => mb::MbMotorMachine,
+    MbMotor => crate::mb::MbMotorMachine,
 }
 
 impl MachineKind {

@@ -1,6 +1,6 @@
 //! Experiments on the MB motor and their estimators: the seed's impulse method
-//! (natural frequency and damping ratio by logarithmic decrement), its amplitude
-//! dependence, an active velocity-feedback damper, and the run-up through the
+//! (natural frequency and damping ratio by logarithmic decrement, with or without
+//! an active damper), its amplitude dependence, and the run-up through the
 //! critical speed. These allocate (traces); they are not for the real-time loop.
 
 use super::config::{MbMotorConfig, RATED_RPM};
@@ -20,18 +20,6 @@ pub const EXPERIMENT_SEED: u64 = 0x4d42;
 
 /// Longest trace an experiment returns (longer ones are decimated).
 pub const MAX_TRACE_POINTS: usize = 10_000;
-
-/// Default cutoff of [`VelocityFeedback`]'s low-pass, Hz: 9× the 22 Hz mode (6°
-/// of phase lag there, which costs cos 6° = 0.5 % of the damping), low enough to
-/// keep the differentiated probe noise (0.5 µm at 10 kHz → 4 mm/s raw) to a few
-/// mN of force.
-pub const VELOCITY_CUTOFF_HZ: f64 = 200.0;
-
-/// Velocity-feedback gain that reaches the magnetic damper's ζ = 0.1401 actively,
-/// N·s/m: the analysis measures ζ = 0.1445 at the documented impulse with it (3.77
-/// is the least gain for ζ ≥ 0.14), with at most 12 mN at the actuator (3 mN of it
-/// from the probe noise before the impulse).
-pub const VELOCITY_FEEDBACK_GAIN_N_S_M: f64 = 4.0;
 
 /// Hysteresis of [`extrema`], as a fraction of the record's range (max − min): a
 /// turn of the signal smaller than this is not an extremum.
@@ -152,96 +140,6 @@ pub fn log_decrement(samples: &[f64], dt: f64) -> Option<(f64, f64)> {
     Some((fd / (1.0 - zeta * zeta).sqrt(), zeta))
 }
 
-/// A velocity-feedback damper working from the probe readings: the rotor axis at
-/// the actuator plane is interpolated linearly between the two probe planes, its
-/// velocity taken by finite difference at the control rate and low-passed (first
-/// order, `cutoff_hz`), and the force is `−gain·v`. Allocation-free; the same law
-/// can run in a controller process.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VelocityFeedback {
-    /// Gain c, N·s/m.
-    pub gain_n_s_m: f64,
-    /// Cutoff of the velocity low-pass, Hz.
-    pub cutoff_hz: f64,
-    /// Axial position of the actuator plane from the CM, m (positive up).
-    pub plane_m: f64,
-    /// Axial distance of the probe planes from the CM, m (probes at ±).
-    pub probe_offset_m: f64,
-    last: [f64; 2],
-    velocity: [f64; 2],
-    primed: bool,
-}
-
-impl VelocityFeedback {
-    /// A damper of `gain_n_s_m` with the given low-pass cutoff and geometry.
-    pub fn new(gain_n_s_m: f64, cutoff_hz: f64, plane_m: f64, probe_offset_m: f64) -> Self {
-        VelocityFeedback {
-            gain_n_s_m,
-            cutoff_hz,
-            plane_m,
-            probe_offset_m,
-            last: [0.0; 2],
-            velocity: [0.0; 2],
-            primed: false,
-        }
-    }
-
-    /// A damper of `gain_n_s_m` for the machine of `cfg` (its actuator plane and
-    /// probes), with the [`VELOCITY_CUTOFF_HZ`] low-pass.
-    pub fn for_config(cfg: &MbMotorConfig, gain_n_s_m: f64) -> Self {
-        Self::new(
-            gain_n_s_m,
-            VELOCITY_CUTOFF_HZ,
-            cfg.actuator.offset_m,
-            cfg.probes.offset_m,
-        )
-    }
-
-    /// Forgets the history (the next step outputs zero).
-    pub fn reset(&mut self) {
-        self.last = [0.0; 2];
-        self.velocity = [0.0; 2];
-        self.primed = false;
-    }
-
-    /// The filtered velocity estimate at the actuator plane, m/s.
-    pub fn velocity(&self) -> [f64; 2] {
-        self.velocity
-    }
-
-    /// One control period: probes `[x_upper, y_upper, x_lower, y_lower]` (m), period
-    /// `dt` (s) → the force `[Fx, Fy]` (N) to apply at the actuator plane. The first
-    /// call only records the position and returns zero.
-    pub fn step(&mut self, probes: [f64; 4], dt: f64) -> [f64; 2] {
-        let ls = self.probe_offset_m;
-        let wu = if ls > 0.0 {
-            (self.plane_m + ls) / (2.0 * ls)
-        } else {
-            0.5
-        };
-        let wl = 1.0 - wu;
-        let x = [
-            wu * probes[0] + wl * probes[2],
-            wu * probes[1] + wl * probes[3],
-        ];
-        if !self.primed || dt.is_nan() || dt <= 0.0 {
-            self.last = x;
-            self.primed = dt > 0.0;
-            return [0.0; 2];
-        }
-        let alpha = 1.0 - (-std::f64::consts::TAU * self.cutoff_hz * dt).exp();
-        for (i, xi) in x.iter().enumerate() {
-            let raw = (xi - self.last[i]) / dt;
-            self.velocity[i] += alpha * (raw - self.velocity[i]);
-        }
-        self.last = x;
-        [
-            -self.gain_n_s_m * self.velocity[0],
-            -self.gain_n_s_m * self.velocity[1],
-        ]
-    }
-}
-
 /// What an impulse test measured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImpulseResult {
@@ -265,16 +163,16 @@ pub struct ImpulseResult {
 /// sees the largest signal), free of probe noise, analysed from the end of the pulse
 /// by [`log_decrement`].
 ///
-/// With `Some(gain)` a [`VelocityFeedback`] of that gain (N·s/m) runs from the
-/// *noisy* probe readings at the control rate and pushes at the actuator plane
-/// throughout the run.
+/// With `Some(damper)` an active damper (a control law: the controller crate's
+/// velocity feedback, say) runs throughout: each control period it gets the
+/// *noisy* probe readings `[x_upper, y_upper, x_lower, y_lower]` (m) and the
+/// period (s) and returns the force `[Fx, Fy]` (N) pushed at the actuator plane.
 pub fn impulse_test(
     cfg: &MbMotorConfig,
-    active_damping: Option<f64>,
+    mut damper: Option<&mut dyn FnMut([f64; 4], f64) -> [f64; 2]>,
 ) -> Result<ImpulseResult, ModelError> {
     let c = cfg.at_rest_with_impulse();
     let mut m = MbMotor::new(&c, EXPERIMENT_SEED)?;
-    let mut fb = active_damping.map(|g| VelocityFeedback::for_config(&c, g));
     let dt = c.period_s();
     let end = c.impulse.at_s + IMPULSE_WINDOW_S;
     let pulse_end = c.impulse.at_s + c.impulse.duration_s;
@@ -291,9 +189,9 @@ pub fn impulse_test(
     record(&m);
     for _ in 0..ticks {
         let s = m.sense();
-        match fb.as_mut() {
+        match damper.as_mut() {
             Some(f) => {
-                m.apply(f.step(s.probes_m, dt));
+                m.apply(f(s.probes_m, dt));
             }
             None => m.apply_safe_state(),
         }
@@ -544,45 +442,6 @@ mod tests {
             r.natural_frequency_hz
         );
         assert!(rel(r.damping_ratio, 0.1401) < 0.03, "{}", r.damping_ratio);
-    }
-
-    /// An active damper from the noisy probes reaches the magnetic damper's ζ.
-    #[test]
-    fn velocity_feedback_reaches_the_damper() {
-        let cfg = MbMotorConfig::default();
-        let r = impulse_test(&cfg, Some(VELOCITY_FEEDBACK_GAIN_N_S_M)).unwrap();
-        eprintln!(
-            "velocity feedback {} N·s/m at {} m, {} Hz low-pass: f = {:.3} Hz, ζ = {:.4}, first peak {:.2} µm",
-            VELOCITY_FEEDBACK_GAIN_N_S_M,
-            cfg.actuator.offset_m,
-            VELOCITY_CUTOFF_HZ,
-            r.natural_frequency_hz,
-            r.damping_ratio,
-            r.first_peak_m * 1e6
-        );
-        assert!(r.damping_ratio >= 0.14, "{}", r.damping_ratio);
-        assert!(
-            rel(r.natural_frequency_hz, 22.0) < 0.10,
-            "{}",
-            r.natural_frequency_hz
-        );
-        // Zero gain is the passive machine.
-        let p = impulse_test(&cfg, None).unwrap();
-        let z = impulse_test(&cfg, Some(0.0)).unwrap();
-        assert_eq!(z.damping_ratio, p.damping_ratio);
-    }
-
-    #[test]
-    fn velocity_feedback_differentiates_the_plane_between_the_probes() {
-        let mut vf = VelocityFeedback::new(2.0, 1e9, -0.004, 0.015);
-        assert_eq!(vf.step([0.0; 4], 1e-4), [0.0; 2]);
-        // Upper probe moves 1.5e-7, lower 0.5e-7 in 1e-4 s: at −4 mm the axis moves
-        // (11·1.5 + 19·0.5)/30 e-7 = 0.8667e-7 → 8.667e-4 m/s.
-        let f = vf.step([1.5e-7, 0.0, 0.5e-7, 0.0], 1e-4);
-        assert!((f[0] + 2.0 * 8.6667e-4).abs() < 1e-7, "{f:?}");
-        assert_eq!(f[1], 0.0);
-        vf.reset();
-        assert_eq!(vf.velocity(), [0.0; 2]);
     }
 
     /// The measured damping hardly depends on the impulse: after the first quarter

@@ -16,8 +16,9 @@
 //!   allocating (`sense` → `apply` → `advance` → `truth`), [`MbSensors`],
 //!   [`MbTruth`];
 //! - [`analysis`]: the seed's impulse method ([`impulse_test`], [`log_decrement`],
-//!   [`damping_vs_impulse`]), a reusable [`VelocityFeedback`] damper, and the
-//!   run-up through the critical speed ([`runup`]).
+//!   [`damping_vs_impulse`]; an active damper, a control law, is passed in: the
+//!   controller crate's `mb::VelocityFeedback`), and the run-up through the
+//!   critical speed ([`runup`]).
 //!
 //! ## Frames
 //!
@@ -179,8 +180,8 @@ pub mod model;
 pub mod plant;
 
 pub use analysis::{
-    DampingPoint, ImpulseResult, RunupResult, VelocityFeedback, damping_vs_impulse, impulse_test,
-    log_decrement, runup,
+    DampingPoint, ImpulseResult, RunupResult, damping_vs_impulse, impulse_test, log_decrement,
+    runup,
 };
 pub use config::MbMotorConfig;
 pub use model::{MbMotor, MbSensors, MbTruth};
