@@ -27,17 +27,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
 use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::stats::LoggerStats;
 pub use maglev_runtime::stats::StreamLog;
-use maglev_runtime::stats::{LoggedStreams, LoggerFigures, LoggerStats, RecordingReduced};
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt, watchdog};
-use maglev_types::{
-    Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc, Stamped, Stream, event_kind,
-    service_id,
-};
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
+use maglev_types::{Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc};
 use serde::{Deserialize, Serialize};
 
 pub mod flight;
+mod session;
 
 /// `[logger]`: what and how the logger records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -250,22 +248,22 @@ pub mod topics {
     }
 }
 
-struct Recorder {
-    path: PathBuf,
-    w: mcap::Writer<BufWriter<File>>,
-    ids: [u16; 5],
-    seq: [u32; 5],
-    buf: Vec<u8>,
-    written: u64,
+pub(crate) struct Recorder {
+    pub(crate) path: PathBuf,
+    pub(crate) w: mcap::Writer<BufWriter<File>>,
+    pub(crate) ids: [u16; 5],
+    pub(crate) seq: [u32; 5],
+    pub(crate) buf: Vec<u8>,
+    pub(crate) written: u64,
     /// Every how many ticks the 10 kHz streams are recorded: 1 full rate, 0 not
     /// at all (the disk budgets).
-    every: u64,
+    pub(crate) every: u64,
     /// Last tick of [sensor, command] recorded at full rate.
-    last_full_rate: [u64; 2],
+    pub(crate) last_full_rate: [u64; 2],
 }
 
 impl Recorder {
-    fn create(
+    pub(crate) fn create(
         path: &Path,
         cfg: &LoggerConfig,
         run: &RunSection,
@@ -374,355 +372,35 @@ pub fn run(opts: &LoggerOptions) -> Result<LoggerStats> {
 
 /// [`run`] for the streams of the machine `M`: the logger knows a machine only
 /// through its wire types' field tables.
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
 pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     let mut file = maglev_runtime::validate::load::<LoggerFile>(opts.config.as_deref())?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
-    let cfg = file.logger.clone();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     let node = ipc::node("maglev-logger")?;
-    let ns = file.run.namespace.as_str();
-    // The plant creates every stream; wait for them.
-    let deadline = now_ns() + file.run.connect_timeout_ms.saturating_mul(1_000_000);
-    let stop = || term.requested();
-    let s_svc = ipc::open_existing::<M::Sensor>(&node, ns, Stream::Sensor, deadline, &stop)?;
-    let c_svc = ipc::open_existing::<M::Command>(&node, ns, Stream::Command, deadline, &stop)?;
-    let t_svc = ipc::open_existing::<M::Truth>(&node, ns, Stream::Truth, deadline, &stop)?;
-    let st_svc = ipc::open_existing::<LoopStats>(&node, ns, Stream::Stats, deadline, &stop)?;
-    let ev_svc = ipc::open_existing::<Event>(&node, ns, Stream::Events, deadline, &stop)?;
-    // Sensor last: the plant starts its clock once the sensor stream has its
-    // subscribers, so by then the other subscriptions exist and nothing is missed.
-    let st_sub = ipc::subscriber(&st_svc, ns, Stream::Stats)?;
-    // Its own statistics go on the stream too, for a live watcher (`maglev soak`).
-    let st_pub = ipc::publisher(&st_svc, ns, Stream::Stats, "logger")?;
-    let mut send_failures = 0u64;
-    // (last full-rate tick, decimation, bytes) at each budget step.
-    let mut reduced: Vec<(u64, u64, u64)> = Vec::new();
-    let ev_sub = ipc::subscriber(&ev_svc, ns, Stream::Events)?;
-    let t_sub = ipc::subscriber(&t_svc, ns, Stream::Truth)?;
-    let c_sub = ipc::subscriber(&c_svc, ns, Stream::Command)?;
-    let s_sub = ipc::subscriber(&s_svc, ns, Stream::Sensor)?;
+    let streams = session::Streams::<M>::open(&node, &file.run, &term)?;
+    let subs = streams.subscribe(&file.run.namespace)?;
     let mcap_path = opts.out.join("run.mcap");
-    let mut rec = Recorder::create(&mcap_path, &cfg, &file.run, &M::DESC)?;
+    let rec = Recorder::create(&mcap_path, &file.logger, &file.run, &M::DESC)?;
     let (hist_logs, hists) =
         HistLogs::start("logger", &["jitter", "exec"], Some(&opts.out), now_ns())?;
-    let [mut jitter, mut exec]: [maglev_runtime::histlog::HistLog; 2] = hists
+    let [jitter, exec]: [maglev_runtime::histlog::HistLog; 2] = hists
         .try_into()
         .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let grant = rt::apply("logger", &file.rt.logger.spec, file.run.require_rt)?;
-    let start_ev = Event {
-        service: service_id::LOGGER,
-        kind: event_kind::SERVICE_START,
-        publish_time_ns: now_ns(),
-        value: f64::from(std::process::id()),
-        a: [
-            grant.core.map_or(u64::MAX, |c| c as u64),
-            u64::from(grant.sched == "fifo"),
-            u64::from(grant.priority),
-            u64::from(grant.mlocked),
-        ],
-        ..Event::default()
-    };
-    rec.write(4, 0, start_ev.publish_time_ns, &start_ev)?;
-    let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
-    let truth_every = cfg.truth_every.max(1);
-    let (mut sl, mut cl, mut tl) = (
-        StreamLog::default(),
-        StreamLog::default(),
-        StreamLog::default(),
+    let mut s = session::Session::new(&file, opts, rec, subs, [jitter, exec], &streams);
+    s.started(&grant)?;
+    let mut timer = PeriodicTimer::new(
+        now_ns(),
+        file.logger.poll_us.max(50) * 1000,
+        file.rt.logger.wait,
     );
-    let poll_ns = cfg.poll_us.max(50) * 1000;
-    let flush_ns = cfg.flush_ms.max(10) * 1_000_000;
-    let mut timer = PeriodicTimer::new(now_ns(), poll_ns, file.rt.logger.wait);
-    let mut next_flush = now_ns() + flush_ns;
-    let mut next_stats = now_ns() + 1_000_000_000;
-    let mut next_budget = now_ns();
-    let budgeted = cfg.max_full_rate_mb > 0 || cfg.max_total_mb > 0;
-    let mut passes = 0u64;
-    let mut max_batch = 0u64;
-    let mut flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
-    let drain = |rec: &mut Recorder,
-                 fl: &mut Option<flight::Flight<M>>,
-                 sl: &mut StreamLog,
-                 cl: &mut StreamLog,
-                 tl: &mut StreamLog|
-     -> Result<u64> {
-        let mut n = 0;
-        while let Some(s) = ipc::receive(&st_sub)? {
-            // The logger's own statistics are written where they are made.
-            if s.service != service_id::LOGGER {
-                rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
-                n += 1;
-            }
-        }
-        while let Some(e) = ipc::receive(&ev_sub)? {
-            rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
-            if let Some(f) = fl.as_mut() {
-                f.event(&e)?;
-            }
-            n += 1;
-        }
-        let every = rec.every;
-        while let Some(f) = ipc::receive(&s_sub)? {
-            let tick = f.tick();
-            sl.see(tick);
-            if let Some(fr) = fl.as_mut() {
-                fr.sensor(&f)?;
-            }
-            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
-                rec.write(0, tick * period_ns, f.publish_time_ns(), &f)?;
-                if every == 1 {
-                    rec.last_full_rate[0] = tick;
-                }
-            } else {
-                sl.not_recorded += 1;
-            }
-            n += 1;
-        }
-        while let Some(c) = ipc::receive(&c_sub)? {
-            let tick = c.tick();
-            cl.see(tick);
-            if let Some(fr) = fl.as_mut() {
-                fr.command(&c)?;
-            }
-            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
-                rec.write(1, tick * period_ns, c.publish_time_ns(), &c)?;
-                if every == 1 {
-                    rec.last_full_rate[1] = tick;
-                }
-            } else {
-                cl.not_recorded += 1;
-            }
-            n += 1;
-        }
-        let truth_every = if every == 1 {
-            truth_every
-        } else {
-            every.max(truth_every)
-        };
-        while let Some(t) = ipc::receive(&t_sub)? {
-            let tick = t.tick();
-            tl.see(tick);
-            if let Some(fr) = fl.as_mut() {
-                fr.truth(&t)?;
-            }
-            if every != 0 && tick.is_multiple_of(truth_every) {
-                rec.write(2, tick * period_ns, t.publish_time_ns(), &t)?;
-            } else {
-                tl.not_recorded += 1;
-            }
-            n += 1;
-        }
-        Ok(n)
-    };
-    let own_stats = |rec: &Recorder,
-                     streams: [&StreamLog; 3],
-                     passes,
-                     jitter: &maglev_runtime::histlog::HistLog,
-                     exec: &maglev_runtime::histlog::HistLog,
-                     is_final,
-                     tick,
-                     sim| {
-        let mut s = LoopStats {
-            received: streams.map(|s| s.received),
-            gaps: streams.map(|s| s.gaps),
-            service: service_id::LOGGER,
-            is_final,
-            tick,
-            sim_time_ns: sim,
-            publish_time_ns: now_ns(),
-            iterations: passes,
-            published: rec.written,
-            ..LoopStats::default()
-        };
-        maglev_runtime::telemetry::rusage().fill(&mut s);
-        jitter.fill_jitter(&mut s);
-        exec.fill_exec(&mut s);
-        s
-    };
-    // A dead plant ends the run: keep recording for PLANT_GONE_GRACE_NS (the
-    // controller's last statistics and its stop event), then stop.
-    let mut plant_watch = watchdog::watch_publisher(&s_svc, "logger");
-    let mut plant_died: Option<(u32, u64)> = None;
-    while !term.requested() {
-        if plant_died.is_none()
-            && let Some(w) = plant_watch.as_ref()
-            && let Some(at) = w.died_at_ns()
-        {
-            plant_died = Some((w.pid(), at));
-            let tick = tl.last.unwrap_or(0);
-            let ev = Event {
-                service: service_id::LOGGER,
-                kind: event_kind::PLANT_LOST,
-                tick,
-                sim_time_ns: tick * period_ns,
-                publish_time_ns: at,
-                value: f64::from(w.pid()),
-                ..Event::default()
-            };
-            rec.write(4, ev.sim_time_ns, at, &ev)?;
-        }
-        if plant_died.is_some_and(|(_, at)| now_ns() > at + PLANT_GONE_GRACE_NS) {
-            break;
-        }
-        let wake = timer.wait();
-        jitter.record(wake.jitter_ns());
-        let n = drain(&mut rec, &mut flight, &mut sl, &mut cl, &mut tl)?;
-        if let Some(f) = flight.as_mut() {
-            f.advance(sl.last.unwrap_or(0))?;
-        }
-        let now = now_ns();
-        exec.record(now - wake.actual_ns);
-        max_batch = max_batch.max(n);
-        passes += 1;
-        if now >= next_stats {
-            next_stats = now + 1_000_000_000;
-            let s = own_stats(
-                &rec,
-                [&sl, &cl, &tl],
-                passes,
-                &jitter,
-                &exec,
-                0,
-                tl.last.unwrap_or(0),
-                0,
-            );
-            let sim = tl.last.map_or(0, |t| t * period_ns);
-            rec.write(3, sim, s.publish_time_ns, &s)?;
-            if ipc::send(&st_pub, s).is_err() {
-                send_failures += 1;
-            }
-            jitter.rotate(now);
-            exec.rotate(now);
-            if plant_watch.is_none() {
-                plant_watch = watchdog::watch_publisher(&s_svc, "logger");
-            }
-        }
-        if budgeted && now >= next_budget {
-            next_budget = now + BUDGET_CHECK_NS;
-            // The disk budgets, every 10 ms (the file's size on disk; a syscall).
-            let bytes = std::fs::metadata(&mcap_path).map_or(0, |m| m.len());
-            let over = |mb: u64| mb > 0 && bytes >= mb.saturating_mul(1_000_000);
-            let every = if over(cfg.max_total_mb) {
-                0
-            } else if over(cfg.max_full_rate_mb) {
-                cfg.decimate_every.max(1)
-            } else {
-                1
-            };
-            if every != rec.every {
-                rec.every = every;
-                let last = rec.last_full_rate[0].min(rec.last_full_rate[1]);
-                reduced.push((last, every, bytes));
-                let ev = Event {
-                    service: service_id::LOGGER,
-                    kind: event_kind::RECORDING_REDUCED,
-                    tick: last,
-                    sim_time_ns: last * period_ns,
-                    publish_time_ns: now,
-                    a: [last, every, bytes, 0],
-                    ..Event::default()
-                };
-                rec.write(4, ev.sim_time_ns, now, &ev)?;
-                tracing::warn!(
-                    "logger: the recording is {bytes} bytes: from tick {last} the 10 kHz streams are {}",
-                    if every == 0 {
-                        "no longer recorded".to_string()
-                    } else {
-                        format!("recorded every {every} ticks")
-                    }
-                );
-            }
-        }
-        if now >= next_flush {
-            next_flush = now + flush_ns;
-            rec.w
-                .flush()
-                .with_context(|| format!("writing {}", rec.path.display()))?;
-        }
-    }
-    // The launcher stops the plant first, then the controller and us: drain what
-    // they sent last.
-    drain(&mut rec, &mut flight, &mut sl, &mut cl, &mut tl)?;
-    if let Some(f) = flight.as_mut() {
-        f.finish()?;
-    }
-    let sim_end = tl.last.map_or(0, |t| t * period_ns);
-    let fin = own_stats(
-        &rec,
-        [&sl, &cl, &tl],
-        passes,
-        &jitter,
-        &exec,
-        1,
-        tl.last.unwrap_or(0),
-        sim_end,
-    );
-    rec.write(3, sim_end, fin.publish_time_ns, &fin)?;
-    if ipc::send(&st_pub, fin).is_err() {
-        send_failures += 1;
-    }
-    let stop_ev = Event {
-        service: service_id::LOGGER,
-        kind: event_kind::SERVICE_STOP,
-        tick: tl.last.unwrap_or(0),
-        sim_time_ns: sim_end,
-        publish_time_ns: now_ns(),
-        a: [passes, 0, 0, 0],
-        ..Event::default()
-    };
-    rec.write(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
-    let written = rec.written;
-    rec.w
-        .finish()
-        .with_context(|| format!("finishing {}", mcap_path.display()))?;
-    let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
-    if let Some((pid, _)) = plant_died {
-        tracing::warn!("logger: the plant (pid {pid}) ended (exited or died); stopped recording");
-    }
-    let extra = LoggerFigures {
-        streams: LoggedStreams {
-            sensor: sl,
-            command: cl,
-            truth: tl,
-        },
-        stopped_because: plant_died
-            .map(|(pid, _)| format!("the plant (pid {pid}) ended (exited or died)")),
-        plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
-        truth_every,
-        messages_written: written,
-        send_failures,
-        flight_recorder: flight.as_ref().map(|f| f.report().clone()),
-        recording_reduced: reduced
-            .iter()
-            .map(|&(last_full_rate_tick, every, bytes)| RecordingReduced {
-                last_full_rate_tick,
-                every,
-                bytes,
-            })
-            .collect(),
-        max_samples_per_pass: max_batch,
-        mcap: mcap_path.display().to_string(),
-    };
-    let stats = LoggerStats {
-        service: "logger".into(),
-        pid: std::process::id(),
-        rt: grant,
-        ticks: passes,
-        deadline_misses: 0,
-        overruns: timer.overruns(),
-        period_jitter_ns: p[0],
-        exec_ns: p[1],
-        extra,
-    };
+    s.record_until_stopped(&term, &mut timer, &streams)?;
+    let stats = s.finish(hist_logs, grant, timer.overruns())?;
     if let Some(p) = &opts.stats {
         stats
             .write(p)

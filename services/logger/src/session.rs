@@ -1,0 +1,475 @@
+//! One recording session: the streams the logger opens, everything its polling
+//! loop touches (recorder, flight recorder, per-stream counts, histograms, disk
+//! budgets, the plant's watch), the loop itself and the final statistics.
+
+use anyhow::{Context, Result};
+use maglev_runtime::config::RunSection;
+use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
+use maglev_runtime::rt::RtGrant;
+use maglev_runtime::stats::{LoggedStreams, LoggerFigures, LoggerStats, RecordingReduced};
+use maglev_runtime::watchdog::ProcessWatch;
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, watchdog};
+use maglev_types::{Event, LoopStats, Machine, Stamped, Stream, event_kind, service_id};
+
+use crate::{
+    BUDGET_CHECK_NS, LoggerConfig, LoggerFile, LoggerOptions, PLANT_GONE_GRACE_NS, Recorder,
+    StreamLog, flight,
+};
+
+/// The namespace's streams, which the plant created.
+pub(crate) struct Streams<M: Machine> {
+    sensor: Factory<M::Sensor>,
+    command: Factory<M::Command>,
+    truth: Factory<M::Truth>,
+    stats: Factory<LoopStats>,
+    events: Factory<Event>,
+}
+
+/// The logger's ports on them.
+pub(crate) struct Subs<M: Machine> {
+    stats: Sub<LoopStats>,
+    /// Its own statistics go on the stream too, for a live watcher (`maglev soak`).
+    stats_pub: Pub<LoopStats>,
+    events: Sub<Event>,
+    truth: Sub<M::Truth>,
+    command: Sub<M::Command>,
+    sensor: Sub<M::Sensor>,
+}
+
+impl<M: Machine> Streams<M> {
+    /// Waits for every stream of the run's namespace (the plant creates them).
+    pub(crate) fn open(node: &IpcNode, run: &RunSection, term: &Termination) -> Result<Self> {
+        let ns = run.namespace.as_str();
+        let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
+        let stop = || term.requested();
+        Ok(Streams {
+            sensor: ipc::open_existing(node, ns, Stream::Sensor, deadline, &stop)?,
+            command: ipc::open_existing(node, ns, Stream::Command, deadline, &stop)?,
+            truth: ipc::open_existing(node, ns, Stream::Truth, deadline, &stop)?,
+            stats: ipc::open_existing(node, ns, Stream::Stats, deadline, &stop)?,
+            events: ipc::open_existing(node, ns, Stream::Events, deadline, &stop)?,
+        })
+    }
+
+    /// The logger's subscribers, the sensor's last: the plant starts its clock
+    /// once the sensor stream has its subscribers, so by then the other
+    /// subscriptions exist and nothing is missed.
+    pub(crate) fn subscribe(&self, ns: &str) -> Result<Subs<M>> {
+        let stats = ipc::subscriber(&self.stats, ns, Stream::Stats)?;
+        let stats_pub = ipc::publisher(&self.stats, ns, Stream::Stats, "logger")?;
+        let events = ipc::subscriber(&self.events, ns, Stream::Events)?;
+        let truth = ipc::subscriber(&self.truth, ns, Stream::Truth)?;
+        let command = ipc::subscriber(&self.command, ns, Stream::Command)?;
+        let sensor = ipc::subscriber(&self.sensor, ns, Stream::Sensor)?;
+        Ok(Subs {
+            stats,
+            stats_pub,
+            events,
+            truth,
+            command,
+            sensor,
+        })
+    }
+}
+
+/// Everything the logger's loop touches.
+pub(crate) struct Session<M: Machine> {
+    cfg: LoggerConfig,
+    rec: Recorder,
+    flight: Option<flight::Flight<M>>,
+    subs: Subs<M>,
+    /// Sensor, command and truth.
+    logs: [StreamLog; 3],
+    period_ns: u64,
+    truth_every: u64,
+    jitter: HistLog,
+    exec: HistLog,
+    passes: u64,
+    max_batch: u64,
+    send_failures: u64,
+    /// (last full-rate tick, decimation, bytes) at each budget step.
+    reduced: Vec<(u64, u64, u64)>,
+    plant_watch: Option<ProcessWatch>,
+    /// The plant's pid and when it was seen to end, ns.
+    plant_died: Option<(u32, u64)>,
+    next_flush: u64,
+    next_stats: u64,
+    next_budget: u64,
+}
+
+impl<M: Machine> Session<M> {
+    /// A session recording `subs` into `rec`.
+    pub(crate) fn new(
+        file: &LoggerFile,
+        opts: &LoggerOptions,
+        rec: Recorder,
+        subs: Subs<M>,
+        [jitter, exec]: [HistLog; 2],
+        streams: &Streams<M>,
+    ) -> Self {
+        let cfg = file.logger.clone();
+        let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
+        let flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
+        let now = now_ns();
+        Session {
+            truth_every: cfg.truth_every.max(1),
+            next_flush: now + cfg.flush_ms.max(10) * 1_000_000,
+            cfg,
+            rec,
+            flight,
+            subs,
+            logs: Default::default(),
+            period_ns,
+            jitter,
+            exec,
+            passes: 0,
+            max_batch: 0,
+            send_failures: 0,
+            reduced: Vec::new(),
+            // A dead plant ends the run: recording goes on for PLANT_GONE_GRACE_NS
+            // (the controller's last statistics and its stop event), then stops.
+            plant_watch: watchdog::watch_publisher(&streams.sensor, "logger"),
+            plant_died: None,
+            next_stats: now + 1_000_000_000,
+            next_budget: now,
+        }
+    }
+
+    /// Records the logger's start event with what it was granted.
+    pub(crate) fn started(&mut self, grant: &RtGrant) -> Result<()> {
+        let ev = Event {
+            service: service_id::LOGGER,
+            kind: event_kind::SERVICE_START,
+            publish_time_ns: now_ns(),
+            value: f64::from(std::process::id()),
+            a: [
+                grant.core.map_or(u64::MAX, |c| c as u64),
+                u64::from(grant.sched == "fifo"),
+                u64::from(grant.priority),
+                u64::from(grant.mlocked),
+            ],
+            ..Event::default()
+        };
+        self.rec.write(4, 0, ev.publish_time_ns, &ev)
+    }
+
+    /// Polls until SIGINT/SIGTERM, or shortly after the plant's end.
+    pub(crate) fn record_until_stopped(
+        &mut self,
+        term: &Termination,
+        timer: &mut PeriodicTimer,
+        streams: &Streams<M>,
+    ) -> Result<()> {
+        while !term.requested() {
+            self.watch_plant()?;
+            if self
+                .plant_died
+                .is_some_and(|(_, at)| now_ns() > at + PLANT_GONE_GRACE_NS)
+            {
+                break;
+            }
+            let wake = timer.wait();
+            self.jitter.record(wake.jitter_ns());
+            let n = self.drain()?;
+            if let Some(f) = self.flight.as_mut() {
+                f.advance(self.logs[0].last.unwrap_or(0))?;
+            }
+            let now = now_ns();
+            self.exec.record(now - wake.actual_ns);
+            self.max_batch = self.max_batch.max(n);
+            self.passes += 1;
+            self.housekeeping(now, streams)?;
+        }
+        Ok(())
+    }
+
+    /// Records the plant's end once its watch sees it.
+    fn watch_plant(&mut self) -> Result<()> {
+        if self.plant_died.is_some() {
+            return Ok(());
+        }
+        let Some(w) = self.plant_watch.as_ref() else {
+            return Ok(());
+        };
+        let Some(at) = w.died_at_ns() else {
+            return Ok(());
+        };
+        self.plant_died = Some((w.pid(), at));
+        let tick = self.logs[2].last.unwrap_or(0);
+        let ev = Event {
+            service: service_id::LOGGER,
+            kind: event_kind::PLANT_LOST,
+            tick,
+            sim_time_ns: tick * self.period_ns,
+            publish_time_ns: at,
+            value: f64::from(w.pid()),
+            ..Event::default()
+        };
+        self.rec.write(4, ev.sim_time_ns, at, &ev)
+    }
+
+    /// The periodic work: own statistics once a second, the disk budgets, the
+    /// flush of the MCAP chunk.
+    fn housekeeping(&mut self, now: u64, streams: &Streams<M>) -> Result<()> {
+        if now >= self.next_stats {
+            self.next_stats = now + 1_000_000_000;
+            let s = self.own_stats(0, self.logs[2].last.unwrap_or(0), 0);
+            let sim = self.logs[2].last.map_or(0, |t| t * self.period_ns);
+            self.rec.write(3, sim, s.publish_time_ns, &s)?;
+            if ipc::send(&self.subs.stats_pub, s).is_err() {
+                self.send_failures += 1;
+            }
+            self.jitter.rotate(now);
+            self.exec.rotate(now);
+            if self.plant_watch.is_none() {
+                self.plant_watch = watchdog::watch_publisher(&streams.sensor, "logger");
+            }
+        }
+        let budgeted = self.cfg.max_full_rate_mb > 0 || self.cfg.max_total_mb > 0;
+        if budgeted && now >= self.next_budget {
+            self.next_budget = now + BUDGET_CHECK_NS;
+            self.check_budget(now)?;
+        }
+        if now >= self.next_flush {
+            self.next_flush = now + self.cfg.flush_ms.max(10) * 1_000_000;
+            self.rec
+                .w
+                .flush()
+                .with_context(|| format!("writing {}", self.rec.path.display()))?;
+        }
+        Ok(())
+    }
+
+    /// The disk budgets (the file's size on disk; a syscall, every 10 ms).
+    fn check_budget(&mut self, now: u64) -> Result<()> {
+        let bytes = std::fs::metadata(&self.rec.path).map_or(0, |m| m.len());
+        let over = |mb: u64| mb > 0 && bytes >= mb.saturating_mul(1_000_000);
+        let every = if over(self.cfg.max_total_mb) {
+            0
+        } else if over(self.cfg.max_full_rate_mb) {
+            self.cfg.decimate_every.max(1)
+        } else {
+            1
+        };
+        if every == self.rec.every {
+            return Ok(());
+        }
+        self.rec.every = every;
+        let last = self.rec.last_full_rate[0].min(self.rec.last_full_rate[1]);
+        self.reduced.push((last, every, bytes));
+        let ev = Event {
+            service: service_id::LOGGER,
+            kind: event_kind::RECORDING_REDUCED,
+            tick: last,
+            sim_time_ns: last * self.period_ns,
+            publish_time_ns: now,
+            a: [last, every, bytes, 0],
+            ..Event::default()
+        };
+        self.rec.write(4, ev.sim_time_ns, now, &ev)?;
+        tracing::warn!(
+            "logger: the recording is {bytes} bytes: from tick {last} the 10 kHz streams are {}",
+            if every == 0 {
+                "no longer recorded".to_string()
+            } else {
+                format!("recorded every {every} ticks")
+            }
+        );
+        Ok(())
+    }
+
+    /// Records everything waiting on the streams; returns how many samples.
+    fn drain(&mut self) -> Result<u64> {
+        let mut n = 0;
+        while let Some(s) = ipc::receive(&self.subs.stats)? {
+            // The logger's own statistics are written where they are made.
+            if s.service != service_id::LOGGER {
+                self.rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
+                n += 1;
+            }
+        }
+        while let Some(e) = ipc::receive(&self.subs.events)? {
+            self.rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
+            if let Some(f) = self.flight.as_mut() {
+                f.event(&e)?;
+            }
+            n += 1;
+        }
+        Ok(n + self.drain_sensor()? + self.drain_command()? + self.drain_truth()?)
+    }
+
+    fn drain_sensor(&mut self) -> Result<u64> {
+        let mut n = 0;
+        let every = self.rec.every;
+        while let Some(f) = ipc::receive(&self.subs.sensor)? {
+            let tick = f.tick();
+            self.logs[0].see(tick);
+            if let Some(fr) = self.flight.as_mut() {
+                fr.sensor(&f)?;
+            }
+            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                self.rec
+                    .write(0, tick * self.period_ns, f.publish_time_ns(), &f)?;
+                if every == 1 {
+                    self.rec.last_full_rate[0] = tick;
+                }
+            } else {
+                self.logs[0].not_recorded += 1;
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn drain_command(&mut self) -> Result<u64> {
+        let mut n = 0;
+        let every = self.rec.every;
+        while let Some(c) = ipc::receive(&self.subs.command)? {
+            let tick = c.tick();
+            self.logs[1].see(tick);
+            if let Some(fr) = self.flight.as_mut() {
+                fr.command(&c)?;
+            }
+            if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                self.rec
+                    .write(1, tick * self.period_ns, c.publish_time_ns(), &c)?;
+                if every == 1 {
+                    self.rec.last_full_rate[1] = tick;
+                }
+            } else {
+                self.logs[1].not_recorded += 1;
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn drain_truth(&mut self) -> Result<u64> {
+        let mut n = 0;
+        let every = self.rec.every;
+        let truth_every = if every == 1 {
+            self.truth_every
+        } else {
+            every.max(self.truth_every)
+        };
+        while let Some(t) = ipc::receive(&self.subs.truth)? {
+            let tick = t.tick();
+            self.logs[2].see(tick);
+            if let Some(fr) = self.flight.as_mut() {
+                fr.truth(&t)?;
+            }
+            if every != 0 && tick.is_multiple_of(truth_every) {
+                self.rec
+                    .write(2, tick * self.period_ns, t.publish_time_ns(), &t)?;
+            } else {
+                self.logs[2].not_recorded += 1;
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// The logger's own loop statistics.
+    fn own_stats(&self, is_final: u32, tick: u64, sim: u64) -> LoopStats {
+        let mut s = LoopStats {
+            received: self.logs.each_ref().map(|s| s.received),
+            gaps: self.logs.each_ref().map(|s| s.gaps),
+            service: service_id::LOGGER,
+            is_final,
+            tick,
+            sim_time_ns: sim,
+            publish_time_ns: now_ns(),
+            iterations: self.passes,
+            published: self.rec.written,
+            ..LoopStats::default()
+        };
+        maglev_runtime::telemetry::rusage().fill(&mut s);
+        self.jitter.fill_jitter(&mut s);
+        self.exec.fill_exec(&mut s);
+        s
+    }
+
+    /// Drains what the services sent last (the launcher stops the plant first,
+    /// then the controller and the logger), finishes the recording and returns the
+    /// logger's statistics.
+    pub(crate) fn finish(
+        mut self,
+        hist_logs: HistLogs,
+        grant: RtGrant,
+        overruns: u64,
+    ) -> Result<LoggerStats> {
+        self.drain()?;
+        if let Some(f) = self.flight.as_mut() {
+            f.finish()?;
+        }
+        let tick = self.logs[2].last.unwrap_or(0);
+        let sim_end = self.logs[2].last.map_or(0, |t| t * self.period_ns);
+        let fin = self.own_stats(1, tick, sim_end);
+        self.rec.write(3, sim_end, fin.publish_time_ns, &fin)?;
+        if ipc::send(&self.subs.stats_pub, fin).is_err() {
+            self.send_failures += 1;
+        }
+        let stop_ev = Event {
+            service: service_id::LOGGER,
+            kind: event_kind::SERVICE_STOP,
+            tick,
+            sim_time_ns: sim_end,
+            publish_time_ns: now_ns(),
+            a: [self.passes, 0, 0, 0],
+            ..Event::default()
+        };
+        self.rec
+            .write(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
+        let written = self.rec.written;
+        let path = self.rec.path.clone();
+        self.rec
+            .w
+            .finish()
+            .with_context(|| format!("finishing {}", path.display()))?;
+        let p = hist_logs.finish(vec![self.jitter, self.exec], now_ns())?;
+        if let Some((pid, _)) = self.plant_died {
+            tracing::warn!(
+                "logger: the plant (pid {pid}) ended (exited or died); stopped recording"
+            );
+        }
+        let [sensor, command, truth] = self.logs;
+        let extra = LoggerFigures {
+            streams: LoggedStreams {
+                sensor,
+                command,
+                truth,
+            },
+            stopped_because: self
+                .plant_died
+                .map(|(pid, _)| format!("the plant (pid {pid}) ended (exited or died)")),
+            plant_death_seen_unix_s: self.plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
+            truth_every: self.truth_every,
+            messages_written: written,
+            send_failures: self.send_failures,
+            flight_recorder: self.flight.as_ref().map(|f| f.report().clone()),
+            recording_reduced: self
+                .reduced
+                .iter()
+                .map(|&(last_full_rate_tick, every, bytes)| RecordingReduced {
+                    last_full_rate_tick,
+                    every,
+                    bytes,
+                })
+                .collect(),
+            max_samples_per_pass: self.max_batch,
+            mcap: path.display().to_string(),
+        };
+        Ok(LoggerStats {
+            service: "logger".into(),
+            pid: std::process::id(),
+            rt: grant,
+            ticks: self.passes,
+            deadline_misses: 0,
+            overruns,
+            period_jitter_ns: p[0],
+            exec_ns: p[1],
+            extra,
+        })
+    }
+}

@@ -1,0 +1,164 @@
+//! The plant's final statistics: the last `LoopStats` and the stop event on the
+//! streams, and the `plant.json` figures the report reads.
+
+use anyhow::Result;
+use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::rt::RtGrant;
+use maglev_runtime::stats::{BoundController, PlantFigures, PlantStats};
+use maglev_types::{LoopStats, Machine, event_kind, fixed_to_string, runner};
+use sha2::Digest;
+
+use super::tick::Loop;
+use crate::PlantModel;
+
+/// The final statistics of the loop `lp`, which ran from `started` to `ended`
+/// (ns), published and returned.
+pub(super) fn stats<M: PlantModel>(
+    mut lp: Loop<'_, M>,
+    hist_logs: HistLogs,
+    grant: RtGrant,
+    started: u64,
+    ended: u64,
+) -> Result<PlantStats> {
+    let run = lp.run;
+    let term = lp.term;
+    let machine = &M::Machine::DESC;
+    let wall_s = (ended - started) as f64 * 1e-9;
+    let digest_bytes: [u8; 32] = lp.hasher.clone().finalize().into();
+    let digest: String = digest_bytes.iter().map(|b| format!("{b:02x}")).collect();
+    let final_stats = LoopStats {
+        is_final: 1,
+        digest: digest_bytes,
+        ..lp.loop_stats()
+    };
+    lp.tel.stats(final_stats);
+    let tick = lp.plant.tick();
+    let sim_ns = lp.sim_ns();
+    lp.tel
+        .event(event_kind::SERVICE_STOP, tick, sim_ns, 0.0, [tick, 0, 0, 0]);
+    let stale_ticks = lp.plant.stale_ticks();
+    let sim_s = tick as f64 * lp.plant.period_s();
+    let limits = lp.plant.limits();
+    // NaN maxima (a non-finite state) compare false: NOT STABLE.
+    // Any mechanical contact (a touchdown) is a limit violation.
+    let contact = lp.plant.contact();
+    let stable = crate::stable(
+        &limits,
+        &lp.maxima,
+        lp.non_finite_at.is_some(),
+        contact.contacts,
+    );
+    let lp_bound_hello = lp.bound_hello;
+    let Loop {
+        jitter,
+        exec,
+        latency,
+        response,
+        hop,
+        misses,
+        overruns,
+        safe_state_ticks,
+        frames,
+        truths,
+        commands,
+        future_tick_commands,
+        rejected,
+        invalid,
+        clamped,
+        late_announcements,
+        controller_lost_at,
+        non_finite_at,
+        send_failures,
+        bindings,
+        losses,
+        first_lost_at,
+        relevitations,
+        n_relevitations,
+        maxima,
+        ..
+    } = lp;
+    if send_failures > 0 {
+        tracing::warn!("plant: {send_failures} sensor/truth samples could not be sent");
+    }
+    for (what, n) in [
+        (
+            "from a publisher other than the bound controller",
+            rejected.count,
+        ),
+        ("with a non-finite value", invalid.count),
+        ("beyond the thermal limit (scaled down)", clamped.count),
+    ] {
+        if n > 0 {
+            tracing::warn!("plant: {n} commands {what}");
+        }
+    }
+    let p = hist_logs.finish(vec![jitter, exec, latency, response, hop], ended)?;
+    let h = &lp_bound_hello;
+    let controller = BoundController {
+        pid: h.pid,
+        runner: runner::name(h.runner).into(),
+        name: fixed_to_string(&h.runner_name),
+        contract_version: h.contract_version,
+        command_publisher_id: format!("{:032x}", h.publisher_id()),
+        lost_at_tick: first_lost_at.or(controller_lost_at),
+        losses,
+        bindings,
+    };
+    let excursions = machine.excursions.iter().enumerate();
+    let extra = PlantFigures {
+        machine: machine.name.into(),
+        mode: run.mode.as_str().into(),
+        namespace: run.namespace.clone(),
+        seed: run.seed,
+        ticks_requested: run.ticks,
+        simulated_s: sim_s,
+        wall_s,
+        sim_s_per_wall_s: sim_s / wall_s.max(1e-12),
+        digest,
+        stale_ticks,
+        safe_state_ticks,
+        controller,
+        frames_published: frames,
+        truth_published: truths,
+        send_failures,
+        commands_received: commands,
+        rejected_commands: rejected.count,
+        invalid_commands: invalid.count,
+        clamped_commands: clamped.count,
+        future_tick_commands,
+        refused_announcements_while_running: late_announcements,
+        relevitation_s: relevitations[..n_relevitations].to_vec(),
+        sensor_to_command_ns: p[2],
+        frame_to_command_publish_ns: p[3],
+        command_hop_ns: p[4],
+        touchdowns: contact.contacts,
+        touchdown_ticks: contact.contact_ticks,
+        stable,
+        non_finite_at_tick: non_finite_at,
+        interrupted: term.requested(),
+        excursions: excursions
+            .clone()
+            .map(|(i, e)| {
+                (
+                    e.name.to_string(),
+                    Some(maxima.values[i]).filter(|v| v.is_finite()),
+                )
+            })
+            .collect(),
+        limits: excursions
+            .map(|(i, e)| (e.name.to_string(), limits[i]))
+            .collect(),
+    };
+    let stats = PlantStats {
+        service: "plant".into(),
+        pid: std::process::id(),
+        rt: grant,
+        ticks: tick,
+        deadline_misses: misses,
+        overruns,
+        period_jitter_ns: p[0],
+        exec_ns: p[1],
+        extra,
+    };
+    Ok(stats)
+}

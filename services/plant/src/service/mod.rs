@@ -1,0 +1,230 @@
+//! The plant integrator service: the [`Plant`] behind iceoryx2, paced by the
+//! run's mode (see ARCHITECTURE.md, "Timing model").
+//!
+//! - `realtime`: the plant is the clock master. At each absolute deadline k·T it
+//!   applies the newest command (zero-order hold), publishes sensor frame k, integrates
+//!   to (k+1)·T, publishes the truth, then busy-polls briefly for the command answering
+//!   frame k. A command for tick k that has not arrived by deadline k+1 is a deadline
+//!   miss: the previous command is held, and after `safe_state_after_ticks` misses in
+//!   a row the plant applies its safe state (zero currents).
+//! - `lockstep`: the plant publishes frame k and waits for the command answering it
+//!   before integrating to k+1, so the run is bit-exact for a seed.
+//!
+//! The plant owns the namespace: it creates every stream with `create()` and
+//! refuses to start if one exists already (naming the attributes that differ). It
+//! starts its clock only once a controller has announced itself on the handshake
+//! stream with the launcher's nonce and a matching contract; from then on it applies
+//! commands only from that controller's command publisher (the publisher id in each
+//! sample's header): any other publisher's command is rejected and counted. Every
+//! applied command is checked first: a non-finite value rejects it (handled like a
+//! missed command), currents beyond the thermal limit are scaled down as a vector.
+//!
+//! Nothing in the loop allocates, locks, formats or does I/O: histograms are
+//! preallocated, samples are copied into loaned shared memory, the digest hashes a
+//! stack array.
+
+//!
+//! The service in four files: this one (options, the run file, the sequence),
+//! [`connect`] (the streams and the controller's binding), `tick` (the loop) and
+//! `finish` (the final statistics).
+
+mod connect;
+mod finish;
+mod tick;
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use maglev_runtime::config::{Mode, RtSection, RunSection};
+use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::stats::PlantStats;
+use maglev_runtime::telemetry::Telemetry;
+use maglev_runtime::{Termination, ipc, now_ns, rt};
+use maglev_types::{MachineKind, service_id};
+use serde::Deserialize;
+
+use crate::PlantModel;
+
+/// The part of a run config file the plant reads.
+#[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
+#[serde(default)]
+pub struct PlantFile<C> {
+    /// `machine`: which plant model `[plant]` configures.
+    pub machine: MachineKind,
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[plant]`: the model's configuration.
+    pub plant: C,
+    /// `[rt]`.
+    pub rt: RtSection,
+}
+
+/// Options of one plant service run: the command line of `maglev plant`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct PlantOptions {
+    /// Run config file (TOML with `[run]`, `[plant]`, `[rt.plant]`); defaults apply without.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// iceoryx2 namespace (overrides `[run] namespace`): services `maglev/NS/…`.
+    #[arg(long, value_name = "NS")]
+    pub namespace: Option<String>,
+    /// Control ticks to run, 100 µs each at 10 kHz (overrides [run] ticks).
+    #[arg(long)]
+    pub ticks: Option<u64>,
+    /// realtime (the plant is the clock master) or lockstep (waits for each
+    /// command); overrides [run] mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// Seed of every random source (overrides [run] seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Make any refused real-time request (affinity, SCHED_FIFO, mlockall) fatal.
+    #[arg(long)]
+    pub require_rt: bool,
+    /// Write the service's stats as JSON to this file at exit.
+    #[arg(long, value_name = "PATH")]
+    pub stats: Option<PathBuf>,
+    /// Sensor subscribers (controller, logger) to wait for before starting the clock.
+    #[arg(long, default_value_t = 1)]
+    pub wait_for_subscribers: usize,
+    /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
+    /// of jitter, execution time and the closed-loop latencies into DIR
+    /// (`plant-latency`: frame publish to the plant seeing the command; `plant-response`:
+    /// frame publish to the controller's command publish, from the command's stamp;
+    /// `plant-hop`: command publish to the plant seeing it, measured while the plant
+    /// was polling).
+    #[arg(long, value_name = "DIR")]
+    pub hist_dir: Option<PathBuf>,
+    /// Bind only a controller whose handshake carries this nonce (the launcher
+    /// passes the same number to the controller in MAGLEV_NONCE). Unset: the first
+    /// controller that announces itself.
+    #[arg(long, value_name = "N")]
+    pub nonce: Option<u64>,
+    /// Fault injection for the tests of the verdict path: publish a NaN position in
+    /// the truth of tick N (the state itself stays finite). Hidden.
+    #[arg(long, value_name = "N", hide = true, env = "MAGLEV_INJECT_NAN_AT_TICK")]
+    pub inject_nan_at_tick: Option<u64>,
+}
+
+impl<C: maglev_runtime::validate::Validate> maglev_runtime::validate::Validate for PlantFile<C> {
+    fn validate(&self, c: &mut maglev_runtime::validate::Checker) {
+        c.table("run", |t| self.run.validate(t));
+        c.table("plant", |t| self.plant.validate(t));
+        c.table("rt", |t| self.rt.validate(t));
+    }
+}
+
+/// Loads `machine`, `[run]`, `[plant]`, `[rt]` from `path` (missing tables take
+/// defaults) and checks every range, with the loader every service shares.
+pub fn load_file<C: crate::ModelConfig>(path: Option<&PathBuf>) -> Result<PlantFile<C>> {
+    Ok(maglev_runtime::validate::load::<PlantFile<C>>(
+        path.map(PathBuf::as_path),
+    )?)
+}
+
+/// Wall-clock interval of the histogram logs and loop statistics, ns.
+pub(crate) const HOUSEKEEPING_NS: u64 = 1_000_000_000;
+/// While in the safe state: how often the plant checks whether the controller is
+/// gone and whether a successor announced itself, ns.
+pub(crate) const CONTROLLER_CHECK_NS: u64 = 10_000_000;
+/// "Levitated" after a fault: the CM within this distance of the centred pose
+/// radially and axially, and the shaft within it at the touchdown planes, m.
+pub const RELEVITATED_WITHIN_M: f64 = 1e-4;
+/// ... for this long without a break, s.
+pub const RELEVITATED_FOR_S: f64 = 0.05;
+/// Re-levitation times kept for the report.
+pub(crate) const MAX_RELEVITATIONS: usize = 64;
+
+/// Least time between two events of one rejection kind, ns (the first is always
+/// published; a flood of bad commands must not flood the events stream).
+pub(crate) const REJECTION_EVENT_GAP_NS: u64 = 1_000_000_000;
+
+/// Runs the plant service until its ticks are done or SIGINT/SIGTERM; returns its
+/// stats (also written to `opts.stats`). The config's `machine` picks the model.
+pub fn run(opts: &PlantOptions) -> Result<PlantStats> {
+    let kind = crate::registry::machine_of(opts.config.as_deref())?;
+    crate::with_model!(kind, M => run_model::<M>(opts))
+}
+
+/// [`run`] for the plant model `M`.
+pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
+    let file = load_run::<M::Config>(opts)?;
+    let run = file.run.clone();
+    let plant = M::new(&file.plant, run.seed).context("building the plant model")?;
+    let term = Termination::install().context("installing signal handlers")?;
+    ipc::quiet_iceoryx();
+    let node = ipc::node("maglev-plant")?;
+    let ns = run.namespace.as_str();
+    let (streams, ports) = connect::create_streams::<M>(&node, ns)?;
+    let mut tel = Telemetry::with(&streams.stats, &streams.events, ns, service_id::PLANT)?;
+    // The histogram writer thread must start before this thread turns SCHED_FIFO.
+    let (hist_logs, hists) = HistLogs::start(
+        "plant",
+        &["jitter", "exec", "latency", "response", "hop"],
+        opts.hist_dir.as_deref(),
+        now_ns(),
+    )?;
+    let hists: [HistLog; 5] = hists
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
+    let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
+    let grant = rt::apply("plant", &spec, run.require_rt)?;
+    tel.started(&grant);
+    let bound = connect::wait_for_controller(&streams, &ports, &mut tel, &term, opts, &run)?;
+    let mut lp = tick::Loop::start(
+        &run,
+        plant,
+        ports,
+        &streams.command,
+        &term,
+        tel,
+        hists,
+        bound,
+        opts,
+    );
+    let started = now_ns();
+    match run.mode {
+        Mode::Realtime => lp.realtime(lp.period_ns, file.rt.plant.wait)?,
+        Mode::Lockstep => lp.lockstep()?,
+    }
+    let ended = now_ns();
+    let stats = finish::stats(lp, hist_logs, grant, started, ended)?;
+    // A participant that died (a SIGKILLed launcher, a crashed controller) still
+    // holds its ports: the streams' owner removes them, so that nothing of the
+    // namespace outlives the run.
+    ipc::cleanup_dead_nodes_logged("plant");
+    if let Some(p) = &opts.stats {
+        stats
+            .write(p)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(stats)
+}
+
+/// The run file of `opts` with the command line's overrides applied.
+fn load_run<C: crate::ModelConfig>(opts: &PlantOptions) -> Result<PlantFile<C>> {
+    let mut file = load_file::<C>(opts.config.as_ref())?;
+    let r = &mut file.run;
+    if let Some(ns) = &opts.namespace {
+        r.namespace = ns.clone();
+    }
+    if let Some(t) = opts.ticks {
+        r.ticks = t;
+    }
+    if let Some(m) = opts.mode {
+        r.mode = m;
+    }
+    if let Some(s) = opts.seed {
+        r.seed = s;
+    }
+    r.require_rt |= opts.require_rt;
+    Ok(file)
+}
+
+/// Fails unless `path` exists (for config files given on the command line).
+pub fn require_file(path: &std::path::Path) -> Result<()> {
+    if !path.is_file() {
+        bail!("config file {} does not exist", path.display());
+    }
+    Ok(())
+}

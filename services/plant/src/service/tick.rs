@@ -1,0 +1,697 @@
+//! The plant's loop: everything it touches allocated before it starts, one tick
+//! at a time in either mode (ARCHITECTURE.md, "Timing model").
+
+use anyhow::Result;
+use maglev_runtime::config::RunSection;
+use maglev_runtime::histlog::HistLog;
+use maglev_runtime::ipc::{Factory, Pub, Sub};
+use maglev_runtime::telemetry::Telemetry;
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
+use maglev_types::{
+    CanonicalBuf, Described, Handshake, LoopStats, Machine, Stamped, TruthWire, event_kind,
+    refusal, service_id,
+};
+use sha2::{Digest, Sha256};
+
+use super::connect::{Bound, Ports, refuse};
+use super::{
+    CONTROLLER_CHECK_NS, HOUSEKEEPING_NS, MAX_RELEVITATIONS, PlantOptions, REJECTION_EVENT_GAP_NS,
+    RELEVITATED_FOR_S, RELEVITATED_WITHIN_M,
+};
+use crate::model::{Command, Sensor, Truth};
+use crate::{Answer, CommandCheck, Decision, Hold, Maxima, PlantModel};
+
+/// Counters and rate limiting of one rejection kind.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Rejections {
+    pub(super) count: u64,
+    pub(super) last_event_ns: u64,
+}
+
+impl Rejections {
+    /// Counts one; returns whether to publish an event now.
+    #[inline]
+    fn note(&mut self, now: u64) -> bool {
+        self.count += 1;
+        if self.count == 1 || now.saturating_sub(self.last_event_ns) >= REJECTION_EVENT_GAP_NS {
+            self.last_event_ns = now;
+            true
+        } else {
+            false
+        }
+    }
+}
+/// Everything the loop touches, allocated before it starts.
+pub(super) struct Loop<'a, M: PlantModel> {
+    pub(super) run: &'a RunSection,
+    pub(super) plant: M,
+    /// The plant's control period, ns.
+    pub(super) period_ns: u64,
+    pub(super) sensor_pub: Pub<Sensor<M>>,
+    pub(super) truth_pub: Pub<Truth<M>>,
+    pub(super) command_sub: Sub<Command<M>>,
+    pub(super) hello_sub: Sub<Handshake>,
+    /// Sensor frames and truth samples iceoryx2 refused to send.
+    pub(super) send_failures: u64,
+    pub(super) command_svc: &'a Factory<Command<M>>,
+    pub(super) term: &'a Termination,
+    pub(super) tel: Telemetry,
+    pub(super) jitter: HistLog,
+    pub(super) exec: HistLog,
+    pub(super) latency: HistLog,
+    pub(super) response: HistLog,
+    pub(super) hop: HistLog,
+    /// When the plant started polling for the current tick's answer (realtime), ns.
+    pub(super) poll_start_ns: u64,
+    pub(super) hasher: Sha256,
+    pub(super) canonical: CanonicalBuf,
+    pub(super) bound_id: u128,
+    pub(super) bound_pid: u32,
+    /// The announcement of the bound controller (the last one, after a re-binding).
+    pub(super) bound_hello: Handshake,
+    /// The nonce a controller must announce (`--nonce`), if any.
+    pub(super) nonce: Option<u64>,
+    /// Times a controller was bound (1 + re-bindings after a loss).
+    pub(super) bindings: u64,
+    /// Times the bound controller was lost.
+    pub(super) losses: u64,
+    /// The first loss, tick.
+    pub(super) first_lost_at: Option<u64>,
+    /// Next check for a lost controller or a successor while in the safe state, ns.
+    pub(super) next_controller_check_ns: u64,
+    /// A recovery episode: the tick of the last command applied before the safe
+    /// state, until the rotor is levitated again.
+    pub(super) episode_start: Option<u64>,
+    /// Ticks in a row the rotor has been levitated during an episode.
+    pub(super) levitated_for: u64,
+    /// Ticks the rotor must stay levitated to count as re-levitated (50 ms).
+    pub(super) relevitate_ticks: u64,
+    /// Seconds from each episode's start to re-levitation (the first ones).
+    pub(super) relevitations: [f64; MAX_RELEVITATIONS],
+    /// Episodes ended by re-levitation.
+    pub(super) n_relevitations: usize,
+    pub(super) misses: u64,
+    pub(super) hold: Hold,
+    pub(super) safe_state_ticks: u64,
+    pub(super) in_safe_state: bool,
+    pub(super) frames: u64,
+    pub(super) truths: u64,
+    pub(super) commands: u64,
+    pub(super) future_tick_commands: u64,
+    pub(super) rejected: Rejections,
+    pub(super) invalid: Rejections,
+    pub(super) clamped: Rejections,
+    pub(super) late_announcements: u64,
+    pub(super) controller_lost_at: Option<u64>,
+    /// First tick whose truth or sensor frame held a NaN or infinity.
+    pub(super) non_finite_at: Option<u64>,
+    /// Tick whose published truth gets a NaN position (fault injection, tests only).
+    pub(super) inject_nan_at: u64,
+    /// Touchdowns seen (rate-limits the touchdown events by wall time).
+    pub(super) touchdowns: Rejections,
+    /// Whether the last touchdown's event was published (its liftoff is then too).
+    pub(super) touchdown_published: bool,
+    /// Tick at which the current contact began.
+    pub(super) contact_since: u64,
+    pub(super) overruns: u64,
+    /// The run's largest excursions (NaN once non-finite).
+    pub(super) maxima: Maxima,
+    pub(super) next_housekeeping_ns: u64,
+}
+
+impl<'a, M: PlantModel> Loop<'a, M> {
+    /// The loop of `plant` on `ports`, bound to `bound`, at tick 0.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn start(
+        run: &'a RunSection,
+        plant: M,
+        ports: Ports<M>,
+        command_svc: &'a Factory<Command<M>>,
+        term: &'a Termination,
+        tel: Telemetry,
+        hists: [HistLog; 5],
+        bound: Bound,
+        opts: &PlantOptions,
+    ) -> Self {
+        let Ports {
+            hello_sub,
+            sensor_pub,
+            truth_pub,
+            command_sub,
+        } = ports;
+        let [jitter, exec, latency, response, hop] = hists;
+        let period_ns = (plant.period_s() * 1e9).round() as u64;
+        Loop {
+            run,
+            maxima: Maxima::of(&plant),
+            relevitate_ticks: (RELEVITATED_FOR_S / plant.period_s()).ceil() as u64,
+            plant,
+            period_ns,
+            sensor_pub,
+            truth_pub,
+            command_sub,
+            hello_sub,
+            send_failures: 0,
+            command_svc,
+            term,
+            tel,
+            jitter,
+            exec,
+            latency,
+            response,
+            hop,
+            poll_start_ns: u64::MAX,
+            hasher: Sha256::new(),
+            canonical: CanonicalBuf::default(),
+            bound_id: bound.id,
+            bound_pid: bound.hello.pid,
+            bound_hello: bound.hello,
+            nonce: opts.nonce,
+            bindings: 1,
+            losses: 0,
+            first_lost_at: None,
+            next_controller_check_ns: 0,
+            episode_start: None,
+            levitated_for: 0,
+            relevitations: [0.0; MAX_RELEVITATIONS],
+            n_relevitations: 0,
+            misses: 0,
+            hold: Hold::new(run.safe_state_after_ticks),
+            safe_state_ticks: 0,
+            in_safe_state: false,
+            frames: 0,
+            truths: 0,
+            commands: 0,
+            future_tick_commands: 0,
+            rejected: Rejections::default(),
+            invalid: Rejections::default(),
+            clamped: Rejections::default(),
+            late_announcements: 0,
+            controller_lost_at: None,
+            non_finite_at: None,
+            inject_nan_at: opts.inject_nan_at_tick.unwrap_or(u64::MAX),
+            touchdowns: Rejections::default(),
+            touchdown_published: false,
+            contact_since: 0,
+            overruns: 0,
+            next_housekeeping_ns: now_ns() + HOUSEKEEPING_NS,
+        }
+    }
+}
+
+impl<M: PlantModel> Loop<'_, M> {
+    pub(super) fn loop_stats(&self) -> LoopStats {
+        let tick = self.plant.tick();
+        let mut s = LoopStats {
+            service: service_id::PLANT,
+            is_final: 0,
+            tick,
+            sim_time_ns: self.sim_ns(),
+            publish_time_ns: 0,
+            iterations: tick,
+            deadline_misses: self.misses,
+            overruns: self.overruns,
+            stale_ticks: self.plant.stale_ticks(),
+            safe_state_ticks: self.safe_state_ticks,
+            published: self.frames,
+            published_aux: self.truths,
+            max_excursion: self.maxima.values,
+            rejected_commands: self.rejected.count,
+            invalid_commands: self.invalid.count,
+            clamped_commands: self.clamped.count,
+            future_tick_commands: self.future_tick_commands,
+            ..LoopStats::default()
+        };
+        self.jitter.fill_jitter(&mut s);
+        self.exec.fill_exec(&mut s);
+        s
+    }
+
+    #[inline]
+    pub(super) fn sim_ns(&self) -> u64 {
+        self.plant.tick().saturating_mul(self.period_ns)
+    }
+
+    /// About once a second: loop statistics out, histogram intervals rotated, late
+    /// announcements refused, the controller's presence checked.
+    #[inline]
+    fn housekeeping(&mut self, now: u64) {
+        // Without commands (the safe state): is the controller gone, and has a
+        // successor announced itself? Every 10 ms, only then.
+        if self.in_safe_state && now >= self.next_controller_check_ns {
+            self.next_controller_check_ns = now + CONTROLLER_CHECK_NS;
+            self.check_controller();
+            if self.controller_lost_at.is_some() {
+                self.rebind();
+            }
+        }
+        if now < self.next_housekeeping_ns {
+            return;
+        }
+        self.next_housekeeping_ns = now + HOUSEKEEPING_NS;
+        let s = self.loop_stats();
+        self.tel.stats(s);
+        self.jitter.rotate(now);
+        self.exec.rotate(now);
+        self.latency.rotate(now);
+        self.response.rotate(now);
+        self.hop.rotate(now);
+        while self.controller_lost_at.is_none()
+            && let Ok(Some(h)) = ipc::receive(&self.hello_sub)
+        {
+            // The plant is bound already: anybody else announcing is refused.
+            self.late_announcements += 1;
+            let tick = self.plant.tick();
+            let sim = self.sim_ns();
+            self.tel.event(
+                event_kind::HANDSHAKE_REFUSED,
+                tick,
+                sim,
+                f64::from(h.pid),
+                [u64::from(refusal::ALREADY_BOUND), 0, 0, 0],
+            );
+        }
+        self.check_controller();
+    }
+
+    /// Publishes `controller_lost` once when the bound command publisher is gone, or
+    /// the announced process is (a crashed process leaves its publisher behind in
+    /// shared memory until its node is cleaned up). Two cheap checks: a walk of the
+    /// stream's publisher table and `kill(pid, 0)`.
+    #[inline]
+    fn check_controller(&mut self) {
+        if self.controller_lost_at.is_none()
+            && (!ipc::has_publisher(self.command_svc, self.bound_id)
+                || !rt::process_alive(self.bound_pid))
+        {
+            let tick = self.plant.tick();
+            self.controller_lost_at = Some(tick);
+            self.first_lost_at.get_or_insert(tick);
+            self.losses += 1;
+            // Off the hot path (once per loss): free the dead controller's ports, so
+            // that a successor can create its command publisher.
+            ipc::cleanup_dead_nodes();
+            let sim = self.sim_ns();
+            self.tel.event(
+                event_kind::CONTROLLER_LOST,
+                tick,
+                sim,
+                0.0,
+                [self.losses, 0, 0, 0],
+            );
+        }
+    }
+
+    /// After a loss: binds the first valid announcement (magic, nonce, contract) of
+    /// a successor, such as a controller the launcher restarted. Off the hot path:
+    /// only in the safe state, every 10 ms.
+    fn rebind(&mut self) {
+        while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
+            if let Some(reason) = h.refusal(&M::Machine::DESC, self.nonce) {
+                refuse(&mut self.tel, &h, reason);
+                continue;
+            }
+            let tick = self.plant.tick();
+            let sim = self.sim_ns();
+            let id = h.publisher_id();
+            let [lo, hi] = maglev_types::split_u128(id);
+            self.tel.event(
+                event_kind::CONTROLLER_BOUND,
+                tick,
+                sim,
+                f64::from(h.pid),
+                [u64::from(h.runner), u64::from(h.contract_version), lo, hi],
+            );
+            self.bound_id = id;
+            self.bound_pid = h.pid;
+            self.bound_hello = h;
+            self.bindings += 1;
+            self.controller_lost_at = None;
+            let _ = ipc::update_connections(&self.command_sub);
+            break;
+        }
+    }
+
+    /// During a recovery episode: re-levitated once the rotor has been within
+    /// [`RELEVITATED_WITHIN_M`] of the centred pose, off the bearings and under
+    /// control, for [`RELEVITATED_FOR_S`].
+    #[inline]
+    fn note_relevitation(&mut self, tick: u64, in_contact: bool) {
+        let Some(start) = self.episode_start else {
+            return;
+        };
+        let levitated =
+            !self.in_safe_state && !in_contact && self.plant.levitated(RELEVITATED_WITHIN_M);
+        self.levitated_for = if levitated { self.levitated_for + 1 } else { 0 };
+        if self.levitated_for >= self.relevitate_ticks {
+            let secs = tick.saturating_sub(start) as f64 * self.plant.period_s();
+            if self.n_relevitations < MAX_RELEVITATIONS {
+                self.relevitations[self.n_relevitations] = secs;
+                self.n_relevitations += 1;
+            }
+            let sim = self.sim_ns();
+            self.tel
+                .event(event_kind::RELEVITATED, tick, sim, secs, [0; 4]);
+            self.episode_start = None;
+            self.levitated_for = 0;
+        }
+    }
+
+    #[inline]
+    fn set_safe_state(&mut self, on: bool, tick: u64) {
+        if on != self.in_safe_state {
+            self.in_safe_state = on;
+            if on && self.commands > 0 && self.episode_start.is_none() {
+                // Commands stopped (lost, stopped or crashed controller): the
+                // episode runs from the last command applied.
+                self.episode_start = Some(self.plant.truth().command_tick());
+            }
+            let kind = if on {
+                event_kind::SAFE_STATE_ENTER
+            } else {
+                event_kind::SAFE_STATE_EXIT
+            };
+            let sim = self.sim_ns();
+            self.tel.event(kind, tick, sim, 0.0, [0; 4]);
+            if on {
+                self.check_controller();
+            }
+        }
+        if on {
+            self.plant.apply_safe_state();
+            self.safe_state_ticks += 1;
+        }
+    }
+
+    /// Applies `cmd` (checked already); a non-finite current after the plant's own
+    /// current noise puts the plant in its safe state, counted as such.
+    #[inline]
+    fn apply(&mut self, cmd: &Command<M>, tick: u64) {
+        self.set_safe_state(false, tick);
+        if !self.plant.apply(cmd) {
+            self.in_safe_state = true;
+            self.safe_state_ticks += 1;
+        }
+    }
+
+    /// After each integrated period: digest, maxima, truth out.
+    #[inline]
+    fn after_advance(&mut self) {
+        let mut truth = self.plant.truth();
+        let tick = truth.tick();
+        if tick == self.inject_nan_at {
+            truth.poison();
+            self.maxima.values[0] = f64::NAN;
+        }
+        self.hasher.update(self.canonical.of(&truth));
+        self.maxima.include(Maxima::of_truth::<M>(&truth));
+        if !truth.all_finite() {
+            self.note_non_finite(tick);
+        }
+        let now = now_ns();
+        self.note_contact(tick, now);
+        let in_contact = self.plant.contact().in_contact;
+        self.note_relevitation(tick, in_contact);
+        truth.set_publish_time_ns(now);
+        if ipc::try_send(&self.truth_pub, truth) {
+            self.truths += 1;
+        } else {
+            self.send_failures += 1;
+        }
+    }
+
+    /// Touchdown and liftoff: counted always, published for the first touchdown and
+    /// then at most once a second (with the matching liftoff).
+    #[inline]
+    fn note_contact(&mut self, tick: u64, now: u64) {
+        let c = self.plant.contact();
+        let was = self.touchdowns.count < c.contacts || c.in_contact;
+        if !was && !self.touchdown_published {
+            return;
+        }
+        if self.touchdowns.count < c.contacts {
+            // A new touchdown this tick.
+            self.contact_since = tick;
+            self.touchdown_published = self.touchdowns.note(now);
+            if self.touchdown_published {
+                let sim = self.sim_ns();
+                let n = self.touchdowns.count;
+                self.tel
+                    .event(event_kind::TOUCHDOWN, tick, sim, 0.0, [n, 0, 0, 0]);
+            }
+        } else if !c.in_contact && self.touchdown_published {
+            self.touchdown_published = false;
+            let sim = self.sim_ns();
+            let on = tick.saturating_sub(self.contact_since);
+            self.tel
+                .event(event_kind::LIFTOFF, tick, sim, 0.0, [on, 0, 0, 0]);
+        }
+    }
+
+    /// The first non-finite value: an event, and NaN maxima (the verdict).
+    #[inline]
+    fn note_non_finite(&mut self, tick: u64) {
+        if self.non_finite_at.is_none() {
+            self.non_finite_at = Some(tick);
+            self.maxima.poison();
+            let sim = self.sim_ns();
+            self.tel
+                .event(event_kind::NON_FINITE_STATE, tick, sim, 0.0, [0; 4]);
+        }
+    }
+
+    #[inline]
+    fn publish_frame(&mut self) -> Sensor<M> {
+        let mut frame = self.plant.sense();
+        if !frame.all_finite() {
+            self.note_non_finite(frame.tick());
+        }
+        frame.set_publish_time_ns(now_ns());
+        if ipc::try_send(&self.sensor_pub, frame) {
+            self.frames += 1;
+        } else {
+            self.send_failures += 1;
+        }
+        frame
+    }
+
+    /// Takes every queued command; rejects those of other publishers and those with
+    /// non-finite values, scales those beyond the thermal limit, keeps the newest
+    /// valid one (highest tick) in `newest`; returns what answered `tick`, recording
+    /// the sensor-to-command latency of a valid answer.
+    #[inline]
+    fn drain(
+        &mut self,
+        tick: u64,
+        frame_pub_ns: u64,
+        newest: &mut Option<Command<M>>,
+    ) -> Result<Answer> {
+        let mut answer = Answer::None;
+        while let Some((cmd, origin)) = ipc::receive_with_origin(&self.command_sub)? {
+            let now = now_ns();
+            if origin != self.bound_id && self.controller_lost_at.is_some() {
+                // A successor may have announced itself since the last check.
+                self.rebind();
+            }
+            if origin != self.bound_id {
+                if self.rejected.note(now) {
+                    let [lo, hi] = maglev_types::split_u128(origin);
+                    let (t, sim) = (self.plant.tick(), self.sim_ns());
+                    let n = self.rejected.count;
+                    self.tel
+                        .event(event_kind::COMMAND_REJECTED, t, sim, 0.0, [n, lo, hi, 0]);
+                }
+                continue;
+            }
+            self.commands += 1;
+            let cmd = match self.plant.check(&cmd) {
+                CommandCheck::Valid => cmd,
+                CommandCheck::NonFinite => {
+                    if self.invalid.note(now) {
+                        let (t, sim) = (self.plant.tick(), self.sim_ns());
+                        let n = self.invalid.count;
+                        self.tel
+                            .event(event_kind::COMMAND_INVALID, t, sim, 0.0, [n, 0, 0, 0]);
+                    }
+                    if cmd.tick() == tick && answer == Answer::None {
+                        answer = Answer::Invalid;
+                    }
+                    continue;
+                }
+                CommandCheck::Clamped(c, peak) => {
+                    if self.clamped.note(now) {
+                        let (t, sim) = (self.plant.tick(), self.sim_ns());
+                        let n = self.clamped.count;
+                        self.tel
+                            .event(event_kind::COMMAND_CLAMPED, t, sim, peak, [n, 0, 0, 0]);
+                    }
+                    c
+                }
+            };
+            let (cmd_tick, cmd_pub) = (cmd.tick(), cmd.publish_time_ns());
+            if cmd_tick == tick {
+                answer = Answer::Valid;
+                self.latency.record(now.saturating_sub(frame_pub_ns));
+                // The true round trip, from the command's own stamp, and the hop back
+                // when the plant was already polling as the command was published.
+                if cmd_pub >= frame_pub_ns {
+                    self.response.record(cmd_pub - frame_pub_ns);
+                    if cmd_pub >= self.poll_start_ns {
+                        self.hop.record(now.saturating_sub(cmd_pub));
+                    }
+                }
+            } else if cmd_tick > tick {
+                self.future_tick_commands += 1;
+                continue;
+            }
+            if newest.is_none_or(|n| cmd_tick >= n.tick()) {
+                *newest = Some(cmd);
+            }
+        }
+        Ok(answer)
+    }
+
+    /// Applies what answered the previous frame: the newest valid command (held if
+    /// this tick's answer was missing or invalid), or the safe state after
+    /// `safe_state_after_ticks` ticks without a valid answer in a row.
+    #[inline]
+    fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
+        let decision = self.hold.decide(answer, newest.is_some());
+        if answer == Answer::None {
+            self.misses += 1;
+            let sim = self.sim_ns();
+            let a = [self.hold.stale_in_a_row, 0, 0, 0];
+            self.tel
+                .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
+        }
+        match (decision, newest) {
+            (Decision::Apply { fresh }, Some(cmd)) => {
+                self.apply(&cmd, k);
+                if !fresh {
+                    self.plant.count_stale();
+                }
+            }
+            _ => self.set_safe_state(true, k),
+        }
+    }
+
+    pub(super) fn realtime(
+        &mut self,
+        period_ns: u64,
+        wait: maglev_runtime::WaitStrategy,
+    ) -> Result<()> {
+        let mut timer = PeriodicTimer::new(now_ns() + 1_000_000, period_ns, wait);
+        let mut newest: Option<Command<M>> = None;
+        let mut answer_prev = Answer::Valid;
+        let mut frame_pub_ns = 0u64;
+        for k in 0..self.run.ticks {
+            if self.term.requested() {
+                break;
+            }
+            let wake = timer.wait();
+            self.jitter.record(wake.jitter_ns());
+            if wake.skipped > 0 {
+                self.overruns += wake.skipped;
+                let sim = self.sim_ns();
+                self.tel
+                    .event(event_kind::OVERRUN, k, sim, 0.0, [wake.skipped, 0, 0, 0]);
+            }
+            let t0 = wake.actual_ns;
+            if k > 0 {
+                // Late answers to frame k-1 that arrived after the poll window.
+                answer_prev = self
+                    .drain(k - 1, frame_pub_ns, &mut newest)?
+                    .max_with(answer_prev);
+                self.decide(k, answer_prev, newest);
+            } else {
+                // Tick 0: no command can exist before the first frame.
+                self.set_safe_state(true, k);
+            }
+            let frame = self.publish_frame();
+            frame_pub_ns = frame.publish_time_ns();
+            self.plant.advance();
+            self.after_advance();
+            let done = now_ns();
+            self.exec.record(done - t0);
+            self.housekeeping(done);
+            // Busy-poll a short window for the answer, then sleep to the next deadline.
+            let poll_end = (frame_pub_ns + self.run.command_poll_us * 1000)
+                .min(timer.next_deadline().saturating_sub(5_000));
+            answer_prev = Answer::None;
+            self.poll_start_ns = now_ns();
+            loop {
+                let a = self.drain(k, frame_pub_ns, &mut newest)?;
+                answer_prev = a.max_with(answer_prev);
+                if answer_prev == Answer::Valid || now_ns() >= poll_end {
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+            // Not polling any more: a command published from now on waits for the
+            // next tick, and its wait is no hop.
+            self.poll_start_ns = u64::MAX;
+        }
+        Ok(())
+    }
+
+    pub(super) fn lockstep(&mut self) -> Result<()> {
+        let timeout_ns = self.run.lockstep_timeout_ms.saturating_mul(1_000_000);
+        let mut newest: Option<Command<M>> = None;
+        for k in 0..self.run.ticks {
+            if self.term.requested() {
+                break;
+            }
+            let t0 = now_ns();
+            let frame_pub_ns = self.publish_frame().publish_time_ns();
+            // Once the controller is lost the plant stops waiting and runs on in its
+            // safe state.
+            let give_up = if self.controller_lost_at.is_some() {
+                frame_pub_ns
+            } else {
+                frame_pub_ns + timeout_ns
+            };
+            let mut answer = Answer::None;
+            let exec_before_wait = now_ns() - t0;
+            self.poll_start_ns = now_ns();
+            loop {
+                answer = self.drain(k, frame_pub_ns, &mut newest)?.max_with(answer);
+                if answer != Answer::None || self.term.requested() || now_ns() >= give_up {
+                    break;
+                }
+                std::thread::yield_now();
+            }
+            let t1 = now_ns();
+            if answer == Answer::None && self.term.requested() {
+                // Stopped while waiting: tick k is not done (it is neither a miss nor
+                // a safe-state tick), so the digest covers exactly the ticks done.
+                break;
+            }
+            if answer == Answer::None {
+                // A timeout is not held over: the safe state at once.
+                self.misses += 1;
+                self.hold.stale_in_a_row = self.hold.safe_after.saturating_add(1);
+                self.set_safe_state(true, k);
+                if self.controller_lost_at.is_none() {
+                    // Off the hot path (only after a timeout): reap crashed peers, then
+                    // see whether the bound controller is still there.
+                    ipc::cleanup_dead_nodes();
+                    self.check_controller();
+                    if self.controller_lost_at.is_some() {
+                        tracing::warn!(
+                            "plant: tick {k}: the controller is gone; continuing in the safe state"
+                        );
+                    }
+                }
+            } else {
+                // A valid or invalid answer to frame k, for the period k → k+1.
+                self.decide(k, answer, newest);
+            }
+            self.plant.advance();
+            self.after_advance();
+            let done = now_ns();
+            self.exec.record(exec_before_wait + (done - t1));
+            self.housekeeping(done);
+        }
+        Ok(())
+    }
+}
