@@ -11,8 +11,10 @@ use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RestartPolicy};
 use serde_json::json;
 
+use std::process::Command;
+
 use crate::procs::{
-    ControllerEnv, controller_command, exit_record, random_nonce, service_command, spawn,
+    ControllerEnv, Proc, controller_command, exit_record, random_nonce, service_command, spawn,
     spawn_appending, stop,
 };
 use maglev_report::run_report::{ExitRecord, LauncherRecord, RestartRecord};
@@ -213,15 +215,70 @@ pub fn run(req: &RunRequest) -> Result<(PathBuf, maglev_report::run_report::RunR
 /// [`run`] with a configuration already resolved (and perhaps adjusted: a soak sets
 /// its own tick budget and restart policy; it is validated again here) and a
 /// supervisor.
-#[expect(
-    clippy::too_many_lines,
-    reason = "to be split (issue 19): over the 150-line limit"
-)]
 pub fn run_resolved(
     req: &RunRequest,
     resolved: &ResolvedRun,
     supervisor: &mut dyn Supervisor,
 ) -> Result<(PathBuf, maglev_report::run_report::RunReport)> {
+    let (dir, config_path) = prepare_folder(req, resolved)?;
+    let term = Termination::install().context("installing signal handlers")?;
+    maglev_runtime::ipc::quiet_iceoryx();
+    // Leftovers of processes that crashed earlier would otherwise linger.
+    let cleaned_before = bounded(
+        Duration::from_secs(5),
+        maglev_runtime::ipc::cleanup_dead_nodes,
+    );
+    let ns = resolved.run.namespace.clone();
+    refuse_a_live_namespace(&ns)?;
+    for n in ["plant", "controller", "logger"] {
+        let _ = std::fs::remove_file(dir.join(format!("{n}.json")));
+    }
+    maglev_sim::run::write_machine(&dir, resolved)?;
+    // --via-zenoh: the controller's side of the link, with its own files.
+    let via = if req.via_zenoh {
+        Some(crate::via_zenoh::ViaZenoh::prepare(
+            &dir,
+            resolved,
+            req.live.as_ref(),
+        )?)
+    } else {
+        None
+    };
+    let slot = ControllerSlot {
+        req,
+        resolved,
+        config_path: &config_path,
+        ctl_dir: via.as_ref().map_or(dir.clone(), |v| v.remote_dir.clone()),
+        nonce: random_nonce(),
+        domain: via.as_ref().map(|v| v.record.domain.as_str()),
+    };
+    let mut children = Children::start(req, resolved, &dir, &slot, via.as_ref())?;
+    let controller_placement = slot.check_placement(&children.controller);
+    let mut s = Supervision::new(&ns);
+    s.supervise(&dir, &slot, &term, &mut children, supervisor)?;
+    let launcher = s.finish(req, &mut children, cleaned_before)?;
+    let launcher = LauncherRecord {
+        controller_placement: json!(controller_placement),
+        via_zenoh: via.map(|v| v.record),
+        ..launcher
+    };
+    let launcher_path = dir.join("launcher.json");
+    let saved = serde_json::to_string_pretty(&launcher)
+        .map_err(anyhow::Error::from)
+        .and_then(|t| std::fs::write(&launcher_path, t + "\n").map_err(anyhow::Error::from))
+        .with_context(|| format!("writing {}", launcher_path.display()));
+    // One builder for every case: the services' statistics files, the recording
+    // if there is a usable one, the interval logs and the launcher's record.
+    let mut report = maglev_report::files::build(&dir, true, Some(launcher))?;
+    if let Err(e) = saved {
+        report.write_error.get_or_insert(format!("{e:#}"));
+    }
+    Ok((dir, report))
+}
+
+/// Checks the request, creates the run folder and writes its `config.toml`;
+/// returns the folder and the config's path.
+fn prepare_folder(req: &RunRequest, resolved: &ResolvedRun) -> Result<(PathBuf, PathBuf)> {
     maglev_sim::run::validate(resolved, req.config.file.as_deref())?;
     if let Some(l) = &req.live {
         let v = maglev_runtime::validate::check(l, "--live");
@@ -238,135 +295,94 @@ pub fn run_resolved(
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, toml::to_string_pretty(resolved)?)
         .with_context(|| format!("writing {}", config_path.display()))?;
-    let term = Termination::install().context("installing signal handlers")?;
-    maglev_runtime::ipc::quiet_iceoryx();
-    // Leftovers of processes that crashed earlier would otherwise linger.
-    let cleaned_before = bounded(
-        Duration::from_secs(5),
-        maglev_runtime::ipc::cleanup_dead_nodes,
-    );
-    let ns = resolved.run.namespace.clone();
-    // A namespace belongs to one run: refuse a live one before starting anything.
-    if let Ok(node) = maglev_runtime::ipc::node("maglev-launcher") {
-        let users = maglev_runtime::ipc::namespace_users(&node, &ns);
-        if !users.is_empty() {
-            let list: Vec<String> = users
-                .iter()
-                .map(|(svc, who)| {
-                    if who.is_empty() {
-                        format!("{svc} (no live process attached)")
-                    } else {
-                        format!("{svc} used by {}", who.join(", "))
-                    }
-                })
-                .collect();
-            bail!(
-                "namespace `{ns}` is in use, refusing to start a second run on it: {}; choose another --namespace or stop that run",
-                list.join("; ")
-            );
-        }
+    Ok((dir, config_path))
+}
+
+/// A namespace belongs to one run: refuses a live one before anything starts.
+fn refuse_a_live_namespace(ns: &str) -> Result<()> {
+    let Ok(node) = maglev_runtime::ipc::node("maglev-launcher") else {
+        return Ok(());
+    };
+    let users = maglev_runtime::ipc::namespace_users(&node, ns);
+    if users.is_empty() {
+        return Ok(());
     }
-    let cfg = config_path.to_string_lossy().to_string();
-    let stats = |n: &str| dir.join(format!("{n}.json"));
-    for n in ["plant", "controller", "logger"] {
-        let _ = std::fs::remove_file(stats(n));
+    let list: Vec<String> = users
+        .iter()
+        .map(|(svc, who)| {
+            if who.is_empty() {
+                format!("{svc} (no live process attached)")
+            } else {
+                format!("{svc} used by {}", who.join(", "))
+            }
+        })
+        .collect();
+    bail!(
+        "namespace `{ns}` is in use, refusing to start a second run on it: {}; choose another --namespace or stop that run",
+        list.join("; ")
+    );
+}
+
+/// How the run's controller is started, and restarted: every controller,
+/// built-in or not, gets the same environment; a program of the user's also gets
+/// the `[rt.controller]` core and scheduling of this mode before it starts
+/// (memory locking is its runner's job).
+struct ControllerSlot<'a> {
+    req: &'a RunRequest,
+    resolved: &'a ResolvedRun,
+    config_path: &'a Path,
+    /// Where its statistics and interval logs go (`remote/` with `--via-zenoh`).
+    ctl_dir: PathBuf,
+    nonce: u64,
+    /// Its iceoryx2 domain, when not the launcher's (`--via-zenoh`).
+    domain: Option<&'a str>,
+}
+
+impl ControllerSlot<'_> {
+    fn spec(&self) -> maglev_runtime::rt::RtSpec {
+        maglev_runtime::config::effective_spec(
+            &self.resolved.rt.controller.spec,
+            self.resolved.run.mode,
+        )
     }
 
-    maglev_sim::run::write_machine(&dir, resolved)?;
-    // The plant first: it creates every stream of the namespace; the logger and the
-    // controller open them (with retry) once they exist.
-    let nonce = random_nonce();
-    let mut procs = Vec::new();
-    let mut plant = service_command("plant")?;
-    plant
-        .args(["--config", &cfg, "--stats"])
-        .arg(stats("plant"))
-        .arg("--hist-dir")
-        .arg(&dir)
-        .arg("--wait-for-subscribers")
-        .arg(if req.no_logger { "1" } else { "2" })
-        .arg("--nonce")
-        .arg(nonce.to_string());
-    procs.push(spawn("plant", plant, &dir, None)?);
-    let plant_ix = 0;
-    let logger_ix = if req.no_logger {
-        None
-    } else {
-        let mut logger = service_command("logger")?;
-        logger
-            .args(["--config", &cfg, "--out"])
-            .arg(&dir)
-            .arg("--stats")
-            .arg(stats("logger"));
-        procs.push(spawn("logger", logger, &dir, None)?);
-        Some(procs.len() - 1)
-    };
-    // Every controller, built-in or not, gets the same environment; a program of the
-    // user's also gets the [rt.controller] core and scheduling of this mode before
-    // it starts (memory locking is its runner's job).
-    let ctl_spec =
-        maglev_runtime::config::effective_spec(&resolved.rt.controller.spec, resolved.run.mode);
-    // --via-zenoh: the controller's side of the link, with its own files.
-    let via = if req.via_zenoh {
-        Some(crate::via_zenoh::ViaZenoh::prepare(
-            &dir,
-            resolved,
-            req.live.as_ref(),
-        )?)
-    } else {
-        None
-    };
-    let ctl_dir = via.as_ref().map_or(dir.clone(), |v| v.remote_dir.clone());
-    let make_controller = || -> Result<_> {
+    /// The controller's command, and the placement a program of the user's gets.
+    fn command(&self) -> Result<(Command, Option<maglev_runtime::rt::ChildPlacement>)> {
         let cmd = controller_command(
-            req.controller_cmd.as_deref(),
+            self.req.controller_cmd.as_deref(),
             &ControllerEnv {
-                config: &config_path,
-                namespace: &ns,
-                stats: ctl_dir.join("controller.json"),
-                mode: resolved.run.mode,
-                hist_dir: &ctl_dir,
-                nonce,
-                domain: via.as_ref().map(|v| v.record.domain.as_str()),
+                config: self.config_path,
+                namespace: &self.resolved.run.namespace,
+                stats: self.ctl_dir.join("controller.json"),
+                mode: self.resolved.run.mode,
+                hist_dir: &self.ctl_dir,
+                nonce: self.nonce,
+                domain: self.domain,
             },
         )?;
-        let placement = req
+        let placement = self
+            .req
             .controller_cmd
             .as_ref()
-            .map(|_| maglev_runtime::rt::child_placer(&ctl_spec));
+            .map(|_| maglev_runtime::rt::child_placer(&self.spec()));
         Ok((cmd, placement))
-    };
-    let (controller, placement) = make_controller()?;
-    // With --via-zenoh the bridges start before the controller: the remote one
-    // creates the streams the controller opens, once it sees the plant across.
-    let mut bridge_ix = Vec::new();
-    if let Some(v) = &via {
-        for (name, side) in [
-            ("bridge-plant", maglev_bridge::Side::Plant),
-            ("bridge-remote", maglev_bridge::Side::Remote),
-        ] {
-            procs.push(spawn(name, v.bridge(&dir, side)?, &dir, None)?);
-            bridge_ix.push(procs.len() - 1);
-        }
-    } else if let Some(live) = &req.live {
-        let cmd = crate::via_zenoh::live_bridge(&dir, resolved, live)?;
-        procs.push(spawn("bridge-live", cmd, &dir, None)?);
-        bridge_ix.push(procs.len() - 1);
     }
-    procs.push(spawn("controller", controller, &dir, placement)?);
-    let controller_ix = procs.len() - 1;
-    let controller_placement =
-        placement.map(|_| maglev_runtime::rt::placement_of(procs[controller_ix].child.id()));
-    if let Some(p) = &controller_placement {
-        let wanted = match (ctl_spec.core, ctl_spec.priority) {
+
+    /// Where a controller program of the user's landed (with a warning if not
+    /// where it asked); `None` for the built-in, which places itself.
+    fn check_placement(&self, controller: &Proc) -> Option<maglev_runtime::rt::Placement> {
+        self.req.controller_cmd.as_ref()?;
+        let spec = self.spec();
+        let p = maglev_runtime::rt::placement_of(controller.child.id());
+        let wanted = match (spec.core, spec.priority) {
             (Some(c), 0) => format!("core {c}, SCHED_OTHER"),
             (Some(c), prio) => format!("core {c}, SCHED_FIFO {prio}"),
             (None, 0) => "unpinned, SCHED_OTHER".to_string(),
             (None, prio) => format!("unpinned, SCHED_FIFO {prio}"),
         };
-        let got_fifo = p.sched == "fifo" && i32::from(ctl_spec.priority) == p.priority;
-        let got_core = ctl_spec.core.is_none_or(|c| p.cpus == [c]);
-        let got_other = ctl_spec.priority == 0 && p.sched == "other";
+        let got_fifo = p.sched == "fifo" && i32::from(spec.priority) == p.priority;
+        let got_core = spec.core.is_none_or(|c| p.cpus == [c]);
+        let got_other = spec.priority == 0 && p.sched == "other";
         if !(got_core && (got_fifo || got_other)) {
             tracing::warn!(
                 "the controller program asked for {wanted} but got CPUs {:?}, {} {}",
@@ -375,10 +391,361 @@ pub fn run_resolved(
                 p.priority
             );
         }
+        Some(p)
+    }
+}
+
+/// The processes of one run, by their part in it.
+struct Children {
+    plant: Proc,
+    /// None with `--no-logger`.
+    logger: Option<Proc>,
+    /// The two bridges of `--via-zenoh` (plant side, remote side), or the live
+    /// view's of `--live` alone.
+    bridges: Vec<Proc>,
+    controller: Proc,
+}
+
+impl Children {
+    /// Starts the plant first (it creates every stream of the namespace; the
+    /// logger and the controller open them, with retry, once they exist), then
+    /// the logger, the bridges (with `--via-zenoh` before the controller: the
+    /// remote one creates the streams the controller opens, once it sees the plant
+    /// across) and the controller.
+    fn start(
+        req: &RunRequest,
+        resolved: &ResolvedRun,
+        dir: &Path,
+        slot: &ControllerSlot<'_>,
+        via: Option<&crate::via_zenoh::ViaZenoh>,
+    ) -> Result<Self> {
+        let cfg = slot.config_path.to_string_lossy().to_string();
+        let mut plant = service_command("plant")?;
+        plant
+            .args(["--config", &cfg, "--stats"])
+            .arg(dir.join("plant.json"))
+            .arg("--hist-dir")
+            .arg(dir)
+            .arg("--wait-for-subscribers")
+            .arg(if req.no_logger { "1" } else { "2" })
+            .arg("--nonce")
+            .arg(slot.nonce.to_string());
+        let plant = spawn("plant", plant, dir, None)?;
+        let logger = if req.no_logger {
+            None
+        } else {
+            let mut logger = service_command("logger")?;
+            logger
+                .args(["--config", &cfg, "--out"])
+                .arg(dir)
+                .arg("--stats")
+                .arg(dir.join("logger.json"));
+            Some(spawn("logger", logger, dir, None)?)
+        };
+        let (controller, placement) = slot.command()?;
+        let mut bridges = Vec::new();
+        if let Some(v) = via {
+            for (name, side) in [
+                ("bridge-plant", maglev_bridge::Side::Plant),
+                ("bridge-remote", maglev_bridge::Side::Remote),
+            ] {
+                bridges.push(spawn(name, v.bridge(dir, side)?, dir, None)?);
+            }
+        } else if let Some(live) = &req.live {
+            let cmd = crate::via_zenoh::live_bridge(dir, resolved, live)?;
+            bridges.push(spawn("bridge-live", cmd, dir, None)?);
+        }
+        let controller = spawn("controller", controller, dir, placement)?;
+        Ok(Children {
+            plant,
+            logger,
+            bridges,
+            controller,
+        })
     }
 
-    let period_s = resolved.period_s();
-    let expected_s = resolved.run.ticks as f64 * period_s;
+    /// Stops them: the plant first (it owns the clock), then the controller, the
+    /// bridges (its final statistics cross them; the remote one first), the
+    /// logger last, so that it records everyone's final statistics and stop
+    /// events.
+    fn stop_in_order(&mut self, grace: Duration) -> Result<()> {
+        stop(std::slice::from_mut(&mut self.plant), grace)?;
+        stop(std::slice::from_mut(&mut self.controller), grace)?;
+        for b in self.bridges.iter_mut().rev() {
+            stop(std::slice::from_mut(b), grace)?;
+        }
+        if let Some(l) = &mut self.logger {
+            stop(std::slice::from_mut(l), grace)?;
+        }
+        Ok(())
+    }
+
+    /// How each ended, by name.
+    fn exits(&self) -> BTreeMap<String, ExitRecord> {
+        std::iter::once(&self.plant)
+            .chain(&self.logger)
+            .chain(&self.bridges)
+            .chain(std::iter::once(&self.controller))
+            .map(|p| (p.name.to_string(), exit_record(p)))
+            .collect()
+    }
+
+    fn pids(&self) -> Pids {
+        Pids {
+            plant: self.plant.child.id(),
+            controller: self.controller.child.id(),
+            logger: self.logger.as_ref().map(|l| l.child.id()),
+        }
+    }
+}
+
+/// The launcher's watch over a run, from start to stop.
+struct Supervision {
+    watch: BindWatch,
+    interrupted: bool,
+    ended_by_supervisor: bool,
+    logger_gone: bool,
+    /// Names of the bridges that exited early.
+    bridges_gone: Vec<&'static str>,
+    /// When the plant wrote its statistics (its loop is done).
+    plant_done_at: Option<Instant>,
+    early_failure: Option<String>,
+    restarts: Vec<RestartRecord>,
+    restart_at: Option<Instant>,
+    started: Instant,
+}
+
+impl Supervision {
+    fn new(ns: &str) -> Self {
+        Supervision {
+            watch: BindWatch::new(ns),
+            interrupted: false,
+            ended_by_supervisor: false,
+            logger_gone: false,
+            bridges_gone: Vec::new(),
+            plant_done_at: None,
+            early_failure: None,
+            restarts: Vec::new(),
+            restart_at: None,
+            started: Instant::now(),
+        }
+    }
+
+    /// Watches the run until the plant is done, a signal, an early failure or the
+    /// supervisor ends it.
+    fn supervise(
+        &mut self,
+        dir: &Path,
+        slot: &ControllerSlot<'_>,
+        term: &Termination,
+        children: &mut Children,
+        supervisor: &mut dyn Supervisor,
+    ) -> Result<()> {
+        let (req, resolved) = (slot.req, slot.resolved);
+        let (bar, supervised_bar) = progress_bar(req, resolved, supervisor);
+        self.started = Instant::now();
+        loop {
+            if term.requested() && !self.interrupted {
+                self.interrupted = true;
+                bar.println("maglev run: interrupted, stopping the services");
+                break;
+            }
+            if children.plant.poll()? {
+                break;
+            }
+            self.watch.poll();
+            if self.controller(resolved, dir, slot, children, &bar)? {
+                break;
+            }
+            if self.plant_stuck(req, dir, &bar) {
+                break;
+            }
+            self.early_exits(dir, children, &bar)?;
+            let live = Live {
+                dir,
+                config: resolved,
+                elapsed: self.started.elapsed(),
+                pids: children.pids(),
+                bar: &bar,
+            };
+            if supervisor.poll(&live) {
+                self.ended_by_supervisor = true;
+                break;
+            }
+            if !supervised_bar {
+                if resolved.run.mode == Mode::Realtime {
+                    bar.set_position((self.started.elapsed().as_secs_f64() * 1000.0) as u64);
+                } else {
+                    bar.tick();
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        supervisor.end();
+        bar.finish_and_clear();
+        self.watch.poll();
+        Ok(())
+    }
+
+    /// The controller slot: reaps the controller as soon as it exits (the plant's
+    /// liveness check sees a zombie as alive); one that ends before the plant has
+    /// bound it will never drive this run and ends it at once (`true`), with its
+    /// status and the tail of its log; a bound one that failed is restarted, from
+    /// this (the main) thread so that its parent-death signal lives as long as the
+    /// launcher.
+    fn controller(
+        &mut self,
+        resolved: &ResolvedRun,
+        dir: &Path,
+        slot: &ControllerSlot<'_>,
+        children: &mut Children,
+        bar: &indicatif::ProgressBar,
+    ) -> Result<bool> {
+        let exited = children.controller.poll()?;
+        if !self.watch.bound && exited {
+            let status = children
+                .controller
+                .status
+                .map_or("unknown".to_string(), |s| s.to_string());
+            let msg = format!(
+                "the controller exited before connecting ({status}); last lines of {}:\n{}",
+                dir.join("controller.log").display(),
+                maglev_report::files::log_tail(&dir.join("controller.log"), 12)
+            );
+            bar.println(format!("maglev run: {msg}"));
+            self.early_failure = Some(msg);
+            return Ok(true);
+        }
+        let policy = &resolved.run;
+        if exited
+            && self.restart_at.is_none()
+            && policy.controller_restart == RestartPolicy::OnFailure
+            && children.controller.status.is_some_and(|s| !s.success())
+            && self.restarts.len() < policy.controller_restart_max as usize
+            && !dir.join("plant.json").is_file()
+        {
+            let backoff = Duration::from_millis(policy.controller_restart_backoff_ms);
+            bar.println(format!(
+                "maglev run: the controller failed ({}); restarting it ({} of at most {}) in {} ms",
+                exit_record(&children.controller).describe(),
+                self.restarts.len() + 1,
+                policy.controller_restart_max,
+                backoff.as_millis()
+            ));
+            self.restart_at = Some(Instant::now() + backoff);
+        }
+        if self.restart_at.is_some_and(|t| Instant::now() >= t) {
+            self.restart_at = None;
+            let ended = exit_record(&children.controller);
+            let (cmd, placement) = slot.command()?;
+            let n = self.restarts.len() + 1;
+            let next = spawn_appending("controller", cmd, dir, placement, n)?;
+            self.watch.announce_restart(n, &ended, next.child.id());
+            self.restarts.push(RestartRecord {
+                ended,
+                at_s: self.started.elapsed().as_secs_f64(),
+                pid: next.child.id(),
+            });
+            children.controller = next;
+        }
+        Ok(false)
+    }
+
+    /// The plant writes its stats when its loop is done; if it then does not exit
+    /// within the grace period, it is stuck in shutdown: stop waiting for it.
+    fn plant_stuck(&mut self, req: &RunRequest, dir: &Path, bar: &indicatif::ProgressBar) -> bool {
+        if self.plant_done_at.is_none() && dir.join("plant.json").is_file() {
+            self.plant_done_at = Some(Instant::now());
+        }
+        let grace = Duration::from_millis(req.grace_ms.max(100));
+        if self.plant_done_at.is_some_and(|t| t.elapsed() > grace) {
+            bar.println("maglev run: the plant finished but did not exit; stopping it");
+            return true;
+        }
+        false
+    }
+
+    /// A service that dies early is reported; the plant copes with a lost
+    /// controller on its own (stale ticks, safe state, controller_lost event).
+    fn early_exits(
+        &mut self,
+        dir: &Path,
+        children: &mut Children,
+        bar: &indicatif::ProgressBar,
+    ) -> Result<()> {
+        if let Some(l) = &mut children.logger
+            && l.poll()?
+            && !self.logger_gone
+        {
+            self.logger_gone = true;
+            bar.println("maglev run: the logger exited early");
+        }
+        for b in &mut children.bridges {
+            if !self.bridges_gone.contains(&b.name) && b.poll()? {
+                self.bridges_gone.push(b.name);
+                bar.println(format!(
+                    "maglev run: the {} exited early ({}); last lines of its log:\n{}",
+                    b.name,
+                    exit_record(b).describe(),
+                    maglev_report::files::log_tail(&dir.join(format!("{}.log", b.name)), 6)
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Stops the run's processes and cleans up after them; the launcher's record
+    /// of the run (placement and via-Zenoh filled in by the caller).
+    fn finish(
+        self,
+        req: &RunRequest,
+        children: &mut Children,
+        cleaned_before: Option<usize>,
+    ) -> Result<LauncherRecord> {
+        let watch_bound = self.watch.bound;
+        // The launcher's ports go now, its iceoryx2 node only once the services
+        // are stopped: dropping the node while they run stalled the stop for 5-30 s
+        // now and then (docs/decisions.md).
+        let BindWatch {
+            node,
+            sub,
+            publisher,
+            ..
+        } = self.watch;
+        drop(sub);
+        drop(publisher);
+        children.stop_in_order(Duration::from_millis(req.grace_ms.max(100)))?;
+        drop(node);
+        let wall_s = self.started.elapsed().as_secs_f64();
+        // A service that crashed (or was SIGKILLed) left its node behind: clean it,
+        // but never let a stuck clean-up hang the launcher.
+        let cleaned_after = bounded(
+            Duration::from_secs(5),
+            maglev_runtime::ipc::cleanup_dead_nodes,
+        );
+        Ok(LauncherRecord {
+            exit: children.exits(),
+            early_failure: self.early_failure,
+            controller_bound: watch_bound,
+            controller_placement: serde_json::Value::Null,
+            interrupted: self.interrupted,
+            ended_by_supervisor: self.ended_by_supervisor,
+            wall_s,
+            dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
+            restarts: self.restarts,
+            via_zenoh: None,
+        })
+    }
+}
+
+/// The run's progress bar: the supervisor's, a hidden one (`quiet`), or the
+/// launcher's own; and whether the supervisor draws it.
+fn progress_bar(
+    req: &RunRequest,
+    resolved: &ResolvedRun,
+    supervisor: &mut dyn Supervisor,
+) -> (indicatif::ProgressBar, bool) {
+    let expected_s = resolved.run.ticks as f64 * resolved.period_s();
     let own_bar = supervisor.bar(resolved);
     let supervised_bar = own_bar.is_some() && !req.quiet;
     let bar = if req.quiet {
@@ -400,193 +767,5 @@ pub fn run_resolved(
         ));
         b
     };
-    let started = Instant::now();
-    let mut interrupted = false;
-    let mut ended_by_supervisor = false;
-    let mut logger_gone = false;
-    let mut bridge_gone: Vec<usize> = Vec::new();
-    let mut plant_done_at: Option<Instant> = None;
-    let mut watch = BindWatch::new(&ns);
-    let mut early_failure: Option<String> = None;
-    let restart = &resolved.run;
-    let mut restarts: Vec<RestartRecord> = Vec::new();
-    let mut restart_at: Option<Instant> = None;
-    loop {
-        if term.requested() && !interrupted {
-            interrupted = true;
-            bar.println("maglev run: interrupted, stopping the services");
-            break;
-        }
-        if procs[plant_ix].poll()? {
-            break;
-        }
-        watch.poll();
-        // Reap the controller as soon as it exits (the plant's liveness check sees
-        // a zombie as alive). One that ends before the plant has bound it will never
-        // drive this run: end it at once, with its status and the tail of its log.
-        let controller_exited = procs[controller_ix].poll()?;
-        if !watch.bound && controller_exited {
-            let status = procs[controller_ix]
-                .status
-                .map_or("unknown".to_string(), |s| s.to_string());
-            let msg = format!(
-                "the controller exited before connecting ({status}); last lines of {}:\n{}",
-                dir.join("controller.log").display(),
-                maglev_report::files::log_tail(&dir.join("controller.log"), 12)
-            );
-            bar.println(format!("maglev run: {msg}"));
-            early_failure = Some(msg);
-            break;
-        }
-        // A bound controller that failed: restarted from this (the main) thread, so
-        // that its parent-death signal lives as long as the launcher.
-        if controller_exited
-            && restart_at.is_none()
-            && restart.controller_restart == RestartPolicy::OnFailure
-            && procs[controller_ix].status.is_some_and(|s| !s.success())
-            && restarts.len() < restart.controller_restart_max as usize
-            && !stats("plant").is_file()
-        {
-            let backoff = Duration::from_millis(restart.controller_restart_backoff_ms);
-            bar.println(format!(
-                "maglev run: the controller failed ({}); restarting it ({} of at most {}) in {} ms",
-                exit_record(&procs[controller_ix]).describe(),
-                restarts.len() + 1,
-                restart.controller_restart_max,
-                backoff.as_millis()
-            ));
-            restart_at = Some(Instant::now() + backoff);
-        }
-        if restart_at.is_some_and(|t| Instant::now() >= t) {
-            restart_at = None;
-            let ended = exit_record(&procs[controller_ix]);
-            let (cmd, placement) = make_controller()?;
-            let next = spawn_appending("controller", cmd, &dir, placement, restarts.len() + 1)?;
-            watch.announce_restart(restarts.len() + 1, &ended, next.child.id());
-            restarts.push(RestartRecord {
-                ended,
-                at_s: started.elapsed().as_secs_f64(),
-                pid: next.child.id(),
-            });
-            procs[controller_ix] = next;
-        }
-        // The plant writes its stats when its loop is done; if it then does not exit
-        // within the grace period, it is stuck in shutdown: stop waiting for it.
-        if plant_done_at.is_none() && stats("plant").is_file() {
-            plant_done_at = Some(Instant::now());
-        }
-        if plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(req.grace_ms.max(100)))
-        {
-            bar.println("maglev run: the plant finished but did not exit; stopping it");
-            break;
-        }
-        // A service that dies early is reported; the plant copes with a lost
-        // controller on its own (stale ticks, safe state, controller_lost event).
-        if let Some(l) = logger_ix
-            && procs[l].poll()?
-            && !logger_gone
-        {
-            logger_gone = true;
-            bar.println("maglev run: the logger exited early");
-        }
-        for &b in &bridge_ix {
-            if !bridge_gone.contains(&b) && procs[b].poll()? {
-                bridge_gone.push(b);
-                bar.println(format!(
-                    "maglev run: the {} exited early ({}); last lines of its log:\n{}",
-                    procs[b].name,
-                    exit_record(&procs[b]).describe(),
-                    maglev_report::files::log_tail(&dir.join(format!("{}.log", procs[b].name)), 6)
-                ));
-            }
-        }
-        let live = Live {
-            dir: &dir,
-            config: resolved,
-            elapsed: started.elapsed(),
-            pids: Pids {
-                plant: procs[plant_ix].child.id(),
-                controller: procs[controller_ix].child.id(),
-                logger: logger_ix.map(|l| procs[l].child.id()),
-            },
-            bar: &bar,
-        };
-        if supervisor.poll(&live) {
-            ended_by_supervisor = true;
-            break;
-        }
-        if !supervised_bar {
-            if resolved.run.mode == Mode::Realtime {
-                bar.set_position((started.elapsed().as_secs_f64() * 1000.0) as u64);
-            } else {
-                bar.tick();
-            }
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    supervisor.end();
-    bar.finish_and_clear();
-    watch.poll();
-    let watch_bound = watch.bound;
-    // The launcher's ports go now, its iceoryx2 node only once the services are
-    // stopped: dropping the node while they run stalled the stop for 5-30 s now
-    // and then (1 in about 10 lockstep soaks via Zenoh, none in 12 after this).
-    let BindWatch {
-        node,
-        sub,
-        publisher,
-        ..
-    } = watch;
-    drop(sub);
-    drop(publisher);
-    // Plant first (it owns the clock), then the controller, the logger last, so
-    // that it records everyone's final statistics and stop events.
-    let grace = Duration::from_millis(req.grace_ms.max(100));
-    stop(&mut procs[plant_ix..=plant_ix], grace)?;
-    stop(&mut procs[controller_ix..=controller_ix], grace)?;
-    // The bridges after the controller (its final statistics cross them), the
-    // remote one first.
-    for &b in bridge_ix.iter().rev() {
-        stop(&mut procs[b..=b], grace)?;
-    }
-    if let Some(l) = logger_ix {
-        stop(&mut procs[l..=l], grace)?;
-    }
-    drop(node);
-    let wall_s = started.elapsed().as_secs_f64();
-    // A service that crashed (or was SIGKILLed) left its node behind: clean it, but
-    // never let a stuck clean-up hang the launcher.
-    let cleaned_after = bounded(
-        Duration::from_secs(5),
-        maglev_runtime::ipc::cleanup_dead_nodes,
-    );
-
-    let exits: BTreeMap<String, ExitRecord> = procs
-        .iter()
-        .map(|p| (p.name.to_string(), exit_record(p)))
-        .collect();
-    let launcher = LauncherRecord {
-        exit: exits,
-        early_failure,
-        controller_bound: watch_bound,
-        controller_placement: json!(controller_placement),
-        interrupted,
-        ended_by_supervisor,
-        wall_s,
-        dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
-        restarts,
-        via_zenoh: via.map(|v| v.record),
-    };
-    let launcher_path = dir.join("launcher.json");
-    let saved = serde_json::to_string_pretty(&launcher)
-        .map_err(anyhow::Error::from)
-        .and_then(|t| std::fs::write(&launcher_path, t + "\n").map_err(anyhow::Error::from))
-        .with_context(|| format!("writing {}", launcher_path.display()));
-    // One builder for every case: the services' statistics files, the recording
-    // if there is a usable one, the interval logs and the launcher's record.
-    let mut report = maglev_report::files::build(&dir, true, Some(launcher))?;
-    if let Err(e) = saved {
-        report.write_error.get_or_insert(format!("{e:#}"));
-    }
-    Ok((dir, report))
+    (bar, supervised_bar)
 }

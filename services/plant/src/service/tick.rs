@@ -121,7 +121,10 @@ pub(super) struct Loop<'a, M: PlantModel> {
 
 impl<'a, M: PlantModel> Loop<'a, M> {
     /// The loop of `plant` on `ports`, bound to `bound`, at tick 0.
-    #[allow(clippy::too_many_arguments)]
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the loop's parts, each made by run_model in the order the plant needs"
+    )]
     pub(super) fn start(
         run: &'a RunSection,
         plant: M,

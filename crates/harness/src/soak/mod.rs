@@ -1,0 +1,363 @@
+//! `maglev soak`: a long run of the three services, watched live, judged at the end.
+//!
+//! The soak is a `maglev run` whose length is wall time, with a [`Supervisor`] on
+//! the launcher's main thread that every 10 ms reads the services' loop statistics
+//! (the stats stream) and their processes (`/proc/<pid>`: resident memory, open
+//! files), draws the progress bar, closes one row of figures per `--row-every`
+//! (default a minute), injects faults with `--chaos`, and ends the run at the
+//! deadline. Then the verdicts:
+//!
+//! - **determinism**: lockstep with the built-in controller: the plant's digest
+//!   equals an in-process reference computed on the fly (a thread following the
+//!   plant's tick, no per-tick storage); lockstep with `--controller-cmd`: a second
+//!   lockstep pass of the same number of ticks gives the same digest; realtime: the
+//!   recording replays bit-exact through the built-in controller (segments per
+//!   controller process; a stretch the recording lacks is excluded and counted);
+//! - **resources**: resident memory and open files of each process flat after the
+//!   warm-up, no major page faults after it;
+//! - **timing**: deadline misses per million ticks, next to `cyclictest` on the
+//!   plant's core with its period and priority (run after the soak for a tenth of
+//!   its length, at least 60 s, where installed).
+//!
+//! Results: `soak.json`, `soak.md`, `soak-timeline.png` beside the run's own files.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use maglev_runtime::Mode;
+use maglev_runtime::config::RestartPolicy;
+use maglev_runtime::stats::{
+    ControllerStats, FlightReport, LoggerStats, PlantStats, RecordingReduced, ServiceStats,
+};
+use maglev_types::{Event, LoopStats, Stream, event_kind, exit_status, service_id};
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+
+use crate::launcher::{Live, RunRequest, Supervisor};
+use crate::replay::ReplayOutcome;
+use maglev_sim::run::ResolvedRun;
+
+mod outputs;
+mod report;
+mod verdicts;
+mod watch;
+
+use outputs::*;
+pub use report::*;
+use verdicts::*;
+use watch::*;
+
+/// `maglev soak …`
+#[derive(Debug, Clone, clap::Args)]
+pub struct SoakArgs {
+    /// Wall-clock length of the soak: seconds, or a number with a unit (20s, 30min,
+    /// 1h).
+    #[arg(long, value_name = "DURATION", default_value = "1h", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub duration: f64,
+    /// realtime (10 kHz on absolute deadlines) or lockstep (bit-exact, as fast as
+    /// possible). Default: the config's mode (realtime).
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    pub mode: Option<String>,
+    /// Run configuration, as for `maglev run` (default: deploy/default.toml if
+    /// found).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Replace the built-in controller by this shell command (as for `maglev run`).
+    #[arg(long, value_name = "CMD")]
+    pub controller_cmd: Option<String>,
+    /// Realtime only: SIGSTOP (5-50 ms) and SIGKILL the controller and SIGSTOP the
+    /// logger (50-300 ms) at seeded random times; the controller is restarted after
+    /// each kill. Faulted stretches are excluded from the determinism verdict.
+    #[arg(long)]
+    pub chaos: bool,
+    /// Run the controller as on another host, bridged over Zenoh (as `maglev run
+    /// --via-zenoh`): a soak of the link as well as of the controller.
+    #[arg(long)]
+    pub via_zenoh: bool,
+    /// Mean time between chaos faults (uniform between half and 1.5 times it).
+    #[arg(long, value_name = "DURATION", default_value = "10s", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub chaos_every: f64,
+    /// Seed of the chaos schedule.
+    #[arg(long, default_value_t = 1)]
+    pub chaos_seed: u64,
+    /// Disk budget of the recording (B, kB, MB, GB, TB or KiB, MiB, GiB, TiB): sensor
+    /// frames and commands at full rate up to 70 % of it, then every 1000th tick
+    /// (`[logger] decimate_every`), nothing of the 10 kHz streams beyond 85 %
+    /// (statistics and events go on); 15 % for the flight recorder's files.
+    #[arg(long, value_name = "SIZE", default_value = "5GB", value_parser = parse_size)]
+    pub max_disk: u64,
+    /// Flight recorder: the last this much of every stream at full rate, written to
+    /// DIR/flight/ around each anomaly (five misses in a row, the safe state, a
+    /// touchdown, a non-finite state, a rejected command, the controller lost);
+    /// 0 turns it off.
+    #[arg(long, value_name = "DURATION", default_value = "2s", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub flight_recorder: f64,
+    /// One row of figures per this much wall time.
+    #[arg(long, value_name = "DURATION", default_value = "1min", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub row_every: f64,
+    /// Warm-up excluded from the resource verdict. Default: a tenth of the soak, at
+    /// most 60 s.
+    #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub warm_up: Option<f64>,
+    /// Length of the cyclictest run after a realtime soak; 0 skips it. Default: a
+    /// tenth of the soak, at least 60 s.
+    #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub cyclictest: Option<f64>,
+    /// Output folder (default: runs/<unix-time>-soak-<mode>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Seed of every random source of the run.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// iceoryx2 namespace (default: unique per run).
+    #[arg(long, value_name = "NS")]
+    pub namespace: Option<String>,
+    /// Grace period between SIGINT and SIGKILL when stopping the services, ms.
+    #[arg(long, default_value_t = 3000)]
+    pub grace_ms: u64,
+    /// No progress bar and no live rows.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print soak.json instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A size with a unit: "500MB", "2GB", "1.5GiB", "4096" (bytes).
+pub fn parse_size(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let v: f64 = num.parse().map_err(|_| {
+        format!("`{text}` is not a size (a number and a unit such as 500MB or 2GB)")
+    })?;
+    let mul = match unit.trim() {
+        "" | "B" => 1.0,
+        "kB" | "KB" => 1e3,
+        "MB" => 1e6,
+        "GB" => 1e9,
+        "TB" => 1e12,
+        "KiB" => 1024.0,
+        "MiB" => 1024.0 * 1024.0,
+        "GiB" => 1024.0 * 1024.0 * 1024.0,
+        "TiB" => 1024.0f64.powi(4),
+        u => {
+            return Err(format!(
+                "`{text}`: unknown unit `{u}` (B, kB, MB, GB, TB, KiB, MiB, GiB, TiB)"
+            ));
+        }
+    };
+    let bytes = v * mul;
+    if !(1e6..=1e15).contains(&bytes) {
+        return Err(format!(
+            "`{text}`: a disk budget must be between 1 MB and 1 PB"
+        ));
+    }
+    Ok(bytes as u64)
+}
+
+/// Runs a soak and writes its report.
+pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
+    for (name, v) in [
+        ("--duration", a.duration),
+        ("--row-every", a.row_every),
+        ("--chaos-every", a.chaos_every),
+    ] {
+        maglev_runtime::config::check_duration_s(name, v).map_err(anyhow::Error::msg)?;
+    }
+    let mode = match a.mode.as_deref() {
+        Some("lockstep") => Some(Mode::Lockstep),
+        Some(_) => Some(Mode::Realtime),
+        None => None,
+    };
+    let mut req = RunRequest {
+        config: maglev_sim::run::ConfigRequest {
+            file: a.config.clone(),
+            mode,
+            seed: a.seed,
+            namespace: a.namespace.clone(),
+            ..maglev_sim::run::ConfigRequest::default()
+        },
+        controller_cmd: a.controller_cmd.clone(),
+        grace_ms: a.grace_ms,
+        quiet: a.quiet || a.json,
+        via_zenoh: a.via_zenoh,
+        ..RunRequest::default()
+    };
+    let cfg = soak_config(a, &req)?;
+    let mode = cfg.run.mode;
+    let external = a.controller_cmd.is_some();
+    // Lockstep with a controller of the user's: two passes, half the time each.
+    let two_passes = mode == Mode::Lockstep && external;
+    let first_s = if two_passes {
+        a.duration / 2.0
+    } else {
+        a.duration
+    };
+    let dir = match &a.out {
+        Some(d) => d.clone(),
+        None => crate::launcher::default_out_dir(&format!("soak-{}", mode.as_str())),
+    };
+    req.out = Some(dir.clone());
+    let warm_up_s = a.warm_up.unwrap_or((a.duration / 10.0).min(60.0));
+    let reference = if mode == Mode::Lockstep && !external {
+        Some(Reference::start(&cfg)?)
+    } else {
+        None
+    };
+    let mut watch = Watch {
+        args: SoakArgs {
+            duration: first_s,
+            quiet: a.quiet || a.json,
+            ..a.clone()
+        },
+        mode,
+        node: maglev_runtime::ipc::node("maglev-soak").ok(),
+        stats: None,
+        events: None,
+        tracks: [Track::default(); 3],
+        rows: Vec::new(),
+        next_row_s: a.row_every,
+        row_faults: 0,
+        last_row_t: 0.0,
+        chaos: a.chaos.then(|| Chaos {
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(a.chaos_seed),
+            every_s: a.chaos_every,
+            next_at_s: warm_up_s.max(1.0),
+            stopped: None,
+        }),
+        faults: Vec::new(),
+        fault_at_ns: Vec::new(),
+        safe_state_at_ns: Vec::new(),
+        relevitated_at_ns: Vec::new(),
+        reference_target: reference.as_ref().map(|r| r.target.clone()),
+        last_bar_ns: 0,
+    };
+    let (dir, run_report) = crate::launcher::run_resolved(&req, &cfg, &mut watch)?;
+    let mut sink = Vec::new();
+    let run_exit_status = run_report.print_exit_status(&dir, false, &mut sink)?;
+    let wall_s = run_report.wall_s.unwrap_or(0.0);
+
+    judge_recovery(&mut watch);
+
+    let (determinism, replay) = determinism_verdict(a, &cfg, &req, &dir, reference, out)?;
+
+    let resources = resource_verdict(&watch.rows, warm_up_s);
+    let (timing, timing_figures) =
+        timing_verdict(a, &cfg, &dir, mode, run_report.interrupted, out)?;
+    let lost_samples = run_report.lost_samples;
+    let logger: Option<LoggerStats> = ServiceStats::read(&dir.join("logger.json")).ok();
+    let (flight_recorder, recording_reduced) = logger
+        .map(|l| (l.extra.flight_recorder, l.extra.recording_reduced))
+        .unwrap_or_default();
+    let report = SoakReport {
+        mode: mode.as_str().to_string(),
+        duration_s: a.duration,
+        wall_s,
+        interrupted: run_report.interrupted,
+        controller: a.controller_cmd.clone().unwrap_or_else(|| "builtin".into()),
+        dir: dir.display().to_string(),
+        row_every_s: a.row_every,
+        warm_up_s,
+        rows: watch.rows,
+        faults: watch.faults,
+        determinism,
+        replay,
+        resources,
+        timing,
+        timing_figures,
+        run_exit_status,
+        disk_bytes: dir_bytes(&dir),
+        lost_samples,
+        flight_recorder,
+        recording_reduced,
+    };
+    write_outputs(&dir, &report)?;
+    if a.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
+    } else {
+        write!(out, "{}", summary(&report))?;
+    }
+    Ok(report.exit_code())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_take_decimal_and_binary_units() {
+        assert_eq!(parse_size("5GB"), Ok(5_000_000_000));
+        assert_eq!(parse_size("1.5 MiB"), Ok(1_572_864));
+        assert_eq!(parse_size("2000000"), Ok(2_000_000));
+        assert!(parse_size("5 parsecs").is_err_and(|e| e.contains("unknown unit")));
+        assert!(parse_size("100kB").is_err_and(|e| e.contains("between 1 MB")));
+        assert!(parse_size("GB").is_err());
+    }
+
+    fn verdict(pass: Option<bool>, applies: bool) -> Verdict {
+        Verdict {
+            pass,
+            applies,
+            ..Verdict::default()
+        }
+    }
+
+    #[test]
+    fn the_exit_status_counts_only_verdicts_that_apply() {
+        let mut r = SoakReport {
+            determinism: verdict(Some(true), true),
+            resources: verdict(Some(true), true),
+            timing: verdict(None, false),
+            ..SoakReport::default()
+        };
+        assert_eq!(r.exit_code(), 0);
+        r.timing = verdict(Some(false), false);
+        assert_eq!(r.exit_code(), 0, "a failed verdict that does not apply");
+        r.timing = verdict(None, true);
+        assert_eq!(r.exit_code(), 3, "one that applies was not checked");
+        r.determinism = verdict(Some(false), true);
+        assert_eq!(r.exit_code(), 1);
+        r.run_exit_status = 2;
+        assert_eq!(r.exit_code(), 2);
+    }
+
+    #[test]
+    fn resources_that_grow_after_the_warm_up_fail() {
+        let row = |t_s: f64, rss_kib: u64, open_files: u64| Row {
+            t_s,
+            services: [(
+                "plant".to_string(),
+                ServiceRow {
+                    pid: 7,
+                    rss_kib,
+                    open_files,
+                    ..ServiceRow::default()
+                },
+            )]
+            .into_iter()
+            .collect(),
+            ..Row::default()
+        };
+        // Growth during the warm-up does not count.
+        let flat = [
+            row(1.0, 1000, 5),
+            row(20.0, 50_000, 9),
+            row(40.0, 50_100, 9),
+        ];
+        assert_eq!(resource_verdict(&flat, 10.0).pass, Some(true));
+        let leak = [row(20.0, 50_000, 9), row(40.0, 60_000, 9)];
+        let v = resource_verdict(&leak, 10.0);
+        assert_eq!(v.pass, Some(false));
+        assert!(v.detail.contains("grew by 10000 KiB"), "{}", v.detail);
+        let fds = [row(20.0, 50_000, 9), row(40.0, 50_000, 10)];
+        assert_eq!(resource_verdict(&fds, 10.0).pass, Some(false));
+        assert_eq!(resource_verdict(&fds[..1], 10.0).pass, None);
+    }
+}

@@ -1,0 +1,199 @@
+//! What a soak found: its rows, faults, verdicts and timing, as `soak.json` holds them.
+
+use super::*;
+
+/// One service's figures over one row.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ServiceRow {
+    /// Process id at the end of the row.
+    pub pid: u32,
+    /// Deadline misses in the row.
+    pub misses: u64,
+    /// Largest 1-s interval p99 of the period jitter in the row, µs.
+    pub jitter_p99_us: f64,
+    /// Largest 1-s interval p99.9 of the jitter in the row, µs.
+    pub jitter_p999_us: f64,
+    /// Largest jitter in the row, µs.
+    pub jitter_max_us: f64,
+    /// Resident memory at the end of the row (`/proc/<pid>/statm`), KiB.
+    pub rss_kib: u64,
+    /// Open file descriptors at the end of the row (`/proc/<pid>/fd`).
+    pub open_files: u64,
+    /// Minor page faults in the row.
+    pub minor_faults: u64,
+    /// Major page faults (with I/O) in the row.
+    pub major_faults: u64,
+    /// CPU time in the row over its wall time, % of one core.
+    pub cpu_pct: f64,
+}
+
+/// One row of the soak report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Row {
+    /// Wall time at the end of the row, s since the services started.
+    pub t_s: f64,
+    /// Plant ticks done by the end of the row.
+    pub plant_ticks: u64,
+    /// Plant ticks in the row.
+    pub ticks: u64,
+    /// Plant safe-state ticks in the row.
+    pub safe_state_ticks: u64,
+    /// Sensor frames and truth samples missing in the logger's received tick
+    /// sequences in the row, seen live (command gaps are not counted: a realtime
+    /// controller skips frames when it falls behind). A live sign, not the run's
+    /// lost count: that is [`SoakReport::lost_samples`], from the run report.
+    pub gaps: u64,
+    /// Chaos faults injected in the row.
+    pub faults: u32,
+    /// Per service: `plant`, `controller`, `logger`.
+    pub services: BTreeMap<String, ServiceRow>,
+}
+
+/// A fault injected by `--chaos`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Fault {
+    /// `controller_stop`, `controller_kill` or `logger_stop`.
+    pub kind: &'static str,
+    /// Wall time, s since the services started.
+    pub at_s: f64,
+    /// How long the process was stopped (0 for a kill), ms.
+    pub stopped_ms: u64,
+    /// The process.
+    pub pid: u32,
+    /// Whether the plant went to its safe state after it.
+    pub safe_state: bool,
+    /// After a safe state: whether the rotor re-levitated before the next fault or
+    /// the end (null when there was no safe state to recover from).
+    pub recovered: Option<bool>,
+}
+
+/// A verdict: passed, failed, or not checked (with the reason in `detail`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Verdict {
+    /// true passed, false failed, null not checked.
+    pub pass: Option<bool>,
+    /// How it was checked.
+    pub method: String,
+    /// What was found.
+    pub detail: String,
+    /// Ticks the verdict covers.
+    pub ticks_covered: u64,
+    /// false: the verdict does not apply to this soak (timing in lockstep, which
+    /// has no deadlines, or under chaos, whose faults cause misses by design); it
+    /// does not count towards the exit status.
+    pub applies: bool,
+}
+
+impl Verdict {
+    pub(crate) fn word(&self) -> &'static str {
+        if !self.applies {
+            return "N/A";
+        }
+        match self.pass {
+            Some(true) => "PASS",
+            Some(false) => "FAIL",
+            None => "NOT CHECKED",
+        }
+    }
+}
+
+/// cyclictest beside the soak.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CyclictestFigures {
+    /// The command line.
+    pub command: String,
+    /// Wake-ups measured.
+    pub samples: u64,
+    /// Wake-ups at least one control period late, per million.
+    pub late_by_a_period_per_million: f64,
+    /// Percentiles, ns.
+    pub latency_ns: maglev_runtime::Percentiles,
+}
+
+/// The timing figures.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Timing {
+    /// Plant ticks.
+    pub ticks: u64,
+    /// Plant deadline misses (command not there by the next deadline).
+    pub plant_misses: u64,
+    /// Plant misses per million ticks.
+    pub plant_misses_per_million: f64,
+    /// Controller deadline misses (answered later than one period).
+    pub controller_misses: u64,
+    /// The plant's wake-up jitter over the run, ns.
+    pub plant_jitter_ns: Option<maglev_runtime::Percentiles>,
+    /// cyclictest on the plant's core, or why not.
+    pub cyclictest: Option<CyclictestFigures>,
+    /// Why cyclictest did not run, if it did not.
+    pub cyclictest_skipped: Option<String>,
+}
+
+/// `soak.json`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SoakReport {
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// Wall time asked, s.
+    pub duration_s: f64,
+    /// Wall time the services ran, s.
+    pub wall_s: f64,
+    /// Stopped by SIGINT/SIGTERM before the duration: the verdicts cover what ran.
+    pub interrupted: bool,
+    /// The controller: `builtin` or the command.
+    pub controller: String,
+    /// The run folder.
+    pub dir: String,
+    /// Rows, one per `row_every_s`.
+    pub row_every_s: f64,
+    /// Warm-up excluded from the resource verdict, s.
+    pub warm_up_s: f64,
+    /// The rows.
+    pub rows: Vec<Row>,
+    /// Chaos faults (empty without `--chaos`).
+    pub faults: Vec<Fault>,
+    /// Determinism verdict.
+    pub determinism: Verdict,
+    /// The replay behind a realtime determinism verdict.
+    pub replay: Option<ReplayOutcome>,
+    /// Resource verdict.
+    pub resources: Verdict,
+    /// Timing verdict (misses per million next to cyclictest; passes when the plant
+    /// missed no more than one deadline per million ticks beyond cyclictest's
+    /// period-late wake-ups).
+    pub timing: Verdict,
+    /// The timing figures.
+    pub timing_figures: Timing,
+    /// The run's verdict (`maglev run`'s exit status: 0 stable, 1 not stable, 2 a
+    /// service failed, 3 faults recovered).
+    pub run_exit_status: u8,
+    /// Bytes in the run folder at the end.
+    pub disk_bytes: u64,
+    /// Samples lost over the run: the run report's one count (`report.json`
+    /// `lost_samples`: published, less recorded, less what the logger left out on
+    /// purpose); null when unknown (no logger, or no producer counts).
+    pub lost_samples: Option<u64>,
+    /// The logger's flight recorder: the files it wrote around anomalies.
+    pub flight_recorder: Option<FlightReport>,
+    /// Each step down of the recording at the disk budget.
+    pub recording_reduced: Vec<RecordingReduced>,
+}
+
+impl SoakReport {
+    /// Exit status of `maglev soak`: 0 every verdict passed; 1 a verdict failed; 3
+    /// none failed but one could not be checked; 2 the run failed.
+    pub fn exit_code(&self) -> u8 {
+        let all = [&self.determinism, &self.resources, &self.timing];
+        let v: Vec<&&Verdict> = all.iter().filter(|v| v.applies).collect();
+        let status = if u32::from(self.run_exit_status) == exit_status::SERVICE_FAILED {
+            exit_status::SERVICE_FAILED
+        } else if v.iter().any(|v| v.pass == Some(false)) {
+            exit_status::NOT_STABLE
+        } else if v.iter().any(|v| v.pass.is_none()) {
+            exit_status::RECOVERED
+        } else {
+            exit_status::CLEAN
+        };
+        u8::try_from(status).unwrap_or(u8::MAX)
+    }
+}
