@@ -1,7 +1,7 @@
 //! The layers of ARCHITECTURE.md ("Layers and what may depend on what"), checked on
 //! the crate graph `cargo tree` resolves for each crate alone: the contract and
 //! the models build without any IPC crate, and no crate depends on a layer above
-//! its own.
+//! its own; and no source file is over 800 lines.
 
 // Test code: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -135,15 +135,28 @@ fn module_graph(src: &std::path::Path) -> std::collections::BTreeMap<String, Vec
     for e in std::fs::read_dir(src).unwrap().flatten() {
         let p = e.path();
         let name = p.file_stem().unwrap().to_string_lossy().to_string();
+        // A module is its file (`m.rs`) and its folder (`m/`, any depth) together.
+        let mut paths: Vec<std::path::PathBuf> = Vec::new();
         if p.is_dir() {
-            let rs = std::fs::read_dir(&p).unwrap().flatten().map(|f| f.path());
-            files.push((
-                name,
-                rs.filter(|f| f.extension().is_some_and(|x| x == "rs"))
-                    .collect(),
-            ));
+            let mut stack = vec![p.clone()];
+            while let Some(d) = stack.pop() {
+                for f in std::fs::read_dir(&d).unwrap().flatten().map(|f| f.path()) {
+                    if f.is_dir() {
+                        stack.push(f);
+                    } else if f.extension().is_some_and(|x| x == "rs") {
+                        paths.push(f);
+                    }
+                }
+            }
         } else if p.extension().is_some_and(|x| x == "rs") && name != "lib" && name != "main" {
-            files.push((name, vec![p]));
+            paths.push(p);
+        }
+        if paths.is_empty() {
+            continue;
+        }
+        match files.iter_mut().find(|(n, _)| *n == name) {
+            Some((_, v)) => v.extend(paths),
+            None => files.push((name, paths)),
         }
     }
     let names: Vec<String> = files.iter().map(|(n, _)| n.clone()).collect();
@@ -237,4 +250,33 @@ fn no_import_circle_between_modules_beyond_the_known_ones() {
             "{src}: modules on an import circle (the graph: {graph:?})"
         );
     }
+}
+
+/// The longest a source file may be, lines (tests included).
+const MAX_FILE_LINES: usize = 800;
+
+/// Every Rust and Python source file under version control is at most
+/// [`MAX_FILE_LINES`] lines long (ARCHITECTURE.md lists none exempt today).
+#[test]
+fn no_source_file_is_longer_than_800_lines() {
+    let out = Command::new("git")
+        .current_dir(repo_root())
+        .args(["ls-files", "*.rs", "*.py"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "git ls-files failed");
+    let files = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(files.lines().count() > 50, "{files}");
+    let long: Vec<String> = files
+        .lines()
+        .filter_map(|f| {
+            let text = std::fs::read_to_string(repo_root().join(f)).ok()?;
+            let n = text.lines().count();
+            (n > MAX_FILE_LINES).then(|| format!("{f}: {n} lines"))
+        })
+        .collect();
+    assert!(
+        long.is_empty(),
+        "files over {MAX_FILE_LINES} lines: {long:?}"
+    );
 }
