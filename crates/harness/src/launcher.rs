@@ -9,7 +9,6 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RestartPolicy};
-use serde_json::json;
 
 use std::process::Command;
 
@@ -17,7 +16,7 @@ use crate::procs::{
     ControllerEnv, Proc, controller_command, exit_record, random_nonce, service_command, spawn,
     spawn_appending, stop,
 };
-use maglev_report::run_report::{ExitRecord, LauncherRecord, RestartRecord};
+use maglev_report::run_report::{DeadNodesCleaned, ExitRecord, LauncherRecord, RestartRecord};
 use maglev_sim::run::{ConfigRequest, ResolvedRun};
 
 /// What `maglev run` was asked.
@@ -258,7 +257,7 @@ pub fn run_resolved(
     s.supervise(&dir, &slot, &term, &mut children, supervisor)?;
     let launcher = s.finish(req, &mut children, cleaned_before)?;
     let launcher = LauncherRecord {
-        controller_placement: json!(controller_placement),
+        controller_placement,
         via_zenoh: via.map(|v| v.record),
         ..launcher
     };
@@ -727,11 +726,14 @@ impl Supervision {
             exit: children.exits(),
             early_failure: self.early_failure,
             controller_bound: watch_bound,
-            controller_placement: serde_json::Value::Null,
+            controller_placement: None,
             interrupted: self.interrupted,
             ended_by_supervisor: self.ended_by_supervisor,
             wall_s,
-            dead_nodes_cleaned: json!({"before": cleaned_before, "after": cleaned_after}),
+            dead_nodes_cleaned: DeadNodesCleaned {
+                before: cleaned_before,
+                after: cleaned_after,
+            },
             restarts: self.restarts,
             via_zenoh: None,
         })

@@ -15,7 +15,6 @@ use crate::recording::{read_hlog, read_mcap};
 use crate::run_report::{RunFolder, RunReport};
 use maglev_runtime::Percentiles;
 use maglev_sim::run::read_config;
-use serde_json::Value;
 
 /// Reads a run folder. A `run.mcap` that yields no message is not used
 /// (`mcap_problem` says why); a missing one is no recording.
@@ -252,13 +251,11 @@ fn md_controller(m: &mut String, r: &RunReport) {
         );
     }
     // The launcher's own record of where it placed the program (launcher.json).
-    if let Some(p) = c.placement.as_object() {
+    if let Some(p) = &c.placement {
         let _ = writeln!(
             m,
-            "\nThe launcher started the controller program on CPUs {}, {} priority {}.",
-            p.get("cpus").map_or("?".to_string(), |v| v.to_string()),
-            p.get("sched").and_then(Value::as_str).unwrap_or("?"),
-            p.get("priority").map_or("?".to_string(), |v| v.to_string()),
+            "\nThe launcher started the controller program on CPUs {:?}, {} priority {}.",
+            p.cpus, p.sched, p.priority,
         );
     }
     let k = &r.commands;
@@ -520,10 +517,15 @@ pub fn build(
     if let Some(m) = inputs.mcap.as_ref().filter(|m| m.truncated)
         && !force
     {
+        /// What of a saved report this check reads.
+        #[derive(serde::Deserialize)]
+        struct Saved {
+            mcap_truncated: Option<bool>,
+        }
         let built_from_complete = std::fs::read_to_string(&saved)
             .ok()
-            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-            .is_some_and(|r| r["mcap_truncated"] == Value::Bool(false));
+            .and_then(|t| serde_json::from_str::<Saved>(&t).ok())
+            .is_some_and(|r| r.mcap_truncated == Some(false));
         if built_from_complete {
             let n: u64 = m.counts.values().sum();
             anyhow::bail!(

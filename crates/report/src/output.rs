@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use serde_json::Value;
 
 use crate::plot::{Line, Panel, time_plot};
 use maglev_sim::closed_loop::{CSV_HEADER, RunOutcome, Sample};
@@ -46,7 +45,7 @@ pub fn write_outputs(
     s: &Scenario,
     seed: u64,
     runs: &[RunOutcome],
-    metrics: &Value,
+    metrics: &maglev_sim::metrics::ScenarioMetrics,
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut files = Vec::new();

@@ -389,8 +389,8 @@ impl RunReport {
         )?;
         if let Some(b) = &c.bridged {
             writeln!(out, "controller files (statistics, .hlog): {}", b.files)?;
-            if let Some(routes) = b.routes.as_array() {
-                let parts: Vec<String> = routes.iter().map(route_text).collect();
+            if !b.routes.is_empty() {
+                let parts: Vec<String> = b.routes.iter().map(route_text).collect();
                 writeln!(out, "bridge (plant side): {}", parts.join(", "))?;
             }
         }
@@ -413,18 +413,14 @@ impl ControllerReport {
     }
 }
 
-/// One route of the plant-side bridge's counts (`bridge-plant.json`, the bridge's
-/// own JSON file): `route forwarded (dropped)`.
-fn route_text(x: &serde_json::Value) -> String {
-    let k = &x["counts"];
-    let dropped = ["wrong_type", "undecodable", "foreign", "send_failures"]
-        .iter()
-        .map(|n| k[*n].as_u64().unwrap_or(0))
-        .sum::<u64>();
+/// One route of the plant-side bridge's counts (`bridge-plant.json`):
+/// `route forwarded (dropped)`.
+fn route_text(x: &maglev_runtime::stats::RouteReport) -> String {
+    let dropped = x.counts.dropped();
     format!(
         "{} {}{}",
-        x["route"].as_str().unwrap_or("?"),
-        k["forwarded"],
+        x.route,
+        x.counts.forwarded,
         if dropped > 0 {
             format!(" ({dropped} dropped)")
         } else {

@@ -366,3 +366,51 @@ mod tests {
         assert_eq!(s.extra.python.as_deref(), Some("3.11.2"));
     }
 }
+
+/// What one bridge route did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RouteCounts {
+    /// Samples forwarded.
+    pub forwarded: u64,
+    /// Samples skipped by the decimation.
+    pub decimated: u64,
+    /// Samples dropped: another type, size or contract (or no attachment).
+    pub wrong_type: u64,
+    /// Samples dropped: the bytes did not decode as the type.
+    pub undecodable: u64,
+    /// Samples dropped: from a controller that is not the bound one.
+    pub foreign: u64,
+    /// Samples the sending side refused.
+    pub send_failures: u64,
+}
+
+impl RouteCounts {
+    /// Samples dropped for any reason (not the decimated ones).
+    pub fn dropped(&self) -> u64 {
+        self.wrong_type + self.undecodable + self.foreign + self.send_failures
+    }
+}
+
+/// One route of a bridge and its counts.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RouteReport {
+    /// The route, as the bridge names it (`sensor → zenoh`, …).
+    pub route: String,
+    /// Its counts.
+    pub counts: RouteCounts,
+}
+
+/// A bridge's final statistics (`bridge-plant.json`, `bridge-remote.json`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BridgeStats {
+    /// Every route, in the bridge's order.
+    pub routes: Vec<RouteReport>,
+    /// CPU time, user + system, s.
+    pub cpu_s: f64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Peak resident memory, KiB.
+    pub max_rss_kib: u64,
+}

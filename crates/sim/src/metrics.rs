@@ -1,7 +1,10 @@
 //! Scenario metrics: limits, step-response figures, cross-axis ratios, allocation
 //! losses. All computed from the full-rate (every tick) series of each run.
 
-use serde_json::{Map, Value, json};
+use std::collections::BTreeMap;
+
+use maglev_controller::Axis;
+use serde::Serialize;
 
 use crate::closed_loop::RunOutcome;
 use crate::scenario::{Analysis, Scenario};
@@ -60,19 +63,137 @@ pub fn step_figures(series: &[f64], period: f64, at_s: f64, from: f64, to: f64) 
     }
 }
 
-fn run_json(r: &RunOutcome) -> Value {
-    json!({
-        "name": r.name,
-        "ticks": r.ticks,
-        "simulated_s": r.ticks as f64 * r.period_s,
-        "max_radial_displacement_m": r.max_radial_displacement_m,
-        "max_tilt_rad": r.max_tilt_rad,
-        "max_axial_displacement_m": r.max_axial_displacement_m,
-        "within_limits": r.within_limits,
-        "digest": r.digest,
-        "wall_s": r.wall_s,
-        "sim_s_per_wall_s": r.realtime_factor(),
-    })
+/// One run of a scenario (`metrics.json` `runs[]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunMetrics {
+    /// The run (variant) name.
+    pub name: String,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Simulated time, s.
+    pub simulated_s: f64,
+    /// Largest radial displacement of the CM, m.
+    pub max_radial_displacement_m: f64,
+    /// Largest tilt, rad.
+    pub max_tilt_rad: f64,
+    /// Largest axial displacement, m.
+    pub max_axial_displacement_m: f64,
+    /// Whether the rotor stayed within every limit.
+    pub within_limits: bool,
+    /// SHA-256 of the run's truth, lower-case hex.
+    pub digest: String,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub sim_s_per_wall_s: f64,
+}
+
+impl RunMetrics {
+    fn of(r: &RunOutcome) -> Self {
+        RunMetrics {
+            name: r.name.clone(),
+            ticks: r.ticks,
+            simulated_s: r.ticks as f64 * r.period_s,
+            max_radial_displacement_m: r.max_radial_displacement_m,
+            max_tilt_rad: r.max_tilt_rad,
+            max_axial_displacement_m: r.max_axial_displacement_m,
+            within_limits: r.within_limits,
+            digest: r.digest.clone(),
+            wall_s: r.wall_s,
+            sim_s_per_wall_s: r.realtime_factor(),
+        }
+    }
+}
+
+/// The plant's limits (`metrics.json` `limits`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Limits {
+    /// Radial, m.
+    pub radial_m: f64,
+    /// Tilt, rad.
+    pub tilt_rad: f64,
+    /// Axial, m.
+    pub axial_m: f64,
+}
+
+/// Step-response figures of a step scenario's first run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepMetrics {
+    /// Step size, m or rad.
+    pub step_size: f64,
+    /// Peak beyond the final reference, % of the step.
+    pub overshoot_pct: f64,
+    /// 10 %→90 % rise time, s (`null` if 90 % is never reached).
+    pub rise_time_s: Option<f64>,
+    /// 2 % settling time, s (`null` if it does not settle).
+    pub settling_time_s: Option<f64>,
+}
+
+/// Losses of the pseudo-inverse against the basic allocation, tick by tick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AllocationMetrics {
+    /// Mean Σ ΔI² of the pseudo-inverse, W/Ω.
+    pub loss_pinv_mean_w_per_ohm: f64,
+    /// Mean Σ ΔI² of the basic solution, W/Ω.
+    pub loss_basic_mean_w_per_ohm: f64,
+    /// The pseudo-inverse's loss is lower at every compared tick (ties at zero
+    /// demand aside).
+    pub pinv_lower_every_sample: bool,
+    /// Ticks where both losses are exactly zero.
+    pub zero_demand_samples: usize,
+    /// Ticks where the pseudo-inverse's loss is lower.
+    pub pinv_lower_samples: usize,
+    /// Ticks compared.
+    pub compared_samples: usize,
+    /// Largest ratio of the two losses.
+    pub max_loss_ratio_pinv_over_basic: f64,
+}
+
+/// What the scenario's `[analysis]` adds to its metrics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum AnalysisMetrics {
+    /// `step`.
+    Step(StepMetrics),
+    /// `cross-axis`: per pair, `cross_axis_peak_off_<label>_rad`,
+    /// `cross_axis_peak_on_<label>_rad` and `cross_axis_ratio_<label>`.
+    CrossAxis(BTreeMap<String, f64>),
+    /// `allocation`.
+    Allocation(AllocationMetrics),
+}
+
+/// A scenario's metrics (`metrics.json`, `maglev simulate --json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScenarioMetrics {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The seed of every random source.
+    pub seed: u64,
+    /// The scenario's duration, s.
+    pub duration_s: f64,
+    /// Control rate, Hz.
+    pub control_rate_hz: f64,
+    /// RK4 rate, Hz.
+    pub internal_rate_hz: f64,
+    /// The plant's limits.
+    pub limits: Limits,
+    /// Largest radial displacement over every run, m.
+    pub max_radial_displacement_m: f64,
+    /// Largest tilt over every run, rad.
+    pub max_tilt_rad: f64,
+    /// Largest axial displacement over every run, m.
+    pub max_axial_displacement_m: f64,
+    /// Every run stayed within the limits.
+    pub within_limits: bool,
+    /// The analysis' figures (none for `limits`).
+    #[serde(flatten)]
+    pub analysis: Option<AnalysisMetrics>,
+    /// Wall time of every run, s.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second over every run.
+    pub sim_s_per_wall_s: f64,
+    /// Each run.
+    pub runs: Vec<RunMetrics>,
 }
 
 /// Index of `name` in `runs`.
@@ -80,118 +201,102 @@ fn find<'a>(runs: &'a [RunOutcome], name: &str) -> Option<&'a RunOutcome> {
     runs.iter().find(|r| r.name == name)
 }
 
-/// The metrics document of a scenario's runs (the `--json` output).
-pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> Value {
-    let mut m = Map::new();
-    m.insert("scenario".into(), json!(s.name));
-    m.insert("seed".into(), json!(seed));
-    m.insert("duration_s".into(), json!(s.duration_s));
+/// The metrics of a scenario's runs.
+pub fn scenario_metrics(s: &Scenario, seed: u64, runs: &[RunOutcome]) -> ScenarioMetrics {
     let first = &s.runs[0].plant;
-    m.insert("control_rate_hz".into(), json!(first.control_rate_hz));
-    m.insert("internal_rate_hz".into(), json!(first.internal_rate_hz()));
-    m.insert(
-        "limits".into(),
-        json!({"radial_m": first.radial_limit_m, "tilt_rad": first.tilt_limit_rad,
-               "axial_m": first.axial_limit_m}),
-    );
-    let max_r = runs
-        .iter()
-        .map(|r| r.max_radial_displacement_m)
-        .fold(0.0, f64::max);
-    let max_t = runs.iter().map(|r| r.max_tilt_rad).fold(0.0, f64::max);
-    m.insert("max_radial_displacement_m".into(), json!(max_r));
-    m.insert("max_tilt_rad".into(), json!(max_t));
-    let max_z = runs
-        .iter()
-        .map(|r| r.max_axial_displacement_m)
-        .fold(0.0, f64::max);
-    m.insert("max_axial_displacement_m".into(), json!(max_z));
-    m.insert(
-        "within_limits".into(),
-        json!(runs.iter().all(|r| r.within_limits)),
-    );
+    let max = |f: fn(&RunOutcome) -> f64| runs.iter().map(f).fold(0.0, f64::max);
+    let wall: f64 = runs.iter().map(|r| r.wall_s).sum();
+    let sim: f64 = runs.iter().map(|r| r.ticks as f64 * r.period_s).sum();
+    ScenarioMetrics {
+        scenario: s.name.clone(),
+        seed,
+        duration_s: s.duration_s,
+        control_rate_hz: first.control_rate_hz,
+        internal_rate_hz: first.internal_rate_hz(),
+        limits: Limits {
+            radial_m: first.radial_limit_m,
+            tilt_rad: first.tilt_limit_rad,
+            axial_m: first.axial_limit_m,
+        },
+        max_radial_displacement_m: max(|r| r.max_radial_displacement_m),
+        max_tilt_rad: max(|r| r.max_tilt_rad),
+        max_axial_displacement_m: max(|r| r.max_axial_displacement_m),
+        within_limits: runs.iter().all(|r| r.within_limits),
+        analysis: analysis(s, runs),
+        wall_s: wall,
+        sim_s_per_wall_s: sim / wall.max(1e-12),
+        runs: runs.iter().map(RunMetrics::of).collect(),
+    }
+}
+
+/// The `[analysis]` figures of `runs`.
+fn analysis(s: &Scenario, runs: &[RunOutcome]) -> Option<AnalysisMetrics> {
     match &s.analysis {
-        Analysis::Limits => {}
-        Analysis::Step { axis } => {
-            let idx = axis.index();
-            let mut per_run = Vec::new();
-            for (spec, r) in s.runs.iter().zip(runs) {
-                let reference = &spec.controller.reference;
-                let Some(step) = reference.steps.iter().find(|st| st.axis == *axis) else {
-                    continue;
-                };
-                let from = reference.at(step.at_s - 1e-12)[idx];
-                let to = reference.at(f64::INFINITY)[idx];
-                let series: Vec<f64> = r.pose.iter().map(|p| p[idx]).collect();
-                let f = step_figures(&series, r.period_s, step.at_s, from, to);
-                per_run.push((r.name.clone(), f));
-            }
-            if let Some((_, f)) = per_run.first() {
-                m.insert("step_size".into(), json!(f.step));
-                m.insert("overshoot_pct".into(), json!(f.overshoot_pct));
-                m.insert("rise_time_s".into(), json!(f.rise_time_s));
-                m.insert("settling_time_s".into(), json!(f.settling_time_s));
-            }
-        }
+        Analysis::Limits => None,
+        Analysis::Step { axis } => step(s, runs, *axis).map(AnalysisMetrics::Step),
         Analysis::CrossAxis { axis, pairs } => {
             let idx = axis.index();
             let peak = |r: &RunOutcome| r.pose.iter().map(|p| p[idx].abs()).fold(0.0, f64::max);
+            let mut m = BTreeMap::new();
             for p in pairs {
                 if let (Some(off), Some(on)) = (find(runs, &p.off), find(runs, &p.on)) {
                     let (a, b) = (peak(off), peak(on));
-                    m.insert(format!("cross_axis_peak_off_{}_rad", p.label), json!(a));
-                    m.insert(format!("cross_axis_peak_on_{}_rad", p.label), json!(b));
-                    m.insert(
-                        format!("cross_axis_ratio_{}", p.label),
-                        json!(if b > 0.0 { a / b } else { f64::INFINITY }),
-                    );
+                    m.insert(format!("cross_axis_peak_off_{}_rad", p.label), a);
+                    m.insert(format!("cross_axis_peak_on_{}_rad", p.label), b);
+                    let ratio = if b > 0.0 { a / b } else { f64::INFINITY };
+                    m.insert(format!("cross_axis_ratio_{}", p.label), ratio);
                 }
             }
+            Some(AnalysisMetrics::CrossAxis(m))
         }
-        Analysis::Allocation { pinv, basic } => {
-            if let (Some(p), Some(b)) = (find(runs, pinv), find(runs, basic)) {
-                let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-                let n = p.loss.len().min(b.loss.len());
-                // Where the lateral demand is exactly zero (the first tick of a centred
-                // start) both losses are 0: no method can be lower; count those apart.
-                let both_zero = p.loss[..n]
-                    .iter()
-                    .zip(&b.loss[..n])
-                    .filter(|(x, y)| **x == 0.0 && **y == 0.0)
-                    .count();
-                let lower = p.loss[..n]
-                    .iter()
-                    .zip(&b.loss[..n])
-                    .filter(|(x, y)| x < y)
-                    .count();
-                let max_ratio = p.loss[..n]
-                    .iter()
-                    .zip(&b.loss[..n])
-                    .filter(|(_, y)| **y > 0.0)
-                    .map(|(x, y)| x / y)
-                    .fold(0.0, f64::max);
-                m.insert("loss_pinv_mean_w_per_ohm".into(), json!(mean(&p.loss)));
-                m.insert("loss_basic_mean_w_per_ohm".into(), json!(mean(&b.loss)));
-                m.insert(
-                    "pinv_lower_every_sample".into(),
-                    json!(n > both_zero && lower + both_zero == n),
-                );
-                m.insert("zero_demand_samples".into(), json!(both_zero));
-                m.insert("pinv_lower_samples".into(), json!(lower));
-                m.insert("compared_samples".into(), json!(n));
-                m.insert("max_loss_ratio_pinv_over_basic".into(), json!(max_ratio));
-            }
-        }
+        Analysis::Allocation { pinv, basic } => match (find(runs, pinv), find(runs, basic)) {
+            (Some(p), Some(b)) => Some(AnalysisMetrics::Allocation(allocation(p, b))),
+            _ => None,
+        },
     }
-    let wall: f64 = runs.iter().map(|r| r.wall_s).sum();
-    let sim: f64 = runs.iter().map(|r| r.ticks as f64 * r.period_s).sum();
-    m.insert("wall_s".into(), json!(wall));
-    m.insert("sim_s_per_wall_s".into(), json!(sim / wall.max(1e-12)));
-    m.insert(
-        "runs".into(),
-        Value::Array(runs.iter().map(run_json).collect()),
-    );
-    Value::Object(m)
+}
+
+/// The step figures of the first run that steps `axis`.
+fn step(s: &Scenario, runs: &[RunOutcome], axis: Axis) -> Option<StepMetrics> {
+    let idx = axis.index();
+    s.runs.iter().zip(runs).find_map(|(spec, r)| {
+        let reference = &spec.controller.reference;
+        let step = reference.steps.iter().find(|st| st.axis == axis)?;
+        let from = reference.at(step.at_s - 1e-12)[idx];
+        let to = reference.at(f64::INFINITY)[idx];
+        let series: Vec<f64> = r.pose.iter().map(|p| p[idx]).collect();
+        let f = step_figures(&series, r.period_s, step.at_s, from, to);
+        Some(StepMetrics {
+            step_size: f.step,
+            overshoot_pct: f.overshoot_pct,
+            rise_time_s: f.rise_time_s,
+            settling_time_s: f.settling_time_s,
+        })
+    })
+}
+
+/// The pseudo-inverse's losses `p` against the basic solution's `b`.
+fn allocation(p: &RunOutcome, b: &RunOutcome) -> AllocationMetrics {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let n = p.loss.len().min(b.loss.len());
+    let pairs = || p.loss[..n].iter().zip(&b.loss[..n]);
+    // Where the lateral demand is exactly zero (the first tick of a centred start)
+    // both losses are 0: no method can be lower; count those apart.
+    let both_zero = pairs().filter(|(x, y)| **x == 0.0 && **y == 0.0).count();
+    let lower = pairs().filter(|(x, y)| x < y).count();
+    let max_ratio = pairs()
+        .filter(|(_, y)| **y > 0.0)
+        .map(|(x, y)| x / y)
+        .fold(0.0, f64::max);
+    AllocationMetrics {
+        loss_pinv_mean_w_per_ohm: mean(&p.loss),
+        loss_basic_mean_w_per_ohm: mean(&b.loss),
+        pinv_lower_every_sample: n > both_zero && lower + both_zero == n,
+        zero_demand_samples: both_zero,
+        pinv_lower_samples: lower,
+        compared_samples: n,
+        max_loss_ratio_pinv_over_basic: max_ratio,
+    }
 }
 
 #[cfg(test)]

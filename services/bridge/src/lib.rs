@@ -560,15 +560,18 @@ pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
     }
     if let Some(p) = &opts.stats {
         let u = maglev_runtime::telemetry::rusage();
-        let j = serde_json::json!({
-            "routes": counts
+        let j = maglev_runtime::stats::BridgeStats {
+            routes: counts
                 .iter()
-                .map(|(w, c)| serde_json::json!({"route": w, "counts": c}))
-                .collect::<Vec<_>>(),
-            "cpu_s": (u.user_ns + u.sys_ns) as f64 * 1e-9,
-            "wall_s": maglev_runtime::now_ns().saturating_sub(started_ns) as f64 * 1e-9,
-            "max_rss_kib": u.max_rss_kib,
-        });
+                .map(|(w, c)| maglev_runtime::stats::RouteReport {
+                    route: w.clone(),
+                    counts: *c,
+                })
+                .collect(),
+            cpu_s: (u.user_ns + u.sys_ns) as f64 * 1e-9,
+            wall_s: maglev_runtime::now_ns().saturating_sub(started_ns) as f64 * 1e-9,
+            max_rss_kib: u.max_rss_kib,
+        };
         std::fs::write(p, serde_json::to_string_pretty(&j)? + "\n")
             .with_context(|| format!("writing {}", p.display()))?;
     }

@@ -7,7 +7,6 @@ use anyhow::{Context, Result};
 use crossbeam::queue::ArrayQueue;
 use maglev_runtime::ipc;
 use maglev_types::{CONTRACT_VERSION, Described, Stream};
-use serde::Serialize;
 use zenoh::Wait as _;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -70,22 +69,8 @@ pub fn tag_rest<'a>(attachment: &'a [u8], tag: &str) -> Option<&'a [u8]> {
     (rest.is_empty() || rest.starts_with(b";")).then_some(rest)
 }
 
-/// What one route did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct Counts {
-    /// Samples forwarded.
-    pub forwarded: u64,
-    /// Samples skipped by the decimation.
-    pub decimated: u64,
-    /// Samples dropped: another type, size or contract (or no attachment).
-    pub wrong_type: u64,
-    /// Samples dropped: the bytes did not decode as the type.
-    pub undecodable: u64,
-    /// Samples dropped: from a controller that is not the bound one.
-    pub foreign: u64,
-    /// Samples the sending side refused.
-    pub send_failures: u64,
-}
+/// What one route did (the record `bridge-*.json` holds).
+pub use maglev_runtime::stats::RouteCounts as Counts;
 
 /// What the bridge's loop drives: one or more routes.
 pub trait Forward {

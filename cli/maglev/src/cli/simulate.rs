@@ -6,11 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use serde_json::Value;
 
 use maglev_report::output::write_outputs;
 use maglev_sim::closed_loop::run_closed_loop;
-use maglev_sim::metrics::scenario_metrics;
+use maglev_sim::metrics::{AnalysisMetrics, ScenarioMetrics, scenario_metrics};
+use maglev_sim::scenario::mb::{MbAnalysisMetrics, MbMetrics};
 use maglev_sim::scenario::{Scenario, builtin_names, scenario_dir};
 
 /// `maglev simulate …`
@@ -88,6 +88,7 @@ pub fn run(args: &SimulateArgs, out: &mut dyn Write) -> Result<u8> {
 fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write) -> Result<u8> {
     use maglev_report::plot::{Line, Panel};
     use maglev_sim::scenario::mb::{MbAnalysis, MbScenario};
+
     let s = MbScenario::load(path)?;
     if args.trace_every != 0 {
         bail!(
@@ -101,7 +102,6 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
     let o = maglev_sim::scenario::mb::run(&s, seed, args.duration)
         .with_context(|| format!("scenario {}", s.name))?;
     let mut metrics = o.metrics.clone();
-    metrics["digest"] = serde_json::json!(o.digest);
     let passive_impulse =
         matches!(s.analysis, MbAnalysis::Impulse { controller: false }) && !s.plant.damper.enabled;
     if let Some(dir) = &args.out {
@@ -145,11 +145,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
             // amplitude: ζ against the first peak over two decades of impulse.
             let impulses = [3e-5, 1e-4, 3e-4, 1e-3, 2e-3];
             let pts = maglev_plant::mb_motor::analysis::damping_vs_impulse(&s.plant, &impulses)?;
-            metrics["damping_vs_impulse"] = serde_json::json!(pts
-                .iter()
-                .map(|p| serde_json::json!({"impulse_n_s": p.impulse_n_s, "first_peak_m": p.first_peak_m,
-                    "natural_frequency_hz": p.natural_frequency_hz, "damping_ratio": p.damping_ratio}))
-                .collect::<Vec<_>>());
+            metrics.damping_vs_impulse = Some(pts.clone());
             let png = dir.join("damping-vs-amplitude.png");
             maglev_report::plot::xy_plot(
                 &png,
@@ -182,15 +178,65 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
         writeln!(out, "{}", serde_json::to_string_pretty(&metrics)?)?;
     } else {
         writeln!(out, "scenario {} (mb-motor): {}", s.name, s.description)?;
-        if let Some(m) = metrics.as_object() {
-            for (k, v) in m {
-                if !v.is_array() && !v.is_object() {
-                    writeln!(out, "{k:<34} {v}")?;
-                }
-            }
-        }
+        print_mb_summary(&metrics, out)?;
     }
     Ok(0)
+}
+
+/// The console form of an MB scenario's metrics, one figure a line.
+fn print_mb_summary(m: &MbMetrics, out: &mut dyn Write) -> Result<()> {
+    let f = |v: f64| format!("{v:?}");
+    let mut lines: Vec<(&str, String)> = vec![
+        ("seed", m.seed.to_string()),
+        ("simulated_s", f(m.simulated_s)),
+        ("max_radial_displacement_m", f(m.max_radial_displacement_m)),
+        ("within_limits", m.within_limits.to_string()),
+    ];
+    match &m.analysis {
+        MbAnalysisMetrics::Impulse {
+            max_runout_m,
+            natural_frequency_hz,
+            damping_ratio,
+            controller,
+            magnetic_damper,
+            impulse_n_s,
+            seed_natural_frequency_hz,
+            seed_damping_ratio,
+        } => lines.extend([
+            ("max_runout_m", f(*max_runout_m)),
+            ("natural_frequency_hz", f(*natural_frequency_hz)),
+            ("damping_ratio", f(*damping_ratio)),
+            ("controller", (*controller).to_string()),
+            ("magnetic_damper", magnetic_damper.to_string()),
+            ("impulse_n_s", f(*impulse_n_s)),
+            ("seed_natural_frequency_hz", f(*seed_natural_frequency_hz)),
+            ("seed_damping_ratio", f(*seed_damping_ratio)),
+        ]),
+        MbAnalysisMetrics::Runup {
+            critical_speed_rpm,
+            peak_runout_m,
+            max_runout_m,
+            max_runout_run_m,
+            ramp_rpm_per_s,
+            rated_rpm,
+            seed_critical_speed_rpm,
+            seed_max_runout_m,
+        } => lines.extend([
+            ("critical_speed_rpm", f(*critical_speed_rpm)),
+            ("peak_runout_m", f(*peak_runout_m)),
+            ("max_runout_m", f(*max_runout_m)),
+            ("max_runout_run_m", f(*max_runout_run_m)),
+            ("ramp_rpm_per_s", f(*ramp_rpm_per_s)),
+            ("rated_rpm", f(*rated_rpm)),
+            ("seed_critical_speed_rpm", f(*seed_critical_speed_rpm)),
+            ("seed_max_runout_m", f(*seed_max_runout_m)),
+        ]),
+    }
+    lines.push(("digest", m.digest.clone()));
+    for (k, v) in &lines {
+        writeln!(out, "{k:<34} {v}")?;
+    }
+    Ok(())
 }
 
 /// `maglev scenarios`: each built-in scenario with its machine and description.
@@ -213,45 +259,96 @@ pub fn scenarios(out: &mut dyn Write) -> Result<u8> {
     Ok(0)
 }
 
-fn print_summary(m: &Value, out: &mut dyn Write) -> Result<()> {
-    let Some(obj) = m.as_object() else {
-        return Ok(());
-    };
-    for (k, v) in obj {
-        match v {
-            Value::Array(runs) => {
-                writeln!(out, "runs:")?;
-                writeln!(
-                    out,
-                    "  {:<14}{:>12}{:>14}{:>14}{:>8}{:>12}  digest",
-                    "name", "sim [s]", "max r [m]", "max tilt", "ok", "× realtime"
-                )?;
-                for r in runs {
-                    writeln!(
-                        out,
-                        "  {:<14}{:>12.3}{:>14.4e}{:>14.4e}{:>8}{:>12.1}  {}",
-                        r["name"].as_str().unwrap_or("?"),
-                        r["simulated_s"].as_f64().unwrap_or(f64::NAN),
-                        r["max_radial_displacement_m"].as_f64().unwrap_or(f64::NAN),
-                        r["max_tilt_rad"].as_f64().unwrap_or(f64::NAN),
-                        r["within_limits"].as_bool().unwrap_or(false),
-                        r["sim_s_per_wall_s"].as_f64().unwrap_or(f64::NAN),
-                        r["digest"]
-                            .as_str()
-                            .map_or("", |d| d.get(..16).unwrap_or(d)),
-                    )?;
-                }
-            }
-            Value::Number(n) => {
-                let f = n.as_f64().unwrap_or(f64::NAN);
-                if n.is_u64() {
-                    writeln!(out, "{k:<34} {n}")?;
-                } else {
-                    writeln!(out, "{k:<34} {f:.6e}")?;
-                }
-            }
-            other => writeln!(out, "{k:<34} {other}")?,
+/// The console form of a scenario's metrics: one figure a line, then the runs.
+fn print_summary(m: &ScenarioMetrics, out: &mut dyn Write) -> Result<()> {
+    let num = |v: f64| format!("{v:.6e}");
+    let opt = |v: Option<f64>| v.map_or("none".to_string(), num);
+    let mut lines: Vec<(String, String)> = vec![
+        ("scenario".into(), m.scenario.clone()),
+        ("seed".into(), m.seed.to_string()),
+        ("duration_s".into(), num(m.duration_s)),
+        ("control_rate_hz".into(), num(m.control_rate_hz)),
+        ("internal_rate_hz".into(), num(m.internal_rate_hz)),
+        (
+            "limits".into(),
+            format!(
+                "radial {} m, tilt {} rad, axial {} m",
+                m.limits.radial_m, m.limits.tilt_rad, m.limits.axial_m
+            ),
+        ),
+        (
+            "max_radial_displacement_m".into(),
+            num(m.max_radial_displacement_m),
+        ),
+        ("max_tilt_rad".into(), num(m.max_tilt_rad)),
+        (
+            "max_axial_displacement_m".into(),
+            num(m.max_axial_displacement_m),
+        ),
+        ("within_limits".into(), m.within_limits.to_string()),
+    ];
+    match &m.analysis {
+        None => {}
+        Some(AnalysisMetrics::Step(s)) => lines.extend([
+            ("step_size".into(), num(s.step_size)),
+            ("overshoot_pct".into(), num(s.overshoot_pct)),
+            ("rise_time_s".into(), opt(s.rise_time_s)),
+            ("settling_time_s".into(), opt(s.settling_time_s)),
+        ]),
+        Some(AnalysisMetrics::CrossAxis(c)) => {
+            lines.extend(c.iter().map(|(k, v)| (k.clone(), num(*v))));
         }
+        Some(AnalysisMetrics::Allocation(a)) => lines.extend([
+            (
+                "loss_pinv_mean_w_per_ohm".into(),
+                num(a.loss_pinv_mean_w_per_ohm),
+            ),
+            (
+                "loss_basic_mean_w_per_ohm".into(),
+                num(a.loss_basic_mean_w_per_ohm),
+            ),
+            (
+                "pinv_lower_every_sample".into(),
+                a.pinv_lower_every_sample.to_string(),
+            ),
+            (
+                "zero_demand_samples".into(),
+                a.zero_demand_samples.to_string(),
+            ),
+            (
+                "pinv_lower_samples".into(),
+                a.pinv_lower_samples.to_string(),
+            ),
+            ("compared_samples".into(), a.compared_samples.to_string()),
+            (
+                "max_loss_ratio_pinv_over_basic".into(),
+                num(a.max_loss_ratio_pinv_over_basic),
+            ),
+        ]),
+    }
+    lines.push(("wall_s".into(), num(m.wall_s)));
+    lines.push(("sim_s_per_wall_s".into(), num(m.sim_s_per_wall_s)));
+    for (k, v) in &lines {
+        writeln!(out, "{k:<34} {v}")?;
+    }
+    writeln!(out, "runs:")?;
+    writeln!(
+        out,
+        "  {:<14}{:>12}{:>14}{:>14}{:>8}{:>12}  digest",
+        "name", "sim [s]", "max r [m]", "max tilt", "ok", "× realtime"
+    )?;
+    for r in &m.runs {
+        writeln!(
+            out,
+            "  {:<14}{:>12.3}{:>14.4e}{:>14.4e}{:>8}{:>12.1}  {}",
+            r.name,
+            r.simulated_s,
+            r.max_radial_displacement_m,
+            r.max_tilt_rad,
+            r.within_limits,
+            r.sim_s_per_wall_s,
+            r.digest.get(..16).unwrap_or(&r.digest),
+        )?;
     }
     Ok(())
 }

@@ -213,7 +213,7 @@ pub fn impulse_test(
 }
 
 /// One point of [`damping_vs_impulse`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DampingPoint {
     /// The impulse, N·s.
     pub impulse_n_s: f64,

@@ -19,7 +19,7 @@ pub struct RunFolder {
     /// launcher.json.
     pub launcher: LauncherRecord,
     /// A plant-side bridge's counts (`bridge-plant.json`), if it ran.
-    pub bridge: Option<Value>,
+    pub bridge: Option<BridgeStats>,
 }
 
 impl RunFolder {
@@ -127,7 +127,7 @@ impl RunReport {
             mcap_truncated: m.truncated,
             exit: f.launcher.exit.clone(),
             launcher_events: m.events.get("launcher").cloned().unwrap_or_default(),
-            dead_nodes_cleaned: f.launcher.dead_nodes_cleaned.clone(),
+            dead_nodes_cleaned: f.launcher.dead_nodes_cleaned,
             ..RunReport::default()
         };
         r.source.recording = match (&f.mcap, &f.mcap_problem) {
@@ -337,7 +337,8 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
             routes: f
                 .bridge
                 .as_ref()
-                .map_or(Value::Null, |b| b["routes"].clone()),
+                .map(|b| b.routes.clone())
+                .unwrap_or_default(),
         });
     }
 }

@@ -21,12 +21,13 @@ use hdrhistogram::Histogram;
 use maglev_runtime::Percentiles;
 use maglev_runtime::config::Mode;
 use maglev_runtime::histlog::percentiles;
+use maglev_runtime::rt::Placement;
+use maglev_runtime::stats::{BridgeStats, RouteReport};
 use maglev_runtime::stats::{
     ControllerStats, LoggerStats, PlantFigures, PlantStats, ServiceStats, StreamLog,
 };
 use maglev_types::LoopStats;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 use crate::recording::McapSummary;
 use maglev_sim::run::ResolvedRun;
@@ -112,7 +113,7 @@ pub struct ControllerReport {
     /// Tick at which the plant lost it (its publisher or process disappeared).
     pub lost_at_tick: Option<u64>,
     /// How the launcher placed a `--controller-cmd` program.
-    pub placement: Value,
+    pub placement: Option<Placement>,
     /// Times the launcher restarted it (`[run] controller_restart`).
     pub restarts: u64,
     /// Times the plant bound a controller (1 + re-attachments after restarts).
@@ -125,6 +126,16 @@ pub struct ControllerReport {
     pub bridged: Option<BridgedController>,
 }
 
+/// Dead iceoryx2 nodes the launcher cleaned before and after the run (`None`:
+/// the clean-up did not finish within its time limit).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DeadNodesCleaned {
+    /// Before the services started.
+    pub before: Option<usize>,
+    /// After they stopped.
+    pub after: Option<usize>,
+}
+
 /// A controller bound through a bridge.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct BridgedController {
@@ -135,7 +146,7 @@ pub struct BridgedController {
     /// Where its statistics file and interval logs are: on its own host.
     pub files: String,
     /// The plant-side bridge's counts per route (`bridge-plant.json`).
-    pub routes: Value,
+    pub routes: Vec<RouteReport>,
 }
 
 /// Commands the plant did not apply as sent.
@@ -258,7 +269,7 @@ pub struct LauncherRecord {
     /// The plant bound a controller (seen on the events stream).
     pub controller_bound: bool,
     /// Placement of a `--controller-cmd` program.
-    pub controller_placement: Value,
+    pub controller_placement: Option<Placement>,
     /// Stopped by SIGINT/SIGTERM.
     pub interrupted: bool,
     /// Ended by its supervisor as planned (a soak's wall-time duration): the
@@ -267,7 +278,7 @@ pub struct LauncherRecord {
     /// Wall time of the launcher's run, s.
     pub wall_s: f64,
     /// Dead iceoryx2 nodes cleaned before and after.
-    pub dead_nodes_cleaned: Value,
+    pub dead_nodes_cleaned: DeadNodesCleaned,
     /// Controller restarts: (exit of the process that ended, new pid).
     pub restarts: Vec<RestartRecord>,
     /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
@@ -371,7 +382,7 @@ pub struct RunReport {
     /// Events the launcher published (controller restarts), by kind.
     pub launcher_events: BTreeMap<String, u64>,
     /// Dead iceoryx2 nodes cleaned.
-    pub dead_nodes_cleaned: Value,
+    pub dead_nodes_cleaned: DeadNodesCleaned,
     /// The report could not be saved (a full disk?): it exists only on the console.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub write_error: Option<String>,

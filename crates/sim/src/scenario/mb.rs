@@ -35,7 +35,7 @@ use maglev_model::mb_motor::{MbMotorConfig, MbPlant};
 use maglev_types::MbMotorMachine;
 use maglev_types::mb::{MbDamperCommand, MbSensorFrame};
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde::Serialize;
 use toml::Table;
 
 use super::ScenarioError;
@@ -180,12 +180,80 @@ impl Controller<MbMotorMachine> for Passive {
 /// What one MB scenario run gave.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MbOutcome {
-    /// The metrics (the JSON of `maglev simulate --json`).
-    pub metrics: Value,
+    /// The metrics (`maglev simulate --json`, `metrics.json`).
+    pub metrics: MbMetrics,
     /// `(t s, x m)` of the response (impulse) or `(rpm, run-out m)` (run-up).
     pub trace: Vec<(f64, f64)>,
+}
+
+/// An MB motor scenario's metrics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MbMetrics {
+    /// The scenario's name.
+    pub scenario: String,
+    /// `mb-motor`.
+    pub machine: &'static str,
+    /// The seed of every random source.
+    pub seed: u64,
+    /// Simulated time, s.
+    pub simulated_s: f64,
+    /// Largest radial displacement of the CM, m.
+    pub max_radial_displacement_m: f64,
+    /// Whether the rotor stayed within every limit.
+    pub within_limits: bool,
+    /// The analysis' figures.
+    #[serde(flatten)]
+    pub analysis: MbAnalysisMetrics,
     /// The trajectory digest (SHA-256 of every truth sample's canonical bytes).
     pub digest: String,
+    /// Passive impulse scenarios with `--out`: the damping ratio against the
+    /// impulse (the pivot's friction makes it depend on the amplitude).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping_vs_impulse: Option<Vec<maglev_model::mb_motor::DampingPoint>>,
+}
+
+/// What an MB scenario's analysis measured.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum MbAnalysisMetrics {
+    /// The impulse method.
+    Impulse {
+        /// Largest run-out, m.
+        max_runout_m: f64,
+        /// Undamped natural frequency by log decrement, Hz.
+        natural_frequency_hz: f64,
+        /// Damping ratio by log decrement, 1.
+        damping_ratio: f64,
+        /// `velocity feedback` or `none`.
+        controller: &'static str,
+        /// Whether the magnetic damper is fitted.
+        magnetic_damper: bool,
+        /// The impulse, N·s.
+        impulse_n_s: f64,
+        /// The seed document's natural frequency, Hz.
+        seed_natural_frequency_hz: f64,
+        /// The seed document's damping ratio (with or without the damper), 1.
+        seed_damping_ratio: f64,
+    },
+    /// The run-up through the critical speed.
+    Runup {
+        /// Speed at the largest run-out, rpm.
+        critical_speed_rpm: f64,
+        /// Largest run-out, m.
+        peak_runout_m: f64,
+        /// Largest run-out over the last stretch at rated speed, m.
+        max_runout_m: f64,
+        /// Largest run-out of the whole run (the plant's maximum), m.
+        max_runout_run_m: f64,
+        /// Speed ramp, rpm/s.
+        ramp_rpm_per_s: f64,
+        /// Rated speed, rpm.
+        rated_rpm: f64,
+        /// The seed document's critical speed, rpm.
+        seed_critical_speed_rpm: f64,
+        /// The seed document's run-out target, m.
+        seed_max_runout_m: f64,
+    },
 }
 
 /// Runs the scenario in one process with `seed` for `duration_s` (default: the
@@ -244,49 +312,53 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     }
     let limits = MbPlant::limits_of(&s.plant);
     let stable = maglev_model::stable(&limits, &maxima, non_finite, plant.contact().contacts);
-    let mut m = json!({
-        "scenario": s.name,
-        "machine": "mb-motor",
-        "seed": seed,
-        "simulated_s": ticks as f64 * dt,
-        "max_runout_m": maxima.values[0],
-        "max_radial_displacement_m": maxima.values[1],
-        "within_limits": stable,
-    });
-    match s.analysis {
+    let analysis = match s.analysis {
         MbAnalysis::Impulse { controller } => {
             let (f, z) = log_decrement(&after, dt).unwrap_or((f64::NAN, f64::NAN));
-            m["natural_frequency_hz"] = json!(f);
-            m["damping_ratio"] = json!(z);
-            m["controller"] = json!(if controller {
-                "velocity feedback"
-            } else {
-                "none"
-            });
-            m["magnetic_damper"] = json!(s.plant.damper.enabled);
-            m["impulse_n_s"] = json!(s.plant.impulse.impulse_n_s);
-            m["seed_natural_frequency_hz"] = json!(22.0);
-            m["seed_damping_ratio"] = json!(if s.plant.damper.enabled {
-                0.1401
-            } else {
-                0.0655
-            });
+            MbAnalysisMetrics::Impulse {
+                max_runout_m: maxima.values[0],
+                natural_frequency_hz: f,
+                damping_ratio: z,
+                controller: if controller {
+                    "velocity feedback"
+                } else {
+                    "none"
+                },
+                magnetic_damper: s.plant.damper.enabled,
+                impulse_n_s: s.plant.impulse.impulse_n_s,
+                seed_natural_frequency_hz: 22.0,
+                seed_damping_ratio: if s.plant.damper.enabled {
+                    0.1401
+                } else {
+                    0.0655
+                },
+            }
         }
-        MbAnalysis::Runup => {
-            m["critical_speed_rpm"] = json!(crit);
-            m["peak_runout_m"] = json!(peak);
-            m["max_runout_m"] = json!(at_speed);
-            m["max_runout_run_m"] = json!(maxima.values[0]);
-            m["ramp_rpm_per_s"] = json!(s.plant.drive.ramp_rpm_per_s);
-            m["rated_rpm"] = json!(s.plant.drive.speed_rpm);
-            m["seed_critical_speed_rpm"] = json!(1305.0);
-            m["seed_max_runout_m"] = json!(7.5e-5);
-        }
-    }
+        MbAnalysis::Runup => MbAnalysisMetrics::Runup {
+            critical_speed_rpm: crit,
+            peak_runout_m: peak,
+            max_runout_m: at_speed,
+            max_runout_run_m: maxima.values[0],
+            ramp_rpm_per_s: s.plant.drive.ramp_rpm_per_s,
+            rated_rpm: s.plant.drive.speed_rpm,
+            seed_critical_speed_rpm: 1305.0,
+            seed_max_runout_m: 7.5e-5,
+        },
+    };
+    let metrics = MbMetrics {
+        scenario: s.name.clone(),
+        machine: "mb-motor",
+        seed,
+        simulated_s: ticks as f64 * dt,
+        max_radial_displacement_m: maxima.values[1],
+        within_limits: stable,
+        analysis,
+        digest: crate::closed_loop::hex(&sha2::Digest::finalize(hasher)),
+        damping_vs_impulse: None,
+    };
     let step = (trace.len() / 10_000).max(1);
     Ok(MbOutcome {
-        metrics: m,
+        metrics,
         trace: trace.into_iter().step_by(step).collect(),
-        digest: crate::closed_loop::hex(&sha2::Digest::finalize(hasher)),
     })
 }

@@ -14,10 +14,10 @@ use anyhow::{Context, Result, bail};
 use maglev_controller::{Controller, PidController};
 use maglev_example_lqr::{LqrConfig, LqrController, LqrDesign, Pole};
 use maglev_sim::closed_loop::{RunOutcome, run_closed_loop_with};
-use maglev_sim::metrics::scenario_metrics;
+use maglev_sim::metrics::{AnalysisMetrics, ScenarioMetrics, StepMetrics, scenario_metrics};
 use maglev_sim::scenario::Scenario;
 use maglev_types::{ActuatorCommand, SensorFrame};
-use serde_json::{Value, json};
+use serde_json::json;
 
 /// The scenarios compared, in order.
 const SCENARIOS: [&str; 3] = ["step-position", "step-orientation", "dynamic-environment"];
@@ -125,7 +125,24 @@ impl Controller for Delayed {
 }
 
 /// The metrics of one controller on one scenario.
-fn measure(s: &Scenario, seed: u64, which: &str, args: &Args) -> Result<(Value, Vec<RunOutcome>)> {
+/// One controller's metrics on one scenario (`--json`).
+#[derive(serde::Serialize)]
+struct Measured {
+    /// `pid` or `lqr`.
+    controller: String,
+    /// Mean Σ ΔI² over every tick of every run, A².
+    mean_loss_a2: f64,
+    /// The scenario's metrics.
+    #[serde(flatten)]
+    metrics: ScenarioMetrics,
+}
+
+fn measure(
+    s: &Scenario,
+    seed: u64,
+    which: &str,
+    args: &Args,
+) -> Result<(Measured, Vec<RunOutcome>)> {
     let mut runs = Vec::new();
     for spec in &s.runs {
         let ticks = (spec.duration_s * spec.plant.control_rate_hz).round() as u64;
@@ -152,37 +169,41 @@ fn measure(s: &Scenario, seed: u64, which: &str, args: &Args) -> Result<(Value, 
             .with_context(|| format!("{} with the {which}", s.name))?;
         runs.push(r);
     }
-    let mut m = scenario_metrics(s, seed, &runs);
+    let metrics = scenario_metrics(s, seed, &runs);
     let loss: Vec<f64> = runs.iter().flat_map(|r| r.loss.iter().copied()).collect();
     let mean = loss.iter().sum::<f64>() / loss.len().max(1) as f64;
-    m["mean_loss_a2"] = json!(mean);
-    m["controller"] = json!(which);
+    let m = Measured {
+        controller: which.to_string(),
+        mean_loss_a2: mean,
+        metrics,
+    };
     Ok((m, runs))
 }
 
-fn fmt_opt(v: &Value, scale: f64, digits: usize) -> String {
-    match v.as_f64() {
+fn fmt_opt(v: Option<f64>, scale: f64, digits: usize) -> String {
+    match v {
         Some(x) => format!("{:.*}", digits, x * scale),
         None => "n/a".to_string(),
     }
 }
 
-fn row(scenario: &str, who: &str, m: &Value) -> String {
-    let step = m.get("overshoot_pct").is_some();
-    let dash = |s: String| if step { s } else { "–".to_string() };
+fn row(scenario: &str, who: &str, m: &Measured) -> String {
+    let step = match &m.metrics.analysis {
+        Some(AnalysisMetrics::Step(s)) => Some(s),
+        _ => None,
+    };
+    let dash = |f: fn(&StepMetrics) -> Option<f64>, scale: f64| {
+        step.map_or("–".to_string(), |s| fmt_opt(f(s), scale, 1))
+    };
     format!(
         "| {scenario} | {who} | {} | {} | {} | {} | {} | {} | {} |",
-        dash(fmt_opt(&m["overshoot_pct"], 1.0, 1)),
-        dash(fmt_opt(&m["rise_time_s"], 1e3, 1)),
-        dash(fmt_opt(&m["settling_time_s"], 1e3, 1)),
-        fmt_opt(&m["max_radial_displacement_m"], 1e3, 4),
-        fmt_opt(&m["max_tilt_rad"], 1e3, 4),
-        fmt_opt(&m["mean_loss_a2"], 1.0, 2),
-        if m["within_limits"].as_bool() == Some(true) {
-            "yes"
-        } else {
-            "NO"
-        },
+        dash(|s| Some(s.overshoot_pct), 1.0),
+        dash(|s| s.rise_time_s, 1e3),
+        dash(|s| s.settling_time_s, 1e3),
+        fmt_opt(Some(m.metrics.max_radial_displacement_m), 1e3, 4),
+        fmt_opt(Some(m.metrics.max_tilt_rad), 1e3, 4),
+        fmt_opt(Some(m.mean_loss_a2), 1.0, 2),
+        if m.metrics.within_limits { "yes" } else { "NO" },
     )
 }
 
