@@ -233,7 +233,16 @@ fn a_stopped_plant_is_not_a_dead_one() {
 fn a_killed_logger_loses_samples_counted_by_the_producers() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let live = Live::start("kill-logger", &["--duration", "60", "--mode", "lockstep"]);
-    std::thread::sleep(Duration::from_millis(300));
+    // Killed once its recording holds a chunk (1 MiB uncompressed, flushed every
+    // second): a logger killed before its first chunk leaves no readable message,
+    // and the report then rightly says the count is unknown.
+    let mcap = live.dir.join("run.mcap");
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while std::fs::metadata(&mcap).map_or(0, |m| m.len()) < 100_000
+        && std::time::Instant::now() < until
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
     Live::signal(live.pid("logger"), "KILL");
     let (code, stdout, dir, ns) = live.finish();
     assert_eq!(code, 2, "the logger failed: {stdout}");

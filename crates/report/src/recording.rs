@@ -32,8 +32,9 @@ pub struct McapSummary {
     pub last_plant_events: BTreeMap<String, Event>,
     /// A plant-side bridge's last `controller_bridged` event.
     pub last_bridged: Option<Event>,
-    /// Statistics and event messages that did not decode as this build's
-    /// `LoopStats` and `Event` (another encoding, or too short): counted, not used.
+    /// Truth, statistics and event messages that did not decode as this build's
+    /// types (another encoding, or too short): counted, not used. Each message is
+    /// decoded once, typed.
     pub undecodable: u64,
     /// Events per service and kind.
     pub events: BTreeMap<String, BTreeMap<String, u64>>,
@@ -89,31 +90,6 @@ impl McapSummary {
     }
 }
 
-/// One recorded message as JSON with the field tables' names: decoded from CDR
-/// (non-finite floats become null here; use [`maglev_types::cdr::field_bits`] for
-/// the bits), or parsed from the JSON of recordings made before contract 3.
-pub fn message_value(
-    machine: &maglev_types::MachineDesc,
-    encoding: &str,
-    topic: &str,
-    data: &[u8],
-) -> Result<Value> {
-    use maglev_types::desc::Described;
-    if encoding != "cdr" {
-        return Ok(serde_json::from_slice(data)?);
-    }
-    let desc = match topic {
-        maglev_logger::topics::SENSOR => machine.sensor,
-        maglev_logger::topics::COMMAND => machine.command,
-        maglev_logger::topics::TRUTH => machine.truth,
-        maglev_logger::topics::STATS => &maglev_types::LoopStats::DESC,
-        maglev_logger::topics::EVENTS => &maglev_types::Event::DESC,
-        other => anyhow::bail!("no payload is recorded on topic {other}"),
-    };
-    maglev_runtime::json::cdr_json(desc, data)
-        .with_context(|| format!("{topic}: a message too short for {}", desc.type_name))
-}
-
 /// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.
 pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSummary> {
     maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_model::registry::MachineModel>::Model>(path))
@@ -121,6 +97,7 @@ pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSum
 
 fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary> {
     use maglev_types::desc::Described as _;
+    use maglev_types::{Stamped as _, TruthWire as _};
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let mut s = McapSummary::default();
     let stream =
@@ -154,34 +131,25 @@ fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary>
         }
         match topic.as_str() {
             maglev_logger::topics::TRUTH => {
-                truth_seen += 1;
-                let v = message_value(
-                    &<M::Machine as maglev_types::Machine>::DESC,
-                    &msg.channel.message_encoding,
-                    &topic,
-                    &msg.data,
-                )?;
-                let p = &v["position_m"];
-                let th = &v["tilt_rad"];
-                let g = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
-                let pose = [g(&p[0]), g(&p[1]), g(&p[2]), g(&th[0]), g(&th[1])];
-                // NaN (a non-finite state) wins over any maximum; a sample of another
-                // layout (a recording of an earlier contract) counts as unknown.
-                let ex = maglev_model::model::Truth::<M>::read_cdr(&msg.data)
+                let Some(truth) = maglev_model::model::Truth::<M>::read_cdr(&msg.data)
                     .filter(|_| msg.channel.message_encoding == "cdr")
-                    .map_or([f64::NAN; maglev_types::MAX_EXCURSIONS], |t| {
-                        M::truth_excursions(&t)
-                    });
+                else {
+                    s.undecodable += 1;
+                    continue;
+                };
+                truth_seen += 1;
+                // NaN (a non-finite state) wins over any maximum.
                 let mut mx = maglev_model::Maxima {
                     values: s.truth_max,
                 };
-                mx.include(maglev_model::Maxima { values: ex });
+                mx.include(maglev_model::Maxima {
+                    values: M::truth_excursions(&truth),
+                });
                 s.truth_max = mx.values;
-                if let Some(t) = v["tick"].as_u64() {
-                    s.last_truth_tick = Some(s.last_truth_tick.map_or(t, |l: u64| l.max(t)));
-                }
+                let t = truth.tick();
+                s.last_truth_tick = Some(s.last_truth_tick.map_or(t, |l: u64| l.max(t)));
                 if truth_seen.is_multiple_of(truth_every) {
-                    pose_all.push((msg.log_time as f64 * 1e-9, pose));
+                    pose_all.push((msg.log_time as f64 * 1e-9, truth.pose()));
                     if pose_all.len() >= 2 * PLOT_POINTS {
                         // Halve the resolution: keep every other point from now on.
                         pose_all = pose_all.into_iter().step_by(2).collect();

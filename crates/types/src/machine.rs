@@ -74,6 +74,8 @@ pub trait TruthWire: Stamped {
     /// Makes the sample non-finite (the plant's NaN fault injection, for the tests
     /// of the verdict path).
     fn poison(&mut self);
+    /// The rotor's pose: CM position x, y, z (m) and tilt about x, y (rad).
+    fn pose(&self) -> [f64; 5];
 }
 
 /// One figure a machine's limits are judged on: the largest value over a run of
@@ -195,6 +197,11 @@ macro_rules! stamps {
             #[inline]
             fn poison(&mut self) {
                 self.position_m[0] = f64::NAN;
+            }
+            #[inline]
+            fn pose(&self) -> [f64; 5] {
+                let (p, t) = (self.position_m, self.tilt_rad);
+                [p[0], p[1], p[2], t[0], t[1]]
             }
         }
     };
