@@ -194,6 +194,24 @@ impl std::fmt::Debug for HistLogs {
 }
 
 impl HistLogs {
+    /// [`HistLogs::start`] for a fixed set of `N` histograms, returned as an array
+    /// in the order of `names`.
+    pub fn start_set<const N: usize>(
+        service: &str,
+        names: [&str; N],
+        dir: Option<&Path>,
+        start_ns: u64,
+    ) -> Result<(Self, [HistLog; N]), HistLogError> {
+        let (logs, hists) = Self::start(service, &names, dir, start_ns)?;
+        match <[HistLog; N]>::try_from(hists) {
+            Ok(set) => Ok((logs, set)),
+            Err(v) => Err(HistLogError::Writer(format!(
+                "{} histograms made for a set of {N}",
+                v.len()
+            ))),
+        }
+    }
+
     /// Creates logs `names` of `service`, writing into `dir` (`None`: keep nothing,
     /// only the in-memory totals). Starts the writer thread: call this *before*
     /// raising the calling thread to SCHED_FIFO, so the writer stays SCHED_OTHER.

@@ -49,6 +49,28 @@ impl<X: Serialize> ServiceStats<X> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
         std::fs::write(path, text + "\n")
     }
+
+    /// Writes the stats to `path` if the service was given one (`--stats`,
+    /// `MAGLEV_STATS`); returns them.
+    pub fn save(self, path: Option<&std::path::Path>) -> Result<Self, StatsWriteError> {
+        if let Some(p) = path {
+            self.write(p).map_err(|source| StatsWriteError {
+                path: p.to_path_buf(),
+                source,
+            })?;
+        }
+        Ok(self)
+    }
+}
+
+/// A service's statistics could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("writing {}", path.display())]
+pub struct StatsWriteError {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// The cause.
+    pub source: std::io::Error,
 }
 
 impl<X: DeserializeOwned> ServiceStats<X> {

@@ -413,15 +413,12 @@ where
     let term = Termination::install().context("installing signal handlers")?;
     ipc::quiet_iceoryx();
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
-    let (hist_logs, hists) = HistLogs::start(
+    let (hist_logs, [mut jitter, mut exec]) = HistLogs::start_set(
         "controller",
-        &["jitter", "exec"],
+        ["jitter", "exec"],
         opts.hist_dir.as_deref(),
         now_ns(),
     )?;
-    let [mut jitter, mut exec]: [HistLog; 2] = hists
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
     let grant = rt::apply("controller", &spec, run.require_rt)?;
 
@@ -559,17 +556,7 @@ where
         exec_ns: p[1],
         extra,
     };
-    write_stats(opts.stats.as_deref(), stats)
-}
-
-/// Writes `stats` to `path` (`--stats`), if given; returns them.
-fn write_stats(path: Option<&Path>, stats: ControllerStats) -> Result<ControllerStats> {
-    if let Some(p) = path {
-        stats
-            .write(p)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(stats)
+    Ok(stats.save(opts.stats.as_deref())?)
 }
 
 /// The control period of `[controller] rate_hz`, ns.

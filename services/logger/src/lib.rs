@@ -386,11 +386,8 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     let subs = streams.subscribe(&file.run.namespace)?;
     let mcap_path = opts.out.join("run.mcap");
     let rec = Recorder::create(&mcap_path, &file.logger, &file.run, &M::DESC)?;
-    let (hist_logs, hists) =
-        HistLogs::start("logger", &["jitter", "exec"], Some(&opts.out), now_ns())?;
-    let [jitter, exec]: [maglev_runtime::histlog::HistLog; 2] = hists
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
+    let (hist_logs, [jitter, exec]) =
+        HistLogs::start_set("logger", ["jitter", "exec"], Some(&opts.out), now_ns())?;
     let grant = rt::apply("logger", &file.rt.logger.spec, file.run.require_rt)?;
     let mut s = session::Session::new(&file, opts, rec, subs, [jitter, exec], &streams);
     s.started(&grant)?;
@@ -401,12 +398,7 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     );
     s.record_until_stopped(&term, &mut timer, &streams)?;
     let stats = s.finish(hist_logs, grant, timer.overruns())?;
-    if let Some(p) = &opts.stats {
-        stats
-            .write(p)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(stats)
+    Ok(stats.save(opts.stats.as_deref())?)
 }
 
 #[cfg(test)]

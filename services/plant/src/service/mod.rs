@@ -36,7 +36,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::histlog::HistLogs;
 use maglev_runtime::stats::PlantStats;
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{Termination, ipc, now_ns, rt};
@@ -158,15 +158,12 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     let (streams, ports) = connect::create_streams::<M>(&node, ns)?;
     let mut tel = Telemetry::with(&streams.stats, &streams.events, ns, service_id::PLANT)?;
     // The histogram writer thread must start before this thread turns SCHED_FIFO.
-    let (hist_logs, hists) = HistLogs::start(
+    let (hist_logs, hists) = HistLogs::start_set(
         "plant",
-        &["jitter", "exec", "latency", "response", "hop"],
+        ["jitter", "exec", "latency", "response", "hop"],
         opts.hist_dir.as_deref(),
         now_ns(),
     )?;
-    let hists: [HistLog; 5] = hists
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("histogram set of the wrong size"))?;
     let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
     let grant = rt::apply("plant", &spec, run.require_rt)?;
     tel.started(&grant);
@@ -193,12 +190,7 @@ pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     // holds its ports: the streams' owner removes them, so that nothing of the
     // namespace outlives the run.
     ipc::cleanup_dead_nodes_logged("plant");
-    if let Some(p) = &opts.stats {
-        stats
-            .write(p)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(stats)
+    Ok(stats.save(opts.stats.as_deref())?)
 }
 
 /// The run file of `opts` with the command line's overrides applied.
