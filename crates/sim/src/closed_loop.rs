@@ -7,10 +7,12 @@
 
 use std::time::Instant;
 
+use maglev_controller::BuiltinController;
 use maglev_controller::{
     Controller, ControllerConfig, ControllerError, ControllerInternals, PidController,
 };
 use maglev_model::model::{Command, Sensor, Truth};
+use maglev_model::registry::MachineModel;
 use maglev_model::{Kernel, ModelError, Plant, PlantConfig, PlantModel};
 use maglev_types::{CanonicalBuf, Described};
 use sha2::{Digest, Sha256};
@@ -162,7 +164,7 @@ pub fn default_kernel<M: PlantModel>() -> Kernel<M> {
 /// The lockstep trajectory digest computed on the fly, tick by tick, with no
 /// per-tick storage: what a soak compares the plant service's digest with. The
 /// machine's model and built-in controller, stepped by [`step_once`].
-pub struct DigestReference<R: crate::machines::MachineRun = maglev_types::Cone> {
+pub struct DigestReference<R: MachineModel + BuiltinController = maglev_types::Cone> {
     plant: R::Model,
     kernel: Kernel<R::Model>,
     controller: R::Builtin,
@@ -180,7 +182,7 @@ pub trait Digesting: Send {
     fn digest(&self) -> String;
 }
 
-impl<R: crate::machines::MachineRun> DigestReference<R> {
+impl<R: MachineModel + BuiltinController> DigestReference<R> {
     /// The built-in controller of `controller_cfg` on the plant of `plant_cfg`.
     pub fn new(
         plant_cfg: &<R::Model as PlantModel>::Config,
@@ -198,7 +200,7 @@ impl<R: crate::machines::MachineRun> DigestReference<R> {
     }
 }
 
-impl<R: crate::machines::MachineRun> Digesting for DigestReference<R>
+impl<R: MachineModel + BuiltinController> Digesting for DigestReference<R>
 where
     R::Model: Send,
 {

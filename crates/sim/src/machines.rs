@@ -18,6 +18,10 @@ use maglev_model::{PlantConfig, PlantModel};
 pub use maglev_types::with_machine;
 use maglev_types::{Cone, MbMotorMachine};
 use serde_json::Value;
+use std::path::Path;
+use toml::Table;
+
+use crate::scenario::{Scenario, ScenarioError};
 
 /// A machine as `maglev` runs it: its plant model and its built-in controller
 /// (the supertraits), and what the launcher and the report need of it.
@@ -30,6 +34,12 @@ pub trait MachineRun: MachineModel + BuiltinController + 'static {
     fn describe(cfg: &<Self::Model as PlantModel>::Config) -> String;
     /// The plant's control rate, Hz.
     fn control_rate_hz(cfg: &<Self::Model as PlantModel>::Config) -> f64;
+    /// `[plant]` and `[controller]` of one run of a scenario file of this machine
+    /// (`variant`: its name; default its first run), for `maglev run`.
+    fn scenario_tables(path: &Path, variant: Option<&str>)
+    -> Result<(Table, Table), ScenarioError>;
+    /// The one-line description of a scenario file of this machine.
+    fn scenario_description(path: &Path) -> Result<String, ScenarioError>;
 }
 
 /// The cone machine with the PID of the thesis.
@@ -53,6 +63,17 @@ impl MachineRun for Cone {
 
     fn control_rate_hz(p: &PlantConfig) -> f64 {
         p.control_rate_hz
+    }
+
+    fn scenario_tables(
+        path: &Path,
+        variant: Option<&str>,
+    ) -> Result<(Table, Table), ScenarioError> {
+        Scenario::variant_tables(path, variant)
+    }
+
+    fn scenario_description(path: &Path) -> Result<String, ScenarioError> {
+        Ok(Scenario::load(path)?.description)
     }
 }
 
@@ -93,6 +114,37 @@ impl MachineRun for MbMotorMachine {
     fn control_rate_hz(p: &maglev_model::mb_motor::MbMotorConfig) -> f64 {
         p.control_rate_hz
     }
+
+    fn scenario_tables(
+        path: &Path,
+        variant: Option<&str>,
+    ) -> Result<(Table, Table), ScenarioError> {
+        crate::scenario::mb::variant_tables(path, variant)
+    }
+
+    fn scenario_description(path: &Path) -> Result<String, ScenarioError> {
+        Ok(crate::scenario::mb::MbScenario::load(path)?.description)
+    }
+}
+
+/// The machine, `[plant]` and `[controller]` tables of one run of a scenario of
+/// any machine (`variant`: its name; default the first run), for `maglev run`:
+/// the launcher parses and checks them as the machine's types.
+pub fn scenario_tables(
+    name_or_path: &str,
+    variant: Option<&str>,
+) -> Result<(maglev_types::MachineKind, Table, Table), ScenarioError> {
+    let path = crate::scenario::scenario_path(name_or_path)?;
+    let machine = crate::scenario::scenario_machine(&path)?;
+    let (plant, controller) =
+        crate::with_run!(machine, R => <R as MachineRun>::scenario_tables(&path, variant)?);
+    Ok((machine, plant, controller))
+}
+
+/// The one-line description of the scenario file at `path`, of any machine.
+pub fn scenario_description(path: &Path) -> Result<String, ScenarioError> {
+    let machine = crate::scenario::scenario_machine(path)?;
+    crate::with_run!(machine, R => <R as MachineRun>::scenario_description(path))
 }
 
 /// Runs `$body` with `$R` the [`MachineRun`] type (the wire type) of the

@@ -11,8 +11,6 @@ use maglev_types::MachineKind;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value as TomlValue};
 
-use crate::scenario::Scenario;
-
 /// A run configuration file (`deploy/default.toml`).
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -124,7 +122,7 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
     let (machine, mut plant, mut controller) = match &file.scenario {
         Some(name) => {
             let (machine, plant, controller) =
-                Scenario::resolve_tables(name, file.variant.as_deref())?;
+                crate::machines::scenario_tables(name, file.variant.as_deref())?;
             if let Some(m) = file.machine.filter(|m| *m != machine) {
                 bail!(
                     "scenario {name} is a scenario of the {} machine, but `machine` = \"{}\"",

@@ -248,12 +248,7 @@ pub fn scenarios(out: &mut dyn Write) -> Result<u8> {
     for n in names {
         let path = maglev_sim::scenario::scenario_path(&n)?;
         let machine = maglev_sim::scenario::scenario_machine(&path)?;
-        let description = match machine {
-            maglev_types::MachineKind::MbMotor => {
-                maglev_sim::scenario::mb::MbScenario::load(&path)?.description
-            }
-            maglev_types::MachineKind::Cone => Scenario::load(&path)?.description,
-        };
+        let description = maglev_sim::machines::scenario_description(&path)?;
         writeln!(out, "{n:<22} {:<9} {description}", machine.name())?;
     }
     Ok(0)

@@ -268,39 +268,30 @@ impl Scenario {
         Self::load(&scenario_path(name_or_path)?)
     }
 
-    /// The machine, `[plant]` and `[controller]` tables of one run of a scenario
-    /// of any machine (`variant`: its name; default the first run), for `maglev
-    /// run`: the launcher parses and checks them as the machine's types.
-    pub fn resolve_tables(
-        name_or_path: &str,
+    /// `[plant]` and `[controller]` of one run of the cone machine's scenario at
+    /// `path` (`variant`: its name; default the first run).
+    pub fn variant_tables(
+        path: &Path,
         variant: Option<&str>,
-    ) -> Result<(MachineKind, Table, Table), ScenarioError> {
-        let path = scenario_path(name_or_path)?;
-        let machine = scenario_machine(&path)?;
+    ) -> Result<(Table, Table), ScenarioError> {
         let invalid = |message: String| ScenarioError::Invalid {
-            path: path.clone(),
+            path: path.to_path_buf(),
             message,
         };
         let to_table = |v: &dyn erased::Ser| v.table().map_err(|e| invalid(e.to_string()));
-        match machine {
-            MachineKind::Cone => {
-                let s = Self::load(&path)?;
-                let spec = match variant {
-                    Some(v) => s.runs.iter().find(|r| r.name == v).ok_or_else(|| {
-                        invalid(format!("scenario {} has no variant {v}", s.name))
-                    })?,
-                    None => s
-                        .runs
-                        .first()
-                        .ok_or_else(|| invalid("scenario without runs".into()))?,
-                };
-                Ok((machine, to_table(&spec.plant)?, to_table(&spec.controller)?))
-            }
-            MachineKind::MbMotor => {
-                let (plant, controller) = crate::scenario::mb::variant_tables(&path, variant)?;
-                Ok((machine, plant, controller))
-            }
-        }
+        let s = Self::load(path)?;
+        let spec = match variant {
+            Some(v) => s
+                .runs
+                .iter()
+                .find(|r| r.name == v)
+                .ok_or_else(|| invalid(format!("scenario {} has no variant {v}", s.name)))?,
+            None => s
+                .runs
+                .first()
+                .ok_or_else(|| invalid("scenario without runs".into()))?,
+        };
+        Ok((to_table(&spec.plant)?, to_table(&spec.controller)?))
     }
 
     /// Loads a scenario file of the cone machine (an MB motor scenario is refused,
@@ -489,7 +480,7 @@ mod tests {
     }
 }
 
-/// Serialising a config into a TOML table, for [`Scenario::resolve_tables`].
+/// Serialising a config into a TOML table, for [`Scenario::variant_tables`].
 mod erased {
     /// A config that serialises to a table.
     pub trait Ser {
