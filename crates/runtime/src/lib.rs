@@ -24,6 +24,7 @@ pub mod host;
 pub mod ipc;
 pub mod json;
 pub mod rt;
+pub mod service;
 pub mod signal;
 pub mod stats;
 pub mod telemetry;

@@ -27,11 +27,12 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::histlog::HistLog;
 use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
+use maglev_runtime::service::{Cx, Service};
 use maglev_runtime::stats::{ControllerFigures, ControllerStats};
 use maglev_runtime::telemetry::Telemetry;
-use maglev_runtime::{Termination, ipc, now_ns, rt, watchdog};
+use maglev_runtime::{ipc, now_ns, watchdog};
 use maglev_types::MachineKind;
 use maglev_types::{
     CommandWire, Cone, Handshake, LoopStats, Machine, Stamped, Stream, event_kind, runner,
@@ -254,9 +255,10 @@ struct Ports<M: Machine> {
     hello: Handshake,
 }
 
-/// Opens the plant's streams (waiting for them until `deadline`), creates the
-/// command publisher and announces the controller. On streams of another contract
-/// it announces its own first, so that the plant names both sides.
+/// Opens the plant's streams (waiting for them until `deadline`) and creates the
+/// command publisher; the announcement (`Ports::hello`) is sent once the
+/// controller is placed. On streams of another contract it announces its own at
+/// once, so that the plant names both sides.
 fn open_ports<M: Machine>(
     node: &IpcNode,
     ns: &str,
@@ -300,7 +302,6 @@ fn open_ports<M: Machine>(
     }
     let id = ipc::publisher_id(&command_pub);
     let hello = Handshake::for_machine(&M::DESC, a.runner_kind, a.name, a.nonce, id);
-    ipc::send(&hello_pub, hello).context("announcing the controller on the handshake stream")?;
     Ok(Ports {
         hello_pub,
         sensor_svc,
@@ -401,162 +402,243 @@ where
     F: FnOnce(&Setup<CC>) -> Result<C>,
 {
     let (file, table) = load_config::<M, CC>(opts)?;
-    let run = &file.run;
     let setup = Setup {
-        run,
+        run: &file.run,
         controller: &file.controller,
         table: &table,
         config_path: opts.config.as_deref(),
     };
-    let mut controller = build(&setup)?;
+    let controller = build(&setup)?;
     let period_ns = period_ns(file.controller.rate_hz())?;
-    let term = Termination::install().context("installing signal handlers")?;
-    ipc::quiet_iceoryx();
-    // The histogram writer thread must start before this thread turns SCHED_FIFO.
-    let (hist_logs, [mut jitter, mut exec]) = HistLogs::start_set(
-        "controller",
-        ["jitter", "exec"],
-        opts.hist_dir.as_deref(),
-        now_ns(),
-    )?;
-    let spec = maglev_runtime::config::effective_spec(&file.rt.controller.spec, run.mode);
-    let grant = rt::apply("controller", &spec, run.require_rt)?;
-
-    // Ports: the plant owns every stream; wait for them to exist.
-    let node = ipc::node("maglev-controller")?;
-    // A predecessor that crashed (this may be a restart) still holds the command
-    // stream's one publisher slot until its node is cleaned up.
-    ipc::cleanup_dead_nodes_logged("controller");
-    let ns = run.namespace.as_str();
-    let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
-    let stop = || term.requested();
-    let announce = Announce {
+    maglev_runtime::service::serve(&mut ControllerService::<M, CC, C> {
+        opts,
+        file: &file,
         runner_kind,
-        name: controller.name(),
-        nonce: opts.nonce.unwrap_or(0),
-    };
-    let Ports {
-        hello_pub,
-        sensor_svc,
-        sensor_sub,
-        command_pub,
-        mut tel,
-        hello,
-    } = open_ports::<M>(&node, ns, deadline, &stop, &announce)?;
-    tel.started(&grant);
+        controller,
+        period_ns,
+        _machine: std::marker::PhantomData,
+    })
+}
 
-    let mut c = Counts::default();
-    let mut next_housekeeping = now_ns() + 1_000_000_000;
-    let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
-    let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
-    let mut plant_died: Option<u32> = None;
-    while !term.requested() {
-        if let Some(w) = plant_watch.as_ref().filter(|w| w.dead()) {
-            plant_died = Some(w.pid());
-            break;
-        }
-        // Newest frame; older queued ones are stale (we fell behind) and skipped.
-        let mut frame: Option<M::Sensor> = None;
-        while let Some(f) = ipc::receive(&sensor_sub)? {
-            if frame.is_some() {
-                c.skipped += 1;
-            }
-            frame = Some(f);
-        }
-        let now = now_ns();
-        if now >= next_housekeeping {
-            next_housekeeping = now + 1_000_000_000;
-            tel.stats(c.loop_stats(&jitter, &exec));
-            jitter.rotate(now);
-            exec.rotate(now);
-            if plant_watch.is_none() {
-                plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
-            }
-        }
-        let Some(f) = frame else {
-            if c.frames == 0 {
-                // Until the first frame: keep the announcement reaching the plant (a
-                // subscriber that appeared after it was sent gets it from the
-                // history when the publisher updates its connections).
-                let _ = ipc::update_connections(&hello_pub);
-            }
-            idle_wait(run.mode, c.last_pub_ns, period_ns, spin_ns);
-            continue;
-        };
-        let t_recv = now_ns();
-        let f_pub = f.publish_time_ns();
-        jitter.record(t_recv.saturating_sub(f_pub));
-        let mut cmd = crate::answer(&mut controller, &f);
-        cmd.set_receive_time_ns(t_recv);
-        let cmd_pub = now_ns();
-        cmd.set_publish_time_ns(cmd_pub);
-        if !ipc::try_send(&command_pub, cmd) {
-            c.send_failures += 1;
-        }
-        exec.record(cmd_pub.saturating_sub(t_recv));
-        // Realtime only: in lockstep the plant waits for the answer, nothing waits
-        // on the clock, and a slow answer is no miss.
-        if run.mode == Mode::Realtime && cmd_pub.saturating_sub(f_pub) > period_ns {
-            c.misses += 1;
-        }
-        c.last_pub_ns = f_pub;
-        c.last_tick = f.tick();
-        c.last_sim_ns = f.tick().saturating_mul(period_ns);
-        c.frames += 1;
-        if opts.die_after_frames.is_some_and(|n| c.frames >= n) {
-            // Simulated crash: no destructors, iceoryx2 resources left behind.
-            std::process::abort();
-        }
-        if opts.exit_after_frames.is_some_and(|n| c.frames >= n) {
-            break;
-        }
+/// A controller service, for the runtime's skeleton.
+struct ControllerService<'a, M, CC, C> {
+    opts: &'a ControllerOptions,
+    file: &'a ControllerFile<CC>,
+    runner_kind: u32,
+    controller: C,
+    period_ns: u64,
+    _machine: std::marker::PhantomData<M>,
+}
+
+/// What the controller's loop leaves for its final statistics.
+struct Ended {
+    c: Counts,
+    plant_died: Option<u32>,
+    plant_death_seen_unix_s: Option<f64>,
+    hello: Handshake,
+}
+
+impl<M, CC, C> Service<2> for ControllerService<'_, M, CC, C>
+where
+    M: Machine,
+    CC: ControllerSettings,
+    C: Controller<M>,
+{
+    type Ports = Ports<M>;
+    type Done = Ended;
+    type Figures = ControllerFigures;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "controller";
+    const HISTOGRAMS: [&'static str; 2] = ["jitter", "exec"];
+
+    fn hist_dir(&self) -> Option<&Path> {
+        self.opts.hist_dir.as_deref()
     }
-    if let Some(pid) = plant_died {
-        tracing::warn!("controller: the plant (pid {pid}) ended (exited or died); stopping");
+
+    fn stats_path(&self) -> Option<&Path> {
+        self.opts.stats.as_deref()
+    }
+
+    fn rt(&self) -> (maglev_runtime::RtSpec, bool) {
+        let run = &self.file.run;
+        let spec = maglev_runtime::config::effective_spec(&self.file.rt.controller.spec, run.mode);
+        (spec, run.require_rt)
+    }
+
+    /// The plant owns every stream: waits for them. A predecessor that crashed
+    /// (this may be a restart) still holds the command stream's one publisher
+    /// slot until its node is cleaned up.
+    fn open(&mut self, cx: &Cx) -> Result<Ports<M>> {
+        ipc::cleanup_dead_nodes_logged("controller");
+        let run = &self.file.run;
+        let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
+        let stop = || cx.term.requested();
+        let announce = Announce {
+            runner_kind: self.runner_kind,
+            name: self.controller.name(),
+            nonce: self.opts.nonce.unwrap_or(0),
+        };
+        open_ports::<M>(&cx.node, run.namespace.as_str(), deadline, &stop, &announce)
+    }
+
+    fn run(
+        &mut self,
+        cx: &Cx,
+        ports: Ports<M>,
+        [mut jitter, mut exec]: [HistLog; 2],
+        grant: &maglev_runtime::RtGrant,
+    ) -> Result<(Ended, [HistLog; 2])> {
+        let Ports {
+            hello_pub,
+            sensor_svc,
+            sensor_sub,
+            command_pub,
+            mut tel,
+            hello,
+        } = ports;
+        ipc::send(&hello_pub, hello)
+            .context("announcing the controller on the handshake stream")?;
+        tel.started(grant);
+        let (run, opts, period_ns, term) = (&self.file.run, self.opts, self.period_ns, &cx.term);
+        let file = self.file;
+        let controller = &mut self.controller;
+        let mut c = Counts::default();
+        let mut next_housekeeping = now_ns() + 1_000_000_000;
+        let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
+        let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
+        let mut plant_died: Option<u32> = None;
+        while !term.requested() {
+            if let Some(w) = plant_watch.as_ref().filter(|w| w.dead()) {
+                plant_died = Some(w.pid());
+                break;
+            }
+            // Newest frame; older queued ones are stale (we fell behind) and skipped.
+            let mut frame: Option<M::Sensor> = None;
+            while let Some(f) = ipc::receive(&sensor_sub)? {
+                if frame.is_some() {
+                    c.skipped += 1;
+                }
+                frame = Some(f);
+            }
+            let now = now_ns();
+            if now >= next_housekeeping {
+                next_housekeeping = now + 1_000_000_000;
+                tel.stats(c.loop_stats(&jitter, &exec));
+                jitter.rotate(now);
+                exec.rotate(now);
+                if plant_watch.is_none() {
+                    plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
+                }
+            }
+            let Some(f) = frame else {
+                if c.frames == 0 {
+                    // Until the first frame: keep the announcement reaching the plant (a
+                    // subscriber that appeared after it was sent gets it from the
+                    // history when the publisher updates its connections).
+                    let _ = ipc::update_connections(&hello_pub);
+                }
+                idle_wait(run.mode, c.last_pub_ns, period_ns, spin_ns);
+                continue;
+            };
+            let t_recv = now_ns();
+            let f_pub = f.publish_time_ns();
+            jitter.record(t_recv.saturating_sub(f_pub));
+            let mut cmd = crate::answer(controller, &f);
+            cmd.set_receive_time_ns(t_recv);
+            let cmd_pub = now_ns();
+            cmd.set_publish_time_ns(cmd_pub);
+            if !ipc::try_send(&command_pub, cmd) {
+                c.send_failures += 1;
+            }
+            exec.record(cmd_pub.saturating_sub(t_recv));
+            // Realtime only: in lockstep the plant waits for the answer, nothing waits
+            // on the clock, and a slow answer is no miss.
+            if run.mode == Mode::Realtime && cmd_pub.saturating_sub(f_pub) > period_ns {
+                c.misses += 1;
+            }
+            c.last_pub_ns = f_pub;
+            c.last_tick = f.tick();
+            c.last_sim_ns = f.tick().saturating_mul(period_ns);
+            c.frames += 1;
+            if opts.die_after_frames.is_some_and(|n| c.frames >= n) {
+                // Simulated crash: no destructors, iceoryx2 resources left behind.
+                std::process::abort();
+            }
+            if opts.exit_after_frames.is_some_and(|n| c.frames >= n) {
+                break;
+            }
+        }
+        if let Some(pid) = plant_died {
+            tracing::warn!("controller: the plant (pid {pid}) ended (exited or died); stopping");
+            tel.event(
+                event_kind::PLANT_LOST,
+                c.last_tick,
+                c.last_sim_ns,
+                f64::from(pid),
+                [0; 4],
+            );
+        }
+        tel.stats(LoopStats {
+            is_final: 1,
+            ..c.loop_stats(&jitter, &exec)
+        });
         tel.event(
-            event_kind::PLANT_LOST,
+            event_kind::SERVICE_STOP,
             c.last_tick,
             c.last_sim_ns,
-            f64::from(pid),
-            [0; 4],
+            0.0,
+            [c.frames, 0, 0, 0],
         );
+        let ended = Ended {
+            c,
+            plant_died,
+            plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
+            hello,
+        };
+        Ok((ended, [jitter, exec]))
     }
-    tel.stats(LoopStats {
-        is_final: 1,
-        ..c.loop_stats(&jitter, &exec)
-    });
-    tel.event(
-        event_kind::SERVICE_STOP,
-        c.last_tick,
-        c.last_sim_ns,
-        0.0,
-        [c.frames, 0, 0, 0],
-    );
-    let p = hist_logs.finish(vec![jitter, exec], now_ns())?;
-    let extra = ControllerFigures {
-        frames_skipped: c.skipped,
-        stopped_because: plant_died
-            .map(|pid| format!("the plant (pid {pid}) ended (exited or died)")),
-        plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
-        send_failures: c.send_failures,
-        mode: run.mode.as_str().into(),
-        runner: runner::name(runner_kind).into(),
-        controller_name: controller.name().into(),
-        command_publisher_id: format!("{:032x}", hello.publisher_id()),
-        ..ControllerFigures::default()
-    };
-    let stats = ControllerStats {
-        service: "controller".into(),
-        pid: std::process::id(),
-        rt: grant,
-        ticks: c.frames,
-        deadline_misses: c.misses,
-        overruns: c.skipped,
-        period_jitter_ns: p[0],
-        exec_ns: p[1],
-        extra,
-    };
-    Ok(stats.save(opts.stats.as_deref())?)
+
+    fn finish(
+        &mut self,
+        _cx: &Cx,
+        Ended {
+            c,
+            plant_died,
+            plant_death_seen_unix_s,
+            hello,
+        }: Ended,
+        grant: maglev_runtime::RtGrant,
+        p: &[maglev_runtime::Percentiles],
+    ) -> Result<ControllerStats> {
+        let at = |i: usize| p.get(i).copied().unwrap_or_default();
+        let run = &self.file.run;
+        let runner_kind = self.runner_kind;
+        let controller = &self.controller;
+        let extra = ControllerFigures {
+            frames_skipped: c.skipped,
+            stopped_because: plant_died
+                .map(|pid| format!("the plant (pid {pid}) ended (exited or died)")),
+            plant_death_seen_unix_s,
+            send_failures: c.send_failures,
+            mode: run.mode.as_str().into(),
+            runner: runner::name(runner_kind).into(),
+            controller_name: controller.name().into(),
+            command_publisher_id: format!("{:032x}", hello.publisher_id()),
+            ..ControllerFigures::default()
+        };
+        let stats = ControllerStats {
+            service: "controller".into(),
+            pid: std::process::id(),
+            rt: grant,
+            ticks: c.frames,
+            deadline_misses: c.misses,
+            overruns: c.skipped,
+            period_jitter_ns: at(0),
+            exec_ns: at(1),
+            extra,
+        };
+        Ok(stats)
+    }
 }
 
 /// The control period of `[controller] rate_hz`, ns.

@@ -26,11 +26,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{RtSection, RunSection};
-use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::histlog::HistLog;
+use maglev_runtime::service::{Cx, Service};
 use maglev_runtime::stats::LoggerStats;
 pub use maglev_runtime::stats::StreamLog;
 use maglev_runtime::validate::{Checker, Validate};
-use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
+use maglev_runtime::{PeriodicTimer, now_ns};
 use maglev_types::{Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc};
 use serde::{Deserialize, Serialize};
 
@@ -379,26 +380,81 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
-    let term = Termination::install().context("installing signal handlers")?;
-    ipc::quiet_iceoryx();
-    let node = ipc::node("maglev-logger")?;
-    let streams = session::Streams::<M>::open(&node, &file.run, &term)?;
-    let subs = streams.subscribe(&file.run.namespace)?;
-    let mcap_path = opts.out.join("run.mcap");
-    let rec = Recorder::create(&mcap_path, &file.logger, &file.run, &M::DESC)?;
-    let (hist_logs, [jitter, exec]) =
-        HistLogs::start_set("logger", ["jitter", "exec"], Some(&opts.out), now_ns())?;
-    let grant = rt::apply("logger", &file.rt.logger.spec, file.run.require_rt)?;
-    let mut s = session::Session::new(&file, opts, rec, subs, [jitter, exec], &streams);
-    s.started(&grant)?;
-    let mut timer = PeriodicTimer::new(
-        now_ns(),
-        file.logger.poll_us.max(50) * 1000,
-        file.rt.logger.wait,
-    );
-    s.record_until_stopped(&term, &mut timer, &streams)?;
-    let stats = s.finish(hist_logs, grant, timer.overruns())?;
-    Ok(stats.save(opts.stats.as_deref())?)
+    maglev_runtime::service::serve(&mut LoggerService::<M> {
+        opts,
+        file,
+        overruns: 0,
+        _machine: std::marker::PhantomData,
+    })
+}
+
+/// The logger service of the machine `M`, for the runtime's skeleton.
+struct LoggerService<'a, M> {
+    opts: &'a LoggerOptions,
+    file: LoggerFile,
+    /// Polling periods its timer skipped.
+    overruns: u64,
+    _machine: std::marker::PhantomData<M>,
+}
+
+impl<M: Machine> Service<2> for LoggerService<'_, M> {
+    type Ports = (session::Streams<M>, session::Subs<M>, Recorder);
+    type Done = LoggerStats;
+    type Figures = maglev_runtime::stats::LoggerFigures;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "logger";
+    const HISTOGRAMS: [&'static str; 2] = ["jitter", "exec"];
+
+    fn hist_dir(&self) -> Option<&Path> {
+        Some(&self.opts.out)
+    }
+
+    fn stats_path(&self) -> Option<&Path> {
+        self.opts.stats.as_deref()
+    }
+
+    fn rt(&self) -> (maglev_runtime::RtSpec, bool) {
+        (self.file.rt.logger.spec, self.file.run.require_rt)
+    }
+
+    /// The plant's streams (waited for), the logger's subscribers, its recording.
+    fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
+        let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &cx.term)?;
+        let subs = streams.subscribe(&self.file.run.namespace)?;
+        let mcap_path = self.opts.out.join("run.mcap");
+        let rec = Recorder::create(&mcap_path, &self.file.logger, &self.file.run, &M::DESC)?;
+        Ok((streams, subs, rec))
+    }
+
+    fn run(
+        &mut self,
+        cx: &Cx,
+        (streams, subs, rec): Self::Ports,
+        hists: [HistLog; 2],
+        grant: &maglev_runtime::RtGrant,
+    ) -> Result<(LoggerStats, [HistLog; 2])> {
+        let mut s = session::Session::new(&self.file, self.opts, rec, subs, hists, &streams);
+        s.started(grant)?;
+        let poll_ns = self.file.logger.poll_us.max(50) * 1000;
+        let mut timer = PeriodicTimer::new(now_ns(), poll_ns, self.file.rt.logger.wait);
+        s.record_until_stopped(&cx.term, &mut timer, &streams)?;
+        self.overruns = timer.overruns();
+        s.finish(self.overruns)
+    }
+
+    fn finish(
+        &mut self,
+        _cx: &Cx,
+        mut stats: LoggerStats,
+        grant: maglev_runtime::RtGrant,
+        p: &[maglev_runtime::Percentiles],
+    ) -> Result<LoggerStats> {
+        let at = |i: usize| p.get(i).copied().unwrap_or_default();
+        stats.rt = grant;
+        stats.period_jitter_ns = at(0);
+        stats.exec_ns = at(1);
+        Ok(stats)
+    }
 }
 
 #[cfg(test)]

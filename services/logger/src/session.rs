@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::RunSection;
-use maglev_runtime::histlog::{HistLog, HistLogs};
+use maglev_runtime::histlog::HistLog;
 use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
 use maglev_runtime::rt::RtGrant;
 use maglev_runtime::stats::{LoggedStreams, LoggerFigures, LoggerStats, RecordingReduced};
@@ -393,12 +393,9 @@ impl<M: Machine> Session<M> {
     /// Drains what the services sent last (the launcher stops the plant first,
     /// then the controller and the logger), finishes the recording and returns the
     /// logger's statistics.
-    pub(crate) fn finish(
-        mut self,
-        hist_logs: HistLogs,
-        grant: RtGrant,
-        overruns: u64,
-    ) -> Result<LoggerStats> {
+    /// The statistics' percentiles and grant are filled in by the caller, once
+    /// the histograms (returned) are finished.
+    pub(crate) fn finish(mut self, overruns: u64) -> Result<(LoggerStats, [HistLog; 2])> {
         self.drain()?;
         if let Some(f) = self.flight.as_mut() {
             f.finish()?;
@@ -427,7 +424,6 @@ impl<M: Machine> Session<M> {
             .w
             .finish()
             .with_context(|| format!("finishing {}", path.display()))?;
-        let p = hist_logs.finish(vec![self.jitter, self.exec], now_ns())?;
         if let Some((pid, _)) = self.plant_died {
             tracing::warn!(
                 "logger: the plant (pid {pid}) ended (exited or died); stopped recording"
@@ -460,16 +456,17 @@ impl<M: Machine> Session<M> {
             max_samples_per_pass: self.max_batch,
             mcap: path.display().to_string(),
         };
-        Ok(LoggerStats {
+        let stats = LoggerStats {
             service: "logger".into(),
             pid: std::process::id(),
-            rt: grant,
+            rt: RtGrant::default(),
             ticks: self.passes,
             deadline_misses: 0,
             overruns,
-            period_jitter_ns: p[0],
-            exec_ns: p[1],
+            period_jitter_ns: Default::default(),
+            exec_ns: Default::default(),
             extra,
-        })
+        };
+        Ok((stats, [self.jitter, self.exec]))
     }
 }

@@ -1,8 +1,8 @@
 //! The plant's final statistics: the last `LoopStats` and the stop event on the
 //! streams, and the `plant.json` figures the report reads.
 
-use anyhow::Result;
-use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::Percentiles;
+use maglev_runtime::histlog::HistLog;
 use maglev_runtime::rt::RtGrant;
 use maglev_runtime::stats::{BoundController, PlantFigures, PlantStats};
 use maglev_types::{LoopStats, Machine, event_kind, fixed_to_string, runner};
@@ -12,14 +12,14 @@ use super::tick::Loop;
 use crate::PlantModel;
 
 /// The final statistics of the loop `lp`, which ran from `started` to `ended`
-/// (ns), published and returned.
+/// (ns): its last `LoopStats` and stop event published, its figures returned
+/// with the percentiles still to fill ([`with_percentiles`]), and its
+/// histograms.
 pub(super) fn stats<M: PlantModel>(
     mut lp: Loop<'_, M>,
-    hist_logs: HistLogs,
-    grant: RtGrant,
     started: u64,
     ended: u64,
-) -> Result<PlantStats> {
+) -> (PlantStats, [HistLog; 5]) {
     let run = lp.run;
     let term = lp.term;
     let machine = &M::Machine::DESC;
@@ -92,7 +92,6 @@ pub(super) fn stats<M: PlantModel>(
             tracing::warn!("plant: {n} commands {what}");
         }
     }
-    let p = hist_logs.finish(vec![jitter, exec, latency, response, hop], ended)?;
     let h = &lp_bound_hello;
     let controller = BoundController {
         pid: h.pid,
@@ -128,9 +127,9 @@ pub(super) fn stats<M: PlantModel>(
         future_tick_commands,
         refused_announcements_while_running: late_announcements,
         relevitation_s: relevitations[..n_relevitations].to_vec(),
-        sensor_to_command_ns: p[2],
-        frame_to_command_publish_ns: p[3],
-        command_hop_ns: p[4],
+        sensor_to_command_ns: Percentiles::default(),
+        frame_to_command_publish_ns: Percentiles::default(),
+        command_hop_ns: Percentiles::default(),
         touchdowns: contact.contacts,
         touchdown_ticks: contact.contact_ticks,
         stable,
@@ -152,13 +151,30 @@ pub(super) fn stats<M: PlantModel>(
     let stats = PlantStats {
         service: "plant".into(),
         pid: std::process::id(),
-        rt: grant,
+        rt: RtGrant::default(),
         ticks: tick,
         deadline_misses: misses,
         overruns,
-        period_jitter_ns: p[0],
-        exec_ns: p[1],
+        period_jitter_ns: Percentiles::default(),
+        exec_ns: Percentiles::default(),
         extra,
     };
-    Ok(stats)
+    (stats, [jitter, exec, latency, response, hop])
+}
+
+/// `stats` with the grant and the whole-run percentiles of its histograms
+/// (jitter, exec, latency, response, hop).
+pub(super) fn with_percentiles(
+    mut stats: PlantStats,
+    grant: RtGrant,
+    p: &[Percentiles],
+) -> PlantStats {
+    let at = |i: usize| p.get(i).copied().unwrap_or_default();
+    stats.rt = grant;
+    stats.period_jitter_ns = at(0);
+    stats.exec_ns = at(1);
+    stats.extra.sensor_to_command_ns = at(2);
+    stats.extra.frame_to_command_publish_ns = at(3);
+    stats.extra.command_hop_ns = at(4);
+    stats
 }

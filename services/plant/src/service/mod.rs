@@ -36,10 +36,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
-use maglev_runtime::histlog::HistLogs;
+use maglev_runtime::histlog::HistLog;
+use maglev_runtime::service::{Cx, Service, serve};
 use maglev_runtime::stats::PlantStats;
 use maglev_runtime::telemetry::Telemetry;
-use maglev_runtime::{Termination, ipc, now_ns, rt};
+use maglev_runtime::{ipc, now_ns};
 use maglev_types::{MachineKind, service_id};
 use serde::Deserialize;
 
@@ -149,48 +150,98 @@ pub fn run(opts: &PlantOptions) -> Result<PlantStats> {
 /// [`run`] for the plant model `M`.
 pub fn run_model<M: PlantModel>(opts: &PlantOptions) -> Result<PlantStats> {
     let file = load_run::<M::Config>(opts)?;
-    let run = file.run.clone();
-    let plant = M::new(&file.plant, run.seed).context("building the plant model")?;
-    let term = Termination::install().context("installing signal handlers")?;
-    ipc::quiet_iceoryx();
-    let node = ipc::node("maglev-plant")?;
-    let ns = run.namespace.as_str();
-    let (streams, ports) = connect::create_streams::<M>(&node, ns)?;
-    let mut tel = Telemetry::with(&streams.stats, &streams.events, ns, service_id::PLANT)?;
-    // The histogram writer thread must start before this thread turns SCHED_FIFO.
-    let (hist_logs, hists) = HistLogs::start_set(
-        "plant",
-        ["jitter", "exec", "latency", "response", "hop"],
-        opts.hist_dir.as_deref(),
-        now_ns(),
-    )?;
-    let spec = maglev_runtime::config::effective_spec(&file.rt.plant.spec, run.mode);
-    let grant = rt::apply("plant", &spec, run.require_rt)?;
-    tel.started(&grant);
-    let bound = connect::wait_for_controller(&streams, &ports, &mut tel, &term, opts, &run)?;
-    let mut lp = tick::Loop::start(
-        &run,
-        plant,
-        ports,
-        &streams.command,
-        &term,
-        tel,
-        hists,
-        bound,
+    let plant = M::new(&file.plant, file.run.seed).context("building the plant model")?;
+    serve(&mut PlantService {
         opts,
-    );
-    let started = now_ns();
-    match run.mode {
-        Mode::Realtime => lp.realtime(lp.period_ns, file.rt.plant.wait)?,
-        Mode::Lockstep => lp.lockstep()?,
+        file,
+        plant: Some(plant),
+    })
+}
+
+/// The plant service of the model `M`, for the runtime's skeleton.
+struct PlantService<'a, M: PlantModel> {
+    opts: &'a PlantOptions,
+    file: PlantFile<M::Config>,
+    /// Taken by the loop.
+    plant: Option<M>,
+}
+
+impl<M: PlantModel> Service<5> for PlantService<'_, M> {
+    type Ports = (connect::Streams<M>, connect::Ports<M>, Telemetry);
+    type Done = PlantStats;
+    type Figures = maglev_runtime::stats::PlantFigures;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "plant";
+    const HISTOGRAMS: [&'static str; 5] = ["jitter", "exec", "latency", "response", "hop"];
+
+    fn hist_dir(&self) -> Option<&std::path::Path> {
+        self.opts.hist_dir.as_deref()
     }
-    let ended = now_ns();
-    let stats = finish::stats(lp, hist_logs, grant, started, ended)?;
-    // A participant that died (a SIGKILLed launcher, a crashed controller) still
-    // holds its ports: the streams' owner removes them, so that nothing of the
-    // namespace outlives the run.
-    ipc::cleanup_dead_nodes_logged("plant");
-    Ok(stats.save(opts.stats.as_deref())?)
+
+    fn stats_path(&self) -> Option<&std::path::Path> {
+        self.opts.stats.as_deref()
+    }
+
+    fn rt(&self) -> (maglev_runtime::RtSpec, bool) {
+        let run = &self.file.run;
+        let spec = maglev_runtime::config::effective_spec(&self.file.rt.plant.spec, run.mode);
+        (spec, run.require_rt)
+    }
+
+    fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
+        let ns = self.file.run.namespace.as_str();
+        let (streams, ports) = connect::create_streams::<M>(&cx.node, ns)?;
+        let tel = Telemetry::with(&streams.stats, &streams.events, ns, service_id::PLANT)?;
+        Ok((streams, ports, tel))
+    }
+
+    fn run(
+        &mut self,
+        cx: &Cx,
+        (streams, ports, mut tel): Self::Ports,
+        hists: [HistLog; 5],
+        grant: &maglev_runtime::RtGrant,
+    ) -> Result<(PlantStats, [HistLog; 5])> {
+        let run = &self.file.run;
+        let plant = self
+            .plant
+            .take()
+            .context("the plant service runs its loop once")?;
+        tel.started(grant);
+        let bound =
+            connect::wait_for_controller(&streams, &ports, &mut tel, &cx.term, self.opts, run)?;
+        let mut lp = tick::Loop::start(
+            run,
+            plant,
+            ports,
+            &streams.command,
+            &cx.term,
+            tel,
+            hists,
+            bound,
+            self.opts,
+        );
+        let started = now_ns();
+        match run.mode {
+            Mode::Realtime => lp.realtime(lp.period_ns, self.file.rt.plant.wait)?,
+            Mode::Lockstep => lp.lockstep()?,
+        }
+        Ok(finish::stats(lp, started, now_ns()))
+    }
+
+    fn finish(
+        &mut self,
+        _cx: &Cx,
+        done: PlantStats,
+        grant: maglev_runtime::RtGrant,
+        percentiles: &[maglev_runtime::Percentiles],
+    ) -> Result<PlantStats> {
+        // A participant that died (a SIGKILLed launcher, a crashed controller)
+        // still holds its ports: the streams' owner removes them, so that nothing
+        // of the namespace outlives the run.
+        ipc::cleanup_dead_nodes_logged("plant");
+        Ok(finish::with_percentiles(done, grant, percentiles))
+    }
 }
 
 /// The run file of `opts` with the command line's overrides applied.
