@@ -226,9 +226,9 @@ fn on_a_circle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Vec<S
 /// a ratchet. A new circle fails the test; so does breaking one without taking it
 /// off this list.
 const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
-    ("crates/types/src", &["cdr", "desc", "machine", "mb"]),
+    ("crates/types/src", &[]),
     ("crates/model/src", &[]),
-    ("crates/runtime/src", &["config", "timer"]),
+    ("crates/runtime/src", &[]),
     ("crates/sim/src", &[]),
     ("crates/report/src", &[]),
     ("services/plant/src", &[]),

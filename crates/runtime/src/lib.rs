@@ -29,6 +29,7 @@ pub mod signal;
 pub mod stats;
 pub mod telemetry;
 pub mod timer;
+pub mod units;
 pub use maglev_validate as validate;
 pub mod watchdog;
 

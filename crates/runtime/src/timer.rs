@@ -28,7 +28,7 @@ pub struct WaitStrategy {
     /// machine's sleep wake-up latency at the percentile you care about (here p99
     /// 17 µs, so 20 µs left ~1 % of wake-ups late and 30 µs none; bench/README.md).
     /// 0 to 1 000 000 (or a string: "30us"). Default 30.
-    #[serde(deserialize_with = "crate::config::de_us")]
+    #[serde(deserialize_with = "crate::units::de_us")]
     pub spin_us: u64,
 }
 

@@ -10,8 +10,7 @@
 
 use crate::desc::{FieldDesc, PayloadDesc, Scalar};
 
-/// The CDR encapsulation header of a little-endian plain CDR message.
-pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+pub use crate::desc::HEADER_LE;
 
 /// ROS 2 spelling of a scalar kind.
 pub const fn ros2_type(k: Scalar) -> &'static str {

@@ -3,6 +3,10 @@
 //! the Python and C mirrors and the contract document are generated
 //! ([`crate::generate`]).
 
+/// The CDR encapsulation header of a little-endian plain CDR message (also
+/// `crate::cdr::HEADER_LE`).
+pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
 /// The scalar kind of a field (arrays repeat one kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scalar {
@@ -353,7 +357,7 @@ macro_rules! payload {
             };
 
             fn write_cdr(&self, out: &mut Vec<u8>) {
-                out.extend_from_slice(&$crate::cdr::HEADER_LE);
+                out.extend_from_slice(&$crate::desc::HEADER_LE);
                 let base = out.len();
                 $(
                     $crate::desc::WireField::write_cdr(&self.$field, out, base);
@@ -361,10 +365,10 @@ macro_rules! payload {
             }
 
             fn read_cdr(message: &[u8]) -> Option<Self> {
-                if message.get(..2) != Some(&$crate::cdr::HEADER_LE[..2]) {
+                if message.get(..2) != Some(&$crate::desc::HEADER_LE[..2]) {
                     return None;
                 }
-                let body = message.get($crate::cdr::HEADER_LE.len()..)?;
+                let body = message.get($crate::desc::HEADER_LE.len()..)?;
                 let mut _pos = 0usize;
                 Some($name {
                     $($field: <$ty as $crate::desc::WireField>::read_cdr(body, &mut _pos)?,)*

@@ -38,15 +38,17 @@ pub mod codes;
 pub mod desc;
 pub mod generate;
 pub mod handshake;
+pub mod kinds;
 pub mod machine;
 pub mod mb;
 pub mod stream;
 
 pub use desc::{Described, FieldDesc, PayloadDesc, Scalar};
 pub use handshake::{HANDSHAKE_MAGIC, Handshake, Refusal, TYPE_NAME_LEN};
+pub use kinds::MachineKind;
 pub use machine::{
-    CanonicalBuf, CommandWire, Cone, Excursion, MAX_EXCURSIONS, Machine, MachineDesc, MachineKind,
-    SensorWire, Stamped, TruthWire,
+    CanonicalBuf, CommandWire, Cone, Excursion, MAX_EXCURSIONS, Machine, MachineDesc, SensorWire,
+    Stamped, TruthWire,
 };
 pub use mb::MbMotorMachine;
 pub use stream::{Stream, service_name};
