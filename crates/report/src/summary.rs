@@ -297,6 +297,12 @@ impl RunReport {
                 self.lost_text()
             )?,
         }
+        if self.mcap_truncated {
+            writeln!(
+                out,
+                "recording: run.mcap is truncated (read up to its last complete chunk): the lost samples include what the damaged file lacks"
+            )?;
+        }
         Ok(())
     }
 
