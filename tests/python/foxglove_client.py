@@ -40,6 +40,9 @@ async def main(url, n, topics):
                 continue
             sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
             topic = topics[sub_id - 1]
+            # A faster channel may reach N first: keep exactly N of each.
+            if len(got[topic]) >= n:
+                continue
             got[topic].append({"log_time": log_time, "msg": json.loads(frame[13:])})
         out = {"server": server_info.get("name") if server_info else None, "topics": {}}
         for t in topics:
