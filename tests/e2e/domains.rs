@@ -180,7 +180,8 @@ fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
     let counts = |p: &std::path::Path| -> serde_json::Value {
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-        v["routes"].clone()
+        assert_eq!(v["service"], "bridge", "{v:#}");
+        v["extra"]["routes"].clone()
     };
     let (ca, cb) = (counts(&stats_a), counts(&stats_b));
     for (c, side) in [(&ca, "a"), (&cb, "b")] {

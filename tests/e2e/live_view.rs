@@ -128,7 +128,8 @@ fn a_foxglove_client_subscribes_and_decodes_the_live_view() {
     let b: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("bridge-live.json")).unwrap())
             .unwrap();
-    let cmd = b["routes"]
+    assert_eq!(b["service"], "bridge", "{b:#}");
+    let cmd = b["extra"]["routes"]
         .as_array()
         .unwrap()
         .iter()

@@ -14,6 +14,7 @@ use crate::plot::{Line, Panel, percentile_plot, time_plot};
 use crate::recording::{read_hlog, read_mcap};
 use crate::run_report::{RunFolder, RunReport};
 use maglev_runtime::Percentiles;
+use maglev_runtime::stats::{BridgeStats, ServiceStats};
 use maglev_sim::run::read_config;
 
 /// Reads a run folder. A `run.mcap` that yields no message is not used
@@ -56,9 +57,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or_default();
-    let bridge = std::fs::read_to_string(dir.join("bridge-plant.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+    let bridge = read_bridge(&dir.join("bridge-plant.json"));
     Ok(RunFolder {
         cfg,
         mcap,
@@ -68,6 +67,22 @@ fn load(dir: &Path) -> Result<RunFolder> {
         launcher,
         bridge,
     })
+}
+
+/// A plant-side bridge's counts, if it ran; a file that is there but not a
+/// bridge's statistics is said, then treated as absent.
+fn read_bridge(path: &Path) -> Option<BridgeStats> {
+    match ServiceStats::<BridgeStats>::read(path) {
+        Ok(s) => Some(s.extra),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            tracing::warn!(
+                "{}: not a bridge's statistics ({e}); its counts are left out",
+                path.display()
+            );
+            None
+        }
+    }
 }
 
 /// ns as µs with one decimal, "–" when unknown.

@@ -221,7 +221,8 @@ impl HistLogs {
         dir: Option<&Path>,
         start_ns: u64,
     ) -> Result<(Self, Vec<HistLog>), HistLogError> {
-        let slots = names.len() * (SPARES + 1);
+        // A service without histograms (the bridge) gets no writer thread.
+        let slots = (names.len() * (SPARES + 1)).max(1);
         let mut spares = Vec::with_capacity(names.len());
         for _ in names {
             let pool = ArrayQueue::new(SPARES + 1);
@@ -254,17 +255,22 @@ impl HistLogs {
         });
         let svc = service.to_string();
         let for_writer = Arc::clone(&shared);
-        let thread = std::thread::Builder::new()
-            .name(format!("{service}-hlog"))
-            .spawn(move || writer_thread(&svc, paths, start_ns, &for_writer))
-            .map_err(|e| HistLogError::Writer(e.to_string()))?;
+        let thread = if names.is_empty() {
+            None
+        } else {
+            let t = std::thread::Builder::new()
+                .name(format!("{service}-hlog"))
+                .spawn(move || writer_thread(&svc, paths, start_ns, &for_writer))
+                .map_err(|e| HistLogError::Writer(e.to_string()))?;
+            Some(t)
+        };
         Ok((
             HistLogs {
                 names: names.iter().map(|s| s.to_string()).collect(),
                 dir: dir.map(Path::to_path_buf),
                 service: service.to_string(),
                 shared,
-                thread: Some(thread),
+                thread,
             },
             logs,
         ))

@@ -8,7 +8,8 @@
 //!    its namespace, everybody else waits for them);
 //! 4. its histograms ([`HistLogs::start_set`]): the writer thread starts before
 //!    this thread turns SCHED_FIFO;
-//! 5. the RT set-up ([`rt::apply`]) of [`Service::rt`];
+//! 5. the RT set-up ([`rt::apply`]) of [`Service::rt`] (first of all, before
+//!    step 3, for a service that says [`Service::PLACE_BEFORE_OPEN`]);
 //! 6. [`Service::run`]: announcing itself, the loop, its last statistics and stop
 //!    event on the streams;
 //! 7. the histograms finished (their whole-run percentiles), then
@@ -48,10 +49,15 @@ pub trait Service<const H: usize> {
         + From<StatsWriteError>
         + From<std::io::Error>;
 
-    /// `plant`, `controller`, `logger`: its node is `maglev-<NAME>`.
+    /// `plant`, `controller`, `logger`, `bridge`: its node is `maglev-<NAME>`.
     const NAME: &'static str;
     /// Its histograms, by name (`jitter`, `exec`, …).
     const HISTOGRAMS: [&'static str; H];
+    /// Whether its RT placement is applied before [`Service::open`], not after
+    /// its histograms start: for a service whose `open` makes threads that must
+    /// share its placement (the bridge: the Zenoh session's runtime). Its
+    /// histograms' writer thread then shares it too. Default: after.
+    const PLACE_BEFORE_OPEN: bool = false;
 
     /// Where its interval logs go (default: nowhere).
     fn hist_dir(&self) -> Option<&Path> {
@@ -94,10 +100,18 @@ pub fn serve<S: Service<H>, const H: usize>(
     ipc::quiet_iceoryx();
     let node = ipc::node(&format!("maglev-{}", S::NAME))?;
     let cx = Cx { term, node };
+    let (spec, require) = service.rt();
+    let early = if S::PLACE_BEFORE_OPEN {
+        Some(rt::apply(S::NAME, &spec, require)?)
+    } else {
+        None
+    };
     let ports = service.open(&cx)?;
     let (logs, hists) = HistLogs::start_set(S::NAME, S::HISTOGRAMS, service.hist_dir(), now_ns())?;
-    let (spec, require) = service.rt();
-    let grant = rt::apply(S::NAME, &spec, require)?;
+    let grant = match early {
+        Some(g) => g,
+        None => rt::apply(S::NAME, &spec, require)?,
+    };
     let (done, hists) = service.run(&cx, ports, hists, &grant)?;
     let percentiles = logs.finish(hists.into(), now_ns())?;
     let stats = service.finish(&cx, done, grant, &percentiles)?;

@@ -1,7 +1,7 @@
 //! What a service reports at exit (`--stats PATH`, JSON): one typed record per
 //! service, written by the service and read back as the same struct by the run
 //! report and the soak. `extra` holds the service's own figures: [`PlantFigures`],
-//! [`ControllerFigures`] or [`LoggerFigures`].
+//! [`ControllerFigures`], [`LoggerFigures`] or [`BridgeStats`].
 
 use std::collections::BTreeMap;
 
@@ -14,14 +14,14 @@ use crate::rt::RtGrant;
 /// The report of one service process, with its own figures `X`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ServiceStats<X> {
-    /// `plant`, `controller` or `logger`.
+    /// `plant`, `controller`, `logger` or `bridge`.
     pub service: String,
     /// Process id.
     pub pid: u32,
     /// Real-time grants.
     pub rt: RtGrant,
-    /// Loop iterations (plant: control ticks; controller: frames answered; logger:
-    /// polling passes).
+    /// Loop iterations (plant: control ticks; controller: frames answered; logger,
+    /// bridge: polling passes).
     pub ticks: u64,
     /// Deadline misses (plant: command for tick k not there by tick k+1; controller:
     /// frames answered later than one period after publication).
@@ -423,7 +423,9 @@ pub struct RouteReport {
     pub counts: RouteCounts,
 }
 
-/// A bridge's final statistics (`bridge-plant.json`, `bridge-remote.json`).
+/// A bridge's own figures (`extra` of `bridge-plant.json`, `bridge-remote.json`,
+/// `bridge-live.json`; the bridge has no histograms, so their percentiles there
+/// are empty, count 0).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct BridgeStats {

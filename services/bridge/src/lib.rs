@@ -27,20 +27,18 @@
 //! view ([`live`]).
 
 use std::path::PathBuf;
-use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use maglev_runtime::config::RunSection;
-use maglev_runtime::ipc;
 use maglev_runtime::rt::RtSpec;
 use maglev_runtime::validate::{Checker, Validate};
 use maglev_types::{Event, Handshake, LoopStats, Machine, Stream};
 use serde::{Deserialize, Serialize};
-use zenoh::Wait as _;
 
 pub mod live;
 pub mod proxy;
 pub mod route;
+mod service;
 
 pub use route::{Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
 
@@ -434,7 +432,7 @@ pub fn check(opts: &BridgeOptions) -> Result<String> {
     ))
 }
 
-fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
+pub(crate) fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     let mut file = maglev_runtime::validate::load::<BridgeFile>(Some(&opts.config))?;
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
@@ -448,141 +446,14 @@ fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     Ok(file)
 }
 
-/// Runs the bridge until SIGINT/SIGTERM (or `--seconds`); returns the counts per
-/// route.
-pub fn run(opts: &BridgeOptions) -> Result<Vec<(String, Counts)>> {
-    let started_ns = maglev_runtime::now_ns();
-    let file = load(opts)?;
-    let term = maglev_runtime::Termination::install().context("installing signal handlers")?;
-    ipc::quiet_iceoryx();
-    let node = ipc::node("maglev-bridge")?;
-    let cfg = &file.bridge;
-    // Placement first: Zenoh's threads, made when the session opens, inherit it.
-    let grant = maglev_runtime::rt::apply("bridge", &cfg.rt, false)
-        .map_err(|e| anyhow::anyhow!("bridge: {e}"))?;
-    let session = zenoh::open(zenoh_config(cfg)?)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))?;
-    let ns = file.run.namespace.clone();
-    let stop = || term.requested();
-    let timeout_ms = file.run.connect_timeout_ms;
-    let cx = Ctx {
-        node: &node,
-        session: &session,
-        ns: &ns,
-        base: key_base(cfg, &ns),
-        queue: cfg.queue,
-        side: cfg.side,
-        deadline_ns: maglev_runtime::now_ns() + timeout_ms.saturating_mul(1_000_000),
-        stop: &stop,
-        waker: std::thread::current(),
-    };
-    let mut all: Vec<Box<dyn Forward>> = Vec::new();
-    let sensor_in = cfg
-        .streams
-        .iter()
-        .any(|r| r.stream == "sensor" && r.direction == Direction::FromZenoh);
-    if cfg.side == Side::Remote && sensor_in {
-        // The local streams appear only once the plant is seen across the link, so
-        // that a controller here never starts against a bridge that reaches nothing
-        // (and its first events are not sent before the other side listens).
-        let mut watch = proxy::PlantWatch::new(&cx)?;
-        if !watch.wait_seen(cx.deadline_ns, &stop) {
-            if term.requested() {
-                return Ok(Vec::new());
-            }
-            bail!(
-                "no plant seen across the bridge within {timeout_ms} ms ([run] connect_timeout_ms): \
-                 is the plant side's bridge running, with the plant, and reachable at {:?}?",
-                cfg.connect
-            );
-        }
-        tracing::info!(
-            "bridge: the plant is seen across the link (key {}/alive/plant)",
-            cx.base
-        );
-        all.push(Box::new(watch));
-    }
-    all.extend(maglev_types::with_machine!(file.machine, M => routes::<M>(&cx, cfg))?);
-    let mut routes = all;
-    tracing::info!(
-        "bridge: {} route(s) up; placement: core {:?}, {} {}, mlocked {}{}",
-        routes.len(),
-        grant.core,
-        grant.sched,
-        grant.priority,
-        grant.mlocked,
-        if grant.refused.is_empty() {
-            String::new()
-        } else {
-            format!("; refused: {}", maglev_runtime::rt::join(&grant.refused))
-        }
-    );
-    let end = opts
-        .seconds
-        .map(|s| maglev_runtime::now_ns() + (s.max(0.0) * 1e9) as u64);
-    let pause = Duration::from_micros(cfg.poll_us);
-    let mut finished = None;
-    while !term.requested() && finished.is_none() {
-        let now = maglev_runtime::now_ns();
-        if end.is_some_and(|e| now >= e) {
-            break;
-        }
-        let mut n = 0;
-        for r in &mut routes {
-            n += r.poll(now)?;
-            if finished.is_none() {
-                finished = r.finished();
-            }
-        }
-        if n == 0 {
-            // Woken early by a sample from Zenoh; the iceoryx2 side is polled.
-            std::thread::park_timeout(pause);
-        }
-    }
-    if let Some(why) = &finished {
-        tracing::warn!("bridge: stopping: {why}");
-    }
-    // What is in flight when the stop comes (a controller's final statistics and
-    // stop event, sent just before its bridge is stopped) still crosses: the
-    // routes are drained for DRAIN_MS more.
-    let drain_end = maglev_runtime::now_ns() + DRAIN_MS * 1_000_000;
-    while maglev_runtime::now_ns() < drain_end {
-        let now = maglev_runtime::now_ns();
-        for r in &mut routes {
-            r.poll(now)?;
-        }
-        std::thread::sleep(pause);
-    }
-    let counts: Vec<(String, Counts)> = routes.iter().flat_map(|r| r.report()).collect();
-    for (what, c) in &counts {
-        tracing::info!("bridge: {what}: {c:?}");
-    }
-    if let Some(p) = &opts.stats {
-        let u = maglev_runtime::telemetry::rusage();
-        let j = maglev_runtime::stats::BridgeStats {
-            routes: counts
-                .iter()
-                .map(|(w, c)| maglev_runtime::stats::RouteReport {
-                    route: w.clone(),
-                    counts: *c,
-                })
-                .collect(),
-            cpu_s: (u.user_ns + u.sys_ns) as f64 * 1e-9,
-            wall_s: maglev_runtime::now_ns().saturating_sub(started_ns) as f64 * 1e-9,
-            max_rss_kib: u.max_rss_kib,
-        };
-        std::fs::write(p, serde_json::to_string_pretty(&j)? + "\n")
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    drop(routes);
-    let _ = session.close().wait();
-    Ok(counts)
-}
+pub use service::{BridgeServiceStats, run};
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maglev_runtime::ipc;
+    use std::time::Duration;
+    use zenoh::Wait as _;
 
     fn cfg(listen: &[String], connect: &[String], dir: Direction) -> BridgeConfig {
         // The sender decimates the stats; the receiver takes what comes.

@@ -41,7 +41,8 @@ pub fn bridge(opts: &maglev_bridge::BridgeOptions, out: &mut dyn Write) -> Resul
         writeln!(out, "{}", maglev_bridge::check(opts)?)?;
         return Ok(0);
     }
-    for (route, c) in maglev_bridge::run(opts)? {
+    for r in maglev_bridge::run(opts)?.extra.routes {
+        let (route, c) = (r.route, r.counts);
         eprintln!(
             "maglev bridge: {route}: {} forwarded, {} decimated, {} of another type, {} undecodable, {} not from the bound controller, {} send failures",
             c.forwarded, c.decimated, c.wrong_type, c.undecodable, c.foreign, c.send_failures
