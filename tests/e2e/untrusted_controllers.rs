@@ -30,7 +30,10 @@ struct Run {
 }
 
 fn maglev_run(ns: &str, args: &[&str]) -> Run {
-    let dir = scratch_dir("untrusted").unwrap();
+    maglev_run_in(scratch_dir("untrusted").unwrap(), ns, args)
+}
+
+fn maglev_run_in(dir: PathBuf, ns: &str, args: &[&str]) -> Run {
     let d = dir.to_str().unwrap();
     let mut full = vec!["run", "--out", d, "--namespace", ns];
     full.extend_from_slice(args);
@@ -206,6 +209,65 @@ fn commands_of_an_intruder_with_a_copied_controller_id_are_rejected() {
         "{}",
         r.stdout
     );
+}
+
+/// Processes that are not the run's own announce themselves before the real
+/// controller (started 2 s late): a thief with its own command publisher and the
+/// nonce read from the plant's environment, a ghost (a made-up publisher id), one
+/// claiming the plant's pid. Each is refused with its reason and named in the
+/// report; the run is the run without them: the real controller bound once, the
+/// same digest. The nonce is on no command line.
+#[test]
+fn announcements_from_outside_the_run_are_refused_and_change_nothing() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg_dir = scratch_dir("origin-cfg").unwrap();
+    let cfg = config(&cfg_dir, "connect_timeout_ms = 30000\n");
+    let ctl = format!(
+        "sh -c 'sleep 2; exec {} controller'",
+        bin_dir().join("maglev").display()
+    );
+    let args = [
+        "--config",
+        &cfg,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.3",
+        "--controller-cmd",
+        &ctl,
+    ];
+    let base = maglev_run(&unique("origin-base"), &args);
+    assert_eq!(base.code, 0, "{}", base.stdout);
+    let digest = base.report["digest"].as_str().unwrap().to_string();
+    assert_eq!(base.report["controller"]["refused_total"], 0);
+    for (kind, code, reason) in [
+        ("thief", 7, "not_of_this_run"),
+        ("ghost", 6, "ghost_publisher"),
+        ("wrong-pid", 5, "wrong_pid"),
+    ] {
+        let dir = scratch_dir("origin").unwrap();
+        let ns = unique("origin");
+        let probe = foreign(&["first", &ns, dir.to_str().unwrap(), kind]);
+        let r = maglev_run_in(dir, &ns, &args);
+        let out = probe.wait_with_output().unwrap();
+        let seen: Value = serde_json::from_slice(&out.stdout)
+            .unwrap_or_else(|e| panic!("{kind}: {e}: {}", String::from_utf8_lossy(&out.stdout)));
+        assert_eq!(seen["verdict"], format!("refused {code}"), "{kind}: {seen}");
+        assert_eq!(seen["nonce_found"], true, "{kind}: {seen}");
+        assert_eq!(seen["nonce_on_a_command_line"], false, "{kind}: {seen}");
+        let c = &r.report["controller"];
+        assert_eq!(r.code, 0, "{kind}: {}", r.stdout);
+        assert_eq!(r.report["digest"], digest.as_str(), "{kind}: the digest");
+        assert_eq!(c["bindings"], 1, "{kind}: {c:#}");
+        assert_eq!(c["runner"], "builtin", "{kind}: {c:#}");
+        assert_eq!(c["refused_total"], 1, "{kind}: {c:#}");
+        assert_eq!(c["refused"][0]["reason"], reason, "{kind}: {c:#}");
+        assert!(
+            r.stdout.contains("announcements refused: 1 (pid "),
+            "{kind}: {}",
+            r.stdout
+        );
+    }
 }
 
 #[test]

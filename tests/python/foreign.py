@@ -12,8 +12,16 @@ usage:
   python3 foreign.py announce NS NAME SIZE
                                        announce a controller that speaks command type
                                        NAME of SIZE bytes (an outdated SDK), then wait
+  python3 foreign.py first NS DIR KIND announce before the real controller, with the
+                                       nonce read from the plant's environment (the
+                                       plant of run folder DIR): KIND thief (its own
+                                       command publisher), ghost (a made-up publisher
+                                       id), wrong-pid (its own publisher, the plant's
+                                       pid); wait for the plant's verdict on it, print
+                                       one JSON line, release everything and exit
 """
 import ctypes
+import json
 import os
 import pathlib
 import sys
@@ -131,6 +139,88 @@ def announce(ns, name, size):
     return 0
 
 
+def plant_of(run_dir):
+    """The pid of the plant of the run folder `run_dir` (its --config is there)."""
+    want = str(pathlib.Path(run_dir) / "config.toml").encode()
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end:
+        for p in pathlib.Path("/proc").iterdir():
+            if not p.name.isdigit():
+                continue
+            try:
+                args = (p / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"plant" in args and want in args:
+                return int(p.name)
+        time.sleep(0.005)
+    raise SystemExit("no plant of " + run_dir)
+
+
+def on_a_command_line(text):
+    """Whether any process of the host has `text` in its command line."""
+    for p in pathlib.Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and text.encode() in (p / "cmdline").read_bytes():
+                return True
+        except OSError:
+            pass
+    return False
+
+
+def first(ns, run_dir, kind):
+    plant = plant_of(run_dir)
+    env = (pathlib.Path("/proc") / str(plant) / "environ").read_bytes().split(b"\0")
+    nonces = [e.split(b"=", 1)[1] for e in env if e.startswith(b"MAGLEV_NONCE=")]
+    nonce = int(nonces[0]) if nonces else 0
+    n = node()
+    hello = open_retry(n, f"maglev/{ns}/handshake", c.Handshake)
+    events = open_retry(n, f"maglev/{ns}/events", c.Event)
+    ev_sub = events.subscriber_builder().create()
+    command = open_retry(n, f"maglev/{ns}/command", c.ActuatorCommand)
+    own = None if kind == "ghost" else command.publisher_builder().create()
+    pub = hello.publisher_builder().create()
+    h = c.Handshake()
+    h.magic = c.HANDSHAKE_MAGIC
+    h.contract_version = c.CONTRACT_VERSION
+    h.runner = c.RUNNER_OTHER
+    h.pid = plant if kind == "wrong-pid" else os.getpid()
+    h.nonce = nonce
+    pid_id = 0x1234_5678_9ABC_DEF0_0FED_CBA9_8765_4321 if own is None else own.id.value
+    h.command_publisher_id[0] = pid_id & ((1 << 64) - 1)
+    h.command_publisher_id[1] = pid_id >> 64
+    h.sensor_type_size = ctypes.sizeof(c.SensorFrame)
+    h.command_type_size = ctypes.sizeof(c.ActuatorCommand)
+    h.sensor_type_name[: len(c.SensorFrame.type_name())] = c.SensorFrame.type_name().encode()
+    h.command_type_name[: len(c.ActuatorCommand.type_name())] = c.ActuatorCommand.type_name().encode()
+    pub.send_copy(h)
+    verdict = None
+    end = time.monotonic() + 10.0
+    ev = c.Event()
+    while verdict is None and time.monotonic() < end:
+        pub.update_connections()
+        sample = ev_sub.receive()
+        if sample is None:
+            time.sleep(0.001)
+            continue
+        ctypes.memmove(ctypes.byref(ev), sample.payload_ptr, ctypes.sizeof(ev))
+        sample.delete()
+        if ev.service != c.SERVICE_PLANT or int(ev.value) != h.pid:
+            continue
+        if ev.kind == c.EVENT_HANDSHAKE_REFUSED:
+            verdict = "refused %d" % ev.a[0]
+        elif ev.kind == c.EVENT_CONTROLLER_BOUND:
+            verdict = "bound"
+    out = {
+        "verdict": verdict,
+        "nonce_found": nonce != 0,
+        "nonce_on_a_command_line": nonce != 0 and on_a_command_line(str(nonce)),
+    }
+    print(json.dumps(out), flush=True)
+    del pub, own
+    return 0
+
+
 def main():
     what, ns = sys.argv[1], sys.argv[2]
     if what == "precreate":
@@ -139,6 +229,8 @@ def main():
         return intrude(ns, float(sys.argv[3]))
     if what == "announce":
         return announce(ns, sys.argv[3], int(sys.argv[4]))
+    if what == "first":
+        return first(ns, sys.argv[3], sys.argv[4])
     raise SystemExit(f"unknown action {what}")
 
 

@@ -427,8 +427,11 @@ impl Children {
             .arg(dir)
             .arg("--wait-for-subscribers")
             .arg(if req.no_logger { "1" } else { "2" })
-            .arg("--nonce")
-            .arg(slot.nonce.to_string());
+            .arg("--run-root")
+            .arg(std::process::id().to_string())
+            // The nonce in the environment, never on a command line (which every
+            // user of the host can read).
+            .env("MAGLEV_NONCE", slot.nonce.to_string());
         let plant = spawn("plant", plant, dir, None)?;
         let logger = if req.no_logger {
             None

@@ -45,7 +45,7 @@ pub struct Harness<M: Machine = Cone> {
     _truth: Factory<M::Truth>,
     _stats: Factory<LoopStats>,
     _events: Factory<Event>,
-    _hello_svc: Factory<Handshake>,
+    hello_svc: Factory<Handshake>,
     _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
     started: RefCell<usize>,
 }
@@ -91,7 +91,7 @@ impl<M: Machine> Harness<M> {
             _truth: truth,
             _stats: stats,
             _events: events,
-            _hello_svc: hello_svc,
+            hello_svc,
             _node: node,
             started: RefCell::new(0),
         }))
@@ -145,8 +145,20 @@ impl<M: Machine> ProcessTarget<M> {
         let deadline = std::time::Instant::now() + h.connect_timeout;
         let mut bound = None;
         loop {
-            while let Some(hello) = ipc::receive(&h.hello_sub)? {
-                match hello.validate(&M::DESC, Some(nonce)) {
+            while let Some((hello, sender)) = ipc::receive_with_origin(&h.hello_sub)? {
+                // Only the process this replay started (or its descendant) is bound.
+                let origin = maglev_runtime::origin::Origin {
+                    sender: maglev_runtime::origin::pid_of_publisher(&h.hello_svc, sender),
+                    command_owner: maglev_runtime::origin::pid_of_publisher(
+                        &h.command_svc,
+                        hello.publisher_id(),
+                    ),
+                    root: Some(std::process::id()),
+                };
+                let checked = hello
+                    .validate(&M::DESC, Some(nonce))
+                    .and_then(|()| origin.check(&hello));
+                match checked {
                     Err(r) if r.reason == refusal::CONTRACT_MISMATCH => {
                         bail!(
                             "the replayed controller's contract does not match: {}",

@@ -273,6 +273,13 @@ fn md_controller(m: &mut String, r: &RunReport) {
             p.cpus, p.sched, p.priority,
         );
     }
+    if r.controller.refused_total > 0 {
+        let _ = writeln!(
+            m,
+            "\nAnnouncements the plant refused: {}.",
+            r.controller.refused_text()
+        );
+    }
     let k = &r.commands;
     let _ = writeln!(
         m,

@@ -32,6 +32,8 @@ pub struct McapSummary {
     pub last_plant_events: BTreeMap<String, Event>,
     /// A plant-side bridge's last `controller_bridged` event.
     pub last_bridged: Option<Event>,
+    /// The plant's first [`MAX_REFUSALS_KEPT`] `handshake_refused` events.
+    pub refused_announcements: Vec<Event>,
     /// Truth, statistics and event messages that did not decode as this build's
     /// types (another encoding, or too short): counted, not used. Each message is
     /// decoded once, typed.
@@ -52,6 +54,9 @@ pub struct McapSummary {
     /// The reader's message at the point it stopped, if it stopped early.
     pub stop_reason: Option<String>,
 }
+
+/// How many refused announcements a summary keeps (the count covers them all).
+pub const MAX_REFUSALS_KEPT: usize = 32;
 
 impl McapSummary {
     /// A service's loop statistics: the newest, unless its final one is in.
@@ -84,6 +89,11 @@ impl McapSummary {
             _ => {}
         }
         if e.service == maglev_types::service_id::PLANT {
+            if e.kind == event_kind::HANDSHAKE_REFUSED
+                && self.refused_announcements.len() < MAX_REFUSALS_KEPT
+            {
+                self.refused_announcements.push(e);
+            }
             self.first_plant_events.entry(kind.clone()).or_insert(e);
             self.last_plant_events.insert(kind, e);
         }

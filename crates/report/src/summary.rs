@@ -378,6 +378,9 @@ impl RunReport {
                 }
             )?;
         }
+        if c.refused_total > 0 {
+            writeln!(out, "announcements refused: {}", c.refused_text())?;
+        }
         if !c.bound {
             return Ok(());
         }
@@ -405,6 +408,26 @@ impl RunReport {
 }
 
 impl ControllerReport {
+    /// `N (pid P: reason, …)`: the refused announcements.
+    pub fn refused_text(&self) -> String {
+        let parts: Vec<String> = self
+            .refused
+            .iter()
+            .map(|r| format!("pid {}: {}", r.pid, r.reason))
+            .collect();
+        let more = self.refused_total.saturating_sub(self.refused.len() as u64);
+        format!(
+            "{} ({}{})",
+            self.refused_total,
+            parts.join(", "),
+            if more > 0 {
+                format!(", {more} more")
+            } else {
+                String::new()
+            }
+        )
+    }
+
     /// `pid N`, or for a bridged controller `pid N on its host, through the bridge
     /// (pid M here)`.
     pub fn pid_text(&self) -> String {

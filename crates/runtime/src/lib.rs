@@ -23,6 +23,7 @@ pub mod histlog;
 pub mod host;
 pub mod ipc;
 pub mod json;
+pub mod origin;
 pub mod rt;
 pub mod service;
 pub mod signal;

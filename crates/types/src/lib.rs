@@ -420,8 +420,8 @@ codes! {
         /// `value` = its peak current, A. First, then at most once a second.
         COMMAND_CLAMPED = 12 => "command_clamped";
         /// An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong
-        /// nonce, contract mismatch, already bound, not a maglev handshake), `value` =
-        /// the announcer's process id.
+        /// nonce, contract mismatch, already bound, not a maglev handshake, wrong
+        /// pid, ghost publisher, not of this run), `value` = the pid it claims.
         HANDSHAKE_REFUSED = 13 => "handshake_refused";
         /// The plant's state or a sensor reading became non-finite (NaN or infinite) at
         /// `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
@@ -537,6 +537,14 @@ codes! {
         ALREADY_BOUND = 3 => "already_bound";
         /// The magic is not `MAGLEVHS`: not a maglev handshake.
         NOT_MAGLEV = 4 => "not_maglev";
+        /// The pid it claims is not that of the process that published it.
+        WRONG_PID = 5 => "wrong_pid";
+        /// Its command publisher is not on the command stream, or is another
+        /// process's (a ghost).
+        GHOST_PUBLISHER = 6 => "ghost_publisher";
+        /// The announcer was not started by the run's launcher (not one of its
+        /// descendants): a process of the same user that read the nonce.
+        NOT_OF_THIS_RUN = 7 => "not_of_this_run";
     }
 }
 

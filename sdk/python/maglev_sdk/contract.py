@@ -46,7 +46,7 @@ EVENT_CONTROLLER_BOUND = 9  # `controller_bound`: The plant bound the controller
 EVENT_COMMAND_REJECTED = 10  # `command_rejected`: A command from a publisher other than the bound controller was rejected; `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits). Published for the first rejection, then at most once a second.
 EVENT_COMMAND_INVALID = 11  # `command_invalid`: A command with a non-finite value was rejected; `a[0]` = so far. First, then at most once a second.
 EVENT_COMMAND_CLAMPED = 12  # `command_clamped`: A command beyond the thermal current limit was scaled down; `a[0]` = so far, `value` = its peak current, A. First, then at most once a second.
-EVENT_HANDSHAKE_REFUSED = 13  # `handshake_refused`: An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong nonce, contract mismatch, already bound, not a maglev handshake), `value` = the announcer's process id.
+EVENT_HANDSHAKE_REFUSED = 13  # `handshake_refused`: An announcement was refused; `a[0]` = the reason (a `refusal` code: wrong nonce, contract mismatch, already bound, not a maglev handshake, wrong pid, ghost publisher, not of this run), `value` = the pid it claims.
 EVENT_NON_FINITE_STATE = 14  # `non_finite_state`: The plant's state or a sensor reading became non-finite (NaN or infinite) at `tick`: nothing after it is physics, and the run is NOT STABLE. Published once.
 EVENT_TOUCHDOWN = 15  # `touchdown`: The rotor touched a touchdown (backup) bearing at `tick`: a limit violation, the run is NOT STABLE. `a = [touchdowns so far]`. Published at each touchdown, at most once a second.
 EVENT_LIFTOFF = 16  # `liftoff`: The rotor left the touchdown bearings at `tick`; `a = [ticks spent on them this time]`. Published with each published touchdown's end.
@@ -69,6 +69,9 @@ REFUSAL_WRONG_NONCE = 1  # `wrong_nonce`: The nonce is not the one the launcher 
 REFUSAL_CONTRACT_MISMATCH = 2  # `contract_mismatch`: The contract version, or a type name or size, differs from the plant's.
 REFUSAL_ALREADY_BOUND = 3  # `already_bound`: The plant has bound a controller already.
 REFUSAL_NOT_MAGLEV = 4  # `not_maglev`: The magic is not `MAGLEVHS`: not a maglev handshake.
+REFUSAL_WRONG_PID = 5  # `wrong_pid`: The pid it claims is not that of the process that published it.
+REFUSAL_GHOST_PUBLISHER = 6  # `ghost_publisher`: Its command publisher is not on the command stream, or is another process's (a ghost).
+REFUSAL_NOT_OF_THIS_RUN = 7  # `not_of_this_run`: The announcer was not started by the run's launcher (not one of its descendants): a process of the same user that read the nonce.
 
 # exit statuses of maglev run, soak, replay and report
 EXIT_CLEAN = 0  # `clean`: Every service exited cleanly and every verdict passed (STABLE).

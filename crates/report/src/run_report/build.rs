@@ -317,6 +317,21 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
         }),
         relevitation_s: pf.map(|p| p.relevitation_s.clone()).unwrap_or_default(),
         bridged: None,
+        refused_total: m
+            .events
+            .get("plant")
+            .and_then(|e| e.get("handshake_refused"))
+            .copied()
+            .unwrap_or(0),
+        refused: m
+            .refused_announcements
+            .iter()
+            .map(|e| RefusedAnnouncement {
+                pid: e.value as u64,
+                reason: maglev_types::refusal::name(u32::try_from(e.a[0]).unwrap_or(0)).to_string(),
+                tick: e.tick,
+            })
+            .collect(),
     };
     // The bound process is a bridge if a bridge said so with this pid.
     if let Some(b) = m.last_bridged.as_ref()

@@ -124,6 +124,21 @@ pub struct ControllerReport {
     /// another host or iceoryx2 domain (its `controller_bridged` event).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bridged: Option<BridgedController>,
+    /// Announcements the plant refused (its `handshake_refused` events), in all.
+    pub refused_total: u64,
+    /// The first of them ([`crate::recording::MAX_REFUSALS_KEPT`]), in order.
+    pub refused: Vec<RefusedAnnouncement>,
+}
+
+/// An announcement the plant refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RefusedAnnouncement {
+    /// The pid it claimed.
+    pub pid: u64,
+    /// The `refusal` reason's name (`wrong_nonce`, `not_of_this_run`, …).
+    pub reason: String,
+    /// The plant's tick when it refused it (0: before the run started).
+    pub tick: u64,
 }
 
 /// Dead iceoryx2 nodes the launcher cleaned before and after the run (`None`:

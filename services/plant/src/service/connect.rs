@@ -1,13 +1,16 @@
 //! The plant's streams (it creates every one of its namespace) and the binding of
 //! the controller: the clock starts only once a controller has announced itself
-//! with the launcher's nonce and a matching contract, and its command publisher
-//! and the expected subscribers are there.
+//! with the launcher's nonce and a matching contract, from its own process (the
+//! pid it claims), with its own command publisher, as one of the run's processes
+//! (`--run-root`: [`maglev_runtime::origin`]), and the expected subscribers are
+//! there.
 
 use std::time::Duration;
 
 use anyhow::{Result, bail};
 use maglev_runtime::config::RunSection;
 use maglev_runtime::ipc::{Factory, Pub, Sub};
+use maglev_runtime::origin::{self, Origin};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{Termination, ipc, now_ns};
 use maglev_types::{
@@ -27,8 +30,8 @@ pub(super) struct Bound {
 
 /// The namespace's streams, which the plant owns (they live as long as the run).
 pub(super) struct Streams<M: PlantModel> {
-    /// Kept so that the handshake stream lives as long as its subscriber.
-    _hello: Factory<Handshake>,
+    /// The handshake stream (whose publishers say who announced).
+    pub(super) hello: Factory<Handshake>,
     pub(super) sensor: Factory<Sensor<M>>,
     pub(super) command: Factory<Command<M>>,
     pub(super) truth: Factory<Truth<M>>,
@@ -68,7 +71,7 @@ pub(super) fn create_streams<M: PlantModel>(
         command_sub,
     };
     let streams = Streams {
-        _hello: hello,
+        hello,
         sensor,
         command,
         truth,
@@ -96,8 +99,11 @@ pub(super) fn wait_for_controller<M: PlantModel>(
     let mut bound: Option<Bound> = None;
     let mut subscribers_ready = false;
     while now_ns() < connect_deadline && !term.requested() {
-        while let Some(h) = ipc::receive(&ports.hello_sub)? {
-            if let Err(r) = h.validate(machine, opts.nonce) {
+        while let Some((h, sender)) = ipc::receive_with_origin(&ports.hello_sub)? {
+            let checked = h
+                .validate(machine, opts.nonce)
+                .and_then(|()| origin(s, sender, &h, opts.run_root).check(&h));
+            if let Err(r) = checked {
                 refuse(tel, &h, r.reason);
                 if r.reason == refusal::CONTRACT_MISMATCH {
                     bail!(
@@ -172,6 +178,21 @@ pub(super) fn wait_for_controller<M: PlantModel>(
         }
     }
     Ok(bound)
+}
+
+/// Who stands behind the announcement `h`, sent by the publisher `sender` of the
+/// handshake stream.
+pub(super) fn origin<M: PlantModel>(
+    s: &Streams<M>,
+    sender: u128,
+    h: &Handshake,
+    root: Option<u32>,
+) -> Origin {
+    Origin {
+        sender: origin::pid_of_publisher(&s.hello, sender),
+        command_owner: origin::pid_of_publisher(&s.command, h.publisher_id()),
+        root,
+    }
 }
 
 /// A readable line about a controller's announcement.

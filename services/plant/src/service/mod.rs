@@ -96,11 +96,18 @@ pub struct PlantOptions {
     /// was polling).
     #[arg(long, value_name = "DIR")]
     pub hist_dir: Option<PathBuf>,
-    /// Bind only a controller whose handshake carries this nonce (the launcher
-    /// passes the same number to the controller in MAGLEV_NONCE). Unset: the first
-    /// controller that announces itself.
-    #[arg(long, value_name = "N")]
+    /// Bind only a controller whose handshake carries this nonce. The launcher
+    /// gives the plant and the controller the same number in the environment
+    /// (MAGLEV_NONCE), never on a command line, which every user can read. Unset:
+    /// any nonce.
+    #[arg(long, value_name = "N", env = "MAGLEV_NONCE", hide_env_values = true)]
     pub nonce: Option<u64>,
+    /// Bind only a controller that is this process or one of its descendants (the
+    /// launcher gives its own pid): a process started elsewhere is refused
+    /// (`not_of_this_run`) whatever it announces. Unset: any process, still
+    /// checked for its own pid and command publisher.
+    #[arg(long, value_name = "PID")]
+    pub run_root: Option<u32>,
     /// Fault injection for the tests of the verdict path: publish a NaN position in
     /// the truth of tick N (the state itself stays finite). Hidden.
     #[arg(long, value_name = "N", hide = true, env = "MAGLEV_INJECT_NAN_AT_TICK")]
@@ -211,15 +218,7 @@ impl<M: PlantModel> Service<5> for PlantService<'_, M> {
         let bound =
             connect::wait_for_controller(&streams, &ports, &mut tel, &cx.term, self.opts, run)?;
         let mut lp = tick::Loop::start(
-            run,
-            plant,
-            ports,
-            &streams.command,
-            &cx.term,
-            tel,
-            hists,
-            bound,
-            self.opts,
+            run, plant, ports, &streams, &cx.term, tel, hists, bound, self.opts,
         );
         let started = now_ns();
         match run.mode {

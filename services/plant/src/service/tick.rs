@@ -4,7 +4,7 @@
 use anyhow::Result;
 use maglev_runtime::config::RunSection;
 use maglev_runtime::histlog::HistLog;
-use maglev_runtime::ipc::{Factory, Pub, Sub};
+use maglev_runtime::ipc::{Pub, Sub};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
 use maglev_types::{
@@ -13,7 +13,7 @@ use maglev_types::{
 };
 use sha2::{Digest, Sha256};
 
-use super::connect::{Bound, Ports, refuse};
+use super::connect::{Bound, Ports, Streams, refuse};
 use super::{
     CONTROLLER_CHECK_NS, HOUSEKEEPING_NS, MAX_RELEVITATIONS, PlantOptions, REJECTION_EVENT_GAP_NS,
     RELEVITATED_FOR_S, RELEVITATED_WITHIN_M,
@@ -53,7 +53,8 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     pub(super) send_failures: u64,
-    pub(super) command_svc: &'a Factory<Command<M>>,
+    /// The namespace's streams (whose publishers say who speaks).
+    pub(super) streams: &'a Streams<M>,
     pub(super) term: &'a Termination,
     pub(super) tel: Telemetry,
     pub(super) jitter: HistLog,
@@ -71,6 +72,8 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) bound_hello: Handshake,
     /// The nonce a controller must announce (`--nonce`), if any.
     pub(super) nonce: Option<u64>,
+    /// The process a successor must descend from (`--run-root`), if any.
+    pub(super) run_root: Option<u32>,
     /// Times a controller was bound (1 + re-bindings after a loss).
     pub(super) bindings: u64,
     /// Times the bound controller was lost.
@@ -129,7 +132,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
         run: &'a RunSection,
         plant: M,
         ports: Ports<M>,
-        command_svc: &'a Factory<Command<M>>,
+        streams: &'a Streams<M>,
         term: &'a Termination,
         tel: Telemetry,
         hists: [HistLog; 5],
@@ -155,7 +158,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             command_sub,
             hello_sub,
             send_failures: 0,
-            command_svc,
+            streams,
             term,
             tel,
             jitter,
@@ -170,6 +173,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             bound_pid: bound.hello.pid,
             bound_hello: bound.hello,
             nonce: opts.nonce,
+            run_root: opts.run_root,
             bindings: 1,
             losses: 0,
             first_lost_at: None,
@@ -284,7 +288,7 @@ impl<M: PlantModel> Loop<'_, M> {
     #[inline]
     fn check_controller(&mut self) {
         if self.controller_lost_at.is_none()
-            && (!ipc::has_publisher(self.command_svc, self.bound_id)
+            && (!ipc::has_publisher(&self.streams.command, self.bound_id)
                 || !rt::process_alive(self.bound_pid))
         {
             let tick = self.plant.tick();
@@ -305,12 +309,15 @@ impl<M: PlantModel> Loop<'_, M> {
         }
     }
 
-    /// After a loss: binds the first valid announcement (magic, nonce, contract) of
-    /// a successor, such as a controller the launcher restarted. Off the hot path:
-    /// only in the safe state, every 10 ms.
+    /// After a loss: binds the first valid announcement (magic, nonce, contract,
+    /// origin) of a successor, such as a controller the launcher restarted. Off
+    /// the hot path: only in the safe state, every 10 ms.
     fn rebind(&mut self) {
-        while let Ok(Some(h)) = ipc::receive(&self.hello_sub) {
-            if let Some(reason) = h.refusal(&M::Machine::DESC, self.nonce) {
+        while let Ok(Some((h, sender))) = ipc::receive_with_origin(&self.hello_sub) {
+            let refused = h.refusal(&M::Machine::DESC, self.nonce).or_else(|| {
+                super::connect::origin(self.streams, sender, &h, self.run_root).refusal(&h)
+            });
+            if let Some(reason) = refused {
                 refuse(&mut self.tel, &h, reason);
                 continue;
             }

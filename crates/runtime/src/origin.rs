@@ -1,0 +1,261 @@
+//! Who is speaking on a stream: the process behind an iceoryx2 publisher, and
+//! whether it is one of the run's own.
+//!
+//! iceoryx2 lists every port of a service in its dynamic configuration, each
+//! with the id of its node, and a node id carries the process id of the node's
+//! owner. So the pid behind a sample is the pid of the node owning the
+//! publisher named in the sample's header. The run's own processes are the
+//! launcher's descendants (`--run-root`): a process can choose many things but
+//! not its parent, so a same-user process started elsewhere is not one of them,
+//! whatever it read of the run (the nonce included).
+//!
+//! What this cannot see: the node id is written by the publisher's process into
+//! shared memory it may write. A same-user process that writes iceoryx2's
+//! management segments directly, not through the iceoryx2 API, can claim another
+//! pid (deploy/README.md, the threat model). Another user cannot open the
+//! segments at all (they are 0600).
+//!
+//! Cost: a walk of a stream's publisher table in shared memory (no system call,
+//! no allocation), plus one read of `/proc/<pid>/stat` per ancestor for the
+//! ancestry; done when a publisher announces itself, never per sample.
+
+use std::io::Read as _;
+
+use maglev_types::{Handshake, Refusal, refusal};
+
+use crate::ipc::{Factory, Payload};
+
+/// The pid of the process owning the publisher `id` of a stream, if that
+/// publisher is on it.
+pub fn pid_of_publisher<T: Payload>(f: &Factory<T>, id: u128) -> Option<u32> {
+    use iceoryx2::prelude::{CallbackProgression, ipc};
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let mut pid = None;
+    f.dynamic_config().list_publishers(|d| {
+        if d.publisher_id.value() != id {
+            return CallbackProgression::Continue;
+        }
+        pid = d
+            .node_id
+            .pid::<ipc::Service>()
+            .ok()
+            .and_then(|p| u32::try_from(p.value()).ok());
+        CallbackProgression::Stop
+    });
+    pid
+}
+
+/// The parent of `pid`, from `/proc/<pid>/stat` (no allocation: the path and the
+/// line are on the stack).
+pub fn parent_of(pid: u32) -> Option<u32> {
+    use std::fmt::Write as _;
+    let mut path = StackStr::<32>::default();
+    write!(path, "/proc/{pid}/stat").ok()?;
+    let mut f = std::fs::File::open(path.as_str()).ok()?;
+    let mut buf = [0u8; 1024];
+    let n = f.read(&mut buf).ok()?;
+    // `pid (comm) state ppid …`: comm may hold spaces and parentheses, so the
+    // fields start after the last ')'.
+    let line = buf.get(..n)?;
+    let close = line.iter().rposition(|&b| b == b')')?;
+    let rest = std::str::from_utf8(line.get(close + 1..)?).ok()?;
+    rest.split_ascii_whitespace().nth(1)?.parse().ok()
+}
+
+/// Whether `pid` is `root` or one of its descendants.
+pub fn descends_from(pid: u32, root: u32) -> bool {
+    let mut p = pid;
+    // A process tree deeper than this is not a run's.
+    for _ in 0..64 {
+        if p == root {
+            return true;
+        }
+        if p <= 1 {
+            return false;
+        }
+        match parent_of(p) {
+            Some(parent) => p = parent,
+            None => return false,
+        }
+    }
+    false
+}
+
+/// Who stands behind an announcement, as the plant sees it on its streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Origin {
+    /// The pid of the process that published the announcement (the owner of the
+    /// handshake sample's publisher), if its publisher is still there.
+    pub sender: Option<u32>,
+    /// The pid owning the announced command publisher, if it is on the command
+    /// stream.
+    pub command_owner: Option<u32>,
+    /// The run's root (the launcher), if the run has one: the announcer must
+    /// descend from it.
+    pub root: Option<u32>,
+}
+
+impl Origin {
+    /// The refusal code for `h` from this origin, if any, in the order the checks
+    /// run: the pid it claims is its sender's, its command publisher is on the
+    /// stream and its own, it is one of the run's processes. No allocation (the
+    /// plant's loop calls it when a successor announces itself).
+    pub fn refusal(&self, h: &Handshake) -> Option<u32> {
+        if self.sender != Some(h.pid) {
+            Some(refusal::WRONG_PID)
+        } else if self.command_owner != Some(h.pid) {
+            Some(refusal::GHOST_PUBLISHER)
+        } else if self.root.is_some_and(|r| !descends_from(h.pid, r)) {
+            Some(refusal::NOT_OF_THIS_RUN)
+        } else {
+            None
+        }
+    }
+
+    /// [`Origin::refusal`] with what was wrong in words.
+    pub fn check(&self, h: &Handshake) -> Result<(), Refusal> {
+        let Some(reason) = self.refusal(h) else {
+            return Ok(());
+        };
+        let who =
+            |p: Option<u32>| p.map_or("no process (gone)".to_string(), |p| format!("pid {p}"));
+        let detail = match reason {
+            refusal::WRONG_PID => format!(
+                "it claims pid {} but was published by {}",
+                h.pid,
+                who(self.sender)
+            ),
+            refusal::GHOST_PUBLISHER => format!(
+                "its command publisher {:032x} is {}",
+                h.publisher_id(),
+                match self.command_owner {
+                    None => "not on the command stream".to_string(),
+                    Some(p) => format!("owned by pid {p}, not by the announcer (pid {})", h.pid),
+                }
+            ),
+            _ => format!(
+                "pid {} was not started by this run's launcher (pid {})",
+                h.pid,
+                self.root.unwrap_or_default()
+            ),
+        };
+        Err(Refusal::new(reason, detail))
+    }
+}
+
+/// A short string on the stack.
+struct StackStr<const N: usize> {
+    buf: [u8; N],
+    len: usize,
+}
+
+impl<const N: usize> Default for StackStr<N> {
+    fn default() -> Self {
+        StackStr {
+            buf: [0; N],
+            len: 0,
+        }
+    }
+}
+
+impl<const N: usize> StackStr<N> {
+    fn as_str(&self) -> &str {
+        std::str::from_utf8(self.buf.get(..self.len).unwrap_or_default()).unwrap_or_default()
+    }
+}
+
+impl<const N: usize> std::fmt::Write for StackStr<N> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        let end = self.len + s.len();
+        let dst = self.buf.get_mut(self.len..end).ok_or(std::fmt::Error)?;
+        dst.copy_from_slice(s.as_bytes());
+        self.len = end;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_descends_from_its_parent_and_not_from_a_sibling() {
+        let me = std::process::id();
+        let parent = parent_of(me).unwrap();
+        assert!(descends_from(me, me));
+        assert!(descends_from(me, parent));
+        assert!(descends_from(me, 1) || parent_of(parent).is_some());
+        let child = std::process::Command::new("sleep")
+            .arg("5")
+            .spawn()
+            .unwrap();
+        assert!(descends_from(child.id(), me));
+        assert!(!descends_from(me, child.id()), "a child is not an ancestor");
+        assert_eq!(parent_of(u32::MAX), None);
+        let mut child = child;
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+
+    #[test]
+    fn an_announcement_is_refused_for_each_wrong_origin() {
+        let h = Handshake {
+            pid: std::process::id(),
+            ..Handshake::default()
+        };
+        let good = Origin {
+            sender: Some(h.pid),
+            command_owner: Some(h.pid),
+            root: Some(h.pid),
+        };
+        assert_eq!(good.refusal(&h), None);
+        assert!(good.check(&h).is_ok());
+        let cases = [
+            (
+                Origin {
+                    sender: Some(1),
+                    ..good
+                },
+                refusal::WRONG_PID,
+                "published by pid 1",
+            ),
+            (
+                Origin {
+                    sender: None,
+                    ..good
+                },
+                refusal::WRONG_PID,
+                "gone",
+            ),
+            (
+                Origin {
+                    command_owner: None,
+                    ..good
+                },
+                refusal::GHOST_PUBLISHER,
+                "not on the command stream",
+            ),
+            (
+                Origin {
+                    command_owner: Some(1),
+                    ..good
+                },
+                refusal::GHOST_PUBLISHER,
+                "owned by pid 1",
+            ),
+            (
+                Origin {
+                    root: Some(u32::MAX),
+                    ..good
+                },
+                refusal::NOT_OF_THIS_RUN,
+                "not started by this run's launcher",
+            ),
+        ];
+        for (o, code, words) in cases {
+            let r = o.check(&h).unwrap_err();
+            assert_eq!(r.reason, code, "{o:?}");
+            assert!(r.detail.contains(words), "{}", r.detail);
+        }
+    }
+}
