@@ -338,8 +338,13 @@ fn bad_command_lines_are_refused() {
 
 #[test]
 fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
-    let (r, code) =
-        maglev_e2e::maglev_run("corrupt", &["--mode", "lockstep", "--duration", "0.3"]).unwrap();
+    // Small chunks: a cut anywhere keeps complete chunks before it.
+    let cfg = maglev_e2e::small_chunks_config().unwrap();
+    let (r, code) = maglev_e2e::maglev_run(
+        "corrupt",
+        &["--mode", "lockstep", "--duration", "0.3", "--config", &cfg],
+    )
+    .unwrap();
     assert_eq!(code, 0, "{}", maglev_e2e::run_logs(&r));
     let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
     // A missing interval log falls back to the service's own statistics file, and
@@ -406,7 +411,12 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
     // plant's own final statistics (plant.json), the losses are published minus
     // what the partial file holds ...
     let out = report(&["--force", "--json"]);
-    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(4),
+        "damaged_recording: {}",
+        out.stderr
+    );
     let partial: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
     assert_eq!(
         partial["stable"],
@@ -425,7 +435,7 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
     // ... and without plant.json no verdict it cannot give.
     std::fs::remove_file(dir.join("plant.json")).unwrap();
     let out = report(&["--force"]);
-    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{}", out.stderr);
     assert!(out.stdout.contains("rotor: NO VERDICT"), "{}", out.stdout);
 }
 

@@ -156,8 +156,17 @@ fn nothing_left(dir: &Path, ns: &str) {
 /// `maglev report DIR` rebuilds the report from what the run left.
 fn report_rebuilds(dir: &Path) -> Value {
     let out = run("maglev", &["report", dir.to_str().unwrap(), "--json"], T).unwrap();
-    assert!(out.status.success(), "maglev report: {}", out.stderr);
-    serde_json::from_str(&out.stdout).unwrap()
+    let r: Value = serde_json::from_str(&out.stdout)
+        .unwrap_or_else(|e| panic!("maglev report: {e}: {}", out.stderr));
+    // 4 (damaged_recording) exactly when the recording is cut short or damaged.
+    let damaged = r["mcap_truncated"] == Value::Bool(true) || !r["mcap_damaged"].is_null();
+    assert_eq!(
+        out.status.code(),
+        Some(if damaged { 4 } else { 0 }),
+        "{}",
+        out.stderr
+    );
+    r
 }
 
 #[test]

@@ -8,10 +8,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::Path;
+use std::process::Command;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use maglev_e2e::{bin_dir, run, run_with_env, scratch_dir, unique};
+use maglev_e2e::{bin_dir, python, repo_root, run, run_with_env, scratch_dir, unique};
 use serde_json::Value;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -100,7 +101,9 @@ fn a_controller_that_reads_the_clock_is_caught_at_its_first_tick() {
 #[test]
 fn a_corrupt_recording_is_refused_naming_the_file() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = record("replay-corrupt", &[], &[]);
+    // Small chunks: a cut anywhere keeps complete chunks before it.
+    let cfg = maglev_e2e::small_chunks_config().unwrap();
+    let dir = record("replay-corrupt", &["--config", &cfg], &[]);
     let mcap = dir.join("run.mcap");
     let good = std::fs::read(&mcap).unwrap();
     // Not MCAP at all.
@@ -118,9 +121,55 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     assert!(o["truncated"].is_string(), "{o:#}\n{err}");
     assert!(o["reproduced"].as_u64().unwrap() > 0, "{o:#}");
     assert_eq!(
-        code, 3,
-        "a truncated recording is not a complete check: {o:#}"
+        code, 4,
+        "a truncated recording is not a complete check (damaged_recording): {o:#}"
     );
+    assert!(o["first_divergence"].is_null(), "{o:#}");
+    // One flipped bit in a chunk: what came before replays, nothing of the damaged
+    // chunk nor after it, and the damage is no divergence (exit 4).
+    std::fs::write(&mcap, &good).unwrap();
+    let flip = Command::new(python().unwrap())
+        .arg(repo_root().join("tests/python/flip_chunk.py"))
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    assert!(
+        flip.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flip.stderr)
+    );
+    let chunk: Value = serde_json::from_slice(&flip.stdout).unwrap();
+    assert!(chunk["chunks"].as_u64() > Some(4), "small chunks: {chunk}");
+    let (o, code, err) = replay(&dir, &[], &[]);
+    assert_eq!(code, 4, "{o:#}\n{err}");
+    assert!(o["first_divergence"].is_null(), "{o:#}");
+    assert!(
+        o["damaged"].as_str().unwrap().contains("Chunk CRC failed"),
+        "{o:#}"
+    );
+    let reproduced = o["reproduced"].as_u64().unwrap();
+    assert!(reproduced > 0 && reproduced < 5000, "{o:#}");
+    assert_eq!(o["commands"].as_u64(), Some(reproduced), "{o:#}");
+    // The report skips the damaged chunk and reads the rest: the verdict is the
+    // plant's, the damage is said, exit 4.
+    let out = run(
+        "maglev",
+        &["report", dir.to_str().unwrap(), "--force", "--json"],
+        T,
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(4), "{}", out.stderr);
+    let r: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    assert!(
+        r["mcap_damaged"]
+            .as_str()
+            .unwrap()
+            .contains("Chunk CRC failed"),
+        "{r:#}"
+    );
+    let sensor = r["mcap_messages"]["/maglev/sensor"].as_u64().unwrap();
+    assert!(sensor > reproduced && sensor < 5000, "the rest read: {r:#}");
     // A missing recording.
     std::fs::remove_file(&mcap).unwrap();
     let out = run("maglev", &["replay", dir.to_str().unwrap()], T).unwrap();

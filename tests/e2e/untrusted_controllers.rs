@@ -270,6 +270,70 @@ fn announcements_from_outside_the_run_are_refused_and_change_nothing() {
     }
 }
 
+/// A same-user process forges, during the run, one of everything the report and
+/// replay read: the plant's `non_finite_state` and `controller_lost`, a final
+/// plant `LoopStats` with 999 000 s of CPU, the launcher's `controller_restarted`
+/// and the logger's `recording_reduced`. In lockstep and realtime the verdict is
+/// the run's own (STABLE, no loss, no restart, the plant's real CPU time), the
+/// lockstep digest and replay are those of the run without the intruder, and the
+/// report counts the forgeries as foreign samples.
+#[test]
+fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg_dir = scratch_dir("forge-cfg").unwrap();
+    let cfg = config(&cfg_dir, "");
+    let lockstep = ["--config", &cfg, "--mode", "lockstep", "--duration", "0.5"];
+    let base = maglev_run(&unique("forge-base"), &lockstep);
+    assert_eq!(base.code, 0, "{}", base.stdout);
+    assert!(
+        base.report["foreign_samples"]
+            .as_object()
+            .unwrap()
+            .is_empty()
+    );
+    for mode in ["lockstep", "realtime"] {
+        let ns = unique("forge");
+        let probe = foreign(&["forge", &ns]);
+        let args = ["--config", &cfg, "--mode", mode, "--duration", "0.5"];
+        let r = maglev_run(&ns, &args);
+        let out = probe.wait_with_output().unwrap();
+        let sent: Value = serde_json::from_slice(&out.stdout)
+            .unwrap_or_else(|e| panic!("{mode}: {e}: {}", String::from_utf8_lossy(&out.stdout)));
+        assert_eq!(sent["events"], 4, "{mode}: {sent}");
+        let rep = &r.report;
+        assert_eq!(r.code, 0, "{mode}: {}", r.stdout);
+        assert_eq!(rep["stable"], Value::Bool(true), "{mode}: {rep:#}");
+        assert!(rep["non_finite_at_tick"].is_null(), "{mode}: {rep:#}");
+        assert!(
+            rep["controller"]["lost_at_tick"].is_null(),
+            "{mode}: {rep:#}"
+        );
+        assert_eq!(rep["controller"]["restarts"], 0, "{mode}: {rep:#}");
+        let cpu = rep["services"]["plant"]["cpu_s"].as_f64().unwrap();
+        assert!(cpu < 1000.0, "{mode}: plant CPU {cpu} s");
+        let foreign = &rep["foreign_samples"];
+        assert_eq!(foreign["events"], 4, "{mode}: {rep:#}");
+        assert_eq!(foreign["stats"], 1, "{mode}: {rep:#}");
+        let pid = sent["pid"].as_u64().unwrap();
+        assert!(
+            r.stdout.contains("foreign samples: ") && r.stdout.contains(&format!("pid {pid}")),
+            "{mode}: {}",
+            r.stdout
+        );
+        if mode == "lockstep" {
+            assert_eq!(rep["digest"], base.report["digest"], "the digest");
+            let d = r.dir.to_str().unwrap();
+            let rp = run("maglev", &["replay", d, "--json"], T).unwrap();
+            assert_eq!(rp.status.code(), Some(0), "{}{}", rp.stdout, rp.stderr);
+            let o: Value = serde_json::from_str(&rp.stdout).unwrap();
+            assert_eq!(o["commands"], 5000, "{o:#}");
+            assert_eq!(o["reproduced"], 5000, "{o:#}");
+            assert_eq!(o["segments"].as_array().unwrap().len(), 1, "{o:#}");
+            assert!(o["full_rate_until"].is_null(), "{o:#}");
+        }
+    }
+}
+
 #[test]
 fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -19,6 +19,13 @@ usage:
                                        id), wrong-pid (its own publisher, the plant's
                                        pid); wait for the plant's verdict on it, print
                                        one JSON line, release everything and exit
+  python3 foreign.py forge NS          once the frames pass tick 1000, publish one
+                                       forgery of each kind the report or replay
+                                       reads (plant: non_finite_state,
+                                       controller_lost, a final LoopStats with 999 000
+                                       s of CPU; launcher: controller_restarted;
+                                       logger: recording_reduced), print how many,
+                                       stay until the frames pass tick 2000
 """
 import ctypes
 import json
@@ -221,6 +228,62 @@ def first(ns, run_dir, kind):
     return 0
 
 
+def wait_for_tick(sub, tick, secs=60.0):
+    frame = c.SensorFrame()
+    end = time.monotonic() + secs
+    while frame.tick < tick:
+        sample = sub.receive()
+        if sample is None:
+            if time.monotonic() > end:
+                raise SystemExit("no frames")
+            time.sleep(0.0002)
+            continue
+        ctypes.memmove(ctypes.byref(frame), sample.payload_ptr, ctypes.sizeof(frame))
+        sample.delete()
+    return frame
+
+
+def forge(ns):
+    n = node()
+    sensor = open_retry(n, f"maglev/{ns}/sensor", c.SensorFrame, 30.0)
+    events = open_retry(n, f"maglev/{ns}/events", c.Event)
+    stats = open_retry(n, f"maglev/{ns}/stats", c.LoopStats)
+    sub = sensor.subscriber_builder().create()
+    ev_pub = events.publisher_builder().create()
+    st_pub = stats.publisher_builder().create()
+    frame = wait_for_tick(sub, 1000)
+    now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+    forged = [
+        (c.SERVICE_PLANT, c.EVENT_NON_FINITE_STATE, [0, 0, 0, 0], 0.0),
+        (c.SERVICE_PLANT, c.EVENT_CONTROLLER_LOST, [1, 0, 0, 0], 0.0),
+        (c.SERVICE_LAUNCHER, c.EVENT_CONTROLLER_RESTARTED, [1, 0, 9, 0], float(os.getpid())),
+        (c.SERVICE_LOGGER, c.EVENT_RECORDING_REDUCED, [frame.tick + 1, 0, 1, 0], 0.0),
+    ]
+    for service, kind, a, value in forged:
+        e = c.Event()
+        e.service = service
+        e.kind = kind
+        e.tick = frame.tick
+        e.sim_time_ns = frame.tick * 100_000
+        e.publish_time_ns = now
+        e.value = value
+        for i, x in enumerate(a):
+            e.a[i] = x
+        ev_pub.send_copy(e)
+    s = c.LoopStats()
+    s.service = c.SERVICE_PLANT
+    s.is_final = 1
+    s.tick = frame.tick
+    s.sim_time_ns = frame.tick * 100_000
+    s.publish_time_ns = now
+    s.iterations = frame.tick
+    s.cpu_user_ns = 999_000 * 1_000_000_000
+    st_pub.send_copy(s)
+    print(json.dumps({"events": len(forged), "stats": 1, "pid": os.getpid()}), flush=True)
+    wait_for_tick(sub, 2000)
+    return 0
+
+
 def main():
     what, ns = sys.argv[1], sys.argv[2]
     if what == "precreate":
@@ -229,6 +292,8 @@ def main():
         return intrude(ns, float(sys.argv[3]))
     if what == "announce":
         return announce(ns, sys.argv[3], int(sys.argv[4]))
+    if what == "forge":
+        return forge(ns)
     if what == "first":
         return first(ns, sys.argv[3], sys.argv[4])
     raise SystemExit(f"unknown action {what}")

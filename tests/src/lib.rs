@@ -140,6 +140,18 @@ pub fn scratch_dir(prefix: &str) -> Result<PathBuf, E2eError> {
     Ok(d)
 }
 
+/// A run config (the path, as a string) whose recording has many small chunks
+/// (16 KiB), so that a recording cut anywhere keeps complete, checked chunks
+/// before the cut (the report and replay use only those).
+pub fn small_chunks_config() -> Result<String, E2eError> {
+    let p = scratch_dir("small-chunks")?.join("small-chunks.toml");
+    std::fs::write(
+        &p,
+        "scenario = \"dynamic-environment\"\n[logger]\nchunk_kib = 16\n",
+    )?;
+    Ok(p.to_string_lossy().into_owned())
+}
+
 /// Runs workspace binary `name` with `args` in the repository root, killing it after
 /// `timeout`.
 pub fn run(name: &str, args: &[&str], timeout: Duration) -> Result<Finished, E2eError> {

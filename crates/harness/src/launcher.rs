@@ -68,8 +68,13 @@ fn bounded<T: Send + 'static>(limit: Duration, f: fn() -> T) -> Option<T> {
 struct BindWatch {
     namespace: String,
     node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
-    sub: Option<maglev_runtime::ipc::Sub<maglev_types::Event>>,
+    sub: Option<(
+        maglev_runtime::ipc::Factory<maglev_types::Event>,
+        maglev_runtime::ipc::Sub<maglev_types::Event>,
+    )>,
     publisher: Option<maglev_runtime::ipc::Pub<maglev_types::Event>>,
+    /// Only a `controller_bound` of the run's own plant counts.
+    publishers: maglev_runtime::origin::RunPublishers,
     bound: bool,
 }
 
@@ -80,6 +85,7 @@ impl BindWatch {
             node: maglev_runtime::ipc::node("maglev-launcher").ok(),
             sub: None,
             publisher: None,
+            publishers: maglev_runtime::origin::RunPublishers::of_this_process(),
             bound: false,
         }
     }
@@ -101,16 +107,21 @@ impl BindWatch {
                 now,
                 &|| true,
             ) {
-                self.sub =
-                    maglev_runtime::ipc::subscriber(&f, &self.namespace, Stream::Events).ok();
                 self.publisher =
                     maglev_runtime::ipc::publisher(&f, &self.namespace, Stream::Events, "launcher")
                         .ok();
+                self.sub = maglev_runtime::ipc::subscriber(&f, &self.namespace, Stream::Events)
+                    .ok()
+                    .map(|s| (f, s));
             }
         }
-        if let Some(sub) = &self.sub {
-            while let Ok(Some(e)) = maglev_runtime::ipc::receive(sub) {
-                if e.service == service_id::PLANT && e.kind == event_kind::CONTROLLER_BOUND {
+        if let Some((f, sub)) = &self.sub {
+            self.publishers.learn(f);
+            while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
+                if e.service == service_id::PLANT
+                    && e.kind == event_kind::CONTROLLER_BOUND
+                    && self.publishers.is_own(f, from)
+                {
                     self.bound = true;
                 }
             }
@@ -427,7 +438,7 @@ impl Children {
             .arg(dir)
             .arg("--wait-for-subscribers")
             .arg(if req.no_logger { "1" } else { "2" })
-            .arg("--run-root")
+            .arg("--launcher-pid")
             .arg(std::process::id().to_string())
             // The nonce in the environment, never on a command line (which every
             // user of the host can read).
@@ -441,7 +452,9 @@ impl Children {
                 .args(["--config", &cfg, "--out"])
                 .arg(dir)
                 .arg("--stats")
-                .arg(dir.join("logger.json"));
+                .arg(dir.join("logger.json"))
+                .arg("--launcher-pid")
+                .arg(std::process::id().to_string());
             Some(spawn("logger", logger, dir, None)?)
         };
         let (controller, placement) = slot.command()?;

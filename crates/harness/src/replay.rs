@@ -18,7 +18,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use maglev_controller::Controller;
 use maglev_types::desc::{Described, Scalar};
-use maglev_types::{Cone, Event, Machine, Stamped, event_kind, exit_status};
+use maglev_types::{Cone, Machine, Stamped, event_kind, exit_status};
 use serde::Serialize;
 
 /// A recording of a run of the machine `M` as replay reads it.
@@ -36,6 +36,10 @@ pub struct Recording<M: Machine = Cone> {
     /// The file ends in the middle of a record (a killed logger, a cut copy): what
     /// was read before is replayed.
     pub truncated: Option<String>,
+    /// A chunk's checksum does not match: what was read before it is replayed.
+    pub damaged: Option<String>,
+    /// Messages of publishers that are not the run's own: not replayed.
+    pub foreign: u64,
 }
 
 impl<M: Machine> Default for Recording<M> {
@@ -46,6 +50,8 @@ impl<M: Machine> Default for Recording<M> {
             restarts_ns: Vec::new(),
             full_rate_until: None,
             truncated: None,
+            damaged: None,
+            foreign: 0,
         }
     }
 }
@@ -104,6 +110,10 @@ pub struct ReplayOutcome {
     pub beyond_full_rate: u64,
     /// The recording ends early (where it was cut): the commands after are unknown.
     pub truncated: Option<String>,
+    /// The recording is damaged (a chunk's checksum): replayed up to the damage.
+    pub damaged: Option<String>,
+    /// Messages of publishers that are not the run's own (not replayed).
+    pub foreign: u64,
     /// The first divergent command: its tick and the fields that differ.
     pub first_divergence: Option<(u64, Vec<String>)>,
     /// The first answered frame the recording lacks.
@@ -134,11 +144,14 @@ impl ReplayOutcome {
     }
 
     /// Exit status of `maglev replay`: 0 every command reproduced, 1 a command
-    /// differed, 3 no command differed but the recording lacks frames or ends early
+    /// differed, 4 none differed but the recording is damaged or ends early, 3 none
+    /// differed but the recording lacks frames
     /// (the commands after could not be checked).
     pub fn exit_code(&self) -> u8 {
         let status = if self.first_divergence.is_some() || self.commands == 0 {
             exit_status::NOT_STABLE
+        } else if self.damaged.is_some() || self.truncated.is_some() {
+            exit_status::DAMAGED_RECORDING
         } else if self.reproduced == self.replayable() && self.truncated.is_none() {
             exit_status::CLEAN
         } else {
@@ -162,6 +175,17 @@ impl ReplayOutcome {
         );
         if let Some(t) = &self.truncated {
             s += &format!("\nthe recording is cut short ({t}): replayed up to there");
+        }
+        if let Some(t) = &self.damaged {
+            s += &format!(
+                "\nthe recording is DAMAGED ({t}): what was read before the damage was replayed, nothing of a damaged chunk"
+            );
+        }
+        if self.foreign > 0 {
+            s += &format!(
+                "\n{} recorded messages from processes that are not the run's own were not used",
+                self.foreign
+            );
         }
         if let Some(t) = self.full_rate_until {
             s += &format!(
@@ -238,94 +262,24 @@ fn differing<C: Described>(a: &C, b: &C) -> Vec<String> {
     d
 }
 
-/// Reads the sensor frames, commands and restart events of `DIR/run.mcap`,
-/// streaming the file (chunk by chunk, never the whole file in memory). A truncated
-/// file gives what was read before the damage, and says so; a file that is not
-/// MCAP, or a message that does not decode, is an error naming the file.
+/// Reads the sensor frames, commands and restart events of `DIR/run.mcap` through
+/// the report's one reader ([`maglev_report::records`]): streaming, every chunk's
+/// checksum checked, only the run's own publishers. A truncated or damaged file
+/// gives what was read before, and says so; a file that is not MCAP, or of
+/// another contract, is an error naming the file.
 pub fn read_recording<M: Machine>(dir: &Path) -> Result<Recording<M>> {
-    use std::io::Read as _;
+    use maglev_report::records::{self, Item};
+    use maglev_types::Stream;
     let mcap_path = dir.join("run.mcap");
-    let mut file = std::fs::File::open(&mcap_path)
-        .with_context(|| format!("reading {}", mcap_path.display()))?;
-    let mut magic = [0u8; 8];
-    if file.read_exact(&mut magic).is_err() || magic != mcap::MAGIC {
-        anyhow::bail!(
-            "{} is not an MCAP file (it does not start with the MCAP magic bytes)",
-            mcap_path.display()
-        );
-    }
-    let mut reader = mcap::sans_io::LinearReader::new_with_options(
-        mcap::sans_io::LinearReaderOptions::default().with_skip_start_magic(true),
-    );
     let mut rec = Recording::<M>::default();
-    // Channel id → (topic, message encoding).
-    let mut channels: HashMap<u16, (String, String)> = HashMap::new();
-    let wanted = [
-        maglev_logger::topics::SENSOR,
-        maglev_logger::topics::COMMAND,
-        maglev_logger::topics::EVENTS,
-    ];
-    while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(e) => e,
-            Err(e) => {
-                // A truncated file: replay what was read, and say so.
-                rec.truncated = Some(format!("{}: {e}", mcap_path.display()));
-                break;
-            }
-        };
-        let (opcode, data) = match event {
-            mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
-                let n = file
-                    .read(reader.insert(need))
-                    .with_context(|| format!("reading {}", mcap_path.display()))?;
-                reader.notify_read(n);
-                continue;
-            }
-            mcap::sans_io::LinearReadEvent::Record { opcode, data } => (opcode, data),
-        };
-        let record = match mcap::parse_record(opcode, data) {
-            Ok(r) => r,
-            Err(e) => {
-                rec.truncated = Some(format!("{}: {e}", mcap_path.display()));
-                break;
-            }
-        };
-        let (header, data) = match record {
-            mcap::records::Record::Channel(c) => {
-                channels.insert(c.id, (c.topic, c.message_encoding));
-                continue;
-            }
-            mcap::records::Record::Message { header, data } => (header, data),
-            _ => continue,
-        };
-        let Some((topic, encoding)) = channels.get(&header.channel_id) else {
-            continue;
-        };
-        let topic = topic.as_str();
-        if !wanted.contains(&topic) {
-            continue;
-        }
-        if encoding != "cdr" {
-            anyhow::bail!(
-                "{} records {} as {}: replay needs a CDR recording (recordings made before the CDR logger are JSON)",
-                mcap_path.display(),
-                topic,
-                encoding
-            );
-        }
-        let at = || format!("{}: a message on {topic}", mcap_path.display());
-        match topic {
-            maglev_logger::topics::SENSOR => {
-                let f = M::Sensor::read_cdr(&data).with_context(at)?;
+    let want = [Stream::Sensor, Stream::Command, Stream::Events];
+    let out = records::read::<M>(&mcap_path, &want, records::OnDamage::Stop, |_, item| {
+        match item {
+            Item::Sensor(f) => {
                 rec.frames.insert(f.tick(), f);
             }
-            maglev_logger::topics::COMMAND => {
-                rec.commands
-                    .push(M::Command::read_cdr(&data).with_context(at)?);
-            }
-            _ => {
-                let e = Event::read_cdr(&data).with_context(at)?;
+            Item::Command(c) => rec.commands.push(c),
+            Item::Event(e) => {
                 if e.kind == event_kind::CONTROLLER_RESTARTED {
                     rec.restarts_ns.push(e.publish_time_ns);
                 }
@@ -333,8 +287,13 @@ pub fn read_recording<M: Machine>(dir: &Path) -> Result<Recording<M>> {
                     rec.full_rate_until = Some(e.a[0]);
                 }
             }
+            Item::Truth(_) | Item::Stats(_) => {}
         }
-    }
+        Ok(())
+    })?;
+    rec.truncated = out.truncated;
+    rec.damaged = out.damaged;
+    rec.foreign = out.foreign.values().sum();
     rec.restarts_ns.sort_unstable();
     Ok(rec)
 }
@@ -378,6 +337,8 @@ pub fn replay<M: Machine>(
         .collect();
     out.full_rate_until = rec.full_rate_until;
     out.truncated = rec.truncated.clone();
+    out.damaged = rec.damaged.clone();
+    out.foreign = rec.foreign;
     out.beyond_full_rate = out.commands - commands.len() as u64;
     let answered: HashSet<u64> = commands.iter().map(|c| c.tick()).collect();
     let frames_in_span = rec.frames.keys().filter(|&&t| t <= cut).count() as u64;

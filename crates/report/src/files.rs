@@ -32,6 +32,13 @@ fn load(dir: &Path) -> Result<RunFolder> {
                     m.stop_reason.as_deref().unwrap_or("no messages")
                 )),
             ),
+            Err(e) if e.downcast_ref::<crate::records::NotMcap>().is_some() => (
+                None,
+                Some(
+                    "not a readable MCAP recording (it does not start with the MCAP magic bytes)"
+                        .to_string(),
+                ),
+            ),
             Err(e) => (None, Some(format!("{e:#}"))),
         }
     } else {
@@ -151,10 +158,24 @@ fn md_header(m: &mut String, i: &RunFolder, r: &RunReport) {
             "| **interrupted** | stopped by SIGINT/SIGTERM before the end |"
         );
     }
-    if r.mcap_truncated {
+    if let Some(d) = &r.mcap_damaged {
+        let _ = writeln!(
+            m,
+            "| **MCAP damaged** | {d}; damaged chunks skipped, the rest read |"
+        );
+    } else if r.mcap_truncated {
         let _ = writeln!(
             m,
             "| **MCAP truncated** | the logger did not finish its file; read up to its last complete chunk |"
+        );
+    }
+    if !r.foreign_samples.is_empty() {
+        let _ = writeln!(m, "| **foreign samples** | {} |", r.foreign_text());
+    }
+    if r.mcap_messages.values().sum::<u64>() > 0 && !r.publishers_checked {
+        let _ = writeln!(
+            m,
+            "| publishers not checked | the recording has no roster (made before the logger recorded its publishers) |"
         );
     }
 }
@@ -551,8 +572,13 @@ pub fn build(
         if built_from_complete {
             let n: u64 = m.counts.values().sum();
             anyhow::bail!(
-                "{} is truncated (readable up to its last complete chunk: {n} messages; {}), but {} was built from the complete recording: pass --force to replace it with a report of the partial file",
+                "{} is {} (readable up to its last complete chunk: {n} messages; {}), but {} was built from the complete recording: pass --force to replace it with a report of the partial file",
                 mcap.display(),
+                if m.damaged.is_some() {
+                    "damaged"
+                } else {
+                    "truncated"
+                },
                 m.stop_reason.as_deref().unwrap_or("no footer"),
                 saved.display()
             );

@@ -17,5 +17,6 @@ pub mod files;
 pub mod output;
 pub mod plot;
 pub mod recording;
+pub mod records;
 pub mod run_report;
 pub mod summary;

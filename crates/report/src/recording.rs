@@ -7,6 +7,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+
+use crate::records::{Item, OnDamage};
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
@@ -53,6 +55,15 @@ pub struct McapSummary {
     pub truncated: bool,
     /// The reader's message at the point it stopped, if it stopped early.
     pub stop_reason: Option<String>,
+    /// A chunk's checksum did not match: the recording is damaged from there
+    /// (what came before is used).
+    pub damaged: Option<String>,
+    /// Whether the recording has a roster, so that its publishers were checked.
+    pub publishers_checked: bool,
+    /// Messages of publishers that are not the run's own, per stream: not used.
+    pub foreign: BTreeMap<String, u64>,
+    /// Every publisher of the recording, with its verdict.
+    pub publishers: Vec<crate::records::PublisherReport>,
 }
 
 /// How many refused announcements a summary keeps (the count covers them all).
@@ -106,86 +117,77 @@ pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSum
 }
 
 fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary> {
-    use maglev_types::desc::Described as _;
-    use maglev_types::{Stamped as _, TruthWire as _};
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    use maglev_types::Stream;
     let mut s = McapSummary::default();
-    let stream =
-        mcap::MessageStream::new(&bytes).with_context(|| format!("opening {}", path.display()))?;
-    let mut truth_every = 1usize;
-    let mut truth_seen = 0usize;
-    let mut pose_all: Vec<(f64, [f64; 5])> = Vec::new();
-    for item in stream {
-        let msg = match item {
-            Ok(m) => m,
-            Err(e) => {
-                s.truncated = true;
-                s.stop_reason = Some(e.to_string());
-                break;
-            }
-        };
-        let topic = msg.channel.topic.clone();
-        *s.counts.entry(topic.clone()).or_insert(0) += 1;
-        // A recording of another contract or machine: say so, naming both types.
-        let machine = &<M::Machine as maglev_types::Machine>::DESC;
-        if let (Some(recorded), Ok(stream)) = (
-            msg.channel.metadata.get("maglev_type"),
-            maglev_logger::topics::stream(&topic),
-        ) && recorded != stream.payload_for(machine).type_name
-        {
-            anyhow::bail!(
-                "not readable by this build: {topic} was recorded as `{recorded}`, this build reads `{}` (a recording of an earlier contract, or of another machine than the config's `{}`)",
-                stream.payload_for(machine).type_name,
-                machine.name
-            );
+    let mut pose = PoseTrace::default();
+    let all = [
+        Stream::Sensor,
+        Stream::Command,
+        Stream::Truth,
+        Stream::Stats,
+        Stream::Events,
+    ];
+    let out = crate::records::read::<M::Machine>(path, &all, OnDamage::Skip, |log_time, item| {
+        match item {
+            Item::Truth(t) => s.note_truth::<M>(&t, log_time, &mut pose),
+            Item::Stats(v) => s.note_stats(v),
+            Item::Event(e) => s.note_event(e),
+            Item::Sensor(_) | Item::Command(_) => {}
         }
-        match topic.as_str() {
-            maglev_logger::topics::TRUTH => {
-                let Some(truth) = maglev_model::model::Truth::<M>::read_cdr(&msg.data)
-                    .filter(|_| msg.channel.message_encoding == "cdr")
-                else {
-                    s.undecodable += 1;
-                    continue;
-                };
-                truth_seen += 1;
-                // NaN (a non-finite state) wins over any maximum.
-                let mut mx = maglev_model::Maxima {
-                    values: s.truth_max,
-                };
-                mx.include(maglev_model::Maxima {
-                    values: M::truth_excursions(&truth),
-                });
-                s.truth_max = mx.values;
-                let t = truth.tick();
-                s.last_truth_tick = Some(s.last_truth_tick.map_or(t, |l: u64| l.max(t)));
-                if truth_seen.is_multiple_of(truth_every) {
-                    pose_all.push((msg.log_time as f64 * 1e-9, truth.pose()));
-                    if pose_all.len() >= 2 * PLOT_POINTS {
-                        // Halve the resolution: keep every other point from now on.
-                        pose_all = pose_all.into_iter().step_by(2).collect();
-                        truth_every *= 2;
-                    }
-                }
+        Ok(())
+    })?;
+    s.pose = pose.points;
+    s.counts = out.used.clone();
+    s.undecodable = out.undecodable;
+    s.truncated = out.truncated.is_some() || out.damaged.is_some();
+    s.stop_reason = out.damaged.clone().or_else(|| out.truncated.clone());
+    s.damaged = out.damaged.clone();
+    s.publishers_checked = out.roster.is_some();
+    s.foreign = out.foreign.clone();
+    s.publishers = out.publishers;
+    Ok(s)
+}
+
+/// The truth samples kept for the figures, halving their resolution as they come.
+#[derive(Default)]
+struct PoseTrace {
+    points: Vec<(f64, [f64; 5])>,
+    every: usize,
+    seen: usize,
+}
+
+impl McapSummary {
+    /// A truth sample: the maxima (NaN, a non-finite state, wins over any), the
+    /// last tick, the trace for the figures.
+    fn note_truth<M: maglev_model::PlantModel>(
+        &mut self,
+        truth: &maglev_model::model::Truth<M>,
+        log_time: u64,
+        pose: &mut PoseTrace,
+    ) {
+        use maglev_types::{Stamped as _, TruthWire as _};
+        let mut mx = maglev_model::Maxima {
+            values: self.truth_max,
+        };
+        mx.include(maglev_model::Maxima {
+            values: M::truth_excursions(truth),
+        });
+        self.truth_max = mx.values;
+        let t = truth.tick();
+        self.last_truth_tick = Some(self.last_truth_tick.map_or(t, |l: u64| l.max(t)));
+        pose.seen += 1;
+        if pose.seen.is_multiple_of(pose.every.max(1)) {
+            pose.points.push((log_time as f64 * 1e-9, truth.pose()));
+            if pose.points.len() >= 2 * PLOT_POINTS {
+                // Halve the resolution: keep every other point from now on.
+                pose.points = std::mem::take(&mut pose.points)
+                    .into_iter()
+                    .step_by(2)
+                    .collect();
+                pose.every = pose.every.max(1) * 2;
             }
-            maglev_logger::topics::STATS => {
-                match LoopStats::read_cdr(&msg.data)
-                    .filter(|_| msg.channel.message_encoding == "cdr")
-                {
-                    Some(v) => s.note_stats(v),
-                    None => s.undecodable += 1,
-                }
-            }
-            maglev_logger::topics::EVENTS => {
-                match Event::read_cdr(&msg.data).filter(|_| msg.channel.message_encoding == "cdr") {
-                    Some(e) => s.note_event(e),
-                    None => s.undecodable += 1,
-                }
-            }
-            _ => {}
         }
     }
-    s.pose = pose_all;
-    Ok(s)
 }
 
 /// The whole-run histogram of an interval log (the sum of its intervals).

@@ -56,7 +56,8 @@ impl RunReport {
     /// start, could not connect, crashed, exited with an error, or the results
     /// could not be saved), whatever the rotor did; 3 faults occurred and were
     /// recovered (every controller restart followed by a re-levitation, and every
-    /// service exited cleanly at the end). `no_logger`: the run had no logger.
+    /// service exited cleanly at the end); 4 a stable run whose recording is
+    /// damaged (a chunk's checksum). `no_logger`: the run had no logger.
     pub fn exit_status(&self, no_logger: bool) -> Judgement {
         let mut failures = Vec::new();
         let failed = |failures: Vec<Failure>| Judgement {
@@ -111,10 +112,12 @@ impl RunReport {
                 relevitated,
             });
         }
-        let status = if self.stable == Some(true) {
-            exit_status::CLEAN
-        } else {
+        let status = if self.stable != Some(true) {
             exit_status::NOT_STABLE
+        } else if self.mcap_damaged.is_some() {
+            exit_status::DAMAGED_RECORDING
+        } else {
+            exit_status::CLEAN
         };
         Judgement { status, failures }
     }
@@ -297,11 +300,19 @@ impl RunReport {
                 self.lost_text()
             )?,
         }
-        if self.mcap_truncated {
+        if let Some(d) = &self.mcap_damaged {
+            writeln!(
+                out,
+                "recording: run.mcap is DAMAGED ({d}): damaged chunks skipped, the rest read; the lost samples include what they held"
+            )?;
+        } else if self.mcap_truncated {
             writeln!(
                 out,
                 "recording: run.mcap is truncated (read up to its last complete chunk): the lost samples include what the damaged file lacks"
             )?;
+        }
+        if !self.foreign_samples.is_empty() {
+            writeln!(out, "foreign samples: {}", self.foreign_text())?;
         }
         Ok(())
     }
@@ -404,6 +415,31 @@ impl RunReport {
             }
         }
         Ok(())
+    }
+}
+
+impl RunReport {
+    /// The recorded messages of processes that are not the run's own, per
+    /// stream, with their pids: `events 3 (pid 123), stats 1 (pid 123); not used`.
+    pub fn foreign_text(&self) -> String {
+        let per: Vec<String> = self
+            .foreign_samples
+            .iter()
+            .map(|(stream, n)| {
+                let mut pids: Vec<String> = self
+                    .foreign_publishers
+                    .iter()
+                    .filter(|p| &p.stream == stream)
+                    .map(|p| p.pid.map_or("pid unknown".into(), |p| format!("pid {p}")))
+                    .collect();
+                pids.dedup();
+                format!("{stream} {n} ({})", pids.join(", "))
+            })
+            .collect();
+        format!(
+            "{}; from processes that are not the run's own, not used in any figure",
+            per.join(", ")
+        )
     }
 }
 

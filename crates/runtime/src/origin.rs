@@ -5,7 +5,7 @@
 //! with the id of its node, and a node id carries the process id of the node's
 //! owner. So the pid behind a sample is the pid of the node owning the
 //! publisher named in the sample's header. The run's own processes are the
-//! launcher's descendants (`--run-root`): a process can choose many things but
+//! launcher's descendants (`--launcher-pid`): a process can choose many things but
 //! not its parent, so a same-user process started elsewhere is not one of them,
 //! whatever it read of the run (the nonce included).
 //!
@@ -43,6 +43,106 @@ pub fn pid_of_publisher<T: Payload>(f: &Factory<T>, id: u128) -> Option<u32> {
         CallbackProgression::Stop
     });
     pid
+}
+
+/// The pids of the publishers of some streams, learnt by walking their
+/// publisher tables ([`KnownPublishers::learn`], each pass of a reader's loop), so
+/// that a publisher that sent its last sample and left before the sample was read
+/// (a controller's final statistics) is still known. Grows by one entry per new
+/// publisher (the only allocation), up to [`KnownPublishers::MAX`].
+#[derive(Debug, Default)]
+pub struct KnownPublishers {
+    known: Vec<(u128, Option<u32>)>,
+}
+
+impl KnownPublishers {
+    /// Publishers remembered at most (the oldest are forgotten beyond).
+    pub const MAX: usize = 4096;
+
+    /// Room for `n` publishers before the first allocation.
+    pub fn with_capacity(n: usize) -> Self {
+        KnownPublishers {
+            known: Vec::with_capacity(n),
+        }
+    }
+
+    /// Notes every publisher of `f` not known yet.
+    pub fn learn<T: Payload>(&mut self, f: &Factory<T>) {
+        use iceoryx2::prelude::{CallbackProgression, ipc};
+        use iceoryx2::service::port_factory::PortFactory as _;
+        f.dynamic_config().list_publishers(|d| {
+            let id = d.publisher_id.value();
+            if !self.known.iter().any(|k| k.0 == id) {
+                if self.known.len() >= Self::MAX {
+                    self.known.remove(0);
+                }
+                let pid = d
+                    .node_id
+                    .pid::<ipc::Service>()
+                    .ok()
+                    .and_then(|p| u32::try_from(p.value()).ok());
+                self.known.push((id, pid));
+            }
+            CallbackProgression::Continue
+        });
+    }
+
+    /// The pid of publisher `id`: as learnt, else as it is on `f` now.
+    pub fn pid<T: Payload>(&self, f: &Factory<T>, id: u128) -> Option<u32> {
+        match self.known.iter().find(|k| k.0 == id) {
+            Some(k) => k.1,
+            None => pid_of_publisher(f, id),
+        }
+    }
+}
+
+/// For a live reader in the launcher's process (the soak's supervisor, the
+/// launcher's watch of the binding): whether a publisher is one of the run's
+/// processes, this process or a descendant of it, decided once per publisher.
+#[derive(Debug)]
+pub struct RunPublishers {
+    root: u32,
+    known: KnownPublishers,
+    verdicts: Vec<(u128, bool)>,
+    /// Samples of publishers that are not the run's own, dropped.
+    pub foreign: u64,
+}
+
+impl RunPublishers {
+    /// The publishers of the run whose launcher is this process.
+    pub fn of_this_process() -> Self {
+        RunPublishers {
+            root: std::process::id(),
+            known: KnownPublishers::with_capacity(16),
+            verdicts: Vec::with_capacity(16),
+            foreign: 0,
+        }
+    }
+
+    /// Notes the publishers now on `f` (call before draining its subscriber).
+    pub fn learn<T: Payload>(&mut self, f: &Factory<T>) {
+        self.known.learn(f);
+    }
+
+    /// Whether the sample of publisher `id` on `f` is the run's own (counted in
+    /// [`RunPublishers::foreign`] when not).
+    pub fn is_own<T: Payload>(&mut self, f: &Factory<T>, id: u128) -> bool {
+        let own = match self.verdicts.iter().find(|v| v.0 == id) {
+            Some(v) => v.1,
+            None => {
+                let own = self
+                    .known
+                    .pid(f, id)
+                    .is_some_and(|p| descends_from(p, self.root));
+                self.verdicts.push((id, own));
+                own
+            }
+        };
+        if !own {
+            self.foreign += 1;
+        }
+        own
+    }
 }
 
 /// The parent of `pid`, from `/proc/<pid>/stat` (no allocation: the path and the
@@ -143,6 +243,93 @@ impl Origin {
     }
 }
 
+/// The run's processes whose word is taken on the `stats` and `events` streams
+/// and the plant's 10 kHz streams: written by the logger at the start of its
+/// recording (its `maglev-run` metadata), read back by the report and replay.
+/// The controllers are whoever the plant bound (its `controller_bound` events).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Roster {
+    /// The plant: the one publisher of the sensor stream when the logger opened it.
+    pub plant: Option<u32>,
+    /// The logger.
+    pub logger: Option<u32>,
+    /// The launcher (`maglev run`, `maglev soak`), when the run has one.
+    pub launcher: Option<u32>,
+    /// The process ids the plant bound as its controller (a plant-side bridge's,
+    /// when bridged), in order.
+    pub bound: Vec<u32>,
+    /// The command publishers the plant bound, in order.
+    pub bound_publishers: Vec<u128>,
+}
+
+/// The metadata keys of a [`Roster`].
+const ROSTER_KEYS: [&str; 3] = ["plant_pid", "logger_pid", "launcher_pid"];
+
+impl Roster {
+    /// Its keys and values for the recording's metadata (empty: not known).
+    pub fn to_metadata(&self) -> [(&'static str, String); 3] {
+        let v = |p: Option<u32>| p.map_or_else(String::new, |p| p.to_string());
+        [
+            (ROSTER_KEYS[0], v(self.plant)),
+            (ROSTER_KEYS[1], v(self.logger)),
+            (ROSTER_KEYS[2], v(self.launcher)),
+        ]
+    }
+
+    /// The roster in a recording's metadata; `None` for a recording made before
+    /// the logger wrote one (its publishers cannot be checked).
+    pub fn from_metadata(m: &std::collections::BTreeMap<String, String>) -> Option<Roster> {
+        let get = |k: &str| m.get(k).map(|v| v.parse::<u32>().ok());
+        Some(Roster {
+            plant: get(ROSTER_KEYS[0])?,
+            logger: get(ROSTER_KEYS[1])?,
+            launcher: get(ROSTER_KEYS[2])?,
+            ..Roster::default()
+        })
+    }
+
+    /// Notes a binding the plant announced (`controller_bound`: the pid and the
+    /// command publisher).
+    pub fn bind(&mut self, pid: u32, publisher: u128) {
+        self.bound.push(pid);
+        self.bound_publishers.push(publisher);
+    }
+
+    /// Whether a sample of `stream` from the process `pid` (publisher
+    /// `publisher`), claiming to be of the service `claimed` (`service_id`; for
+    /// stats and events), is the run's own: the plant's streams only from the
+    /// plant, commands only from a publisher the plant bound, statistics and
+    /// events only from the process the claimed service is. `None`: not known yet
+    /// (a controller's or bridge's statistics or events, before the plant bound
+    /// its pid).
+    pub fn verdict(
+        &self,
+        stream: maglev_types::Stream,
+        pid: Option<u32>,
+        publisher: u128,
+        claimed: u32,
+    ) -> Option<bool> {
+        use maglev_types::{Stream, service_id};
+        let is = |who: Option<u32>| Some(pid.is_some() && pid == who);
+        match stream {
+            Stream::Sensor | Stream::Truth => is(self.plant),
+            // The plant publishes `controller_bound` before the frame a command
+            // answers, so a binding is always recorded before its commands.
+            Stream::Command => Some(self.bound_publishers.contains(&publisher)),
+            Stream::Handshake => Some(false),
+            Stream::Stats | Stream::Events => match claimed {
+                service_id::PLANT => is(self.plant),
+                service_id::LOGGER => is(self.logger),
+                service_id::LAUNCHER => is(self.launcher),
+                service_id::CONTROLLER | service_id::BRIDGE => {
+                    pid.is_some_and(|p| self.bound.contains(&p)).then_some(true)
+                }
+                _ => Some(false),
+            },
+        }
+    }
+}
+
 /// A short string on the stack.
 struct StackStr<const N: usize> {
     buf: [u8; N],
@@ -195,6 +382,40 @@ mod tests {
         let mut child = child;
         let _ = child.kill();
         let _ = child.wait();
+    }
+
+    #[test]
+    fn the_roster_takes_each_claim_only_from_its_process() {
+        use maglev_types::{Stream, service_id};
+        let mut r = Roster {
+            plant: Some(10),
+            logger: Some(11),
+            launcher: Some(12),
+            ..Roster::default()
+        };
+        let back = Roster::from_metadata(
+            &r.to_metadata()
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
+        );
+        assert_eq!(back.as_ref(), Some(&r));
+        assert_eq!(Roster::from_metadata(&Default::default()), None);
+        let ev = |r: &Roster, pid, claim| r.verdict(Stream::Events, Some(pid), 7, claim);
+        assert_eq!(ev(&r, 10, service_id::PLANT), Some(true));
+        assert_eq!(ev(&r, 99, service_id::PLANT), Some(false));
+        assert_eq!(ev(&r, 10, service_id::LOGGER), Some(false));
+        assert_eq!(ev(&r, 12, service_id::LAUNCHER), Some(true));
+        assert_eq!(ev(&r, 13, service_id::CONTROLLER), None, "not bound yet");
+        assert_eq!(ev(&r, 13, 999), Some(false));
+        assert_eq!(r.verdict(Stream::Truth, None, 7, 0), Some(false));
+        assert_eq!(r.verdict(Stream::Sensor, Some(10), 7, 0), Some(true));
+        assert_eq!(r.verdict(Stream::Command, Some(13), 7, 0), Some(false));
+        r.bind(13, 7);
+        assert_eq!(ev(&r, 13, service_id::CONTROLLER), Some(true));
+        assert_eq!(ev(&r, 13, service_id::BRIDGE), Some(true));
+        assert_eq!(r.verdict(Stream::Command, Some(13), 7, 0), Some(true));
+        assert_eq!(r.verdict(Stream::Command, Some(13), 8, 0), Some(false));
     }
 
     #[test]

@@ -105,7 +105,7 @@ impl<M: Machine> Flight<M> {
     pub fn sensor(&mut self, f: &M::Sensor) -> Result<()> {
         self.sensor.push(*f);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(0, f.tick() * self.period_ns, f.publish_time_ns(), f)?;
+            r.write_unattributed(0, f.tick() * self.period_ns, f.publish_time_ns(), f)?;
         }
         Ok(())
     }
@@ -115,7 +115,7 @@ impl<M: Machine> Flight<M> {
     pub fn command(&mut self, c: &M::Command) -> Result<()> {
         self.command.push(*c);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(1, c.tick() * self.period_ns, c.publish_time_ns(), c)?;
+            r.write_unattributed(1, c.tick() * self.period_ns, c.publish_time_ns(), c)?;
         }
         Ok(())
     }
@@ -125,7 +125,7 @@ impl<M: Machine> Flight<M> {
     pub fn truth(&mut self, t: &M::Truth) -> Result<()> {
         self.truth.push(*t);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(2, t.tick() * self.period_ns, t.publish_time_ns(), t)?;
+            r.write_unattributed(2, t.tick() * self.period_ns, t.publish_time_ns(), t)?;
         }
         Ok(())
     }
@@ -134,7 +134,7 @@ impl<M: Machine> Flight<M> {
     pub fn event(&mut self, e: &Event) -> Result<()> {
         self.events.push(*e);
         if let Some((r, _, _)) = &mut self.active {
-            r.write(4, e.sim_time_ns, e.publish_time_ns, e)?;
+            r.write_unattributed(4, e.sim_time_ns, e.publish_time_ns, e)?;
         }
         if let Some(kind) = anomaly(e) {
             self.trigger(kind, e.tick)?;
@@ -159,19 +159,19 @@ impl<M: Machine> Flight<M> {
         std::fs::create_dir_all(&self.dir)
             .with_context(|| format!("creating {}", self.dir.display()))?;
         let file = format!("{tick:012}-{kind}.mcap");
-        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run, &M::DESC)?;
+        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run, &M::DESC, None)?;
         let p = self.period_ns;
         for f in self.sensor.iter() {
-            r.write(0, f.tick() * p, f.publish_time_ns(), f)?;
+            r.write_unattributed(0, f.tick() * p, f.publish_time_ns(), f)?;
         }
         for c in self.command.iter() {
-            r.write(1, c.tick() * p, c.publish_time_ns(), c)?;
+            r.write_unattributed(1, c.tick() * p, c.publish_time_ns(), c)?;
         }
         for t in self.truth.iter() {
-            r.write(2, t.tick() * p, t.publish_time_ns(), t)?;
+            r.write_unattributed(2, t.tick() * p, t.publish_time_ns(), t)?;
         }
         for e in self.events.iter() {
-            r.write(4, e.sim_time_ns, e.publish_time_ns, e)?;
+            r.write_unattributed(4, e.sim_time_ns, e.publish_time_ns, e)?;
         }
         tracing::info!("logger: flight recorder: {kind} at tick {tick}, writing {file}");
         self.report.files.push(FlightFile {

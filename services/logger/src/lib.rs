@@ -32,7 +32,7 @@ use maglev_runtime::stats::LoggerStats;
 pub use maglev_runtime::stats::StreamLog;
 use maglev_runtime::validate::{Checker, Validate};
 use maglev_runtime::{PeriodicTimer, now_ns};
-use maglev_types::{Described, Event, LoopStats, Machine, MachineDesc, PayloadDesc};
+use maglev_types::{Described, Machine, MachineDesc};
 use serde::{Deserialize, Serialize};
 
 pub mod flight;
@@ -219,6 +219,11 @@ pub struct LoggerOptions {
     /// Write the service's stats as JSON to this file at exit.
     #[arg(long, value_name = "PATH")]
     pub stats: Option<PathBuf>,
+    /// The run's launcher (`maglev run` gives its own pid): its events are taken
+    /// as the launcher's; recorded in the recording's roster. Unset: no launcher
+    /// (an event claiming to be one is foreign).
+    #[arg(long, value_name = "PID")]
+    pub launcher_pid: Option<u32>,
 }
 
 /// Topics of the MCAP channels.
@@ -233,6 +238,19 @@ pub mod topics {
     pub const STATS: &str = "/maglev/stats";
     /// Events.
     pub const EVENTS: &str = "/maglev/events";
+
+    /// The topic of a stream's channels.
+    pub fn of(s: maglev_types::Stream) -> &'static str {
+        use maglev_types::Stream;
+        match s {
+            Stream::Sensor => SENSOR,
+            Stream::Command => COMMAND,
+            Stream::Truth => TRUTH,
+            Stream::Stats => STATS,
+            Stream::Events => EVENTS,
+            Stream::Handshake => "/maglev/handshake",
+        }
+    }
 
     /// The stream a topic records (`Err(topic)` for a topic the logger does not
     /// write).
@@ -252,8 +270,12 @@ pub mod topics {
 pub(crate) struct Recorder {
     pub(crate) path: PathBuf,
     pub(crate) w: mcap::Writer<BufWriter<File>>,
-    pub(crate) ids: [u16; 5],
-    pub(crate) seq: [u32; 5],
+    machine: &'static MachineDesc,
+    /// The schema of each stream (sensor, command, truth, stats, events).
+    schemas: [u16; 5],
+    /// The channels made so far: one per stream and publisher, searched
+    /// linearly (a run has about a dozen publishers).
+    channels: Vec<RecChannel>,
     pub(crate) buf: Vec<u8>,
     pub(crate) written: u64,
     /// Every how many ticks the 10 kHz streams are recorded: 1 full rate, 0 not
@@ -263,12 +285,38 @@ pub(crate) struct Recorder {
     pub(crate) last_full_rate: [u64; 2],
 }
 
+/// One MCAP channel: the samples of one publisher on one stream.
+struct RecChannel {
+    stream: usize,
+    publisher: u128,
+    id: u16,
+    seq: u32,
+}
+
+/// The publisher key of what the logger records of its own (its statistics and
+/// events, written where they are made).
+pub const OWN_PUBLISHER: u128 = 0;
+
+/// The publisher key of the flight recorder's excerpts, which keep no origin
+/// (their readers are people; the run's recording is the one checked).
+pub(crate) const UNATTRIBUTED: u128 = u128::MAX;
+
+/// The streams in the order of [`Recorder`]'s tables.
+const STREAMS: [maglev_types::Stream; 5] = [
+    maglev_types::Stream::Sensor,
+    maglev_types::Stream::Command,
+    maglev_types::Stream::Truth,
+    maglev_types::Stream::Stats,
+    maglev_types::Stream::Events,
+];
+
 impl Recorder {
     pub(crate) fn create(
         path: &Path,
         cfg: &LoggerConfig,
         run: &RunSection,
-        machine: &MachineDesc,
+        machine: &'static MachineDesc,
+        roster: Option<&maglev_runtime::origin::Roster>,
     ) -> Result<Self> {
         let compression = match cfg.compression.as_str() {
             "zstd" => Some(mcap::Compression::Zstd),
@@ -290,6 +338,9 @@ impl Recorder {
         meta.insert("seed".to_string(), run.seed.to_string());
         meta.insert("ticks".to_string(), run.ticks.to_string());
         meta.insert("machine".to_string(), machine.name.to_string());
+        for (k, v) in roster.map(|r| r.to_metadata()).into_iter().flatten() {
+            meta.insert(k.to_string(), v);
+        }
         meta.insert(
             "log_time".to_string(),
             "simulated time, ns since the start of the run".to_string(),
@@ -298,31 +349,23 @@ impl Recorder {
             name: "maglev-run".into(),
             metadata: meta,
         })?;
-        let mut ids = [0u16; 5];
-        let specs: [(&str, &PayloadDesc); 5] = [
-            (topics::SENSOR, machine.sensor),
-            (topics::COMMAND, machine.command),
-            (topics::TRUTH, machine.truth),
-            (topics::STATS, &LoopStats::DESC),
-            (topics::EVENTS, &Event::DESC),
-        ];
-        for (i, (topic, desc)) in specs.iter().enumerate() {
+        let mut schemas = [0u16; 5];
+        for (i, stream) in STREAMS.iter().enumerate() {
             // ROS 2 message definitions and CDR: Foxglove and the Python
             // mcap-ros2-support reader decode them with no project code, bit-exact.
-            let sid = w.add_schema(
+            let desc = stream.payload_for(machine);
+            schemas[i] = w.add_schema(
                 &maglev_types::cdr::schema_name(desc),
                 "ros2msg",
                 maglev_types::cdr::ros2msg(desc).as_bytes(),
             )?;
-            let mut meta = BTreeMap::new();
-            meta.insert("maglev_type".to_string(), desc.type_name.to_string());
-            ids[i] = w.add_channel(sid, topic, "cdr", &meta)?;
         }
         Ok(Recorder {
             path: path.to_path_buf(),
             w,
-            ids,
-            seq: [0; 5],
+            machine,
+            schemas,
+            channels: Vec::with_capacity(32),
             buf: Vec::with_capacity(4096),
             written: 0,
             every: 1,
@@ -330,22 +373,73 @@ impl Recorder {
         })
     }
 
+    /// The channel of `publisher` on stream `stream`, made at its first sample:
+    /// its metadata name the publisher and the process that owns it (`pid`, asked
+    /// only then), which the report and replay check against the run's roster.
+    fn channel(
+        &mut self,
+        stream: usize,
+        publisher: u128,
+        pid: impl FnOnce() -> Option<u32>,
+    ) -> Result<usize> {
+        if let Some(i) = self
+            .channels
+            .iter()
+            .position(|c| c.stream == stream && c.publisher == publisher)
+        {
+            return Ok(i);
+        }
+        let s = STREAMS.get(stream).context("no such stream")?;
+        let desc = s.payload_for(self.machine);
+        let mut meta = BTreeMap::new();
+        meta.insert("maglev_type".to_string(), desc.type_name.to_string());
+        meta.insert(
+            "publisher_id".to_string(),
+            match publisher {
+                OWN_PUBLISHER => "logger".to_string(),
+                UNATTRIBUTED => "unattributed".to_string(),
+                p => format!("{p:032x}"),
+            },
+        );
+        meta.insert(
+            "publisher_pid".to_string(),
+            pid().map_or_else(String::new, |p| p.to_string()),
+        );
+        let topic = topics::of(*s);
+        let id = self
+            .w
+            .add_channel(self.schemas[stream], topic, "cdr", &meta)?;
+        self.channels.push(RecChannel {
+            stream,
+            publisher,
+            id,
+            seq: 0,
+        });
+        Ok(self.channels.len() - 1)
+    }
+
+    /// Records `v` of `publisher` on stream `stream` (`pid`: who owns the
+    /// publisher, asked at its first sample only).
     #[inline]
     fn write<T: Described>(
         &mut self,
-        ch: usize,
+        stream: usize,
+        publisher: u128,
+        pid: impl FnOnce() -> Option<u32>,
         log_time: u64,
         publish_time: u64,
         v: &T,
     ) -> Result<()> {
+        let ch = self.channel(stream, publisher, pid)?;
         self.buf.clear();
         v.write_cdr(&mut self.buf);
-        self.seq[ch] = self.seq[ch].wrapping_add(1);
+        let c = &mut self.channels[ch];
+        c.seq = c.seq.wrapping_add(1);
         self.w
             .write_to_known_channel(
                 &mcap::records::MessageHeader {
-                    channel_id: self.ids[ch],
-                    sequence: self.seq[ch],
+                    channel_id: c.id,
+                    sequence: c.seq,
                     log_time,
                     publish_time,
                 },
@@ -354,6 +448,37 @@ impl Recorder {
             .with_context(|| format!("writing {}", self.path.display()))?;
         self.written += 1;
         Ok(())
+    }
+
+    /// Records the logger's own `v` on stream `stream`.
+    #[inline]
+    fn write_own<T: Described>(
+        &mut self,
+        stream: usize,
+        log_time: u64,
+        publish_time: u64,
+        v: &T,
+    ) -> Result<()> {
+        self.write(
+            stream,
+            OWN_PUBLISHER,
+            || Some(std::process::id()),
+            log_time,
+            publish_time,
+            v,
+        )
+    }
+
+    /// Records `v` on stream `stream` with no publisher (the flight recorder).
+    #[inline]
+    pub(crate) fn write_unattributed<T: Described>(
+        &mut self,
+        stream: usize,
+        log_time: u64,
+        publish_time: u64,
+        v: &T,
+    ) -> Result<()> {
+        self.write(stream, UNATTRIBUTED, || None, log_time, publish_time, v)
     }
 }
 
@@ -421,8 +546,20 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
     fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
         let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &cx.term)?;
         let subs = streams.subscribe(&self.file.run.namespace)?;
+        let roster = maglev_runtime::origin::Roster {
+            plant: streams.plant_pid(&self.file.run, &cx.term),
+            logger: Some(std::process::id()),
+            launcher: self.opts.launcher_pid,
+            ..Default::default()
+        };
         let mcap_path = self.opts.out.join("run.mcap");
-        let rec = Recorder::create(&mcap_path, &self.file.logger, &self.file.run, &M::DESC)?;
+        let rec = Recorder::create(
+            &mcap_path,
+            &self.file.logger,
+            &self.file.run,
+            &M::DESC,
+            Some(&roster),
+        )?;
         Ok((streams, subs, rec))
     }
 
@@ -439,7 +576,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
         let mut timer = PeriodicTimer::new(now_ns(), poll_ns, self.file.rt.logger.wait);
         s.record_until_stopped(&cx.term, &mut timer, &streams)?;
         self.overruns = timer.overruns();
-        s.finish(self.overruns)
+        s.finish(self.overruns, &streams)
     }
 
     fn finish(

@@ -9,7 +9,7 @@ use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
 use maglev_runtime::rt::RtGrant;
 use maglev_runtime::stats::{LoggedStreams, LoggerFigures, LoggerStats, RecordingReduced};
 use maglev_runtime::watchdog::ProcessWatch;
-use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, watchdog};
+use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, origin, watchdog};
 use maglev_types::{Event, LoopStats, Machine, Stamped, Stream, event_kind, service_id};
 
 use crate::{
@@ -52,6 +52,28 @@ impl<M: Machine> Streams<M> {
         })
     }
 
+    /// Notes the publishers of every stream (their pids, for the recording).
+    fn learn(&self, known: &mut origin::KnownPublishers) {
+        known.learn(&self.sensor);
+        known.learn(&self.command);
+        known.learn(&self.truth);
+        known.learn(&self.stats);
+        known.learn(&self.events);
+    }
+
+    /// The plant's pid: the owner of the sensor stream's one publisher (waited
+    /// for, within the connect timeout: the plant makes it just after the stream).
+    pub(crate) fn plant_pid(&self, run: &RunSection, term: &Termination) -> Option<u32> {
+        let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
+        loop {
+            let pid = ipc::publisher_pid(&self.sensor);
+            if pid.is_some() || now_ns() > deadline || term.requested() {
+                return pid;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+
     /// The logger's subscribers, the sensor's last: the plant starts its clock
     /// once the sensor stream has its subscribers, so by then the other
     /// subscriptions exist and nothing is missed.
@@ -79,6 +101,8 @@ pub(crate) struct Session<M: Machine> {
     rec: Recorder,
     flight: Option<flight::Flight<M>>,
     subs: Subs<M>,
+    /// The pids of the publishers seen (the channels' metadata).
+    known: origin::KnownPublishers,
     /// Sensor, command and truth.
     logs: [StreamLog; 3],
     period_ns: u64,
@@ -119,6 +143,7 @@ impl<M: Machine> Session<M> {
             rec,
             flight,
             subs,
+            known: origin::KnownPublishers::with_capacity(64),
             logs: Default::default(),
             period_ns,
             jitter,
@@ -151,7 +176,7 @@ impl<M: Machine> Session<M> {
             ],
             ..Event::default()
         };
-        self.rec.write(4, 0, ev.publish_time_ns, &ev)
+        self.rec.write_own(4, 0, ev.publish_time_ns, &ev)
     }
 
     /// Polls until SIGINT/SIGTERM, or shortly after the plant's end.
@@ -171,7 +196,7 @@ impl<M: Machine> Session<M> {
             }
             let wake = timer.wait();
             self.jitter.record(wake.jitter_ns());
-            let n = self.drain()?;
+            let n = self.drain(streams)?;
             if let Some(f) = self.flight.as_mut() {
                 f.advance(self.logs[0].last.unwrap_or(0))?;
             }
@@ -206,7 +231,7 @@ impl<M: Machine> Session<M> {
             value: f64::from(w.pid()),
             ..Event::default()
         };
-        self.rec.write(4, ev.sim_time_ns, at, &ev)
+        self.rec.write_own(4, ev.sim_time_ns, at, &ev)
     }
 
     /// The periodic work: own statistics once a second, the disk budgets, the
@@ -216,7 +241,7 @@ impl<M: Machine> Session<M> {
             self.next_stats = now + 1_000_000_000;
             let s = self.own_stats(0, self.logs[2].last.unwrap_or(0), 0);
             let sim = self.logs[2].last.map_or(0, |t| t * self.period_ns);
-            self.rec.write(3, sim, s.publish_time_ns, &s)?;
+            self.rec.write_own(3, sim, s.publish_time_ns, &s)?;
             if ipc::send(&self.subs.stats_pub, s).is_err() {
                 self.send_failures += 1;
             }
@@ -267,7 +292,7 @@ impl<M: Machine> Session<M> {
             a: [last, every, bytes, 0],
             ..Event::default()
         };
-        self.rec.write(4, ev.sim_time_ns, now, &ev)?;
+        self.rec.write_own(4, ev.sim_time_ns, now, &ev)?;
         tracing::warn!(
             "logger: the recording is {bytes} bytes: from tick {last} the 10 kHz streams are {}",
             if every == 0 {
@@ -279,38 +304,46 @@ impl<M: Machine> Session<M> {
         Ok(())
     }
 
-    /// Records everything waiting on the streams; returns how many samples.
-    fn drain(&mut self) -> Result<u64> {
+    /// Records everything waiting on the streams, each sample on its publisher's
+    /// channel; returns how many samples.
+    fn drain(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
-        while let Some(s) = ipc::receive(&self.subs.stats)? {
+        st.learn(&mut self.known);
+        let own = ipc::publisher_id(&self.subs.stats_pub);
+        while let Some((s, from)) = ipc::receive_with_origin(&self.subs.stats)? {
             // The logger's own statistics are written where they are made.
-            if s.service != service_id::LOGGER {
-                self.rec.write(3, s.sim_time_ns, s.publish_time_ns, &s)?;
+            if from != own {
+                let pid = || self.known.pid(&st.stats, from);
+                self.rec
+                    .write(3, from, pid, s.sim_time_ns, s.publish_time_ns, &s)?;
                 n += 1;
             }
         }
-        while let Some(e) = ipc::receive(&self.subs.events)? {
-            self.rec.write(4, e.sim_time_ns, e.publish_time_ns, &e)?;
+        while let Some((e, from)) = ipc::receive_with_origin(&self.subs.events)? {
+            let pid = || self.known.pid(&st.events, from);
+            self.rec
+                .write(4, from, pid, e.sim_time_ns, e.publish_time_ns, &e)?;
             if let Some(f) = self.flight.as_mut() {
                 f.event(&e)?;
             }
             n += 1;
         }
-        Ok(n + self.drain_sensor()? + self.drain_command()? + self.drain_truth()?)
+        Ok(n + self.drain_sensor(st)? + self.drain_command(st)? + self.drain_truth(st)?)
     }
 
-    fn drain_sensor(&mut self) -> Result<u64> {
+    fn drain_sensor(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
         let every = self.rec.every;
-        while let Some(f) = ipc::receive(&self.subs.sensor)? {
+        while let Some((f, from)) = ipc::receive_with_origin(&self.subs.sensor)? {
             let tick = f.tick();
             self.logs[0].see(tick);
             if let Some(fr) = self.flight.as_mut() {
                 fr.sensor(&f)?;
             }
             if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                let pid = || self.known.pid(&st.sensor, from);
                 self.rec
-                    .write(0, tick * self.period_ns, f.publish_time_ns(), &f)?;
+                    .write(0, from, pid, tick * self.period_ns, f.publish_time_ns(), &f)?;
                 if every == 1 {
                     self.rec.last_full_rate[0] = tick;
                 }
@@ -322,18 +355,19 @@ impl<M: Machine> Session<M> {
         Ok(n)
     }
 
-    fn drain_command(&mut self) -> Result<u64> {
+    fn drain_command(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
         let every = self.rec.every;
-        while let Some(c) = ipc::receive(&self.subs.command)? {
+        while let Some((c, from)) = ipc::receive_with_origin(&self.subs.command)? {
             let tick = c.tick();
             self.logs[1].see(tick);
             if let Some(fr) = self.flight.as_mut() {
                 fr.command(&c)?;
             }
             if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                let pid = || self.known.pid(&st.command, from);
                 self.rec
-                    .write(1, tick * self.period_ns, c.publish_time_ns(), &c)?;
+                    .write(1, from, pid, tick * self.period_ns, c.publish_time_ns(), &c)?;
                 if every == 1 {
                     self.rec.last_full_rate[1] = tick;
                 }
@@ -345,7 +379,7 @@ impl<M: Machine> Session<M> {
         Ok(n)
     }
 
-    fn drain_truth(&mut self) -> Result<u64> {
+    fn drain_truth(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
         let every = self.rec.every;
         let truth_every = if every == 1 {
@@ -353,15 +387,16 @@ impl<M: Machine> Session<M> {
         } else {
             every.max(self.truth_every)
         };
-        while let Some(t) = ipc::receive(&self.subs.truth)? {
+        while let Some((t, from)) = ipc::receive_with_origin(&self.subs.truth)? {
             let tick = t.tick();
             self.logs[2].see(tick);
             if let Some(fr) = self.flight.as_mut() {
                 fr.truth(&t)?;
             }
             if every != 0 && tick.is_multiple_of(truth_every) {
+                let pid = || self.known.pid(&st.truth, from);
                 self.rec
-                    .write(2, tick * self.period_ns, t.publish_time_ns(), &t)?;
+                    .write(2, from, pid, tick * self.period_ns, t.publish_time_ns(), &t)?;
             } else {
                 self.logs[2].not_recorded += 1;
             }
@@ -370,7 +405,6 @@ impl<M: Machine> Session<M> {
         Ok(n)
     }
 
-    /// The logger's own loop statistics.
     fn own_stats(&self, is_final: u32, tick: u64, sim: u64) -> LoopStats {
         let mut s = LoopStats {
             received: self.logs.each_ref().map(|s| s.received),
@@ -395,15 +429,19 @@ impl<M: Machine> Session<M> {
     /// logger's statistics.
     /// The statistics' percentiles and grant are filled in by the caller, once
     /// the histograms (returned) are finished.
-    pub(crate) fn finish(mut self, overruns: u64) -> Result<(LoggerStats, [HistLog; 2])> {
-        self.drain()?;
+    pub(crate) fn finish(
+        mut self,
+        overruns: u64,
+        streams: &Streams<M>,
+    ) -> Result<(LoggerStats, [HistLog; 2])> {
+        self.drain(streams)?;
         if let Some(f) = self.flight.as_mut() {
             f.finish()?;
         }
         let tick = self.logs[2].last.unwrap_or(0);
         let sim_end = self.logs[2].last.map_or(0, |t| t * self.period_ns);
         let fin = self.own_stats(1, tick, sim_end);
-        self.rec.write(3, sim_end, fin.publish_time_ns, &fin)?;
+        self.rec.write_own(3, sim_end, fin.publish_time_ns, &fin)?;
         if ipc::send(&self.subs.stats_pub, fin).is_err() {
             self.send_failures += 1;
         }
@@ -417,7 +455,7 @@ impl<M: Machine> Session<M> {
             ..Event::default()
         };
         self.rec
-            .write(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
+            .write_own(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
         let written = self.rec.written;
         let path = self.rec.path.clone();
         self.rec

@@ -52,14 +52,18 @@ pub enum Command {
     Run(run::RunArgs),
     /// Regenerate report.json, report.md and the figures of a run folder from its
     /// run.mcap and HdrHistogram logs (a run without run.mcap, --no-logger: report.md
-    /// and latency figures from its report.json and HdrHistogram logs).
+    /// and latency figures from its report.json and HdrHistogram logs). Only the
+    /// run's own publishers are used; others are counted as foreign samples.
+    #[command(
+        after_help = "Exit status: 0 the report was made from a complete recording; 4 run.mcap is damaged (a chunk's checksum does not match) or truncated: the report is of what could be read."
+    )]
     Report(report::ReportArgs),
     /// Replay a recording's sensor frames through a controller (the built-in in
     /// this process by default, or a controller process), in the order the
     /// recorded controller answered them, and compare every command bit for bit
     /// with the recorded one (host timestamps excluded).
     #[command(
-        after_help = "The recording is replayed in segments, one per controller process (a restart by the launcher starts a fresh controller); a frame the recording lacks ends its segment, and the commands after it are counted as not checked.\n\nExit status: 0 every recorded command reproduced bit-exact; 1 a command diverged (or the recording has no command); 3 none diverged but the recording lacks frames the controller answered, so some commands were not checked; 2 the folder could not be read."
+        after_help = "The recording is replayed in segments, one per controller process (a restart by the launcher starts a fresh controller); a frame the recording lacks ends its segment, and the commands after it are counted as not checked.\n\nExit status: 0 every recorded command reproduced bit-exact; 1 a command diverged (or the recording has no command); 3 none diverged but the recording lacks frames the controller answered, so some commands were not checked; 4 none diverged but run.mcap is damaged (a chunk's checksum, its compression) or truncated: replayed up to the damage, the commands after were not checked; 2 the folder could not be read. Only the run's own publishers are replayed (others are counted as foreign)."
     )]
     Replay(replay::ReplayArgs),
     /// A long run watched live and judged at the end: determinism, resources and

@@ -21,7 +21,8 @@ pub struct ReportArgs {
     pub force: bool,
 }
 
-/// Runs `maglev report`.
+/// Runs `maglev report`. Exit status 0, or 4 (`damaged_recording`) when run.mcap
+/// is damaged or truncated: the report was made from what could be read.
 pub fn run(a: &ReportArgs, out: &mut dyn Write) -> Result<u8> {
     let r = maglev_report::files::write_all(&a.dir, a.force)?;
     if a.json {
@@ -34,5 +35,10 @@ pub fn run(a: &ReportArgs, out: &mut dyn Write) -> Result<u8> {
             a.dir.display()
         )?;
     }
-    Ok(0)
+    let damaged = r.mcap_damaged.is_some() || r.mcap_truncated;
+    Ok(if damaged {
+        u8::try_from(maglev_types::exit_status::DAMAGED_RECORDING).unwrap_or(u8::MAX)
+    } else {
+        0
+    })
 }

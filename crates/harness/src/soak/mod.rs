@@ -221,6 +221,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         node: maglev_runtime::ipc::node("maglev-soak").ok(),
         stats: None,
         events: None,
+        publishers: maglev_runtime::origin::RunPublishers::of_this_process(),
         tracks: [Track::default(); 3],
         rows: Vec::new(),
         next_row_s: a.row_every,

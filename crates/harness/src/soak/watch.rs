@@ -84,8 +84,16 @@ pub(crate) struct Watch {
     pub(crate) args: SoakArgs,
     pub(crate) mode: Mode,
     pub(crate) node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
-    pub(crate) stats: Option<maglev_runtime::ipc::Sub<LoopStats>>,
-    pub(crate) events: Option<maglev_runtime::ipc::Sub<Event>>,
+    pub(crate) stats: Option<(
+        maglev_runtime::ipc::Factory<LoopStats>,
+        maglev_runtime::ipc::Sub<LoopStats>,
+    )>,
+    pub(crate) events: Option<(
+        maglev_runtime::ipc::Factory<Event>,
+        maglev_runtime::ipc::Sub<Event>,
+    )>,
+    /// Only the run's own processes' statistics and events are watched.
+    pub(crate) publishers: maglev_runtime::origin::RunPublishers,
     pub(crate) tracks: [Track; 3],
     pub(crate) rows: Vec<Row>,
     pub(crate) next_row_s: f64,
@@ -113,19 +121,27 @@ impl Watch {
                 &|| true,
             )
         {
-            self.stats = maglev_runtime::ipc::subscriber(&f, ns, Stream::Stats).ok();
+            self.stats = maglev_runtime::ipc::subscriber(&f, ns, Stream::Stats)
+                .ok()
+                .map(|s| (f, s));
         }
         if self.events.is_none()
             && let Ok(f) =
                 maglev_runtime::ipc::open_existing::<Event>(node, ns, Stream::Events, now, &|| true)
         {
-            self.events = maglev_runtime::ipc::subscriber(&f, ns, Stream::Events).ok();
+            self.events = maglev_runtime::ipc::subscriber(&f, ns, Stream::Events)
+                .ok()
+                .map(|s| (f, s));
         }
     }
 
     pub(crate) fn receive(&mut self) {
-        if let Some(sub) = &self.stats {
-            while let Ok(Some(s)) = maglev_runtime::ipc::receive(sub) {
+        if let Some((f, sub)) = &self.stats {
+            self.publishers.learn(f);
+            while let Ok(Some((s, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
+                if !self.publishers.is_own(f, from) {
+                    continue;
+                }
                 if let Some(i) = SERVICES.iter().position(|x| x.1 == s.service) {
                     let t = &mut self.tracks[i];
                     t.p99 = t.p99.max(s.interval_p99_jitter_ns);
@@ -138,9 +154,10 @@ impl Watch {
                 }
             }
         }
-        if let Some(sub) = &self.events {
-            while let Ok(Some(e)) = maglev_runtime::ipc::receive(sub) {
-                if e.service != service_id::PLANT {
+        if let Some((f, sub)) = &self.events {
+            self.publishers.learn(f);
+            while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
+                if !self.publishers.is_own(f, from) || e.service != service_id::PLANT {
                     continue;
                 }
                 match e.kind {

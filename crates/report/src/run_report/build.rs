@@ -125,6 +125,15 @@ impl RunReport {
             truth_every: f.cfg.logger.truth_every.max(1),
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,
+            mcap_damaged: m.damaged.clone(),
+            publishers_checked: m.publishers_checked,
+            foreign_samples: m.foreign.clone(),
+            foreign_publishers: m
+                .publishers
+                .iter()
+                .filter(|p| p.foreign > 0)
+                .cloned()
+                .collect(),
             exit: f.launcher.exit.clone(),
             launcher_events: m.events.get("launcher").cloned().unwrap_or_default(),
             dead_nodes_cleaned: f.launcher.dead_nodes_cleaned,

@@ -382,6 +382,17 @@ pub struct RunReport {
     pub mcap_messages: BTreeMap<String, u64>,
     /// run.mcap ended before its footer.
     pub mcap_truncated: bool,
+    /// run.mcap is damaged (a chunk's checksum does not match): where, and why.
+    /// What came before is used.
+    pub mcap_damaged: Option<String>,
+    /// Whether the recording's publishers were checked against its roster (false:
+    /// a recording made before the logger wrote one; everything was used).
+    pub publishers_checked: bool,
+    /// Recorded messages of publishers that are not the run's own, per stream:
+    /// not used in any figure.
+    pub foreign_samples: BTreeMap<String, u64>,
+    /// The publishers those came from.
+    pub foreign_publishers: Vec<crate::records::PublisherReport>,
     /// Lockstep: the trajectory digest (reproducible).
     pub digest: Option<String>,
     /// The trajectory digest in any mode.

@@ -2,7 +2,7 @@
 //! the controller: the clock starts only once a controller has announced itself
 //! with the launcher's nonce and a matching contract, from its own process (the
 //! pid it claims), with its own command publisher, as one of the run's processes
-//! (`--run-root`: [`maglev_runtime::origin`]), and the expected subscribers are
+//! (`--launcher-pid`: [`maglev_runtime::origin`]), and the expected subscribers are
 //! there.
 
 use std::time::Duration;
@@ -102,7 +102,7 @@ pub(super) fn wait_for_controller<M: PlantModel>(
         while let Some((h, sender)) = ipc::receive_with_origin(&ports.hello_sub)? {
             let checked = h
                 .validate(machine, opts.nonce)
-                .and_then(|()| origin(s, sender, &h, opts.run_root).check(&h));
+                .and_then(|()| origin(s, sender, &h, opts.launcher_pid).check(&h));
             if let Err(r) = checked {
                 refuse(tel, &h, r.reason);
                 if r.reason == refusal::CONTRACT_MISMATCH {

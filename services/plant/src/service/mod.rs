@@ -102,12 +102,13 @@ pub struct PlantOptions {
     /// any nonce.
     #[arg(long, value_name = "N", env = "MAGLEV_NONCE", hide_env_values = true)]
     pub nonce: Option<u64>,
-    /// Bind only a controller that is this process or one of its descendants (the
-    /// launcher gives its own pid): a process started elsewhere is refused
+    /// The run's launcher: bind only a controller that is this process or one of
+    /// its descendants (`maglev run` gives its own pid): a process started
+    /// elsewhere is refused
     /// (`not_of_this_run`) whatever it announces. Unset: any process, still
     /// checked for its own pid and command publisher.
     #[arg(long, value_name = "PID")]
-    pub run_root: Option<u32>,
+    pub launcher_pid: Option<u32>,
     /// Fault injection for the tests of the verdict path: publish a NaN position in
     /// the truth of tick N (the state itself stays finite). Hidden.
     #[arg(long, value_name = "N", hide = true, env = "MAGLEV_INJECT_NAN_AT_TICK")]

@@ -72,8 +72,8 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) bound_hello: Handshake,
     /// The nonce a controller must announce (`--nonce`), if any.
     pub(super) nonce: Option<u64>,
-    /// The process a successor must descend from (`--run-root`), if any.
-    pub(super) run_root: Option<u32>,
+    /// The process a successor must descend from (`--launcher-pid`), if any.
+    pub(super) launcher_pid: Option<u32>,
     /// Times a controller was bound (1 + re-bindings after a loss).
     pub(super) bindings: u64,
     /// Times the bound controller was lost.
@@ -173,7 +173,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             bound_pid: bound.hello.pid,
             bound_hello: bound.hello,
             nonce: opts.nonce,
-            run_root: opts.run_root,
+            launcher_pid: opts.launcher_pid,
             bindings: 1,
             losses: 0,
             first_lost_at: None,
@@ -315,7 +315,7 @@ impl<M: PlantModel> Loop<'_, M> {
     fn rebind(&mut self) {
         while let Ok(Some((h, sender))) = ipc::receive_with_origin(&self.hello_sub) {
             let refused = h.refusal(&M::Machine::DESC, self.nonce).or_else(|| {
-                super::connect::origin(self.streams, sender, &h, self.run_root).refusal(&h)
+                super::connect::origin(self.streams, sender, &h, self.launcher_pid).refusal(&h)
             });
             if let Some(reason) = refused {
                 refuse(&mut self.tel, &h, reason);

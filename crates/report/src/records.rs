@@ -1,0 +1,512 @@
+//! The one reader of a run's recording (`run.mcap`), for the report and replay:
+//! streaming (a chunk at a time, never the whole file in memory), every chunk's
+//! CRC checked before any of its messages is used, each message decoded once into
+//! this build's typed record, and each kept only if its publisher is the run's
+//! own.
+//!
+//! The logger records each publisher on a channel of its own, whose metadata name
+//! the publisher and the pid owning it, and writes the run's roster (the plant's,
+//! its own and the launcher's pid) at the start. [`Roster::verdict`] decides per
+//! message: the plant's streams only from the plant, commands only from a
+//! publisher the plant bound, statistics and events only from the process the
+//! service they claim is. A controller's statistics or events before the plant
+//! bound its pid wait until it does; what is never bound is foreign. Foreign
+//! messages are counted per stream and per publisher ([`Outcome`]) and never
+//! reach the caller.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use maglev_runtime::origin::Roster;
+use maglev_types::desc::Described;
+use maglev_types::{Event, LoopStats, Machine, Stream, event_kind, service_id};
+use serde::{Deserialize, Serialize};
+
+/// A recorded message, decoded.
+#[derive(Debug, Clone, Copy)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "each item is copied once to the caller; boxing would allocate per message"
+)]
+pub enum Item<M: Machine> {
+    /// A sensor frame.
+    Sensor(M::Sensor),
+    /// A command.
+    Command(M::Command),
+    /// A truth sample.
+    Truth(M::Truth),
+    /// Loop statistics.
+    Stats(LoopStats),
+    /// An event.
+    Event(Event),
+}
+
+/// Whether a publisher's messages were taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// The run's own: used.
+    Verified,
+    /// Not the run's own (or never bound): counted, not used.
+    Foreign,
+    /// The recording has no roster (made before publishers were recorded): used,
+    /// unchecked.
+    Unchecked,
+}
+
+/// One publisher of the recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PublisherReport {
+    /// The stream (`sensor`, `command`, `truth`, `stats`, `events`).
+    pub stream: String,
+    /// Its iceoryx2 publisher id (32 hex digits), or `logger` for the logger's own.
+    pub publisher: String,
+    /// The pid owning it, when the logger could see it.
+    pub pid: Option<u32>,
+    /// Its messages read.
+    pub messages: u64,
+    /// Its messages not used (foreign).
+    pub foreign: u64,
+    /// Whether its messages were taken.
+    pub verdict: Verdict,
+}
+
+/// What reading a recording found besides its messages.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    /// The roster (`None`: a recording without one; nothing was checked).
+    pub roster: Option<Roster>,
+    /// Every publisher, in the order of their channels.
+    pub publishers: Vec<PublisherReport>,
+    /// Messages used, per topic (`/maglev/sensor`, …).
+    pub used: BTreeMap<String, u64>,
+    /// Foreign messages, per stream name.
+    pub foreign: BTreeMap<String, u64>,
+    /// Messages that did not decode as this build's types.
+    pub undecodable: u64,
+    /// The file ended before its footer, or a record could not be read: what was
+    /// read before is used. Says where and why.
+    pub truncated: Option<String>,
+    /// A record is damaged (a chunk's checksum, its compression, its parse): the
+    /// first one, where and why. Damaged chunks are skipped, the rest is read.
+    pub damaged: Option<String>,
+    /// Damaged records skipped.
+    pub damaged_records: u64,
+}
+
+/// A channel: whose messages on which stream.
+struct Channel {
+    stream: Option<Stream>,
+    cdr: bool,
+    publisher: u128,
+    pid: Option<u32>,
+    /// Index into [`Outcome::publishers`].
+    index: usize,
+}
+
+/// At most this many messages wait for their publisher's binding.
+const MAX_PENDING: usize = 4096;
+
+/// The reading state: channels, roster, the messages waiting for a binding.
+struct Reader<M: Machine> {
+    channels: BTreeMap<u16, Channel>,
+    pending: Vec<(u16, u64, Item<M>)>,
+    /// The log time of the last message read, ns.
+    last_log_time: Option<u64>,
+    out: Outcome,
+}
+
+/// How to go on past a damaged chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnDamage {
+    /// Skip it and read the rest (the report: counts and maxima of what is there).
+    Skip,
+    /// Stop there (replay: a controller's state after a gap is not the recorded one).
+    Stop,
+}
+
+/// Reads `path`, giving each message of the streams in `want` that its publisher
+/// is the run's own to `visit` (log time, ns; the item), in file order.
+pub fn read<M: Machine>(
+    path: &Path,
+    want: &[Stream],
+    on_damage: OnDamage,
+    mut visit: impl FnMut(u64, Item<M>) -> Result<()>,
+) -> Result<Outcome> {
+    let mut r = Reader::<M> {
+        channels: BTreeMap::new(),
+        pending: Vec::new(),
+        last_log_time: None,
+        out: Outcome::default(),
+    };
+    let mut file =
+        std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    check_magic(&mut file, path)?;
+    use std::io::Seek as _;
+    file.rewind()
+        .with_context(|| format!("reading {}", path.display()))?;
+    // A damaged length field is refused, not allocated: no record (a chunk
+    // decompressed included) is longer than 100 times the file, between 64 MiB and
+    // 2 GiB (the logger's chunks are 1 MiB by default, at most 1 GiB).
+    let len = file.metadata().map_or(0, |m| m.len());
+    let limit =
+        usize::try_from(len.saturating_mul(100).clamp(64 << 20, 2 << 30)).unwrap_or(usize::MAX);
+    // Bytes of the file read so far.
+    let mut offset = 0;
+    let mut reader = linear_reader(true, limit);
+    let mut last_stop = None;
+    loop {
+        let stop = read_until_stopped(
+            &mut reader,
+            &mut file,
+            &mut offset,
+            &mut r,
+            path,
+            want,
+            &mut visit,
+        )?;
+        let Some((e, at)) = stop else { break };
+        // No progress since the last stop: nothing more can be read.
+        let stuck = last_stop == Some(at);
+        last_stop = Some(at);
+        let resumable = r.stopped(path, &e, at) && !stuck;
+        // A damaged chunk is skipped: the reading resumes at the next record (the
+        // reader asks for exactly a record's bytes, so `offset` is the end of the
+        // damaged one). The data section's checksum cannot hold after a skip.
+        if !resumable || on_damage == OnDamage::Stop || r.out.damaged_records > MAX_DAMAGED {
+            break;
+        }
+        file.seek(std::io::SeekFrom::Start(offset))
+            .with_context(|| format!("reading {}", path.display()))?;
+        reader = linear_reader(false, limit);
+    }
+    r.finish();
+    Ok(r.out)
+}
+
+/// A file that is not MCAP at all.
+#[derive(Debug, thiserror::Error)]
+#[error("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display())]
+pub struct NotMcap {
+    /// The file.
+    pub path: std::path::PathBuf,
+}
+
+fn check_magic(file: &mut std::fs::File, path: &Path) -> Result<()> {
+    use std::io::Read as _;
+    let mut magic = [0u8; 8];
+    if file.read_exact(&mut magic).is_err() || magic != mcap::MAGIC {
+        return Err(NotMcap {
+            path: path.to_path_buf(),
+        }
+        .into());
+    }
+    Ok(())
+}
+
+/// Damaged records skipped at most before the reading gives up.
+const MAX_DAMAGED: u64 = 1000;
+
+/// A reader of records from the start of the file (or a resumed position):
+/// every chunk's checksum checked before any of its messages is used, and the
+/// data section's (which covers the start magic) when reading from the start.
+fn linear_reader(from_start: bool, record_limit: usize) -> mcap::sans_io::LinearReader {
+    mcap::sans_io::LinearReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(record_limit)
+            .with_skip_start_magic(!from_start)
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(from_start),
+    )
+}
+
+/// Feeds `reader` from `file` and hands each record to `r`, until the end (`None`)
+/// or an error (`Some`, with the offset it happened at).
+fn read_until_stopped<M: Machine>(
+    reader: &mut mcap::sans_io::LinearReader,
+    file: &mut std::fs::File,
+    offset: &mut u64,
+    r: &mut Reader<M>,
+    path: &Path,
+    want: &[Stream],
+    visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+) -> Result<Option<(mcap::McapError, u64)>> {
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event {
+            Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need)) => {
+                use std::io::Read as _;
+                let n = file
+                    .read(reader.insert(need))
+                    .with_context(|| format!("reading {}", path.display()))?;
+                reader.notify_read(n);
+                *offset += n as u64;
+                continue;
+            }
+            Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data }) => (opcode, data),
+            Err(e) => return Ok(Some((e, *offset))),
+        };
+        match mcap::parse_record(opcode, data) {
+            Ok(rec) => r.record(rec, path, want, visit)?,
+            Err(e) => return Ok(Some((e, *offset))),
+        }
+    }
+    Ok(None)
+}
+
+impl<M: Machine> Reader<M> {
+    /// The reader stopped at `e`, `offset` bytes into the file: the file ends
+    /// before its footer (truncated), or a record is damaged (a checksum, a
+    /// compression stream or a record that does not parse). What was read before
+    /// is used; nothing of a damaged chunk is. Returns whether to resume after it.
+    fn stopped(&mut self, path: &Path, e: &mcap::McapError, offset: u64) -> bool {
+        let after = match self.last_log_time {
+            Some(t) => format!("after {:.4} s of simulated time", t as f64 * 1e-9),
+            None => "before any message".to_string(),
+        };
+        match e {
+            mcap::McapError::BadDataCrc { .. } => {
+                // Implied by a skipped chunk; alone, the damage is outside the chunks.
+                if self.out.damaged.is_none() {
+                    self.out.damaged = Some(format!(
+                        "{}: {e}: every chunk's own checksum passed, so every message was read intact; the damage is in the index records between them",
+                        path.display()
+                    ));
+                }
+                false
+            }
+            mcap::McapError::UnexpectedEof => {
+                self.out.truncated = Some(format!(
+                    "{}: it ends in the middle of a record at byte {offset}, {after}",
+                    path.display()
+                ));
+                false
+            }
+            _ => {
+                self.out.damaged_records += 1;
+                if self.out.damaged.is_none() {
+                    self.out.damaged = Some(format!(
+                        "{}: {e}, in the record ending at byte {offset}, {after}",
+                        path.display()
+                    ));
+                }
+                true
+            }
+        }
+    }
+
+    fn record(
+        &mut self,
+        rec: mcap::records::Record<'_>,
+        path: &Path,
+        want: &[Stream],
+        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    ) -> Result<()> {
+        match rec {
+            mcap::records::Record::Metadata(m) if m.name == "maglev-run" => {
+                self.out.roster = Roster::from_metadata(&m.metadata);
+            }
+            mcap::records::Record::Channel(c) => self.channel(&c, path)?,
+            mcap::records::Record::Message { header, data } => {
+                self.message(header.channel_id, header.log_time, &data, want, visit)?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A channel: its stream, its publisher; a type of another build is an error
+    /// naming both.
+    fn channel(&mut self, c: &mcap::records::Channel, path: &Path) -> Result<()> {
+        let stream = maglev_logger::topics::stream(&c.topic).ok();
+        if let (Some(s), Some(recorded)) = (stream, c.metadata.get("maglev_type")) {
+            let ours = s.payload_for(&M::DESC).type_name;
+            if recorded != ours {
+                bail!(
+                    "{}: not readable by this build: {} was recorded as `{recorded}`, this build reads `{ours}` (a recording of an earlier contract, or of another machine than the config's `{}`)",
+                    path.display(),
+                    c.topic,
+                    M::DESC.name
+                );
+            }
+        }
+        let id = c.metadata.get("publisher_id").map(String::as_str);
+        let publisher = match id {
+            Some("logger") => maglev_logger::OWN_PUBLISHER,
+            Some(hex) => u128::from_str_radix(hex, 16).unwrap_or(u128::MAX),
+            None => u128::MAX,
+        };
+        let pid = c.metadata.get("publisher_pid").and_then(|p| p.parse().ok());
+        self.out.publishers.push(PublisherReport {
+            stream: stream.map_or_else(|| c.topic.clone(), |s| s.suffix().to_string()),
+            publisher: id.unwrap_or("").to_string(),
+            pid,
+            messages: 0,
+            foreign: 0,
+            verdict: Verdict::Unchecked,
+        });
+        self.channels.insert(
+            c.id,
+            Channel {
+                stream,
+                cdr: c.message_encoding == "cdr",
+                publisher,
+                pid,
+                index: self.out.publishers.len() - 1,
+            },
+        );
+        Ok(())
+    }
+
+    fn message(
+        &mut self,
+        channel: u16,
+        log_time: u64,
+        data: &[u8],
+        want: &[Stream],
+        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    ) -> Result<()> {
+        let Some(ch) = self.channels.get(&channel) else {
+            return Ok(());
+        };
+        self.last_log_time = Some(log_time);
+        // Events are always read: the plant's bindings make the roster.
+        let Some(stream) = ch
+            .stream
+            .filter(|s| want.contains(s) || *s == Stream::Events)
+        else {
+            return Ok(());
+        };
+        let Some(item) = ch.cdr.then(|| decode::<M>(stream, data)).flatten() else {
+            self.out.undecodable += 1;
+            return Ok(());
+        };
+        let (index, pid, publisher) = (ch.index, ch.pid, ch.publisher);
+        self.out.publishers[index].messages += 1;
+        let verdict = match &self.out.roster {
+            None => Some(true),
+            Some(r) => r.verdict(stream, pid, publisher, claimed(&item)),
+        };
+        match verdict {
+            Some(true) => self.take(channel, log_time, item, want, visit)?,
+            Some(false) => self.foreign(index, stream),
+            None if self.pending.len() < MAX_PENDING => {
+                self.pending.push((channel, log_time, item));
+            }
+            None => self.foreign(index, stream),
+        }
+        Ok(())
+    }
+
+    /// A message of the run's own: to the caller; a binding of the plant's goes
+    /// into the roster and releases what waited for it.
+    fn take(
+        &mut self,
+        channel: u16,
+        log_time: u64,
+        item: Item<M>,
+        want: &[Stream],
+        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    ) -> Result<()> {
+        let Some(ch) = self.channels.get(&channel) else {
+            return Ok(());
+        };
+        let stream = ch.stream.unwrap_or(Stream::Events);
+        let p = &mut self.out.publishers[ch.index];
+        if p.verdict != Verdict::Foreign {
+            p.verdict = if self.out.roster.is_some() {
+                Verdict::Verified
+            } else {
+                Verdict::Unchecked
+            };
+        }
+        *self
+            .out
+            .used
+            .entry(maglev_logger::topics::of(stream).to_string())
+            .or_insert(0) += 1;
+        let binding = match item {
+            Item::Event(e)
+                if e.service == service_id::PLANT && e.kind == event_kind::CONTROLLER_BOUND =>
+            {
+                Some((e.value as u32, maglev_types::join_u128([e.a[2], e.a[3]])))
+            }
+            _ => None,
+        };
+        if want.contains(&stream) {
+            visit(log_time, item)?;
+        }
+        if let (Some((pid, publisher)), Some(r)) = (binding, self.out.roster.as_mut()) {
+            r.bind(pid, publisher);
+            self.release(want, visit)?;
+        }
+        Ok(())
+    }
+
+    /// Gives what waited for a binding that has now come, in order.
+    fn release(
+        &mut self,
+        want: &[Stream],
+        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    ) -> Result<()> {
+        let waiting = std::mem::take(&mut self.pending);
+        for (channel, log_time, item) in waiting {
+            let Some(ch) = self.channels.get(&channel) else {
+                continue;
+            };
+            let (stream, pid, publisher) =
+                (ch.stream.unwrap_or(Stream::Events), ch.pid, ch.publisher);
+            let verdict = self
+                .out
+                .roster
+                .as_ref()
+                .and_then(|r| r.verdict(stream, pid, publisher, claimed(&item)));
+            match verdict {
+                Some(true) => self.take(channel, log_time, item, want, visit)?,
+                _ => self.pending.push((channel, log_time, item)),
+            }
+        }
+        Ok(())
+    }
+
+    fn foreign(&mut self, index: usize, stream: Stream) {
+        let p = &mut self.out.publishers[index];
+        p.foreign += 1;
+        p.verdict = Verdict::Foreign;
+        *self
+            .out
+            .foreign
+            .entry(stream.suffix().to_string())
+            .or_insert(0) += 1;
+    }
+
+    /// What still waits at the end was never bound: foreign.
+    fn finish(&mut self) {
+        for (channel, _, _) in std::mem::take(&mut self.pending) {
+            if let Some(ch) = self.channels.get(&channel) {
+                let (index, stream) = (ch.index, ch.stream.unwrap_or(Stream::Events));
+                self.foreign(index, stream);
+            }
+        }
+    }
+}
+
+/// The service a statistics sample or an event claims to be (0 for the rest).
+fn claimed<M: Machine>(item: &Item<M>) -> u32 {
+    match item {
+        Item::Stats(s) => s.service,
+        Item::Event(e) => e.service,
+        _ => 0,
+    }
+}
+
+fn decode<M: Machine>(stream: Stream, data: &[u8]) -> Option<Item<M>> {
+    Some(match stream {
+        Stream::Sensor => Item::Sensor(M::Sensor::read_cdr(data)?),
+        Stream::Command => Item::Command(M::Command::read_cdr(data)?),
+        Stream::Truth => Item::Truth(M::Truth::read_cdr(data)?),
+        Stream::Stats => Item::Stats(LoopStats::read_cdr(data)?),
+        Stream::Events => Item::Event(Event::read_cdr(data)?),
+        Stream::Handshake => return None,
+    })
+}
