@@ -9,6 +9,11 @@
 //! ```text
 //! cargo run --release -p maglev-bench --bin loop -- [--seconds 10] [--json loop.json]
 //! ```
+//!
+//! With `--against OTHER/maglev --rounds N` it runs this build and another one
+//! in turn, N rounds (so host noise that drifts over time falls on both), and
+//! prints their percentiles side by side: the cost of a change on the hot path,
+//! measured in one invocation.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -31,6 +36,91 @@ struct Args {
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Another build's `maglev` to compare with, run in turn with this one.
+    #[arg(long, value_name = "PATH")]
+    against: Option<PathBuf>,
+    /// Rounds of the comparison (each runs both builds once).
+    #[arg(long, default_value_t = 3)]
+    rounds: u32,
+}
+
+/// Runs `maglev run` of `maglev` for `seconds` into `out`; its report.
+fn run_once(maglev: &std::path::Path, seconds: f64, out: &std::path::Path) -> Result<Value> {
+    let status = Command::new(maglev)
+        .args(["run", "--json", "--duration", &seconds.to_string(), "--out"])
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("running {}", maglev.display()))?;
+    if !status.success() {
+        bail!("{} run failed: {status}", maglev.display());
+    }
+    Ok(serde_json::from_str(&std::fs::read_to_string(
+        out.join("report.json"),
+    )?)?)
+}
+
+/// The figures compared, per run: (name, report path, percentile key).
+const COMPARED: [(&str, &str, &str); 4] = [
+    ("plant period jitter p99", "plant_jitter", "p99"),
+    ("plant period jitter p99.9", "plant_jitter", "p999"),
+    ("sensor → command p50", "round_trip", "p50"),
+    ("sensor → command p99", "round_trip", "p99"),
+];
+
+fn figures(r: &Value) -> Value {
+    json!({"plant_jitter": r["services"]["plant"]["period_jitter_ns"],
+           "round_trip": r["closed_loop"]["sensor_to_command_ns"],
+           "misses": r["services"]["plant"]["deadline_misses"]})
+}
+
+/// `--against`: both builds in turn, the medians of their rounds side by side.
+fn compare(
+    a: &Args,
+    this: &std::path::Path,
+    other: &std::path::Path,
+    dir: &std::path::Path,
+) -> Result<()> {
+    let mut runs: [Vec<Value>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..a.rounds {
+        for (i, bin) in [this, other].into_iter().enumerate() {
+            let out = dir.join(format!("bench-loop-{}-{round}-{i}", std::process::id()));
+            runs[i].push(figures(&run_once(bin, a.seconds, &out)?));
+        }
+    }
+    let median = |v: &[Value], k: &str, p: &str| {
+        let mut x: Vec<u64> = v.iter().filter_map(|r| r[k][p].as_u64()).collect();
+        x.sort_unstable();
+        x.get(x.len() / 2).copied()
+    };
+    println!(
+        "`maglev run`, {} s realtime, {} rounds each, in turn; medians over rounds, µs",
+        a.seconds, a.rounds
+    );
+    println!(
+        "{:<30}{:>12}{:>12}{:>10}",
+        "quantity", "this build", "other", "ratio"
+    );
+    let mut rows = Vec::new();
+    for (name, k, p) in COMPARED {
+        let (x, y) = (median(&runs[0], k, p), median(&runs[1], k, p));
+        let us = |n: Option<u64>| n.map_or("-".into(), |n| format!("{:.2}", n as f64 / 1e3));
+        let ratio = match (x, y) {
+            (Some(x), Some(y)) if y > 0 => format!("{:.3}", x as f64 / y as f64),
+            _ => "-".into(),
+        };
+        println!("{name:<30}{:>12}{:>12}{ratio:>10}", us(x), us(y));
+        rows.push(json!({"quantity": name, "this_ns": x, "other_ns": y}));
+    }
+    if let Some(path) = &a.json {
+        write_json(
+            path,
+            &json!({"benchmark": "loop --against", "machine": machine(), "seconds": a.seconds,
+                    "rounds": a.rounds, "other": other, "medians": rows,
+                    "this_runs": runs[0], "other_runs": runs[1]}),
+        )?;
+    }
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -38,26 +128,14 @@ fn main() -> Result<()> {
     let exe = std::env::current_exe()?;
     let dir = exe.parent().context("exe folder")?;
     let maglev = dir.join("maglev");
+    if let Some(other) = &a.against {
+        return compare(&a, &maglev, other, dir);
+    }
     let out = a
         .out
         .clone()
         .unwrap_or_else(|| dir.join(format!("bench-loop-{}", std::process::id())));
-    let status = Command::new(&maglev)
-        .args([
-            "run",
-            "--json",
-            "--duration",
-            &a.seconds.to_string(),
-            "--out",
-        ])
-        .arg(&out)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .with_context(|| format!("running {}", maglev.display()))?;
-    if !status.success() {
-        bail!("maglev run failed: {status}");
-    }
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
+    let r = run_once(&maglev, a.seconds, &out)?;
     let us = |v: &Value| {
         v.as_u64()
             .map_or("-".into(), |n| format!("{:>9.2}", n as f64 / 1000.0))
