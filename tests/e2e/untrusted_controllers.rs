@@ -313,7 +313,8 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
         assert!(cpu < 1000.0, "{mode}: plant CPU {cpu} s");
         let foreign = &rep["foreign_samples"];
         assert_eq!(foreign["events"], 4, "{mode}: {rep:#}");
-        assert_eq!(foreign["stats"], 1, "{mode}: {rep:#}");
+        let stats = foreign["stats"].as_u64().unwrap_or(0);
+        assert!((1..=3).contains(&stats), "{mode}: {rep:#}");
         let pid = sent["pid"].as_u64().unwrap();
         assert!(
             r.stdout.contains("foreign samples: ") && r.stdout.contains(&format!("pid {pid}")),

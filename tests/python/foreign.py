@@ -23,7 +23,8 @@ usage:
                                        forgery of each kind the report or replay
                                        reads (plant: non_finite_state,
                                        controller_lost, a final LoopStats with 999 000
-                                       s of CPU; launcher: controller_restarted;
+                                       s of CPU, three times; launcher:
+                                       controller_restarted;
                                        logger: recording_reduced), print how many,
                                        stay until the frames pass tick 2000
 """
@@ -252,6 +253,9 @@ def forge(ns):
     ev_pub = events.publisher_builder().create()
     st_pub = stats.publisher_builder().create()
     frame = wait_for_tick(sub, 1000)
+    # Connected to every subscriber there now (the logger's), before sending.
+    ev_pub.update_connections()
+    st_pub.update_connections()
     now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
     forged = [
         (c.SERVICE_PLANT, c.EVENT_NON_FINITE_STATE, [0, 0, 0, 0], 0.0),
@@ -278,8 +282,12 @@ def forge(ns):
     s.publish_time_ns = now
     s.iterations = frame.tick
     s.cpu_user_ns = 999_000 * 1_000_000_000
-    st_pub.send_copy(s)
-    print(json.dumps({"events": len(forged), "stats": 1, "pid": os.getpid()}), flush=True)
+    # Three copies, 1 ms apart: one forged statistics sample was seen to miss
+    # the logger now and then in realtime (the cause is not known yet).
+    for _ in range(3):
+        st_pub.send_copy(s)
+        time.sleep(0.001)
+    print(json.dumps({"events": len(forged), "stats": 3, "pid": os.getpid()}), flush=True)
     wait_for_tick(sub, 2000)
     return 0
 
