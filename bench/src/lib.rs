@@ -68,7 +68,7 @@ pub fn hist() -> Result<LatencyHist> {
 
 /// Writes `v` as pretty JSON to `path`.
 pub fn write_json(path: &Path, v: &Value) -> Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n")
+    maglev_runtime::files::write(path, serde_json::to_string_pretty(v)? + "\n")
         .with_context(|| format!("writing {}", path.display()))
 }
 

@@ -176,3 +176,98 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
     assert!(out.stderr.contains("run.mcap"), "{}", out.stderr);
 }
+
+/// A symbolic link the project would write through, planted in a run folder.
+fn plant_link(dir: &Path, name: &str, target: &Path) {
+    let p = dir.join(name);
+    if p.is_dir() {
+        std::fs::remove_dir_all(&p).unwrap();
+    } else {
+        let _ = std::fs::remove_file(&p);
+    }
+    std::os::unix::fs::symlink(target, &p).unwrap();
+}
+
+/// The command failed, naming the link; the file it points to is untouched.
+fn refused(out: &maglev_e2e::Finished, name: &str, target: &Path, what: &str) {
+    let all = format!("{}{}", out.stdout, out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{what}: {all}");
+    assert!(
+        all.contains("is a symbolic link") && all.contains(name),
+        "{what}: the error names {name}: {all}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(target).unwrap(),
+        "precious",
+        "{what} wrote through the link"
+    );
+}
+
+#[test]
+fn symlinks_in_a_run_folder_are_refused_and_their_targets_untouched() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let outside = scratch_dir("outside").unwrap();
+    let target = outside.join("precious.txt");
+    std::fs::write(&target, "precious").unwrap();
+    // maglev run into a folder holding one link: each file it writes.
+    for name in [
+        "config.toml",
+        "plant.log",
+        "run.mcap",
+        "report.md",
+        "machine.json",
+    ] {
+        let dir = scratch_dir("links-run").unwrap();
+        plant_link(&dir, name, &target);
+        let ns = unique("e2e-links");
+        let out = run(
+            "maglev",
+            &[
+                "run",
+                "--out",
+                dir.to_str().unwrap(),
+                "--namespace",
+                &ns,
+                "--mode",
+                "lockstep",
+                "--ticks",
+                "500",
+            ],
+            T,
+        )
+        .unwrap();
+        refused(
+            &out,
+            name,
+            &target,
+            &format!("maglev run with {name} a link"),
+        );
+    }
+    // maglev report and maglev replay --process on a good run folder.
+    let dir = record("links-report", &[], &[]);
+    for name in ["report.json", "report.md", "pose.png"] {
+        plant_link(&dir, name, &target);
+        let out = run("maglev", &["report", dir.to_str().unwrap()], T).unwrap();
+        refused(
+            &out,
+            name,
+            &target,
+            &format!("maglev report with {name} a link"),
+        );
+        std::fs::remove_file(dir.join(name)).unwrap();
+    }
+    let elsewhere = scratch_dir("links-elsewhere").unwrap();
+    plant_link(&dir, "replay", &elsewhere);
+    let out = run("maglev", &["replay", dir.to_str().unwrap(), "--process"], T).unwrap();
+    let all = format!("{}{}", out.stdout, out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{all}");
+    assert!(
+        all.contains("is a symbolic link") && all.contains("replay"),
+        "{all}"
+    );
+    assert_eq!(
+        std::fs::read_dir(&elsewhere).unwrap().count(),
+        0,
+        "replay wrote into the linked folder"
+    );
+}

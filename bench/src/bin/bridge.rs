@@ -61,7 +61,7 @@ struct Children(Vec<(String, Child)>);
 
 impl Children {
     fn spawn(&mut self, name: &str, mut cmd: Command, dir: &Path) -> Result<()> {
-        let log = std::fs::File::create(dir.join(format!("{name}.log")))?;
+        let log = maglev_runtime::files::create(&dir.join(format!("{name}.log")))?;
         let child = cmd
             .stdin(Stdio::null())
             .stdout(log.try_clone()?)
@@ -119,7 +119,7 @@ struct Figures {
 fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
     let label = if bridged { "zenoh" } else { "iceoryx2" };
     let dir = dir.join(label);
-    std::fs::create_dir_all(&dir)?;
+    maglev_runtime::files::dir(&dir)?;
     let ns = format!("bench-bridge-{}-{label}", std::process::id());
     let mut resolved = maglev_sim::run::resolve(&ConfigRequest {
         mode: Some(Mode::Realtime),
@@ -128,7 +128,7 @@ fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
     resolved.run.namespace = ns.clone();
     resolved.run.connect_timeout_ms = 20_000;
     let config = dir.join("config.toml");
-    std::fs::write(&config, toml::to_string_pretty(&resolved)?)?;
+    maglev_runtime::files::write(&config, toml::to_string_pretty(&resolved)?)?;
     maglev_sim::run::write_machine(&dir, &resolved)?;
 
     // The plant's streams, as the plant makes them.
@@ -267,7 +267,7 @@ fn main() -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("target/bench-bridge"));
-    std::fs::create_dir_all(&dir)?;
+    maglev_runtime::files::dir(&dir)?;
     let mut results = Vec::new();
     println!(
         "bridge: a frame at {} Hz for {} s per case, the built-in controller answering\n",

@@ -161,7 +161,7 @@ fn main() -> Result<()> {
                 "scenario": s.name, "run": n, "simulated_s": sim, "wall_s": wall, "sim_s_per_wall_s": f
             })).collect::<Vec<_>>(),
         });
-        std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")
+        maglev_runtime::files::write(&path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())

@@ -125,9 +125,9 @@ fn main() -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| bin.join(format!("bench-recovery-{}", std::process::id())));
-    std::fs::create_dir_all(&root)?;
+    maglev_runtime::files::dir(&root)?;
     let cfg = root.join("restart.toml");
-    std::fs::write(
+    maglev_runtime::files::write(
         &cfg,
         "[run]\ncontroller_restart = \"on-failure\"\ncontroller_restart_max = 1\n",
     )?;

@@ -34,7 +34,7 @@ struct Args {
 
 fn run(exe_dir: &Path, name: &str, args: &[String], out: &Path) -> Result<Value> {
     let json_path = out.join(format!("{name}.json"));
-    let log = std::fs::File::create(out.join(format!("{name}.txt")))?;
+    let log = maglev_runtime::files::create(&out.join(format!("{name}.txt")))?;
     let status = Command::new(exe_dir.join(name))
         .args(args)
         .arg("--json")
@@ -96,7 +96,7 @@ fn curve(label: &str, p: &Value) -> Line {
 
 fn main() -> Result<()> {
     let a = Args::parse();
-    std::fs::create_dir_all(&a.out)?;
+    maglev_runtime::files::dir(&a.out)?;
     let exe = std::env::current_exe()?;
     let dir = exe.parent().context("exe folder")?.to_path_buf();
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
@@ -190,7 +190,7 @@ fn main() -> Result<()> {
             let _ = writeln!(m, "![{n}]({n})\n");
         }
     }
-    std::fs::write(a.out.join("results.md"), &m)?;
+    maglev_runtime::files::write(&a.out.join("results.md"), &m)?;
     write_json(
         &a.out.join("results.json"),
         &json!({"machine": m_json, "brief": a.brief, "transport": transport, "timer": timer, "loop": lp, "plant": plant, "bridge": bridge}),

@@ -275,8 +275,9 @@ pub fn run_resolved(
     let launcher_path = dir.join("launcher.json");
     let saved = serde_json::to_string_pretty(&launcher)
         .map_err(anyhow::Error::from)
-        .and_then(|t| std::fs::write(&launcher_path, t + "\n").map_err(anyhow::Error::from))
-        .with_context(|| format!("writing {}", launcher_path.display()));
+        .and_then(|t| {
+            maglev_runtime::files::write(&launcher_path, t + "\n").map_err(anyhow::Error::from)
+        });
     // One builder for every case: the services' statistics files, the recording
     // if there is a usable one, the interval logs and the launcher's record.
     let mut report = maglev_report::files::build(&dir, true, Some(launcher))?;
@@ -301,10 +302,9 @@ fn prepare_folder(req: &RunRequest, resolved: &ResolvedRun) -> Result<(PathBuf, 
         Some(d) => d.clone(),
         None => default_out_dir(resolved.run.mode.as_str()),
     };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    maglev_runtime::files::dir(&dir)?;
     let config_path = dir.join("config.toml");
-    std::fs::write(&config_path, toml::to_string_pretty(resolved)?)
-        .with_context(|| format!("writing {}", config_path.display()))?;
+    maglev_runtime::files::write(&config_path, toml::to_string_pretty(resolved)?)?;
     Ok((dir, config_path))
 }
 

@@ -145,10 +145,7 @@ pub(crate) fn spawn_appending(
 ) -> Result<Proc> {
     use std::io::Write as _;
     let path = dir.join(format!("{name}.log"));
-    let mut log = std::fs::OpenOptions::new()
-        .append(true)
-        .create(true)
-        .open(&path)?;
+    let mut log = maglev_runtime::files::append(&path)?;
     writeln!(log, "\n----- maglev run: restart {n} of the {name} -----")?;
     spawn_logging(name, cmd, log, placement)
 }
@@ -159,7 +156,7 @@ pub(crate) fn spawn(
     dir: &Path,
     placement: Option<maglev_runtime::rt::ChildPlacement>,
 ) -> Result<Proc> {
-    let log = File::create(dir.join(format!("{name}.log")))?;
+    let log = maglev_runtime::files::create(&dir.join(format!("{name}.log")))?;
     spawn_logging(name, cmd, log, placement)
 }
 

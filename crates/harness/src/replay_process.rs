@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use maglev_runtime::{Mode, ipc, now_ns};
 use maglev_types::{Cone, Event, Handshake, LoopStats, Machine, Stamped, Stream, refusal};
 
@@ -59,10 +59,9 @@ impl<M: Machine> Harness<M> {
         cfg.run.mode = Mode::Lockstep;
         cfg.run.namespace = namespace.clone();
         let out = run_dir.join("replay");
-        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        maglev_runtime::files::dir(&out)?;
         let config = out.join("config.toml");
-        std::fs::write(&config, toml::to_string_pretty(&cfg)?)
-            .with_context(|| format!("writing {}", config.display()))?;
+        maglev_runtime::files::write(&config, toml::to_string_pretty(&cfg)?)?;
         maglev_sim::run::write_machine(&out, &cfg)?;
         ipc::quiet_iceoryx();
         let node = ipc::node("maglev-replay")?;
@@ -139,8 +138,7 @@ impl<M: Machine> ProcessTarget<M> {
             },
         )?;
         let log = h.out.join(format!("controller-{n}.log"));
-        let file =
-            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let file = maglev_runtime::files::create(&log)?;
         let mut proc = crate::procs::spawn_logging("controller", cmd, file, None)?;
         let deadline = std::time::Instant::now() + h.connect_timeout;
         let mut bound = None;

@@ -72,8 +72,7 @@ impl ViaZenoh {
         let domain = format!("z{}", std::process::id());
         let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let remote_dir = dir.join("remote");
-        std::fs::create_dir_all(&remote_dir)
-            .with_context(|| format!("creating {}", remote_dir.display()))?;
+        maglev_runtime::files::dir(&remote_dir)?;
         maglev_sim::run::write_machine(&remote_dir, resolved)?;
         let write = |name: &str, side: Side| -> Result<PathBuf> {
             let (listen, connect) = match side {
@@ -146,8 +145,7 @@ fn write_bridge(path: &Path, resolved: &ResolvedRun, bridge: BridgeConfig) -> Re
         run: resolved.run.clone(),
         bridge,
     };
-    std::fs::write(path, toml::to_string_pretty(&file)?)
-        .with_context(|| format!("writing {}", path.display()))?;
+    maglev_runtime::files::write(path, toml::to_string_pretty(&file)?)?;
     Ok(path.to_path_buf())
 }
 

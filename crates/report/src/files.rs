@@ -607,10 +607,9 @@ fn write_files(dir: &Path, inputs: &RunFolder, report: &RunReport) -> Result<()>
             None => format!("{note}{md}"),
         };
     }
-    std::fs::write(&saved, serde_json::to_string_pretty(report)? + "\n")
-        .with_context(|| format!("writing {}", saved.display()))?;
+    maglev_runtime::files::write(&saved, serde_json::to_string_pretty(report)? + "\n")?;
     let md_path = dir.join("report.md");
-    std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
+    maglev_runtime::files::write(&md_path, md)?;
     Ok(())
 }
 

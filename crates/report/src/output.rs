@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::plot::{Line, Panel, time_plot};
 use maglev_sim::closed_loop::{CSV_HEADER, RunOutcome, Sample};
@@ -47,11 +47,10 @@ pub fn write_outputs(
     runs: &[RunOutcome],
     metrics: &maglev_sim::metrics::ScenarioMetrics,
 ) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    maglev_runtime::files::dir(dir)?;
     let mut files = Vec::new();
     let metrics_path = dir.join("metrics.json");
-    std::fs::write(&metrics_path, serde_json::to_string_pretty(metrics)? + "\n")
-        .with_context(|| format!("writing {}", metrics_path.display()))?;
+    maglev_runtime::files::write(&metrics_path, serde_json::to_string_pretty(metrics)? + "\n")?;
     files.push(metrics_path);
     for (spec, r) in s.runs.iter().zip(runs) {
         let csv = dir.join(format!("{}.csv", r.name));
@@ -61,7 +60,7 @@ pub fn write_outputs(
         for sample in &r.trace {
             sample.write_csv(&mut text);
         }
-        std::fs::write(&csv, text).with_context(|| format!("writing {}", csv.display()))?;
+        maglev_runtime::files::write(&csv, text)?;
         files.push(csv);
         files.extend(run_figures(dir, s, seed, spec, r)?);
     }

@@ -12,7 +12,6 @@
 //! pool. At the end [`HistLogs::finish`] writes the last intervals and the whole-run
 //! percentile distribution `<dir>/<service>-<name>.hgrm`.
 
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -59,6 +58,9 @@ pub enum HistLogError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A log file could not be created (a symbolic link is refused).
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// The writer thread failed.
     #[error("histogram writer: {0}")]
     Writer(String),
@@ -360,7 +362,7 @@ fn writer_thread(
     };
     let mut files = Vec::with_capacity(paths.len());
     for p in &paths {
-        files.push(BufWriter::new(File::create(p).map_err(io(p))?));
+        files.push(BufWriter::new(crate::files::create(p)?));
     }
     let mut serializers: Vec<V2DeflateSerializer> =
         paths.iter().map(|_| V2DeflateSerializer::new()).collect();
@@ -399,7 +401,7 @@ fn writer_thread(
 /// (as `outputPercentileDistribution` prints it, 5 ticks per half distance), values
 /// in microseconds.
 pub fn write_hgrm(path: &Path, h: &Histogram<u64>) -> std::io::Result<()> {
-    let mut out = BufWriter::new(File::create(path)?);
+    let mut out = BufWriter::new(crate::files::create(path).map_err(std::io::Error::other)?);
     let scale = 1000.0;
     writeln!(
         out,

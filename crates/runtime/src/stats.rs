@@ -47,7 +47,7 @@ impl<X: Serialize> ServiceStats<X> {
     /// Writes the stats as pretty JSON to `path`.
     pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        std::fs::write(path, text + "\n")
+        crate::files::write(path, text + "\n").map_err(std::io::Error::other)
     }
 
     /// Writes the stats to `path` if the service was given one (`--stats`,

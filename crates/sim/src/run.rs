@@ -309,8 +309,8 @@ pub fn write_machine(dir: &Path, resolved: &ResolvedRun) -> Result<()> {
         R::machine_view(&resolved.controller_config::<<R as maglev_controller::BuiltinController>::Settings>()?)?
     });
     let path = dir.join("machine.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&view)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))
+    maglev_runtime::files::write(&path, serde_json::to_string_pretty(&view)? + "\n")
+        .map_err(anyhow::Error::from)
 }
 
 /// The resolved configuration of the run in `dir` (its `config.toml`).

@@ -156,8 +156,7 @@ impl<M: Machine> Flight<M> {
             self.report.not_captured += 1;
             return Ok(());
         }
-        std::fs::create_dir_all(&self.dir)
-            .with_context(|| format!("creating {}", self.dir.display()))?;
+        maglev_runtime::files::dir(&self.dir)?;
         let file = format!("{tick:012}-{kind}.mcap");
         let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run, &M::DESC, None)?;
         let p = self.period_ns;

@@ -324,7 +324,7 @@ impl Recorder {
             "none" => None,
             other => anyhow::bail!("[logger] compression must be zstd, lz4 or none, not {other}"),
         };
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let file = maglev_runtime::files::create(path)?;
         let mut w = mcap::WriteOptions::new()
             .compression(compression)
             .compression_level(cfg.compression_level)
@@ -503,8 +503,7 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
-    std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating {}", opts.out.display()))?;
+    maglev_runtime::files::dir(&opts.out)?;
     maglev_runtime::service::serve(&mut LoggerService::<M> {
         opts,
         file,

@@ -82,11 +82,9 @@ pub fn run(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
             for (rel, text) in generate::files() {
                 let path = root.join(rel);
                 if let Some(d) = path.parent() {
-                    std::fs::create_dir_all(d)
-                        .with_context(|| format!("creating {}", d.display()))?;
+                    maglev_runtime::files::dir(d)?;
                 }
-                std::fs::write(&path, text)
-                    .with_context(|| format!("writing {}", path.display()))?;
+                maglev_runtime::files::write(&path, text)?;
                 writeln!(out, "wrote {}", path.display())?;
             }
         }

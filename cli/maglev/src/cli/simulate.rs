@@ -105,7 +105,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
     let passive_impulse =
         matches!(s.analysis, MbAnalysis::Impulse { controller: false }) && !s.plant.damper.enabled;
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        maglev_runtime::files::dir(dir)?;
         let mut files = Vec::new();
         let (x_label, y_label, csv_head) = match s.analysis {
             MbAnalysis::Impulse { .. } => {
@@ -118,7 +118,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
         for (a, b) in &o.trace {
             text.push_str(&format!("{a:e},{b:e}\n"));
         }
-        std::fs::write(&csv, text).with_context(|| format!("writing {}", csv.display()))?;
+        maglev_runtime::files::write(&csv, text)?;
         files.push(csv);
         let png = dir.join(format!("{}.png", s.name));
         let limit = match s.analysis {
@@ -167,8 +167,7 @@ fn simulate_mb(args: &SimulateArgs, path: &std::path::Path, out: &mut dyn Write)
             files.push(png);
         }
         let mj = dir.join("metrics.json");
-        std::fs::write(&mj, serde_json::to_string_pretty(&metrics)? + "\n")
-            .with_context(|| format!("writing {}", mj.display()))?;
+        maglev_runtime::files::write(&mj, serde_json::to_string_pretty(&metrics)? + "\n")?;
         files.push(mj);
         if !args.json {
             writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;

@@ -67,11 +67,9 @@ pub(crate) fn summary(r: &SoakReport) -> String {
 
 pub(crate) fn write_outputs(dir: &Path, r: &SoakReport) -> Result<()> {
     let json_path = dir.join("soak.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(r)? + "\n")
-        .with_context(|| format!("writing {}", json_path.display()))?;
+    maglev_runtime::files::write(&json_path, serde_json::to_string_pretty(r)? + "\n")?;
     let md_path = dir.join("soak.md");
-    std::fs::write(&md_path, markdown(r))
-        .with_context(|| format!("writing {}", md_path.display()))?;
+    maglev_runtime::files::write(&md_path, markdown(r))?;
     plot(dir, r)?;
     Ok(())
 }
