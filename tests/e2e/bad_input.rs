@@ -572,7 +572,47 @@ fn bad_bridge_configs_and_live_options_are_refused() {
         ),
         (
             &*format!("[bridge]\nconnect = [\"udp/1.2.3.4:5\"]\nstreams = [{ev}]\n"),
-            "this build has the TCP transport only",
+            "this build has tcp/ (loopback only) and tls/",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"tcp/\"]\nstreams = [{ev}]\n"),
+            "has no :<port>",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"tcp/127.0.0.1:99999\"]\nstreams = [{ev}]\n"),
+            "is not a number from 0 to 65535",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"tcp/not a host!:1\"]\nstreams = [{ev}]\n"),
+            "is not an IPv4 address",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"tcp/192.0.2.10:7447\"]\nstreams = [{ev}]\n"),
+            "is not loopback",
+        ),
+        (
+            &*format!("[bridge]\nconnect = [\"tls/127.0.0.1:7447\"]\nstreams = [{ev}]\n"),
+            "tls/ needs [bridge.tls]",
+        ),
+        (
+            &*format!("[bridge]\nkey_prefix = \"a//b\"\nstreams = [{ev}]\n"),
+            "`bridge.key_prefix`",
+        ),
+        (
+            &*format!("[bridge]\nstreams = [{ev}]\n[bridge.live]\nenabled = true\nlisten = \":8765\"\n"),
+            "`bridge.live.listen`",
+        ),
+        (
+            &*format!("[bridge]\nstreams = [{ev}]\n[bridge.live]\nenabled = true\nlisten = \"999.1.1.1:80\"\n"),
+            "`bridge.live.listen`",
+        ),
+        (
+            "[bridge]\nstreams = [{ stream = \"truth\", direction = \"from-zenoh\" }]\n",
+            "the plant's truth crosses to-zenoh on the plant side",
+        ),
+        (
+            "[bridge]\nside = \"remote\"\nstreams = [{ stream = \"sensor\", direction = \"to-zenoh\" }]\n",
+            "the plant's sensor crosses from-zenoh on the remote side",
         ),
     ]
     .iter()

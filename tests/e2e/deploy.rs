@@ -55,11 +55,38 @@ fn the_systemd_units_verify_without_a_warning() {
 #[test]
 fn the_two_host_configs_are_valid_for_the_services_that_read_them() {
     let d = repo_root().join("deploy/two-host");
+    // The bridges' configs name certificates beside them: without them the check
+    // names the missing file; with a set made by `maglev bridge certs`, valid.
+    let p = d.join("bridge-plant.toml").to_string_lossy().to_string();
+    let out = run("maglev", &["bridge", "--config", &p, "--check"], T).unwrap();
+    assert!(
+        !out.status.success()
+            && out.stderr.contains("[bridge.tls] ca = ")
+            && out.stderr.contains("certs/ca.pem"),
+        "{}",
+        out.stderr
+    );
+    let copy = scratch_dir("two-host-certs").unwrap();
+    let certs = copy.join("certs").to_string_lossy().to_string();
+    let made = run(
+        "maglev",
+        &["bridge", "certs", &certs, "--plant-host", "192.0.2.10"],
+        T,
+    )
+    .unwrap();
+    assert!(made.status.success(), "{}", made.stderr);
+    let key_mode = std::os::unix::fs::PermissionsExt::mode(
+        &std::fs::metadata(copy.join("certs/plant.key"))
+            .unwrap()
+            .permissions(),
+    );
+    assert_eq!(key_mode & 0o777, 0o600, "a private key is the owner's only");
     for (f, side) in [
         ("bridge-plant.toml", "plant"),
         ("bridge-remote.toml", "remote"),
     ] {
-        let p = d.join(f).to_string_lossy().to_string();
+        std::fs::copy(d.join(f), copy.join(f)).unwrap();
+        let p = copy.join(f).to_string_lossy().to_string();
         let out = run("maglev", &["bridge", "--config", &p, "--check"], T).unwrap();
         assert!(out.status.success(), "{f}: {}", out.stderr);
         assert!(

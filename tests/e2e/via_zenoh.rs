@@ -245,3 +245,134 @@ fn a_controller_that_bypasses_the_bridge_fails_the_run_naming_why() {
         out.stdout
     );
 }
+
+/// A remote-side bridge that is not the run's: it connects to `endpoint` (TLS
+/// with its own CA's certificate when `certs` is given, plain TCP otherwise) and
+/// would send statistics and events; it runs for `seconds` in its own domain.
+fn intruder(
+    dir: &Path,
+    name: &str,
+    ns: &str,
+    endpoint: &str,
+    certs: Option<&Path>,
+) -> std::thread::JoinHandle<maglev_e2e::Finished> {
+    let tls = certs.map_or(String::new(), |c| {
+        format!(
+            "[bridge.tls]\nca = \"{0}/ca.pem\"\ncertificate = \"{0}/remote.pem\"\nprivate_key = \"{0}/remote.key\"\npeer_name = \"maglev-plant\"\n",
+            c.display()
+        )
+    });
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &cfg,
+        format!(
+            "[run]\nnamespace = \"{ns}\"\nconnect_timeout_ms = 2500\n\n[bridge]\nside = \"remote\"\nconnect = [\"{endpoint}\"]\nstreams = [\n  {{ stream = \"stats\", direction = \"to-zenoh\" }},\n  {{ stream = \"events\", direction = \"to-zenoh\" }},\n]\n{tls}"
+        ),
+    )
+    .unwrap();
+    let stats = dir.join(format!("{name}.json"));
+    let domain = format!("i{}{}", std::process::id() % 10_000, &name[..1]);
+    std::thread::spawn(move || {
+        maglev_e2e::run_with_env(
+            "maglev",
+            &[
+                "bridge",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--seconds",
+                "2",
+                "--stats",
+                stats.to_str().unwrap(),
+            ],
+            &[("MAGLEV_IOX_DOMAIN", domain.as_str())],
+            Duration::from_secs(60),
+        )
+        .unwrap()
+    })
+}
+
+#[test]
+fn third_peers_are_refused_at_the_tls_handshake_and_change_nothing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--mode", "lockstep", "--duration", "2", "--via-zenoh"];
+    let (clean, code) = maglev_run("vz-clean", &args).unwrap();
+    assert_eq!(code, 0, "{}", logs(&clean));
+    // The same run, with two third peers knocking on the plant side's port: one
+    // with a certificate of another CA, one speaking plain TCP.
+    let dir = maglev_e2e::scratch_dir("vz-intruded").unwrap();
+    let intr = maglev_e2e::scratch_dir("vz-intruders").unwrap();
+    let certs = intr.join("certs");
+    let made = maglev_e2e::run(
+        "maglev",
+        &["bridge", "certs", certs.to_str().unwrap()],
+        Duration::from_secs(30),
+    )
+    .unwrap();
+    assert!(made.status.success(), "{}", made.stderr);
+    let ns = maglev_e2e::unique("e2e-vz-intruded");
+    let (d, n) = (dir.to_string_lossy().to_string(), ns.clone());
+    let run = std::thread::spawn(move || {
+        let mut full = vec!["run", "--json", "--out", &d, "--namespace", &n];
+        full.extend_from_slice(&args);
+        maglev_e2e::run("maglev", &full, Duration::from_secs(120)).unwrap()
+    });
+    let t0 = Instant::now();
+    let endpoint = loop {
+        let text = std::fs::read_to_string(dir.join("bridge-plant.toml")).unwrap_or_default();
+        if let Some(i) = text.find("tls/127.0.0.1:") {
+            let rest = &text[i..];
+            break rest[..rest.find('"').unwrap()].to_string();
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no bridge-plant.toml"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let plain = endpoint.replace("tls/", "tcp/");
+    let a = intruder(&intr, "other-ca", &ns, &endpoint, Some(&certs));
+    let b = intruder(&intr, "plain-tcp", &ns, &plain, None);
+    let (a, b) = (a.join().unwrap(), b.join().unwrap());
+    let out = run.join().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        r["digest"], clean["digest"],
+        "the digest with third peers knocking"
+    );
+    let bridged = &r["controller"]["bridged"];
+    assert!(
+        bridged["refused_connections"].as_u64().unwrap() >= 2,
+        "both third peers are refused and counted: {bridged:#}\n{}{}",
+        a.stderr,
+        b.stderr
+    );
+    assert_eq!(r["controller"]["restarts"], 0, "{r:#}");
+    assert!(
+        r["foreign_samples"]
+            .as_object()
+            .is_some_and(|m| m.values().all(|v| v == 0)),
+        "{r:#}"
+    );
+    assert!(
+        r["controller"]["refused"]
+            .as_array()
+            .is_none_or(|v| v.is_empty()),
+        "{r:#}"
+    );
+    // Neither third peer ever reached the plant: it saw no plant across the link
+    // and forwarded nothing.
+    for (name, o) in [("other-ca", &a), ("plain-tcp", &b)] {
+        let s: Value = serde_json::from_str(
+            &std::fs::read_to_string(intr.join(format!("{name}.json"))).unwrap_or_default(),
+        )
+        .unwrap_or(Value::Null);
+        let fwd: u64 = s["extra"]["routes"].as_array().map_or(0, |v| {
+            v.iter()
+                .map(|r| r["counts"]["forwarded"].as_u64().unwrap_or(0))
+                .sum()
+        });
+        assert_eq!(fwd, 0, "{name}: {s:#}\n{}", o.stderr);
+    }
+}

@@ -17,14 +17,7 @@ fn main() -> ExitCode {
     } else {
         "warn"
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level)),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    init_tracing(level);
     let who = match &cli.command {
         cli::Command::Plant(_) => "maglev plant",
         cli::Command::Controller(_) => "maglev controller",
@@ -41,6 +34,25 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// Diagnostics to stderr at `level` (or `RUST_LOG`), and beside them, with its
+/// own filter that `RUST_LOG` cannot lower, the bridge's count of refused TLS
+/// connections.
+fn init_tracing(level: &str) {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let fmt = tracing_subscriber::fmt::layer()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_filter(filter);
+    let refusals =
+        maglev_bridge::tls::RefusalCounter.with_filter(maglev_bridge::tls::refusal_filter());
+    tracing_subscriber::registry()
+        .with(fmt)
+        .with(refusals)
+        .init();
 }
 
 /// Whether `e` is the standard output closed by its reader.

@@ -1,5 +1,6 @@
 //! `maglev run --via-zenoh`: the controller runs in its own iceoryx2 domain, and
-//! two bridges carry its streams over Zenoh TCP on localhost. This is what a
+//! two bridges carry its streams over Zenoh on localhost, with mutual TLS
+//! (per-run certificates in `certs/`) and access control, as between two hosts. This is what a
 //! two-host deployment does (plant and logger on one host, the controller on the
 //! other, a bridge on each), on one machine:
 //!
@@ -11,8 +12,9 @@
 //!   statistics and events, as it would with two hosts).
 //!
 //! The bridges' configs are written to the run folder (`bridge-plant.toml`,
-//! `bridge-remote.toml`): they are the two-host configs with the addresses filled
-//! in.
+//! `bridge-remote.toml`): they are the two-host configs with the addresses and
+//! the run's certificates (`certs/`, made by [`maglev_bridge::tls::make_certs`])
+//! filled in.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -70,7 +72,17 @@ impl ViaZenoh {
         live: Option<&maglev_bridge::live::LiveConfig>,
     ) -> Result<Self> {
         let domain = format!("z{}", std::process::id());
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        // Mutual TLS even on one host: a third Zenoh peer on this machine can
+        // neither read the frames nor speak for the controller. The certificates
+        // are this run's, made now (the CA's key is not kept).
+        let certs = dir.join("certs");
+        let set = maglev_bridge::tls::make_certs(
+            &format!("maglev run {} CA", std::process::id()),
+            &[],
+            &[],
+        )?;
+        maglev_bridge::tls::write_certs(&certs, &set)?;
+        let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
         let remote_dir = dir.join("remote");
         maglev_runtime::files::dir(&remote_dir)?;
         maglev_sim::run::write_machine(&remote_dir, resolved)?;
@@ -90,6 +102,7 @@ impl ViaZenoh {
                 connect,
                 streams: routes(side),
                 live,
+                tls: Some(maglev_bridge::tls::side_tls(&certs, side)),
                 ..bridge_defaults(resolved)
             };
             write_bridge(&dir.join(name), resolved, cfg)

@@ -413,6 +413,13 @@ impl RunReport {
                 let parts: Vec<String> = b.routes.iter().map(route_text).collect();
                 writeln!(out, "bridge (plant side): {}", parts.join(", "))?;
             }
+            if b.refused_connections > 0 {
+                writeln!(
+                    out,
+                    "bridge (plant side): {} connection attempts REFUSED at the TLS handshake (no certificate of this run's CA, or plain TCP); nothing of theirs crossed",
+                    b.refused_connections
+                )?;
+            }
         }
         Ok(())
     }

@@ -55,7 +55,7 @@ impl FileError {
     }
 }
 
-fn options(append: bool) -> OpenOptions {
+fn options(append: bool, mode: u32) -> OpenOptions {
     let mut o = OpenOptions::new();
     o.write(true).create(true);
     if append {
@@ -63,13 +63,13 @@ fn options(append: bool) -> OpenOptions {
     } else {
         o.truncate(true);
     }
-    o.mode(0o644)
+    o.mode(mode)
         .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC);
     o
 }
 
-fn open(path: &Path, append: bool) -> Result<File, FileError> {
-    options(append).open(path).map_err(|e| {
+fn open(path: &Path, append: bool, mode: u32) -> Result<File, FileError> {
+    options(append, mode).open(path).map_err(|e| {
         // O_NOFOLLOW on a link as the last component fails with ELOOP.
         if e.raw_os_error() == Some(libc::ELOOP) {
             FileError::Symlink(path.to_path_buf())
@@ -81,17 +81,28 @@ fn open(path: &Path, append: bool) -> Result<File, FileError> {
 
 /// Creates (or truncates) `path` for writing; a symbolic link there is refused.
 pub fn create(path: &Path) -> Result<File, FileError> {
-    open(path, false)
+    open(path, false, 0o644)
 }
 
 /// Opens `path` for appending (created if missing); a symbolic link is refused.
 pub fn append(path: &Path) -> Result<File, FileError> {
-    open(path, true)
+    open(path, true, 0o644)
 }
 
 /// Writes `bytes` to `path` (created or truncated); a symbolic link is refused.
 pub fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), FileError> {
     let mut f = create(path)?;
+    f.write_all(bytes.as_ref())
+        .map_err(|e| FileError::io(path, e))
+}
+
+/// [`write`] for a secret (a private key): created mode 0600, and a file that
+/// exists is set to 0600 before anything is written into it.
+pub fn write_private(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), FileError> {
+    use std::os::unix::fs::PermissionsExt;
+    let mut f = open(path, false, 0o600)?;
+    f.set_permissions(std::fs::Permissions::from_mode(0o600))
+        .map_err(|e| FileError::io(path, e))?;
     f.write_all(bytes.as_ref())
         .map_err(|e| FileError::io(path, e))
 }

@@ -437,4 +437,9 @@ pub struct BridgeStats {
     pub wall_s: f64,
     /// Peak resident memory, KiB.
     pub max_rss_kib: u64,
+    /// Connections refused at the TLS handshake (a peer without a certificate of
+    /// the run's CA, or speaking plain TCP to a TLS port), counted from Zenoh's
+    /// failed-handshake events. 0 without `[bridge.tls]`.
+    #[serde(default)]
+    pub refused_connections: u64,
 }

@@ -21,7 +21,9 @@
 //! paced by an async timer; a sample from Zenoh wakes it at once (the subscribers'
 //! callbacks queue it and unpark the thread). Zenoh's runtime threads do the
 //! network I/O; `[bridge.rt]` is applied before the session opens, so they share
-//! the polling thread's placement. Zenoh is built with the TCP transport only.
+//! the polling thread's placement. Zenoh is built with the TCP and TLS
+//! transports; between hosts the bridges use mutual TLS and access control
+//! ([`tls`]), plain TCP only on loopback.
 //! Each forwarded sample costs one allocation (Zenoh takes its payload as owned
 //! bytes); the iceoryx2 side never blocks. `[bridge.live]` adds a Foxglove live
 //! view ([`live`]).
@@ -39,6 +41,7 @@ pub mod live;
 pub mod proxy;
 pub mod route;
 mod service;
+pub mod tls;
 
 pub use route::{Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
 
@@ -133,6 +136,10 @@ pub struct BridgeConfig {
     /// `[bridge.live]`: a Foxglove WebSocket live view of the local streams
     /// ([`live::LiveConfig`]). Default off.
     pub live: live::LiveConfig,
+    /// `[bridge.tls]`: mutual TLS with the other bridge and access control
+    /// ([`tls::TlsConfig`]). Required for any non-loopback endpoint. Default none
+    /// (plain TCP, loopback only).
+    pub tls: Option<tls::TlsConfig>,
 }
 
 impl BridgeConfig {
@@ -166,6 +173,7 @@ impl Default for BridgeConfig {
             rt: RtSpec::default(),
             side: Side::Plant,
             live: live::LiveConfig::default(),
+            tls: None,
         }
     }
 }
@@ -187,22 +195,14 @@ impl Validate for BridgeConfig {
                 .key_prefix
                 .chars()
                 .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-' || ch == '/')
-                && !self.key_prefix.starts_with('/')
-                && !self.key_prefix.ends_with('/');
+                && self.key_prefix.split('/').all(|seg| !seg.is_empty());
         c.require(
             key_ok,
             "key_prefix",
             format!("{:?}", self.key_prefix),
-            "must be empty (maglev/<namespace>) or letters, digits, _, - and inner /",
+            "must be empty (maglev/<namespace>) or letters, digits, _ and - in segments joined by single /",
         );
-        for (i, e) in self.listen.iter().chain(&self.connect).enumerate() {
-            c.require(
-                e.starts_with("tcp/"),
-                &format!("endpoint[{i}]"),
-                format!("{e:?}"),
-                "must be tcp/<host>:<port> (this build has the TCP transport only)",
-            );
-        }
+        tls::validate(self, c);
         for (i, r) in self.streams.iter().enumerate() {
             c.require(
                 stream_named(&r.stream).is_some(),
@@ -251,6 +251,31 @@ impl Validate for BridgeConfig {
                 ),
             );
         }
+        // The plant's own streams leave the plant side and arrive on the remote
+        // side; the other way round nothing would ever cross.
+        let plant_dir = match self.side {
+            Side::Plant => Direction::ToZenoh,
+            Side::Remote => Direction::FromZenoh,
+        };
+        for r in &self.streams {
+            if matches!(r.stream.as_str(), "sensor" | "truth") {
+                c.require(
+                    r.direction == plant_dir,
+                    &format!("streams.{}.direction", r.stream),
+                    dir_name(r.direction),
+                    &format!(
+                        "the plant's {} crosses {} on the {side} side (the plant is {})",
+                        r.stream,
+                        dir_name(plant_dir),
+                        if self.side == Side::Plant {
+                            "here"
+                        } else {
+                            "on the other side"
+                        }
+                    ),
+                );
+            }
+        }
         for r in &self.streams {
             let every_one = r.every == 1;
             c.require(
@@ -283,8 +308,10 @@ impl Validate for BridgeFile {
 }
 
 /// The Zenoh configuration of `[bridge]`: mode, endpoints, no multicast scouting
-/// (peers find each other through the endpoints, nothing else on the network).
-pub fn zenoh_config(b: &BridgeConfig) -> Result<zenoh::Config> {
+/// (peers find each other through the endpoints, nothing else on the network),
+/// and with `[bridge.tls]` mutual TLS and access control on the keys under `base`
+/// ([`tls`]).
+pub fn zenoh_config(b: &BridgeConfig, base: &str) -> Result<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v)
@@ -311,6 +338,11 @@ pub fn zenoh_config(b: &BridgeConfig) -> Result<zenoh::Config> {
     // A peer that is not listening yet (the other bridge starts later) is retried
     // every 100 ms at first, not every second.
     set(&mut c, "connect/retry", "{ period_init_ms: 100 }".into())?;
+    if let Some(t) = &b.tls {
+        for (k, v) in tls::zenoh_settings(t, b, base)? {
+            set(&mut c, &k, v)?;
+        }
+    }
     Ok(c)
 }
 
@@ -437,6 +469,12 @@ pub(crate) fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
+    if let Some(t) = &file.bridge.tls {
+        let base = opts.config.parent().unwrap_or(std::path::Path::new("."));
+        let t = t.resolved(base);
+        t.check_files()?;
+        file.bridge.tls = Some(t);
+    }
     if file.bridge.streams.is_empty() && !file.bridge.live.enabled {
         bail!(
             "{}: [bridge] streams is empty and [bridge.live] is off: nothing to do",
@@ -494,11 +532,15 @@ mod tests {
         let ev_pub = ipc::publisher(&ev_a, &ns_a, Stream::Events, "test").unwrap();
         let st_pub = ipc::publisher(&st_a, &ns_a, Stream::Stats, "test").unwrap();
         let za = zenoh::open(
-            zenoh_config(&cfg(std::slice::from_ref(&ep), &[], Direction::ToZenoh)).unwrap(),
+            zenoh_config(
+                &cfg(std::slice::from_ref(&ep), &[], Direction::ToZenoh),
+                "t",
+            )
+            .unwrap(),
         )
         .wait()
         .unwrap();
-        let zb = zenoh::open(zenoh_config(&cfg(&[], &[ep], Direction::FromZenoh)).unwrap())
+        let zb = zenoh::open(zenoh_config(&cfg(&[], &[ep], Direction::FromZenoh), "t").unwrap())
             .wait()
             .unwrap();
         let a_cfg = cfg(&[], &[], Direction::ToZenoh);
@@ -622,7 +664,7 @@ mod tests {
         for k in [
             "bridge.poll_us",
             "bridge.key_prefix",
-            "bridge.endpoint[0]",
+            "bridge.listen[0]",
             "bridge.streams[0].stream",
             "bridge.streams[0].every",
         ] {

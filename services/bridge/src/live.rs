@@ -52,8 +52,8 @@ impl Default for LiveConfig {
 impl LiveConfig {
     /// The listen address as host and port.
     pub fn host_port(&self) -> Option<(String, u16)> {
-        let (h, p) = self.listen.rsplit_once(':')?;
-        Some((h.to_string(), p.parse().ok()?))
+        let e = crate::tls::parse_endpoint(&format!("tcp/{}", self.listen)).ok()?;
+        Some((e.host, e.port))
     }
 }
 
@@ -63,7 +63,7 @@ impl maglev_runtime::validate::Validate for LiveConfig {
             self.host_port().is_some(),
             "listen",
             format!("{:?}", self.listen),
-            "must be host:port, e.g. 127.0.0.1:8765",
+            "must be host:port (an IPv4 address, [IPv6] or a DNS name, port 0 to 65535), e.g. 127.0.0.1:8765",
         );
         c.require(
             self.rate_hz.is_finite() && (1.0..=1000.0).contains(&self.rate_hz),

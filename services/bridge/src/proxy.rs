@@ -588,7 +588,7 @@ mod tests {
             connect: connect.map(|e| vec![e.to_string()]).unwrap_or_default(),
             ..crate::BridgeConfig::default()
         };
-        zenoh::open(zenoh_config(&c).unwrap()).wait().unwrap()
+        zenoh::open(zenoh_config(&c, "t").unwrap()).wait().unwrap()
     }
 
     fn until(what: &str, mut f: impl FnMut() -> bool) {

@@ -70,17 +70,23 @@ impl Service<0> for BridgeService<'_> {
 
     fn open(&mut self, cx: &Cx) -> Result<Link> {
         let cfg = &self.file.bridge;
-        let session = zenoh::open(zenoh_config(cfg)?)
+        let ns = self.file.run.namespace.clone();
+        let base = crate::key_base(cfg, &ns);
+        if crate::tls::plain_tcp(cfg) {
+            tracing::warn!(
+                "bridge: plain TCP on loopback, no TLS and no authentication: for development on one machine only ([bridge.tls] for anything else)"
+            );
+        }
+        let session = zenoh::open(zenoh_config(cfg, &base)?)
             .wait()
             .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
-        let ns = self.file.run.namespace.clone();
         let stop = || cx.term.requested();
         let timeout_ms = self.file.run.connect_timeout_ms;
         let rcx = crate::Ctx {
             node: &cx.node,
             session: &session,
             ns: &ns,
-            base: crate::key_base(cfg, &ns),
+            base,
             queue: cfg.queue,
             side: cfg.side,
             deadline_ns: now_ns() + timeout_ms.saturating_mul(1_000_000),
@@ -175,6 +181,7 @@ impl Service<0> for BridgeService<'_> {
                 cpu_s: (u.user_ns + u.sys_ns) as f64 * 1e-9,
                 wall_s: now_ns().saturating_sub(self.started_ns) as f64 * 1e-9,
                 max_rss_kib: u.max_rss_kib,
+                refused_connections: crate::tls::REFUSED.load(std::sync::atomic::Ordering::Relaxed),
             },
             ..ServiceStats::default()
         })

@@ -84,10 +84,13 @@ pub enum Command {
     Controller(maglev_controller::service::ControllerOptions),
     /// Run the logging service alone (`maglev run` starts it).
     Logger(maglev_logger::LoggerOptions),
-    /// Forward chosen streams of a namespace between iceoryx2 and Zenoh (TCP), both
-    /// ways, as the run config's `[bridge]` says (streams, directions, decimation,
-    /// peer or client, endpoints); counts what it forwards and drops.
-    Bridge(maglev_bridge::BridgeOptions),
+    /// Forward chosen streams of a namespace between iceoryx2 and Zenoh (mutual TLS
+    /// between hosts, plain TCP on loopback only), both ways, as the run config's
+    /// `[bridge]` says (streams, directions, decimation, peer or client, endpoints,
+    /// certificates); counts what it forwards, drops and refuses. `maglev bridge
+    /// certs DIR` makes the certificates.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Bridge(services::BridgeArgs),
 }
 
 impl Command {
@@ -116,6 +119,6 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Plant(opts) => services::plant(&opts),
         Command::Controller(opts) => services::controller(&opts),
         Command::Logger(opts) => services::logger(&opts),
-        Command::Bridge(opts) => services::bridge(&opts, out),
+        Command::Bridge(args) => services::bridge(&args, out),
     }
 }

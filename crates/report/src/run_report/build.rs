@@ -363,6 +363,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
                 .as_ref()
                 .map(|b| b.routes.clone())
                 .unwrap_or_default(),
+            refused_connections: f.bridge.as_ref().map_or(0, |b| b.refused_connections),
         });
     }
 }

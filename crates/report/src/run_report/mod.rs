@@ -162,6 +162,10 @@ pub struct BridgedController {
     pub files: String,
     /// The plant-side bridge's counts per route (`bridge-plant.json`).
     pub routes: Vec<RouteReport>,
+    /// Connections the plant-side bridge refused at the TLS handshake (peers
+    /// without a certificate of the run's CA, or speaking plain TCP).
+    #[serde(default)]
+    pub refused_connections: u64,
 }
 
 /// Commands the plant did not apply as sent.
