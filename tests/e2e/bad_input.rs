@@ -14,6 +14,7 @@ const T: Duration = Duration::from_secs(30);
 
 /// Run config files: (content, what the message must name).
 const CONFIGS: &[(&str, &str)] = &[
+    ("[custom]\ngain = nan\n", "`custom.gain` = NaN"),
     (
         "[plant]\ngravity_m_s2 = nan\n",
         "`plant.gravity_m_s2` = NaN",
@@ -301,7 +302,7 @@ fn bad_command_lines_are_refused() {
         ),
         (
             &["simulate", "--scenario", "step-position", "--duration=-3"][..],
-            "above 0",
+            "is negative",
         ),
         (
             &["simulate", "--scenario", "no-such"][..],
@@ -325,6 +326,18 @@ fn bad_command_lines_are_refused() {
         (&["soak", "--max-disk", "5 parsecs"][..], "unknown unit"),
         (&["soak", "--max-disk", "10kB"][..], "between 1 MB and 1 PB"),
         (&["soak", "--row-every", "nan"][..], "is not a duration"),
+        (&["soak", "--warm-up=-5s"][..], "`-5s` is negative"),
+        (&["soak", "--flight-recorder=-1s"][..], "`-1s` is negative"),
+        (&["soak", "--cyclictest=-1s"][..], "`-1s` is negative"),
+        (
+            &["soak", "--flight-recorder", "1h"][..],
+            "--flight-recorder 3600 s: at most 60 s",
+        ),
+        (&["soak", "--max-disk", "2PB"][..], "between 1 MB and 1 PB"),
+        (
+            &["run", "--config", "/dev/urandom"][..],
+            "/dev/urandom: not a regular file",
+        ),
         (&["replay", "/no/such/run"][..], "/no/such/run"),
         (
             &["replay", "/tmp", "--process", "--controller-cmd", "x"][..],
@@ -333,7 +346,19 @@ fn bad_command_lines_are_refused() {
     ] {
         let out = run("maglev", args, T).unwrap();
         assert_clear_refusal(&out, want, &format!("{args:?}"));
-    }
+    } // A FIFO as the config: refused at once, never waited on.
+    let fifo = scratch_dir("fifo").unwrap().join("config.toml");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let out = run("maglev", &["run", "--config", fifo.to_str().unwrap()], T).unwrap();
+    assert_clear_refusal(
+        &out,
+        "config.toml: not a regular file",
+        "a FIFO as --config",
+    );
 }
 
 #[test]

@@ -33,10 +33,12 @@ pub fn parse_duration_s(text: &str) -> Result<f64, String> {
             ));
         }
     };
-    if s.is_finite() {
-        Ok(s)
-    } else {
+    if !s.is_finite() {
         Err(format!("`{text}` is not a finite duration"))
+    } else if s < 0.0 {
+        Err(format!("`{text}` is negative: a duration is 0 or more"))
+    } else {
+        Ok(s)
     }
 }
 

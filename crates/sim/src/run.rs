@@ -109,8 +109,8 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
     let path = req.file.clone().or_else(default_config_path);
     let file: RunFile = match &path {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = maglev_runtime::validate::read_config(p)
+                .with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text).with_context(|| format!("parsing run config {}", p.display()))?
         }
         None => RunFile {
@@ -217,6 +217,9 @@ fn validate_as<R: crate::machines::MachineRun>(r: &ResolvedRun, file: Option<&Pa
     violations.extend(check(&controller, "controller"));
     violations.extend(check(&r.logger, "logger"));
     violations.extend(check(&r.rt, "rt"));
+    // `[custom]` is passed through unread, but a NaN there is refused like
+    // anywhere else (a user's controller would read it as a number).
+    violations.extend(maglev_runtime::validate::non_finite(&r.custom, "custom"));
     if !violations.is_empty() {
         return Err(Invalid {
             file: file.map(Path::to_path_buf),

@@ -202,6 +202,37 @@ pub fn check<T: Validate + Serialize>(cfg: &T, prefix: &str) -> Vec<Violation> {
     v
 }
 
+/// The largest config file read, bytes (1 MiB: a config is a few KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Reads a config file: a regular file of at most [`MAX_CONFIG_BYTES`], UTF-8. A
+/// FIFO, a device (`/dev/urandom`) or a directory is refused at once, never
+/// waited on or read without bound; the error says which.
+pub fn read_config(p: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    // O_NONBLOCK: opening a FIFO without a writer would block.
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_CLOEXEC)
+        .open(p)?;
+    let m = f.metadata()?;
+    if !m.is_file() {
+        return Err(std::io::Error::other(
+            "not a regular file (a config is a TOML file, not a FIFO, a device or a folder)",
+        ));
+    }
+    let mut text = String::new();
+    f.take(MAX_CONFIG_BYTES + 1).read_to_string(&mut text)?;
+    if text.len() as u64 > MAX_CONFIG_BYTES {
+        return Err(std::io::Error::other(format!(
+            "larger than {} KiB: not a config file",
+            MAX_CONFIG_BYTES / 1024
+        )));
+    }
+    Ok(text)
+}
+
 /// Errors of [`load`].
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
@@ -235,7 +266,7 @@ where
     let cfg: T = match path {
         None => T::default(),
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
+            let text = read_config(p).map_err(|source| LoadError::Read {
                 path: p.to_path_buf(),
                 source,
             })?;
@@ -273,7 +304,7 @@ pub fn machine_of(path: Option<&Path>) -> Result<maglev_types::MachineKind, Load
     let Some(p) = path else {
         return Ok(maglev_types::MachineKind::default());
     };
-    let text = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
+    let text = read_config(p).map_err(|source| LoadError::Read {
         path: p.to_path_buf(),
         source,
     })?;

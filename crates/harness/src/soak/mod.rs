@@ -147,9 +147,10 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
         "MiB" => 1024.0 * 1024.0,
         "GiB" => 1024.0 * 1024.0 * 1024.0,
         "TiB" => 1024.0f64.powi(4),
+        "PB" => 1e15,
         u => {
             return Err(format!(
-                "`{text}`: unknown unit `{u}` (B, kB, MB, GB, TB, KiB, MiB, GiB, TiB)"
+                "`{text}`: unknown unit `{u}` (B, kB, MB, GB, TB, PB, KiB, MiB, GiB, TiB)"
             ));
         }
     };
@@ -170,6 +171,13 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         ("--chaos-every", a.chaos_every),
     ] {
         maglev_runtime::config::check_duration_s(name, v).map_err(anyhow::Error::msg)?;
+    }
+    // Named by the option given, not by the config key it sets.
+    if a.flight_recorder > 60.0 {
+        anyhow::bail!(
+            "--flight-recorder {} s: at most 60 s (0 turns it off)",
+            a.flight_recorder
+        );
     }
     let mode = match a.mode.as_deref() {
         Some("lockstep") => Some(Mode::Lockstep),
