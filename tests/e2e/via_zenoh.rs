@@ -349,18 +349,7 @@ fn third_peers_are_refused_at_the_tls_handshake_and_change_nothing() {
         b.stderr
     );
     assert_eq!(r["controller"]["restarts"], 0, "{r:#}");
-    assert!(
-        r["foreign_samples"]
-            .as_object()
-            .is_some_and(|m| m.values().all(|v| v == 0)),
-        "{r:#}"
-    );
-    assert!(
-        r["controller"]["refused"]
-            .as_array()
-            .is_none_or(|v| v.is_empty()),
-        "{r:#}"
-    );
+    maglev_e2e::assert_nothing_foreign(&r);
     // Neither third peer ever reached the plant: it saw no plant across the link
     // and forwarded nothing.
     for (name, o) in [("other-ca", &a), ("plain-tcp", &b)] {

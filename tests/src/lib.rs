@@ -253,6 +253,23 @@ pub fn maglev_run_with_env(
     Ok((report, out.status.code().unwrap_or(-1)))
 }
 
+/// A run report with no foreign sample on any stream and no refused
+/// announcement: nothing of an intruder reached the run.
+pub fn assert_nothing_foreign(r: &serde_json::Value) {
+    assert!(
+        r["foreign_samples"]
+            .as_object()
+            .is_some_and(|m| m.values().all(|v| v == 0)),
+        "foreign samples: {r:#}"
+    );
+    assert!(
+        r["controller"]["refused"]
+            .as_array()
+            .is_none_or(|v| v.is_empty()),
+        "refused announcements: {r:#}"
+    );
+}
+
 /// The log of `service` in the folder of a run report (empty if missing).
 pub fn run_log(report: &serde_json::Value, service: &str) -> String {
     let dir = Path::new(report["run_dir"].as_str().unwrap_or_default());

@@ -416,8 +416,15 @@ impl RunReport {
             if b.refused_connections > 0 {
                 writeln!(
                     out,
-                    "bridge (plant side): {} connection attempts REFUSED at the TLS handshake (no certificate of this run's CA, or plain TCP); nothing of theirs crossed",
-                    b.refused_connections
+                    "bridge (plant side): {} REFUSED at the TLS handshake (no certificate of the bridges' CA, or plain TCP); nothing of theirs crossed",
+                    plural(b.refused_connections, "connection attempt")
+                )?;
+            }
+            if b.denied_peers > 0 {
+                writeln!(
+                    out,
+                    "bridge (plant side): {} with a certificate of the CA but not the expected name DENIED every message by access control",
+                    plural(b.denied_peers, "peer session")
                 )?;
             }
         }
@@ -559,4 +566,13 @@ fn us(ns: u64) -> String {
 /// A figure, or `?` when unknown.
 fn opt<T: Display>(v: Option<T>) -> String {
     v.map_or("?".to_string(), |v| v.to_string())
+}
+
+/// `n thing` or `n things`.
+fn plural(n: u64, thing: &str) -> String {
+    if n == 1 {
+        format!("1 {thing}")
+    } else {
+        format!("{n} {thing}s")
+    }
 }

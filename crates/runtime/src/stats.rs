@@ -442,4 +442,9 @@ pub struct BridgeStats {
     /// failed-handshake events. 0 without `[bridge.tls]`.
     #[serde(default)]
     pub refused_connections: u64,
+    /// Sessions of peers with a certificate of the CA but not the expected
+    /// common name (`[bridge.tls] peer_name`): access control denied them every
+    /// message. 0 without `[bridge.tls]`.
+    #[serde(default)]
+    pub denied_peers: u64,
 }

@@ -182,6 +182,7 @@ impl Service<0> for BridgeService<'_> {
                 wall_s: now_ns().saturating_sub(self.started_ns) as f64 * 1e-9,
                 max_rss_kib: u.max_rss_kib,
                 refused_connections: crate::tls::REFUSED.load(std::sync::atomic::Ordering::Relaxed),
+                denied_peers: crate::tls::DENIED.load(std::sync::atomic::Ordering::Relaxed),
             },
             ..ServiceStats::default()
         })

@@ -18,7 +18,9 @@
 //! - **Refusals are counted.** Zenoh reports each failed TLS handshake on a
 //!   listener as one WARN event of target `zenoh_link_tls::unicast`; the
 //!   [`RefusalCounter`] layer (installed by `maglev`'s `main`) counts them, and the
-//!   bridge's statistics carry the count (`refused_connections`).
+//!   bridge's statistics carry the count (`refused_connections`); a session of a
+//!   peer with a certificate of the CA but another common name (one INFO of
+//!   Zenoh's access control) is counted as `denied_peers`.
 
 use std::net::IpAddr;
 use std::path::{Path, PathBuf};
@@ -331,6 +333,9 @@ pub fn zenoh_settings(
 
 /// Failed TLS handshakes seen by this process's listeners (see [`RefusalCounter`]).
 pub static REFUSED: AtomicU64 = AtomicU64::new(0);
+/// Sessions of peers that passed TLS (a certificate of the CA) but whose common
+/// name is not `peer_name`: access control denies them everything.
+pub static DENIED: AtomicU64 = AtomicU64::new(0);
 
 /// A tracing layer counting Zenoh's failed-handshake events into [`REFUSED`].
 /// Install it with a filter on target `zenoh_link_tls` at WARN ([`refusal_filter`]),
@@ -340,7 +345,12 @@ pub struct RefusalCounter;
 
 /// The filter for [`RefusalCounter`].
 pub fn refusal_filter() -> tracing_subscriber::filter::Targets {
-    tracing_subscriber::filter::Targets::new().with_target("zenoh_link_tls", tracing::Level::WARN)
+    tracing_subscriber::filter::Targets::new()
+        .with_target("zenoh_link_tls", tracing::Level::WARN)
+        .with_target(
+            "zenoh::net::routing::interceptor::access_control",
+            tracing::Level::INFO,
+        )
 }
 
 impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RefusalCounter {
@@ -349,18 +359,25 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RefusalCounter {
         // fails for any reason (another CA, no client certificate, plain TCP, a
         // timeout) is one WARN ending with this hint; the message is read only
         // for events of that target at WARN, never on a hot path.
-        struct Msg(bool);
+        // zenoh 1.10 (access_control.rs): a session whose certificate matches no
+        // subject is one INFO naming it, once per session.
+        struct Msg(Option<&'static AtomicU64>);
         impl tracing::field::Visit for Msg {
             fn record_debug(&mut self, f: &tracing::field::Field, v: &dyn std::fmt::Debug) {
                 if f.name() == "message" {
-                    self.0 = format!("{v:?}").contains("increase the system open file limit");
+                    let text = format!("{v:?}");
+                    if text.contains("increase the system open file limit") {
+                        self.0 = Some(&REFUSED);
+                    } else if text.contains("did not match any configured ACL subject") {
+                        self.0 = Some(&DENIED);
+                    }
                 }
             }
         }
-        let mut m = Msg(false);
+        let mut m = Msg(None);
         ev.record(&mut m);
-        if m.0 {
-            REFUSED.fetch_add(1, Ordering::Relaxed);
+        if let Some(counter) = m.0 {
+            counter.fetch_add(1, Ordering::Relaxed);
         }
     }
 }

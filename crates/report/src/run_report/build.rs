@@ -364,6 +364,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
                 .map(|b| b.routes.clone())
                 .unwrap_or_default(),
             refused_connections: f.bridge.as_ref().map_or(0, |b| b.refused_connections),
+            denied_peers: f.bridge.as_ref().map_or(0, |b| b.denied_peers),
         });
     }
 }

@@ -166,6 +166,10 @@ pub struct BridgedController {
     /// without a certificate of the run's CA, or speaking plain TCP).
     #[serde(default)]
     pub refused_connections: u64,
+    /// Sessions of peers with a certificate of the CA but another common name,
+    /// denied every message by access control.
+    #[serde(default)]
+    pub denied_peers: u64,
 }
 
 /// Commands the plant did not apply as sent.
