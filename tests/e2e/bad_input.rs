@@ -294,7 +294,7 @@ fn bad_command_lines_are_refused() {
         (&["run", "--duration", "1e12"][..], "at most 864000"),
         (&["run", "--duration", "5 parsecs"][..], "unknown unit"),
         (&["run", "--duration", "nan"][..], "is not a duration"),
-        (&["run", "--ticks", "0"][..], "`run.ticks` = 0"),
+        (&["run", "--ticks", "0"][..], "--ticks: `run.ticks` = 0"),
         (&["run", "--mode", "fast"][..], "invalid value 'fast'"),
         (
             &["run", "--config", "/no/such/file.toml"][..],
@@ -310,7 +310,7 @@ fn bad_command_lines_are_refused() {
         ),
         (
             &["run", "--namespace", "a/b"][..],
-            "`run.namespace` = \"a/b\"",
+            "--namespace: `run.namespace` = \"a/b\"",
         ),
         (&["run", "--seed=-1"][..], "invalid value '-1'"),
         (&["report"][..], "required arguments were not provided"),
@@ -334,6 +334,27 @@ fn bad_command_lines_are_refused() {
             "--flight-recorder 3600 s: at most 60 s",
         ),
         (&["soak", "--max-disk", "2PB"][..], "between 1 MB and 1 PB"),
+        (
+            &["run", "--seed", "9223372036854775808"][..],
+            "--seed: `run.seed` = 9223372036854775808",
+        ),
+        (
+            &["run", "--duration", "40us"][..],
+            "--duration (at 10000 Hz): `run.ticks` = 0",
+        ),
+        (
+            &["run", "--ticks", "8640000001"][..],
+            "--ticks: `run.ticks` = 8640000001",
+        ),
+        (
+            &["run", "--namespace", ""][..],
+            "--namespace: `run.namespace` = \"\"",
+        ),
+        (&["plant", "--ticks", "0"][..], "--ticks: `run.ticks` = 0"),
+        (
+            &["plant", "--namespace", "a/b"][..],
+            "--namespace: `run.namespace` = \"a/b\"",
+        ),
         (
             &["run", "--config", "/dev/urandom"][..],
             "/dev/urandom: not a regular file",

@@ -155,10 +155,11 @@ fn sigint_stops_everything_and_leaves_no_iceoryx2_resources() {
     };
     let r: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
-    // A clean stop: 0, or 1 if a host stall dropped the rotor before the SIGINT (the
-    // verdict, not the stop, decides between them); never a failed service.
+    // A clean stop: 3 (STABLE for the part that ran: a verdict not fully
+    // checked), or 1 if a host stall dropped the rotor before the SIGINT; never a
+    // failed service, never 0 (the run did not cover what was asked).
     let expected = if r["stable"] == Value::Bool(true) {
-        0
+        3
     } else {
         1
     };

@@ -107,6 +107,20 @@ fn a_bad_domain_name_is_refused_before_anything_starts() {
         out.stderr
     );
     assert!(!dir.join("plant.log").exists(), "no service was started");
+    // `maglev ipc list` too: never the default domain's services instead.
+    let out = run_with_env(
+        "maglev",
+        &["ipc", "list"],
+        &[("MAGLEV_IOX_DOMAIN", "../x")],
+        Duration::from_secs(60),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr.contains("MAGLEV_IOX_DOMAIN = \"../x\""),
+        "{}",
+        out.stderr
+    );
 }
 
 /// A run in domain A, its stats and events bridged by `maglev bridge` over Zenoh

@@ -147,6 +147,23 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
         o["damaged"].as_str().unwrap().contains("Chunk CRC failed"),
         "{o:#}"
     );
+    // Where: the flipped chunk's bytes, and the simulated time around its messages.
+    let (start, end) = (
+        chunk["start"].as_u64().unwrap(),
+        chunk["end"].as_u64().unwrap(),
+    );
+    assert_eq!(
+        o["damaged_bytes"],
+        serde_json::json!([start, end]),
+        "{o:#}\n{chunk}"
+    );
+    assert!(
+        o["damaged"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("bytes {start}–{end}")),
+        "{o:#}"
+    );
     let reproduced = o["reproduced"].as_u64().unwrap();
     assert!(reproduced > 0 && reproduced < 5000, "{o:#}");
     assert_eq!(o["commands"].as_u64(), Some(reproduced), "{o:#}");
@@ -166,6 +183,11 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
             .as_str()
             .unwrap()
             .contains("Chunk CRC failed"),
+        "{r:#}"
+    );
+    assert_eq!(
+        r["mcap_damaged_bytes"],
+        serde_json::json!([start, end]),
         "{r:#}"
     );
     let sensor = r["mcap_messages"]["/maglev/sensor"].as_u64().unwrap();

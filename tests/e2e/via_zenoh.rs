@@ -365,3 +365,36 @@ fn third_peers_are_refused_at_the_tls_handshake_and_change_nothing() {
         assert_eq!(fwd, 0, "{name}: {s:#}\n{}", o.stderr);
     }
 }
+
+/// A run folder given as a relative path (the default `runs/…` is one): the
+/// bridges find the run's certificates beside their configs.
+#[test]
+fn a_relative_run_folder_works_over_the_bridge() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let abs = maglev_e2e::scratch_dir("vz-relative").unwrap();
+    let rel = abs
+        .strip_prefix(maglev_e2e::repo_root())
+        .unwrap()
+        .to_string_lossy()
+        .to_string();
+    let ns = maglev_e2e::unique("e2e-vz-rel");
+    let out = maglev_e2e::run(
+        "maglev",
+        &[
+            "run",
+            "--via-zenoh",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.1",
+            "--namespace",
+            &ns,
+            "--out",
+            &rel,
+        ],
+        Duration::from_secs(120),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    assert!(abs.join("certs/ca.pem").is_file());
+}

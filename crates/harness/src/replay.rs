@@ -38,6 +38,8 @@ pub struct Recording<M: Machine = Cone> {
     pub truncated: Option<String>,
     /// A chunk's checksum does not match: what was read before it is replayed.
     pub damaged: Option<String>,
+    /// The first damaged record's bytes in the file, `[start, end)`.
+    pub damaged_bytes: Option<(u64, u64)>,
     /// Messages of publishers that are not the run's own: not replayed.
     pub foreign: u64,
 }
@@ -51,6 +53,7 @@ impl<M: Machine> Default for Recording<M> {
             full_rate_until: None,
             truncated: None,
             damaged: None,
+            damaged_bytes: None,
             foreign: 0,
         }
     }
@@ -112,6 +115,8 @@ pub struct ReplayOutcome {
     pub truncated: Option<String>,
     /// The recording is damaged (a chunk's checksum): replayed up to the damage.
     pub damaged: Option<String>,
+    /// The first damaged record's bytes in the file, `[start, end)`.
+    pub damaged_bytes: Option<(u64, u64)>,
     /// Messages of publishers that are not the run's own (not replayed).
     pub foreign: u64,
     /// The first divergent command: its tick and the fields that differ.
@@ -293,6 +298,7 @@ pub fn read_recording<M: Machine>(dir: &Path) -> Result<Recording<M>> {
     })?;
     rec.truncated = out.truncated;
     rec.damaged = out.damaged;
+    rec.damaged_bytes = out.damaged_bytes;
     rec.foreign = out.foreign.values().sum();
     rec.restarts_ns.sort_unstable();
     Ok(rec)
@@ -338,6 +344,7 @@ pub fn replay<M: Machine>(
     out.full_rate_until = rec.full_rate_until;
     out.truncated = rec.truncated.clone();
     out.damaged = rec.damaged.clone();
+    out.damaged_bytes = rec.damaged_bytes;
     out.foreign = rec.foreign;
     out.beyond_full_rate = out.commands - commands.len() as u64;
     let answered: HashSet<u64> = commands.iter().map(|c| c.tick()).collect();

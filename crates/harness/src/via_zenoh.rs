@@ -102,7 +102,9 @@ impl ViaZenoh {
                 connect,
                 streams: routes(side),
                 live,
-                tls: Some(maglev_bridge::tls::side_tls(&certs, side)),
+                // Relative to the configs' folder (the run folder), as a bridge
+                // reads it: the run folder may be given as a relative path.
+                tls: Some(maglev_bridge::tls::side_tls(Path::new("certs"), side)),
                 ..bridge_defaults(resolved)
             };
             write_bridge(&dir.join(name), resolved, cfg)

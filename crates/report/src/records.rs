@@ -93,6 +93,11 @@ pub struct Outcome {
     pub damaged: Option<String>,
     /// Damaged records skipped.
     pub damaged_records: u64,
+    /// The first damaged record's bytes in the file, `[start, end)`.
+    pub damaged_bytes: Option<(u64, u64)>,
+    /// The simulated time the first damage lies between: the last message read
+    /// before it and the first after it, ns (`None`: none on that side).
+    pub damaged_between_ns: Option<(Option<u64>, Option<u64>)>,
 }
 
 /// A channel: whose messages on which stream.
@@ -114,6 +119,10 @@ struct Reader<M: Machine> {
     pending: Vec<(u16, u64, Item<M>)>,
     /// The log time of the last message read, ns.
     last_log_time: Option<u64>,
+    /// The byte offset where the last record read whole ended.
+    record_end: u64,
+    /// The first damage waits for the time of the first message after it.
+    awaiting_after: bool,
     out: Outcome,
 }
 
@@ -138,6 +147,8 @@ pub fn read<M: Machine>(
         channels: BTreeMap::new(),
         pending: Vec::new(),
         last_log_time: None,
+        record_end: 0,
+        awaiting_after: false,
         out: Outcome::default(),
     };
     let mut file =
@@ -247,7 +258,10 @@ fn read_until_stopped<M: Machine>(
             Err(e) => return Ok(Some((e, *offset))),
         };
         match mcap::parse_record(opcode, data) {
-            Ok(rec) => r.record(rec, path, want, visit)?,
+            Ok(rec) => {
+                r.record(rec, path, want, visit)?;
+                r.record_end = *offset;
+            }
             Err(e) => return Ok(Some((e, *offset))),
         }
     }
@@ -286,10 +300,16 @@ impl<M: Machine> Reader<M> {
                 self.out.damaged_records += 1;
                 if self.out.damaged.is_none() {
                     self.out.damaged = Some(format!(
-                        "{}: {e}, in the record ending at byte {offset}, {after}",
-                        path.display()
+                        "{}: {e}, in the record of bytes {}–{offset}, {after}",
+                        path.display(),
+                        self.record_end
                     ));
+                    self.out.damaged_bytes = Some((self.record_end, offset));
+                    self.out.damaged_between_ns = Some((self.last_log_time, None));
+                    self.awaiting_after = true;
                 }
+                // The reading resumes after this record.
+                self.record_end = offset;
                 true
             }
         }
@@ -370,6 +390,11 @@ impl<M: Machine> Reader<M> {
             return Ok(());
         };
         self.last_log_time = Some(log_time);
+        if std::mem::take(&mut self.awaiting_after)
+            && let Some((_, after)) = &mut self.out.damaged_between_ns
+        {
+            *after = Some(log_time);
+        }
         // Events are always read: the plant's bindings make the roster.
         let Some(stream) = ch
             .stream
@@ -482,6 +507,18 @@ impl<M: Machine> Reader<M> {
 
     /// What still waits at the end was never bound: foreign.
     fn finish(&mut self) {
+        // Where the first damage lies in simulated time, once both sides are known.
+        if let (Some(d), Some((before, after))) =
+            (&mut self.out.damaged, self.out.damaged_between_ns)
+        {
+            let s =
+                |t: Option<u64>| t.map_or("-".to_string(), |t| format!("{:.4}", t as f64 * 1e-9));
+            d.push_str(&format!(
+                "; the messages it held lie between {} s and {} s of simulated time (the last read before it, the first after it)",
+                s(before),
+                s(after)
+            ));
+        }
         for (channel, _, _) in std::mem::take(&mut self.pending) {
             if let Some(ch) = self.channels.get(&channel) {
                 let (index, stream) = (ch.index, ch.stream.unwrap_or(Stream::Events));

@@ -116,6 +116,9 @@ impl RunReport {
             exit_status::NOT_STABLE
         } else if self.mcap_damaged.is_some() {
             exit_status::DAMAGED_RECORDING
+        } else if self.interrupted {
+            // STABLE for the part that ran: a verdict not fully checked.
+            exit_status::RECOVERED
         } else {
             exit_status::CLEAN
         };
@@ -283,6 +286,19 @@ impl RunReport {
     }
 
     fn print_verdict(&self, out: &mut dyn Write) -> Result<()> {
+        if self.interrupted {
+            let ran = self
+                .services
+                .get("plant")
+                .and_then(|p| p.as_ref())
+                .and_then(|p| p.ticks);
+            writeln!(
+                out,
+                "INTERRUPTED by SIGINT/SIGTERM after {} of {} ticks: the verdict below covers only the part that ran",
+                opt(ran),
+                self.ticks_requested
+            )?;
+        }
         match (self.stable, &self.incomplete) {
             (None, Some(why)) => writeln!(
                 out,

@@ -56,7 +56,7 @@ pub struct RunSection {
     /// Control ticks the plant runs (period 1/control_rate); 1 to 8.64·10⁹ (10 days at
     /// 10 kHz). Default 50 000 (5 s).
     pub ticks: u64,
-    /// Seed of every random source. Default 1.
+    /// Seed of every random source: 0 to 2⁶³−1 (a TOML integer). Default 1.
     pub seed: u64,
     /// Any refused RT request is fatal. Default false (warn loudly).
     pub require_rt: bool,
@@ -257,6 +257,21 @@ impl Default for RtSection {
     }
 }
 
+impl RunSection {
+    /// The first value of this section out of range among those the command line
+    /// set, named by its option: `given` pairs each option (`--ticks`) with its
+    /// key (`run.ticks`) and whether it was given.
+    pub fn check_given(&self, given: &[(&str, &str, bool)]) -> Result<(), String> {
+        let v = crate::validate::check(self, "run");
+        for (opt, key, set) in given {
+            if let Some(x) = v.iter().find(|x| *set && x.key == *key) {
+                return Err(format!("{opt}: {x}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Validate for RunSection {
     fn validate(&self, c: &mut Checker) {
         let ns_ok = !self.namespace.is_empty()
@@ -277,6 +292,13 @@ impl Validate for RunSection {
             1,
             MAX_TICKS,
             " (at least one tick; at most 10 days at 10 kHz)",
+        );
+        c.int(
+            "seed",
+            self.seed,
+            0,
+            i64::MAX as u64,
+            " (a TOML integer: at most 2⁶³−1)",
         );
         c.int(
             "safe_state_after_ticks",

@@ -253,6 +253,9 @@ pub fn quiet_iceoryx() {
 pub fn list_services(namespace: Option<&str>) -> Result<Vec<String>, IpcError> {
     use iceoryx2::prelude::{CallbackProgression, Service as _};
     quiet_iceoryx();
+    // The domain is checked as for a node: a bad MAGLEV_IOX_DOMAIN is refused,
+    // not silently listed as the default one.
+    domain()?;
     let prefix = match namespace {
         Some(n) => format!("maglev/{n}/"),
         None => "maglev/".to_string(),

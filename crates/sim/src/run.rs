@@ -182,6 +182,21 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
         None if file.run.contains_key("namespace") => run.namespace,
         None => format!("run-{}-{}", std::process::id(), maglev_runtime::now_ns()),
     };
+    let length = if req.ticks.is_some() {
+        "--ticks".to_string()
+    } else {
+        format!("--duration (at {control_rate_hz} Hz)")
+    };
+    run.check_given(&[
+        ("--namespace", "run.namespace", req.namespace.is_some()),
+        (
+            &length,
+            "run.ticks",
+            req.ticks.is_some() || req.duration_s.is_some(),
+        ),
+        ("--seed", "run.seed", req.seed.is_some()),
+    ])
+    .map_err(anyhow::Error::msg)?;
     let resolved = ResolvedRun {
         machine,
         run,

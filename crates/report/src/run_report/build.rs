@@ -126,6 +126,7 @@ impl RunReport {
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,
             mcap_damaged: m.damaged.clone(),
+            mcap_damaged_bytes: m.damaged_bytes,
             publishers_checked: m.publishers_checked,
             foreign_samples: m.foreign.clone(),
             foreign_publishers: m

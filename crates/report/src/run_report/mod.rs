@@ -393,6 +393,9 @@ pub struct RunReport {
     /// run.mcap is damaged (a chunk's checksum does not match): where, and why.
     /// What came before is used.
     pub mcap_damaged: Option<String>,
+    /// The first damaged record's bytes in run.mcap, `[start, end)`.
+    #[serde(default)]
+    pub mcap_damaged_bytes: Option<(u64, u64)>,
     /// Whether the recording's publishers were checked against its roster (false:
     /// a recording made before the logger wrote one; everything was used).
     pub publishers_checked: bool,

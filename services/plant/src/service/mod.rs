@@ -261,6 +261,12 @@ fn load_run<C: crate::ModelConfig>(opts: &PlantOptions) -> Result<PlantFile<C>> 
         r.seed = s;
     }
     r.require_rt |= opts.require_rt;
+    r.check_given(&[
+        ("--namespace", "run.namespace", opts.namespace.is_some()),
+        ("--ticks", "run.ticks", opts.ticks.is_some()),
+        ("--seed", "run.seed", opts.seed.is_some()),
+    ])
+    .map_err(anyhow::Error::msg)?;
     Ok(file)
 }
 
