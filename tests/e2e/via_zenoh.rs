@@ -209,33 +209,32 @@ fn a_python_controller_behind_the_bridge_is_bound_through_it_and_bit_exact() {
 
 /// A controller that ignores `MAGLEV_IOX_DOMAIN` reaches the plant directly, not
 /// through the bridge: the run says so and fails, never passing for a bridged one.
+/// `maglev run --via-zenoh` of 0.1 s in lockstep into `out`, with `extra`.
+fn short_lockstep(out: &str, extra: &[&str]) -> maglev_e2e::Finished {
+    let ns = maglev_e2e::unique("e2e-vz-short");
+    let mut args = vec![
+        "run",
+        "--via-zenoh",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.1",
+        "--namespace",
+        &ns,
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    maglev_e2e::run("maglev", &args, Duration::from_secs(120)).unwrap()
+}
+
 #[test]
 fn a_controller_that_bypasses_the_bridge_fails_the_run_naming_why() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let maglev = maglev_e2e::binary("maglev").unwrap();
     let cmd = format!("env -u MAGLEV_IOX_DOMAIN '{}' controller", maglev.display());
     let dir = maglev_e2e::scratch_dir("vz-bypass").unwrap();
-    let d = dir.to_string_lossy().to_string();
-    let ns = maglev_e2e::unique("e2e-vz-bypass");
-    let out = maglev_e2e::run(
-        "maglev",
-        &[
-            "run",
-            "--via-zenoh",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.1",
-            "--namespace",
-            &ns,
-            "--out",
-            &d,
-            "--controller-cmd",
-            &cmd,
-        ],
-        Duration::from_secs(120),
-    )
-    .unwrap();
+    let out = short_lockstep(&dir.to_string_lossy(), &["--controller-cmd", &cmd]);
     assert_eq!(out.status.code(), Some(2), "{}{}", out.stdout, out.stderr);
     assert!(
         out.stdout
@@ -377,24 +376,71 @@ fn a_relative_run_folder_works_over_the_bridge() {
         .unwrap()
         .to_string_lossy()
         .to_string();
-    let ns = maglev_e2e::unique("e2e-vz-rel");
-    let out = maglev_e2e::run(
-        "maglev",
-        &[
-            "run",
-            "--via-zenoh",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.1",
-            "--namespace",
-            &ns,
-            "--out",
-            &rel,
-        ],
-        Duration::from_secs(120),
-    )
-    .unwrap();
+    let out = short_lockstep(&rel, &[]);
     assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
     assert!(abs.join("certs/ca.pem").is_file());
+}
+
+/// A same-user process on the controller's side (its iceoryx2 domain) forges the
+/// plant's `non_finite_state` and `controller_lost`, the launcher's
+/// `controller_restarted`, the logger's `recording_reduced` and a final plant
+/// `LoopStats`: the remote bridge forwards only the bound controller's statistics
+/// and events, so none crosses; the run is the one without the intruder.
+#[test]
+fn forgeries_on_the_controller_side_do_not_cross_the_bridge() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--mode", "lockstep", "--duration", "0.5"];
+    let (local, code) = maglev_run("vz-forge-local", &args).unwrap();
+    assert_eq!(code, 0, "{}", run_logs(&local));
+    let dir = maglev_e2e::scratch_dir("vz-forge").unwrap();
+    let ns = maglev_e2e::unique("e2e-vz-forge");
+    let mut run = std::process::Command::new(maglev_e2e::binary("maglev").unwrap())
+        .args(["run", "--json", "--via-zenoh", "--namespace", &ns, "--out"])
+        .arg(&dir)
+        .args(args)
+        .current_dir(maglev_e2e::repo_root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The controller's side is the iceoryx2 domain `z<launcher pid>`.
+    let probe = std::process::Command::new(maglev_e2e::python().unwrap())
+        .arg(maglev_e2e::repo_root().join("tests/python/foreign.py"))
+        .args(["forge", &ns])
+        .env("MAGLEV_IOX_DOMAIN", format!("z{}", run.id()))
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while run.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(120) {
+            let _ = run.kill();
+            panic!("the run did not end");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let sent = probe.wait_with_output().unwrap();
+    let sent: Value = serde_json::from_slice(&sent.stdout).unwrap_or(Value::Null);
+    assert_eq!(sent["events"], 4, "the probe sent its forgeries: {sent}");
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    assert!(r["non_finite_at_tick"].is_null(), "{r:#}");
+    assert!(r["controller"]["lost_at_tick"].is_null(), "{r:#}");
+    assert_eq!(r["controller"]["restarts"], 0, "{r:#}");
+    assert_eq!(r["digest"], local["digest"], "the digest");
+    let remote: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("remote/bridge-remote.json")).unwrap(),
+    )
+    .unwrap();
+    let foreign = |name: &str| -> u64 {
+        remote["extra"]["routes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["route"].as_str().unwrap().starts_with(name))
+            .map_or(0, |x| x["counts"]["foreign"].as_u64().unwrap())
+    };
+    assert_eq!(foreign("events"), 4, "{remote:#}");
+    assert!((1..=3).contains(&foreign("stats")), "{remote:#}");
 }

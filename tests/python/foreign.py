@@ -40,11 +40,18 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "sdk" / "py
 import iceoryx2 as iox2  # noqa: E402
 
 from maglev_sdk import contract as c  # noqa: E402
+from maglev_sdk import ipc as sdk_ipc  # noqa: E402
 
 
 def node():
+    """A plain node, in the iceoryx2 domain of `MAGLEV_IOX_DOMAIN` if set (a
+    probe on a `--via-zenoh` run's controller side)."""
     iox2.set_log_level(iox2.LogLevel.Error)
-    return iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+    config = iox2.config.default()
+    d = sdk_ipc.domain()
+    if d is not None:
+        config.global_cfg.prefix = iox2.FileName.new(f"iox2_{d}_")
+    return iox2.NodeBuilder.new().config(config).create(iox2.ServiceType.Ipc)
 
 
 def open_retry(n, name, payload, secs=10.0):

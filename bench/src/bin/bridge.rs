@@ -1,9 +1,10 @@
 //! `bridge`: the latency of the Zenoh bridge next to iceoryx2, in one run.
 //!
 //! Question: how long does a sensor frame take to reach a controller, and its
-//! command to come back, through `maglev bridge` over Zenoh TCP on localhost
-//! (two bridges, the controller in its own iceoryx2 domain: what `maglev run
-//! --via-zenoh` does), against the same path over iceoryx2 alone?
+//! command to come back, through `maglev bridge` over Zenoh on localhost (two
+//! bridges, the controller in its own iceoryx2 domain: what `maglev run
+//! --via-zenoh` does), over plain TCP and over mutual TLS, against the same path
+//! over iceoryx2 alone?
 //!
 //! This process stands in for the plant: it creates the namespace's streams,
 //! waits for the announcement, publishes a `SensorFrameV1` at `--rate-hz` on
@@ -116,8 +117,36 @@ struct Figures {
     answered: u64,
 }
 
-fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
-    let label = if bridged { "zenoh" } else { "iceoryx2" };
+/// The paths measured: iceoryx2 alone, and the two bridges over plain TCP and
+/// over mutual TLS (what `maglev run --via-zenoh` uses), all on localhost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Path3 {
+    Shm,
+    Tcp,
+    Tls,
+}
+
+impl Path3 {
+    fn label(self) -> &'static str {
+        match self {
+            Path3::Shm => "iceoryx2",
+            Path3::Tcp => "zenoh-tcp",
+            Path3::Tls => "zenoh-tls",
+        }
+    }
+
+    fn title(self) -> &'static str {
+        match self {
+            Path3::Shm => "iceoryx2 (shared memory)",
+            Path3::Tcp => "zenoh (two bridges, TCP localhost)",
+            Path3::Tls => "zenoh (two bridges, mutual TLS localhost)",
+        }
+    }
+}
+
+fn case(a: &Args, dir: &Path, path: Path3) -> Result<Figures> {
+    let bridged = path != Path3::Shm;
+    let label = path.label();
     let dir = dir.join(label);
     maglev_runtime::files::dir(&dir)?;
     let ns = format!("bench-bridge-{}-{label}", std::process::id());
@@ -144,7 +173,7 @@ fn case(a: &Args, dir: &Path, bridged: bool) -> Result<Figures> {
 
     let mut kids = Children(Vec::new());
     let via = if bridged {
-        let v = ViaZenoh::prepare(&dir, &resolved, None)?;
+        let v = ViaZenoh::prepare(&dir, &resolved, None, path == Path3::Tls)?;
         kids.spawn(
             "bridge-plant",
             v.bridge(&dir, maglev_bridge::Side::Plant)?,
@@ -274,13 +303,9 @@ fn main() -> Result<()> {
         a.rate_hz, a.seconds
     );
     println!("{}", header("path"));
-    for bridged in [false, true] {
-        let label = if bridged {
-            "zenoh (two bridges, TCP localhost)"
-        } else {
-            "iceoryx2 (shared memory)"
-        };
-        let f = case(&a, &dir, bridged)?;
+    for path in [Path3::Shm, Path3::Tcp, Path3::Tls] {
+        let label = path.title();
+        let f = case(&a, &dir, path)?;
         for (name, h) in [
             ("there", &f.there),
             ("compute", &f.compute),
@@ -291,7 +316,7 @@ fn main() -> Result<()> {
         }
         println!("{label}: {} of {} frames answered\n", f.answered, f.sent);
         results.push(json!({
-            "path": if bridged { "zenoh" } else { "iceoryx2" },
+            "path": path.label(),
             "sent": f.sent,
             "answered": f.answered,
             "there_ns": pct(&f.there.summary()),

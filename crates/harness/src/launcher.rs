@@ -250,6 +250,7 @@ pub fn run_resolved(
             &dir,
             resolved,
             req.live.as_ref(),
+            true,
         )?)
     } else {
         None

@@ -66,10 +66,13 @@ fn free_port() -> Result<u16> {
 impl ViaZenoh {
     /// Writes the bridges' configs and the remote side's folder (with its
     /// `machine.json`) into `dir`.
+    /// `tls` is false only to measure what TLS costs (`bench/ bridge`): plain
+    /// TCP on loopback.
     pub fn prepare(
         dir: &Path,
         resolved: &ResolvedRun,
         live: Option<&maglev_bridge::live::LiveConfig>,
+        tls: bool,
     ) -> Result<Self> {
         let domain = format!("z{}", std::process::id());
         // Mutual TLS even on one host: a third Zenoh peer on this machine can
@@ -82,7 +85,8 @@ impl ViaZenoh {
             &[],
         )?;
         maglev_bridge::tls::write_certs(&certs, &set)?;
-        let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
+        let proto = if tls { "tls" } else { "tcp" };
+        let endpoint = format!("{proto}/127.0.0.1:{}", free_port()?);
         let remote_dir = dir.join("remote");
         maglev_runtime::files::dir(&remote_dir)?;
         maglev_sim::run::write_machine(&remote_dir, resolved)?;
@@ -104,7 +108,7 @@ impl ViaZenoh {
                 live,
                 // Relative to the configs' folder (the run folder), as a bridge
                 // reads it: the run folder may be given as a relative path.
-                tls: Some(maglev_bridge::tls::side_tls(Path::new("certs"), side)),
+                tls: tls.then(|| maglev_bridge::tls::side_tls(Path::new("certs"), side)),
                 ..bridge_defaults(resolved)
             };
             write_bridge(&dir.join(name), resolved, cfg)

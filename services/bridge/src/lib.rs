@@ -43,7 +43,7 @@ pub mod route;
 mod service;
 pub mod tls;
 
-pub use route::{Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
+pub use route::{BoundPids, Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
 
 /// How long a stopping bridge keeps forwarding what is still in flight, ms.
 pub const DRAIN_MS: u64 = 200;
@@ -556,6 +556,7 @@ mod tests {
             deadline_ns: maglev_runtime::now_ns() + 2_000_000_000,
             stop: &never,
             waker: std::thread::current(),
+            bound: Default::default(),
         };
         let mut a = routes::<maglev_types::Cone>(&cx(&za, &ns_a, Side::Plant), &a_cfg).unwrap();
         let mut b = routes::<maglev_types::Cone>(&cx(&zb, &ns_b, Side::Remote), &b_cfg).unwrap();

@@ -30,6 +30,8 @@
 //! at a time and only commands tagged with its publisher id, which stops a
 //! mistake, not an attacker.
 
+use std::sync::Arc;
+
 use anyhow::Result;
 use maglev_runtime::{ipc, now_ns, rt};
 use maglev_types::{
@@ -309,6 +311,8 @@ pub struct LocalController<M: Machine> {
     command_zpub: ZPub,
     token: Option<zenoh::liveliness::LivelinessToken>,
     bound: Option<Handshake>,
+    /// The controllers forwarded for, shared with the statistics and events routes.
+    bound_pids: Arc<crate::route::BoundPids>,
     next_check_ns: u64,
     hello_tag: String,
     /// The bound controller's commands' attachment: tag and its publisher id.
@@ -328,6 +332,7 @@ impl<M: Machine> LocalController<M> {
         let command_svc = cx.local::<M::Command>(Stream::Command)?;
         let command_sub = ipc::subscriber(&command_svc, cx.ns, Stream::Command)?;
         Ok(LocalController {
+            bound_pids: cx.bound.clone(),
             session: cx.session.clone(),
             alive_key: cx.key("alive/controller"),
             _hello_svc: hello_svc,
@@ -377,9 +382,24 @@ fn is_not_maglev<M: Machine>(h: &Handshake) -> bool {
 impl<M: Machine> Forward for LocalController<M> {
     fn poll(&mut self, now: u64) -> Result<u64> {
         let mut n = 0;
-        while let Some(h) = ipc::receive(&self.hello_sub)? {
+        while let Some((h, sender)) = ipc::receive_with_origin(&self.hello_sub)? {
             if is_not_maglev::<M>(&h) {
                 self.hello.undecodable += 1;
+                continue;
+            }
+            // As the plant does: the pid claimed is the sender's, and the command
+            // publisher announced is on the stream and the announcer's own.
+            let origin = maglev_runtime::origin::Origin {
+                sender: maglev_runtime::origin::pid_of_publisher(&self._hello_svc, sender),
+                command_owner: maglev_runtime::origin::pid_of_publisher(
+                    &self.command_svc,
+                    h.publisher_id(),
+                ),
+                root: None,
+            };
+            if let Err(r) = origin.check(&h) {
+                self.hello.foreign += 1;
+                tracing::warn!("bridge: refused an announcement: {}", r.detail);
                 continue;
             }
             if let Some(b) = self.bound
@@ -416,6 +436,7 @@ impl<M: Machine> Forward for LocalController<M> {
             }
             self.command_att = format!("{};{:032x}", self.command_tag, h.publisher_id());
             self.bound = Some(h);
+            self.bound_pids.add(h.pid);
             tracing::info!(
                 "bridge: the controller `{}` (pid {}) announced itself; forwarding its announcement and commands",
                 runner_of(&h),
@@ -605,6 +626,7 @@ mod tests {
     /// anyone else is dropped; when the controller's command publisher goes, the
     /// plant side's goes too; a successor is bound again.
     #[test]
+    #[allow(clippy::too_many_lines)] // one scenario, in order: bind, forward, lose, bind again
     fn the_binding_and_the_liveness_cross_and_foreign_commands_do_not() {
         maglev_runtime::ipc::quiet_iceoryx();
         let pid = std::process::id();
@@ -632,6 +654,7 @@ mod tests {
             deadline_ns: maglev_runtime::now_ns() + 2_000_000_000,
             stop: &never,
             waker: std::thread::current(),
+            bound: Default::default(),
         };
         let mut plant_side: Vec<Box<dyn Forward>> = vec![
             Box::new(RemoteController::<Cone>::new(&cx(&za, &ns_a, Side::Plant)).unwrap()),

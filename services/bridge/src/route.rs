@@ -2,10 +2,12 @@
 //! local side's streams, the Zenoh keys and their QoS, the type tag, the counts).
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 
 use anyhow::{Context, Result};
 use crossbeam::queue::ArrayQueue;
 use maglev_runtime::ipc;
+use maglev_runtime::origin::KnownPublishers;
 use maglev_types::{CONTRACT_VERSION, Described, Stream};
 use zenoh::Wait as _;
 use zenoh::qos::{CongestionControl, Priority};
@@ -105,6 +107,34 @@ pub struct Ctx<'a> {
     pub stop: &'a dyn Fn() -> bool,
     /// The polling thread, woken by the Zenoh callbacks when a sample arrives.
     pub waker: std::thread::Thread,
+    /// Remote side: the local controllers this bridge forwarded for.
+    pub bound: Arc<BoundPids>,
+}
+
+/// The local controllers a remote-side bridge forwarded for (the last four, so
+/// that a predecessor's final statistics still cross after a successor is bound):
+/// their statistics and events cross, and nobody else's but the bridge's own.
+/// Lock-free: the controller route writes, the plain routes read.
+#[derive(Debug, Default)]
+pub struct BoundPids {
+    pids: [AtomicU32; 4],
+    next: AtomicUsize,
+}
+
+impl BoundPids {
+    /// Notes `pid` as a controller forwarded for.
+    pub fn add(&self, pid: u32) {
+        if pid == 0 || self.contains(pid) {
+            return;
+        }
+        let i = self.next.fetch_add(1, Ordering::Relaxed) % self.pids.len();
+        self.pids[i].store(pid, Ordering::Relaxed);
+    }
+
+    /// Whether `pid` is one of them.
+    pub fn contains(&self, pid: u32) -> bool {
+        pid != 0 && self.pids.iter().any(|p| p.load(Ordering::Relaxed) == pid)
+    }
 }
 
 impl Ctx<'_> {
@@ -195,6 +225,12 @@ impl Ctx<'_> {
 /// Local iceoryx2 samples out to Zenoh.
 pub struct ToZenoh<T: Wire> {
     stream: Stream,
+    /// Remote side, statistics and events: only the bound controllers' (and the
+    /// bridge's own) samples cross; the others are counted as foreign.
+    only: Option<Arc<BoundPids>>,
+    known: KnownPublishers,
+    /// Samples waiting for their publisher's binding: (sample, pid, since ns).
+    held: std::collections::VecDeque<(T, u32, u64)>,
     _svc: Factory<T>,
     sub: ipc::Sub<T>,
     publisher: ZPub,
@@ -210,8 +246,12 @@ impl<T: Wire> ToZenoh<T> {
     pub fn new(cx: &Ctx<'_>, s: Stream, every: u64) -> Result<Self> {
         let svc = cx.local::<T>(s)?;
         let sub = ipc::subscriber(&svc, cx.ns, s)?;
+        let verified = cx.side == Side::Remote && matches!(s, Stream::Stats | Stream::Events);
         Ok(ToZenoh {
             stream: s,
+            only: verified.then(|| cx.bound.clone()),
+            known: KnownPublishers::with_capacity(8),
+            held: std::collections::VecDeque::with_capacity(HOLD_MAX),
             _svc: svc,
             sub,
             publisher: cx.zpub(s)?,
@@ -224,35 +264,99 @@ impl<T: Wire> ToZenoh<T> {
     }
 }
 
-impl<T: Wire> Forward for ToZenoh<T> {
-    fn poll(&mut self, _now: u64) -> Result<u64> {
-        let mut n = 0;
-        while let Some(v) = ipc::receive(&self.sub)? {
-            self.seen += 1;
-            if !(self.seen - 1).is_multiple_of(self.every) {
-                self.counts.decimated += 1;
-                continue;
+impl<T: Wire> ToZenoh<T> {
+    /// Whose sample this is, on a verified route: the bound controllers' and
+    /// the bridge's own cross (`Some(true)`), the rest wait for a binding
+    /// (`Some(false)`); `None` on other routes (everything crosses).
+    fn verdict(&mut self, origin: u128) -> Option<(bool, u32)> {
+        let bound = self.only.as_ref()?;
+        self.known.learn(&self._svc);
+        let pid = self.known.pid(&self._svc, origin).unwrap_or(0);
+        Some((bound.contains(pid) || pid == std::process::id(), pid))
+    }
+
+    /// Sends `v` (every `every`-th sample).
+    fn send(&mut self, v: &T) -> u64 {
+        self.seen += 1;
+        if !(self.seen - 1).is_multiple_of(self.every) {
+            self.counts.decimated += 1;
+            return 0;
+        }
+        self.buf.clear();
+        v.write_cdr(&mut self.buf);
+        // Zenoh takes the payload as owned bytes: one copy per sample.
+        match self
+            .publisher
+            .put(self.buf.clone())
+            .attachment(self.tag.clone())
+            .wait()
+        {
+            Ok(()) => {
+                self.counts.forwarded += 1;
+                1
             }
-            self.buf.clear();
-            v.write_cdr(&mut self.buf);
-            // Zenoh takes the payload as owned bytes: one copy per sample.
-            match self
-                .publisher
-                .put(self.buf.clone())
-                .attachment(self.tag.clone())
-                .wait()
-            {
-                Ok(()) => {
-                    self.counts.forwarded += 1;
-                    n += 1;
+            Err(_) => {
+                self.counts.send_failures += 1;
+                0
+            }
+        }
+    }
+
+    /// Samples held for a binding: sent once their publisher is bound, counted
+    /// as foreign once older than [`HOLD_NS`] (or pushed out by newer ones).
+    fn release(&mut self, now: u64) -> u64 {
+        let Some(bound) = self.only.clone() else {
+            return 0;
+        };
+        let mut n = 0;
+        let mut i = 0;
+        while i < self.held.len() {
+            let (v, pid, at) = self.held[i];
+            if bound.contains(pid) {
+                self.held.remove(i);
+                n += self.send(&v);
+            } else if now.saturating_sub(at) > HOLD_NS {
+                self.held.remove(i);
+                self.counts.foreign += 1;
+            } else {
+                i += 1;
+            }
+        }
+        n
+    }
+}
+
+/// How long a statistics sample or an event waits on the remote side for its
+/// publisher to announce itself as the controller (a controller publishes its
+/// start-up events before its announcement), ns.
+pub const HOLD_NS: u64 = 2_000_000_000;
+
+/// Samples held at most (the oldest is dropped, as foreign, beyond).
+const HOLD_MAX: usize = 64;
+
+impl<T: Wire> Forward for ToZenoh<T> {
+    fn poll(&mut self, now: u64) -> Result<u64> {
+        let mut n = self.release(now);
+        while let Some((v, origin)) = ipc::receive_with_origin(&self.sub)? {
+            match self.verdict(origin) {
+                None | Some((true, _)) => n += self.send(&v),
+                Some((false, pid)) => {
+                    if self.held.len() >= HOLD_MAX {
+                        self.held.pop_front();
+                        self.counts.foreign += 1;
+                    }
+                    self.held.push_back((v, pid, now));
                 }
-                Err(_) => self.counts.send_failures += 1,
             }
         }
         Ok(n)
     }
+
     fn report(&self) -> Vec<(String, Counts)> {
-        vec![(format!("{} → zenoh", self.stream.suffix()), self.counts)]
+        // What still waits at the end was never the run's.
+        let mut c = self.counts;
+        c.foreign += self.held.len() as u64;
+        vec![(format!("{} → zenoh", self.stream.suffix()), c)]
     }
 }
 

@@ -92,6 +92,7 @@ impl Service<0> for BridgeService<'_> {
             deadline_ns: now_ns() + timeout_ms.saturating_mul(1_000_000),
             stop: &stop,
             waker: std::thread::current(),
+            bound: Default::default(),
         };
         let mut all: Vec<Box<dyn Forward>> = Vec::new();
         let sensor_in = cfg
