@@ -145,14 +145,13 @@ impl<M: Machine> ProcessTarget<M> {
         loop {
             while let Some((hello, sender)) = ipc::receive_with_origin(&h.hello_sub)? {
                 // Only the process this replay started (or its descendant) is bound.
-                let origin = maglev_runtime::origin::Origin {
-                    sender: maglev_runtime::origin::pid_of_publisher(&h.hello_svc, sender),
-                    command_owner: maglev_runtime::origin::pid_of_publisher(
-                        &h.command_svc,
-                        hello.publisher_id(),
-                    ),
-                    root: Some(std::process::id()),
-                };
+                let origin = maglev_runtime::origin::Origin::of(
+                    &h.hello_svc,
+                    &h.command_svc,
+                    sender,
+                    &hello,
+                    Some(std::process::id()),
+                );
                 let checked = hello
                     .validate(&M::DESC, Some(nonce))
                     .and_then(|()| origin.check(&hello));

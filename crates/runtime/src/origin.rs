@@ -196,6 +196,23 @@ pub struct Origin {
 }
 
 impl Origin {
+    /// Who stands behind the announcement `h`, sent by the publisher `sender` of
+    /// the handshake stream `hello`, naming a publisher of the command stream
+    /// `command`; `root`: the run's root, if it has one.
+    pub fn of<C: Payload>(
+        hello: &Factory<Handshake>,
+        command: &Factory<C>,
+        sender: u128,
+        h: &Handshake,
+        root: Option<u32>,
+    ) -> Origin {
+        Origin {
+            sender: pid_of_publisher(hello, sender),
+            command_owner: pid_of_publisher(command, h.publisher_id()),
+            root,
+        }
+    }
+
     /// The refusal code for `h` from this origin, if any, in the order the checks
     /// run: the pid it claims is its sender's, its command publisher is on the
     /// stream and its own, it is one of the run's processes. No allocation (the

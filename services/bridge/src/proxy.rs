@@ -389,14 +389,13 @@ impl<M: Machine> Forward for LocalController<M> {
             }
             // As the plant does: the pid claimed is the sender's, and the command
             // publisher announced is on the stream and the announcer's own.
-            let origin = maglev_runtime::origin::Origin {
-                sender: maglev_runtime::origin::pid_of_publisher(&self._hello_svc, sender),
-                command_owner: maglev_runtime::origin::pid_of_publisher(
-                    &self.command_svc,
-                    h.publisher_id(),
-                ),
-                root: None,
-            };
+            let origin = maglev_runtime::origin::Origin::of(
+                &self._hello_svc,
+                &self.command_svc,
+                sender,
+                &h,
+                None,
+            );
             if let Err(r) = origin.check(&h) {
                 self.hello.foreign += 1;
                 tracing::warn!("bridge: refused an announcement: {}", r.detail);

@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::{Result, bail};
 use maglev_runtime::config::RunSection;
 use maglev_runtime::ipc::{Factory, Pub, Sub};
-use maglev_runtime::origin::{self, Origin};
+use maglev_runtime::origin::Origin;
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{Termination, ipc, now_ns};
 use maglev_types::{
@@ -188,11 +188,7 @@ pub(super) fn origin<M: PlantModel>(
     h: &Handshake,
     root: Option<u32>,
 ) -> Origin {
-    Origin {
-        sender: origin::pid_of_publisher(&s.hello, sender),
-        command_owner: origin::pid_of_publisher(&s.command, h.publisher_id()),
-        root,
-    }
+    Origin::of(&s.hello, &s.command, sender, h, root)
 }
 
 /// A readable line about a controller's announcement.
