@@ -28,8 +28,15 @@ struct Live {
 
 impl Live {
     fn start(prefix: &str, args: &[&str]) -> Live {
+        let live = Live::spawn(prefix, &unique(&format!("e2e-{prefix}")), args);
+        live.wait_for_log("plant", "bound the controller");
+        live
+    }
+
+    /// The run started, in namespace `ns`, not waited for.
+    fn spawn(prefix: &str, ns: &str, args: &[&str]) -> Live {
         let dir = scratch_dir(prefix).unwrap();
-        let ns = unique(&format!("e2e-{prefix}"));
+        let ns = ns.to_string();
         let child = Command::new(binary("maglev").unwrap())
             .args(["run", "--namespace", &ns, "--out"])
             .arg(&dir)
@@ -40,9 +47,7 @@ impl Live {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let live = Live { child, dir, ns };
-        live.wait_for_log("plant", "bound the controller");
-        live
+        Live { child, dir, ns }
     }
 
     fn wait_for_log(&self, service: &str, text: &str) {
@@ -195,6 +200,42 @@ fn a_killed_plant_stops_controller_and_logger_and_the_report_names_its_death() {
     assert!(r["stable"].is_null(), "{r:#}");
     assert!(r["incomplete"].is_string(), "{r:#}");
     assert_eq!(r["exit"]["plant"]["signal"], 9, "{r:#}");
+    let rebuilt = report_rebuilds(&dir);
+    assert!(rebuilt["stable"].is_null(), "{rebuilt:#}");
+    nothing_left(&dir, &ns);
+}
+
+/// A same-user process outside the run forges a final plant `LoopStats` (and four
+/// events), then the plant is SIGKILLed: the verdict stays NO VERDICT, naming the
+/// death, and the forgeries are counted as foreign, not believed.
+#[test]
+fn a_forged_final_plant_statistics_does_not_hide_a_killed_plant() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("e2e-forge-kill");
+    let probe = maglev_e2e::foreign_probe(&["forge", &ns], None).unwrap();
+    let live = Live::spawn(
+        "forge-kill",
+        &ns,
+        &["--mode", "lockstep", "--duration", "120"],
+    );
+    // The probe has sent its forgeries by the time it ends (at tick 2000).
+    let sent = maglev_e2e::probe_sent(probe).unwrap();
+    assert_eq!(sent["stats"], 3, "{sent}");
+    Live::signal(live.pid("plant"), "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    assert_eq!(code, 2, "{stdout}");
+    assert!(stdout.contains("rotor: NO VERDICT"), "{stdout}");
+    let r = report(&dir);
+    assert!(r["stable"].is_null(), "{r:#}");
+    assert_eq!(r["exit"]["plant"]["signal"], 9, "{r:#}");
+    let cpu = r["services"]["plant"]["cpu_s"].as_f64().unwrap_or(0.0);
+    assert!(
+        cpu < 1000.0,
+        "the forged plant CPU time was believed: {cpu} s"
+    );
+    assert_eq!(r["foreign_samples"]["events"], 4, "{r:#}");
+    let stats = r["foreign_samples"]["stats"].as_u64().unwrap_or(0);
+    assert!((1..=3).contains(&stats), "{r:#}");
     let rebuilt = report_rebuilds(&dir);
     assert!(rebuilt["stable"].is_null(), "{rebuilt:#}");
     nothing_left(&dir, &ns);

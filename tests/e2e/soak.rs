@@ -124,6 +124,64 @@ fn a_realtime_soak_with_chaos_counts_recovers_and_replays_its_faults() {
     }
 }
 
+/// One of the run's own processes (a child of the controller's command) claims to
+/// be the plant on the statistics stream, every 5 ms for 4 s, with 10^9 deadline
+/// misses and 999 000 s of CPU: the soak's rows, its timing figures and the report
+/// are the plant's own, and the report counts the forgeries as foreign.
+#[test]
+fn a_run_process_posing_as_the_plant_changes_no_soak_figure() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("e2e-soak-pose");
+    let py = maglev_e2e::python().unwrap();
+    let root = maglev_e2e::repo_root();
+    let cmd = format!(
+        "'{py}' '{forge}' forge '{ns}' 4 >/dev/null & exec '{py}' '{pid}'",
+        py = py.display(),
+        forge = root.join("tests/python/foreign.py").display(),
+        pid = root.join("examples/python/pid.py").display(),
+    );
+    let dir = scratch_dir("soak-pose").unwrap();
+    let d = dir.to_str().unwrap().to_string();
+    let args = [
+        "soak",
+        "--json",
+        "--out",
+        &d,
+        "--namespace",
+        &ns,
+        "--duration",
+        "8s",
+        "--row-every",
+        "2s",
+        "--warm-up",
+        "1s",
+        "--cyclictest",
+        "0",
+        "--controller-cmd",
+        &cmd,
+    ];
+    let out = run("maglev", &args, Duration::from_secs(180)).unwrap();
+    let r: Value = serde_json::from_str(&out.stdout)
+        .unwrap_or_else(|e| panic!("soak.json on stdout ({e}): {}{}", out.stdout, out.stderr));
+    let rows = r["rows"].as_array().unwrap();
+    assert!(rows.len() >= 3, "{r:#}");
+    for row in rows {
+        let p = &row["services"]["plant"];
+        assert!(p["cpu_pct"].as_f64().unwrap() < 1000.0, "{row}");
+        assert!(p["misses"].as_u64().unwrap() < 1_000_000, "{row}");
+    }
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let cpu = report["services"]["plant"]["cpu_s"].as_f64().unwrap();
+    assert!(cpu < 1000.0, "plant CPU {cpu} s");
+    let misses = report["services"]["plant"]["deadline_misses"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!(misses < 1_000_000, "{report:#}");
+    let forged = report["foreign_samples"]["stats"].as_u64().unwrap_or(0);
+    assert!(forged > 100, "{:#}", report["foreign_samples"]);
+}
+
 #[test]
 fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -12,7 +12,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -64,13 +64,7 @@ fn config(dir: &Path, extra: &str) -> String {
 }
 
 fn foreign(args: &[&str]) -> Child {
-    Command::new(python().unwrap_or_else(|e| panic!("{e}")))
-        .arg(repo_root().join("tests/python/foreign.py"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap()
+    maglev_e2e::foreign_probe(args, None).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Reads the child's stdout until a line containing `what`.
@@ -296,9 +290,7 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
         let probe = foreign(&["forge", &ns]);
         let args = ["--config", &cfg, "--mode", mode, "--duration", "0.5"];
         let r = maglev_run(&ns, &args);
-        let out = probe.wait_with_output().unwrap();
-        let sent: Value = serde_json::from_slice(&out.stdout)
-            .unwrap_or_else(|e| panic!("{mode}: {e}: {}", String::from_utf8_lossy(&out.stdout)));
+        let sent = maglev_e2e::probe_sent(probe).unwrap_or_else(|e| panic!("{mode}: {e}"));
         assert_eq!(sent["events"], 4, "{mode}: {sent}");
         let rep = &r.report;
         assert_eq!(r.code, 0, "{mode}: {}", r.stdout);

@@ -404,13 +404,8 @@ fn forgeries_on_the_controller_side_do_not_cross_the_bridge() {
         .spawn()
         .unwrap();
     // The controller's side is the iceoryx2 domain `z<launcher pid>`.
-    let probe = std::process::Command::new(maglev_e2e::python().unwrap())
-        .arg(maglev_e2e::repo_root().join("tests/python/foreign.py"))
-        .args(["forge", &ns])
-        .env("MAGLEV_IOX_DOMAIN", format!("z{}", run.id()))
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let probe =
+        maglev_e2e::foreign_probe(&["forge", &ns], Some(&format!("z{}", run.id()))).unwrap();
     let t0 = Instant::now();
     while run.try_wait().unwrap().is_none() {
         if t0.elapsed() > Duration::from_secs(120) {
@@ -419,8 +414,7 @@ fn forgeries_on_the_controller_side_do_not_cross_the_bridge() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let sent = probe.wait_with_output().unwrap();
-    let sent: Value = serde_json::from_slice(&sent.stdout).unwrap_or(Value::Null);
+    let sent = maglev_e2e::probe_sent(probe).unwrap();
     assert_eq!(sent["events"], 4, "the probe sent its forgeries: {sent}");
     let r: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();

@@ -27,6 +27,9 @@ usage:
                                        controller_restarted;
                                        logger: recording_reduced), print how many,
                                        stay until the frames pass tick 2000
+  python3 foreign.py forge NS SECS     the same, then for SECS s a plant LoopStats
+                                       (not final) every 5 ms with 10^9 deadline
+                                       misses; print how many, exit
 """
 import ctypes
 import json
@@ -251,7 +254,7 @@ def wait_for_tick(sub, tick, secs=60.0):
     return frame
 
 
-def forge(ns):
+def forge(ns, flood_s=0.0):
     n = node()
     sensor = open_retry(n, f"maglev/{ns}/sensor", c.SensorFrame, 30.0)
     events = open_retry(n, f"maglev/{ns}/events", c.Event)
@@ -294,8 +297,21 @@ def forge(ns):
     for _ in range(3):
         st_pub.send_copy(s)
         time.sleep(0.001)
-    print(json.dumps({"events": len(forged), "stats": 3, "pid": os.getpid()}), flush=True)
-    wait_for_tick(sub, 2000)
+    sent = 3
+    if flood_s > 0.0:
+        # Not final, so that a live reader that believed it would keep it as the
+        # plant's newest: 10^9 deadline misses and 999 000 s of CPU.
+        s.is_final = 0
+        s.deadline_misses = 1_000_000_000
+        end = time.monotonic() + flood_s
+        while time.monotonic() < end:
+            s.publish_time_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+            st_pub.send_copy(s)
+            sent += 1
+            time.sleep(0.005)
+    print(json.dumps({"events": len(forged), "stats": sent, "pid": os.getpid()}), flush=True)
+    if flood_s == 0.0:
+        wait_for_tick(sub, 2000)
     return 0
 
 
@@ -308,7 +324,7 @@ def main():
     if what == "announce":
         return announce(ns, sys.argv[3], int(sys.argv[4]))
     if what == "forge":
-        return forge(ns)
+        return forge(ns, float(sys.argv[3]) if len(sys.argv) > 3 else 0.0)
     if what == "first":
         return first(ns, sys.argv[3], sys.argv[4])
     raise SystemExit(f"unknown action {what}")

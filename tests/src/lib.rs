@@ -115,6 +115,33 @@ pub fn python_cmd(script: &str) -> Result<String, E2eError> {
     ))
 }
 
+/// `tests/python/foreign.py ARGS…`, a same-user process outside the run (the
+/// probe of the trust tests), in the iceoryx2 domain `domain` if given; its stdout
+/// piped (it prints one JSON line of what it sent), its stderr inherited.
+pub fn foreign_probe(args: &[&str], domain: Option<&str>) -> Result<std::process::Child, E2eError> {
+    let mut c = std::process::Command::new(python()?);
+    c.arg(repo_root().join("tests/python/foreign.py"))
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit());
+    if let Some(d) = domain {
+        c.env("MAGLEV_IOX_DOMAIN", d);
+    }
+    Ok(c.spawn()?)
+}
+
+/// What a `foreign.py` probe said it sent (its JSON line), once it ended.
+pub fn probe_sent(probe: std::process::Child) -> Result<serde_json::Value, E2eError> {
+    let out = probe.wait_with_output()?;
+    serde_json::from_slice(&out.stdout).map_err(|e| {
+        E2eError::Io(std::io::Error::other(format!(
+            "the probe printed no JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )))
+    })
+}
+
 /// The repository root (where `deploy/` is).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

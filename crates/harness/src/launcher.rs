@@ -90,8 +90,9 @@ impl BindWatch {
         }
     }
 
-    /// Looks for the events stream (once the plant created it) and the bind event.
-    fn poll(&mut self) {
+    /// Looks for the events stream (once the plant created it) and the bind event,
+    /// published by the plant (`plant`: its pid).
+    fn poll(&mut self, plant: u32) {
         use maglev_types::{Stream, event_kind, service_id};
         if self.bound {
             return;
@@ -120,7 +121,7 @@ impl BindWatch {
             while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
                 if e.service == service_id::PLANT
                     && e.kind == event_kind::CONTROLLER_BOUND
-                    && self.publishers.is_own(f, from)
+                    && self.publishers.is_own_as(f, from, Some(plant))
                 {
                     self.bound = true;
                 }
@@ -569,7 +570,7 @@ impl Supervision {
             if children.plant.poll()? {
                 break;
             }
-            self.watch.poll();
+            self.watch.poll(children.pids().plant);
             if self.controller(resolved, dir, slot, children, &bar)? {
                 break;
             }
@@ -599,7 +600,7 @@ impl Supervision {
         }
         supervisor.end();
         bar.finish_and_clear();
-        self.watch.poll();
+        self.watch.poll(children.pids().plant);
         Ok(())
     }
 

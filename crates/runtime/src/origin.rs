@@ -127,7 +127,20 @@ impl RunPublishers {
     /// Whether the sample of publisher `id` on `f` is the run's own (counted in
     /// [`RunPublishers::foreign`] when not).
     pub fn is_own<T: Payload>(&mut self, f: &Factory<T>, id: u128) -> bool {
-        let own = match self.verdicts.iter().find(|v| v.0 == id) {
+        self.is_own_as(f, id, None)
+    }
+
+    /// Whether the sample of publisher `id` on `f` is the run's own and, when
+    /// `speaker` names a pid, published by that process (a sample claiming to be
+    /// the plant's from the plant's pid only); counted in
+    /// [`RunPublishers::foreign`] when not.
+    pub fn is_own_as<T: Payload>(
+        &mut self,
+        f: &Factory<T>,
+        id: u128,
+        speaker: Option<u32>,
+    ) -> bool {
+        let of_run = match self.verdicts.iter().find(|v| v.0 == id) {
             Some(v) => v.1,
             None => {
                 let own = self
@@ -138,6 +151,7 @@ impl RunPublishers {
                 own
             }
         };
+        let own = of_run && speaker.is_none_or(|s| self.known.pid(f, id) == Some(s));
         if !own {
             self.foreign += 1;
         }

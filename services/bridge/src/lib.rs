@@ -43,7 +43,7 @@ pub mod route;
 mod service;
 pub mod tls;
 
-pub use route::{BoundPids, Counts, Ctx, Forward, FromZenoh, ToZenoh, Wire, tag};
+pub use route::{BoundPids, Counts, Ctx, Forward, FromZenoh, PlantPid, ToZenoh, Trust, Wire, tag};
 
 /// How long a stopping bridge keeps forwarding what is still in flight, ms.
 pub const DRAIN_MS: u64 = 200;
@@ -355,11 +355,42 @@ pub fn key_base(cfg: &BridgeConfig, ns: &str) -> String {
     }
 }
 
-fn plain<T: Wire>(cx: &Ctx<'_>, s: Stream, r: &Route) -> Result<Box<dyn Forward>> {
+fn plain<T: Wire>(
+    cx: &Ctx<'_>,
+    s: Stream,
+    r: &Route,
+    plant: &Option<PlantPid>,
+) -> Result<Box<dyn Forward>> {
     Ok(match r.direction {
-        Direction::ToZenoh => Box::new(ToZenoh::<T>::new(cx, s, r.every)?),
+        Direction::ToZenoh => {
+            let trust = match (cx.side, plant) {
+                (Side::Plant, Some(p)) => Trust::Plant(p.clone()),
+                (Side::Remote, _) if matches!(s, Stream::Stats | Stream::Events) => {
+                    Trust::Controllers(cx.bound.clone())
+                }
+                _ => Trust::Any,
+            };
+            Box::new(ToZenoh::<T>::new(cx, s, r.every, trust)?)
+        }
         Direction::FromZenoh => Box::new(FromZenoh::<T>::new(cx, s, r.every)?),
     })
+}
+
+/// Plant side, with a route to Zenoh: the plant's pid, as the owner of the sensor
+/// stream's publisher (what the logger takes for the plant too), for the routes
+/// to let only the plant's samples leave the host.
+fn plant_pid<M: Machine>(cx: &Ctx<'_>, cfg: &BridgeConfig) -> Result<Option<PlantPid>> {
+    let outgoing = cfg
+        .streams
+        .iter()
+        .any(|r| r.direction == Direction::ToZenoh);
+    if cx.side != Side::Plant || !outgoing {
+        return Ok(None);
+    }
+    let sensor = cx.local::<M::Sensor>(Stream::Sensor)?;
+    Ok(Some(std::rc::Rc::new(move || {
+        maglev_runtime::ipc::publisher_pid(&sensor)
+    })))
 }
 
 /// The routes of `cfg` for the machine `M`. On the plant side, `handshake` and
@@ -379,6 +410,7 @@ pub fn routes<M: Machine>(cx: &Ctx<'_>, cfg: &BridgeConfig) -> Result<Vec<Box<dy
             Side::Remote => out.push(Box::new(proxy::LocalController::<M>::new(cx)?)),
         }
     }
+    let plant = plant_pid::<M>(cx, cfg)?;
     for r in &cfg.streams {
         let Some(s) = stream_named(&r.stream) else {
             bail!("[bridge] unknown stream {:?}", r.stream);
@@ -387,12 +419,12 @@ pub fn routes<M: Machine>(cx: &Ctx<'_>, cfg: &BridgeConfig) -> Result<Vec<Box<dy
             continue;
         }
         out.push(match s {
-            Stream::Sensor => plain::<M::Sensor>(cx, s, r)?,
-            Stream::Command => plain::<M::Command>(cx, s, r)?,
-            Stream::Truth => plain::<M::Truth>(cx, s, r)?,
-            Stream::Stats => plain::<LoopStats>(cx, s, r)?,
-            Stream::Events => plain::<Event>(cx, s, r)?,
-            Stream::Handshake => plain::<Handshake>(cx, s, r)?,
+            Stream::Sensor => plain::<M::Sensor>(cx, s, r, &plant)?,
+            Stream::Command => plain::<M::Command>(cx, s, r, &plant)?,
+            Stream::Truth => plain::<M::Truth>(cx, s, r, &plant)?,
+            Stream::Stats => plain::<LoopStats>(cx, s, r, &plant)?,
+            Stream::Events => plain::<Event>(cx, s, r, &plant)?,
+            Stream::Handshake => plain::<Handshake>(cx, s, r, &plant)?,
         });
     }
     if cfg.live.enabled {
@@ -531,6 +563,11 @@ mod tests {
         let st_a = ipc::create_stream::<LoopStats>(&node, &ns_a, Stream::Stats).unwrap();
         let ev_pub = ipc::publisher(&ev_a, &ns_a, Stream::Events, "test").unwrap();
         let st_pub = ipc::publisher(&st_a, &ns_a, Stream::Stats, "test").unwrap();
+        // This process publishes the sensor stream: it is the plant, whose
+        // samples leave the plant side.
+        let se_a =
+            ipc::create_stream::<maglev_types::SensorFrame>(&node, &ns_a, Stream::Sensor).unwrap();
+        let _se_pub = ipc::publisher(&se_a, &ns_a, Stream::Sensor, "test").unwrap();
         let za = zenoh::open(
             zenoh_config(
                 &cfg(std::slice::from_ref(&ep), &[], Direction::ToZenoh),
@@ -645,6 +682,44 @@ mod tests {
         assert_eq!(b_events.wrong_type, 1, "{b_events:?}");
         let a_stats = a[1].report()[0].1;
         assert!(a_stats.decimated >= 3, "{a_stats:?}");
+    }
+
+    /// On the plant side a sample of a publisher that is not the plant's process
+    /// stays home and is counted as foreign; the plant's crosses.
+    #[test]
+    fn only_the_plant_speaks_from_the_plant_side() {
+        ipc::quiet_iceoryx();
+        let node = ipc::node("bridge-test").unwrap();
+        let c = cfg(&[], &[], Direction::ToZenoh);
+        let z = zenoh::open(zenoh_config(&c, "t").unwrap()).wait().unwrap();
+        let never = || false;
+        let me = std::process::id();
+        for (plant, forwarded, foreign) in [(me + 1, 0, 3), (me, 3, 0)] {
+            let ns = format!("bridge-trust-{me}-{plant}");
+            let ev = ipc::create_stream::<Event>(&node, &ns, Stream::Events).unwrap();
+            let ev_pub = ipc::publisher(&ev, &ns, Stream::Events, "test").unwrap();
+            let cx = Ctx {
+                node: &node,
+                session: &z,
+                ns: &ns,
+                base: c.key_prefix.clone(),
+                queue: 16,
+                side: Side::Plant,
+                deadline_ns: 0,
+                stop: &never,
+                waker: std::thread::current(),
+                bound: Default::default(),
+            };
+            let trust = Trust::Plant(std::rc::Rc::new(move || Some(plant)));
+            let mut r = ToZenoh::<Event>::new(&cx, Stream::Events, 1, trust).unwrap();
+            for _ in 0..3 {
+                ipc::send(&ev_pub, Event::default()).unwrap();
+            }
+            r.poll(maglev_runtime::now_ns()).unwrap();
+            let counts = r.report()[0].1;
+            assert_eq!(counts.forwarded, forwarded, "plant {plant}: {counts:?}");
+            assert_eq!(counts.foreign, foreign, "plant {plant}: {counts:?}");
+        }
     }
 
     #[test]

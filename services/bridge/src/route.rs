@@ -222,12 +222,31 @@ impl Ctx<'_> {
     }
 }
 
+/// The plant's pid on the plant side: the owner of the sensor stream's publisher,
+/// looked up when a route first needs it.
+pub type PlantPid = std::rc::Rc<dyn Fn() -> Option<u32>>;
+
+/// Whose local samples a route to Zenoh lets cross; the others are counted as
+/// foreign.
+#[derive(Clone)]
+pub enum Trust {
+    /// Everyone's (a route whose samples carry no claim: the remote side's
+    /// handshake and commands go through the controller proxy instead).
+    Any,
+    /// Remote side, statistics and events: the bound controllers' and the
+    /// bridge's own; a sample of a publisher not bound yet waits for its binding.
+    Controllers(Arc<BoundPids>),
+    /// Plant side: the plant's only (the bridge's own `controller_bridged` is
+    /// for the plant's host), decided once per publisher.
+    Plant(PlantPid),
+}
+
 /// Local iceoryx2 samples out to Zenoh.
 pub struct ToZenoh<T: Wire> {
     stream: Stream,
-    /// Remote side, statistics and events: only the bound controllers' (and the
-    /// bridge's own) samples cross; the others are counted as foreign.
-    only: Option<Arc<BoundPids>>,
+    trust: Trust,
+    /// Plant side: the verdict per publisher id, decided when it first speaks.
+    verdicts: Vec<(u128, bool)>,
     known: KnownPublishers,
     /// Samples waiting for their publisher's binding: (sample, pid, since ns).
     held: std::collections::VecDeque<(T, u32, u64)>,
@@ -242,14 +261,15 @@ pub struct ToZenoh<T: Wire> {
 }
 
 impl<T: Wire> ToZenoh<T> {
-    /// Subscribes to the local stream `s`, publishing every `every`-th sample.
-    pub fn new(cx: &Ctx<'_>, s: Stream, every: u64) -> Result<Self> {
+    /// Subscribes to the local stream `s`, publishing every `every`-th sample
+    /// of a publisher `trust` lets cross.
+    pub fn new(cx: &Ctx<'_>, s: Stream, every: u64, trust: Trust) -> Result<Self> {
         let svc = cx.local::<T>(s)?;
         let sub = ipc::subscriber(&svc, cx.ns, s)?;
-        let verified = cx.side == Side::Remote && matches!(s, Stream::Stats | Stream::Events);
         Ok(ToZenoh {
             stream: s,
-            only: verified.then(|| cx.bound.clone()),
+            trust,
+            verdicts: Vec::with_capacity(4),
             known: KnownPublishers::with_capacity(8),
             held: std::collections::VecDeque::with_capacity(HOLD_MAX),
             _svc: svc,
@@ -265,14 +285,44 @@ impl<T: Wire> ToZenoh<T> {
 }
 
 impl<T: Wire> ToZenoh<T> {
-    /// Whose sample this is, on a verified route: the bound controllers' and
-    /// the bridge's own cross (`Some(true)`), the rest wait for a binding
-    /// (`Some(false)`); `None` on other routes (everything crosses).
-    fn verdict(&mut self, origin: u128) -> Option<(bool, u32)> {
-        let bound = self.only.as_ref()?;
-        self.known.learn(&self._svc);
-        let pid = self.known.pid(&self._svc, origin).unwrap_or(0);
-        Some((bound.contains(pid) || pid == std::process::id(), pid))
+    /// Whose sample this is: `Cross`, `Foreign` or (bound controllers only)
+    /// `Wait` for the binding of its publisher's pid.
+    fn verdict(&mut self, origin: u128) -> Verdict {
+        let me = std::process::id();
+        match &self.trust {
+            Trust::Any => Verdict::Cross,
+            Trust::Controllers(bound) => {
+                self.known.learn(&self._svc);
+                let pid = self.known.pid(&self._svc, origin).unwrap_or(0);
+                if bound.contains(pid) || pid == me {
+                    Verdict::Cross
+                } else {
+                    Verdict::Wait(pid)
+                }
+            }
+            Trust::Plant(plant) => {
+                if let Some(v) = self.verdicts.iter().find(|v| v.0 == origin) {
+                    return if v.1 {
+                        Verdict::Cross
+                    } else {
+                        Verdict::Foreign
+                    };
+                }
+                self.known.learn(&self._svc);
+                let (Some(pid), Some(plant)) = (self.known.pid(&self._svc, origin), plant()) else {
+                    return Verdict::Foreign;
+                };
+                let own = pid == plant;
+                if self.verdicts.len() < KnownPublishers::MAX {
+                    self.verdicts.push((origin, own));
+                }
+                if own {
+                    Verdict::Cross
+                } else {
+                    Verdict::Foreign
+                }
+            }
+        }
     }
 
     /// Sends `v` (every `every`-th sample).
@@ -305,7 +355,7 @@ impl<T: Wire> ToZenoh<T> {
     /// Samples held for a binding: sent once their publisher is bound, counted
     /// as foreign once older than [`HOLD_NS`] (or pushed out by newer ones).
     fn release(&mut self, now: u64) -> u64 {
-        let Some(bound) = self.only.clone() else {
+        let Trust::Controllers(bound) = self.trust.clone() else {
             return 0;
         };
         let mut n = 0;
@@ -334,13 +384,22 @@ pub const HOLD_NS: u64 = 2_000_000_000;
 /// Samples held at most (the oldest is dropped, as foreign, beyond).
 const HOLD_MAX: usize = 64;
 
+/// What becomes of one local sample on its way to Zenoh.
+enum Verdict {
+    Cross,
+    Foreign,
+    /// Its publisher (this pid) is not bound yet.
+    Wait(u32),
+}
+
 impl<T: Wire> Forward for ToZenoh<T> {
     fn poll(&mut self, now: u64) -> Result<u64> {
         let mut n = self.release(now);
         while let Some((v, origin)) = ipc::receive_with_origin(&self.sub)? {
             match self.verdict(origin) {
-                None | Some((true, _)) => n += self.send(&v),
-                Some((false, pid)) => {
+                Verdict::Cross => n += self.send(&v),
+                Verdict::Foreign => self.counts.foreign += 1,
+                Verdict::Wait(pid) => {
                     if self.held.len() >= HOLD_MAX {
                         self.held.pop_front();
                         self.counts.foreign += 1;

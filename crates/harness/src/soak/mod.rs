@@ -37,7 +37,7 @@ use maglev_types::{Event, LoopStats, Stream, event_kind, exit_status, service_id
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
-use crate::launcher::{Live, RunRequest, Supervisor};
+use crate::launcher::{Live, Pids, RunRequest, Supervisor};
 use crate::replay::ReplayOutcome;
 use maglev_sim::run::ResolvedRun;
 

@@ -36,6 +36,19 @@ pub(crate) const SERVICES: [(&str, u32); 3] = [
     ("logger", service_id::LOGGER),
 ];
 
+/// Who may speak as the service `service` on the statistics stream: `Some(Some(pid))`
+/// that process only, `Some(None)` any of the run's processes (a controller: a
+/// restarted or wrapped one has a pid of its own), `None` nobody (not a service
+/// the soak reads, or a logger the run does not have).
+pub(crate) fn speaker(service: u32, pids: &Pids) -> Option<Option<u32>> {
+    match service {
+        service_id::PLANT => Some(Some(pids.plant)),
+        service_id::LOGGER => pids.logger.map(Some),
+        service_id::CONTROLLER => Some(None),
+        _ => None,
+    }
+}
+
 /// Per service: the newest stats, the stats at the start of the row and the row's
 /// largest interval figures.
 #[derive(Debug, Clone, Copy, Default)]
@@ -135,11 +148,17 @@ impl Watch {
         }
     }
 
-    pub(crate) fn receive(&mut self) {
+    /// Drains the statistics and events, keeping only those whose publisher is
+    /// the process the claimed service is (`pids`: the run's services now).
+    pub(crate) fn receive(&mut self, pids: &Pids) {
         if let Some((f, sub)) = &self.stats {
             self.publishers.learn(f);
             while let Ok(Some((s, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
-                if !self.publishers.is_own(f, from) {
+                let Some(speaker) = speaker(s.service, pids) else {
+                    self.publishers.foreign += 1;
+                    continue;
+                };
+                if !self.publishers.is_own_as(f, from, speaker) {
                     continue;
                 }
                 if let Some(i) = SERVICES.iter().position(|x| x.1 == s.service) {
@@ -157,7 +176,9 @@ impl Watch {
         if let Some((f, sub)) = &self.events {
             self.publishers.learn(f);
             while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
-                if !self.publishers.is_own(f, from) || e.service != service_id::PLANT {
+                if e.service != service_id::PLANT
+                    || !self.publishers.is_own_as(f, from, Some(pids.plant))
+                {
                     continue;
                 }
                 match e.kind {
@@ -391,7 +412,7 @@ impl Supervisor for Watch {
 
     fn poll(&mut self, live: &Live<'_>) -> bool {
         self.connect(&live.config.run.namespace);
-        self.receive();
+        self.receive(&live.pids);
         self.chaos_step(live);
         let t = live.elapsed.as_secs_f64();
         if t >= self.next_row_s {
@@ -405,7 +426,7 @@ impl Supervisor for Watch {
             live.bar.set_message(self.bar_message());
         }
         if t >= self.args.duration {
-            self.receive();
+            self.receive(&live.pids);
             if t - self.last_row_t > 0.5 * self.args.row_every.min(1.0) {
                 self.close_row(live);
             }
