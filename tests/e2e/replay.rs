@@ -125,50 +125,37 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
         "a truncated recording is not a complete check (damaged_recording): {o:#}"
     );
     assert!(o["first_divergence"].is_null(), "{o:#}");
-    // One flipped bit in a chunk: what came before replays, nothing of the damaged
-    // chunk nor after it, and the damage is no divergence (exit 4).
+    // One flipped bit in each of two chunks: what came before the first replays,
+    // nothing of it nor after it, and the damage is no divergence (exit 4).
     std::fs::write(&mcap, &good).unwrap();
-    let flip = Command::new(python().unwrap())
-        .arg(repo_root().join("tests/python/flip_chunk.py"))
-        .arg(&mcap)
-        .output()
-        .unwrap();
+    let flipped = flip_chunks(&mcap, "2");
     assert!(
-        flip.status.success(),
-        "{}",
-        String::from_utf8_lossy(&flip.stderr)
+        flipped["chunks"].as_u64() > Some(4),
+        "small chunks: {flipped}"
     );
-    let chunk: Value = serde_json::from_slice(&flip.stdout).unwrap();
-    assert!(chunk["chunks"].as_u64() > Some(4), "small chunks: {chunk}");
+    let chunks = flipped["flipped"].as_array().unwrap();
     let (o, code, err) = replay(&dir, &[], &[]);
     assert_eq!(code, 4, "{o:#}\n{err}");
     assert!(o["first_divergence"].is_null(), "{o:#}");
+    let text = o["damaged"].as_str().unwrap();
+    assert!(text.contains("Chunk CRC failed"), "{o:#}");
+    // Where: replay stops at the first flipped chunk: its bytes, and the ticks of
+    // the messages around it.
+    let damage = o["damage"].as_array().unwrap();
+    assert_eq!(damage.len(), 1, "{o:#}");
+    assert_where(&damage[0], &chunks[0]);
+    let (start, end) = (&chunks[0]["start"], &chunks[0]["end"]);
+    assert!(text.contains(&format!("bytes {start}–{end}")), "{o:#}");
+    let ticks = &damage[0]["ticks"];
     assert!(
-        o["damaged"].as_str().unwrap().contains("Chunk CRC failed"),
-        "{o:#}"
-    );
-    // Where: the flipped chunk's bytes, and the simulated time around its messages.
-    let (start, end) = (
-        chunk["start"].as_u64().unwrap(),
-        chunk["end"].as_u64().unwrap(),
-    );
-    assert_eq!(
-        o["damaged_bytes"],
-        serde_json::json!([start, end]),
-        "{o:#}\n{chunk}"
-    );
-    assert!(
-        o["damaged"]
-            .as_str()
-            .unwrap()
-            .contains(&format!("bytes {start}–{end}")),
+        text.contains(&format!("of ticks {}–{}", ticks[0], ticks[1])),
         "{o:#}"
     );
     let reproduced = o["reproduced"].as_u64().unwrap();
     assert!(reproduced > 0 && reproduced < 5000, "{o:#}");
     assert_eq!(o["commands"].as_u64(), Some(reproduced), "{o:#}");
-    // The report skips the damaged chunk and reads the rest: the verdict is the
-    // plant's, the damage is said, exit 4.
+    // The report skips both damaged chunks and reads the rest: the verdict is the
+    // plant's, every damage is said, exit 4.
     let out = run(
         "maglev",
         &["report", dir.to_str().unwrap(), "--force", "--json"],
@@ -178,25 +165,85 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     assert_eq!(out.status.code(), Some(4), "{}", out.stderr);
     let r: Value = serde_json::from_str(&out.stdout).unwrap();
     assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
-    assert!(
-        r["mcap_damaged"]
-            .as_str()
-            .unwrap()
-            .contains("Chunk CRC failed"),
-        "{r:#}"
-    );
-    assert_eq!(
-        r["mcap_damaged_bytes"],
-        serde_json::json!([start, end]),
-        "{r:#}"
-    );
+    let text = r["mcap_damaged"].as_str().unwrap();
+    assert!(text.contains("Chunk CRC failed"), "{r:#}");
+    assert!(text.contains("2 damaged records in all"), "{r:#}");
+    let damage = r["mcap_damage"].as_array().unwrap();
+    assert_eq!(damage.len(), 2, "{r:#}");
+    for (d, c) in damage.iter().zip(chunks) {
+        assert_where(d, c);
+    }
     let sensor = r["mcap_messages"]["/maglev/sensor"].as_u64().unwrap();
-    assert!(sensor > reproduced && sensor < 5000, "the rest read: {r:#}");
+    assert!(
+        sensor > reproduced && sensor < 5000,
+        "the rest read: {sensor} sensor frames, {reproduced} commands replayed; damage {:#}; messages {:#}; flipped {flipped}",
+        r["mcap_damage"],
+        r["mcap_messages"]
+    );
+    // The first chunk damaged: replay checks nothing, and says the recording is
+    // damaged (exit 4), not that the controller failed.
+    std::fs::write(&mcap, &good).unwrap();
+    let flipped = flip_chunks(&mcap, "first");
+    let (o, code, err) = replay(&dir, &[], &[]);
+    assert_eq!(code, 4, "{o:#}\n{err}");
+    assert_eq!(o["commands"], 0, "{o:#}");
+    assert_where(&o["damage"][0], &flipped["flipped"][0]);
+    // Every chunk damaged: nothing of the recording is used, and the report says
+    // so (exit 4), every damaged chunk located.
+    std::fs::write(&mcap, &good).unwrap();
+    let flipped = flip_chunks(&mcap, "all");
+    let out = run("maglev", &["report", dir.to_str().unwrap(), "--force"], T).unwrap();
+    assert_eq!(out.status.code(), Some(4), "{}{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.contains("run.mcap is DAMAGED")
+            && out.stdout.contains("nothing of it could be used"),
+        "{}",
+        out.stdout
+    );
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let damage = r["mcap_damage"].as_array().unwrap();
+    let chunks = flipped["flipped"].as_array().unwrap();
+    assert_eq!(damage.len(), chunks.len(), "{r:#}");
+    for (d, c) in damage.iter().zip(chunks) {
+        assert_where(d, c);
+    }
     // A missing recording.
     std::fs::remove_file(&mcap).unwrap();
     let out = run("maglev", &["replay", dir.to_str().unwrap()], T).unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
     assert!(out.stderr.contains("run.mcap"), "{}", out.stderr);
+}
+
+/// `flip_chunk.py MCAP WHICH`: what it flipped.
+fn flip_chunks(mcap: &Path, which: &str) -> Value {
+    let flip = Command::new(python().unwrap())
+        .arg(repo_root().join("tests/python/flip_chunk.py"))
+        .arg(mcap)
+        .arg(which)
+        .output()
+        .unwrap();
+    assert!(
+        flip.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flip.stderr)
+    );
+    serde_json::from_slice(&flip.stdout).unwrap()
+}
+
+/// A damage record names the flipped chunk's bytes and the ticks of its messages
+/// (log time is simulated time: tick × 100 µs at 10 kHz).
+fn assert_where(damage: &Value, chunk: &Value) {
+    assert_eq!(
+        damage["bytes"],
+        serde_json::json!([chunk["start"], chunk["end"]]),
+        "{damage}\n{chunk}"
+    );
+    let ticks = serde_json::json!([
+        chunk["first_ns"].as_u64().unwrap() / 100_000,
+        chunk["last_ns"].as_u64().unwrap() / 100_000
+    ]);
+    assert_eq!(damage["ticks"], ticks, "{damage}\n{chunk}");
 }
 
 /// A symbolic link the project would write through, planted in a run folder.

@@ -1,8 +1,9 @@
-"""Flips one bit in the middle of the middle chunk of an MCAP file (found through
-its chunk index), for the tests of damaged recordings. Prints one JSON line: the
-chunk's byte range and its messages' log times (ns).
+"""Flips one bit in the middle of N chunks of an MCAP file (found through its
+chunk index, spread evenly: N=1 the middle one; `first` the first chunk alone;
+`all` every chunk), for the tests of damaged recordings. Prints one JSON line: the number of chunks and, per flipped chunk in
+file order, its byte range and its messages' log times (ns).
 
-    python3 flip_chunk.py run.mcap
+    python3 flip_chunk.py run.mcap [N|first|all]
 """
 import json
 import sys
@@ -10,22 +11,30 @@ import sys
 from mcap.reader import make_reader
 
 
-def main(path):
+def main(path, n):
     with open(path, "rb") as f:
-        chunks = make_reader(f).get_summary().chunk_indexes
-    chunk = chunks[len(chunks) // 2]
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    if n == "first":
+        picked = chunks[:1]
+    elif n == "all":
+        picked = chunks
+    else:
+        n = int(n)
+        picked = [chunks[len(chunks) * (i + 1) // (n + 1)] for i in range(n)]
     data = bytearray(open(path, "rb").read())
-    at = chunk.chunk_start_offset + chunk.chunk_length // 2
-    data[at] ^= 0x10
+    for chunk in picked:
+        data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x10
     open(path, "wb").write(data)
     print(json.dumps({
         "chunks": len(chunks),
-        "start": chunk.chunk_start_offset,
-        "end": chunk.chunk_start_offset + chunk.chunk_length,
-        "first_ns": chunk.message_start_time,
-        "last_ns": chunk.message_end_time,
+        "flipped": [{
+            "start": c.chunk_start_offset,
+            "end": c.chunk_start_offset + c.chunk_length,
+            "first_ns": c.message_start_time,
+            "last_ns": c.message_end_time,
+        } for c in picked],
     }))
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "1")

@@ -38,8 +38,8 @@ pub struct Recording<M: Machine = Cone> {
     pub truncated: Option<String>,
     /// A chunk's checksum does not match: what was read before it is replayed.
     pub damaged: Option<String>,
-    /// The first damaged record's bytes in the file, `[start, end)`.
-    pub damaged_bytes: Option<(u64, u64)>,
+    /// The damaged record the reading stopped at (replay reads no further).
+    pub damage: Vec<maglev_report::records::Damage>,
     /// Messages of publishers that are not the run's own: not replayed.
     pub foreign: u64,
 }
@@ -53,7 +53,7 @@ impl<M: Machine> Default for Recording<M> {
             full_rate_until: None,
             truncated: None,
             damaged: None,
-            damaged_bytes: None,
+            damage: Vec::new(),
             foreign: 0,
         }
     }
@@ -115,8 +115,10 @@ pub struct ReplayOutcome {
     pub truncated: Option<String>,
     /// The recording is damaged (a chunk's checksum): replayed up to the damage.
     pub damaged: Option<String>,
-    /// The first damaged record's bytes in the file, `[start, end)`.
-    pub damaged_bytes: Option<(u64, u64)>,
+    /// The damaged record replay stopped at: its bytes and the ticks around it
+    /// (replay reads no further: a controller's state after a gap is not the
+    /// recorded one).
+    pub damage: Vec<maglev_report::records::Damage>,
     /// Messages of publishers that are not the run's own (not replayed).
     pub foreign: u64,
     /// The first divergent command: its tick and the fields that differ.
@@ -149,14 +151,17 @@ impl ReplayOutcome {
     }
 
     /// Exit status of `maglev replay`: 0 every command reproduced, 1 a command
-    /// differed, 4 none differed but the recording is damaged or ends early, 3 none
-    /// differed but the recording lacks frames
-    /// (the commands after could not be checked).
+    /// differed (or an intact recording holds none), 4 none differed but the
+    /// recording is damaged or ends early (even before its first command), 3 none
+    /// differed but the recording lacks frames (the commands after could not be
+    /// checked).
     pub fn exit_code(&self) -> u8 {
-        let status = if self.first_divergence.is_some() || self.commands == 0 {
+        let status = if self.first_divergence.is_some() {
             exit_status::NOT_STABLE
         } else if self.damaged.is_some() || self.truncated.is_some() {
             exit_status::DAMAGED_RECORDING
+        } else if self.commands == 0 {
+            exit_status::NOT_STABLE
         } else if self.reproduced == self.replayable() && self.truncated.is_none() {
             exit_status::CLEAN
         } else {
@@ -298,7 +303,7 @@ pub fn read_recording<M: Machine>(dir: &Path) -> Result<Recording<M>> {
     })?;
     rec.truncated = out.truncated;
     rec.damaged = out.damaged;
-    rec.damaged_bytes = out.damaged_bytes;
+    rec.damage = out.damage;
     rec.foreign = out.foreign.values().sum();
     rec.restarts_ns.sort_unstable();
     Ok(rec)
@@ -344,7 +349,7 @@ pub fn replay<M: Machine>(
     out.full_rate_until = rec.full_rate_until;
     out.truncated = rec.truncated.clone();
     out.damaged = rec.damaged.clone();
-    out.damaged_bytes = rec.damaged_bytes;
+    out.damage = rec.damage.clone();
     out.foreign = rec.foreign;
     out.beyond_full_rate = out.commands - commands.len() as u64;
     let answered: HashSet<u64> = commands.iter().map(|c| c.tick()).collect();

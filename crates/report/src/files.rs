@@ -22,16 +22,20 @@ use maglev_sim::run::read_config;
 fn load(dir: &Path) -> Result<RunFolder> {
     let cfg = read_config(dir)?;
     let mcap_path = dir.join("run.mcap");
+    let mut mcap_problem_damage = Vec::new();
     let (mcap, mcap_problem) = if mcap_path.exists() {
         match read_mcap(&mcap_path, cfg.machine) {
             Ok(m) if !m.counts.is_empty() => (Some(m), None),
-            Ok(m) => (
-                None,
-                Some(format!(
-                    "not a readable MCAP recording ({})",
-                    m.stop_reason.as_deref().unwrap_or("no messages")
-                )),
-            ),
+            Ok(m) => {
+                mcap_problem_damage = m.damage;
+                (
+                    None,
+                    Some(format!(
+                        "not a readable MCAP recording ({})",
+                        m.stop_reason.as_deref().unwrap_or("no messages")
+                    )),
+                )
+            }
             Err(e) if e.downcast_ref::<crate::records::NotMcap>().is_some() => (
                 None,
                 Some(
@@ -69,6 +73,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
         cfg,
         mcap,
         mcap_problem,
+        mcap_problem_damage,
         stats: crate::run_report::StatsFiles::read(dir),
         hists,
         launcher,

@@ -58,8 +58,8 @@ pub struct McapSummary {
     /// A chunk's checksum did not match: the recording is damaged from there
     /// (what came before is used).
     pub damaged: Option<String>,
-    /// The first damaged record's bytes in the file, `[start, end)`.
-    pub damaged_bytes: Option<(u64, u64)>,
+    /// Every damaged record: its bytes and the ticks around it.
+    pub damage: Vec<crate::records::Damage>,
     /// Whether the recording has a roster, so that its publishers were checked.
     pub publishers_checked: bool,
     /// Messages of publishers that are not the run's own, per stream: not used.
@@ -144,7 +144,7 @@ fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary>
     s.truncated = out.truncated.is_some() || out.damaged.is_some();
     s.stop_reason = out.damaged.clone().or_else(|| out.truncated.clone());
     s.damaged = out.damaged.clone();
-    s.damaged_bytes = out.damaged_bytes;
+    s.damage = out.damage.clone();
     s.publishers_checked = out.roster.is_some();
     s.foreign = out.foreign.clone();
     s.publishers = out.publishers;

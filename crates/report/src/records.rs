@@ -93,11 +93,35 @@ pub struct Outcome {
     pub damaged: Option<String>,
     /// Damaged records skipped.
     pub damaged_records: u64,
-    /// The first damaged record's bytes in the file, `[start, end)`.
-    pub damaged_bytes: Option<(u64, u64)>,
-    /// The simulated time the first damage lies between: the last message read
-    /// before it and the first after it, ns (`None`: none on that side).
-    pub damaged_between_ns: Option<(Option<u64>, Option<u64>)>,
+    /// Every damaged record, in file order (the first [`MAX_DAMAGED`]).
+    pub damage: Vec<Damage>,
+}
+
+/// Where a damaged record of a recording lies: its bytes, and the ticks of the
+/// messages it held.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Damage {
+    /// Its bytes in the file, `[start, end)`.
+    pub bytes: (u64, u64),
+    /// The first and last tick of its messages, from the file's chunk index
+    /// (`None`: the record is not an indexed chunk, or the index is unreadable:
+    /// a truncated or damaged summary).
+    pub ticks: Option<(u64, u64)>,
+}
+
+impl Damage {
+    /// "bytes A–B (ticks X–Y)".
+    pub fn describe(&self) -> String {
+        format!(
+            "bytes {}–{} ({})",
+            self.bytes.0,
+            self.bytes.1,
+            match self.ticks {
+                Some((a, b)) => format!("its messages are of ticks {a}–{b}"),
+                None => "its ticks are not known: the file's chunk index does not list it".into(),
+            }
+        )
+    }
 }
 
 /// A channel: whose messages on which stream.
@@ -119,10 +143,11 @@ struct Reader<M: Machine> {
     pending: Vec<(u16, u64, Item<M>)>,
     /// The log time of the last message read, ns.
     last_log_time: Option<u64>,
+    /// The simulated time of one tick, ns: from the run's metadata, else learnt
+    /// from the 10 kHz streams (their log time is tick × period).
+    period_ns: Option<u64>,
     /// The byte offset where the last record read whole ended.
     record_end: u64,
-    /// The first damage waits for the time of the first message after it.
-    awaiting_after: bool,
     out: Outcome,
 }
 
@@ -147,8 +172,8 @@ pub fn read<M: Machine>(
         channels: BTreeMap::new(),
         pending: Vec::new(),
         last_log_time: None,
+        period_ns: None,
         record_end: 0,
-        awaiting_after: false,
         out: Outcome::default(),
     };
     let mut file =
@@ -192,8 +217,44 @@ pub fn read<M: Machine>(
             .with_context(|| format!("reading {}", path.display()))?;
         reader = linear_reader(false, limit);
     }
+    if !r.out.damage.is_empty()
+        && let (Some(period), Some(chunks)) = (r.period_ns, chunk_index(&mut file, len, limit))
+    {
+        for d in &mut r.out.damage {
+            d.ticks = chunks
+                .iter()
+                .find(|c| c.chunk_start_offset == d.bytes.0)
+                .map(|c| (c.message_start_time / period, c.message_end_time / period));
+        }
+    }
     r.finish();
     Ok(r.out)
+}
+
+/// The chunk index of the file's summary section, if it can be read (`None`: no
+/// summary, a truncated file, a damaged summary).
+fn chunk_index(
+    file: &mut std::fs::File,
+    len: u64,
+    limit: usize,
+) -> Option<Vec<mcap::records::ChunkIndex>> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read as _, Seek as _};
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(len)
+            .with_record_length_limit(limit),
+    );
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).ok()?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).ok()?),
+        }
+    }
+    Some(reader.finish()?.chunk_indexes)
 }
 
 /// A file that is not MCAP at all.
@@ -217,7 +278,7 @@ fn check_magic(file: &mut std::fs::File, path: &Path) -> Result<()> {
 }
 
 /// Damaged records skipped at most before the reading gives up.
-const MAX_DAMAGED: u64 = 1000;
+pub const MAX_DAMAGED: u64 = 1000;
 
 /// A reader of records from the start of the file (or a resumed position):
 /// every chunk's checksum checked before any of its messages is used, and the
@@ -304,10 +365,11 @@ impl<M: Machine> Reader<M> {
                         path.display(),
                         self.record_end
                     ));
-                    self.out.damaged_bytes = Some((self.record_end, offset));
-                    self.out.damaged_between_ns = Some((self.last_log_time, None));
-                    self.awaiting_after = true;
                 }
+                self.out.damage.push(Damage {
+                    bytes: (self.record_end, offset),
+                    ticks: None,
+                });
                 // The reading resumes after this record.
                 self.record_end = offset;
                 true
@@ -325,6 +387,10 @@ impl<M: Machine> Reader<M> {
         match rec {
             mcap::records::Record::Metadata(m) if m.name == "maglev-run" => {
                 self.out.roster = Roster::from_metadata(&m.metadata);
+                let period = m.metadata.get(maglev_logger::PERIOD_KEY);
+                if let Some(p) = period.and_then(|p| p.parse().ok()).filter(|&p: &u64| p > 0) {
+                    self.period_ns = Some(p);
+                }
             }
             mcap::records::Record::Channel(c) => self.channel(&c, path)?,
             mcap::records::Record::Message { header, data } => {
@@ -390,11 +456,6 @@ impl<M: Machine> Reader<M> {
             return Ok(());
         };
         self.last_log_time = Some(log_time);
-        if std::mem::take(&mut self.awaiting_after)
-            && let Some((_, after)) = &mut self.out.damaged_between_ns
-        {
-            *after = Some(log_time);
-        }
         // Events are always read: the plant's bindings make the roster.
         let Some(stream) = ch
             .stream
@@ -458,6 +519,12 @@ impl<M: Machine> Reader<M> {
             }
             _ => None,
         };
+        if self.period_ns.is_none()
+            && let Some(tick) = item.tick().filter(|&t| t > 0)
+            && log_time.is_multiple_of(tick)
+        {
+            self.period_ns = Some(log_time / tick).filter(|&p| p > 0);
+        }
         if want.contains(&stream) {
             visit(log_time, item)?;
         }
@@ -507,23 +574,44 @@ impl<M: Machine> Reader<M> {
 
     /// What still waits at the end was never bound: foreign.
     fn finish(&mut self) {
-        // Where the first damage lies in simulated time, once both sides are known.
-        if let (Some(d), Some((before, after))) =
-            (&mut self.out.damaged, self.out.damaged_between_ns)
-        {
-            let s =
-                |t: Option<u64>| t.map_or("-".to_string(), |t| format!("{:.4}", t as f64 * 1e-9));
-            d.push_str(&format!(
-                "; the messages it held lie between {} s and {} s of simulated time (the last read before it, the first after it)",
-                s(before),
-                s(after)
-            ));
+        if let (Some(text), Some(first)) = (&mut self.out.damaged, self.out.damage.first()) {
+            text.push_str(&match first.ticks {
+                Some((a, b)) => format!("; its messages are of ticks {a}–{b}"),
+                None => {
+                    "; its ticks are not known (the file's chunk index does not list it)".into()
+                }
+            });
+            if let [_, rest @ ..] = self.out.damage.as_slice()
+                && !rest.is_empty()
+            {
+                let more: Vec<String> = rest.iter().take(4).map(Damage::describe).collect();
+                text.push_str(&format!(
+                    "; {} damaged records in all, the next: {}{}",
+                    self.out.damage.len(),
+                    more.join("; "),
+                    if rest.len() > 4 { "; …" } else { "" }
+                ));
+            }
         }
         for (channel, _, _) in std::mem::take(&mut self.pending) {
             if let Some(ch) = self.channels.get(&channel) {
                 let (index, stream) = (ch.index, ch.stream.unwrap_or(Stream::Events));
                 self.foreign(index, stream);
             }
+        }
+    }
+}
+
+impl<M: Machine> Item<M> {
+    /// The tick of a sensor frame, a command (the tick it answers) or a truth
+    /// sample; `None` for statistics and events.
+    pub fn tick(&self) -> Option<u64> {
+        use maglev_types::Stamped as _;
+        match self {
+            Item::Sensor(v) => Some(v.tick()),
+            Item::Command(v) => Some(v.tick()),
+            Item::Truth(v) => Some(v.tick()),
+            Item::Stats(_) | Item::Event(_) => None,
         }
     }
 }

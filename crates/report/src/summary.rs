@@ -319,7 +319,12 @@ impl RunReport {
         if let Some(d) = &self.mcap_damaged {
             writeln!(
                 out,
-                "recording: run.mcap is DAMAGED ({d}): damaged chunks skipped, the rest read; the lost samples include what they held"
+                "recording: run.mcap is DAMAGED ({d}): {}",
+                if self.mcap_messages.is_empty() {
+                    "nothing of it could be used; the figures above come from the services' statistics files"
+                } else {
+                    "damaged chunks skipped, the rest read; the lost samples include what they held"
+                }
             )?;
         } else if self.mcap_truncated {
             writeln!(

@@ -158,7 +158,14 @@ impl<M: Machine> Flight<M> {
         }
         maglev_runtime::files::dir(&self.dir)?;
         let file = format!("{tick:012}-{kind}.mcap");
-        let mut r = Recorder::create(&self.dir.join(&file), &self.cfg, &self.run, &M::DESC, None)?;
+        let mut r = Recorder::create(
+            &self.dir.join(&file),
+            &self.cfg,
+            &self.run,
+            &M::DESC,
+            None,
+            self.period_ns,
+        )?;
         let p = self.period_ns;
         for f in self.sensor.iter() {
             r.write_unattributed(0, f.tick() * p, f.publish_time_ns(), f)?;

@@ -310,6 +310,9 @@ const STREAMS: [maglev_types::Stream; 5] = [
     maglev_types::Stream::Events,
 ];
 
+/// The `maglev-run` metadata key of a tick's simulated time, ns.
+pub const PERIOD_KEY: &str = "period_ns";
+
 impl Recorder {
     pub(crate) fn create(
         path: &Path,
@@ -317,6 +320,7 @@ impl Recorder {
         run: &RunSection,
         machine: &'static MachineDesc,
         roster: Option<&maglev_runtime::origin::Roster>,
+        period_ns: u64,
     ) -> Result<Self> {
         let compression = match cfg.compression.as_str() {
             "zstd" => Some(mcap::Compression::Zstd),
@@ -345,6 +349,8 @@ impl Recorder {
             "log_time".to_string(),
             "simulated time, ns since the start of the run".to_string(),
         );
+        // A tick's simulated time: the 10 kHz streams' log time is tick × this.
+        meta.insert(PERIOD_KEY.to_string(), period_ns.to_string());
         w.write_metadata(&mcap::records::Metadata {
             name: "maglev-run".into(),
             metadata: meta,
@@ -558,6 +564,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             &self.file.run,
             &M::DESC,
             Some(&roster),
+            (1e9 / self.file.plant.control_rate_hz).round() as u64,
         )?;
         Ok((streams, subs, rec))
     }

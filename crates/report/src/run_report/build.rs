@@ -10,8 +10,11 @@ pub struct RunFolder {
     pub cfg: ResolvedRun,
     /// The recording, if it exists and yielded messages.
     pub mcap: Option<McapSummary>,
-    /// Why the recording was not used, if it exists.
+    /// Why the recording was not used, if it exists (it is then a damaged
+    /// recording: exit 4).
     pub mcap_problem: Option<String>,
+    /// Where an unused recording is damaged, if the reader got that far.
+    pub mcap_problem_damage: Vec<crate::records::Damage>,
     /// The services' final statistics files.
     pub stats: StatsFiles,
     /// Whole-run histograms `(service, name)`.
@@ -125,8 +128,12 @@ impl RunReport {
             truth_every: f.cfg.logger.truth_every.max(1),
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,
-            mcap_damaged: m.damaged.clone(),
-            mcap_damaged_bytes: m.damaged_bytes,
+            mcap_damaged: m.damaged.clone().or_else(|| f.mcap_problem.clone()),
+            mcap_damage: if f.mcap.is_some() {
+                m.damage.clone()
+            } else {
+                f.mcap_problem_damage.clone()
+            },
             publishers_checked: m.publishers_checked,
             foreign_samples: m.foreign.clone(),
             foreign_publishers: m

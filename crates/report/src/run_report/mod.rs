@@ -393,9 +393,10 @@ pub struct RunReport {
     /// run.mcap is damaged (a chunk's checksum does not match): where, and why.
     /// What came before is used.
     pub mcap_damaged: Option<String>,
-    /// The first damaged record's bytes in run.mcap, `[start, end)`.
+    /// Every damaged record of run.mcap (skipped, the rest read): its bytes
+    /// `[start, end)` and the ticks of the messages read either side of it.
     #[serde(default)]
-    pub mcap_damaged_bytes: Option<(u64, u64)>,
+    pub mcap_damage: Vec<crate::records::Damage>,
     /// Whether the recording's publishers were checked against its roster (false:
     /// a recording made before the logger wrote one; everything was used).
     pub publishers_checked: bool,

@@ -99,6 +99,7 @@ fn folder() -> RunFolder {
         cfg,
         mcap: None,
         mcap_problem: None,
+        mcap_problem_damage: Vec::new(),
         stats: StatsFiles {
             plant: Some(stats("plant", 7, 1000, plant)),
             controller: Some(stats("controller", 8, 990, ControllerFigures::default())),
