@@ -712,8 +712,26 @@ fn bad_bridge_configs_and_live_options_are_refused() {
             "`--live.rate_hz` = 5000",
         ),
         (&["run", "--live-rate-hz", "50"][..], "--live"),
+        (
+            &["run", "--live", "nohost.invalid:8765"][..],
+            "--live nohost.invalid:8765: the live view cannot listen there",
+        ),
     ] {
         let out = run("maglev", args, T).unwrap();
         assert_clear_refusal(&out, want, &format!("{args:?}"));
     }
+    // A busy address: refused before anything starts, naming it.
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap().to_string();
+    let dir = scratch_dir("live-busy").unwrap().join("run");
+    let d = dir.to_str().unwrap();
+    let out = run("maglev", &["run", "--live", &addr, "--out", d], T).unwrap();
+    let want = format!("--live {addr}: the live view cannot listen there");
+    assert_clear_refusal(&out, &want, "a busy live address");
+    assert!(
+        out.stderr.contains("Address already in use"),
+        "{}",
+        out.stderr
+    );
+    assert!(!dir.exists(), "nothing started: no run folder");
 }

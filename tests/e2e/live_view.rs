@@ -16,8 +16,8 @@ use serde_json::Value;
 fn a_foxglove_client_subscribes_and_decodes_the_live_view() {
     let dir = scratch_dir("live").unwrap();
     let ns = unique("e2e-live");
-    let port = 21_000 + std::process::id() % 20_000;
-    let addr = format!("127.0.0.1:{port}");
+    // Port 0: the system chooses; the run says which.
+    let addr = "127.0.0.1:0";
     // Lockstep: many ticks in little time, no SCHED_FIFO (the client shares the cores).
     let mut child = std::process::Command::new(binary("maglev").unwrap())
         .args([
@@ -30,30 +30,35 @@ fn a_foxglove_client_subscribes_and_decodes_the_live_view() {
             "--namespace",
             &ns,
         ])
-        .args(["--live", &addr, "--live-rate-hz", "200", "--out"])
+        .args(["--live", addr, "--live-rate-hz", "200", "--out"])
         .arg(&dir)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let t0 = Instant::now();
-    while !std::fs::read_to_string(dir.join("bridge-live.log"))
-        .unwrap_or_default()
-        .contains("live view (Foxglove WebSocket) on ws://")
-    {
+    let url = loop {
+        let text = std::fs::read_to_string(dir.join("live.url")).unwrap_or_default();
+        if text.ends_with('\n') {
+            break text.trim().to_string();
+        }
         assert!(
             t0.elapsed() < Duration::from_secs(60),
             "the live view never started"
         );
         std::thread::sleep(Duration::from_millis(20));
-    }
+    };
+    assert!(
+        url.starts_with("ws://127.0.0.1:") && !url.ends_with(":0"),
+        "{url}"
+    );
     let script = repo_root().join("tests/python/foxglove_client.py");
     let py = python().unwrap();
     let out = run_program(
         &py,
         &[
             script.to_str().unwrap(),
-            &format!("ws://{addr}"),
+            &url,
             "30",
             "/maglev/truth",
             "/maglev/command",
@@ -75,6 +80,14 @@ fn a_foxglove_client_subscribes_and_decodes_the_live_view() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    // Off a terminal the run printed the address it serves on stderr.
+    let mut stderr = String::new();
+    use std::io::Read as _;
+    let _ = child.stderr.take().unwrap().read_to_string(&mut stderr);
+    assert!(
+        stderr.contains(&format!("maglev run: live view on {url}")),
+        "{stderr}"
+    );
     assert!(out.status.success(), "{}{}", out.stdout, out.stderr);
     let v: Value = serde_json::from_str(out.stdout.trim()).unwrap();
     assert!(v["server"].as_str().unwrap().contains(&ns), "{v:#}");

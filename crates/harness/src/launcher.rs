@@ -299,6 +299,7 @@ fn prepare_folder(req: &RunRequest, resolved: &ResolvedRun) -> Result<(PathBuf, 
             let msgs: Vec<String> = v.iter().map(|x| x.to_string()).collect();
             bail!("the live view: {}", msgs.join("; "));
         }
+        can_listen(l)?;
     }
     let dir = match &req.out {
         Some(d) => d.clone(),
@@ -308,6 +309,23 @@ fn prepare_folder(req: &RunRequest, resolved: &ResolvedRun) -> Result<(PathBuf, 
     let config_path = dir.join("config.toml");
     maglev_runtime::files::write(&config_path, toml::to_string_pretty(resolved)?)?;
     Ok((dir, config_path))
+}
+
+/// Whether the live view's address can be listened on now (resolvable, free, this
+/// host's), so that a run asked for a live view does not start without one; the
+/// bridge binds it a moment later (if another program takes it between, the
+/// bridge's failure is printed and the run goes on).
+fn can_listen(l: &maglev_bridge::live::LiveConfig) -> Result<()> {
+    let Some((host, port)) = l.host_port() else {
+        bail!("--live {:?}: not host:port", l.listen);
+    };
+    let host = host
+        .trim_start_matches('[')
+        .trim_end_matches(']')
+        .to_string();
+    std::net::TcpListener::bind((host.as_str(), port))
+        .map(drop)
+        .with_context(|| format!("--live {}: the live view cannot listen there", l.listen))
 }
 
 /// A namespace belongs to one run: refuses a live one before anything starts.
@@ -404,6 +422,17 @@ impl ControllerSlot<'_> {
             );
         }
         Some(p)
+    }
+}
+
+/// A line above the progress bar, or on stderr when there is no bar to draw (not
+/// a terminal), so that a run or soak logged to a file keeps every line.
+pub fn say(bar: &indicatif::ProgressBar, line: impl Into<String>) {
+    let line = line.into();
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
     }
 }
 
@@ -530,6 +559,8 @@ struct Supervision {
     restarts: Vec<RestartRecord>,
     restart_at: Option<Instant>,
     started: Instant,
+    /// The live view's address, once its bridge listens (printed once).
+    live_url: Option<String>,
 }
 
 impl Supervision {
@@ -545,6 +576,7 @@ impl Supervision {
             restarts: Vec::new(),
             restart_at: None,
             started: Instant::now(),
+            live_url: None,
         }
     }
 
@@ -564,7 +596,7 @@ impl Supervision {
         loop {
             if term.requested() && !self.interrupted {
                 self.interrupted = true;
-                bar.println("maglev run: interrupted, stopping the services");
+                say(&bar, "maglev run: interrupted, stopping the services");
                 break;
             }
             if children.plant.poll()? {
@@ -578,6 +610,9 @@ impl Supervision {
                 break;
             }
             self.early_exits(dir, children, &bar)?;
+            if req.live.is_some() {
+                self.announce_live(dir, &bar);
+            }
             let live = Live {
                 dir,
                 config: resolved,
@@ -629,7 +664,7 @@ impl Supervision {
                 dir.join("controller.log").display(),
                 maglev_report::files::log_tail(&dir.join("controller.log"), 12)
             );
-            bar.println(format!("maglev run: {msg}"));
+            say(bar, format!("maglev run: {msg}"));
             self.early_failure = Some(msg);
             return Ok(true);
         }
@@ -642,13 +677,16 @@ impl Supervision {
             && !dir.join("plant.json").is_file()
         {
             let backoff = Duration::from_millis(policy.controller_restart_backoff_ms);
-            bar.println(format!(
-                "maglev run: the controller failed ({}); restarting it ({} of at most {}) in {} ms",
-                exit_record(&children.controller).describe(),
-                self.restarts.len() + 1,
-                policy.controller_restart_max,
-                backoff.as_millis()
-            ));
+            say(
+                bar,
+                format!(
+                    "maglev run: the controller failed ({}); restarting it ({} of at most {}) in {} ms",
+                    exit_record(&children.controller).describe(),
+                    self.restarts.len() + 1,
+                    policy.controller_restart_max,
+                    backoff.as_millis()
+                ),
+            );
             self.restart_at = Some(Instant::now() + backoff);
         }
         if self.restart_at.is_some_and(|t| Instant::now() >= t) {
@@ -676,7 +714,10 @@ impl Supervision {
         }
         let grace = Duration::from_millis(req.grace_ms.max(100));
         if self.plant_done_at.is_some_and(|t| t.elapsed() > grace) {
-            bar.println("maglev run: the plant finished but did not exit; stopping it");
+            say(
+                bar,
+                "maglev run: the plant finished but did not exit; stopping it",
+            );
             return true;
         }
         false
@@ -695,20 +736,45 @@ impl Supervision {
             && !self.logger_gone
         {
             self.logger_gone = true;
-            bar.println("maglev run: the logger exited early");
+            say(bar, "maglev run: the logger exited early");
         }
         for b in &mut children.bridges {
             if !self.bridges_gone.contains(&b.name) && b.poll()? {
                 self.bridges_gone.push(b.name);
-                bar.println(format!(
-                    "maglev run: the {} exited early ({}); last lines of its log:\n{}",
-                    b.name,
-                    exit_record(b).describe(),
-                    maglev_report::files::log_tail(&dir.join(format!("{}.log", b.name)), 6)
-                ));
+                let log = dir.join(format!("{}.log", b.name));
+                say(
+                    bar,
+                    format!(
+                        "maglev run: the {} exited early ({}); last lines of its log:\n{}",
+                        b.name,
+                        exit_record(b).describe(),
+                        maglev_report::files::log_tail(&log, 6)
+                    ),
+                );
             }
         }
         Ok(())
+    }
+
+    /// Prints the live view's address once its bridge has written it.
+    fn announce_live(&mut self, dir: &Path, bar: &indicatif::ProgressBar) {
+        if self.live_url.is_some() {
+            return;
+        }
+        let path = dir.join(crate::via_zenoh::LIVE_URL_FILE);
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return;
+        };
+        let url = text.trim();
+        if !url.is_empty() {
+            say(
+                bar,
+                format!(
+                    "maglev run: live view on {url} (in Foxglove: Open connection, Foxglove WebSocket)"
+                ),
+            );
+            self.live_url = Some(url.to_string());
+        }
     }
 
     /// Stops the run's processes and cleans up after them; the launcher's record

@@ -98,7 +98,7 @@ impl ViaZenoh {
             // The live view, if asked for, is served by the plant side's bridge.
             let live = live
                 .filter(|_| side == Side::Plant)
-                .cloned()
+                .map(served)
                 .unwrap_or_default();
             let cfg = BridgeConfig {
                 side,
@@ -179,6 +179,18 @@ fn bridge_command(cfg: &Path, stats: &Path) -> Result<Command> {
     Ok(cmd)
 }
 
+/// The name of the file in the run folder where the live view's bridge writes the
+/// address it serves, once it listens (the launcher prints it).
+pub const LIVE_URL_FILE: &str = "live.url";
+
+/// The live view of a run: `live`, writing its address to [`LIVE_URL_FILE`].
+fn served(live: &maglev_bridge::live::LiveConfig) -> maglev_bridge::live::LiveConfig {
+    maglev_bridge::live::LiveConfig {
+        url_file: Some(PathBuf::from(LIVE_URL_FILE)),
+        ..live.clone()
+    }
+}
+
 /// `maglev run --live` without `--via-zenoh`: a bridge with no Zenoh route that
 /// serves the live view of the run's streams (`DIR/bridge-live.toml`, its counts
 /// in `DIR/bridge-live.json`).
@@ -193,7 +205,7 @@ pub fn live_bridge(
         // A view, not a link: normal priority, unpinned, polling every ms (it
         // forwards at most a few hundred messages a second, the newest of each).
         BridgeConfig {
-            live: live.clone(),
+            live: served(live),
             poll_us: 1000,
             ..BridgeConfig::default()
         },

@@ -501,8 +501,11 @@ pub(crate) fn load(opts: &BridgeOptions) -> Result<BridgeFile> {
     if let Some(ns) = &opts.namespace {
         file.run.namespace = ns.clone();
     }
+    let base = opts.config.parent().unwrap_or(std::path::Path::new("."));
+    if let Some(f) = &mut file.bridge.live.url_file {
+        *f = base.join(&*f);
+    }
     if let Some(t) = &file.bridge.tls {
-        let base = opts.config.parent().unwrap_or(std::path::Path::new("."));
         let t = t.resolved(base);
         t.check_files()?;
         file.bridge.tls = Some(t);

@@ -37,6 +37,10 @@ pub struct LiveConfig {
     /// Messages per second per channel (truth, command, latency). Range: 1 to
     /// 1000. Default 100.
     pub rate_hz: f64,
+    /// A file to write the served address to (`ws://host:port\n`, with the port
+    /// the system chose when `listen` ends in `:0`) once the server listens;
+    /// relative to the config file's folder. Default none.
+    pub url_file: Option<std::path::PathBuf>,
 }
 
 impl Default for LiveConfig {
@@ -45,6 +49,7 @@ impl Default for LiveConfig {
             enabled: false,
             listen: "127.0.0.1:8765".into(),
             rate_hz: 100.0,
+            url_file: None,
         }
     }
 }
@@ -192,11 +197,14 @@ impl<M: Machine> LiveView<M> {
             .bind(host.clone(), port)
             .start_blocking()
             .map_err(|e| anyhow::anyhow!("starting the live view on {host}:{port}: {e}"))?;
+        let url = format!("ws://{host}:{}", server.port());
         tracing::info!(
-            "bridge: live view (Foxglove WebSocket) on ws://{host}:{}, {} Hz per channel",
-            server.port(),
+            "bridge: live view (Foxglove WebSocket) on {url}, {} Hz per channel",
             cfg.rate_hz
         );
+        if let Some(f) = &cfg.url_file {
+            maglev_runtime::files::write(f, format!("{url}\n"))?;
+        }
         Ok(LiveView {
             server: Some(server),
             truth,

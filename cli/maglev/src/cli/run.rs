@@ -68,8 +68,11 @@ pub struct RunArgs {
     /// Serve a live view of the run for Foxglove (WebSocket, JSON channels with
     /// schemas: /maglev/truth, /maglev/command, /maglev/latency, /maglev/stats) on
     /// ADDR (default 127.0.0.1:8765), decimated to --live-rate-hz; in Foxglove:
-    /// "Open connection", ws://ADDR. Served by a `maglev bridge` process
-    /// (bridge-live.toml in the run folder; with --via-zenoh, by the plant side's).
+    /// "Open connection", ws://ADDR. Port 0: the system chooses; the address
+    /// served is printed and written to live.url in the run folder. An address
+    /// that cannot be listened on is refused before the run starts. Served by a
+    /// `maglev bridge` process (bridge-live.toml in the run folder; with
+    /// --via-zenoh, by the plant side's).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
     pub live: Option<String>,
     /// Messages per second per live-view channel, 1 to 1000.
@@ -105,6 +108,7 @@ pub fn run(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
             enabled: true,
             listen: l.clone(),
             rate_hz: a.live_rate_hz,
+            url_file: None,
         }),
     };
     let (dir, report) = maglev_harness::launcher::run(&req)?;

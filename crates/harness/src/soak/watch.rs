@@ -347,15 +347,7 @@ impl Watch {
     }
 }
 
-/// A line above the progress bar, or on stderr when there is no bar to draw (not a
-/// terminal), so that a soak logged to a file keeps its rows.
-pub(crate) fn say(bar: &indicatif::ProgressBar, line: String) {
-    if bar.is_hidden() {
-        eprintln!("{line}");
-    } else {
-        bar.println(line);
-    }
-}
+pub(crate) use crate::launcher::say;
 
 /// 1234567 → "1.23M".
 pub(crate) fn si(v: u64) -> String {
