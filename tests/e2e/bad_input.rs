@@ -335,6 +335,10 @@ fn bad_command_lines_are_refused() {
         ),
         (&["soak", "--max-disk", "2PB"][..], "between 1 MB and 1 PB"),
         (
+            &["soak", "--duration", "1ns"][..],
+            "a soak lasts at least 1 s",
+        ),
+        (
             &["run", "--seed", "9223372036854775808"][..],
             "--seed: `run.seed` = 9223372036854775808",
         ),

@@ -55,7 +55,7 @@ use watch::*;
 #[derive(Debug, Clone, clap::Args)]
 pub struct SoakArgs {
     /// Wall-clock length of the soak: seconds, or a number with a unit (20s, 30min,
-    /// 1h).
+    /// 1h); at least 1 s.
     #[arg(long, value_name = "DURATION", default_value = "1h", value_parser = maglev_runtime::config::parse_duration_s)]
     pub duration: f64,
     /// realtime (10 kHz on absolute deadlines) or lockstep (bit-exact, as fast as
@@ -163,6 +163,10 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
     Ok(bytes as u64)
 }
 
+/// The shortest soak, s: shorter, the services may not have started before the
+/// soak ends, and nothing would be checked.
+pub const MIN_DURATION_S: f64 = 1.0;
+
 /// Runs a soak and writes its report.
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     for (name, v) in [
@@ -171,6 +175,12 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         ("--chaos-every", a.chaos_every),
     ] {
         maglev_runtime::config::check_duration_s(name, v).map_err(anyhow::Error::msg)?;
+    }
+    if a.duration < MIN_DURATION_S {
+        anyhow::bail!(
+            "--duration {} s: a soak lasts at least {MIN_DURATION_S} s (it needs ticks to replay and time), `maglev run --duration` for a shorter run",
+            a.duration
+        );
     }
     // Named by the option given, not by the config key it sets.
     if a.flight_recorder > 60.0 {
