@@ -461,7 +461,9 @@ fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
         second
             .stderr
             .contains(&format!("namespace `{ns}` is in use"))
-            && second.stderr.contains("maglev-plant (pid "),
+            && second
+                .stderr
+                .contains(&format!("launcher pid {}", first.id())),
         "{}",
         second.stderr
     );
@@ -470,6 +472,50 @@ fn a_second_run_on_a_live_namespace_is_refused_naming_the_owner() {
         "the second run started a service"
     );
     no_services_left(&ns);
+}
+
+/// Two launchers started at the same moment on one namespace: exactly one runs
+/// (to its end, undisturbed), the other is refused naming the namespace, and
+/// starts nothing. Repeated, since a race shows only now and then.
+#[test]
+fn of_two_runs_started_together_on_one_namespace_exactly_one_runs() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    for round in 0..3 {
+        let ns = unique("e2e-race");
+        let dirs = [
+            scratch_dir("race-a").unwrap(),
+            scratch_dir("race-b").unwrap(),
+        ];
+        let runs: Vec<_> = dirs
+            .iter()
+            .map(|d| {
+                let (ns, d) = (ns.clone(), d.to_str().unwrap().to_string());
+                std::thread::spawn(move || {
+                    let args = ["run", "--mode", "lockstep", "--duration", "0.3"];
+                    let mut all = args.to_vec();
+                    all.extend(["--namespace", &ns, "--out", &d]);
+                    run("maglev", &all, T).unwrap()
+                })
+            })
+            .collect();
+        let outs: Vec<_> = runs.into_iter().map(|h| h.join().unwrap()).collect();
+        let codes: Vec<_> = outs.iter().map(|o| o.status.code()).collect();
+        let ran = codes.iter().filter(|c| **c == Some(0)).count();
+        let refused: Vec<_> = outs.iter().filter(|o| o.status.code() == Some(2)).collect();
+        assert_eq!(
+            (ran, refused.len()),
+            (1, 1),
+            "round {round}: {codes:?}: {outs:?}"
+        );
+        assert!(
+            refused[0]
+                .stderr
+                .contains(&format!("namespace `{ns}` is in use")),
+            "{}",
+            refused[0].stderr
+        );
+        no_services_left(&ns);
+    }
 }
 
 #[test]

@@ -231,6 +231,7 @@ pub fn run_resolved(
     resolved: &ResolvedRun,
     supervisor: &mut dyn Supervisor,
 ) -> Result<(PathBuf, maglev_report::run_report::RunReport)> {
+    let _claim = claim_namespace(&resolved.run.namespace)?;
     let (dir, config_path) = prepare_folder(req, resolved)?;
     let term = Termination::install().context("installing signal handlers")?;
     maglev_runtime::ipc::quiet_iceoryx();
@@ -326,6 +327,50 @@ fn can_listen(l: &maglev_bridge::live::LiveConfig) -> Result<()> {
     std::net::TcpListener::bind((host.as_str(), port))
         .map(drop)
         .with_context(|| format!("--live {}: the live view cannot listen there", l.listen))
+}
+
+/// The run's claim on its namespace: an exclusive lock on
+/// `$TMPDIR/maglev-<uid>/<domain>.<namespace>.lock`, held as long as the returned
+/// file is (the whole run), and released by the kernel however the launcher
+/// ends. Of two launchers started together on one namespace, exactly one gets
+/// it; the other is refused at once, naming the holder's pid, before anything is
+/// created. (Services started without a launcher, as systemd does, are refused by
+/// [`refuse_a_live_namespace`] and by the plant itself.)
+fn claim_namespace(ns: &str) -> Result<std::fs::File> {
+    use std::io::{Read as _, Seek as _, Write as _};
+    use std::os::unix::fs::MetadataExt as _;
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    let dir = std::env::temp_dir().join(format!("maglev-{uid}"));
+    maglev_runtime::files::private_dir(&dir)?;
+    let domain = maglev_runtime::ipc::domain()?.unwrap_or_default();
+    let path = dir.join(format!("{domain}.{ns}.lock"));
+    let mut f = maglev_runtime::files::lock_file(&path)?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut holder = String::new();
+            let _ = f.read_to_string(&mut holder);
+            let holder = holder.trim();
+            bail!(
+                "namespace `{ns}` is in use by another maglev run ({}), refusing to start a second run on it; choose another --namespace or stop that run",
+                if holder.is_empty() {
+                    "a launcher starting now".to_string()
+                } else {
+                    format!("launcher pid {holder}")
+                }
+            );
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(e).with_context(|| format!("locking {}", path.display()));
+        }
+    }
+    let mine = (|| -> std::io::Result<()> {
+        f.set_len(0)?;
+        f.rewind()?;
+        writeln!(f, "{}", std::process::id())
+    })();
+    mine.with_context(|| format!("writing {}", path.display()))?;
+    Ok(f)
 }
 
 /// A namespace belongs to one run: refuses a live one before anything starts.

@@ -134,6 +134,57 @@ pub fn dir(path: &Path) -> Result<(), FileError> {
     }
 }
 
+/// Makes sure `path` is a directory of this user's alone (for lock files under a
+/// shared `/tmp`): created mode 0700 if absent; refused if it is a symbolic link,
+/// owned by another user, or open to others.
+pub fn private_dir(path: &Path) -> Result<(), FileError> {
+    use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _};
+    if !check_dir(path)? {
+        match std::fs::DirBuilder::new().mode(0o700).create(path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => return Err(FileError::io(path, e)),
+        }
+        check_dir(path)?;
+    }
+    let m = std::fs::symlink_metadata(path).map_err(|e| FileError::io(path, e))?;
+    let me = std::fs::metadata("/proc/self")
+        .map_err(|e| FileError::io(path, e))?
+        .uid();
+    if m.uid() != me || m.mode() & 0o077 != 0 {
+        return Err(FileError::io(
+            path,
+            std::io::Error::other(format!(
+                "owned by uid {} with mode {:o}: a folder of this user's alone (uid {me}, mode 700) was expected",
+                m.uid(),
+                m.mode() & 0o777
+            )),
+        ));
+    }
+    Ok(())
+}
+
+/// Opens `path` to lock it ([`File::try_lock`]): read and write, created mode 0600
+/// if absent, never truncated; a symbolic link is refused.
+pub fn lock_file(path: &Path) -> Result<File, FileError> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(path)
+        .map_err(|e| {
+            if e.raw_os_error() == Some(libc::ELOOP) {
+                FileError::Symlink(path.to_path_buf())
+            } else {
+                FileError::io(path, e)
+            }
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
