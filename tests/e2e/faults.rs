@@ -205,6 +205,30 @@ fn a_killed_plant_stops_controller_and_logger_and_the_report_names_its_death() {
     nothing_left(&dir, &ns);
 }
 
+/// A controller SIGKILLed with no restart policy: the rotor drops, and the why
+/// line names the loss and how the controller ended, not a stall.
+#[test]
+fn a_killed_controller_is_named_as_the_cause_of_the_safe_state() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start("kill-ctl", &["--duration", "3"]);
+    std::thread::sleep(Duration::from_millis(500));
+    Live::signal(live.pid("controller"), "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    // 2: a service failed (the controller, killed).
+    assert_eq!(code, 2, "{stdout}");
+    let why = stdout
+        .lines()
+        .find(|l| l.starts_with("why: for "))
+        .unwrap_or_default();
+    assert!(
+        why.contains("was lost at tick")
+            && why.contains("killed by signal 9 (SIGKILL)")
+            && !why.contains("stall"),
+        "{stdout}"
+    );
+    nothing_left(&dir, &ns);
+}
+
 /// A same-user process outside the run forges a final plant `LoopStats` (and four
 /// events), then the plant is SIGKILLed: the verdict stays NO VERDICT, naming the
 /// death, and the forgeries are counted as foreign, not believed.

@@ -376,6 +376,33 @@ fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
     assert_eq!(m["truth_safe_state_flags"], 100, "{m}");
     assert!(r.code == 0 || r.code == 1, "{}", r.stdout);
     assert_eq!(r.code == 0, rep["stable"] == Value::Bool(true));
+    // NaN from tick 2000 on: the rotor drops, and the why line names the NaN
+    // commands, not a stall.
+    let r = maglev_run(
+        &unique("untrusted-nan"),
+        &[
+            "--config",
+            &cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--controller-cmd",
+            &rogue("nan:2000:8000"),
+        ],
+    );
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    let why = r
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("why: for "))
+        .unwrap_or_default();
+    assert!(
+        why.contains("the controller sent 8000 commands with non-finite values")
+            && !why.contains("stall"),
+        "{}",
+        r.stdout
+    );
 }
 
 /// The trajectory digest of the rogue controller `spec` on the plant of the run in

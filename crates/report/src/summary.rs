@@ -383,7 +383,7 @@ impl RunReport {
                 self.safe_state_after_ticks,
                 opt(ctl.deadline_misses),
                 opt(ctl.overruns),
-                safe_state_cause(&ctl)
+                self.safe_state_cause(&ctl)
             )?;
         }
         Ok(())
@@ -529,21 +529,40 @@ fn route_text(x: &maglev_runtime::stats::RouteReport) -> String {
     )
 }
 
-/// Why a plant held its safe state, from the controller's counts: answers that
-/// leave the controller a period or more after their frame as a rule (a
-/// controller too far away, such as across a bridge) are another cause than a
-/// stall.
-fn safe_state_cause(ctl: &ServiceReport) -> String {
-    let late = ctl.deadline_misses.unwrap_or(0);
-    let answered = ctl.ticks.unwrap_or(0);
-    let skipped = ctl.overruns.unwrap_or(0);
-    if answered > 0 && (late + skipped) * 2 > answered + skipped {
-        format!(
-            "of {} frames the controller saw, it skipped {skipped} that came in a bunch and answered {late} a period or more after publication: its frames reach it too late for the plant's deadline",
-            answered + skipped
-        )
-    } else {
-        "a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md".to_string()
+impl RunReport {
+    /// Why the plant held its safe state, from what it and the launcher saw, in
+    /// order: the controller was lost (how it ended), it sent non-finite
+    /// commands (rejected and held like missed ones), its answers reached the
+    /// plant too late as a rule (a controller too far away, such as across a
+    /// bridge); else a stall.
+    fn safe_state_cause(&self, ctl: &ServiceReport) -> String {
+        if let Some(t) = self.controller.lost_at_tick {
+            let how = self
+                .exit
+                .get("controller")
+                .map(|e| format!(", {}", e.describe()))
+                .unwrap_or_default();
+            return format!(
+                "the controller ({}{how}) was lost at tick {t}: no command came after it",
+                self.controller.pid_text()
+            );
+        }
+        if let Some(n) = self.commands.invalid.filter(|n| *n > 0) {
+            return format!(
+                "the controller sent {n} commands with non-finite values, rejected and held like missed ones"
+            );
+        }
+        let late = ctl.deadline_misses.unwrap_or(0);
+        let answered = ctl.ticks.unwrap_or(0);
+        let skipped = ctl.overruns.unwrap_or(0);
+        if answered > 0 && (late + skipped) * 2 > answered + skipped {
+            format!(
+                "of {} frames the controller saw, it skipped {skipped} that came in a bunch and answered {late} a period or more after publication: its frames reach it too late for the plant's deadline",
+                answered + skipped
+            )
+        } else {
+            "no other cause was seen (the controller alive, its commands finite and mostly in time): a stall of ~10 ms or more on the controller's side drops the rotor; see the events in report.md".to_string()
+        }
     }
 }
 
