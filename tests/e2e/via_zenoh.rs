@@ -381,6 +381,27 @@ fn a_relative_run_folder_works_over_the_bridge() {
     assert!(abs.join("certs/ca.pem").is_file());
 }
 
+/// With no logger there is no recording of the bridge's `controller_bridged`:
+/// the plant-side bridge's statistics file says the bound process is the bridge,
+/// so the run passes (it failed, claiming the controller bypassed the bridge).
+#[test]
+fn a_run_over_the_bridge_without_a_logger_is_bridged() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = maglev_e2e::scratch_dir("vz-no-logger").unwrap();
+    let out = short_lockstep(&dir.to_string_lossy(), &["--no-logger"]);
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    assert!(
+        !out.stdout.contains("directly, not through the bridge"),
+        "{}",
+        out.stdout
+    );
+    assert!(
+        out.stdout.contains("on its host, through the bridge (pid "),
+        "{}",
+        out.stdout
+    );
+}
+
 /// A same-user process on the controller's side (its iceoryx2 domain) forges the
 /// plant's `non_finite_state` and `controller_lost`, the launcher's
 /// `controller_restarted`, the logger's `recording_reduced` and a final plant

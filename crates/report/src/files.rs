@@ -77,15 +77,16 @@ fn load(dir: &Path) -> Result<RunFolder> {
         stats: crate::run_report::StatsFiles::read(dir),
         hists,
         launcher,
-        bridge,
+        bridge_pid: bridge.as_ref().map(|b| b.pid),
+        bridge: bridge.map(|b| b.extra),
     })
 }
 
 /// A plant-side bridge's counts, if it ran; a file that is there but not a
 /// bridge's statistics is said, then treated as absent.
-fn read_bridge(path: &Path) -> Option<BridgeStats> {
+fn read_bridge(path: &Path) -> Option<ServiceStats<BridgeStats>> {
     match ServiceStats::<BridgeStats>::read(path) {
-        Ok(s) => Some(s.extra),
+        Ok(s) => Some(s),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => {
             tracing::warn!(

@@ -504,8 +504,9 @@ impl ControllerReport {
     pub fn pid_text(&self) -> String {
         match &self.bridged {
             Some(b) => format!(
-                "pid {} on its host, through the bridge (pid {} here)",
-                opt(b.host_pid),
+                "{} on its host, through the bridge (pid {} here)",
+                b.host_pid
+                    .map_or("the controller".to_string(), |p| format!("pid {p}")),
                 b.bridge_pid
             ),
             None => format!("pid {}", opt(self.pid)),

@@ -23,6 +23,8 @@ pub struct RunFolder {
     pub launcher: LauncherRecord,
     /// A plant-side bridge's counts (`bridge-plant.json`), if it ran.
     pub bridge: Option<BridgeStats>,
+    /// Its pid, from the same file.
+    pub bridge_pid: Option<u32>,
 }
 
 impl RunFolder {
@@ -350,9 +352,15 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
             })
             .collect(),
     };
-    // The bound process is a bridge if a bridge said so with this pid.
-    if let Some(b) = m.last_bridged.as_ref()
-        && let bridge_pid = b.value as u64
+    // The bound process is a bridge if a bridge said so with this pid (its
+    // `controller_bridged` event, with the remote pid), or, with no recording,
+    // if it is the plant-side bridge of the run folder.
+    let said = m
+        .last_bridged
+        .as_ref()
+        .map(|b| (b.value as u64, Some(b.a[0])));
+    let filed = f.bridge_pid.map(|p| (u64::from(p), None));
+    if let Some((bridge_pid, host_pid)) = said.or(filed)
         && r.controller.pid.is_none_or(|p| p == bridge_pid)
     {
         let files = match &f.launcher.via_zenoh {
@@ -364,7 +372,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
         };
         r.controller.bridged = Some(BridgedController {
             bridge_pid,
-            host_pid: Some(b.a[0]),
+            host_pid,
             files,
             routes: f
                 .bridge

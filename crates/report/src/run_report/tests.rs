@@ -100,6 +100,7 @@ fn folder() -> RunFolder {
         mcap: None,
         mcap_problem: None,
         mcap_problem_damage: Vec::new(),
+        bridge_pid: None,
         stats: StatsFiles {
             plant: Some(stats("plant", 7, 1000, plant)),
             controller: Some(stats("controller", 8, 990, ControllerFigures::default())),
