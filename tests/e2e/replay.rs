@@ -208,6 +208,33 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     for (d, c) in damage.iter().zip(chunks) {
         assert_where(d, c);
     }
+    // A recording of the other machine in this folder: refused naming both
+    // types, in replay and report, never decoded as this machine's.
+    let cfg = repo_root().join("deploy/mb-motor.toml");
+    let mb = record("replay-mb", &["--config", cfg.to_str().unwrap()], &[]);
+    std::fs::write(mb.join("run.mcap"), &good).unwrap();
+    for args in [
+        &["replay"][..],
+        &["report"][..],
+        &["replay", "--process"][..],
+    ] {
+        let mut full = args.to_vec();
+        full.push(mb.to_str().unwrap());
+        let out = run("maglev", &full, T).unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}{}",
+            out.stdout,
+            out.stderr
+        );
+        assert!(
+            out.stderr.contains("maglev::SensorFrameV1")
+                && out.stderr.contains("maglev::MbSensorFrameV1"),
+            "{args:?}: {}",
+            out.stderr
+        );
+    }
     // A missing recording.
     std::fs::remove_file(&mcap).unwrap();
     let out = run("maglev", &["replay", dir.to_str().unwrap()], T).unwrap();
