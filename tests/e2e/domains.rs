@@ -85,6 +85,10 @@ fn two_domains_keep_the_same_namespace_apart() {
     assert_eq!(v["ticks"], 5000, "{plant_b}");
     assert_eq!(code_c, 2, "{out_c}");
     assert!(out_c.contains("in use"), "{out_c}");
+    // The test's domains were its own: leave nothing of them in /dev/shm.
+    for d in [&a_dom, &b_dom] {
+        maglev_runtime::ipc::remove_domain_leftovers(d);
+    }
 }
 
 /// A domain name that is not one is refused by the launcher, naming the variable.
@@ -210,5 +214,8 @@ fn a_runs_stats_and_events_cross_two_domains_over_zenoh() {
             fwd(&cb, i) >= 1 && fwd(&cb, i) <= fwd(&ca, i),
             "{ca:#}\n{cb:#}"
         );
+    }
+    for d in [format!("e2e_za{pid}"), format!("e2e_zb{pid}")] {
+        maglev_runtime::ipc::remove_domain_leftovers(&d);
     }
 }

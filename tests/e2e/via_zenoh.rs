@@ -379,6 +379,19 @@ fn a_relative_run_folder_works_over_the_bridge() {
     let out = short_lockstep(&rel, &[]);
     assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
     assert!(abs.join("certs/ca.pem").is_file());
+    // The remote side's iceoryx2 domain was the run's alone: nothing of it is
+    // left in /dev/shm (iceoryx2 leaves its global management segment, 0666).
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(abs.join("report.json")).unwrap()).unwrap();
+    let domain = r["via_zenoh"]["domain"].as_str().unwrap();
+    let prefix = format!("iox2_{domain}_");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }
 
 /// With no logger there is no recording of the bridge's `controller_bridged`:

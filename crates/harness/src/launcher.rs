@@ -270,6 +270,10 @@ pub fn run_resolved(
     let mut s = Supervision::new(&ns);
     s.supervise(&dir, &slot, &term, &mut children, supervisor)?;
     let launcher = s.finish(req, &mut children, cleaned_before)?;
+    if let Some(v) = &via {
+        // The remote side's domain was this run's alone, and its processes ended.
+        maglev_runtime::ipc::remove_domain_leftovers(&v.record.domain);
+    }
     let launcher = LauncherRecord {
         controller_placement,
         via_zenoh: via.map(|v| v.record),

@@ -293,6 +293,28 @@ pub fn config() -> &'static iceoryx2::prelude::Config {
     })
 }
 
+/// Removes what iceoryx2 keeps of the domain `domain` between its processes:
+/// its global management segment (a node counter,
+/// `/dev/shm/iox2_<domain>_*.global_mgmt`, which iceoryx2 creates mode 0666 and
+/// never removes). Only for a domain made for one run (`--via-zenoh`'s
+/// `z<launcher pid>`), once every process of it has ended; returns how many files
+/// were removed.
+pub fn remove_domain_leftovers(domain: &str) -> usize {
+    let prefix = format!("iox2_{domain}_");
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(&prefix) && name.ends_with(".global_mgmt")
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 /// The environment variable naming this process's iceoryx2 domain.
 pub const DOMAIN_ENV: &str = "MAGLEV_IOX_DOMAIN";
 
