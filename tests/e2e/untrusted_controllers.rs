@@ -327,6 +327,66 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
     }
 }
 
+/// A same-user process takes every subscriber slot of the plant's sensor stream:
+/// the logger started after it cannot subscribe, and its error names the holder
+/// and how many slots it holds.
+#[test]
+fn the_holder_of_every_sensor_subscriber_slot_is_named() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("hog").unwrap();
+    let cfg = config(&dir, "");
+    let ns = unique("untrusted-hog");
+    let d = |f: &str| dir.join(f).to_string_lossy().to_string();
+    let mut plant = Command::new(bin_dir().join("maglev"))
+        .args([
+            "plant",
+            "--config",
+            &cfg,
+            "--namespace",
+            &ns,
+            "--stats",
+            &d("plant.json"),
+        ])
+        .args(["--hist-dir", &d(""), "--wait-for-subscribers", "2"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut probe = foreign(&["hog", &ns]);
+    let line = {
+        let mut l = String::new();
+        let mut r = BufReader::new(probe.stdout.take().unwrap());
+        let _ = r.read_line(&mut l);
+        l
+    };
+    let held: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
+    let (n, pid) = (
+        held["held"].as_u64().unwrap_or(0),
+        held["pid"].as_u64().unwrap_or(0),
+    );
+    assert!(n >= 1, "the probe took no slot: {line}");
+    let args = [
+        "logger",
+        "--config",
+        &cfg,
+        "--namespace",
+        &ns,
+        "--out",
+        &d(""),
+    ];
+    let out = run("maglev", &args, T).unwrap();
+    stop(probe);
+    let _ = plant.kill();
+    let _ = plant.wait();
+    assert_ne!(out.status.code(), Some(0), "{}", out.stderr);
+    assert!(
+        out.stderr.contains("every subscriber slot is taken")
+            && out.stderr.contains(&format!("pid {pid} holds {n}")),
+        "{}",
+        out.stderr
+    );
+}
+
 #[test]
 fn non_finite_commands_are_rejected_and_held_like_missed_ones() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

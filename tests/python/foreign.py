@@ -27,6 +27,9 @@ usage:
                                        controller_restarted;
                                        logger: recording_reduced), print how many,
                                        stay until the frames pass tick 2000
+  python3 foreign.py hog NS            take every free subscriber slot of
+                                       maglev/NS/sensor, print how many (JSON),
+                                       hold them until killed
   python3 foreign.py forge NS SECS     the same, then for SECS s a plant LoopStats
                                        (not final) every 5 ms with 10^9 deadline
                                        misses; print how many, exit
@@ -315,6 +318,22 @@ def forge(ns, flood_s=0.0):
     return 0
 
 
+def hog(ns):
+    """Takes every free subscriber slot of the sensor stream, says how many, and
+    holds them until killed."""
+    n = node()
+    sensor = open_retry(n, f"maglev/{ns}/sensor", c.SensorFrame, 30.0)
+    held = []
+    while True:
+        try:
+            held.append(sensor.subscriber_builder().create())
+        except Exception:
+            break
+    print(json.dumps({"held": len(held), "pid": os.getpid()}), flush=True)
+    while True:
+        time.sleep(1)
+
+
 def main():
     what, ns = sys.argv[1], sys.argv[2]
     if what == "precreate":
@@ -325,6 +344,8 @@ def main():
         return announce(ns, sys.argv[3], int(sys.argv[4]))
     if what == "forge":
         return forge(ns, float(sys.argv[3]) if len(sys.argv) > 3 else 0.0)
+    if what == "hog":
+        return hog(ns)
     if what == "first":
         return first(ns, sys.argv[3], sys.argv[4])
     raise SystemExit(f"unknown action {what}")

@@ -630,14 +630,51 @@ pub fn subscriber<T>(
 where
     T: ZeroCopySend + core::fmt::Debug + 'static,
 {
+    use iceoryx2::port::subscriber::SubscriberCreateError as E;
     factory
         .subscriber_builder()
         .buffer_size(SUBSCRIBER_BUFFER)
         .create()
         .map_err(|e| IpcError::Port {
             service: service_name(namespace, stream),
-            message: e.to_string(),
+            message: match e {
+                E::ExceedsMaxSupportedSubscribers => format!(
+                    "every subscriber slot is taken ({}); a process holding many is not one of the run's (each holds one per stream)",
+                    subscriber_holders(factory)
+                ),
+                other => other.to_string(),
+            },
         })
+}
+
+/// Who holds a stream's subscriber slots: `pid P holds N, …`, most first (set-up
+/// code: allocates).
+fn subscriber_holders<T>(f: &PortFactory<ipc::Service, T, ()>) -> String
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    use iceoryx2::prelude::CallbackProgression;
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let mut per_pid: std::collections::BTreeMap<Option<u32>, usize> = Default::default();
+    f.dynamic_config().list_subscribers(|d| {
+        let pid = d
+            .node_id
+            .pid::<ipc::Service>()
+            .ok()
+            .and_then(|p| u32::try_from(p.value()).ok());
+        *per_pid.entry(pid).or_default() += 1;
+        CallbackProgression::Continue
+    });
+    let mut v: Vec<_> = per_pid.into_iter().collect();
+    v.sort_by_key(|e| std::cmp::Reverse(e.1));
+    let text: Vec<String> = v
+        .iter()
+        .map(|(p, n)| match p {
+            Some(p) => format!("pid {p} holds {n}"),
+            None => format!("an unknown process holds {n}"),
+        })
+        .collect();
+    text.join(", ")
 }
 
 /// The live processes attached to stream `stream` of `namespace`, as
