@@ -118,6 +118,20 @@ pub fn time_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotE
     xy_plot(path, title, "time [s]", panels)
 }
 
+/// A chart's legend: framed on a veiled white ground, at `pos`.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(pos)
+        .draw()
+}
+
 /// [`time_plot`] with another quantity on the shared x axis (`x_label`).
 pub fn xy_plot(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(), PlotError> {
     ensure_font()?;
@@ -230,14 +244,7 @@ pub fn xy_plot(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Res
                         .map_err(|e| err(&e))?;
                 }
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|e| err(&e))?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(|e| err(&e))?;
         }
         root.present().map_err(|e| err(&e))?;
         Ok(())
@@ -310,14 +317,7 @@ pub fn percentile_plot(path: &Path, title: &str, series: &[Line]) -> Result<(), 
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|e| err(&e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| err(&e))?;
         root.present().map_err(|e| err(&e))?;
         Ok(())
     })

@@ -71,6 +71,26 @@ pub fn tag_rest<'a>(attachment: &'a [u8], tag: &str) -> Option<&'a [u8]> {
     (rest.is_empty() || rest.starts_with(b";")).then_some(rest)
 }
 
+/// Puts `bytes` with `attachment` on `zpub`, counted in `counts` as forwarded
+/// or as a send failure; whether it went. Zenoh takes the payload and the
+/// attachment as owned bytes: one copy of each per sample.
+pub fn put_counted(zpub: &ZPub, bytes: &[u8], attachment: &str, counts: &mut Counts) -> bool {
+    match zpub
+        .put(bytes.to_vec())
+        .attachment(attachment.to_string())
+        .wait()
+    {
+        Ok(()) => {
+            counts.forwarded += 1;
+            true
+        }
+        Err(_) => {
+            counts.send_failures += 1;
+            false
+        }
+    }
+}
+
 /// What one route did (the record `bridge-*.json` holds).
 pub use maglev_runtime::stats::RouteCounts as Counts;
 
@@ -334,22 +354,12 @@ impl<T: Wire> ToZenoh<T> {
         }
         self.buf.clear();
         v.write_cdr(&mut self.buf);
-        // Zenoh takes the payload as owned bytes: one copy per sample.
-        match self
-            .publisher
-            .put(self.buf.clone())
-            .attachment(self.tag.clone())
-            .wait()
-        {
-            Ok(()) => {
-                self.counts.forwarded += 1;
-                1
-            }
-            Err(_) => {
-                self.counts.send_failures += 1;
-                0
-            }
-        }
+        u64::from(put_counted(
+            &self.publisher,
+            &self.buf,
+            &self.tag,
+            &mut self.counts,
+        ))
     }
 
     /// Samples held for a binding: sent once their publisher is bound, counted
