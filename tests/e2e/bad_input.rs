@@ -724,6 +724,30 @@ fn bad_bridge_configs_and_live_options_are_refused() {
         let out = run("maglev", args, T).unwrap();
         assert_clear_refusal(&out, want, &format!("{args:?}"));
     }
+}
+
+/// A live-view address that cannot be listened on, and `report --config` on a
+/// folder that has its config: each refused before anything is done, naming it.
+#[test]
+fn unusable_live_addresses_and_a_second_config_are_refused() {
+    // `report --config` on a folder that has its config.toml: refused, the file
+    // untouched.
+    let folder = scratch_dir("report-config").unwrap();
+    std::fs::write(folder.join("config.toml"), "# the run's own\n").unwrap();
+    let f = folder.to_str().unwrap();
+    let out = run(
+        "maglev",
+        &["report", f, "--config", "deploy/default.toml"],
+        T,
+    )
+    .unwrap();
+    assert_clear_refusal(
+        &out,
+        "--config is for a run folder without one",
+        "report --config",
+    );
+    let kept = std::fs::read_to_string(folder.join("config.toml")).unwrap();
+    assert_eq!(kept, "# the run's own\n");
     // A busy address: refused before anything starts, naming it.
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = busy.local_addr().unwrap().to_string();

@@ -316,15 +316,23 @@ fn third_peers(
     [other_ca, wrong_name]
 }
 
-/// The plant host's run folder (made one with the run's config): the digest of
+/// The plant host's run folder (the report given the run's config): the digest of
 /// the local run, one binding, the third peers refused and counted, nothing of
 /// theirs crossed.
 fn check_report(local: &Value, config: &Path, plant_dir: &Path, third_dir: &Path) {
     let log = |p: &Path| std::fs::read_to_string(p).unwrap_or_default();
-    std::fs::copy(config, plant_dir.join("config.toml")).unwrap();
+    // The services wrote no config.toml (as under systemd): the report is given
+    // the config they ran with.
+    assert!(!plant_dir.join("config.toml").exists());
     let out = run(
         "maglev",
-        &["report", plant_dir.to_str().unwrap(), "--json"],
+        &[
+            "report",
+            plant_dir.to_str().unwrap(),
+            "--json",
+            "--config",
+            config.to_str().unwrap(),
+        ],
         T,
     )
     .unwrap();

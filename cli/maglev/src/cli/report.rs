@@ -19,11 +19,39 @@ pub struct ReportArgs {
     /// run.mcap (without it, a truncated file never overwrites a better report).
     #[arg(long)]
     pub force: bool,
+    /// The config file the services ran with, for a folder they wrote without a
+    /// `config.toml` (the systemd units of deploy/ write none): resolved as
+    /// `maglev run` resolves it and saved as the folder's `config.toml` first.
+    /// Refused if the folder has one.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// `--config FILE`: the folder's `config.toml`, resolved from FILE.
+fn write_config(dir: &std::path::Path, file: &std::path::Path) -> Result<()> {
+    let path = dir.join("config.toml");
+    if path.exists() {
+        anyhow::bail!(
+            "{} exists: --config is for a run folder without one (as the systemd units write them)",
+            path.display()
+        );
+    }
+    let req = maglev_sim::run::ConfigRequest {
+        file: Some(file.to_path_buf()),
+        ..maglev_sim::run::ConfigRequest::default()
+    };
+    let resolved = maglev_sim::run::resolve(&req)?;
+    maglev_sim::run::validate(&resolved, Some(file))?;
+    maglev_runtime::files::write(&path, toml::to_string_pretty(&resolved)?)?;
+    Ok(())
 }
 
 /// Runs `maglev report`. Exit status 0, or 4 (`damaged_recording`) when run.mcap
 /// is damaged or truncated: the report was made from what could be read.
 pub fn run(a: &ReportArgs, out: &mut dyn Write) -> Result<u8> {
+    if let Some(file) = &a.config {
+        write_config(&a.dir, file)?;
+    }
     let r = maglev_report::files::write_all(&a.dir, a.force)?;
     if a.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
