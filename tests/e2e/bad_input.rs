@@ -124,8 +124,12 @@ const CONFIGS: &[(&str, &str)] = &[
         "`run.connect_timeout_ms` = 0",
     ),
     (
-        "[run]\nlockstep_timeout_ms = 99999999\n",
-        "`run.lockstep_timeout_ms` = 99999999",
+        "[run]\nlockstep_wall_limit_ms = 999999999\n",
+        "`run.lockstep_wall_limit_ms` = 999999999",
+    ),
+    (
+        "[run]\nlockstep_timeout_ms = 1000\n",
+        "`run.lockstep_timeout_ms` = 1000: is gone: in lockstep the plant waits for each answer as long as the controller lives",
     ),
     ("[rt.plant]\ncore = 64\n", "`rt.plant.core` = 64"),
     (

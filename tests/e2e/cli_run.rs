@@ -186,7 +186,7 @@ fn short_timeouts_config(dir: &std::path::Path) -> String {
     let p = dir.join("fast-timeouts.toml");
     std::fs::write(
         &p,
-        "scenario = \"dynamic-environment\"\n[run]\nconnect_timeout_ms = 300\nlockstep_timeout_ms = 20\n",
+        "scenario = \"dynamic-environment\"\n[run]\nconnect_timeout_ms = 300\n",
     )
     .unwrap();
     p.to_str().unwrap().to_string()
@@ -381,9 +381,14 @@ fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
         ]);
         assert_eq!(code, 0, "{mode}: {}\n{}", r["exit"], logs(&r));
         let p = &r["controller"]["placement"];
-        // [rt.controller] of deploy/default.toml: core 1, SCHED_FIFO 80 in realtime;
-        // lockstep keeps SCHED_OTHER.
-        assert_eq!(p["cpus"], serde_json::json!([1]), "{mode}: {p}");
+        // The built-in [rt.controller]: core 1, SCHED_FIFO 80 in realtime; lockstep
+        // keeps SCHED_OTHER and, as deploy/default.toml sets no core, no pinning:
+        // every CPU this process may use.
+        let all = std::thread::available_parallelism().unwrap().get();
+        match mode {
+            "realtime" => assert_eq!(p["cpus"], serde_json::json!([1]), "{mode}: {p}"),
+            _ => assert_eq!(p["cpus"].as_array().unwrap().len(), all, "{mode}: {p}"),
+        }
         let privileged = r["services"]["plant"]["sched"] == "fifo"
             || r["services"]["controller"]["sched"] == "fifo";
         match (mode, privileged) {
@@ -403,6 +408,27 @@ fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
         }
         assert_eq!(r["controller"]["runner"], "builtin");
     }
+    // A core the config sets is kept in lockstep too.
+    let dir = scratch_dir("pinned-lockstep").unwrap();
+    let cfg = dir.join("pinned.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"dynamic-environment\"\n[rt.controller]\ncore = 1\n",
+    )
+    .unwrap();
+    let (r, code) = maglev_run(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.3",
+        "--controller-cmd",
+        &cmd,
+    ]);
+    assert_eq!(code, 0, "{}\n{}", r["exit"], logs(&r));
+    let p = &r["controller"]["placement"];
+    assert_eq!(p["cpus"], serde_json::json!([1]), "{p}");
 }
 
 #[test]

@@ -153,7 +153,14 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     );
     let reproduced = o["reproduced"].as_u64().unwrap();
     assert!(reproduced > 0 && reproduced < 5000, "{o:#}");
-    assert_eq!(o["commands"].as_u64(), Some(reproduced), "{o:#}");
+    // Every command read before the damage is reproduced, or excluded because
+    // its frame sat in the damaged chunk (the streams share chunks as they
+    // arrive, so the frames may stop before the commands do): none diverged.
+    assert_eq!(
+        o["commands"].as_u64(),
+        Some(reproduced + o["excluded"].as_u64().unwrap()),
+        "{o:#}"
+    );
     // The report skips both damaged chunks and reads the rest: the verdict is the
     // plant's, every damage is said, exit 4.
     let out = run(
@@ -173,9 +180,14 @@ fn a_corrupt_recording_is_refused_naming_the_file() {
     for (d, c) in damage.iter().zip(chunks) {
         assert_where(d, c);
     }
+    // Past the first damaged chunk the report reads on (more frames than replay
+    // used), and the two damaged chunks' messages are missing (of whichever
+    // streams they held: the logger writes what each pass drained, stream by
+    // stream).
     let sensor = r["mcap_messages"]["/maglev/sensor"].as_u64().unwrap();
+    let commands = r["mcap_messages"]["/maglev/command"].as_u64().unwrap();
     assert!(
-        sensor > reproduced && sensor < 5000,
+        sensor > reproduced && sensor + commands < 10_000,
         "the rest read: {sensor} sensor frames, {reproduced} commands replayed; damage {:#}; messages {:#}; flipped {flipped}",
         r["mcap_damage"],
         r["mcap_messages"]

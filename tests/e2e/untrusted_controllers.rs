@@ -51,13 +51,12 @@ fn maglev_run_in(dir: PathBuf, ns: &str, args: &[&str]) -> Run {
     }
 }
 
-/// A config with short timeouts: the plant gives up on a silent controller after
-/// 200 ms per lockstep tick.
+/// The dynamic-environment scenario with `extra` (a `[run]` table's keys).
 fn config(dir: &Path, extra: &str) -> String {
     let p = dir.join("untrusted.toml");
     std::fs::write(
         &p,
-        format!("scenario = \"dynamic-environment\"\n[run]\nlockstep_timeout_ms = 200\n{extra}"),
+        format!("scenario = \"dynamic-environment\"\n[run]\n{extra}"),
     )
     .unwrap();
     p.to_str().unwrap().to_string()
@@ -165,6 +164,8 @@ fn commands_of_an_intruder_with_a_copied_controller_id_are_rejected() {
     let ns = unique("untrusted-intruder");
     // The real controller leaves cleanly after 3000 frames; the intruder takes the
     // free publisher slot and answers every frame with 1e6 A and controller id 1.
+    // The plant no longer waits once its controller is gone, so the run is long
+    // enough for the intruder to be seen: 97 000 ticks after the loss.
     let mut intruder = foreign(&["intrude", &ns, "4"]);
     let ctl = format!(
         "{} controller --exit-after-frames 3000",
@@ -178,7 +179,7 @@ fn commands_of_an_intruder_with_a_copied_controller_id_are_rejected() {
             "--mode",
             "lockstep",
             "--duration",
-            "1",
+            "10",
             "--controller-cmd",
             &ctl,
         ],

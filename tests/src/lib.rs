@@ -169,12 +169,16 @@ pub fn scratch_dir(prefix: &str) -> Result<PathBuf, E2eError> {
 
 /// A run config (the path, as a string) whose recording has many small chunks
 /// (16 KiB), so that a recording cut anywhere keeps complete, checked chunks
-/// before the cut (the report and replay use only those).
+/// before the cut (the report and replay use only those). The logger polls every
+/// 50 µs, so that even a lockstep run far faster than real time is recorded with
+/// its streams interleaved tick by tick (polled every 1 ms, a short lockstep run
+/// can be drained in one pass: all its frames, then all its commands, then the
+/// truth, and a cut then holds frames only).
 pub fn small_chunks_config() -> Result<String, E2eError> {
     let p = scratch_dir("small-chunks")?.join("small-chunks.toml");
     std::fs::write(
         &p,
-        "scenario = \"dynamic-environment\"\n[logger]\nchunk_kib = 16\n",
+        "scenario = \"dynamic-environment\"\n[logger]\nchunk_kib = 16\npoll_us = 50\n",
     )?;
     Ok(p.to_string_lossy().into_owned())
 }

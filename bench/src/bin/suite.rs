@@ -1,6 +1,6 @@
 //! `suite`: every benchmark, briefly, into one folder.
 //!
-//! Runs the `transport`, `timer`, `loop` and `plant` binaries (siblings of this one)
+//! Runs the `transport`, `timer`, `loop`, `plant`, `bridge` and `lockstep` binaries (siblings of this one)
 //! one after the other, each writing its JSON, then writes `results.md` (the tables),
 //! `results.json` (everything) and PNG percentile plots into `--out`. `--brief` makes
 //! every benchmark last about a second (what CI runs to prove they work); the default
@@ -132,6 +132,12 @@ fn main() -> Result<()> {
     let lp = run(&dir, "loop", &loop_args, &a.out)?;
     let plant = run(&dir, "plant", &plant_args, &a.out)?;
     let bridge = run(&dir, "bridge", &bridge_args, &a.out)?;
+    let lockstep_args = if a.brief {
+        s(&["--seconds", "0.5", "--busy", "1", "--stop-s", "0.2"])
+    } else {
+        s(&["--seconds", "20"])
+    };
+    let lockstep = run(&dir, "lockstep", &lockstep_args, &a.out)?;
     let m_json = machine();
 
     let mut m = String::new();
@@ -154,6 +160,7 @@ fn main() -> Result<()> {
     let timer_lines = timer_section(&mut m, &timer);
     loop_section(&mut m, &lp);
     plant_section(&mut m, &plant);
+    lockstep_section(&mut m, &lockstep);
     let bridge_lines = bridge_section(&mut m, &bridge);
     let mut figs = Vec::new();
     let path = a.out.join("bridge.png");
@@ -193,7 +200,7 @@ fn main() -> Result<()> {
     maglev_runtime::files::write(&a.out.join("results.md"), &m)?;
     write_json(
         &a.out.join("results.json"),
-        &json!({"machine": m_json, "brief": a.brief, "transport": transport, "timer": timer, "loop": lp, "plant": plant, "bridge": bridge}),
+        &json!({"machine": m_json, "brief": a.brief, "transport": transport, "timer": timer, "loop": lp, "plant": plant, "bridge": bridge, "lockstep": lockstep}),
     )?;
     print!("{m}");
     Ok(())
@@ -334,6 +341,41 @@ fn loop_section(m: &mut String, lp: &Value) {
         "\nPlant deadline misses {} of {} ticks; lost samples {}.\n",
         lp["deadline_misses"], lp["ticks"], lp["lost_samples"]
     );
+}
+
+/// The lockstep benchmark's table.
+fn lockstep_section(m: &mut String, ls: &Value) {
+    let _ = writeln!(
+        m,
+        "## lockstep: speed, load and a stopped controller ({} s simulated per run)\n",
+        ls["seconds"]
+    );
+    let _ = writeln!(
+        m,
+        "| case | sim s / wall s | × simulate | digest | plant sleeps | longest wait s |\n| --- | --- | --- | --- | --- | --- |"
+    );
+    let _ = writeln!(
+        m,
+        "| maglev simulate (whole process) | {:.2} | 1 | | | |",
+        ls["simulate_sim_s_per_wall_s"].as_f64().unwrap_or(0.0)
+    );
+    for c in ls["cases"].as_array().cloned().unwrap_or_default() {
+        let _ = writeln!(
+            m,
+            "| {} | {:.2} | {:.2} | {} | {} | {:.3} |",
+            c["case"].as_str().unwrap_or("?"),
+            c["sim_s_per_wall_s"].as_f64().unwrap_or(0.0),
+            c["ratio_to_simulate"].as_f64().unwrap_or(0.0),
+            if c["digest_equal"] == true {
+                "equal"
+            } else {
+                "DIFFERS"
+            },
+            c["handoff_sleeps"],
+            c["longest_wait_s"].as_f64().unwrap_or(0.0)
+        );
+    }
+    let _ = writeln!(m);
 }
 
 /// The plant throughput benchmark's table.

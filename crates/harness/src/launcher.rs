@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use maglev_runtime::Termination;
 use maglev_runtime::config::{Mode, RestartPolicy};
 
@@ -18,6 +18,12 @@ use crate::procs::{
 };
 use maglev_report::run_report::{DeadNodesCleaned, ExitRecord, LauncherRecord, RestartRecord};
 use maglev_sim::run::{ConfigRequest, ResolvedRun};
+
+mod folder;
+mod watch;
+
+use folder::{claim_namespace, prepare_folder, refuse_a_live_namespace};
+use watch::BindWatch;
 
 /// What `maglev run` was asked.
 #[derive(Debug, Clone, Default)]
@@ -58,104 +64,6 @@ fn bounded<T: Send + 'static>(limit: Duration, f: fn() -> T) -> Option<T> {
         Err(_) => {
             tracing::warn!("iceoryx2 dead-node clean-up did not finish within {limit:?}");
             None
-        }
-    }
-}
-
-/// The launcher on the events stream: watches the plant's events for the moment it
-/// binds a controller (the stream keeps its recent history), and publishes its own
-/// (a controller restart) for the logger to record.
-struct BindWatch {
-    namespace: String,
-    node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
-    sub: Option<(
-        maglev_runtime::ipc::Factory<maglev_types::Event>,
-        maglev_runtime::ipc::Sub<maglev_types::Event>,
-    )>,
-    publisher: Option<maglev_runtime::ipc::Pub<maglev_types::Event>>,
-    /// Only a `controller_bound` of the run's own plant counts.
-    publishers: maglev_runtime::origin::RunPublishers,
-    bound: bool,
-}
-
-impl BindWatch {
-    fn new(namespace: &str) -> Self {
-        BindWatch {
-            namespace: namespace.to_string(),
-            node: maglev_runtime::ipc::node("maglev-launcher").ok(),
-            sub: None,
-            publisher: None,
-            publishers: maglev_runtime::origin::RunPublishers::of_this_process(),
-            bound: false,
-        }
-    }
-
-    /// Looks for the events stream (once the plant created it) and the bind event,
-    /// published by the plant (`plant`: its pid).
-    fn poll(&mut self, plant: u32) {
-        use maglev_types::{Stream, event_kind, service_id};
-        if self.bound {
-            return;
-        }
-        if self.sub.is_none()
-            && let Some(node) = &self.node
-        {
-            let now = maglev_runtime::now_ns();
-            if let Ok(f) = maglev_runtime::ipc::open_existing::<maglev_types::Event>(
-                node,
-                &self.namespace,
-                Stream::Events,
-                now,
-                &|| true,
-            ) {
-                self.publisher =
-                    maglev_runtime::ipc::publisher(&f, &self.namespace, Stream::Events, "launcher")
-                        .ok();
-                self.sub = maglev_runtime::ipc::subscriber(&f, &self.namespace, Stream::Events)
-                    .ok()
-                    .map(|s| (f, s));
-            }
-        }
-        if let Some((f, sub)) = &self.sub {
-            self.publishers.learn(f);
-            while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
-                if e.service == service_id::PLANT
-                    && e.kind == event_kind::CONTROLLER_BOUND
-                    && self.publishers.is_own_as(f, from, Some(plant))
-                {
-                    self.bound = true;
-                }
-            }
-        }
-    }
-}
-
-impl BindWatch {
-    /// Publishes `controller_restarted` (restart `n`, how the previous process
-    /// ended, the new pid); the run goes on if it cannot.
-    fn announce_restart(&self, n: usize, ended: &ExitRecord, pid: u32) {
-        use maglev_types::{Event, event_kind, service_id};
-        let Some(p) = &self.publisher else {
-            return;
-        };
-        let code = ended
-            .code
-            .and_then(|c| u64::try_from(c).ok())
-            .unwrap_or(u64::MAX);
-        let signal = ended
-            .signal
-            .and_then(|s| u64::try_from(s).ok())
-            .unwrap_or(0);
-        let e = Event {
-            service: service_id::LAUNCHER,
-            kind: event_kind::CONTROLLER_RESTARTED,
-            publish_time_ns: maglev_runtime::now_ns(),
-            value: f64::from(pid),
-            a: [n as u64, code, signal, 0],
-            ..Event::default()
-        };
-        if let Err(err) = maglev_runtime::ipc::send(p, e) {
-            tracing::warn!("could not publish the controller restart: {err}");
         }
     }
 }
@@ -273,6 +181,7 @@ pub fn run_resolved(
     if let Some(v) = &via {
         // The remote side's domain was this run's alone, and its processes ended.
         maglev_runtime::ipc::remove_domain_leftovers(&v.record.domain);
+        maglev_runtime::doorbell::remove_domain(&v.record.domain);
     }
     let launcher = LauncherRecord {
         controller_placement,
@@ -292,114 +201,6 @@ pub fn run_resolved(
         report.write_error.get_or_insert(format!("{e:#}"));
     }
     Ok((dir, report))
-}
-
-/// Checks the request, creates the run folder and writes its `config.toml`;
-/// returns the folder and the config's path.
-fn prepare_folder(req: &RunRequest, resolved: &ResolvedRun) -> Result<(PathBuf, PathBuf)> {
-    maglev_sim::run::validate(resolved, req.config.file.as_deref())?;
-    if let Some(l) = &req.live {
-        let v = maglev_runtime::validate::check(l, "--live");
-        if !v.is_empty() {
-            let msgs: Vec<String> = v.iter().map(|x| x.to_string()).collect();
-            bail!("the live view: {}", msgs.join("; "));
-        }
-        can_listen(l)?;
-    }
-    let dir = match &req.out {
-        Some(d) => d.clone(),
-        None => default_out_dir(resolved.run.mode.as_str()),
-    };
-    maglev_runtime::files::dir(&dir)?;
-    let config_path = dir.join("config.toml");
-    maglev_runtime::files::write(&config_path, toml::to_string_pretty(resolved)?)?;
-    Ok((dir, config_path))
-}
-
-/// Whether the live view's address can be listened on now (resolvable, free, this
-/// host's), so that a run asked for a live view does not start without one; the
-/// bridge binds it a moment later (if another program takes it between, the
-/// bridge's failure is printed and the run goes on).
-fn can_listen(l: &maglev_bridge::live::LiveConfig) -> Result<()> {
-    let Some((host, port)) = l.host_port() else {
-        bail!("--live {:?}: not host:port", l.listen);
-    };
-    let host = host
-        .trim_start_matches('[')
-        .trim_end_matches(']')
-        .to_string();
-    std::net::TcpListener::bind((host.as_str(), port))
-        .map(drop)
-        .with_context(|| format!("--live {}: the live view cannot listen there", l.listen))
-}
-
-/// The run's claim on its namespace: an exclusive lock on
-/// `$TMPDIR/maglev-<uid>/<domain>.<namespace>.lock`, held as long as the returned
-/// file is (the whole run), and released by the kernel however the launcher
-/// ends. Of two launchers started together on one namespace, exactly one gets
-/// it; the other is refused at once, naming the holder's pid, before anything is
-/// created. (Services started without a launcher, as systemd does, are refused by
-/// [`refuse_a_live_namespace`] and by the plant itself.)
-fn claim_namespace(ns: &str) -> Result<std::fs::File> {
-    use std::io::{Read as _, Seek as _, Write as _};
-    use std::os::unix::fs::MetadataExt as _;
-    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
-    let dir = std::env::temp_dir().join(format!("maglev-{uid}"));
-    maglev_runtime::files::private_dir(&dir)?;
-    let domain = maglev_runtime::ipc::domain()?.unwrap_or_default();
-    let path = dir.join(format!("{domain}.{ns}.lock"));
-    let mut f = maglev_runtime::files::lock_file(&path)?;
-    match f.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            let mut holder = String::new();
-            let _ = f.read_to_string(&mut holder);
-            let holder = holder.trim();
-            bail!(
-                "namespace `{ns}` is in use by another maglev run ({}), refusing to start a second run on it; choose another --namespace or stop that run",
-                if holder.is_empty() {
-                    "a launcher starting now".to_string()
-                } else {
-                    format!("launcher pid {holder}")
-                }
-            );
-        }
-        Err(std::fs::TryLockError::Error(e)) => {
-            return Err(e).with_context(|| format!("locking {}", path.display()));
-        }
-    }
-    let mine = (|| -> std::io::Result<()> {
-        f.set_len(0)?;
-        f.rewind()?;
-        writeln!(f, "{}", std::process::id())
-    })();
-    mine.with_context(|| format!("writing {}", path.display()))?;
-    Ok(f)
-}
-
-/// A namespace belongs to one run: refuses a live one before anything starts.
-fn refuse_a_live_namespace(ns: &str) -> Result<()> {
-    let Ok(node) = maglev_runtime::ipc::node("maglev-launcher") else {
-        return Ok(());
-    };
-    let users = maglev_runtime::ipc::namespace_users(&node, ns);
-    if users.is_empty() {
-        return Ok(());
-    }
-    let list: Vec<String> = users
-        .iter()
-        .map(|(svc, who)| {
-            if who.is_empty() {
-                format!("{svc} (no live process attached)")
-            } else {
-                format!("{svc} used by {}", who.join(", "))
-            }
-        })
-        .collect();
-    bail!(
-        "namespace `{ns}` is in use, refusing to start a second run on it: {}; choose another --namespace or stop that run",
-        list.join("; ")
-    );
 }
 
 /// How the run's controller is started, and restarted: every controller,
@@ -652,6 +453,9 @@ impl Supervision {
                 break;
             }
             self.watch.poll(children.pids().plant);
+            for n in std::mem::take(&mut self.watch.notices) {
+                say(&bar, format!("maglev run: {n}"));
+            }
             if self.controller(resolved, dir, slot, children, &bar)? {
                 break;
             }
@@ -838,14 +642,7 @@ impl Supervision {
         // The launcher's ports go now, its iceoryx2 node only once the services
         // are stopped: dropping the node while they run stalled the stop for 5-30 s
         // now and then (docs/decisions.md).
-        let BindWatch {
-            node,
-            sub,
-            publisher,
-            ..
-        } = self.watch;
-        drop(sub);
-        drop(publisher);
+        let node = self.watch.into_node();
         children.stop_in_order(Duration::from_millis(req.grace_ms.max(100)))?;
         drop(node);
         let wall_s = self.started.elapsed().as_secs_f64();

@@ -6,7 +6,8 @@
 //! environment (a copy of the run's config with `mode = "lockstep"`, a fresh
 //! nonce), binds it by its handshake (magic, nonce, contract), then publishes each
 //! recorded frame and waits for the command answering that tick from the bound
-//! publisher. Each replay segment gets a fresh process; the previous one is stopped
+//! publisher, for as long as the process lives (spinning, then sleeping on the
+//! namespace's doorbell; a line every 5 s says it still waits). Each replay segment gets a fresh process; the previous one is stopped
 //! with SIGINT (SIGKILL after 2 s). Logs and statistics of the replayed processes go
 //! to `DIR/replay/`.
 
@@ -16,6 +17,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use anyhow::{Result, bail};
+use maglev_runtime::doorbell::{Doorbell, Side, Waiter};
 use maglev_runtime::{Mode, ipc, now_ns};
 use maglev_types::{Cone, Event, Handshake, LoopStats, Machine, Stamped, Stream, refusal};
 
@@ -35,7 +37,6 @@ pub struct Harness<M: Machine = Cone> {
     config: PathBuf,
     namespace: String,
     connect_timeout: Duration,
-    answer_timeout: Duration,
     hello_sub: ipc::Sub<Handshake>,
     sensor_pub: ipc::Pub<M::Sensor>,
     command_svc: Factory<M::Command>,
@@ -81,7 +82,6 @@ impl<M: Machine> Harness<M> {
             config,
             namespace,
             connect_timeout: Duration::from_millis(cfg.run.connect_timeout_ms.max(5_000)),
-            answer_timeout: Duration::from_millis(cfg.run.lockstep_timeout_ms.max(5_000)),
             hello_sub,
             sensor_pub,
             command_svc,
@@ -108,12 +108,25 @@ impl<M: Machine> Harness<M> {
     }
 }
 
+impl<M: Machine> Drop for Harness<M> {
+    fn drop(&mut self) {
+        // The replay owns its namespace, and so its doorbell.
+        let domain = ipc::domain().ok().flatten();
+        let _ = std::fs::remove_file(maglev_runtime::doorbell::path(
+            domain.as_deref(),
+            &self.namespace,
+        ));
+    }
+}
+
 /// One controller process of a replay.
 pub struct ProcessTarget<M: Machine = Cone> {
     h: Rc<Harness<M>>,
     proc: Proc,
     log: PathBuf,
     bound: u128,
+    /// The plant's side of the doorbell.
+    waiter: Waiter,
 }
 
 impl<M: Machine> ProcessTarget<M> {
@@ -199,7 +212,11 @@ impl<M: Machine> ProcessTarget<M> {
                 tracing::warn!("replay: {e}");
             }
         }
+        let bell = Doorbell::open(&h.namespace)
+            .inspect_err(|e| tracing::warn!("replay: {e}; napping between polls instead"))
+            .ok();
         Ok(ProcessTarget {
+            waiter: Waiter::new(bell, Side::Plant),
             bound: bound.unwrap_or_default(),
             h,
             proc,
@@ -208,44 +225,77 @@ impl<M: Machine> ProcessTarget<M> {
     }
 }
 
+impl<M: Machine> ProcessTarget<M> {
+    /// The bound controller's answer to `tick`, if it came.
+    fn take_answer(&self, tick: u64) -> Result<Option<M::Command>> {
+        while let Some((cmd, from)) = ipc::receive_with_origin(&self.h.command_sub)? {
+            if from == self.bound && cmd.tick() == tick {
+                return Ok(Some(cmd));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Fails if the controller process has exited.
+    fn check_alive(&mut self, tick: u64) -> Result<()> {
+        if self.proc.poll()? {
+            bail!(
+                "the replayed controller exited ({}) before answering tick {}; last lines of {}:\n{}",
+                self.proc.status.map_or("unknown".into(), |s| s.to_string()),
+                tick,
+                self.log.display(),
+                maglev_report::files::log_tail(&self.log, 12)
+            );
+        }
+        Ok(())
+    }
+}
+
 impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
     fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
         let mut f = *frame;
         let tick = f.tick();
-        let sent = now_ns();
-        f.set_publish_time_ns(sent);
+        let since = now_ns();
+        f.set_publish_time_ns(since);
         ipc::send(&self.h.sensor_pub, f)?;
-        let give_up = sent + self.h.answer_timeout.as_nanos() as u64;
-        let mut polls = 0u32;
+        self.waiter.ring(Side::Controller);
+        let mut next_check = since + CHECK_NS;
+        let mut next_say = since + SAY_NS;
         loop {
-            while let Some((cmd, from)) = ipc::receive_with_origin(&self.h.command_sub)? {
-                if from == self.bound && cmd.tick() == tick {
-                    return Ok(cmd);
-                }
+            if let Some(cmd) = self.take_answer(tick)? {
+                return Ok(cmd);
             }
-            polls = polls.wrapping_add(1);
-            if polls.is_multiple_of(1024) {
-                if self.proc.poll()? {
-                    bail!(
-                        "the replayed controller exited ({}) before answering tick {}; last lines of {}:\n{}",
-                        self.proc.status.map_or("unknown".into(), |s| s.to_string()),
-                        tick,
-                        self.log.display(),
-                        maglev_report::files::log_tail(&self.log, 12)
-                    );
-                }
-                if now_ns() > give_up {
-                    bail!(
-                        "the replayed controller did not answer tick {} within {:?}",
-                        tick,
-                        self.h.answer_timeout
-                    );
-                }
+            if self.waiter.spin(since) {
+                continue;
             }
-            std::thread::yield_now();
+            self.waiter.arm();
+            if ipc::has_samples(&self.h.command_sub) {
+                self.waiter.disarm();
+                continue;
+            }
+            self.waiter.sleep();
+            let now = now_ns();
+            if now >= next_check {
+                next_check = now + CHECK_NS;
+                self.check_alive(tick)?;
+            }
+            if now >= next_say {
+                next_say += SAY_NS;
+                tracing::warn!(
+                    "replay: tick {tick}: waiting for the controller, pid {}, alive, {:.0} s",
+                    self.proc.child.id(),
+                    (now - since) as f64 * 1e-9
+                );
+            }
         }
     }
 }
+
+/// While waiting for an answer: how often the replay checks that the controller
+/// process lives, ns.
+const CHECK_NS: u64 = 10_000_000;
+/// ... and says that it still waits, ns.
+const SAY_NS: u64 = 5_000_000_000;
 
 impl<M: Machine> Drop for ProcessTarget<M> {
     fn drop(&mut self) {

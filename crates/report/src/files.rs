@@ -400,6 +400,37 @@ fn md_events(m: &mut String, r: &RunReport) {
             }
         );
     }
+    if r.misses_by_cause.values().any(|n| *n > 0) {
+        let _ = writeln!(
+            m,
+            "\nPlant deadline misses by cause (the largest of the late answer's four delays): {}.",
+            crate::run_report::causes_text(&r.misses_by_cause)
+        );
+    }
+    match r.deterministic {
+        Some(true) => {
+            let _ = writeln!(
+                m,
+                "\nDeterministic: yes (nothing of the host's timing entered the trajectory; the plant slept {} times waiting for an answer, {} s at most).",
+                r.handoff_sleeps.map_or("?".into(), |n| n.to_string()),
+                r.longest_wait_s.map_or("?".into(), |w| format!("{w:.3}"))
+            );
+        }
+        Some(false) => {
+            let _ = writeln!(m, "\nDeterministic: **no**:");
+            for why in &r.nondeterminism {
+                let _ = writeln!(m, "- {why}");
+            }
+        }
+        None => {}
+    }
+    if r.wall_limit_reached {
+        let _ = writeln!(
+            m,
+            "\nEnded by the wall-clock limit (`run.lockstep_wall_limit_ms`) before its {} ticks: the ticks done are untouched.",
+            r.ticks_requested
+        );
+    }
 }
 
 fn lost_table(m: &mut String, r: &RunReport) {

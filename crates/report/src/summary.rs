@@ -116,8 +116,9 @@ impl RunReport {
             exit_status::NOT_STABLE
         } else if self.mcap_damaged.is_some() {
             exit_status::DAMAGED_RECORDING
-        } else if self.interrupted {
-            // STABLE for the part that ran: a verdict not fully checked.
+        } else if self.interrupted || self.wall_limit_reached || self.deterministic == Some(false) {
+            // STABLE for the part that ran, or not a function of the seed alone: a
+            // verdict not fully checked.
             exit_status::RECOVERED
         } else {
             exit_status::CLEAN
@@ -225,6 +226,7 @@ impl RunReport {
         )?;
         self.print_services(dir, out)?;
         self.print_verdict(out)?;
+        self.print_miss_causes(out)?;
         self.print_why(out)?;
         self.print_controller(out)?;
         if self.stable.is_some() {
@@ -240,6 +242,7 @@ impl RunReport {
         if let Some(d) = &self.digest {
             writeln!(out, "digest {d}")?;
         }
+        self.print_lockstep(out)?;
         writeln!(out, "files in {}", dir.display())?;
         Ok(())
     }
@@ -285,18 +288,49 @@ impl RunReport {
         Ok(())
     }
 
-    fn print_verdict(&self, out: &mut dyn Write) -> Result<()> {
-        if self.interrupted {
-            let ran = self
-                .services
-                .get("plant")
-                .and_then(|p| p.as_ref())
-                .and_then(|p| p.ticks);
+    /// The plant's misses by cause, when it missed any.
+    fn print_miss_causes(&self, out: &mut dyn Write) -> Result<()> {
+        if self.misses_by_cause.values().any(|n| *n > 0) {
             writeln!(
                 out,
-                "INTERRUPTED by SIGINT/SIGTERM after {} of {} ticks: the verdict below covers only the part that ran",
-                opt(ran),
-                self.ticks_requested
+                "plant misses by cause: {}",
+                crate::run_report::causes_text(&self.misses_by_cause)
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep: whether the trajectory is the seed's alone, and the waits.
+    fn print_lockstep(&self, out: &mut dyn Write) -> Result<()> {
+        if let Some(false) = self.deterministic {
+            writeln!(out, "deterministic: NO: {}", self.nondeterminism.join("; "))?;
+        }
+        if let Some(w) = self.longest_wait_s.filter(|w| *w >= 1.0) {
+            writeln!(
+                out,
+                "lockstep: the plant waited up to {w:.1} s for one answer (the trajectory is unchanged by it)"
+            )?;
+        }
+        Ok(())
+    }
+
+    fn print_verdict(&self, out: &mut dyn Write) -> Result<()> {
+        let ran = self
+            .services
+            .get("plant")
+            .and_then(|p| p.as_ref())
+            .and_then(|p| p.ticks);
+        let of = format!("{} of {} ticks", opt(ran), self.ticks_requested);
+        if self.wall_limit_reached {
+            writeln!(
+                out,
+                "ENDED by the wall-clock limit (run.lockstep_wall_limit_ms) after {of}: the verdict below covers only the ticks done, none of them changed"
+            )?;
+        }
+        if self.interrupted {
+            writeln!(
+                out,
+                "INTERRUPTED by SIGINT/SIGTERM after {of}: the verdict below covers only the part that ran"
             )?;
         }
         match (self.stable, &self.incomplete) {

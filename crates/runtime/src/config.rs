@@ -64,11 +64,17 @@ pub struct RunSection {
     /// switches to its safe state (zero currents), ticks; 1 to 1 000 000. Default 100
     /// (10 ms).
     pub safe_state_after_ticks: u64,
-    /// Lockstep mode: how long the plant waits for a command before counting a stale
-    /// tick and applying its safe state, ms (or a string: "1s"); 1 to 3 600 000.
-    /// Default 1000.
+    /// Lockstep mode: the longest wall time the plant's loop may take, ms (or a
+    /// string: "10min"); 0 (no limit) to 864 000 000 (10 days). Reaching it *ends*
+    /// the run at the tick it reached (status "ended by the wall-clock limit",
+    /// exit status 3): a lockstep plant waits for each answer as long as the bound
+    /// controller lives, and no tick ever depends on elapsed time. Default 0.
     #[serde(deserialize_with = "de_ms")]
-    pub lockstep_timeout_ms: u64,
+    pub lockstep_wall_limit_ms: u64,
+    /// The key `lockstep_timeout_ms` of earlier versions, kept only to refuse it
+    /// by name.
+    #[serde(default, rename = "lockstep_timeout_ms", skip_serializing)]
+    pub retired_lockstep_timeout_ms: Option<toml::Value>,
     /// Realtime mode: how long after publishing a frame the plant busy-polls for the
     /// answer before sleeping to the next deadline, µs (or a string: "40us");
     /// 0 to 10 000. Default 40.
@@ -91,6 +97,9 @@ pub struct RunSection {
     #[serde(deserialize_with = "de_ms")]
     pub controller_restart_backoff_ms: u64,
 }
+
+/// The most `[run] lockstep_wall_limit_ms` allows: 10 days, ms.
+pub const MAX_WALL_LIMIT_MS: u64 = 864_000_000;
 
 /// The most `[run] controller_restart_max` allows (a chaos soak's setting).
 pub const MAX_CONTROLLER_RESTARTS: u32 = 100_000;
@@ -120,7 +129,8 @@ impl Default for RunSection {
             seed: 1,
             require_rt: false,
             safe_state_after_ticks: DEFAULT_SAFE_STATE_AFTER_TICKS,
-            lockstep_timeout_ms: 1000,
+            lockstep_wall_limit_ms: 0,
+            retired_lockstep_timeout_ms: None,
             command_poll_us: 40,
             connect_timeout_ms: 5000,
             controller_restart: RestartPolicy::Never,
@@ -175,6 +185,35 @@ pub struct RtSection {
     /// off the plant's core, whose timing it would otherwise spoil. The
     /// placements measured are in ARCHITECTURE.md ("Beyond one host").
     pub bridge: RtSpec,
+    /// Which services' `core` the config set (plant, controller, logger, bridge):
+    /// only those are pinned in lockstep ([`RtSection::settle`]).
+    #[serde(skip)]
+    pub core_given: [bool; 4],
+}
+
+impl RtSection {
+    /// The placement for `mode`: in lockstep a service whose `core` the config did
+    /// not set runs unpinned, so that lockstep runs on a many-core host spread
+    /// over its cores instead of piling onto cores 0 and 1 (the two sides wait
+    /// for each other, so no pinning is needed for the trajectory); realtime
+    /// keeps the pinned defaults. Idempotent: afterwards every `core` counts as
+    /// given (a config written out keeps the placement that runs).
+    pub fn settle(&mut self, mode: Mode) {
+        if mode == Mode::Lockstep {
+            let specs = [
+                &mut self.plant.spec,
+                &mut self.controller.spec,
+                &mut self.logger.spec,
+                &mut self.bridge,
+            ];
+            for (spec, given) in specs.into_iter().zip(self.core_given) {
+                if !given {
+                    spec.core = None;
+                }
+            }
+        }
+        self.core_given = [true; 4];
+    }
 }
 
 impl<'de> Deserialize<'de> for RtSection {
@@ -213,7 +252,15 @@ impl<'de> Deserialize<'de> for RtSection {
                 .try_into::<T>()
                 .map_err(|e| E::custom(format!("[rt.{name}]: {}", e.message())))
         }
+        let given = |t: &Option<toml::Table>| t.as_ref().is_some_and(|t| t.contains_key("core"));
+        let core_given = [
+            given(&p.plant),
+            given(&p.controller),
+            given(&p.logger),
+            given(&p.bridge),
+        ];
         Ok(RtSection {
+            core_given,
             plant: merge::<_, D::Error>(def.plant, p.plant, "plant")?,
             controller: merge::<_, D::Error>(def.controller, p.controller, "controller")?,
             logger: merge::<_, D::Error>(def.logger, p.logger, "logger")?,
@@ -253,6 +300,7 @@ impl Default for RtSection {
                 priority: 90,
                 ..RtSpec::default()
             },
+            core_given: [false; 4],
         }
     }
 }
@@ -308,11 +356,21 @@ impl Validate for RunSection {
             " ticks",
         );
         c.int(
+            "lockstep_wall_limit_ms",
+            self.lockstep_wall_limit_ms,
+            0,
+            MAX_WALL_LIMIT_MS,
+            " ms (0: no limit)",
+        );
+        c.require(
+            self.retired_lockstep_timeout_ms.is_none(),
             "lockstep_timeout_ms",
-            self.lockstep_timeout_ms,
-            1,
-            3_600_000,
-            " ms",
+            self.retired_lockstep_timeout_ms
+                .as_ref()
+                .map_or_else(String::new, ToString::to_string),
+            "is gone: in lockstep the plant waits for each answer as long as the controller lives, \
+             so no tick depends on the wall clock; to bound a run's wall time set \
+             `run.lockstep_wall_limit_ms` (it ends the run, it never inserts a safe-state tick)",
         );
         c.int("command_poll_us", self.command_poll_us, 0, 10_000, " µs");
         c.int(
@@ -438,16 +496,16 @@ mod tests {
         let f: Result<F, _> = toml::from_str("d = 7");
         assert_eq!(f.map(|f| f.d), Ok(Seconds(7.0)));
         let r: Result<RunSection, _> = toml::from_str(
-            "connect_timeout_ms = \"2s\"\ncommand_poll_us = \"0.05ms\"\nlockstep_timeout_ms = 300\n",
+            "connect_timeout_ms = \"2s\"\ncommand_poll_us = \"0.05ms\"\nlockstep_wall_limit_ms = \"5min\"\n",
         );
         let r = r.map(|r| {
             (
                 r.connect_timeout_ms,
                 r.command_poll_us,
-                r.lockstep_timeout_ms,
+                r.lockstep_wall_limit_ms,
             )
         });
-        assert_eq!(r, Ok((2000, 50, 300)));
+        assert_eq!(r, Ok((2000, 50, 300_000)));
         let bad: Result<RunSection, _> = toml::from_str("connect_timeout_ms = \"2 weeks\"\n");
         assert!(bad.is_err());
     }

@@ -164,7 +164,7 @@ pub fn private_dir(path: &Path) -> Result<(), FileError> {
     Ok(())
 }
 
-/// Opens `path` to lock it ([`File::try_lock`]): read and write, created mode 0600
+/// Opens `path` to lock it ([`File::try_lock`]) or to map it: read and write, created mode 0600
 /// if absent, never truncated; a symbolic link is refused.
 pub fn lock_file(path: &Path) -> Result<File, FileError> {
     use std::os::unix::fs::OpenOptionsExt as _;
@@ -183,6 +183,23 @@ pub fn lock_file(path: &Path) -> Result<File, FileError> {
                 FileError::io(path, e)
             }
         })
+}
+
+/// Removes the files of the folder `dir` whose names start with `prefix` and end
+/// with `suffix` (leftovers of a run); returns how many were removed.
+pub fn remove_matching(dir: &Path, prefix: &str, suffix: &str) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(prefix) && name.ends_with(suffix)
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 #[cfg(test)]

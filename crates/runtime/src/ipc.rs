@@ -76,6 +76,13 @@ pub fn receive_with_origin<T: Payload>(s: &Sub<T>) -> Result<Option<(T, u128)>, 
     }
 }
 
+/// Whether `s` has a sample waiting (an error counts as yes: the caller's next
+/// receive reports it).
+#[inline]
+pub fn has_samples<T: Payload>(s: &Sub<T>) -> bool {
+    s.has_samples().unwrap_or(true)
+}
+
 /// The iceoryx2 id of a publisher (`UniquePublisherId` as a u128).
 pub fn publisher_id<T: Payload>(p: &Pub<T>) -> u128 {
     p.id().value()
@@ -298,21 +305,13 @@ pub fn config() -> &'static iceoryx2::prelude::Config {
 /// `/dev/shm/iox2_<domain>_*.global_mgmt`, which iceoryx2 creates mode 0666 and
 /// never removes). Only for a domain made for one run (`--via-zenoh`'s
 /// `z<launcher pid>`), once every process of it has ended; returns how many files
-/// were removed.
+/// were removed. Its lockstep doorbells: [`crate::doorbell::remove_domain`].
 pub fn remove_domain_leftovers(domain: &str) -> usize {
-    let prefix = format!("iox2_{domain}_");
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return 0;
-    };
-    entries
-        .flatten()
-        .filter(|e| {
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            name.starts_with(&prefix) && name.ends_with(".global_mgmt")
-        })
-        .filter(|e| std::fs::remove_file(e.path()).is_ok())
-        .count()
+    crate::files::remove_matching(
+        std::path::Path::new("/dev/shm"),
+        &format!("iox2_{domain}_"),
+        ".global_mgmt",
+    )
 }
 
 /// The environment variable naming this process's iceoryx2 domain.

@@ -7,6 +7,7 @@
 //! - [`hist`]: preallocated, allocation-free hdrhistogram recording;
 //! - [`ipc`]: the iceoryx2 node and the namespace's three streams;
 //! - [`config`]: the run-level config shared by the services;
+//! - [`doorbell`]: the lockstep hand-off's wake-up (spin, then sleep until rung);
 //! - [`files`]: every file written through here, a symbolic link refused;
 //! - [`cyclictest`]: rt-tests' cyclictest as a yardstick for wake-up latency;
 //! - [`signal`]: SIGINT/SIGTERM as a flag polled by the loops;
@@ -19,6 +20,7 @@
 pub mod clock;
 pub mod config;
 pub mod cyclictest;
+pub mod doorbell;
 pub mod files;
 pub mod hist;
 pub mod histlog;

@@ -11,9 +11,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtSpec {
-    /// CPU core to pin the service thread to, below the machine's CPU count; `None`
-    /// leaves it unpinned.
-    /// Defaults: plant 0, controller 1, logger 0.
+    /// CPU core to pin the service thread to, below the machine's CPU count, or
+    /// `"none"` to leave it unpinned. Defaults in realtime: plant 0, controller 1,
+    /// logger 0; in lockstep `"none"` unless the config sets it
+    /// ([`crate::config::RtSection::settle`]).
+    #[serde(with = "core_key")]
     pub core: Option<usize>,
     /// SCHED_FIFO priority 1-99; 0 keeps SCHED_OTHER (normal). Defaults: plant and
     /// controller 80, logger 0.
@@ -31,6 +33,35 @@ pub struct RtSpec {
     /// idle cores polling. Machine-wide while held. Negative: make no request.
     /// Default 0.
     pub cpu_dma_latency_us: i32,
+}
+
+/// `core`: a number, or `"none"` (unpinned), in both directions: an unpinned
+/// service stays unpinned through a config written out and read back.
+mod core_key {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub(super) fn serialize<S: Serializer>(core: &Option<usize>, s: S) -> Result<S::Ok, S::Error> {
+        match core {
+            Some(c) => c.serialize(s),
+            None => "none".serialize(s),
+        }
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Key {
+            Core(usize),
+            Word(String),
+        }
+        match Key::deserialize(d) {
+            Ok(Key::Core(c)) => Ok(Some(c)),
+            Ok(Key::Word(w)) if w == "none" => Ok(None),
+            _ => Err(serde::de::Error::custom(
+                "`core` is a CPU number (0, 1, …) or \"none\" (unpinned)",
+            )),
+        }
+    }
 }
 
 impl Default for RtSpec {

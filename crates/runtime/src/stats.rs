@@ -183,6 +183,21 @@ pub struct PlantFigures {
     pub non_finite_at_tick: Option<u64>,
     /// Stopped by SIGINT/SIGTERM before its ticks were done.
     pub interrupted: bool,
+    /// Lockstep: `[run] lockstep_wall_limit_ms` ended the run before its ticks
+    /// were done.
+    #[serde(default)]
+    pub wall_limit_reached: bool,
+    /// Lockstep: the longest wait for one answer, s.
+    #[serde(default)]
+    pub longest_wait_s: f64,
+    /// Lockstep: times the plant slept on the doorbell waiting for an answer
+    /// (none on an idle host: every answer came within the spin).
+    #[serde(default)]
+    pub handoff_sleeps: u64,
+    /// Deadline misses by cause (`maglev_types::miss_cause` names); they add up
+    /// to the misses.
+    #[serde(default)]
+    pub misses_by_cause: BTreeMap<String, u64>,
     /// The largest excursions by the machine's names (`max_radial_displacement_m`
     /// …); null once the state was not finite.
     pub excursions: BTreeMap<String, Option<f64>>,

@@ -156,7 +156,7 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
     let mut run: RunSection = TomlValue::Table(file.run.clone())
         .try_into()
         .context("[run]")?;
-    let rt: RtSection = TomlValue::Table(file.rt.clone())
+    let mut rt: RtSection = TomlValue::Table(file.rt.clone())
         .try_into()
         .context("[rt]")?;
     let logger: maglev_logger::LoggerConfig = TomlValue::Table(file.logger.clone())
@@ -165,6 +165,7 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
     if let Some(m) = req.mode {
         run.mode = m;
     }
+    rt.settle(run.mode);
     if let Some(s) = req.seed {
         run.seed = s;
     }

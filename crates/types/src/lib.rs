@@ -59,8 +59,9 @@ pub use stream::{Stream, service_name};
 /// History: 1, the first contract; 2, `LoopStatsV2` (interval percentiles, page
 /// faults, command rejections by kind, per-stream counts) and the handshake; 3,
 /// `LoopStatsV3` (the machine's excursions as `max_excursion`, named by the
-/// machine's table, instead of the cone machine's three maxima).
-pub const CONTRACT_VERSION: u32 = 3;
+/// machine's table, instead of the cone machine's three maxima); 4, `LoopStatsV4`
+/// (the plant's deadline misses by cause, `misses_by_cause`).
+pub const CONTRACT_VERSION: u32 = 4;
 
 /// Number of lateral control currents: phases A, B, C of the upper unit, then of the
 /// lower unit.
@@ -280,7 +281,7 @@ payload! {
     /// handful of counters and the interval's percentiles; the full distributions go
     /// to the HdrHistogram logs), and once more with `is_final = 1` when the service
     /// stops. A field a service does not measure is 0.
-    #[type_name = "maglev::LoopStatsV3"]
+    #[type_name = "maglev::LoopStatsV4"]
     pub struct LoopStats {
         /// `service_id` of the publisher: 1 plant, 2 controller, 3 logger.
         #[unit = "-"]
@@ -371,6 +372,12 @@ payload! {
         /// Plant: commands for a tick whose frame was not published yet (ignored).
         #[unit = "1"]
         pub future_tick_commands: u64,
+        /// Plant: deadline misses by cause, indexed by `miss_cause` (the plant woke
+        /// late, the frame reached the controller late, the controller computed
+        /// late, the answer reached the plant late, never answered); they add up to
+        /// `deadline_misses`.
+        #[unit = "1"]
+        pub misses_by_cause: [u64; 5],
         /// Logger: samples received per stream `[sensor, command, truth]`.
         #[unit = "1"]
         pub received: [u64; 3],
@@ -456,6 +463,37 @@ codes! {
         /// id low 64 bits, high 64 bits]`. Published by the bridge (service 5) at each
         /// binding.
         CONTROLLER_BRIDGED = 21 => "controller_bridged";
+        /// Lockstep: the plant has waited `value` seconds for the answer to frame
+        /// `tick` from a controller that is alive, `a = [its process id, 0, 0, 0]`.
+        /// Published every 5 s of one wait; the plant goes on waiting (no tick of a
+        /// lockstep run depends on the wall clock).
+        CONTROLLER_WAITING = 22 => "controller_waiting";
+        /// Lockstep: the run reached `[run] lockstep_wall_limit_ms` and ended at
+        /// `tick` (the ticks before it done, none of them changed), `value` = the
+        /// loop's wall time, s.
+        WALL_LIMIT = 23 => "wall_limit";
+    }
+}
+
+codes! {
+    /// Why the plant missed a deadline (the index into
+    /// `LoopStats.misses_by_cause`): of the late answer's four delays — the plant's
+    /// wake-up before it published the frame, the frame's way to the controller,
+    /// the controller's computation, the answer's way back — the largest, from
+    /// the stamps the answer carries; or no answer at all.
+    pub mod miss_cause {
+        title = "deadline-miss causes (index of LoopStats.misses_by_cause)", prefix = "MISS", unknown = "unknown";
+        /// The plant woke late for the frame's tick (the host).
+        PLANT_WOKE_LATE = 0 => "plant_woke_late";
+        /// The frame reached the controller late (the host or the transport).
+        FRAME_LATE = 1 => "frame_late";
+        /// The controller took long to compute its answer (the controller).
+        CONTROLLER_LATE = 2 => "controller_late";
+        /// The answer reached the plant late (the transport).
+        ANSWER_LATE = 3 => "answer_late";
+        /// No answer to the frame ever came (the controller skipped the frame,
+        /// stopped or was lost).
+        NEVER_ANSWERED = 4 => "never_answered";
     }
 }
 
@@ -570,7 +608,7 @@ codes! {
 }
 
 /// Every code table, in the order of the mirrors and the contract document.
-pub const CODE_TABLES: [&codes::CodeTable; 8] = [
+pub const CODE_TABLES: [&codes::CodeTable; 9] = [
     &status::TABLE,
     &service_id::TABLE,
     &runner::TABLE,
@@ -579,6 +617,7 @@ pub const CODE_TABLES: [&codes::CodeTable; 8] = [
     &refusal::TABLE,
     &exit_status::TABLE,
     &plant_flag::TABLE,
+    &miss_cause::TABLE,
 ];
 
 /// `[low 64 bits, high 64 bits]` of `v`.
@@ -608,7 +647,7 @@ pub fn fixed_to_string(b: &[u8]) -> String {
     String::from_utf8_lossy(&b[..end]).into_owned()
 }
 
-const _: () = assert!(core::mem::size_of::<LoopStats>() == 312);
+const _: () = assert!(core::mem::size_of::<LoopStats>() == 352);
 const _: () = assert!(core::mem::size_of::<Event>() == 72);
 const _: () = assert!(core::mem::size_of::<Handshake>() == 224);
 

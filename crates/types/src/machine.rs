@@ -55,6 +55,8 @@ pub trait CommandWire: Stamped {
     fn frame_publish_time_ns(&self) -> u64;
     /// Sets the copy of the answered frame's publish stamp.
     fn set_frame_publish_time_ns(&mut self, ns: u64);
+    /// The controller's receive stamp of the answered frame, ns.
+    fn receive_time_ns(&self) -> u64;
     /// Sets the controller's receive stamp, ns.
     fn set_receive_time_ns(&mut self, ns: u64);
     /// The `status` bits (`crate::status`).
@@ -164,6 +166,10 @@ macro_rules! stamps {
             #[inline]
             fn set_frame_publish_time_ns(&mut self, ns: u64) {
                 self.frame_publish_time_ns = ns;
+            }
+            #[inline]
+            fn receive_time_ns(&self) -> u64 {
+                self.receive_time_ns
             }
             #[inline]
             fn set_receive_time_ns(&mut self, ns: u64) {

@@ -24,7 +24,7 @@ fn type_names_are_versioned() {
             "maglev::SensorFrameV1",
             "maglev::ActuatorCommandV1",
             "maglev::PlantTruthV1",
-            "maglev::LoopStatsV3",
+            "maglev::LoopStatsV4",
             "maglev::Handshake",
         ]
     );
@@ -127,7 +127,7 @@ fn a_handshake_is_refused_for_the_first_rule_it_breaks() {
     let r = old.validate(cone, Some(7)).unwrap_err();
     assert_eq!(r.reason, refusal::CONTRACT_MISMATCH);
     assert!(
-        r.detail.contains("contract version: controller 2, plant 3"),
+        r.detail.contains("contract version: controller 3, plant 4"),
         "{r}"
     );
     let mut junk = old;

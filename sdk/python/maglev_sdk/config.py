@@ -130,7 +130,8 @@ def _rt_spec(rt: dict | None) -> tuple[RtSpec, int]:
     wait = rt.get("wait", {})
     return (
         RtSpec(
-            core=rt.get("core"),
+            # "none": unpinned (what a lockstep run's resolved config says).
+            core=None if rt.get("core") == "none" else rt.get("core"),
             priority=int(rt.get("priority", 0)),
             lock_memory=bool(rt.get("lock_memory", True)),
             timer_slack_ns=int(rt.get("timer_slack_ns", 1)),
@@ -151,11 +152,15 @@ def resolve(opts: Options) -> Settings:
     rate = float(ctl.get("rate_hz", 10_000.0))
     if not (rate > 0.0 and rate != float("inf")):
         raise ValueError(f"[controller] rate_hz must be a positive number, got {rate}")
-    spec, spin_us = _rt_spec(table.get("rt", {}).get("controller"))
+    rt_table = table.get("rt", {}).get("controller")
+    spec, spin_us = _rt_spec(rt_table)
     if mode == "lockstep":
-        # Lockstep is not timed and the plant polls by yielding: SCHED_FIFO would
-        # starve the normal-priority logger sharing a core (as the Rust side does).
+        # Lockstep is not timed: SCHED_FIFO would starve the normal-priority logger
+        # sharing a core, and a core the config did not name is left free (lockstep
+        # runs spread over the host's cores), as the Rust side does.
         spec.priority = 0
+        if rt_table is None or "core" not in rt_table:
+            spec.core = None
     return Settings(
         table=table,
         namespace=opts.namespace or str(run.get("namespace", "default")),

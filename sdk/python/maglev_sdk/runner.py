@@ -21,7 +21,9 @@ services/controller/src/service.rs), in order:
    collector disabled: the newest queued frame is answered, older ones are counted
    as skipped; between frames it sleeps until shortly before the next one is due (the
    plant's stamps are on the same CLOCK_MONOTONIC) and busy-polls the last
-   microseconds; in lockstep it yields between polls. Once a second it publishes its
+   microseconds; in lockstep it spins 50 µs, then sleeps on the namespace's doorbell
+   until the plant rings it, and rings the plant after each command (`doorbell`).
+   Once a second it publishes its
    loop statistics, their tail percentiles computed in slices while it waits;
 6. at the end: final statistics and the stop event, then the HdrHistogram files and
    the stats JSON (written only now: no I/O in the loop).
@@ -47,7 +49,7 @@ from typing import Callable, Generator, NoReturn
 import iceoryx2 as iox2
 
 from . import contract as c
-from . import histogram, ipc, rt
+from . import doorbell, histogram, ipc, rt
 from .config import Settings, parse_options, resolve
 from .machine import Machine
 
@@ -182,6 +184,7 @@ class _Runner:
         self.gc_frozen = 0
         self.gc_collections = 0
         self.node = None
+        self.bell: doorbell.Doorbell | None = None
         self.ports: dict[str, object] = {}
         self.factories: tuple = ()
 
@@ -241,6 +244,11 @@ class _Runner:
             except Exception as e:  # iceoryx2 raises its own exception types
                 self.log(f"{e}; the loop will retry on each send")
         self.publisher_id = self.ports["command"].id.value
+        if self.s.mode == "lockstep":
+            try:
+                self.bell = doorbell.Doorbell(ns, ipc.domain())
+            except OSError as e:
+                self.log(f"{e}; yielding between polls instead")
         if not ipc.send(self.ports["handshake"], self._handshake(self.publisher_id)):
             raise ipc.IpcError("announcing the controller on the handshake stream failed")
         g = self.grant
@@ -356,6 +364,10 @@ class _Runner:
         period = self.s.period_ns
         spin = self.s.spin_ns
         realtime = self.s.mode == "realtime"
+        has_samples = self.ports["sensor"].has_samples
+        bell = self.bell
+        bell_spin = doorbell.SPIN_NS
+        waiting_since = now()
         frames = skipped = misses = failures = 0
         last_pub = last_tick = last_sim = 0
         hk = None
@@ -390,6 +402,9 @@ class _Runner:
                     except send_errors:
                         t_pub = now()
                         failures += 1
+                    if bell is not None:
+                        bell.ring(doorbell.PLANT)
+                        waiting_since = t_pub
                     rec_jitter(t_recv - fp)
                     rec_exec(t_pub - t_recv)
                     # Realtime only: in lockstep nothing waits on the clock.
@@ -419,8 +434,15 @@ class _Runner:
                 if not realtime:
                     if hk is not None:
                         hk = _advance(hk)
-                    else:
+                    elif bell is None:
                         sched_yield()
+                    elif t - waiting_since >= bell_spin:
+                        # Spun long enough: sleep until the plant rings.
+                        bell.arm(doorbell.CONTROLLER)
+                        if has_samples():
+                            bell.disarm(doorbell.CONTROLLER)
+                        else:
+                            bell.sleep(doorbell.CONTROLLER)
                     continue
                 expected = last_pub + period
                 if last_pub == 0 or t > expected + 2 * period:
@@ -503,6 +525,9 @@ class _Runner:
         self.ports.clear()
         self.factories = ()
         self.node = None
+        if self.bell is not None:
+            self.bell.close()
+            self.bell = None
 
 
 def _collections() -> int:

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 
 use anyhow::{Context, Result};
 use crossbeam::queue::ArrayQueue;
+use maglev_runtime::doorbell::{Doorbell, Side as BellSide};
 use maglev_runtime::ipc;
 use maglev_runtime::origin::KnownPublishers;
 use maglev_types::{CONTRACT_VERSION, Described, Stream};
@@ -439,6 +440,23 @@ pub struct FromZenoh<T: Wire> {
     every: u64,
     seen: u64,
     counts: Counts,
+    /// Who waits for this stream in lockstep (the controller for frames, the plant
+    /// for commands), rung after each batch published.
+    waker: Option<(Doorbell, BellSide)>,
+}
+
+/// The doorbell side that waits for stream `s` (`maglev_runtime::doorbell`), with
+/// the namespace's bell, if it opens.
+fn waker_of(ns: &str, s: Stream) -> Option<(Doorbell, BellSide)> {
+    let side = match s {
+        Stream::Sensor => BellSide::Controller,
+        Stream::Command => BellSide::Plant,
+        _ => return None,
+    };
+    Doorbell::open(ns)
+        .inspect_err(|e| tracing::warn!("bridge: {e}; a lockstep peer will not be woken"))
+        .ok()
+        .map(|b| (b, side))
 }
 
 impl<T: Wire> FromZenoh<T> {
@@ -455,6 +473,7 @@ impl<T: Wire> FromZenoh<T> {
             every: every.max(1),
             seen: 0,
             counts: Counts::default(),
+            waker: waker_of(cx.ns, s),
         })
     }
 }
@@ -485,6 +504,11 @@ impl<T: Wire> Forward for FromZenoh<T> {
             } else {
                 self.counts.send_failures += 1;
             }
+        }
+        if n > 0
+            && let Some((bell, side)) = &self.waker
+        {
+            bell.ring(*side);
         }
         Ok(n)
     }

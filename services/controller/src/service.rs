@@ -19,7 +19,9 @@
 //!    sleeps until shortly before the next one is due (the plant's publish stamps
 //!    are on the same CLOCK_MONOTONIC) and busy-polls the last microseconds, so it
 //!    neither spins a whole core under SCHED_FIFO (RT throttling) nor pays an event
-//!    wake-up; in lockstep it yields between polls;
+//!    wake-up; in lockstep it spins briefly, then sleeps on the namespace's
+//!    doorbell until the plant rings ([`maglev_runtime::doorbell`]), and rings the
+//!    plant after each command;
 //! 6. at the end: final stats and stop event, `.hlog`/`.hgrm` files, the stats JSON.
 
 use std::path::{Path, PathBuf};
@@ -27,6 +29,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
+use maglev_runtime::doorbell::{Side, Waiter};
 use maglev_runtime::histlog::HistLog;
 use maglev_runtime::ipc::{Factory, IpcNode, Pub, Sub};
 use maglev_runtime::service::{Cx, Service};
@@ -96,6 +99,13 @@ pub struct ControllerOptions {
     /// many frames.
     #[arg(long, value_name = "N", hide = true)]
     pub exit_after_frames: Option<u64>,
+    /// Fault injection for tests: before answering frame N (counting from 0),
+    /// sleep `--stall-ms` (a controller that is alive but silent).
+    #[arg(long, value_name = "N", hide = true)]
+    pub stall_at_frame: Option<u64>,
+    /// How long `--stall-at-frame` sleeps, ms.
+    #[arg(long, value_name = "MS", default_value_t = 2000, hide = true)]
+    pub stall_ms: u64,
     /// Write HdrHistogram interval logs (.hlog) and percentile distributions (.hgrm)
     /// of jitter and execution time into DIR.
     #[arg(long, value_name = "DIR", env = "MAGLEV_HIST_DIR")]
@@ -384,6 +394,7 @@ fn load_config<M: Machine, CC: ControllerSettings>(
         file.run.mode = m;
     }
     file.run.require_rt |= opts.require_rt;
+    file.rt.settle(file.run.mode);
     Ok((file, table))
 }
 
@@ -507,6 +518,8 @@ where
         let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
         let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
         let mut plant_died: Option<u32> = None;
+        let mut waiter = Waiter::for_run(run, Side::Controller, "controller");
+        let mut wait_since = now_ns();
         while !term.requested() {
             if let Some(w) = plant_watch.as_ref().filter(|w| w.dead()) {
                 plant_died = Some(w.pid());
@@ -537,12 +550,23 @@ where
                     // history when the publisher updates its connections).
                     let _ = ipc::update_connections(&hello_pub);
                 }
-                idle_wait(run.mode, c.last_pub_ns, period_ns, spin_ns);
+                match run.mode {
+                    Mode::Lockstep => lockstep_idle(&mut waiter, wait_since, &sensor_sub),
+                    Mode::Realtime => realtime_idle(c.last_pub_ns, period_ns, spin_ns),
+                }
                 continue;
             };
             let t_recv = now_ns();
             let f_pub = f.publish_time_ns();
             jitter.record(t_recv.saturating_sub(f_pub));
+            if opts.stall_at_frame == Some(c.frames) {
+                // Fault injection only: alive, answering nothing for a while (a stop
+                // request still ends it).
+                let until = now_ns() + opts.stall_ms.saturating_mul(1_000_000);
+                while now_ns() < until && !term.requested() {
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                }
+            }
             let mut cmd = crate::answer(controller, &f);
             cmd.set_receive_time_ns(t_recv);
             let cmd_pub = now_ns();
@@ -550,6 +574,8 @@ where
             if !ipc::try_send(&command_pub, cmd) {
                 c.send_failures += 1;
             }
+            waiter.ring(Side::Plant);
+            wait_since = now_ns();
             exec.record(cmd_pub.saturating_sub(t_recv));
             // Realtime only: in lockstep the plant waits for the answer, nothing waits
             // on the clock, and a slow answer is no miss.
@@ -649,22 +675,34 @@ fn period_ns(rate: f64) -> Result<u64> {
     Ok((1e9 / rate).round() as u64)
 }
 
-/// Waits for the next frame without spinning a whole period.
+/// Realtime: waits for the next frame without spinning a whole period (sleeps
+/// to `spin_us` before the frame is due, then spins).
 #[inline]
-fn idle_wait(mode: Mode, last_pub_ns: u64, period_ns: u64, spin_ns: u64) {
+fn realtime_idle(last_pub_ns: u64, period_ns: u64, spin_ns: u64) {
     let now = now_ns();
-    match mode {
-        Mode::Lockstep => std::thread::yield_now(),
-        Mode::Realtime => {
-            let expected = last_pub_ns + period_ns;
-            if last_pub_ns == 0 || now > expected + 2 * period_ns {
-                // No frame for a while (start-up, plant gone): poll gently.
-                maglev_runtime::clock::sleep_until_ns(now + 50_000);
-            } else if now + spin_ns < expected {
-                maglev_runtime::clock::sleep_until_ns(expected - spin_ns);
-            } else {
-                std::hint::spin_loop();
-            }
-        }
+    let expected = last_pub_ns + period_ns;
+    if last_pub_ns == 0 || now > expected + 2 * period_ns {
+        // No frame for a while (start-up, plant gone): poll gently.
+        maglev_runtime::clock::sleep_until_ns(now + 50_000);
+    } else if now + spin_ns < expected {
+        maglev_runtime::clock::sleep_until_ns(expected - spin_ns);
+    } else {
+        std::hint::spin_loop();
+    }
+}
+
+/// Lockstep: the wait for the next frame, which began at `since`: a spin, then a
+/// sleep until the plant rings (the plant publishes a frame only once it has the
+/// answer to the last one, so nothing here depends on the clock).
+#[inline]
+fn lockstep_idle<T: ipc::Payload>(waiter: &mut Waiter, since: u64, frames: &ipc::Sub<T>) {
+    if waiter.spin(since) {
+        return;
+    }
+    waiter.arm();
+    if ipc::has_samples(frames) {
+        waiter.disarm();
+    } else {
+        waiter.sleep();
     }
 }

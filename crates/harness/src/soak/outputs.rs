@@ -108,6 +108,12 @@ pub(crate) fn markdown(r: &SoakReport) -> String {
         "\nPlant: {} ticks, {} deadline misses ({:.1} per million); controller misses {}.",
         t.ticks, t.plant_misses, t.plant_misses_per_million, t.controller_misses
     );
+    if t.plant_misses > 0 {
+        m += &format!(
+            " Plant misses by cause: {}.",
+            maglev_report::run_report::causes_text(&t.plant_misses_by_cause)
+        );
+    }
     if let Some(p) = &t.plant_jitter_ns {
         m += &format!(
             " Plant wake-up jitter p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs.",

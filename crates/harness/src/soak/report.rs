@@ -38,6 +38,10 @@ pub struct Row {
     pub ticks: u64,
     /// Plant safe-state ticks in the row.
     pub safe_state_ticks: u64,
+    /// The plant's misses in the row by cause (`maglev_types::miss_cause` names;
+    /// a miss still awaiting its answer at a row's end counts as never answered
+    /// there, and moves to its cause in the row where the answer came).
+    pub plant_misses_by_cause: BTreeMap<String, u64>,
     /// Sensor frames and truth samples missing in the logger's received tick
     /// sequences in the row, seen live (command gaps are not counted: a realtime
     /// controller skips frames when it falls behind). A live sign, not the run's
@@ -119,6 +123,9 @@ pub struct Timing {
     pub plant_misses: u64,
     /// Plant misses per million ticks.
     pub plant_misses_per_million: f64,
+    /// Plant misses by cause (`maglev_types::miss_cause` names), adding up to
+    /// `plant_misses`.
+    pub plant_misses_by_cause: BTreeMap<String, u64>,
     /// Controller deadline misses (answered later than one period).
     pub controller_misses: u64,
     /// The plant's wake-up jitter over the run, ns.

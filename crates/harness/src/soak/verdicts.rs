@@ -322,6 +322,10 @@ pub(crate) fn timing_verdict(
         ticks,
         plant_misses: misses,
         plant_misses_per_million: per_million(misses, ticks),
+        plant_misses_by_cause: plant
+            .as_ref()
+            .map(|p| p.extra.misses_by_cause.clone())
+            .unwrap_or_default(),
         controller_misses: ctl.as_ref().map_or(0, |c| c.deadline_misses),
         plant_jitter_ns: plant.as_ref().map(|p| p.period_jitter_ns),
         ..Timing::default()

@@ -234,6 +234,18 @@ impl Watch {
                 },
             );
             if i == 0 {
+                row.plant_misses_by_cause = now
+                    .misses_by_cause
+                    .iter()
+                    .zip(then.misses_by_cause)
+                    .enumerate()
+                    .map(|(c, (n, t))| {
+                        (
+                            maglev_types::miss_cause::name(c as u32).to_string(),
+                            n.saturating_sub(t),
+                        )
+                    })
+                    .collect();
                 row.plant_ticks = now.tick;
                 row.ticks = delta(now.tick, then.tick);
                 row.safe_state_ticks = delta(now.safe_state_ticks, then.safe_state_ticks);

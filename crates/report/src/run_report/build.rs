@@ -163,8 +163,48 @@ impl RunReport {
         controller_section(&mut r, f, m);
         services_section(&mut r, f, m);
         r.losses(f, m, plant_rec);
+        lockstep_section(&mut r, f, m);
         r
     }
+}
+
+/// Lockstep: how the run ended, how long the plant waited, and whether the
+/// trajectory is the config's, the seed's and the controller's alone (and why not).
+pub(crate) fn lockstep_section(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
+    if f.cfg.run.mode != Mode::Lockstep {
+        return;
+    }
+    let pf = f.stats.plant.as_ref().map(|p| &p.extra);
+    let plant_event = |k: &str| m.events.get("plant").and_then(|e| e.get(k)).copied();
+    r.wall_limit_reached = pf.map_or_else(
+        || plant_event("wall_limit").is_some(),
+        |p| p.wall_limit_reached,
+    );
+    r.longest_wait_s = pf.map(|p| p.longest_wait_s);
+    r.handoff_sleeps = pf.map(|p| p.handoff_sleeps);
+    let mut why = Vec::new();
+    if let Some(t) = r.controller.lost_at_tick {
+        let after = if r.controller.bindings > 1 {
+            "until a successor bound, at a tick the host's timing decided"
+        } else {
+            "to the end"
+        };
+        why.push(format!(
+            "the controller was lost at tick {t}: the plant ran on in its safe state {after}"
+        ));
+    }
+    let unsent = f
+        .stats
+        .controller
+        .as_ref()
+        .map_or(0, |c| c.extra.send_failures);
+    if unsent > 0 {
+        why.push(format!(
+            "the controller could not send {unsent} commands (the plant waited for them)"
+        ));
+    }
+    r.deterministic = r.digest.as_ref().map(|_| why.is_empty());
+    r.nondeterminism = why;
 }
 
 /// The verdict, the maxima, the simulated time, touchdowns, the plant's counters,
@@ -277,6 +317,19 @@ pub(crate) fn verdict(r: &mut RunReport, f: &RunFolder, m: &McapSummary) {
     };
     r.stale_ticks = pick(|p| p.stale_ticks, |s| s.stale_ticks);
     r.safe_state_ticks = pick(|p| p.safe_state_ticks, |s| s.safe_state_ticks);
+    r.misses_by_cause = pf
+        .map(|p| p.misses_by_cause.clone())
+        .filter(|m| !m.is_empty())
+        .or_else(|| {
+            plant_rec.map(|s| {
+                s.misses_by_cause
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| (maglev_types::miss_cause::name(i as u32).to_string(), *n))
+                    .collect()
+            })
+        })
+        .unwrap_or_default();
     r.commands = CommandCounts {
         rejected: pick(|p| p.rejected_commands, |s| s.rejected_commands),
         invalid: pick(|p| p.invalid_commands, |s| s.invalid_commands),

@@ -360,6 +360,11 @@ pub struct RunReport {
     pub stale_ticks: Option<u64>,
     /// Ticks in the safe state.
     pub safe_state_ticks: Option<u64>,
+    /// The plant's deadline misses by cause (`maglev_types::miss_cause` names:
+    /// the plant woke late, the frame or the answer was late in transit, the
+    /// controller computed late, never answered); they add up to the plant's
+    /// misses. Empty: not known.
+    pub misses_by_cause: BTreeMap<String, u64>,
     /// Stale ticks before the safe state.
     pub safe_state_after_ticks: u64,
     /// The bound controller.
@@ -407,6 +412,21 @@ pub struct RunReport {
     pub foreign_publishers: Vec<crate::records::PublisherReport>,
     /// Lockstep: the trajectory digest (reproducible).
     pub digest: Option<String>,
+    /// Lockstep: whether the trajectory is a function of the config, the seed and
+    /// the controller alone (null: realtime, or no digest). false names why in
+    /// `nondeterminism`, and the exit status is 3.
+    pub deterministic: Option<bool>,
+    /// Lockstep: what made the run depend on the host (a lost controller, a
+    /// command that could not be sent), one sentence each.
+    pub nondeterminism: Vec<String>,
+    /// Lockstep: `[run] lockstep_wall_limit_ms` ended the run before its ticks were
+    /// done (the ticks done are untouched; exit status 3).
+    pub wall_limit_reached: bool,
+    /// Lockstep: the plant's longest wait for one answer, s.
+    pub longest_wait_s: Option<f64>,
+    /// Lockstep: how often the plant slept on the doorbell for an answer (0 on an
+    /// idle host: every answer came within the 50 µs spin).
+    pub handoff_sleeps: Option<u64>,
     /// The trajectory digest in any mode.
     pub trajectory_digest: Option<String>,
     /// Simulated time: the plant's ticks × the control period, s.
@@ -440,6 +460,23 @@ pub struct ViaZenohRecord {
     pub remote_dir: String,
     /// The bridges' configs, relative to the run folder.
     pub configs: Vec<String>,
+}
+
+/// Misses by cause in words, in the `miss_cause` table's order ("the plant woke
+/// late 3, frame late 0, …").
+pub fn causes_text(causes: &std::collections::BTreeMap<String, u64>) -> String {
+    maglev_types::miss_cause::ALL
+        .iter()
+        .map(|&c| {
+            let name = maglev_types::miss_cause::name(c);
+            format!(
+                "{} {}",
+                name.replace('_', " "),
+                causes.get(name).copied().unwrap_or(0)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Host description for titles: hostname, CPU model, cores, kernel.

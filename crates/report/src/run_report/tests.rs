@@ -61,7 +61,7 @@ fn folder() -> RunFolder {
         controller: BoundController {
             pid: 42,
             runner: "rust-sdk".into(),
-            contract_version: 3,
+            contract_version: 4,
             lost_at_tick: Some(600),
             bindings: 2,
             ..Default::default()
@@ -127,7 +127,7 @@ fn every_figure_comes_from_the_file_it_was_written_to() {
     assert_eq!(counts, (Some(4), Some(5), Some(6), Some(7)));
     let ctl = &r.controller;
     assert!(ctl.bound);
-    assert_eq!((ctl.pid, ctl.contract_version), (Some(42), Some(3)));
+    assert_eq!((ctl.pid, ctl.contract_version), (Some(42), Some(4)));
     assert_eq!(ctl.runner.as_deref(), Some("rust-sdk"));
     assert_eq!((ctl.lost_at_tick, ctl.bindings), (Some(600), 2));
     assert_eq!(ctl.relevitation_s, [0.125]);

@@ -49,6 +49,10 @@ pub(super) fn stats<M: PlantModel>(
         contact.contacts,
     );
     let lp_bound_hello = lp.bound_hello;
+    if let Some(b) = lp.waiter.bell() {
+        // The plant owns the namespace: its doorbell goes with it.
+        b.remove();
+    }
     let Loop {
         jitter,
         exec,
@@ -75,23 +79,16 @@ pub(super) fn stats<M: PlantModel>(
         relevitations,
         n_relevitations,
         maxima,
+        waiter,
+        longest_wait_ns,
+        wall_limit_reached,
+        miss_causes,
         ..
     } = lp;
-    if send_failures > 0 {
-        tracing::warn!("plant: {send_failures} sensor/truth samples could not be sent");
-    }
-    for (what, n) in [
-        (
-            "from a publisher other than the bound controller",
-            rejected.count,
-        ),
-        ("with a non-finite value", invalid.count),
-        ("beyond the thermal limit (scaled down)", clamped.count),
-    ] {
-        if n > 0 {
-            tracing::warn!("plant: {n} commands {what}");
-        }
-    }
+    warn_counts(
+        send_failures,
+        [rejected.count, invalid.count, clamped.count],
+    );
     let h = &lp_bound_hello;
     let controller = BoundController {
         pid: h.pid,
@@ -135,6 +132,15 @@ pub(super) fn stats<M: PlantModel>(
         stable,
         non_finite_at_tick: non_finite_at,
         interrupted: term.requested(),
+        wall_limit_reached,
+        longest_wait_s: longest_wait_ns as f64 * 1e-9,
+        handoff_sleeps: waiter.sleeps,
+        misses_by_cause: miss_causes
+            .counts()
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (maglev_types::miss_cause::name(i as u32).to_string(), *n))
+            .collect(),
         excursions: excursions
             .clone()
             .map(|(i, e)| {
@@ -160,6 +166,23 @@ pub(super) fn stats<M: PlantModel>(
         extra,
     };
     (stats, [jitter, exec, latency, response, hop])
+}
+
+/// Warns of samples not sent and of commands not applied as sent, `[rejected,
+/// invalid, clamped]`.
+fn warn_counts(send_failures: u64, [rejected, invalid, clamped]: [u64; 3]) {
+    if send_failures > 0 {
+        tracing::warn!("plant: {send_failures} sensor/truth samples could not be sent");
+    }
+    for (what, n) in [
+        ("from a publisher other than the bound controller", rejected),
+        ("with a non-finite value", invalid),
+        ("beyond the thermal limit (scaled down)", clamped),
+    ] {
+        if n > 0 {
+            tracing::warn!("plant: {n} commands {what}");
+        }
+    }
 }
 
 /// `stats` with the grant and the whole-run percentiles of its histograms

@@ -25,11 +25,14 @@
 
 //!
 //! The service in four files: this one (options, the run file, the sequence),
-//! [`connect`] (the streams and the controller's binding), `tick` (the loop) and
-//! `finish` (the final statistics).
+//! [`connect`] (the streams and the controller's binding), `tick` (the loop's
+//! state and the realtime loop), `lockstep` (the lockstep loop) and `finish` (the
+//! final statistics).
 
 mod connect;
 mod finish;
+mod lockstep;
+mod misses;
 mod tick;
 
 use std::path::PathBuf;
@@ -257,6 +260,7 @@ fn load_run<C: crate::ModelConfig>(opts: &PlantOptions) -> Result<PlantFile<C>> 
     if let Some(m) = opts.mode {
         r.mode = m;
     }
+    let mode = r.mode;
     if let Some(s) = opts.seed {
         r.seed = s;
     }
@@ -267,6 +271,7 @@ fn load_run<C: crate::ModelConfig>(opts: &PlantOptions) -> Result<PlantFile<C>> 
         ("--seed", "run.seed", opts.seed.is_some()),
     ])
     .map_err(anyhow::Error::msg)?;
+    file.rt.settle(mode);
     Ok(file)
 }
 

@@ -8,8 +8,8 @@ use maglev_runtime::ipc::{Pub, Sub};
 use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, rt};
 use maglev_types::{
-    CanonicalBuf, Described, Handshake, LoopStats, Machine, Stamped, TruthWire, event_kind,
-    refusal, service_id,
+    CanonicalBuf, CommandWire as _, Described, Handshake, LoopStats, Machine, Stamped, TruthWire,
+    event_kind, refusal, service_id,
 };
 use sha2::{Digest, Sha256};
 
@@ -120,6 +120,18 @@ pub(super) struct Loop<'a, M: PlantModel> {
     /// The run's largest excursions (NaN once non-finite).
     pub(super) maxima: Maxima,
     pub(super) next_housekeeping_ns: u64,
+    /// Lockstep: how the plant waits for each answer (spin, then sleep until the
+    /// controller rings), and the bell it rings the controller with.
+    pub(super) waiter: maglev_runtime::doorbell::Waiter,
+    /// Lockstep: the longest wait for one answer, ns.
+    pub(super) longest_wait_ns: u64,
+    /// Lockstep: `[run] lockstep_wall_limit_ms` ended the run.
+    pub(super) wall_limit_reached: bool,
+    /// Why each deadline miss happened.
+    pub(super) miss_causes: super::misses::MissCauses,
+    /// The last frame's publish stamp, ns, and how late the plant woke for its
+    /// tick, ns (realtime): what a miss of its answer is judged by.
+    pub(super) last_frame: (u64, u64),
 }
 
 impl<'a, M: PlantModel> Loop<'a, M> {
@@ -202,6 +214,15 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             contact_since: 0,
             overruns: 0,
             next_housekeeping_ns: now_ns() + HOUSEKEEPING_NS,
+            waiter: maglev_runtime::doorbell::Waiter::for_run(
+                run,
+                maglev_runtime::doorbell::Side::Plant,
+                "plant",
+            ),
+            longest_wait_ns: 0,
+            wall_limit_reached: false,
+            miss_causes: super::misses::MissCauses::default(),
+            last_frame: (0, 0),
         }
     }
 }
@@ -227,6 +248,7 @@ impl<M: PlantModel> Loop<'_, M> {
             invalid_commands: self.invalid.count,
             clamped_commands: self.clamped.count,
             future_tick_commands: self.future_tick_commands,
+            misses_by_cause: self.miss_causes.counts(),
             ..LoopStats::default()
         };
         self.jitter.fill_jitter(&mut s);
@@ -242,7 +264,7 @@ impl<M: PlantModel> Loop<'_, M> {
     /// About once a second: loop statistics out, histogram intervals rotated, late
     /// announcements refused, the controller's presence checked.
     #[inline]
-    fn housekeeping(&mut self, now: u64) {
+    pub(super) fn housekeeping(&mut self, now: u64) {
         // Without commands (the safe state): is the controller gone, and has a
         // successor announced itself? Every 10 ms, only then.
         if self.in_safe_state && now >= self.next_controller_check_ns {
@@ -286,7 +308,7 @@ impl<M: PlantModel> Loop<'_, M> {
     /// shared memory until its node is cleaned up). Two cheap checks: a walk of the
     /// stream's publisher table and `kill(pid, 0)`.
     #[inline]
-    fn check_controller(&mut self) {
+    pub(super) fn check_controller(&mut self) {
         if self.controller_lost_at.is_none()
             && (!ipc::has_publisher(&self.streams.command, self.bound_id)
                 || !rt::process_alive(self.bound_pid))
@@ -368,7 +390,7 @@ impl<M: PlantModel> Loop<'_, M> {
     }
 
     #[inline]
-    fn set_safe_state(&mut self, on: bool, tick: u64) {
+    pub(super) fn set_safe_state(&mut self, on: bool, tick: u64) {
         if on != self.in_safe_state {
             self.in_safe_state = on;
             if on && self.commands > 0 && self.episode_start.is_none() {
@@ -406,7 +428,7 @@ impl<M: PlantModel> Loop<'_, M> {
 
     /// After each integrated period: digest, maxima, truth out.
     #[inline]
-    fn after_advance(&mut self) {
+    pub(super) fn after_advance(&mut self) {
         let mut truth = self.plant.truth();
         let tick = truth.tick();
         if tick == self.inject_nan_at {
@@ -471,7 +493,7 @@ impl<M: PlantModel> Loop<'_, M> {
     }
 
     #[inline]
-    fn publish_frame(&mut self) -> Sensor<M> {
+    pub(super) fn publish_frame(&mut self) -> Sensor<M> {
         let mut frame = self.plant.sense();
         if !frame.all_finite() {
             self.note_non_finite(frame.tick());
@@ -490,7 +512,7 @@ impl<M: PlantModel> Loop<'_, M> {
     /// valid one (highest tick) in `newest`; returns what answered `tick`, recording
     /// the sensor-to-command latency of a valid answer.
     #[inline]
-    fn drain(
+    pub(super) fn drain(
         &mut self,
         tick: u64,
         frame_pub_ns: u64,
@@ -553,6 +575,10 @@ impl<M: PlantModel> Loop<'_, M> {
             } else if cmd_tick > tick {
                 self.future_tick_commands += 1;
                 continue;
+            } else {
+                // A late answer: if its frame's deadline was missed, why.
+                self.miss_causes
+                    .answered(cmd_tick, cmd.receive_time_ns(), cmd_pub, now);
             }
             if newest.is_none_or(|n| cmd_tick >= n.tick()) {
                 *newest = Some(cmd);
@@ -565,10 +591,13 @@ impl<M: PlantModel> Loop<'_, M> {
     /// this tick's answer was missing or invalid), or the safe state after
     /// `safe_state_after_ticks` ticks without a valid answer in a row.
     #[inline]
-    fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
+    pub(super) fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
         let decision = self.hold.decide(answer, newest.is_some());
         if answer == Answer::None {
             self.misses += 1;
+            let (frame_pub_ns, woke_late_ns) = self.last_frame;
+            self.miss_causes
+                .missed(k.saturating_sub(1), frame_pub_ns, woke_late_ns);
             let sim = self.sim_ns();
             let a = [self.hold.stale_in_a_row, 0, 0, 0];
             self.tel
@@ -619,6 +648,7 @@ impl<M: PlantModel> Loop<'_, M> {
             }
             let frame = self.publish_frame();
             frame_pub_ns = frame.publish_time_ns();
+            self.last_frame = (frame_pub_ns, wake.jitter_ns());
             self.plant.advance();
             self.after_advance();
             let done = now_ns();
@@ -640,67 +670,6 @@ impl<M: PlantModel> Loop<'_, M> {
             // Not polling any more: a command published from now on waits for the
             // next tick, and its wait is no hop.
             self.poll_start_ns = u64::MAX;
-        }
-        Ok(())
-    }
-
-    pub(super) fn lockstep(&mut self) -> Result<()> {
-        let timeout_ns = self.run.lockstep_timeout_ms.saturating_mul(1_000_000);
-        let mut newest: Option<Command<M>> = None;
-        for k in 0..self.run.ticks {
-            if self.term.requested() {
-                break;
-            }
-            let t0 = now_ns();
-            let frame_pub_ns = self.publish_frame().publish_time_ns();
-            // Once the controller is lost the plant stops waiting and runs on in its
-            // safe state.
-            let give_up = if self.controller_lost_at.is_some() {
-                frame_pub_ns
-            } else {
-                frame_pub_ns + timeout_ns
-            };
-            let mut answer = Answer::None;
-            let exec_before_wait = now_ns() - t0;
-            self.poll_start_ns = now_ns();
-            loop {
-                answer = self.drain(k, frame_pub_ns, &mut newest)?.max_with(answer);
-                if answer != Answer::None || self.term.requested() || now_ns() >= give_up {
-                    break;
-                }
-                std::thread::yield_now();
-            }
-            let t1 = now_ns();
-            if answer == Answer::None && self.term.requested() {
-                // Stopped while waiting: tick k is not done (it is neither a miss nor
-                // a safe-state tick), so the digest covers exactly the ticks done.
-                break;
-            }
-            if answer == Answer::None {
-                // A timeout is not held over: the safe state at once.
-                self.misses += 1;
-                self.hold.stale_in_a_row = self.hold.safe_after.saturating_add(1);
-                self.set_safe_state(true, k);
-                if self.controller_lost_at.is_none() {
-                    // Off the hot path (only after a timeout): reap crashed peers, then
-                    // see whether the bound controller is still there.
-                    ipc::cleanup_dead_nodes();
-                    self.check_controller();
-                    if self.controller_lost_at.is_some() {
-                        tracing::warn!(
-                            "plant: tick {k}: the controller is gone; continuing in the safe state"
-                        );
-                    }
-                }
-            } else {
-                // A valid or invalid answer to frame k, for the period k → k+1.
-                self.decide(k, answer, newest);
-            }
-            self.plant.advance();
-            self.after_advance();
-            let done = now_ns();
-            self.exec.record(exec_before_wait + (done - t1));
-            self.housekeeping(done);
         }
         Ok(())
     }
