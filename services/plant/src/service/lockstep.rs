@@ -49,6 +49,9 @@ impl<M: PlantModel> Loop<'_, M> {
             ms => started.saturating_add(ms.saturating_mul(1_000_000)),
         };
         let mut newest: Option<Command<M>> = None;
+        // Frame k+1 goes out as soon as the state reached k+1, before the truth and
+        // digest of k+1 are done: the controller computes while the plant finishes.
+        let mut early: Option<(u64, u64)> = None;
         for k in 0..self.run.ticks {
             if self.term.requested() {
                 break;
@@ -57,10 +60,10 @@ impl<M: PlantModel> Loop<'_, M> {
                 self.end_by_wall_limit(k, started);
                 break;
             }
-            let t0 = now_ns();
-            let frame_pub_ns = self.publish_frame().publish_time_ns();
-            self.waiter.ring(Side::Controller);
-            let exec_before_wait = now_ns() - t0;
+            let (frame_pub_ns, exec_pub) = match early.take() {
+                Some(f) => f,
+                None => self.publish_and_ring(),
+            };
             // Once the controller is lost the plant stops waiting and runs on in its
             // safe state.
             let waited = if self.controller_lost_at.is_some() {
@@ -86,12 +89,25 @@ impl<M: PlantModel> Loop<'_, M> {
                 Waited::Answer(a) => self.decide(k, a, newest),
             }
             self.plant.advance();
+            if k + 1 < self.run.ticks && !self.term.requested() {
+                early = Some(self.publish_and_ring());
+            }
             self.after_advance();
             let done = now_ns();
-            self.exec.record(exec_before_wait + (done - t1));
+            self.exec.record(exec_pub + (done - t1));
             self.housekeeping(done);
         }
         Ok(())
+    }
+
+    /// Publishes the frame of the current tick and rings the controller: its
+    /// publish stamp and how long that took, ns.
+    #[inline]
+    fn publish_and_ring(&mut self) -> (u64, u64) {
+        let t0 = now_ns();
+        let frame_pub_ns = self.publish_frame().publish_time_ns();
+        self.waiter.ring(Side::Controller);
+        (frame_pub_ns, now_ns() - t0)
     }
 
     /// A tick without a controller: the safe state at once (nothing to hold).
