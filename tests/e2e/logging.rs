@@ -285,3 +285,50 @@ fn a_recording_replays_bit_exact_and_a_changed_gain_diverges() {
         out.stdout
     );
 }
+
+/// The logger's draining loop never waits for the disk: a recording thread that
+/// stalls for 1.5 s (a disk that stops) loses nothing with the default 30 s of
+/// queue, and with 0.2 s of queue the samples that did not fit are dropped,
+/// counted exactly (the run's lost samples are the logger's dropped ones, stream
+/// by stream) and evented where the loss began and ended.
+#[test]
+fn a_stalled_disk_loses_nothing_within_the_buffer_and_counts_what_it_drops_beyond() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stall = [("MAGLEV_LOGGER_STALL", "500:1500")];
+    let (r, code) =
+        maglev_e2e::maglev_run_with_env("stall-buffered", &["--duration", "3"], &stall).unwrap();
+    assert!(code == 0 || code == 1, "{}", maglev_e2e::run_logs(&r));
+    assert_eq!(r["lost_samples"], 0, "{:#}", r["lost_by_stream"]);
+    assert!(
+        r["services"]["logger"]["events"]["recording_overflow"].is_null(),
+        "{:#}",
+        r["services"]["logger"]["events"]
+    );
+    let dir = scratch_dir("stall-cfg").unwrap();
+    let cfg = dir.join("small-buffer.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"dynamic-environment\"\n[logger]\nbuffer_s = 0.2\n",
+    )
+    .unwrap();
+    let args = ["--duration", "3", "--config", cfg.to_str().unwrap()];
+    let (r, code) = maglev_e2e::maglev_run_with_env("stall-overflow", &args, &stall).unwrap();
+    assert!(code == 0 || code == 1, "{}", maglev_e2e::run_logs(&r));
+    let logger: Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(r["run_dir"].as_str().unwrap()).join("logger.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    for s in ["sensor", "command", "truth"] {
+        let dropped = logger["extra"]["streams"][s]["overflowed"]
+            .as_u64()
+            .unwrap();
+        assert_eq!(r["lost_by_stream"][s].as_u64(), Some(dropped), "{s}: {r:#}");
+    }
+    assert!(logger["extra"]["streams"]["sensor"]["overflowed"].as_u64() > Some(1000));
+    // A start and an end per stream that overflowed.
+    let events = r["services"]["logger"]["events"]["recording_overflow"]
+        .as_u64()
+        .unwrap();
+    assert!(events >= 2 && events.is_multiple_of(2), "{events}");
+}

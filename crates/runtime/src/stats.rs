@@ -266,6 +266,10 @@ pub struct StreamLog {
     /// Samples received but left out of the recording on purpose: the truth
     /// decimation (`truth_every`) and the disk budget's (`recording_reduced`).
     pub not_recorded: u64,
+    /// Samples received but dropped because the queue to the recording thread was
+    /// full (the disk stalled longer than `[logger] buffer_s`): lost.
+    #[serde(default)]
+    pub overflowed: u64,
     /// First tick seen.
     #[serde(rename = "first_tick")]
     pub first: Option<u64>,

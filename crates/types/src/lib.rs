@@ -472,6 +472,13 @@ codes! {
         /// `tick` (the ticks before it done, none of them changed), `value` = the
         /// loop's wall time, s.
         WALL_LIMIT = 23 => "wall_limit";
+        /// The logger's queue to its recording thread was full (the disk stalled
+        /// longer than `[logger] buffer_s`): samples were dropped. Published at the
+        /// start of the loss and at its end, `a = [queue (0 sensor, 1 command, 2
+        /// truth, 3 statistics and events), samples dropped in this loss (0 at its
+        /// start), 1 at its start / 0 at its end, samples of that queue dropped in
+        /// the run so far]`.
+        RECORDING_OVERFLOW = 24 => "recording_overflow";
     }
 }
 

@@ -37,6 +37,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod flight;
 mod session;
+pub mod writer;
 
 /// `[logger]`: what and how the logger records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,6 +86,13 @@ pub struct LoggerConfig {
     pub flight_recorder_ms: u64,
     /// Most flight recordings in one run; 1 to 100 000. Default 100.
     pub flight_recorder_max: u64,
+    /// How much traffic the queues between the draining loop and the recording
+    /// thread hold, s (or a string: "1min"); 0.1 to 3600. Default 30 (about 90 MB,
+    /// preallocated: 72 B sensor frames and 104 B commands at 10 kHz, 392 B truth at
+    /// 10 kHz / `truth_every`). A disk that stalls for less loses nothing; beyond
+    /// it the samples that do not fit are dropped, counted per stream and evented
+    /// (`recording_overflow`).
+    pub buffer_s: maglev_runtime::config::Seconds,
 }
 
 impl Default for LoggerConfig {
@@ -101,6 +109,7 @@ impl Default for LoggerConfig {
             max_total_mb: 0,
             flight_recorder_ms: 0,
             flight_recorder_max: 100,
+            buffer_s: maglev_runtime::config::Seconds(30.0),
         }
     }
 }
@@ -154,6 +163,7 @@ impl Validate for LoggerConfig {
             "",
         );
         c.int("poll_us", self.poll_us, 50, 1_000_000, " µs");
+        c.float("buffer_s", self.buffer_s.0, 0.1, 3600.0, " s");
         c.int(
             "max_full_rate_mb",
             self.max_full_rate_mb,
@@ -224,6 +234,15 @@ pub struct LoggerOptions {
     /// (an event claiming to be one is foreign).
     #[arg(long, value_name = "PID")]
     pub launcher_pid: Option<u32>,
+    /// Fault injection for tests: stall the recording thread once, FOR_MS long,
+    /// AT_MS after it starts (a disk that stops). Hidden.
+    #[arg(
+        long,
+        value_name = "AT_MS:FOR_MS",
+        hide = true,
+        env = "MAGLEV_LOGGER_STALL"
+    )]
+    pub stall_writer: Option<writer::Stall>,
 }
 
 /// Topics of the MCAP channels.
@@ -278,11 +297,6 @@ pub(crate) struct Recorder {
     channels: Vec<RecChannel>,
     pub(crate) buf: Vec<u8>,
     pub(crate) written: u64,
-    /// Every how many ticks the 10 kHz streams are recorded: 1 full rate, 0 not
-    /// at all (the disk budgets).
-    pub(crate) every: u64,
-    /// Last tick of [sensor, command] recorded at full rate.
-    pub(crate) last_full_rate: [u64; 2],
 }
 
 /// One MCAP channel: the samples of one publisher on one stream.
@@ -374,8 +388,6 @@ impl Recorder {
             channels: Vec::with_capacity(32),
             buf: Vec::with_capacity(4096),
             written: 0,
-            every: 1,
-            last_full_rate: [0; 2],
         })
     }
 
@@ -427,7 +439,7 @@ impl Recorder {
     /// Records `v` of `publisher` on stream `stream` (`pid`: who owns the
     /// publisher, asked at its first sample only).
     #[inline]
-    fn write<T: Described>(
+    pub(crate) fn write<T: Described>(
         &mut self,
         stream: usize,
         publisher: u128,
@@ -454,25 +466,6 @@ impl Recorder {
             .with_context(|| format!("writing {}", self.path.display()))?;
         self.written += 1;
         Ok(())
-    }
-
-    /// Records the logger's own `v` on stream `stream`.
-    #[inline]
-    fn write_own<T: Described>(
-        &mut self,
-        stream: usize,
-        log_time: u64,
-        publish_time: u64,
-        v: &T,
-    ) -> Result<()> {
-        self.write(
-            stream,
-            OWN_PUBLISHER,
-            || Some(std::process::id()),
-            log_time,
-            publish_time,
-            v,
-        )
     }
 
     /// Records `v` on stream `stream` with no publisher (the flight recorder).
@@ -576,7 +569,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
         hists: [HistLog; 2],
         grant: &maglev_runtime::RtGrant,
     ) -> Result<(LoggerStats, [HistLog; 2])> {
-        let mut s = session::Session::new(&self.file, self.opts, rec, subs, hists, &streams);
+        let mut s = session::Session::new(&self.file, self.opts, rec, subs, hists, &streams)?;
         s.started(grant)?;
         let poll_ns = self.file.logger.poll_us.max(50) * 1000;
         let mut timer = PeriodicTimer::new(now_ns(), poll_ns, self.file.rt.logger.wait);

@@ -1,6 +1,7 @@
 //! One recording session: the streams the logger opens, everything its polling
-//! loop touches (recorder, flight recorder, per-stream counts, histograms, disk
-//! budgets, the plant's watch), the loop itself and the final statistics.
+//! loop touches (the recording thread's queues, flight recorder, per-stream
+//! counts, histograms, disk budgets, the plant's watch), the loop itself and the
+//! final statistics.
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::RunSection;
@@ -12,9 +13,10 @@ use maglev_runtime::watchdog::ProcessWatch;
 use maglev_runtime::{PeriodicTimer, Termination, ipc, now_ns, origin, watchdog};
 use maglev_types::{Event, LoopStats, Machine, Stamped, Stream, event_kind, service_id};
 
+use crate::writer::Sink;
 use crate::{
-    BUDGET_CHECK_NS, LoggerConfig, LoggerFile, LoggerOptions, PLANT_GONE_GRACE_NS, Recorder,
-    StreamLog, flight,
+    BUDGET_CHECK_NS, LoggerConfig, LoggerFile, LoggerOptions, OWN_PUBLISHER, PLANT_GONE_GRACE_NS,
+    Recorder, StreamLog, flight,
 };
 
 /// The namespace's streams, which the plant created.
@@ -98,7 +100,15 @@ impl<M: Machine> Streams<M> {
 /// Everything the logger's loop touches.
 pub(crate) struct Session<M: Machine> {
     cfg: LoggerConfig,
-    rec: Recorder,
+    /// The recording thread's queues (`crate::writer`).
+    sink: Sink<M>,
+    /// Every how many ticks the 10 kHz streams are recorded: 1 full rate, 0 not
+    /// at all (the disk budgets).
+    every: u64,
+    /// Last tick of [sensor, command] recorded at full rate.
+    last_full_rate: [u64; 2],
+    /// The recording's path.
+    path: std::path::PathBuf,
     flight: Option<flight::Flight<M>>,
     subs: Subs<M>,
     /// The pids of the publishers seen (the channels' metadata).
@@ -117,7 +127,6 @@ pub(crate) struct Session<M: Machine> {
     plant_watch: Option<ProcessWatch>,
     /// The plant's pid and when it was seen to end, ns.
     plant_died: Option<(u32, u64)>,
-    next_flush: u64,
     next_stats: u64,
     next_budget: u64,
 }
@@ -131,16 +140,27 @@ impl<M: Machine> Session<M> {
         subs: Subs<M>,
         [jitter, exec]: [HistLog; 2],
         streams: &Streams<M>,
-    ) -> Self {
+    ) -> Result<Self> {
         let cfg = file.logger.clone();
         let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
         let flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
         let now = now_ns();
-        Session {
-            truth_every: cfg.truth_every.max(1),
-            next_flush: now + cfg.flush_ms.max(10) * 1_000_000,
-            cfg,
+        let path = rec.path.clone();
+        let sink = Sink::start(
             rec,
+            cfg.buffer_s.0,
+            file.plant.control_rate_hz,
+            cfg.truth_every,
+            cfg.flush_ms,
+            opts.stall_writer,
+        )?;
+        Ok(Session {
+            truth_every: cfg.truth_every.max(1),
+            cfg,
+            sink,
+            every: 1,
+            last_full_rate: [0; 2],
+            path,
             flight,
             subs,
             known: origin::KnownPublishers::with_capacity(64),
@@ -158,7 +178,7 @@ impl<M: Machine> Session<M> {
             plant_died: None,
             next_stats: now + 1_000_000_000,
             next_budget: now,
-        }
+        })
     }
 
     /// Records the logger's start event with what it was granted.
@@ -176,7 +196,8 @@ impl<M: Machine> Session<M> {
             ],
             ..Event::default()
         };
-        self.rec.write_own(4, 0, ev.publish_time_ns, &ev)
+        self.own_event(ev);
+        Ok(())
     }
 
     /// Polls until SIGINT/SIGTERM, or shortly after the plant's end.
@@ -187,6 +208,10 @@ impl<M: Machine> Session<M> {
         streams: &Streams<M>,
     ) -> Result<()> {
         while !term.requested() {
+            if self.sink.failed() {
+                // Its error comes with the close in `finish`.
+                break;
+            }
             self.watch_plant()?;
             if self
                 .plant_died
@@ -207,6 +232,13 @@ impl<M: Machine> Session<M> {
             self.housekeeping(now, streams)?;
         }
         Ok(())
+    }
+
+    /// Queues one of the logger's own events.
+    fn own_event(&mut self, ev: Event) {
+        let t = [ev.sim_time_ns, ev.publish_time_ns];
+        self.sink
+            .event(ev, OWN_PUBLISHER, Some(std::process::id()), t);
     }
 
     /// Records the plant's end once its watch sees it.
@@ -231,7 +263,8 @@ impl<M: Machine> Session<M> {
             value: f64::from(w.pid()),
             ..Event::default()
         };
-        self.rec.write_own(4, ev.sim_time_ns, at, &ev)
+        self.own_event(ev);
+        Ok(())
     }
 
     /// The periodic work: own statistics once a second, the disk budgets, the
@@ -241,7 +274,12 @@ impl<M: Machine> Session<M> {
             self.next_stats = now + 1_000_000_000;
             let s = self.own_stats(0, self.logs[2].last.unwrap_or(0), 0);
             let sim = self.logs[2].last.map_or(0, |t| t * self.period_ns);
-            self.rec.write_own(3, sim, s.publish_time_ns, &s)?;
+            self.sink.stats(
+                s,
+                OWN_PUBLISHER,
+                Some(std::process::id()),
+                [sim, s.publish_time_ns],
+            );
             if ipc::send(&self.subs.stats_pub, s).is_err() {
                 self.send_failures += 1;
             }
@@ -256,19 +294,12 @@ impl<M: Machine> Session<M> {
             self.next_budget = now + BUDGET_CHECK_NS;
             self.check_budget(now)?;
         }
-        if now >= self.next_flush {
-            self.next_flush = now + self.cfg.flush_ms.max(10) * 1_000_000;
-            self.rec
-                .w
-                .flush()
-                .with_context(|| format!("writing {}", self.rec.path.display()))?;
-        }
         Ok(())
     }
 
     /// The disk budgets (the file's size on disk; a syscall, every 10 ms).
     fn check_budget(&mut self, now: u64) -> Result<()> {
-        let bytes = std::fs::metadata(&self.rec.path).map_or(0, |m| m.len());
+        let bytes = self.sink.bytes();
         let over = |mb: u64| mb > 0 && bytes >= mb.saturating_mul(1_000_000);
         let every = if over(self.cfg.max_total_mb) {
             0
@@ -277,11 +308,11 @@ impl<M: Machine> Session<M> {
         } else {
             1
         };
-        if every == self.rec.every {
+        if every == self.every {
             return Ok(());
         }
-        self.rec.every = every;
-        let last = self.rec.last_full_rate[0].min(self.rec.last_full_rate[1]);
+        self.every = every;
+        let last = self.last_full_rate[0].min(self.last_full_rate[1]);
         self.reduced.push((last, every, bytes));
         let ev = Event {
             service: service_id::LOGGER,
@@ -292,7 +323,7 @@ impl<M: Machine> Session<M> {
             a: [last, every, bytes, 0],
             ..Event::default()
         };
-        self.rec.write_own(4, ev.sim_time_ns, now, &ev)?;
+        self.own_event(ev);
         tracing::warn!(
             "logger: the recording is {bytes} bytes: from tick {last} the 10 kHz streams are {}",
             if every == 0 {
@@ -313,16 +344,16 @@ impl<M: Machine> Session<M> {
         while let Some((s, from)) = ipc::receive_with_origin(&self.subs.stats)? {
             // The logger's own statistics are written where they are made.
             if from != own {
-                let pid = || self.known.pid(&st.stats, from);
-                self.rec
-                    .write(3, from, pid, s.sim_time_ns, s.publish_time_ns, &s)?;
+                let pid = self.known.pid(&st.stats, from);
+                self.sink
+                    .stats(s, from, pid, [s.sim_time_ns, s.publish_time_ns]);
                 n += 1;
             }
         }
         while let Some((e, from)) = ipc::receive_with_origin(&self.subs.events)? {
-            let pid = || self.known.pid(&st.events, from);
-            self.rec
-                .write(4, from, pid, e.sim_time_ns, e.publish_time_ns, &e)?;
+            let pid = self.known.pid(&st.events, from);
+            self.sink
+                .event(e, from, pid, [e.sim_time_ns, e.publish_time_ns]);
             if let Some(f) = self.flight.as_mut() {
                 f.event(&e)?;
             }
@@ -333,7 +364,7 @@ impl<M: Machine> Session<M> {
 
     fn drain_sensor(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
-        let every = self.rec.every;
+        let every = self.every;
         while let Some((f, from)) = ipc::receive_with_origin(&self.subs.sensor)? {
             let tick = f.tick();
             self.logs[0].see(tick);
@@ -341,11 +372,11 @@ impl<M: Machine> Session<M> {
                 fr.sensor(&f)?;
             }
             if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
-                let pid = || self.known.pid(&st.sensor, from);
-                self.rec
-                    .write(0, from, pid, tick * self.period_ns, f.publish_time_ns(), &f)?;
+                let pid = self.known.pid(&st.sensor, from);
+                self.sink
+                    .sensor(f, from, pid, [tick * self.period_ns, f.publish_time_ns()]);
                 if every == 1 {
-                    self.rec.last_full_rate[0] = tick;
+                    self.last_full_rate[0] = tick;
                 }
             } else {
                 self.logs[0].not_recorded += 1;
@@ -357,7 +388,7 @@ impl<M: Machine> Session<M> {
 
     fn drain_command(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
-        let every = self.rec.every;
+        let every = self.every;
         while let Some((c, from)) = ipc::receive_with_origin(&self.subs.command)? {
             let tick = c.tick();
             self.logs[1].see(tick);
@@ -365,11 +396,11 @@ impl<M: Machine> Session<M> {
                 fr.command(&c)?;
             }
             if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
-                let pid = || self.known.pid(&st.command, from);
-                self.rec
-                    .write(1, from, pid, tick * self.period_ns, c.publish_time_ns(), &c)?;
+                let pid = self.known.pid(&st.command, from);
+                self.sink
+                    .command(c, from, pid, [tick * self.period_ns, c.publish_time_ns()]);
                 if every == 1 {
-                    self.rec.last_full_rate[1] = tick;
+                    self.last_full_rate[1] = tick;
                 }
             } else {
                 self.logs[1].not_recorded += 1;
@@ -381,7 +412,7 @@ impl<M: Machine> Session<M> {
 
     fn drain_truth(&mut self, st: &Streams<M>) -> Result<u64> {
         let mut n = 0;
-        let every = self.rec.every;
+        let every = self.every;
         let truth_every = if every == 1 {
             self.truth_every
         } else {
@@ -394,9 +425,9 @@ impl<M: Machine> Session<M> {
                 fr.truth(&t)?;
             }
             if every != 0 && tick.is_multiple_of(truth_every) {
-                let pid = || self.known.pid(&st.truth, from);
-                self.rec
-                    .write(2, from, pid, tick * self.period_ns, t.publish_time_ns(), &t)?;
+                let pid = self.known.pid(&st.truth, from);
+                self.sink
+                    .truth(t, from, pid, [tick * self.period_ns, t.publish_time_ns()]);
             } else {
                 self.logs[2].not_recorded += 1;
             }
@@ -415,7 +446,7 @@ impl<M: Machine> Session<M> {
             sim_time_ns: sim,
             publish_time_ns: now_ns(),
             iterations: self.passes,
-            published: self.rec.written,
+            published: self.sink.written(),
             ..LoopStats::default()
         };
         maglev_runtime::telemetry::rusage().fill(&mut s);
@@ -441,7 +472,12 @@ impl<M: Machine> Session<M> {
         let tick = self.logs[2].last.unwrap_or(0);
         let sim_end = self.logs[2].last.map_or(0, |t| t * self.period_ns);
         let fin = self.own_stats(1, tick, sim_end);
-        self.rec.write_own(3, sim_end, fin.publish_time_ns, &fin)?;
+        self.sink.stats(
+            fin,
+            OWN_PUBLISHER,
+            Some(std::process::id()),
+            [sim_end, fin.publish_time_ns],
+        );
         if ipc::send(&self.subs.stats_pub, fin).is_err() {
             self.send_failures += 1;
         }
@@ -454,14 +490,23 @@ impl<M: Machine> Session<M> {
             a: [self.passes, 0, 0, 0],
             ..Event::default()
         };
-        self.rec
-            .write_own(4, sim_end, stop_ev.publish_time_ns, &stop_ev)?;
-        let written = self.rec.written;
-        let path = self.rec.path.clone();
-        self.rec
-            .w
+        self.own_event(stop_ev);
+        let dropped = self.sink.dropped;
+        let mut rec = self.sink.close()?;
+        let written = rec.written;
+        let path = self.path.clone();
+        rec.w
             .finish()
             .with_context(|| format!("finishing {}", path.display()))?;
+        for (log, d) in self.logs.iter_mut().zip(dropped) {
+            log.overflowed = d;
+        }
+        if dropped.iter().any(|d| *d > 0) {
+            tracing::warn!(
+                "logger: the recording thread fell behind: samples dropped [sensor, command, truth, stats and events] = {dropped:?} (queues of [logger] buffer_s = {} s)",
+                self.cfg.buffer_s.0
+            );
+        }
         if let Some((pid, _)) = self.plant_died {
             tracing::warn!(
                 "logger: the plant (pid {pid}) ended (exited or died); stopped recording"

@@ -1,0 +1,353 @@
+//! The recording thread: the logger's draining loop never writes to disk.
+//!
+//! The loop that drains iceoryx2 hands every sample it records to this thread
+//! through bounded queues, preallocated and sized in seconds of traffic (`[logger]
+//! buffer_s`, default 30 s: about 90 MB with the default truth decimation), one
+//! per stream; the thread serialises the samples into `run.mcap`, flushes a chunk
+//! every `flush_ms` and measures the file for the disk budgets. A disk stall then
+//! only fills the queues: iceoryx2's own buffers (4 096 samples, 0.4 s at 10 kHz)
+//! keep being drained. If a queue fills anyway, its samples are dropped and
+//! counted (`StreamLog::overflowed`), and a `recording_overflow` event marks where
+//! the loss began and where it ended; the report counts them as lost (published
+//! minus recorded).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+
+use anyhow::{Context, Result};
+use crossbeam::queue::ArrayQueue;
+use maglev_runtime::now_ns;
+use maglev_types::{Described, Event, LoopStats, Machine};
+
+use crate::Recorder;
+
+/// One sample for the recording, with its origin and times.
+#[derive(Debug, Clone, Copy)]
+struct Item<T> {
+    v: T,
+    from: u128,
+    pid: Option<u32>,
+    log_time: u64,
+    publish_time: u64,
+}
+
+/// The queues and what the two threads share.
+struct Shared<M: Machine> {
+    sensor: ArrayQueue<Item<M::Sensor>>,
+    command: ArrayQueue<Item<M::Command>>,
+    truth: ArrayQueue<Item<M::Truth>>,
+    stats: ArrayQueue<Item<LoopStats>>,
+    events: ArrayQueue<Item<Event>>,
+    stop: AtomicBool,
+    /// Messages written so far.
+    written: AtomicU64,
+    /// The recording's size on disk, bytes (measured every 10 ms).
+    bytes: AtomicU64,
+    /// The thread ended on an error (the loop then fails with it).
+    failed: AtomicBool,
+}
+
+/// The queue sizes for `buffer_s` seconds at `rate_hz`, the truth recorded every
+/// `truth_every` ticks.
+fn capacities(buffer_s: f64, rate_hz: f64, truth_every: u64) -> [usize; 4] {
+    let ticks = (buffer_s * rate_hz).ceil().max(1024.0) as usize;
+    let truth = (ticks / truth_every.max(1) as usize).max(1024);
+    let other = ((buffer_s * 1000.0) as usize).max(4096);
+    [ticks, ticks, truth, other]
+}
+
+/// A fault for tests: stall the writer for `for_ms` once `at_ms` after it starts.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Stall {
+    /// When, ms after the thread starts.
+    pub at_ms: u64,
+    /// How long, ms.
+    pub for_ms: u64,
+}
+
+impl std::str::FromStr for Stall {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (a, f) = s
+            .split_once(':')
+            .ok_or_else(|| format!("{s:?}: AT_MS:FOR_MS expected"))?;
+        let n = |v: &str| v.trim().parse::<u64>().map_err(|e| format!("{v:?}: {e}"));
+        Ok(Stall {
+            at_ms: n(a)?,
+            for_ms: n(f)?,
+        })
+    }
+}
+
+/// The draining loop's end of the queues.
+pub(crate) struct Sink<M: Machine> {
+    shared: Arc<Shared<M>>,
+    thread: Option<JoinHandle<Result<Recorder>>>,
+    /// Samples dropped on a full queue, per stream (sensor, command, truth,
+    /// stats and events), and whether each is in a loss episode.
+    pub(crate) dropped: [u64; 4],
+    episode: [Option<u64>; 4],
+}
+
+impl<M: Machine> Sink<M> {
+    /// Starts the recording thread on `rec`, with queues for `buffer_s` seconds
+    /// at `rate_hz`, the truth every `truth_every` ticks.
+    pub(crate) fn start(
+        rec: Recorder,
+        buffer_s: f64,
+        rate_hz: f64,
+        truth_every: u64,
+        flush_ms: u64,
+        stall: Option<Stall>,
+    ) -> Result<Self> {
+        let [s, c, t, o] = capacities(buffer_s, rate_hz, truth_every);
+        let shared = Arc::new(Shared::<M> {
+            sensor: ArrayQueue::new(s),
+            command: ArrayQueue::new(c),
+            truth: ArrayQueue::new(t),
+            stats: ArrayQueue::new(o),
+            events: ArrayQueue::new(o),
+            stop: AtomicBool::new(false),
+            written: AtomicU64::new(0),
+            bytes: AtomicU64::new(0),
+            failed: AtomicBool::new(false),
+        });
+        let sh = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("logger-writer".into())
+            .spawn(move || {
+                let r = write_loop(rec, &sh, flush_ms, stall);
+                if r.is_err() {
+                    sh.failed.store(true, Ordering::Release);
+                }
+                r
+            })
+            .context("starting the logger's recording thread")?;
+        Ok(Sink {
+            shared,
+            thread: Some(thread),
+            dropped: [0; 4],
+            episode: [None; 4],
+        })
+    }
+
+    /// Messages written so far.
+    pub(crate) fn written(&self) -> u64 {
+        self.shared.written.load(Ordering::Relaxed)
+    }
+
+    /// The recording's size on disk, bytes.
+    pub(crate) fn bytes(&self) -> u64 {
+        self.shared.bytes.load(Ordering::Relaxed)
+    }
+
+    /// Whether the recording thread failed (its error comes with [`Sink::close`]).
+    pub(crate) fn failed(&self) -> bool {
+        self.shared.failed.load(Ordering::Acquire)
+    }
+
+    /// Queues a sensor frame; false if its queue was full (dropped, counted).
+    #[inline]
+    pub(crate) fn sensor(
+        &mut self,
+        v: M::Sensor,
+        from: u128,
+        pid: Option<u32>,
+        t: [u64; 2],
+    ) -> bool {
+        let ok = self.shared.sensor.push(item(v, from, pid, t)).is_ok();
+        self.note(0, ok)
+    }
+
+    /// Queues a command.
+    #[inline]
+    pub(crate) fn command(
+        &mut self,
+        v: M::Command,
+        from: u128,
+        pid: Option<u32>,
+        t: [u64; 2],
+    ) -> bool {
+        let ok = self.shared.command.push(item(v, from, pid, t)).is_ok();
+        self.note(1, ok)
+    }
+
+    /// Queues a truth sample.
+    #[inline]
+    pub(crate) fn truth(&mut self, v: M::Truth, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
+        let ok = self.shared.truth.push(item(v, from, pid, t)).is_ok();
+        self.note(2, ok)
+    }
+
+    /// Queues loop statistics.
+    #[inline]
+    pub(crate) fn stats(
+        &mut self,
+        v: LoopStats,
+        from: u128,
+        pid: Option<u32>,
+        t: [u64; 2],
+    ) -> bool {
+        let ok = self.shared.stats.push(item(v, from, pid, t)).is_ok();
+        self.note(3, ok)
+    }
+
+    /// Queues an event.
+    #[inline]
+    pub(crate) fn event(&mut self, v: Event, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
+        let ok = self.shared.events.push(item(v, from, pid, t)).is_ok();
+        self.note(3, ok)
+    }
+
+    /// Counts a drop on queue `q`, and opens or closes its loss episode.
+    #[inline]
+    fn note(&mut self, q: usize, ok: bool) -> bool {
+        if ok {
+            if let Some(from) = self.episode[q].take() {
+                self.overflow_event(q, self.dropped[q] - from, 0);
+            }
+        } else {
+            self.dropped[q] += 1;
+            if self.episode[q].is_none() {
+                self.episode[q] = Some(self.dropped[q] - 1);
+                self.overflow_event(q, 0, 1);
+            }
+        }
+        ok
+    }
+
+    /// The `recording_overflow` event of queue `q` (its start or its end, with
+    /// the samples dropped in it), into the events queue when there is room.
+    fn overflow_event(&mut self, q: usize, dropped: u64, start: u64) {
+        let now = now_ns();
+        let e = Event {
+            service: maglev_types::service_id::LOGGER,
+            kind: maglev_types::event_kind::RECORDING_OVERFLOW,
+            publish_time_ns: now,
+            a: [q as u64, dropped, start, self.dropped[q]],
+            ..Event::default()
+        };
+        let _ = self.shared.events.push(item(
+            e,
+            crate::OWN_PUBLISHER,
+            Some(std::process::id()),
+            [0, now],
+        ));
+    }
+
+    /// Closes any loss episode, lets the thread write what is queued and finish,
+    /// and returns the recorder.
+    pub(crate) fn close(mut self) -> Result<Recorder> {
+        for q in 0..4 {
+            if let Some(from) = self.episode[q].take() {
+                self.overflow_event(q, self.dropped[q] - from, 0);
+            }
+        }
+        self.shared.stop.store(true, Ordering::Release);
+        let t = self
+            .thread
+            .take()
+            .context("the recording thread is closed once")?;
+        t.join()
+            .map_err(|_| anyhow::anyhow!("the logger's recording thread panicked"))?
+    }
+}
+
+fn item<T>(v: T, from: u128, pid: Option<u32>, [log_time, publish_time]: [u64; 2]) -> Item<T> {
+    Item {
+        v,
+        from,
+        pid,
+        log_time,
+        publish_time,
+    }
+}
+
+/// Writes every queued item of `q` on stream `stream`; returns how many.
+fn write_all<T: Described + Copy>(
+    rec: &mut Recorder,
+    q: &ArrayQueue<Item<T>>,
+    stream: usize,
+) -> Result<u64> {
+    let mut n = 0;
+    while let Some(it) = q.pop() {
+        rec.write(
+            stream,
+            it.from,
+            || it.pid,
+            it.log_time,
+            it.publish_time,
+            &it.v,
+        )?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// The thread: write what is queued, flush every `flush_ms`, measure the file
+/// every 10 ms, until told to stop and everything is written.
+fn write_loop<M: Machine>(
+    mut rec: Recorder,
+    sh: &Shared<M>,
+    flush_ms: u64,
+    stall: Option<Stall>,
+) -> Result<Recorder> {
+    let start = now_ns();
+    let mut stall_at = stall.map(|s| (start + s.at_ms * 1_000_000, s.for_ms));
+    let flush_ns = flush_ms.max(10) * 1_000_000;
+    let mut next_flush = start + flush_ns;
+    let mut next_measure = start;
+    loop {
+        let stopping = sh.stop.load(Ordering::Acquire);
+        let n = write_all(&mut rec, &sh.stats, 3)?
+            + write_all(&mut rec, &sh.events, 4)?
+            + write_all(&mut rec, &sh.sensor, 0)?
+            + write_all(&mut rec, &sh.command, 1)?
+            + write_all(&mut rec, &sh.truth, 2)?;
+        sh.written.store(rec.written, Ordering::Relaxed);
+        let now = now_ns();
+        if let Some((at, ms)) = stall_at
+            && now >= at
+        {
+            // Fault injection (tests): the disk stalls.
+            stall_at = None;
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+        }
+        if now >= next_flush {
+            next_flush = now + flush_ns;
+            rec.w
+                .flush()
+                .with_context(|| format!("writing {}", rec.path.display()))?;
+        }
+        if now >= next_measure {
+            next_measure = now + crate::BUDGET_CHECK_NS;
+            let bytes = std::fs::metadata(&rec.path).map_or(0, |m| m.len());
+            sh.bytes.store(bytes, Ordering::Relaxed);
+        }
+        if n == 0 {
+            if stopping {
+                return Ok(rec);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thirty_seconds_of_traffic_fit_the_default_queues() {
+        let [s, c, t, o] = capacities(30.0, 10_000.0, 10);
+        assert_eq!((s, c, t), (300_000, 300_000, 30_000));
+        assert!(o >= 4096);
+        assert!(
+            "500:2000"
+                .parse::<Stall>()
+                .is_ok_and(|s| s.at_ms == 500 && s.for_ms == 2000)
+        );
+        assert!("500".parse::<Stall>().is_err());
+    }
+}
