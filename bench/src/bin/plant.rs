@@ -105,6 +105,16 @@ fn main() -> Result<()> {
     disturbed.disturbance.torque_amplitude_nm = 41.0;
     let (quiet_rate, quiet_steps) = plant_only(&quiet, args.seconds)?;
     let (dist_rate, dist_steps) = plant_only(&disturbed, args.seconds)?;
+    // Held open loop, the disturbed rotor lands on its backup bearings and the
+    // contact model runs; without them it flies through the stator, as the model
+    // did before the bearings existed (the figure to compare with older builds).
+    let mut free = disturbed;
+    free.touchdown.enabled = false;
+    let (free_rate, _) = plant_only(&free, args.seconds)?;
+    // Levitated, the bearings never touch: what their check costs.
+    let mut quiet_free = quiet;
+    quiet_free.touchdown.enabled = false;
+    let (quiet_free_rate, _) = plant_only(&quiet_free, args.seconds)?;
     let s = Scenario::resolve(&args.scenario)?;
     let mut loops = Vec::new();
     for spec in &s.runs {
@@ -127,7 +137,15 @@ fn main() -> Result<()> {
     );
     println!(
         "{:<44}{:>16.3e}{:>14}",
+        "  the same without backup bearings", quiet_free_rate, quiet_steps
+    );
+    println!(
+        "{:<44}{:>16.3e}{:>14}",
         "plant only, ±83 N / ±41 N·m disturbance", dist_rate, dist_steps
+    );
+    println!(
+        "{:<44}{:>16.3e}{:>14}",
+        "  the same without backup bearings", free_rate, dist_steps
     );
     println!();
     println!(
@@ -154,6 +172,8 @@ fn main() -> Result<()> {
         let doc = json!({
             "plant_only_steps_per_s": quiet_rate,
             "plant_only_disturbed_steps_per_s": dist_rate,
+            "plant_only_disturbed_no_bearings_steps_per_s": free_rate,
+            "plant_only_no_bearings_steps_per_s": quiet_free_rate,
             "lockstep_processes_sim_s_per_wall_s": ls,
             "lockstep_processes_no_logger_sim_s_per_wall_s": ls_bare,
             "lockstep_seconds": args.lockstep_seconds,
