@@ -9,15 +9,22 @@
 //! An anomaly during a capture extends it, up to four windows in all; at most
 //! `flight_recorder_max` files are written (the rest are counted). Measured: about
 //! 480 bytes per tick (zstd), so 20-40 MB per file with a 2 s window at 10 kHz.
+//!
+//! The logger's draining loop only copies into the rings and, during a capture,
+//! into the capture's queues: each capture's file is created, written and
+//! finished by a recording thread of its own (`crate::writer`), whose queues hold
+//! five windows (a capture is at most four); they are allocated when the anomaly
+//! comes, and freed when the capture's file is finished.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use maglev_runtime::config::RunSection;
 pub use maglev_runtime::stats::{FlightFile, FlightReport};
 use maglev_types::{Event, Machine, Stamped, event_kind, service_id};
 
-use crate::{LoggerConfig, Recorder};
+use crate::writer::Sink;
+use crate::{LoggerConfig, Recorder, UNATTRIBUTED};
 
 /// The last `cap` values; all memory allocated in [`Ring::new`].
 struct Ring<T: Copy + Default> {
@@ -64,8 +71,11 @@ pub struct Flight<M: Machine> {
     command: Ring<M::Command>,
     truth: Ring<M::Truth>,
     events: Ring<Event>,
-    /// The open capture: its file, its last tick, its longest possible last tick.
-    active: Option<(Recorder, u64, u64)>,
+    /// The open capture: its recording thread, its last tick, its longest
+    /// possible last tick.
+    active: Option<(Sink<M>, u64, u64)>,
+    /// Captures ended, their threads still finishing their files.
+    closing: Vec<Sink<M>>,
     report: FlightReport,
 }
 
@@ -93,6 +103,7 @@ impl<M: Machine> Flight<M> {
             truth: Ring::new(cap),
             events: Ring::new(1024),
             active: None,
+            closing: Vec::new(),
             report: FlightReport {
                 window_s: cfg.flight_recorder_ms as f64 / 1e3,
                 ..FlightReport::default()
@@ -104,8 +115,9 @@ impl<M: Machine> Flight<M> {
     #[inline]
     pub fn sensor(&mut self, f: &M::Sensor) -> Result<()> {
         self.sensor.push(*f);
-        if let Some((r, _, _)) = &mut self.active {
-            r.write_unattributed(0, f.tick() * self.period_ns, f.publish_time_ns(), f)?;
+        if let Some((q, _, _)) = &mut self.active {
+            let t = [f.tick() * self.period_ns, f.publish_time_ns()];
+            q.sensor(*f, UNATTRIBUTED, None, t);
         }
         Ok(())
     }
@@ -114,8 +126,9 @@ impl<M: Machine> Flight<M> {
     #[inline]
     pub fn command(&mut self, c: &M::Command) -> Result<()> {
         self.command.push(*c);
-        if let Some((r, _, _)) = &mut self.active {
-            r.write_unattributed(1, c.tick() * self.period_ns, c.publish_time_ns(), c)?;
+        if let Some((q, _, _)) = &mut self.active {
+            let t = [c.tick() * self.period_ns, c.publish_time_ns()];
+            q.command(*c, UNATTRIBUTED, None, t);
         }
         Ok(())
     }
@@ -124,8 +137,9 @@ impl<M: Machine> Flight<M> {
     #[inline]
     pub fn truth(&mut self, t: &M::Truth) -> Result<()> {
         self.truth.push(*t);
-        if let Some((r, _, _)) = &mut self.active {
-            r.write_unattributed(2, t.tick() * self.period_ns, t.publish_time_ns(), t)?;
+        if let Some((q, _, _)) = &mut self.active {
+            let at = [t.tick() * self.period_ns, t.publish_time_ns()];
+            q.truth(*t, UNATTRIBUTED, None, at);
         }
         Ok(())
     }
@@ -133,8 +147,8 @@ impl<M: Machine> Flight<M> {
     /// An event: kept, and a capture opened or extended if it is an anomaly.
     pub fn event(&mut self, e: &Event) -> Result<()> {
         self.events.push(*e);
-        if let Some((r, _, _)) = &mut self.active {
-            r.write_unattributed(4, e.sim_time_ns, e.publish_time_ns, e)?;
+        if let Some((q, _, _)) = &mut self.active {
+            q.event(*e, UNATTRIBUTED, None, [e.sim_time_ns, e.publish_time_ns]);
         }
         if let Some(kind) = anomaly(e) {
             self.trigger(kind, e.tick)?;
@@ -156,28 +170,27 @@ impl<M: Machine> Flight<M> {
             self.report.not_captured += 1;
             return Ok(());
         }
-        maglev_runtime::files::dir(&self.dir)?;
         let file = format!("{tick:012}-{kind}.mcap");
-        let mut r = Recorder::create(
-            &self.dir.join(&file),
-            &self.cfg,
-            &self.run,
-            &M::DESC,
-            None,
-            self.period_ns,
-        )?;
+        let (dir, path) = (self.dir.clone(), self.dir.join(&file));
+        let (cfg, run, period) = (self.cfg.clone(), self.run.clone(), self.period_ns);
+        let make = move || {
+            maglev_runtime::files::dir(&dir)?;
+            Recorder::create(&path, &cfg, &run, &M::DESC, None, period)
+        };
+        let w = usize::try_from(self.window_ticks.saturating_mul(5)).unwrap_or(usize::MAX);
+        let mut q = Sink::<M>::spawn(make, [w, w, w, 4096], self.cfg.flush_ms, None, true)?;
         let p = self.period_ns;
         for f in self.sensor.iter() {
-            r.write_unattributed(0, f.tick() * p, f.publish_time_ns(), f)?;
+            q.sensor(*f, UNATTRIBUTED, None, [f.tick() * p, f.publish_time_ns()]);
         }
         for c in self.command.iter() {
-            r.write_unattributed(1, c.tick() * p, c.publish_time_ns(), c)?;
+            q.command(*c, UNATTRIBUTED, None, [c.tick() * p, c.publish_time_ns()]);
         }
         for t in self.truth.iter() {
-            r.write_unattributed(2, t.tick() * p, t.publish_time_ns(), t)?;
+            q.truth(*t, UNATTRIBUTED, None, [t.tick() * p, t.publish_time_ns()]);
         }
         for e in self.events.iter() {
-            r.write_unattributed(4, e.sim_time_ns, e.publish_time_ns, e)?;
+            q.event(*e, UNATTRIBUTED, None, [e.sim_time_ns, e.publish_time_ns]);
         }
         tracing::info!("logger: flight recorder: {kind} at tick {tick}, writing {file}");
         self.report.files.push(FlightFile {
@@ -189,7 +202,7 @@ impl<M: Machine> Flight<M> {
         // A capture is at most four windows long: the window before the first
         // anomaly, then up to three more while anomalies keep coming.
         let cap = tick.saturating_add(3 * self.window_ticks);
-        self.active = Some((r, until, cap));
+        self.active = Some((q, until, cap));
         Ok(())
     }
 
@@ -197,18 +210,34 @@ impl<M: Machine> Flight<M> {
     /// sensor tick seen).
     pub fn advance(&mut self, tick: u64) -> Result<()> {
         if self.active.as_ref().is_some_and(|(_, u, _)| tick > *u) {
-            self.finish()?;
+            self.release();
+        }
+        // A capture whose file is finished gives its queues' memory back.
+        if self.closing.iter().any(Sink::is_finished) {
+            let (done, open): (Vec<_>, Vec<_>) =
+                self.closing.drain(..).partition(Sink::is_finished);
+            self.closing = open;
+            for q in done {
+                q.join()?;
+            }
         }
         Ok(())
     }
 
-    /// Finishes an open capture.
+    /// Ends the open capture: its thread writes what is queued and finishes the
+    /// file, unwaited for.
+    fn release(&mut self) {
+        if let Some((mut q, _, _)) = self.active.take() {
+            q.release();
+            self.closing.push(q);
+        }
+    }
+
+    /// Ends the open capture and waits for every capture's file to be finished.
     pub fn finish(&mut self) -> Result<()> {
-        if let Some((mut r, _, _)) = self.active.take() {
-            let path = r.path.clone();
-            r.w.finish()
-                .map(|_| ())
-                .with_context(|| format!("finishing {}", path.display()))?;
+        self.release();
+        for q in self.closing.drain(..) {
+            q.join()?;
         }
         Ok(())
     }

@@ -467,18 +467,6 @@ impl Recorder {
         self.written += 1;
         Ok(())
     }
-
-    /// Records `v` on stream `stream` with no publisher (the flight recorder).
-    #[inline]
-    pub(crate) fn write_unattributed<T: Described>(
-        &mut self,
-        stream: usize,
-        log_time: u64,
-        publish_time: u64,
-        v: &T,
-    ) -> Result<()> {
-        self.write(stream, UNATTRIBUTED, || None, log_time, publish_time, v)
-    }
 }
 
 /// How often the logger compares its recording's size with the disk budgets, ns.
@@ -521,7 +509,7 @@ struct LoggerService<'a, M> {
 }
 
 impl<M: Machine> Service<2> for LoggerService<'_, M> {
-    type Ports = (session::Streams<M>, session::Subs<M>, Recorder);
+    type Ports = (session::Streams<M>, session::Subs<M>, writer::Sink<M>);
     type Done = LoggerStats;
     type Figures = maglev_runtime::stats::LoggerFigures;
     type Error = anyhow::Error;
@@ -543,7 +531,6 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
     /// The plant's streams (waited for), the logger's subscribers, its recording.
     fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
         let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &cx.term)?;
-        let subs = streams.subscribe(&self.file.run.namespace)?;
         let roster = maglev_runtime::origin::Roster {
             plant: streams.plant_pid(&self.file.run, &cx.term),
             logger: Some(std::process::id()),
@@ -559,17 +546,30 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             Some(&roster),
             (1e9 / self.file.plant.control_rate_hz).round() as u64,
         )?;
-        Ok((streams, subs, rec))
+        // The recording thread and its queues (tens of MB, preallocated) before
+        // the subscriptions: the plant starts its clock once the sensor stream has
+        // its subscribers, and the loop must be ready to drain by then.
+        let cfg = &self.file.logger;
+        let sink = writer::Sink::start(
+            rec,
+            cfg.buffer_s.0,
+            self.file.plant.control_rate_hz,
+            cfg.truth_every,
+            cfg.flush_ms,
+            self.opts.stall_writer,
+        )?;
+        let subs = streams.subscribe(&self.file.run.namespace)?;
+        Ok((streams, subs, sink))
     }
 
     fn run(
         &mut self,
         cx: &Cx,
-        (streams, subs, rec): Self::Ports,
+        (streams, subs, sink): Self::Ports,
         hists: [HistLog; 2],
         grant: &maglev_runtime::RtGrant,
     ) -> Result<(LoggerStats, [HistLog; 2])> {
-        let mut s = session::Session::new(&self.file, self.opts, rec, subs, hists, &streams)?;
+        let mut s = session::Session::new(&self.file, self.opts, sink, subs, hists, &streams);
         s.started(grant)?;
         let poll_ns = self.file.logger.poll_us.max(50) * 1000;
         let mut timer = PeriodicTimer::new(now_ns(), poll_ns, self.file.rt.logger.wait);

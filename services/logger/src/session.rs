@@ -16,7 +16,7 @@ use maglev_types::{Event, LoopStats, Machine, Stamped, Stream, event_kind, servi
 use crate::writer::Sink;
 use crate::{
     BUDGET_CHECK_NS, LoggerConfig, LoggerFile, LoggerOptions, OWN_PUBLISHER, PLANT_GONE_GRACE_NS,
-    Recorder, StreamLog, flight,
+    StreamLog, flight,
 };
 
 /// The namespace's streams, which the plant created.
@@ -136,25 +136,17 @@ impl<M: Machine> Session<M> {
     pub(crate) fn new(
         file: &LoggerFile,
         opts: &LoggerOptions,
-        rec: Recorder,
+        sink: Sink<M>,
         subs: Subs<M>,
         [jitter, exec]: [HistLog; 2],
         streams: &Streams<M>,
-    ) -> Result<Self> {
+    ) -> Self {
         let cfg = file.logger.clone();
         let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
         let flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
         let now = now_ns();
-        let path = rec.path.clone();
-        let sink = Sink::start(
-            rec,
-            cfg.buffer_s.0,
-            file.plant.control_rate_hz,
-            cfg.truth_every,
-            cfg.flush_ms,
-            opts.stall_writer,
-        )?;
-        Ok(Session {
+        let path = opts.out.join("run.mcap");
+        Session {
             truth_every: cfg.truth_every.max(1),
             cfg,
             sink,
@@ -178,7 +170,7 @@ impl<M: Machine> Session<M> {
             plant_died: None,
             next_stats: now + 1_000_000_000,
             next_budget: now,
-        })
+        }
     }
 
     /// Records the logger's start event with what it was granted.

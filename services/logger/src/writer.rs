@@ -1,4 +1,5 @@
-//! The recording thread: the logger's draining loop never writes to disk.
+//! The recording thread: the logger's draining loop never writes to disk (the
+//! flight recorder's captures go through one too, `crate::flight`).
 //!
 //! The loop that drains iceoryx2 hands every sample it records to this thread
 //! through bounded queues, preallocated and sized in seconds of traffic (`[logger]
@@ -101,7 +102,22 @@ impl<M: Machine> Sink<M> {
         flush_ms: u64,
         stall: Option<Stall>,
     ) -> Result<Self> {
-        let [s, c, t, o] = capacities(buffer_s, rate_hz, truth_every);
+        let caps = capacities(buffer_s, rate_hz, truth_every);
+        Self::spawn(move || Ok(rec), caps, flush_ms, stall, false)
+    }
+
+    /// Starts a recording thread that first makes its recorder with `make` (so
+    /// that even creating the file happens off the caller's thread), with queues
+    /// of `caps` samples (sensor, command, truth, statistics and events each);
+    /// `finish`: the thread finishes the file itself once stopped (a flight
+    /// recording), so that nobody need wait for it before the logger's end.
+    pub(crate) fn spawn(
+        make: impl FnOnce() -> Result<Recorder> + Send + 'static,
+        [s, c, t, o]: [usize; 4],
+        flush_ms: u64,
+        stall: Option<Stall>,
+        finish: bool,
+    ) -> Result<Self> {
         let shared = Arc::new(Shared::<M> {
             sensor: ArrayQueue::new(s),
             command: ArrayQueue::new(c),
@@ -117,7 +133,7 @@ impl<M: Machine> Sink<M> {
         let thread = std::thread::Builder::new()
             .name("logger-writer".into())
             .spawn(move || {
-                let r = write_loop(rec, &sh, flush_ms, stall);
+                let r = make().and_then(|rec| write_loop(rec, &sh, flush_ms, stall, finish));
                 if r.is_err() {
                     sh.failed.store(true, Ordering::Release);
                 }
@@ -239,16 +255,32 @@ impl<M: Machine> Sink<M> {
     /// Closes any loss episode, lets the thread write what is queued and finish,
     /// and returns the recorder.
     pub(crate) fn close(mut self) -> Result<Recorder> {
+        self.release();
+        self.join()
+    }
+
+    /// Tells the thread to stop once it has written what is queued (closing any
+    /// loss episode first); [`Sink::join`] waits for it.
+    pub(crate) fn release(&mut self) {
         for q in 0..4 {
             if let Some(from) = self.episode[q].take() {
                 self.overflow_event(q, self.dropped[q] - from, 0);
             }
         }
         self.shared.stop.store(true, Ordering::Release);
+    }
+
+    /// Whether the thread has ended (a released one then joins at once).
+    pub(crate) fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// Waits for the released thread: its recorder, or its error.
+    pub(crate) fn join(mut self) -> Result<Recorder> {
         let t = self
             .thread
             .take()
-            .context("the recording thread is closed once")?;
+            .context("the recording thread is joined once")?;
         t.join()
             .map_err(|_| anyhow::anyhow!("the logger's recording thread panicked"))?
     }
@@ -264,14 +296,17 @@ fn item<T>(v: T, from: u128, pid: Option<u32>, [log_time, publish_time]: [u64; 2
     }
 }
 
-/// Writes every queued item of `q` on stream `stream`; returns how many.
-fn write_all<T: Described + Copy>(
+/// Writes at most [`BATCH`] queued items of `q` on stream `stream`; returns how
+/// many.
+fn write_some<T: Described + Copy>(
     rec: &mut Recorder,
     q: &ArrayQueue<Item<T>>,
     stream: usize,
 ) -> Result<u64> {
     let mut n = 0;
-    while let Some(it) = q.pop() {
+    while n < BATCH
+        && let Some(it) = q.pop()
+    {
         rec.write(
             stream,
             it.from,
@@ -285,6 +320,12 @@ fn write_all<T: Described + Copy>(
     Ok(n)
 }
 
+/// Items taken from one queue before the next one's turn: the streams stay
+/// interleaved in the file as they came (a backlog written stream by stream
+/// would fill chunks with one stream each, and a file cut short would then hold
+/// frames but no truth).
+const BATCH: u64 = 32;
+
 /// The thread: write what is queued, flush every `flush_ms`, measure the file
 /// every 10 ms, until told to stop and everything is written.
 fn write_loop<M: Machine>(
@@ -292,6 +333,7 @@ fn write_loop<M: Machine>(
     sh: &Shared<M>,
     flush_ms: u64,
     stall: Option<Stall>,
+    finish: bool,
 ) -> Result<Recorder> {
     let start = now_ns();
     let mut stall_at = stall.map(|s| (start + s.at_ms * 1_000_000, s.for_ms));
@@ -300,11 +342,11 @@ fn write_loop<M: Machine>(
     let mut next_measure = start;
     loop {
         let stopping = sh.stop.load(Ordering::Acquire);
-        let n = write_all(&mut rec, &sh.stats, 3)?
-            + write_all(&mut rec, &sh.events, 4)?
-            + write_all(&mut rec, &sh.sensor, 0)?
-            + write_all(&mut rec, &sh.command, 1)?
-            + write_all(&mut rec, &sh.truth, 2)?;
+        let n = write_some(&mut rec, &sh.stats, 3)?
+            + write_some(&mut rec, &sh.events, 4)?
+            + write_some(&mut rec, &sh.sensor, 0)?
+            + write_some(&mut rec, &sh.command, 1)?
+            + write_some(&mut rec, &sh.truth, 2)?;
         sh.written.store(rec.written, Ordering::Relaxed);
         let now = now_ns();
         if let Some((at, ms)) = stall_at
@@ -327,6 +369,11 @@ fn write_loop<M: Machine>(
         }
         if n == 0 {
             if stopping {
+                if finish {
+                    rec.w
+                        .finish()
+                        .with_context(|| format!("finishing {}", rec.path.display()))?;
+                }
                 return Ok(rec);
             }
             std::thread::sleep(std::time::Duration::from_millis(1));
