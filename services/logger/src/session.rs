@@ -37,6 +37,8 @@ pub(crate) struct Subs<M: Machine> {
     truth: Sub<M::Truth>,
     command: Sub<M::Command>,
     sensor: Sub<M::Sensor>,
+    /// The publishers known when the logger subscribed.
+    known: origin::KnownPublishers,
 }
 
 impl<M: Machine> Streams<M> {
@@ -85,8 +87,14 @@ impl<M: Machine> Streams<M> {
         let events = ipc::subscriber(&self.events, ns, Stream::Events)?;
         let truth = ipc::subscriber(&self.truth, ns, Stream::Truth)?;
         let command = ipc::subscriber(&self.command, ns, Stream::Command)?;
+        // The plant's publishers exist already, and the plant may run its whole
+        // (short, lockstep) run and leave before the loop's first pass: their pids
+        // are learnt now, before the subscription that lets it start.
+        let mut known = origin::KnownPublishers::with_capacity(64);
+        self.learn(&mut known);
         let sensor = ipc::subscriber(&self.sensor, ns, Stream::Sensor)?;
         Ok(Subs {
+            known,
             stats,
             stats_pub,
             events,
@@ -137,7 +145,7 @@ impl<M: Machine> Session<M> {
         file: &LoggerFile,
         opts: &LoggerOptions,
         sink: Sink<M>,
-        subs: Subs<M>,
+        mut subs: Subs<M>,
         [jitter, exec]: [HistLog; 2],
         streams: &Streams<M>,
     ) -> Self {
@@ -145,6 +153,7 @@ impl<M: Machine> Session<M> {
         let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
         let flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
         let now = now_ns();
+        let known = std::mem::take(&mut subs.known);
         let path = opts.out.join("run.mcap");
         Session {
             truth_every: cfg.truth_every.max(1),
@@ -155,7 +164,7 @@ impl<M: Machine> Session<M> {
             path,
             flight,
             subs,
-            known: origin::KnownPublishers::with_capacity(64),
+            known,
             logs: Default::default(),
             period_ns,
             jitter,
