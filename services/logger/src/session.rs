@@ -78,21 +78,25 @@ impl<M: Machine> Streams<M> {
         }
     }
 
-    /// The logger's subscribers, the sensor's last: the plant starts its clock
-    /// once the sensor stream has its subscribers, so by then the other
-    /// subscriptions exist and nothing is missed.
+    /// The logger's subscribers, the truth's last: the plant starts its clock
+    /// once the sensor stream has its subscribers and the truth stream the
+    /// logger's, so by then every subscription exists and nothing is missed.
     pub(crate) fn subscribe(&self, ns: &str) -> Result<Subs<M>> {
+        // The plant's publishers exist already, and the plant may run its whole
+        // (short, lockstep) run and leave before the loop's first pass: their pids
+        // are learnt now, before the subscriptions that let it start (the truth's
+        // and the sensor's, kept close together: the plant starts on both).
+        let mut known = origin::KnownPublishers::with_capacity(64);
+        self.learn(&mut known);
         let stats = ipc::subscriber(&self.stats, ns, Stream::Stats)?;
         let stats_pub = ipc::publisher(&self.stats, ns, Stream::Stats, "logger")?;
         let events = ipc::subscriber(&self.events, ns, Stream::Events)?;
-        let truth = ipc::subscriber(&self.truth, ns, Stream::Truth)?;
         let command = ipc::subscriber(&self.command, ns, Stream::Command)?;
-        // The plant's publishers exist already, and the plant may run its whole
-        // (short, lockstep) run and leave before the loop's first pass: their pids
-        // are learnt now, before the subscription that lets it start.
-        let mut known = origin::KnownPublishers::with_capacity(64);
-        self.learn(&mut known);
         let sensor = ipc::subscriber(&self.sensor, ns, Stream::Sensor)?;
+        // The truth's last: the plant starts its clock once the sensor stream has
+        // its subscribers and the truth stream the logger's (a stranger may be a
+        // sensor subscriber, none of the run's other processes reads the truth).
+        let truth = ipc::subscriber(&self.truth, ns, Stream::Truth)?;
         Ok(Subs {
             known,
             stats,
