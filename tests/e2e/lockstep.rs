@@ -45,14 +45,9 @@ fn stalled_controller(at: u64, ms: u64) -> String {
     )
 }
 
-fn config(dir: &Path, run_keys: &str) -> String {
-    let p = dir.join("lockstep.toml");
-    std::fs::write(
-        &p,
-        format!("scenario = \"dynamic-environment\"\n[run]\n{run_keys}"),
-    )
-    .unwrap();
-    p.to_string_lossy().into_owned()
+/// The dynamic-environment scenario with `keys` in its `[run]` table.
+fn config(dir: &Path, keys: &str) -> String {
+    maglev_e2e::run_config(dir, keys).unwrap()
 }
 
 #[test]

@@ -51,15 +51,9 @@ fn maglev_run_in(dir: PathBuf, ns: &str, args: &[&str]) -> Run {
     }
 }
 
-/// The dynamic-environment scenario with `extra` (a `[run]` table's keys).
-fn config(dir: &Path, extra: &str) -> String {
-    let p = dir.join("untrusted.toml");
-    std::fs::write(
-        &p,
-        format!("scenario = \"dynamic-environment\"\n[run]\n{extra}"),
-    )
-    .unwrap();
-    p.to_str().unwrap().to_string()
+/// The dynamic-environment scenario with `keys` in its `[run]` table.
+fn config(dir: &Path, keys: &str) -> String {
+    maglev_e2e::run_config(dir, keys).unwrap()
 }
 
 fn foreign(args: &[&str]) -> Child {

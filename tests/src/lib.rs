@@ -167,6 +167,17 @@ pub fn scratch_dir(prefix: &str) -> Result<PathBuf, E2eError> {
     Ok(d)
 }
 
+/// A config file `dir/run.toml` (the path, as a string): the dynamic-environment
+/// scenario with `run_keys` in its `[run]` table (a later table may follow them).
+pub fn run_config(dir: &std::path::Path, run_keys: &str) -> Result<String, E2eError> {
+    let p = dir.join("run.toml");
+    std::fs::write(
+        &p,
+        format!("scenario = \"dynamic-environment\"\n[run]\n{run_keys}"),
+    )?;
+    Ok(p.to_string_lossy().into_owned())
+}
+
 /// A run config (the path, as a string) whose recording has many small chunks
 /// (16 KiB), so that a recording cut anywhere keeps complete, checked chunks
 /// before the cut (the report and replay use only those). The logger polls every

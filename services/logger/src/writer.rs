@@ -172,8 +172,7 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        let ok = self.shared.sensor.push(item(v, from, pid, t)).is_ok();
-        self.note(0, ok)
+        self.push(|s| &s.sensor, 0, item(v, from, pid, t))
     }
 
     /// Queues a command.
@@ -185,15 +184,13 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        let ok = self.shared.command.push(item(v, from, pid, t)).is_ok();
-        self.note(1, ok)
+        self.push(|s| &s.command, 1, item(v, from, pid, t))
     }
 
     /// Queues a truth sample.
     #[inline]
     pub(crate) fn truth(&mut self, v: M::Truth, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
-        let ok = self.shared.truth.push(item(v, from, pid, t)).is_ok();
-        self.note(2, ok)
+        self.push(|s| &s.truth, 2, item(v, from, pid, t))
     }
 
     /// Queues loop statistics.
@@ -205,15 +202,25 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        let ok = self.shared.stats.push(item(v, from, pid, t)).is_ok();
-        self.note(3, ok)
+        self.push(|s| &s.stats, 3, item(v, from, pid, t))
     }
 
-    /// Queues an event.
+    /// Queues an event (counted with the statistics, queue 3).
     #[inline]
     pub(crate) fn event(&mut self, v: Event, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
-        let ok = self.shared.events.push(item(v, from, pid, t)).is_ok();
-        self.note(3, ok)
+        self.push(|s| &s.events, 3, item(v, from, pid, t))
+    }
+
+    /// Queues `it` on the queue `queue` picks, counted as queue `q`.
+    #[inline]
+    fn push<T>(
+        &mut self,
+        queue: fn(&Shared<M>) -> &ArrayQueue<Item<T>>,
+        q: usize,
+        it: Item<T>,
+    ) -> bool {
+        let ok = queue(&self.shared).push(it).is_ok();
+        self.note(q, ok)
     }
 
     /// Counts a drop on queue `q`, and opens or closes its loss episode.
