@@ -21,6 +21,16 @@ fn maglev_run(args: &[&str]) -> (Value, i32) {
     maglev_e2e::maglev_run("run", args).unwrap()
 }
 
+/// A core registry of this test's own (mode 0700, as the launcher requires), so
+/// that pinned runs of other tests cannot change where this one's runs go.
+fn own_core_registry(prefix: &str) -> std::path::PathBuf {
+    use std::os::unix::fs::PermissionsExt as _;
+    let reg = scratch_dir(prefix).unwrap().join("cores");
+    std::fs::create_dir(&reg).unwrap();
+    std::fs::set_permissions(&reg, std::fs::Permissions::from_mode(0o700)).unwrap();
+    reg
+}
+
 fn logs(r: &Value) -> String {
     maglev_e2e::run_logs(r)
 }
@@ -370,15 +380,22 @@ fn a_run_without_logger_reports_losses_as_unknown_and_still_writes_report_md() {
 fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cmd = format!("{} controller", bin_dir().join("maglev").display());
+    let reg = own_core_registry("placement-registry");
+    let env = [("MAGLEV_CORE_REGISTRY", reg.to_str().unwrap())];
     for mode in ["realtime", "lockstep"] {
-        let (r, code) = maglev_run(&[
-            "--mode",
-            mode,
-            "--duration",
-            "0.3",
-            "--controller-cmd",
-            &cmd,
-        ]);
+        let (r, code) = maglev_e2e::maglev_run_with_env(
+            "run",
+            &[
+                "--mode",
+                mode,
+                "--duration",
+                "0.3",
+                "--controller-cmd",
+                &cmd,
+            ],
+            &env,
+        )
+        .unwrap();
         assert_eq!(code, 0, "{mode}: {}\n{}", r["exit"], logs(&r));
         let p = &r["controller"]["placement"];
         // The built-in [rt.controller]: core 1, SCHED_FIFO 80 in realtime; lockstep
@@ -429,6 +446,58 @@ fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
     assert_eq!(code, 0, "{}\n{}", r["exit"], logs(&r));
     let p = &r["controller"]["placement"];
     assert_eq!(p["cpus"], serde_json::json!([1]), "{p}");
+}
+
+#[test]
+fn lockstep_keeps_off_a_core_a_pinned_run_holds_and_a_pinned_run_names_the_sharer() {
+    use std::io::Write as _;
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let reg = own_core_registry("held-core");
+    // This test plays a pinned run on core 0: it holds the core's lock.
+    let mut held = std::fs::File::create(reg.join("core-0.lock")).unwrap();
+    writeln!(held, "4242").unwrap();
+    held.lock().unwrap();
+    let env = [("MAGLEV_CORE_REGISTRY", reg.to_str().unwrap())];
+    let cmd = format!("{} controller", bin_dir().join("maglev").display());
+    let ctl = ["--duration", "0.3", "--controller-cmd", &cmd];
+    let lockstep: Vec<&str> = ["--mode", "lockstep"].iter().chain(&ctl).copied().collect();
+    let (r, code) = maglev_e2e::maglev_run_with_env("held-lockstep", &lockstep, &env).unwrap();
+    assert_eq!(code, 0, "{}\n{}", r["exit"], logs(&r));
+    let note = r["placement"]["note"].as_str().unwrap();
+    assert!(note.contains("core 0 (launcher pid 4242)"), "{note}");
+    assert_eq!(r["placement"]["how"], "unpinned", "{:#}", r["placement"]);
+    let cpus: Vec<u64> = r["controller"]["placement"]["cpus"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .collect();
+    let all = std::thread::available_parallelism().unwrap().get();
+    if all >= 2 {
+        // Every core but the held one.
+        assert!(
+            !cpus.contains(&0) && cpus.len() == all - 1,
+            "{cpus:?}: {note}"
+        );
+    } else {
+        assert!(note.contains("all held"), "{note}");
+    }
+    // A realtime run pins where its config says, and names the run it shares with.
+    let (r, code) = maglev_e2e::maglev_run_with_env("held-realtime", &ctl, &env).unwrap();
+    assert_eq!(code, 0, "{}\n{}", r["exit"], logs(&r));
+    let note = r["placement"]["note"].as_str().unwrap();
+    assert_eq!(r["placement"]["how"], "pinned", "{:#}", r["placement"]);
+    assert!(
+        note.contains("shared with another maglev run")
+            && note.contains("core 0 (launcher pid 4242)"),
+        "{note}"
+    );
+    // The cores the realtime run held are free again once it ended.
+    let core1 = std::fs::OpenOptions::new()
+        .write(true)
+        .open(reg.join("core-1.lock"))
+        .unwrap();
+    assert!(core1.try_lock().is_ok(), "core 1 still held after the run");
 }
 
 #[test]

@@ -19,6 +19,7 @@ use crate::procs::{
 use maglev_report::run_report::{DeadNodesCleaned, ExitRecord, LauncherRecord, RestartRecord};
 use maglev_sim::run::{ConfigRequest, ResolvedRun};
 
+mod cores;
 mod folder;
 mod watch;
 
@@ -140,6 +141,7 @@ pub fn run_resolved(
     supervisor: &mut dyn Supervisor,
 ) -> Result<(PathBuf, maglev_report::run_report::RunReport)> {
     let _claim = claim_namespace(&resolved.run.namespace)?;
+    let (_cores, placement) = cores::place(&resolved.rt, resolved.run.mode)?;
     let (dir, config_path) = prepare_folder(req, resolved)?;
     let term = Termination::install().context("installing signal handlers")?;
     maglev_runtime::ipc::quiet_iceoryx();
@@ -185,6 +187,7 @@ pub fn run_resolved(
     }
     let launcher = LauncherRecord {
         controller_placement,
+        placement: Some(placement),
         via_zenoh: via.map(|v| v.record),
         ..launcher
     };
@@ -657,6 +660,7 @@ impl Supervision {
             early_failure: self.early_failure,
             controller_bound: watch_bound,
             controller_placement: None,
+            placement: None,
             interrupted: self.interrupted,
             ended_by_supervisor: self.ended_by_supervisor,
             wall_s,

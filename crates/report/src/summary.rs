@@ -225,6 +225,9 @@ impl RunReport {
             self.namespace
         )?;
         self.print_services(dir, out)?;
+        if let Some(p) = &self.placement {
+            writeln!(out, "placement: {}", p.note)?;
+        }
         self.print_verdict(out)?;
         self.print_miss_causes(out)?;
         self.print_why(out)?;

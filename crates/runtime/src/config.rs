@@ -196,8 +196,10 @@ impl RtSection {
     /// not set runs unpinned, so that lockstep runs on a many-core host spread
     /// over its cores instead of piling onto cores 0 and 1 (the two sides wait
     /// for each other, so no pinning is needed for the trajectory); realtime
-    /// keeps the pinned defaults. Idempotent: afterwards every `core` counts as
-    /// given (a config written out keeps the placement that runs).
+    /// keeps the pinned defaults (the launcher keeps unpinned services off the
+    /// cores pinned runs hold: `launcher/cores.rs`). Idempotent: afterwards every
+    /// `core` counts as given (a config written out keeps the placement that
+    /// runs).
     pub fn settle(&mut self, mode: Mode) {
         if mode == Mode::Lockstep {
             let specs = [

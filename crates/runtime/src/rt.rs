@@ -450,6 +450,29 @@ impl std::fmt::Debug for ChildPlacement {
     }
 }
 
+/// Restricts the calling thread to the CPUs `cores` (the threads and child
+/// processes it starts afterwards inherit the mask).
+pub fn restrict_to(cores: &[usize]) -> std::io::Result<()> {
+    // SAFETY: cpu_set_t is plain data; all-zero is the empty set.
+    #[allow(unsafe_code)]
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cores.iter().filter(|&&c| c < configured_cpus()) {
+        // SAFETY: `c` is below the configured CPU count, inside the set.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::CPU_SET(c, &mut set)
+        };
+    }
+    // SAFETY: sched_setaffinity on ourselves (pid 0) with a valid set of its size.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// Prepares `spec`'s core and scheduling for a child process (no memory locking:
 /// that is the program's own job).
 pub fn child_placer(spec: &RtSpec) -> ChildPlacement {

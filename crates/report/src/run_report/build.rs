@@ -127,6 +127,7 @@ impl RunReport {
                 .collect(),
             early_failure: f.launcher.early_failure.clone(),
             via_zenoh: f.launcher.via_zenoh.clone(),
+            placement: f.launcher.placement.clone(),
             truth_every: f.cfg.logger.truth_every.max(1),
             mcap_messages: m.counts.clone(),
             mcap_truncated: m.truncated,

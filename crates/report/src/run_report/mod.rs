@@ -293,6 +293,8 @@ pub struct LauncherRecord {
     pub controller_bound: bool,
     /// Placement of a `--controller-cmd` program.
     pub controller_placement: Option<Placement>,
+    /// Where the run's services were placed, and how (`launcher/cores.rs`).
+    pub placement: Option<PlacementRecord>,
     /// Stopped by SIGINT/SIGTERM.
     pub interrupted: bool,
     /// Ended by its supervisor as planned (a soak's wall-time duration): the
@@ -307,6 +309,19 @@ pub struct LauncherRecord {
     /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub via_zenoh: Option<ViaZenohRecord>,
+}
+
+/// How the launcher placed a run's services on cores.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PlacementRecord {
+    /// `registry` (a lockstep run took free cores from the host's core
+    /// registry), `config` (the cores the config names) or `unpinned`.
+    pub how: String,
+    /// The cores the run pinned to.
+    pub cores: Vec<usize>,
+    /// The placement in words: which service where, and the cores other runs held.
+    pub note: String,
 }
 
 /// One controller restart by the launcher.
@@ -376,6 +391,8 @@ pub struct RunReport {
     /// `--via-zenoh`: the remote side's domain, the endpoint, where its files are.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub via_zenoh: Option<ViaZenohRecord>,
+    /// Where the services ran (the launcher's placement; absent without one).
+    pub placement: Option<PlacementRecord>,
     /// Per service.
     pub services: BTreeMap<String, Option<ServiceReport>>,
     /// Closed-loop latencies.
