@@ -339,6 +339,14 @@ fn bad_command_lines_are_refused() {
         ),
         (&["soak", "--max-disk", "2PB"][..], "between 1 MB and 1 PB"),
         (
+            &["soak", "--controller-miss-budget", "nan"][..],
+            "--controller-miss-budget NaN: a number of misses per million",
+        ),
+        (
+            &["soak", "--controller-miss-budget=-3"][..],
+            "--controller-miss-budget -3: a number of misses per million",
+        ),
+        (
             &["soak", "--duration", "1ns"][..],
             "a soak lasts at least 1 s",
         ),

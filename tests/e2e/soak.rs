@@ -17,12 +17,37 @@ use serde_json::Value;
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn soak(prefix: &str, args: &[&str]) -> (Value, i32, String, std::path::PathBuf) {
+    soak_with_env(prefix, args, &[])
+}
+
+/// The exit status the verdicts of soak.json call for: 1 a FAIL, 3 a PARTIAL or
+/// NOT CHECKED, else 0 (among those that apply).
+fn expected_status(r: &Value) -> i32 {
+    let words: Vec<&str> = ["determinism", "resources", "timing"]
+        .iter()
+        .filter(|v| r[**v]["applies"] == true)
+        .map(|v| r[*v]["verdict"].as_str().unwrap())
+        .collect();
+    if words.contains(&"FAIL") {
+        1
+    } else if words.iter().any(|w| *w == "PARTIAL" || *w == "NOT CHECKED") {
+        3
+    } else {
+        0
+    }
+}
+
+fn soak_with_env(
+    prefix: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> (Value, i32, String, std::path::PathBuf) {
     let dir = scratch_dir(prefix).unwrap();
     let ns = unique(&format!("e2e-{prefix}"));
     let d = dir.to_str().unwrap().to_string();
     let mut full = vec!["soak", "--json", "--out", &d, "--namespace", &ns];
     full.extend_from_slice(args);
-    let out = run("maglev", &full, Duration::from_secs(180)).unwrap();
+    let out = maglev_e2e::run_with_env("maglev", &full, env, Duration::from_secs(180)).unwrap();
     let report: Value = serde_json::from_str(&out.stdout)
         .unwrap_or_else(|e| panic!("soak.json on stdout ({e}): {}{}", out.stdout, out.stderr));
     (report, out.status.code().unwrap_or(-1), out.stderr, dir)
@@ -85,14 +110,24 @@ fn a_realtime_soak_with_chaos_counts_recovers_and_replays_its_faults() {
         replay["reproduced"].as_u64().unwrap() > 100_000,
         "{replay:#}"
     );
+    // Each kill leaves ticks no controller answered: the determinism verdict
+    // names them, and every tick is either checked or in a gap.
+    let cov = &r["determinism"]["coverage"];
+    let gaps = cov["gaps"].as_array().unwrap();
+    let restarts = gaps.iter().filter(|g| g["cause"] == "restart").count();
+    assert_eq!(restarts, kills, "{cov:#}");
+    let unchecked: u64 = gaps
+        .iter()
+        .map(|g| g["to_tick"].as_u64().unwrap() + 1 - g["from_tick"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        cov["ticks"].as_u64().unwrap() + unchecked,
+        cov["run_ticks"].as_u64().unwrap(),
+        "{cov:#}"
+    );
     // Timing does not apply under chaos; the exit status follows the others.
     assert_eq!(r["timing"]["applies"], Value::Bool(false));
-    let expected = if r["resources"]["pass"] == Value::Bool(true) {
-        0
-    } else {
-        1
-    };
-    assert_eq!(code, expected, "{:#}\n{stderr}", r["resources"]);
+    assert_eq!(code, expected_status(&r), "{:#}\n{stderr}", r["resources"]);
     assert!(r["rows"].as_array().unwrap().len() >= 3, "{r:#}");
     for f in [
         "soak.json",
@@ -200,8 +235,10 @@ fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
     );
     assert_eq!(code, 0, "{r:#}\n{stderr}");
     let d = &r["determinism"];
-    assert_eq!(d["pass"], Value::Bool(true), "{d:#}");
-    assert!(d["ticks_covered"].as_u64().unwrap() > 100_000, "{d:#}");
+    assert_eq!(d["verdict"], "PASS", "{d:#}");
+    let c = &d["coverage"];
+    assert!(c["ticks"].as_u64().unwrap() > 100_000, "{d:#}");
+    assert_eq!(c["ticks"], c["run_ticks"], "{d:#}");
     assert_eq!(r["timing"]["applies"], Value::Bool(false));
     // The budget: 70 % at full rate, then decimated, then nothing of the 10 kHz
     // streams; the logger says where the full rate ended.
@@ -237,4 +274,50 @@ fn a_lockstep_soak_matches_the_reference_within_its_disk_budget() {
         "{o:#}"
     );
     assert!(o["beyond_full_rate"].as_u64().unwrap() > 0, "{o:#}");
+}
+
+/// The logger's writer stalls 1.5 s with 0.2 s of queue: it loses frames and
+/// commands together in the middle of a realtime soak. The replay cannot feed
+/// the controller what it saw there, so the determinism verdict is PARTIAL
+/// (exit status 3), names the hole and checks nothing after it; never FAIL.
+#[test]
+fn a_hole_in_the_recording_gives_a_partial_determinism_verdict_not_a_fail() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg_dir = scratch_dir("soak-hole-cfg").unwrap();
+    let cfg = cfg_dir.join("small-queue.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"dynamic-environment\"\n[logger]\nbuffer_s = 0.2\n",
+    )
+    .unwrap();
+    let (r, code, stderr, _) = soak_with_env(
+        "soak-hole",
+        &[
+            "--duration",
+            "8s",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--cyclictest",
+            "0",
+        ],
+        &[("MAGLEV_LOGGER_STALL", "3000:1500")],
+    );
+    let d = &r["determinism"];
+    assert_eq!(d["verdict"], "PARTIAL", "{d:#}\n{stderr}");
+    assert!(r["replay"]["first_divergence"].is_null(), "{d:#}");
+    let gaps = d["coverage"]["gaps"].as_array().unwrap();
+    let hole = gaps
+        .iter()
+        .find(|g| g["cause"] == "recording_gap")
+        .unwrap_or_else(|| panic!("no recording gap named: {d:#}"));
+    assert!(
+        hole["to_tick"].as_u64() >= hole["from_tick"].as_u64(),
+        "{hole}"
+    );
+    assert!(d["coverage"]["pct"].as_f64().unwrap() < 99.9, "{d:#}");
+    assert!(
+        d["detail"].as_str().unwrap().contains("lacks frames"),
+        "{d:#}"
+    );
+    assert_eq!(code, expected_status(&r), "{r:#}");
 }

@@ -10,7 +10,10 @@
 //! by a fresh one too. A frame the recording lacks (lost by a stopped logger, or
 //! past the full-rate disk budget) ends its segment there: the controller saw it, so
 //! its state after it is unknown, and the rest of that segment is excluded (and
-//! counted).
+//! counted). A plant publishes a frame every tick, so a tick missing between two
+//! answered frames is a frame the recording lost too (perhaps with the command
+//! answering it): the segment ends at the first such tick as well, rather than
+//! report the divergence of a controller fed a history with a hole in it.
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
@@ -72,10 +75,14 @@ pub enum SegmentEnd {
         /// The fields that differ (recorded and replayed values).
         fields: Vec<String>,
     },
-    /// The recording lacks a frame the controller answered: the rest is excluded.
+    /// The recording lacks frames from `from` to `to` (the frame the controller
+    /// answered next, or frames before it that the plant published): the
+    /// controller's history is unknown from there, and the rest is excluded.
     MissingFrame {
-        /// Tick of that frame.
+        /// Tick of the first frame lacking.
         tick: u64,
+        /// Tick of the last one lacking before the next recorded frame.
+        to: u64,
     },
 }
 
@@ -90,6 +97,9 @@ pub struct Segment {
     pub commands: u64,
     /// Commands reproduced bit-exact.
     pub reproduced: u64,
+    /// Tick of the last command reproduced (the segment's checked ticks are
+    /// `first_tick..=checked_to`); null if none was.
+    pub checked_to: Option<u64>,
     /// How it ended.
     pub end: SegmentEnd,
 }
@@ -207,16 +217,21 @@ impl ReplayOutcome {
             s += &format!("\nfirst divergence at tick {tick}: {}", fields.join(", "));
         }
         if let Some(t) = self.missing_frame {
+            let gaps: Vec<String> = self
+                .segments
+                .iter()
+                .filter_map(|g| match g.end {
+                    SegmentEnd::MissingFrame { tick, to } if tick == to => Some(format!("{tick}")),
+                    SegmentEnd::MissingFrame { tick, to } => Some(format!("{tick}-{to}")),
+                    _ => None,
+                })
+                .collect();
             s += &format!(
-                "\nthe recording lacks {} frame{} the controller answered (the first: tick {t}); the {} commands after {} were not checked",
+                "\nthe recording lacks frames the controller saw, in {} place{} (ticks {}; the first: tick {t}); the controller's history is unknown after a hole, so the {} commands after were not checked",
                 self.missing_frames,
                 if self.missing_frames == 1 { "" } else { "s" },
+                gaps.join(", "),
                 self.excluded,
-                if self.missing_frames == 1 {
-                    "it"
-                } else {
-                    "them"
-                }
             );
         }
         s
@@ -380,15 +395,20 @@ pub fn replay<M: Machine>(
             last_tick: seg.last().map_or(0, |c| c.tick()),
             commands: seg.len() as u64,
             reproduced: 0,
+            checked_to: None,
             end: SegmentEnd::Complete,
         };
         let mut last_ok: Option<u64> = None;
+        let mut prev: Option<u64> = None;
         for (i, recorded) in seg.iter().enumerate() {
             let tick = recorded.tick();
-            let Some(frame) = rec.frames.get(&tick) else {
-                s.end = SegmentEnd::MissingFrame { tick };
+            let lacking = lacking_frames(rec, prev, tick);
+            prev = Some(tick);
+            let (Some(frame), None) = (rec.frames.get(&tick), lacking) else {
+                let (from, to) = lacking.unwrap_or((tick, tick));
+                s.end = SegmentEnd::MissingFrame { tick: from, to };
                 out.missing_frames += 1;
-                out.missing_frame.get_or_insert(tick);
+                out.missing_frame.get_or_insert(from);
                 out.excluded += (seg.len() - i) as u64;
                 break;
             };
@@ -410,6 +430,7 @@ pub fn replay<M: Machine>(
         if let Some(last) = last_ok {
             out.ticks_covered += last - s.first_tick + 1;
         }
+        s.checked_to = last_ok;
         out.reproduced += s.reproduced;
         let diverged = matches!(s.end, SegmentEnd::Diverged { .. });
         out.segments.push(s);
@@ -418,6 +439,25 @@ pub fn replay<M: Machine>(
         }
     }
     Ok(out)
+}
+
+/// The first run of frames the recording lacks between the previous answered
+/// frame `prev` (exclusive) and `tick` (inclusive), as `(first, last)`: a frame
+/// every tick is published, so a tick between with no frame is a frame lost (the
+/// controller may have seen it). Within a segment only: its first command has no
+/// `prev`.
+fn lacking_frames<M: Machine>(
+    rec: &Recording<M>,
+    prev: Option<u64>,
+    tick: u64,
+) -> Option<(u64, u64)> {
+    let from = prev.map_or(tick, |p| p + 1);
+    let first = (from..=tick).find(|t| !rec.frames.contains_key(t))?;
+    let last = (first..=tick)
+        .take_while(|t| !rec.frames.contains_key(t))
+        .last()
+        .unwrap_or(first);
+    Some((first, last))
 }
 
 /// Replays the recording in `dir` through the built-in controller of its
@@ -526,7 +566,34 @@ mod tests {
         assert_eq!(o.excluded, 2, "ticks 2 and 3: {o:?}");
         assert_eq!(o.reproduced, 2 + 3, "{o:?}");
         assert_eq!(o.exit_code(), 3);
-        assert!(o.describe().contains("lacks 1 frame"), "{}", o.describe());
+        assert!(
+            o.describe()
+                .contains("lacks frames the controller saw, in 1 place (ticks 2;"),
+            "{}",
+            o.describe()
+        );
+    }
+
+    #[test]
+    fn frames_lost_with_their_commands_end_the_segment_instead_of_a_divergence() {
+        // The logger lost frames and commands 3-5 together (a stalled disk): the
+        // controller saw them, the replay cannot, so 6 is not compared.
+        let mut rec = recording(&[0, 1, 2, 3, 4, 5, 6, 7], None);
+        for t in [3, 4, 5] {
+            rec.frames.remove(&t);
+        }
+        rec.commands.retain(|c| !(3..=5).contains(&c.tick));
+        let o = run(&rec);
+        assert_eq!(o.first_divergence, None, "{o:?}");
+        assert_eq!(o.missing_frame, Some(3), "{o:?}");
+        assert_eq!(
+            o.segments[0].end,
+            SegmentEnd::MissingFrame { tick: 3, to: 5 },
+            "{o:?}"
+        );
+        assert_eq!((o.reproduced, o.excluded), (3, 2), "{o:?}");
+        assert_eq!(o.segments[0].checked_to, Some(2));
+        assert_eq!(o.exit_code(), 3);
     }
 
     #[test]

@@ -96,15 +96,22 @@ pub struct SoakArgs {
     /// 0 turns it off.
     #[arg(long, value_name = "DURATION", default_value = "2s", value_parser = maglev_runtime::config::parse_duration_s)]
     pub flight_recorder: f64,
-    /// One row of figures per this much wall time.
-    #[arg(long, value_name = "DURATION", default_value = "1min", value_parser = maglev_runtime::config::parse_duration_s)]
-    pub row_every: f64,
-    /// Warm-up excluded from the resource verdict. Default: a tenth of the soak, at
-    /// most 60 s.
+    /// One row of figures per this much wall time. Default: a tenth of the soak,
+    /// at least 5 s and at most a minute (a 60 s soak has ten rows).
+    #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub row_every: Option<f64>,
+    /// Warm-up excluded from the resource verdict. Default: a tenth of the soak
+    /// within 5-60 s, and at most half of it.
     #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
     pub warm_up: Option<f64>,
-    /// Length of the cyclictest run after a realtime soak; 0 skips it. Default: a
-    /// tenth of the soak, at least 60 s.
+    /// Timing verdict: the deadline misses the controller may cause (its answer
+    /// leaving late although the frame reached it in time), per million ticks.
+    /// The host's and the transport's misses are reported beside it, not judged.
+    #[arg(long, value_name = "PER_MILLION", default_value_t = 100.0)]
+    pub controller_miss_budget: f64,
+    /// Length of the cyclictest run after a realtime soak, the host's yardstick
+    /// beside the timing verdict; 0 skips it. Default: a tenth of the soak, at
+    /// least 60 s.
     #[arg(long, value_name = "DURATION", value_parser = maglev_runtime::config::parse_duration_s)]
     pub cyclictest: Option<f64>,
     /// Output folder (default: runs/<unix-time>-soak-<mode>).
@@ -125,6 +132,21 @@ pub struct SoakArgs {
     /// Print soak.json instead of the summary.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The default warm-up of a soak (or pass) of `duration_s`: a tenth of it within
+/// 5-60 s (the services' first seconds fill their histograms' pages and the
+/// allocator's arenas), at most half of it.
+fn default_warm_up_s(duration_s: f64) -> f64 {
+    (duration_s / 10.0).clamp(5.0, 60.0).min(duration_s / 2.0)
+}
+
+impl SoakArgs {
+    /// The row period, s: `--row-every`, or a tenth of the soak within 5-60 s.
+    pub fn row_every_s(&self) -> f64 {
+        self.row_every
+            .unwrap_or((self.duration / 10.0).clamp(5.0, 60.0))
+    }
 }
 
 /// A size with a unit: "500MB", "2GB", "1.5GiB", "4096" (bytes).
@@ -171,7 +193,7 @@ pub const MIN_DURATION_S: f64 = 1.0;
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     for (name, v) in [
         ("--duration", a.duration),
-        ("--row-every", a.row_every),
+        ("--row-every", a.row_every_s()),
         ("--chaos-every", a.chaos_every),
     ] {
         maglev_runtime::config::check_duration_s(name, v).map_err(anyhow::Error::msg)?;
@@ -180,6 +202,12 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         anyhow::bail!(
             "--duration {} s: a soak lasts at least {MIN_DURATION_S} s (it needs ticks to replay and time), `maglev run --duration` for a shorter run",
             a.duration
+        );
+    }
+    if !(a.controller_miss_budget.is_finite() && a.controller_miss_budget >= 0.0) {
+        anyhow::bail!(
+            "--controller-miss-budget {}: a number of misses per million ticks, 0 or more",
+            a.controller_miss_budget
         );
     }
     // Named by the option given, not by the config key it sets.
@@ -223,7 +251,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         None => crate::launcher::default_out_dir(&format!("soak-{}", mode.as_str())),
     };
     req.out = Some(dir.clone());
-    let warm_up_s = a.warm_up.unwrap_or((a.duration / 10.0).min(60.0));
+    let warm_up_s = a.warm_up.unwrap_or(default_warm_up_s(first_s));
     let reference = if mode == Mode::Lockstep && !external {
         Some(Reference::start(&cfg)?)
     } else {
@@ -242,13 +270,14 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         publishers: maglev_runtime::origin::RunPublishers::of_this_process(),
         tracks: [Track::default(); 3],
         rows: Vec::new(),
-        next_row_s: a.row_every,
+        next_row_s: a.row_every_s(),
         row_faults: 0,
         last_row_t: 0.0,
         chaos: a.chaos.then(|| Chaos {
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(a.chaos_seed),
             every_s: a.chaos_every,
-            next_at_s: warm_up_s.max(1.0),
+            // The first fault after a tenth of the soak (at least 1 s).
+            next_at_s: (a.duration / 10.0).clamp(1.0, 60.0),
             stopped: None,
         }),
         faults: Vec::new(),
@@ -265,11 +294,11 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
 
     judge_recovery(&mut watch);
 
-    let (determinism, replay) = determinism_verdict(a, &cfg, &req, &dir, reference, out)?;
+    let (determinism, replay) = determinism_verdict(a, &cfg, &req, &dir, reference, wall_s, out)?;
 
     let resources = resource_verdict(&watch.rows, warm_up_s);
     let (timing, timing_figures) =
-        timing_verdict(a, &cfg, &dir, mode, run_report.interrupted, out)?;
+        timing_verdict(a, &cfg, &dir, (mode, run_report.interrupted, wall_s), out)?;
     let lost_samples = run_report.lost_samples;
     let logger: Option<LoggerStats> = ServiceStats::read(&dir.join("logger.json")).ok();
     let (flight_recorder, recording_reduced) = logger
@@ -279,10 +308,11 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         mode: mode.as_str().to_string(),
         duration_s: a.duration,
         wall_s,
+        two_passes,
         interrupted: run_report.interrupted,
         controller: a.controller_cmd.clone().unwrap_or_else(|| "builtin".into()),
         dir: dir.display().to_string(),
-        row_every_s: a.row_every,
+        row_every_s: watch.args.row_every_s(),
         warm_up_s,
         rows: watch.rows,
         faults: watch.faults,
@@ -347,6 +377,86 @@ mod tests {
         assert_eq!(r.exit_code(), 2);
     }
 
+    fn gap(from_tick: u64, to_tick: u64, cause: &str) -> Gap {
+        Gap {
+            from_tick,
+            to_tick,
+            cause: cause.into(),
+            detail: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_pass_over_too_little_of_the_run_is_partial() {
+        let half = Coverage::of(1000, 2.0, vec![gap(500, 999, "recording_gap")]);
+        assert_eq!((half.ticks, half.pct, half.wall_s), (500, 50.0, 1.0));
+        let v = Verdict::new(Some(true), "m", "d", half, Some(PASS_COVERAGE_PCT), true);
+        assert_eq!((v.word(), v.verdict), ("PARTIAL", "PARTIAL"));
+        let r = SoakReport {
+            determinism: v,
+            resources: verdict(Some(true), true),
+            timing: verdict(Some(true), true),
+            ..SoakReport::default()
+        };
+        assert_eq!(r.exit_code(), 3, "PARTIAL is not a PASS");
+        // 999 of 1000 ticks is 99.9 %: enough.
+        let most = Coverage::of(1000, 2.0, vec![gap(0, 0, "startup")]);
+        let v = Verdict::new(Some(true), "m", "d", most, Some(PASS_COVERAGE_PCT), true);
+        assert_eq!(v.word(), "PASS");
+        // A failure over part of the run is still a failure.
+        let some = Coverage::of(1000, 2.0, vec![gap(10, 999, "after_divergence")]);
+        let v = Verdict::new(Some(false), "m", "d", some, Some(PASS_COVERAGE_PCT), true);
+        assert_eq!(v.word(), "FAIL");
+    }
+
+    #[test]
+    fn replay_gaps_name_each_unchecked_stretch_by_cause() {
+        use crate::replay::{Segment, SegmentEnd};
+        let seg = |first_tick, last_tick, checked_to, end| Segment {
+            first_tick,
+            last_tick,
+            commands: 0,
+            reproduced: 0,
+            checked_to,
+            end,
+        };
+        let o = ReplayOutcome {
+            segments: vec![
+                seg(
+                    2,
+                    100,
+                    Some(49),
+                    SegmentEnd::MissingFrame { tick: 50, to: 59 },
+                ),
+                seg(120, 199, Some(199), SegmentEnd::Complete),
+            ],
+            ..ReplayOutcome::default()
+        };
+        let got: Vec<(u64, u64, String)> = replay_gaps(&o, 250)
+            .into_iter()
+            .map(|g| (g.from_tick, g.to_tick, g.cause))
+            .collect();
+        let want = [
+            (0, 1, "startup"),
+            (50, 59, "recording_gap"),
+            (60, 100, "after_recording_gap"),
+            (101, 119, "restart"),
+            (200, 249, "end"),
+        ];
+        let want: Vec<(u64, u64, String)> = want
+            .iter()
+            .map(|(a, b, c)| (*a, *b, c.to_string()))
+            .collect();
+        assert_eq!(got, want);
+        let c = Coverage::of(250, 0.025, replay_gaps(&o, 250));
+        assert_eq!(c.ticks, 250 - 2 - 10 - 41 - 19 - 50);
+        assert!(
+            c.gaps_text().contains("recording_gap 10"),
+            "{}",
+            c.gaps_text()
+        );
+    }
+
     #[test]
     fn resources_that_grow_after_the_warm_up_fail() {
         let row = |t_s: f64, rss_kib: u64, open_files: u64| Row {
@@ -371,12 +481,43 @@ mod tests {
             row(40.0, 50_100, 9),
         ];
         assert_eq!(resource_verdict(&flat, 10.0).pass, Some(true));
-        let leak = [row(20.0, 50_000, 9), row(40.0, 60_000, 9)];
+        // 100 KiB in 20 s is 17.6 MiB/h, over the 4 MiB/h budget of a 49 MiB
+        // process, but under the 0.5 MiB a short soak can resolve.
+        assert!(
+            resource_verdict(&flat, 10.0)
+                .detail
+                .contains("+17.58 MiB/h")
+        );
+        let hour = |h: f64, rss_kib, fds| row(3600.0 * h, rss_kib, fds);
+        // A 1 h soak: 2.5 MiB in the first minute, then flat: a warm-up step,
+        // not a trend (the last 59 minutes decide).
+        let mut warm: Vec<Row> = vec![hour(0.0, 50_000, 9), hour(0.017, 52_560, 9)];
+        warm.extend((1..=59).map(|m| hour(f64::from(m) / 60.0 + 0.017, 52_560, 9)));
+        assert_eq!(resource_verdict(&warm, 60.0).pass, Some(true));
+        // 10 MiB over an hour: over 4 MiB/h.
+        let leak = [
+            hour(0.1, 50_000, 9),
+            hour(0.55, 55_000, 9),
+            hour(1.0, 60_240, 9),
+        ];
         let v = resource_verdict(&leak, 10.0);
         assert_eq!(v.pass, Some(false));
-        assert!(v.detail.contains("grew by 10000 KiB"), "{}", v.detail);
-        let fds = [row(20.0, 50_000, 9), row(40.0, 50_000, 10)];
+        assert!(v.detail.contains("grows 11.11 MiB/h"), "{}", v.detail);
+        // One more open file that stays: a growth.
+        let fds = [
+            row(20.0, 50_000, 9),
+            row(30.0, 50_000, 9),
+            row(40.0, 50_000, 10),
+            row(50.0, 50_000, 10),
+        ];
         assert_eq!(resource_verdict(&fds, 10.0).pass, Some(false));
+        // One that comes and goes: not a trend.
+        let blip = [
+            row(20.0, 50_000, 9),
+            row(30.0, 50_000, 10),
+            row(40.0, 50_000, 9),
+        ];
+        assert_eq!(resource_verdict(&blip, 10.0).pass, Some(true));
         assert_eq!(resource_verdict(&fds[..1], 10.0).pass, None);
     }
 }

@@ -11,6 +11,9 @@ pub(crate) fn summary(r: &SoakReport) -> String {
         r.rows.len(),
         r.controller
     );
+    if r.two_passes {
+        s += &format!("{}\n", two_passes_text(r));
+    }
     if r.interrupted {
         s += &format!(
             "INTERRUPTED after {:.0} s of {:.0} s: the verdicts cover only what ran\n",
@@ -22,7 +25,7 @@ pub(crate) fn summary(r: &SoakReport) -> String {
         ("resources", &r.resources),
         ("timing", &r.timing),
     ] {
-        s += &format!("{name:<12} {:<11} {}\n", v.word(), v.detail);
+        s += &format!("{name:<12} {:<11} {}{}\n", v.word(), v.detail, covered(v));
     }
     if !r.faults.is_empty() {
         let recovered = r
@@ -84,6 +87,9 @@ pub(crate) fn markdown(r: &SoakReport) -> String {
         r.row_every_s,
         r.warm_up_s
     );
+    if r.two_passes {
+        m += &format!("{}\n\n", two_passes_text(r));
+    }
     if r.interrupted {
         m += &format!(
             "**Interrupted** after {:.0} s of {:.0} s: the verdicts cover only what ran.\n\n",
@@ -97,10 +103,11 @@ pub(crate) fn markdown(r: &SoakReport) -> String {
         ("timing", &r.timing),
     ] {
         m += &format!(
-            "| {name} | **{}** | {} | {} |\n",
+            "| {name} | **{}** | {} | {}{} |\n",
             v.word(),
             v.method,
-            v.detail
+            v.detail,
+            covered(v)
         );
     }
     let t = &r.timing_figures;
@@ -222,6 +229,36 @@ pub(crate) fn plot(dir: &Path, r: &SoakReport) -> Result<()> {
     )
     .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
+}
+
+/// The two passes of a lockstep soak of the user's controller, in words.
+fn two_passes_text(r: &SoakReport) -> String {
+    format!(
+        "two lockstep passes of {:.0} s each of the {:.0} s asked: the first is the run these rows and figures describe, the second repeats its ticks for the determinism verdict (second-pass/)",
+        r.duration_s / 2.0,
+        r.duration_s
+    )
+}
+
+/// What a verdict covered, in words (empty when it does not apply).
+fn covered(v: &Verdict) -> String {
+    let c = &v.coverage;
+    if !v.applies || c.run_ticks == 0 {
+        return String::new();
+    }
+    let mut s = format!(
+        " [covered {} of {} ticks ({:.3} %, {:.0} s)",
+        c.ticks, c.run_ticks, c.pct, c.wall_s
+    );
+    if !c.gaps.is_empty() {
+        s += &format!("; not covered: {}", c.gaps_text());
+    }
+    if let Some(m) = v.min_coverage_pct
+        && v.partial()
+    {
+        s += &format!("; a PASS needs {m} %");
+    }
+    s + "]"
 }
 
 /// A lost-sample count for the console and soak.md ("unknown" when unknown).

@@ -71,17 +71,103 @@ pub struct Fault {
     pub recovered: Option<bool>,
 }
 
-/// A verdict: passed, failed, or not checked (with the reason in `detail`).
+/// A stretch of the run's ticks a verdict did not check, and why.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Gap {
+    /// First tick not checked.
+    pub from_tick: u64,
+    /// Last tick not checked.
+    pub to_tick: u64,
+    /// Why (`startup`, `restart`, `recording_gap`, `after_recording_gap`,
+    /// `decimated`, `recording_end`, `after_divergence`, `warm_up`, `end`).
+    pub cause: String,
+    /// The cause in words.
+    pub detail: String,
+}
+
+impl Gap {
+    /// Ticks in it.
+    pub fn ticks(&self) -> u64 {
+        self.to_tick + 1 - self.from_tick
+    }
+}
+
+/// What a verdict covered of the run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Coverage {
+    /// The run's ticks (the plant's count).
+    pub run_ticks: u64,
+    /// Ticks the verdict checked.
+    pub ticks: u64,
+    /// `ticks` of `run_ticks`, %.
+    pub pct: f64,
+    /// The wall time of the checked ticks, s: the run's wall time pro rata (in
+    /// realtime, ticks × period).
+    pub wall_s: f64,
+    /// The ticks not checked, in order, each with its cause.
+    pub gaps: Vec<Gap>,
+}
+
+impl Coverage {
+    /// Coverage of `run_ticks` ticks lasting `run_wall_s`, with `gaps` not checked.
+    pub(crate) fn of(run_ticks: u64, run_wall_s: f64, gaps: Vec<Gap>) -> Self {
+        let missed: u64 = gaps.iter().map(Gap::ticks).sum();
+        let ticks = run_ticks.saturating_sub(missed);
+        let frac = if run_ticks > 0 {
+            ticks as f64 / run_ticks as f64
+        } else {
+            0.0
+        };
+        Coverage {
+            run_ticks,
+            ticks,
+            pct: frac * 100.0,
+            wall_s: run_wall_s * frac,
+            gaps,
+        }
+    }
+
+    /// Nothing of the run checked.
+    pub(crate) fn none(run_ticks: u64) -> Self {
+        Coverage {
+            run_ticks,
+            ..Coverage::default()
+        }
+    }
+
+    /// The unchecked ticks by cause, in words ("recording_gap 268, restart 1 210").
+    pub fn gaps_text(&self) -> String {
+        let mut by: BTreeMap<&str, u64> = BTreeMap::new();
+        for g in &self.gaps {
+            *by.entry(g.cause.as_str()).or_default() += g.ticks();
+        }
+        by.iter()
+            .map(|(c, n)| format!("{c} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// The share of the run's ticks a determinism PASS needs checked, %: below it the
+/// verdict is PARTIAL even when every checked command matched.
+pub const PASS_COVERAGE_PCT: f64 = 99.9;
+
+/// A verdict: passed, failed, partial or not checked (with the reason in `detail`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct Verdict {
-    /// true passed, false failed, null not checked.
+    /// `PASS`, `PARTIAL` (everything checked passed, but less of the run than
+    /// `min_coverage_pct`), `FAIL`, `NOT CHECKED` or `N/A`.
+    pub verdict: &'static str,
+    /// true passed (the checked part), false failed, null not checked.
     pub pass: Option<bool>,
     /// How it was checked.
     pub method: String,
     /// What was found.
     pub detail: String,
-    /// Ticks the verdict covers.
-    pub ticks_covered: u64,
+    /// What of the run the verdict checked, and the gaps.
+    pub coverage: Coverage,
+    /// The coverage a PASS needs, % of the run's ticks (null: any).
+    pub min_coverage_pct: Option<f64>,
     /// false: the verdict does not apply to this soak (timing in lockstep, which
     /// has no deadlines, or under chaos, whose faults cause misses by design); it
     /// does not count towards the exit status.
@@ -89,11 +175,39 @@ pub struct Verdict {
 }
 
 impl Verdict {
+    /// A verdict, its word set from the rest.
+    pub(crate) fn new(
+        pass: Option<bool>,
+        method: impl Into<String>,
+        detail: impl Into<String>,
+        coverage: Coverage,
+        min_coverage_pct: Option<f64>,
+        applies: bool,
+    ) -> Self {
+        let mut v = Verdict {
+            verdict: "",
+            pass,
+            method: method.into(),
+            detail: detail.into(),
+            coverage,
+            min_coverage_pct,
+            applies,
+        };
+        v.verdict = v.word();
+        v
+    }
+
+    /// Whether the checked part passed but covered too little of the run.
+    pub fn partial(&self) -> bool {
+        self.pass == Some(true) && self.min_coverage_pct.is_some_and(|m| self.coverage.pct < m)
+    }
+
     pub(crate) fn word(&self) -> &'static str {
         if !self.applies {
             return "N/A";
         }
         match self.pass {
+            Some(true) if self.partial() => "PARTIAL",
             Some(true) => "PASS",
             Some(false) => "FAIL",
             None => "NOT CHECKED",
@@ -143,8 +257,12 @@ pub struct SoakReport {
     pub mode: String,
     /// Wall time asked, s.
     pub duration_s: f64,
-    /// Wall time the services ran, s.
+    /// Wall time the services ran, s (the first pass's, with two passes).
     pub wall_s: f64,
+    /// Lockstep with a controller of the user's: the soak ran two passes of half
+    /// the duration each, the second repeating the first's ticks for the
+    /// determinism verdict; rows, resources and the run's figures are the first's.
+    pub two_passes: bool,
     /// Stopped by SIGINT/SIGTERM before the duration: the verdicts cover what ran.
     pub interrupted: bool,
     /// The controller: `builtin` or the command.
@@ -196,7 +314,7 @@ impl SoakReport {
             exit_status::SERVICE_FAILED
         } else if v.iter().any(|v| v.pass == Some(false)) {
             exit_status::NOT_STABLE
-        } else if v.iter().any(|v| v.pass.is_none()) {
+        } else if v.iter().any(|v| v.pass.is_none() || v.partial()) {
             exit_status::RECOVERED
         } else {
             exit_status::CLEAN

@@ -133,99 +133,299 @@ pub(crate) fn judge_recovery(watch: &mut Watch) {
     }
 }
 
-/// The determinism verdict, and the replay behind it in realtime.
+/// The determinism verdict, and the replay behind it in realtime. `wall_s` is
+/// the run's wall time.
 pub(crate) fn determinism_verdict(
     a: &SoakArgs,
     cfg: &ResolvedRun,
     req: &RunRequest,
     dir: &Path,
     reference: Option<Reference>,
+    wall_s: f64,
     out: &mut dyn std::io::Write,
 ) -> Result<(Verdict, Option<ReplayOutcome>)> {
     let two_passes = cfg.run.mode == Mode::Lockstep && a.controller_cmd.is_some();
-    let mut replay = None;
-    let determinism = if let Some(r) = reference {
-        let (ticks, digest) = plant_digest(dir)?;
-        let (rt, rd) = r.finish(ticks)?;
-        Verdict {
-            pass: Some(rt == ticks && rd == digest),
-            method: "lockstep: the plant's trajectory digest against an in-process reference computed on the fly (built-in controller, same seed)".into(),
-            detail: if rd == digest {
-                format!("digest {digest} equal over {ticks} ticks")
-            } else {
-                format!("the plant's digest {digest} over {ticks} ticks differs from the reference's {rd} over {rt}")
-            },
-            ticks_covered: if rd == digest { ticks } else { 0 },
-            applies: true,
-        }
-    } else if two_passes {
-        let (ticks, digest) = plant_digest(dir)?;
-        let second = dir.join("second-pass");
-        let mut cfg2 = cfg.clone();
-        cfg2.run.ticks = ticks;
-        cfg2.run.namespace = format!("{}-2", cfg.run.namespace);
-        let req2 = RunRequest {
-            out: Some(second.clone()),
-            ..req.clone()
-        };
-        if !a.quiet && !a.json {
-            writeln!(
-                out,
-                "maglev soak: second lockstep pass, {ticks} ticks, into {}",
-                second.display()
-            )?;
-        }
-        crate::launcher::run_resolved(&req2, &cfg2, &mut crate::launcher::NoSupervisor)?;
-        let (t2, d2) = plant_digest(&second)?;
-        Verdict {
-            pass: Some(t2 == ticks && d2 == digest),
-            method: "lockstep, controller of the user's: two passes of the same number of ticks, digests compared".into(),
-            detail: if t2 == ticks && d2 == digest {
-                format!("digest {digest} equal in both passes over {ticks} ticks")
-            } else {
-                format!("pass 1: {digest} over {ticks} ticks; pass 2: {d2} over {t2} ticks")
-            },
-            ticks_covered: if d2 == digest { ticks } else { 0 },
-            applies: true,
-        }
-    } else {
-        if !a.quiet && !a.json {
-            writeln!(out, "maglev soak: replaying the recording")?;
-        }
-        let replayed = match &a.controller_cmd {
-            Some(c) => crate::replay_process::replay_process(dir, Some(c)),
-            None => crate::replay::replay_builtin(dir),
-        };
-        match replayed {
-            Ok(o) => {
-                let v = Verdict {
-                    pass: Some(o.first_divergence.is_none() && o.reproduced > 0),
-                    method: format!(
-                        "realtime: the recording's sensor frames replayed through {}, every command compared bit for bit (one segment per controller process)",
-                        o.controller
-                    ),
-                    detail: o.describe().replace('\n', "; "),
-                    ticks_covered: o.ticks_covered,
-                    applies: true,
-                };
-                replay = Some(o);
-                v
-            }
-            Err(e) => Verdict {
-                pass: Some(false),
-                method: "realtime: replay of the recording".into(),
-                detail: format!("the recording could not be replayed: {e:#}"),
-                ticks_covered: 0,
-                applies: true,
-            },
+    let whole = |ticks: u64, equal: bool| {
+        if equal {
+            Coverage::of(ticks, wall_s, Vec::new())
+        } else {
+            Coverage::none(ticks)
         }
     };
-
-    Ok((determinism, replay))
+    let need = Some(PASS_COVERAGE_PCT);
+    if let Some(r) = reference {
+        let (ticks, digest) = plant_digest(dir)?;
+        let (rt, rd) = r.finish(ticks)?;
+        let equal = rt == ticks && rd == digest;
+        let detail = if equal {
+            format!("digest {digest} equal over {ticks} ticks")
+        } else {
+            format!(
+                "the plant's digest {digest} over {ticks} ticks differs from the reference's {rd} over {rt}"
+            )
+        };
+        let method = "lockstep: the plant's trajectory digest against an in-process reference computed on the fly (built-in controller, same seed)";
+        return Ok((
+            Verdict::new(Some(equal), method, detail, whole(ticks, equal), need, true),
+            None,
+        ));
+    }
+    if two_passes {
+        let (ticks, digest) = plant_digest(dir)?;
+        let (t2, d2) = second_pass(a, cfg, req, dir, ticks, out)?;
+        let equal = t2 == ticks && d2 == digest;
+        let detail = if equal {
+            format!("digest {digest} equal in both passes over {ticks} ticks")
+        } else {
+            format!("pass 1: {digest} over {ticks} ticks; pass 2: {d2} over {t2} ticks")
+        };
+        let method = format!(
+            "lockstep, controller of the user's: a second lockstep pass of the first pass's {ticks} ticks (the soak's {:.0} s were split into two passes of {:.0} s), digests compared",
+            a.duration,
+            a.duration / 2.0
+        );
+        return Ok((
+            Verdict::new(Some(equal), method, detail, whole(ticks, equal), need, true),
+            None,
+        ));
+    }
+    if !a.quiet && !a.json {
+        writeln!(out, "maglev soak: replaying the recording")?;
+    }
+    let run_ticks = plant_digest(dir).map_or(0, |(t, _)| t);
+    let replayed = match &a.controller_cmd {
+        Some(c) => crate::replay_process::replay_process(dir, Some(c)),
+        None => crate::replay::replay_builtin(dir),
+    };
+    let o = match replayed {
+        Ok(o) => o,
+        Err(e) => {
+            let v = Verdict::new(
+                None,
+                "realtime: replay of the recording",
+                format!("not checked: the recording could not be replayed: {e:#}"),
+                Coverage::none(run_ticks),
+                need,
+                true,
+            );
+            return Ok((v, None));
+        }
+    };
+    let coverage = Coverage::of(run_ticks, wall_s, replay_gaps(&o, run_ticks));
+    let intact = o.first_divergence.is_none() && o.reproduced > 0;
+    let mut detail = o.describe().replace('\n', "; ");
+    if !coverage.gaps.is_empty() {
+        detail += &format!(
+            "; checked {} of {} ticks ({:.3} %), not checked by cause: {}",
+            coverage.ticks,
+            run_ticks,
+            coverage.pct,
+            coverage.gaps_text()
+        );
+    }
+    let method = format!(
+        "realtime: the recording's sensor frames replayed through {}, every command compared bit for bit (one segment per controller process; a hole in the recording ends its segment); PASS needs {PASS_COVERAGE_PCT} % of the run's ticks checked",
+        o.controller
+    );
+    let pass = if o.reproduced == 0 && o.first_divergence.is_none() {
+        None
+    } else {
+        Some(intact)
+    };
+    Ok((
+        Verdict::new(pass, method, detail, coverage, need, true),
+        Some(o),
+    ))
 }
 
-/// Flat resources after the warm-up: per service (the last process of it), resident
-/// memory grew by at most 1 % + 512 KiB, open files did not grow, no major faults.
+/// The second lockstep pass of `ticks` ticks, into `dir/second-pass`: its ticks
+/// and digest.
+fn second_pass(
+    a: &SoakArgs,
+    cfg: &ResolvedRun,
+    req: &RunRequest,
+    dir: &Path,
+    ticks: u64,
+    out: &mut dyn std::io::Write,
+) -> Result<(u64, String)> {
+    let second = dir.join("second-pass");
+    let mut cfg2 = cfg.clone();
+    cfg2.run.ticks = ticks;
+    cfg2.run.namespace = format!("{}-2", cfg.run.namespace);
+    let req2 = RunRequest {
+        out: Some(second.clone()),
+        ..req.clone()
+    };
+    if !a.quiet && !a.json {
+        writeln!(
+            out,
+            "maglev soak: second lockstep pass, the first pass's {ticks} ticks again, into {}",
+            second.display()
+        )?;
+    }
+    crate::launcher::run_resolved(&req2, &cfg2, &mut crate::launcher::NoSupervisor)?;
+    plant_digest(&second)
+}
+
+/// The ticks of a run of `run_ticks` a replay did not check, with their causes.
+pub(crate) fn replay_gaps(o: &ReplayOutcome, run_ticks: u64) -> Vec<Gap> {
+    use crate::replay::SegmentEnd;
+    let mut gaps = Vec::new();
+    let mut push = |from: u64, to: u64, cause: &str, detail: String| {
+        if from <= to && from < run_ticks {
+            gaps.push(Gap {
+                from_tick: from,
+                to_tick: to.min(run_ticks.saturating_sub(1)),
+                cause: cause.to_string(),
+                detail,
+            });
+        }
+    };
+    let mut next = 0u64;
+    for (i, s) in o.segments.iter().enumerate() {
+        if s.first_tick > next {
+            let (cause, why) = if i == 0 {
+                (
+                    "startup",
+                    "before the controller's first answer".to_string(),
+                )
+            } else {
+                (
+                    "restart",
+                    "between two controller processes: none answered".to_string(),
+                )
+            };
+            push(next, s.first_tick - 1, cause, why);
+        }
+        let from = s.checked_to.map_or(s.first_tick, |c| c + 1);
+        match &s.end {
+            SegmentEnd::Complete => {}
+            SegmentEnd::MissingFrame { tick, to } => {
+                push(
+                    from,
+                    *to,
+                    "recording_gap",
+                    format!("the recording lacks frames {tick}-{to}"),
+                );
+                push(
+                    to + 1,
+                    s.last_tick,
+                    "after_recording_gap",
+                    "the controller's history is unknown after a hole in the recording".into(),
+                );
+            }
+            SegmentEnd::Diverged { tick, .. } => push(
+                from,
+                run_ticks.saturating_sub(1),
+                "after_divergence",
+                format!("not compared after the divergence at tick {tick}"),
+            ),
+        }
+        next = s.last_tick + 1;
+        if matches!(s.end, SegmentEnd::Diverged { .. }) {
+            return gaps;
+        }
+    }
+    let (cause, why) = if let Some(t) = o.full_rate_until {
+        (
+            "decimated",
+            format!("recorded decimated after tick {t} (the disk budget)"),
+        )
+    } else if let Some(t) = o.damaged.as_ref().or(o.truncated.as_ref()) {
+        ("recording_end", format!("the recording ends early: {t}"))
+    } else {
+        (
+            "end",
+            "after the controller's last recorded answer".to_string(),
+        )
+    };
+    push(next, run_ticks.saturating_sub(1), cause, why);
+    gaps
+}
+
+/// The least-squares slope of `y` over `x` (per unit of `x`); 0 with fewer than
+/// two distinct `x`.
+pub(crate) fn slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    if points.len() < 2 {
+        return 0.0;
+    }
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+    });
+    if sxx > 0.0 { sxy / sxx } else { 0.0 }
+}
+
+/// The smallest resident-memory growth over a soak's judged span the verdict
+/// calls a trend, MiB.
+pub(crate) const RSS_RESOLUTION_MIB: f64 = 0.5;
+
+/// The resident-memory budget of a process of `rss_mib`, MiB per hour: 4 MiB/h or
+/// 1 %/h, whichever is larger.
+pub(crate) fn rss_budget_mib_per_h(rss_mib: f64) -> f64 {
+    (rss_mib * 0.01).max(4.0)
+}
+
+/// One service's resources after the warm-up (the rows of its last process):
+/// the figures, and the problems.
+fn service_resources(name: &str, of_pid: &[&ServiceRow], t: &[f64]) -> (String, Vec<String>) {
+    let mib: Vec<(f64, f64)> = t
+        .iter()
+        .zip(of_pid)
+        .map(|(t, s)| (t / 3600.0, s.rss_kib as f64 / 1024.0))
+        .collect();
+    let fds: Vec<(f64, f64)> = t
+        .iter()
+        .zip(of_pid)
+        .map(|(t, s)| (t / 3600.0, s.open_files as f64))
+        .collect();
+    let span_h = mib.last().map_or(0.0, |l| l.0) - mib.first().map_or(0.0, |f| f.0);
+    let mean = mib.iter().map(|p| p.1).sum::<f64>() / mib.len().max(1) as f64;
+    let (rss_slope, fd_slope) = (slope(&mib), slope(&fds));
+    let budget = rss_budget_mib_per_h(mean);
+    let major: u64 = of_pid.iter().skip(1).map(|s| s.major_faults).sum();
+    let (first, last) = (of_pid[0], of_pid[of_pid.len() - 1]);
+    let figures = format!(
+        "{name} RSS {:.1} → {:.1} MiB, trend {rss_slope:+.2} MiB/h (budget {budget:.1}); open files {} → {}, trend {:+.2}/h over {:.0} s; major faults {major}",
+        first.rss_kib as f64 / 1024.0,
+        last.rss_kib as f64 / 1024.0,
+        first.open_files,
+        last.open_files,
+        fd_slope,
+        span_h * 3600.0
+    );
+    let mut problems = Vec::new();
+    // A trend over the budget fails once it amounts to more than half a MiB over
+    // the span judged: below that, a short soak cannot tell the allocator's steps
+    // (an arena grows by 132 KiB at a time) from a leak.
+    if rss_slope > budget && rss_slope * span_h > RSS_RESOLUTION_MIB {
+        problems.push(format!(
+            "{name}'s resident memory grows {rss_slope:.2} MiB/h, over the budget of {budget:.1} MiB/h"
+        ));
+    }
+    // Open files: budget 0 per hour; less than one descriptor of trend over the
+    // span judged is a count that only moved within the rows, not a growth.
+    if fd_slope * span_h >= 1.0 {
+        problems.push(format!(
+            "{name}'s open files grow {fd_slope:.2} per hour ({} → {})",
+            first.open_files, last.open_files
+        ));
+    }
+    if major > 0 {
+        problems.push(format!(
+            "{name} had {major} major page faults after the warm-up"
+        ));
+    }
+    (figures, problems)
+}
+
+/// Resources after the warm-up, judged as a trend: per service (its last
+/// process), the least-squares slope of resident memory over the rows within
+/// [`rss_budget_mib_per_h`], of open files below one descriptor over the span
+/// (0 per hour), and no major page faults.
 pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
     let after: Vec<&Row> = rows.iter().filter(|r| r.t_s > warm_up_s).collect();
     let mut problems = Vec::new();
@@ -237,74 +437,75 @@ pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
             .and_then(|r| r.services.get(name))
             .map(|s| s.pid);
         let Some(pid) = last_pid else { continue };
-        let of_pid: Vec<&ServiceRow> = after
+        let (t, of_pid): (Vec<f64>, Vec<&ServiceRow>) = after
             .iter()
-            .filter_map(|r| r.services.get(name))
-            .filter(|s| s.pid == pid)
-            .collect();
-        let (Some(first), Some(last)) = (of_pid.first(), of_pid.last()) else {
+            .filter_map(|r| r.services.get(name).map(|s| (r.t_s, s)))
+            .filter(|(_, s)| s.pid == pid)
+            .unzip();
+        if of_pid.len() < 2 {
             continue;
-        };
+        }
         checked += 1;
-        let grew = last.rss_kib.saturating_sub(first.rss_kib);
-        let allowed = first.rss_kib / 100 + 512;
-        let major: u64 = of_pid.iter().skip(1).map(|s| s.major_faults).sum();
-        figures.push(format!(
-            "{name} RSS {:.1} → {:.1} MiB, open files {} → {}, major faults {major}",
-            first.rss_kib as f64 / 1024.0,
-            last.rss_kib as f64 / 1024.0,
-            first.open_files,
-            last.open_files
-        ));
-        if grew > allowed {
-            problems.push(format!("{name}'s resident memory grew by {grew} KiB"));
-        }
-        if last.open_files > first.open_files {
-            problems.push(format!(
-                "{name}'s open files grew from {} to {}",
-                first.open_files, last.open_files
-            ));
-        }
-        if major > 0 {
-            problems.push(format!(
-                "{name} had {major} major page faults after the warm-up"
-            ));
-        }
+        let (f, p) = service_resources(name, &of_pid, &t);
+        figures.push(f);
+        problems.extend(p);
     }
     let method = format!(
-        "per process, from the first row after the {warm_up_s:.0} s warm-up to the last: resident memory (/proc/<pid>/statm) grows by at most 1 % + 512 KiB, open files (/proc/<pid>/fd) do not grow, no major page faults (process-wide, from getrusage)"
+        "per process, over the rows after the {warm_up_s:.0} s warm-up: the least-squares trend of resident memory (/proc/<pid>/statm) at most 4 MiB/h or 1 %/h of it, whichever is larger (a trend amounting to less than 0.5 MiB over the span is within the sampling's resolution); of open files (/proc/<pid>/fd) 0 per hour (less than one descriptor over the span); no major page faults (process-wide, from getrusage)"
     );
+    let run_ticks = rows.last().map_or(0, |r| r.plant_ticks);
     if checked == 0 || after.len() < 2 {
-        return Verdict {
-            pass: None,
-            method,
-            detail: format!(
-                "not checked: fewer than two rows after the warm-up ({} rows)",
-                after.len()
-            ),
-            ticks_covered: 0,
-            applies: true,
-        };
+        let detail = format!(
+            "not checked: fewer than two rows after the warm-up ({} rows)",
+            after.len()
+        );
+        return Verdict::new(None, method, detail, Coverage::none(run_ticks), None, true);
     }
-    Verdict {
-        pass: Some(problems.is_empty()),
+    let detail = if problems.is_empty() {
+        figures.join("; ")
+    } else {
+        format!("{}; {}", problems.join("; "), figures.join("; "))
+    };
+    Verdict::new(
+        Some(problems.is_empty()),
         method,
-        detail: if problems.is_empty() {
-            figures.join("; ")
-        } else {
-            format!("{}; {}", problems.join("; "), figures.join("; "))
-        },
-        ticks_covered: 0,
-        applies: true,
-    }
+        detail,
+        rows_coverage(rows, warm_up_s),
+        None,
+        true,
+    )
 }
 
+/// The ticks the rows after the warm-up span: the warm-up is the gap.
+fn rows_coverage(rows: &[Row], warm_up_s: f64) -> Coverage {
+    let run_ticks = rows.last().map_or(0, |r| r.plant_ticks);
+    let wall_s = rows.last().map_or(0.0, |r| r.t_s);
+    // The first row after the warm-up is the baseline: its end starts the span.
+    let start = rows
+        .iter()
+        .find(|r| r.t_s > warm_up_s)
+        .map_or(run_ticks, |r| r.plant_ticks);
+    let gaps = if start > 0 {
+        vec![Gap {
+            from_tick: 0,
+            to_tick: start - 1,
+            cause: "warm_up".into(),
+            detail: format!(
+                "the {warm_up_s:.0} s warm-up and the first row after it (the baseline)"
+            ),
+        }]
+    } else {
+        Vec::new()
+    };
+    Coverage::of(run_ticks, wall_s, gaps)
+}
+
+/// The timing verdict and figures; `wall_s` is the run's wall time.
 pub(crate) fn timing_verdict(
     a: &SoakArgs,
     cfg: &ResolvedRun,
     dir: &Path,
-    mode: Mode,
-    interrupted: bool,
+    (mode, interrupted, wall_s): (Mode, bool, f64),
     out: &mut dyn std::io::Write,
 ) -> Result<(Verdict, Timing)> {
     let plant: Option<PlantStats> = ServiceStats::read(&dir.join("plant.json")).ok();
@@ -330,18 +531,18 @@ pub(crate) fn timing_verdict(
         plant_jitter_ns: plant.as_ref().map(|p| p.period_jitter_ns),
         ..Timing::default()
     };
+    let whole = Coverage::of(ticks, wall_s, Vec::new());
     if mode == Mode::Lockstep {
         t.cyclictest_skipped = Some("lockstep: no deadlines".into());
-        return Ok((
-            Verdict {
-                pass: None,
-                method: "misses per million ticks".into(),
-                detail: "a lockstep run has no deadlines".into(),
-                ticks_covered: 0,
-                applies: false,
-            },
-            t,
-        ));
+        let v = Verdict::new(
+            None,
+            "controller-caused misses per million ticks",
+            "a lockstep run has no deadlines",
+            whole,
+            None,
+            false,
+        );
+        return Ok((v, t));
     }
     let period_us = (1e6 / cfg.control_rate_hz()).round() as u64;
     let secs = a.cyclictest.unwrap_or((a.duration / 10.0).max(60.0));
@@ -378,46 +579,82 @@ pub(crate) fn timing_verdict(
             Err(e) => t.cyclictest_skipped = Some(e.to_string()),
         }
     }
-    let method = "plant deadline misses per million ticks, next to cyclictest's wake-ups at least one period late per million on the same core; passes when the plant's rate is at most cyclictest's plus 1 per million".to_string();
-    let verdict = match &t.cyclictest {
-        _ if a.chaos => Verdict {
-            pass: None,
-            method,
-            detail: format!(
-                "the chaos faults cause misses by design; plant {:.1} misses per million ticks ({misses} of {ticks}){}",
-                t.plant_misses_per_million,
-                t.cyclictest.as_ref().map_or(String::new(), |c| format!(
-                    "; cyclictest {:.1} period-late wake-ups per million",
-                    c.late_by_a_period_per_million
-                ))
-            ),
-            ticks_covered: ticks,
-            applies: false,
+    let verdict = timing_judgement(a, &t, whole);
+    Ok((verdict, t))
+}
+
+/// The misses the controller caused (`controller_late`: the frame reached it in
+/// time, its answer left late), per million ticks.
+fn controller_caused(t: &Timing) -> (u64, f64) {
+    let n = t
+        .plant_misses_by_cause
+        .get(maglev_types::miss_cause::name(
+            maglev_types::miss_cause::CONTROLLER_LATE,
+        ))
+        .copied()
+        .unwrap_or(0);
+    let pm = if t.ticks > 0 {
+        n as f64 * 1e6 / t.ticks as f64
+    } else {
+        0.0
+    };
+    (n, pm)
+}
+
+/// Judges the controller's misses against `--controller-miss-budget`; the host's
+/// (and the transport's) are reported beside, with cyclictest's figure of the
+/// host.
+fn timing_judgement(a: &SoakArgs, t: &Timing, whole: Coverage) -> Verdict {
+    let (n, pm) = controller_caused(t);
+    let budget = a.controller_miss_budget;
+    let method = format!(
+        "the plant's deadline misses the controller caused (the frame reached it in time, its answer left late: miss cause controller_late) per million ticks, against a budget of {budget} per million; the misses of the host and the transport (the plant woke late, the frame or the answer travelled late) and the frames never answered are reported beside, with cyclictest's period-late wake-ups on the plant's core after the soak as the host's yardstick"
+    );
+    let beside = format!(
+        "all misses {:.1} per million ({} of {}; {})",
+        t.plant_misses_per_million,
+        t.plant_misses,
+        t.ticks,
+        if t.plant_misses > 0 {
+            maglev_report::run_report::causes_text(&t.plant_misses_by_cause)
+        } else {
+            "none".into()
+        }
+    );
+    let host = t.cyclictest.as_ref().map_or_else(
+        || {
+            format!(
+                "; cyclictest: {}",
+                t.cyclictest_skipped.clone().unwrap_or_default()
+            )
         },
-        Some(c) => Verdict {
-            pass: Some(t.plant_misses_per_million <= c.late_by_a_period_per_million + 1.0),
-            method,
-            detail: format!(
-                "plant {:.1} misses per million ticks ({misses} of {ticks}); cyclictest {:.1} period-late wake-ups per million ({} samples, max {:.0} µs)",
-                t.plant_misses_per_million,
+        |c| {
+            format!(
+                "; cyclictest {:.1} period-late wake-ups per million ({} samples, max {:.0} µs)",
                 c.late_by_a_period_per_million,
                 c.samples,
                 c.latency_ns.max as f64 / 1e3
-            ),
-            ticks_covered: ticks,
-            applies: true,
+            )
         },
-        None => Verdict {
-            pass: None,
+    );
+    if a.chaos {
+        let detail = format!(
+            "the chaos faults cause misses by design; controller-caused {pm:.1} per million; {beside}{host}"
+        );
+        return Verdict::new(None, method, detail, whole, None, false);
+    }
+    if t.ticks == 0 {
+        return Verdict::new(
+            None,
             method,
-            detail: format!(
-                "plant {:.1} misses per million ticks ({misses} of {ticks}); no yardstick: {}",
-                t.plant_misses_per_million,
-                t.cyclictest_skipped.clone().unwrap_or_default()
-            ),
-            ticks_covered: ticks,
-            applies: true,
-        },
-    };
-    Ok((verdict, t))
+            "not checked: the plant ran no tick",
+            whole,
+            None,
+            true,
+        );
+    }
+    let detail = format!(
+        "controller-caused {pm:.1} misses per million ({n}), budget {budget}; {beside}{host}"
+    );
+    Verdict::new(Some(pm <= budget), method, detail, whole, None, true)
 }

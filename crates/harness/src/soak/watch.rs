@@ -421,7 +421,7 @@ impl Supervisor for Watch {
         let t = live.elapsed.as_secs_f64();
         if t >= self.next_row_s {
             self.close_row(live);
-            self.next_row_s += self.args.row_every;
+            self.next_row_s += self.args.row_every_s();
         }
         let now = maglev_runtime::now_ns();
         if now >= self.last_bar_ns + 250_000_000 {
@@ -431,7 +431,7 @@ impl Supervisor for Watch {
         }
         if t >= self.args.duration {
             self.receive(&live.pids);
-            if t - self.last_row_t > 0.5 * self.args.row_every.min(1.0) {
+            if t - self.last_row_t > 0.5 * self.args.row_every_s().min(1.0) {
                 self.close_row(live);
             }
             self.resume_all();
