@@ -494,11 +494,25 @@ fn a_corrupt_or_truncated_recording_never_replaces_a_good_report() {
             .starts_with("published: plant.json, controller.json; recorded: messages in run.mcap"),
         "{partial:#}"
     );
-    // ... and without plant.json no verdict it cannot give.
+    // ... and without plant.json no verdict it cannot give: only the plant's
+    // final loop statistics, if the part of the file left holds them (the
+    // recording thread writes statistics ahead of a backlog of frames), give one.
     std::fs::remove_file(dir.join("plant.json")).unwrap();
+    let json = report(&["--force", "--json"]);
+    assert_eq!(json.status.code(), Some(4), "{}", json.stderr);
+    let partial: serde_json::Value = serde_json::from_str(&json.stdout).unwrap();
+    let source = partial["source"]["verdict"].as_str().unwrap().to_string();
     let out = report(&["--force"]);
     assert_eq!(out.status.code(), Some(4), "{}", out.stderr);
-    assert!(out.stdout.contains("rotor: NO VERDICT"), "{}", out.stdout);
+    if source == "run.mcap (the plant's final loop statistics)" {
+        assert!(out.stdout.contains("rotor: STABLE"), "{}", out.stdout);
+    } else {
+        assert!(
+            out.stdout.contains("rotor: NO VERDICT"),
+            "{source}: {}",
+            out.stdout
+        );
+    }
 }
 
 /// A finished run folder to corrupt, copied per probe.

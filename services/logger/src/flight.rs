@@ -13,8 +13,11 @@
 //! The logger's draining loop only copies into the rings and, during a capture,
 //! into the capture's queues: each capture's file is created, written and
 //! finished by a recording thread of its own (`crate::writer`), whose queues hold
-//! five windows (a capture is at most four); they are allocated when the anomaly
-//! comes, and freed when the capture's file is finished.
+//! five windows (a capture is at most four). One set of queues is made with the
+//! rings, when the logger starts, and reused by one capture after another, so
+//! that an anomaly costs no allocation and the logger's memory does not step up
+//! at the first one; only a capture starting while an earlier one's file is still
+//! being finished makes another set (freed when it is done).
 
 use std::path::PathBuf;
 
@@ -23,7 +26,7 @@ use maglev_runtime::config::RunSection;
 pub use maglev_runtime::stats::{FlightFile, FlightReport};
 use maglev_types::{Event, Machine, Stamped, event_kind, service_id};
 
-use crate::writer::Sink;
+use crate::writer::{Queues, Shared, Sink};
 use crate::{LoggerConfig, Recorder, UNATTRIBUTED};
 
 /// The last `cap` values; all memory allocated in [`Ring::new`].
@@ -76,6 +79,8 @@ pub struct Flight<M: Machine> {
     active: Option<(Sink<M>, u64, u64)>,
     /// Captures ended, their threads still finishing their files.
     closing: Vec<Sink<M>>,
+    /// Queues ready for the next capture (one kept).
+    spare: Option<Queues<M>>,
     report: FlightReport,
 }
 
@@ -104,6 +109,7 @@ impl<M: Machine> Flight<M> {
             events: Ring::new(1024),
             active: None,
             closing: Vec::new(),
+            spare: Some(Shared::new(capture_caps(window_ticks))),
             report: FlightReport {
                 window_s: cfg.flight_recorder_ms as f64 / 1e3,
                 ..FlightReport::default()
@@ -177,8 +183,11 @@ impl<M: Machine> Flight<M> {
             maglev_runtime::files::dir(&dir)?;
             Recorder::create(&path, &cfg, &run, &M::DESC, None, period)
         };
-        let w = usize::try_from(self.window_ticks.saturating_mul(5)).unwrap_or(usize::MAX);
-        let mut q = Sink::<M>::spawn(make, [w, w, w, 4096], self.cfg.flush_ms, None, true)?;
+        let queues = self
+            .spare
+            .take()
+            .unwrap_or_else(|| Shared::new(capture_caps(self.window_ticks)));
+        let mut q = Sink::<M>::spawn_on(queues, make, self.cfg.flush_ms, None, true)?;
         let p = self.period_ns;
         for f in self.sensor.iter() {
             q.sensor(*f, UNATTRIBUTED, None, [f.tick() * p, f.publish_time_ns()]);
@@ -218,7 +227,9 @@ impl<M: Machine> Flight<M> {
                 self.closing.drain(..).partition(Sink::is_finished);
             self.closing = open;
             for q in done {
-                q.join()?;
+                let (r, queues) = q.join_keeping();
+                self.spare.get_or_insert(queues);
+                r?;
             }
         }
         Ok(())
@@ -246,6 +257,13 @@ impl<M: Machine> Flight<M> {
     pub fn report(&self) -> &FlightReport {
         &self.report
     }
+}
+
+/// The queue sizes of a capture of `window_ticks` windows: five windows of each
+/// stream (a capture is at most four long), 4096 events.
+fn capture_caps(window_ticks: u64) -> [usize; 4] {
+    let w = usize::try_from(window_ticks.saturating_mul(5)).unwrap_or(usize::MAX);
+    [w, w, w, 4096]
 }
 
 /// The anomaly an event stands for, if any.

@@ -5,7 +5,8 @@
 //! receives into one MCAP file, `DIR/run.mcap`: a channel per stream, ROS 2 message
 //! definitions and CDR messages generated from the contract's field tables (every
 //! bit kept; decodable by Foxglove and the Python `mcap` + `mcap-ros2-support`
-//! readers without project code), zstd-compressed chunks, a chunk closed and
+//! readers without project code), zstd-compressed chunks with a chunk index in
+//! the summary but no per-chunk message indexes, a chunk closed and
 //! flushed at least every `flush_ms` (1 s), so a killed logger loses at most that
 //! and the file stays readable up to its last complete chunk. Disk budgets
 //! (`max_full_rate_mb`, `max_total_mb`) reduce the 10 kHz streams for long runs;
@@ -347,6 +348,12 @@ impl Recorder {
             .compression(compression)
             .compression_level(cfg.compression_level)
             .chunk_size(Some(cfg.chunk_kib.max(16) * 1024))
+            // No per-chunk message indexes: their vectors, grown message by
+            // message and dropped with each chunk, crept the logger's heap up
+            // ~13 KiB/s in realtime (RssAnon, 40 s: +420 KiB with them, flat
+            // without). Readers find messages through the chunk indexes and by
+            // reading the chunks, as the project's own reader does.
+            .emit_message_indexes(false)
             .profile("")
             .library(format!("maglev-logger {}", env!("CARGO_PKG_VERSION")));
         // A flight-recorder capture (no roster) compresses in its own thread:

@@ -33,8 +33,9 @@ struct Item<T> {
     publish_time: u64,
 }
 
-/// The queues and what the two threads share.
-struct Shared<M: Machine> {
+/// The queues and what the two threads share (made once with [`Queues::new`]
+/// and, for the flight recorder's captures, reused by one capture after another).
+pub(crate) struct Shared<M: Machine> {
     sensor: ArrayQueue<Item<M::Sensor>>,
     command: ArrayQueue<Item<M::Command>>,
     truth: ArrayQueue<Item<M::Truth>>,
@@ -47,6 +48,28 @@ struct Shared<M: Machine> {
     bytes: AtomicU64,
     /// The thread ended on an error (the loop then fails with it).
     failed: AtomicBool,
+}
+
+/// Queues of a recording thread, allocated (every slot written: resident at
+/// once) before any thread uses them.
+pub(crate) type Queues<M> = Arc<Shared<M>>;
+
+impl<M: Machine> Shared<M> {
+    /// Queues of `caps` samples (sensor, command, truth, statistics and events
+    /// each).
+    pub(crate) fn new([s, c, t, o]: [usize; 4]) -> Queues<M> {
+        Arc::new(Shared::<M> {
+            sensor: ArrayQueue::new(s),
+            command: ArrayQueue::new(c),
+            truth: ArrayQueue::new(t),
+            stats: ArrayQueue::new(o),
+            events: ArrayQueue::new(o),
+            stop: AtomicBool::new(false),
+            written: AtomicU64::new(0),
+            bytes: AtomicU64::new(0),
+            failed: AtomicBool::new(false),
+        })
+    }
 }
 
 /// The queue sizes for `buffer_s` seconds at `rate_hz`, the truth recorded every
@@ -113,22 +136,27 @@ impl<M: Machine> Sink<M> {
     /// recording), so that nobody need wait for it before the logger's end.
     pub(crate) fn spawn(
         make: impl FnOnce() -> Result<Recorder> + Send + 'static,
-        [s, c, t, o]: [usize; 4],
+        caps: [usize; 4],
         flush_ms: u64,
         stall: Option<Stall>,
         finish: bool,
     ) -> Result<Self> {
-        let shared = Arc::new(Shared::<M> {
-            sensor: ArrayQueue::new(s),
-            command: ArrayQueue::new(c),
-            truth: ArrayQueue::new(t),
-            stats: ArrayQueue::new(o),
-            events: ArrayQueue::new(o),
-            stop: AtomicBool::new(false),
-            written: AtomicU64::new(0),
-            bytes: AtomicU64::new(0),
-            failed: AtomicBool::new(false),
-        });
+        Self::spawn_on(Shared::new(caps), make, flush_ms, stall, finish)
+    }
+
+    /// [`Sink::spawn`] on queues made before (empty: a finished thread's, given
+    /// back by [`Sink::join_keeping`]).
+    pub(crate) fn spawn_on(
+        shared: Queues<M>,
+        make: impl FnOnce() -> Result<Recorder> + Send + 'static,
+        flush_ms: u64,
+        stall: Option<Stall>,
+        finish: bool,
+    ) -> Result<Self> {
+        shared.stop.store(false, Ordering::Release);
+        shared.failed.store(false, Ordering::Release);
+        shared.written.store(0, Ordering::Relaxed);
+        shared.bytes.store(0, Ordering::Relaxed);
         let sh = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("logger-writer".into())
@@ -282,8 +310,25 @@ impl<M: Machine> Sink<M> {
         self.thread.as_ref().is_none_or(JoinHandle::is_finished)
     }
 
+    /// [`Sink::join`], giving the queues back for another thread (emptied: a
+    /// thread that ended on an error may have left items).
+    pub(crate) fn join_keeping(mut self) -> (Result<Recorder>, Queues<M>) {
+        let shared = Arc::clone(&self.shared);
+        let r = self.join_thread();
+        while shared.sensor.pop().is_some() {}
+        while shared.command.pop().is_some() {}
+        while shared.truth.pop().is_some() {}
+        while shared.stats.pop().is_some() {}
+        while shared.events.pop().is_some() {}
+        (r, shared)
+    }
+
     /// Waits for the released thread: its recorder, or its error.
     pub(crate) fn join(mut self) -> Result<Recorder> {
+        self.join_thread()
+    }
+
+    fn join_thread(&mut self) -> Result<Recorder> {
         let t = self
             .thread
             .take()
