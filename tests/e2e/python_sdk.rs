@@ -92,6 +92,27 @@ fn assert_python_controller_ran(r: &Value, code: i32, min_ticks: u64) {
     no_services_left(r["namespace"].as_str().unwrap());
 }
 
+/// The SDK's interval log keeps every count, packs what is complete, and grows
+/// by a fraction of what dicts did (tests/python/check_histogram.py).
+#[test]
+fn the_python_interval_log_keeps_every_count_in_packed_entries() {
+    let py = maglev_e2e::python().unwrap();
+    let script = maglev_e2e::repo_root().join("tests/python/check_histogram.py");
+    let out = maglev_e2e::run_program(
+        &py,
+        &[script.to_str().unwrap()],
+        &[],
+        Duration::from_secs(120),
+    )
+    .unwrap();
+    assert!(
+        out.status.success() && out.stdout.starts_with("ok"),
+        "{}{}",
+        out.stdout,
+        out.stderr
+    );
+}
+
 #[test]
 fn the_python_pid_in_lockstep_is_bit_exact_and_reported_like_the_built_in_controller() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

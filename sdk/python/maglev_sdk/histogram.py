@@ -10,7 +10,9 @@ advances in slices of ~10 µs while it waits for the next frame: the tail
 percentiles of the ended interval for the loop statistics, and the merge of the
 interval into the run's total and into the interval log. The log keeps at most 512
 entries: a full log is halved by merging neighbours, so a longer run gets longer
-intervals and memory stays bounded. Only at the end are the entries turned into
+intervals and memory stays bounded. An entry once complete is packed into two
+arrays (bucket index, count: 8 bytes a bucket instead of a dict's ~65), so that the
+log grows five to eight times slower. Only at the end are the entries turned into
 HdrHistogram objects (the `hdrhistogram` package), encoded and written: the
 interval log (`.hlog`, V2 compressed, what `maglev report` reads) and the
 percentile distribution (`.hgrm`, µs).
@@ -24,7 +26,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Generator, Iterable
+from array import array
+from typing import Generator, Iterable, Union
 
 from hdrh.histogram import HdrHistogram
 
@@ -60,12 +63,53 @@ def highest_value(i: int) -> int:
     return ((((i & 1023) | 1024) + 1) << shift) - 1
 
 
+class Packed:
+    """Counts of a complete log entry: bucket indices and their counts, each bucket
+    once, in two arrays."""
+
+    __slots__ = ("keys", "vals")
+
+    def __init__(self) -> None:
+        """Empty."""
+        self.keys = array("I")
+        # Counts fit 32 bits: a log entry spans at most 1/256 of a run (the log
+        # halves at 512 entries), and a run lasts at most 10 days at 10 kHz.
+        self.vals = array("I")
+
+    def items(self) -> Iterable[tuple[int, int]]:
+        """(bucket index, count) pairs."""
+        return zip(self.keys, self.vals)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+
+#: What an interval's counts are: a dict while it is filled, packed once complete.
+Counts = Union[dict[int, int], Packed]
+
+
+def _pack(d: Counts) -> Generator[None, None, Packed]:
+    """Generator: `d` packed, yielding every `MERGE_SLICE` buckets."""
+    if isinstance(d, Packed):
+        return d
+    p = Packed()
+    n = 0
+    for i, c in d.items():
+        p.keys.append(i)
+        p.vals.append(c)
+        n += 1
+        if n == MERGE_SLICE:
+            n = 0
+            yield
+    return p
+
+
 class Interval:
     """The counts of one interval: bucket index → count, between two stamps."""
 
     __slots__ = ("start_ns", "end_ns", "counts", "max_ns")
 
-    def __init__(self, start_ns: int, end_ns: int, counts: dict[int, int], max_ns: int) -> None:
+    def __init__(self, start_ns: int, end_ns: int, counts: Counts, max_ns: int) -> None:
         """An interval from `start_ns` to `end_ns` (CLOCK_MONOTONIC) with `counts`."""
         self.start_ns = start_ns
         self.end_ns = end_ns
@@ -109,7 +153,7 @@ class Interval:
         return found
 
 
-def _merge(dst: dict[int, int], src: dict[int, int]) -> Generator[None, None, None]:
+def _merge(dst: dict[int, int], src: Counts) -> Generator[None, None, None]:
     """Generator: adds the counts of `src` to `dst`, yielding every `MERGE_SLICE` buckets."""
     n = 0
     for i, c in src.items():
@@ -171,6 +215,7 @@ class Recorder:
         yield from _merge(self.total, iv.counts)
         if self.log and self.filled < self.width:
             last = self.log[-1]
+            assert isinstance(last.counts, dict)  # the entry being filled
             yield from _merge(last.counts, iv.counts)
             last.end_ns = iv.end_ns
             last.max_ns = max(last.max_ns, iv.max_ns)
@@ -178,10 +223,17 @@ class Recorder:
         else:
             self.log.append(iv)
             self.filled = 1
+        if self.filled == self.width:
+            # The last entry is complete.
+            last = self.log[-1]
+            last.counts = yield from _pack(last.counts)
         if len(self.log) == MAX_LOG_INTERVALS and self.filled == self.width:
             halved = []
             for a, b in zip(self.log[0::2], self.log[1::2]):
-                yield from _merge(a.counts, b.counts)
+                merged: dict[int, int] = {}
+                yield from _merge(merged, a.counts)
+                yield from _merge(merged, b.counts)
+                a.counts = yield from _pack(merged)
                 a.end_ns = b.end_ns
                 a.max_ns = max(a.max_ns, b.max_ns)
                 halved.append(a)
@@ -215,13 +267,17 @@ def percentiles(counts: dict[int, int]) -> dict[str, int]:
     return out
 
 
-def _hdr(counts: dict[int, int]) -> HdrHistogram:
+def _hdr(counts: Counts) -> HdrHistogram:
     """An `hdrh` histogram holding `counts` (its buckets are the same)."""
     h = HdrHistogram(1, HIGHEST_NS, SIGNIFICANT_DIGITS)
-    if counts:
+    if len(counts):
+        lo, hi, total = None, 0, 0
         for i, c in counts.items():
             h.counts[i] = c
-        h.set_internal_tacking_values(min(counts), max(counts), sum(counts.values()))
+            lo = i if lo is None or i < lo else lo
+            hi = max(hi, i)
+            total += c
+        h.set_internal_tacking_values(lo, hi, total)
     return h
 
 
@@ -236,7 +292,7 @@ def write_hlog(path: str, intervals: list[Interval], base_ns: int, comment: str)
         '"StartTimestamp","Interval_Length","Interval_Max","Interval_Compressed_Histogram"\n',
     ]
     for iv in intervals:
-        if not iv.counts:
+        if not len(iv.counts):
             continue
         h = _hdr(iv.counts)
         start = max(0, iv.start_ns - base_ns) * 1e-9
