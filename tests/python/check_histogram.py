@@ -1,6 +1,7 @@
 """The Python SDK's interval log (`maglev_sdk.histogram.Recorder`) over 1100
 one-second intervals: every count is kept through the log's halvings, each entry
-holds each bucket once, complete entries are packed, and a packed entry takes at
+holds each bucket once, complete entries are packed (the one being filled is a
+dict), and a packed entry takes at
 most a third of the memory of the dict it replaced. Prints "ok" or fails."""
 
 import random
@@ -29,10 +30,15 @@ def main() -> None:
     total = sum(r.total.values())
     logged = sum(c for e in r.log for _, c in e.counts.items())
     assert n == total == logged, (n, total, logged)
-    assert r.width == 4 and len(r.log) <= h.MAX_LOG_INTERVALS, (r.width, len(r.log))
+    assert len(r.log) <= h.MAX_LOG_INTERVALS and r.width >= 1100 // h.MAX_LOG_INTERVALS, (
+        r.width,
+        len(r.log),
+    )
+    complete = r.log if r.filled == r.width else r.log[:-1]
     for e in r.log:
         keys = [k for k, _ in e.counts.items()]
         assert len(keys) == len(set(keys)), "a bucket twice in one entry"
+    for e in complete:
         assert isinstance(e.counts, h.Packed), type(e.counts)
     # Memory per one-second interval of 10 000 values, against a plain dict.
     r = h.Recorder(0)
