@@ -286,6 +286,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         relevitated_at_ns: Vec::new(),
         reference_target: reference.as_ref().map(|r| r.target.clone()),
         last_bar_ns: 0,
+        last_rss_ns: 0,
     };
     let (dir, run_report) = crate::launcher::run_resolved(&req, &cfg, &mut watch)?;
     let mut sink = Vec::new();
@@ -466,6 +467,7 @@ mod tests {
                 ServiceRow {
                     pid: 7,
                     rss_kib,
+                    rss_floor_kib: rss_kib,
                     open_files,
                     ..ServiceRow::default()
                 },
@@ -475,8 +477,11 @@ mod tests {
             ..Row::default()
         };
         // Growth during the warm-up does not count.
+        // (A row counts once it began after the warm-up: the row ending at 10 s
+        // ends it.)
         let flat = [
             row(1.0, 1000, 5),
+            row(10.0, 40_000, 9),
             row(20.0, 50_000, 9),
             row(40.0, 50_100, 9),
         ];
@@ -496,6 +501,7 @@ mod tests {
         assert_eq!(resource_verdict(&warm, 60.0).pass, Some(true));
         // 10 MiB over an hour: over 4 MiB/h.
         let leak = [
+            hour(0.05, 50_000, 9),
             hour(0.1, 50_000, 9),
             hour(0.55, 55_000, 9),
             hour(1.0, 60_240, 9),
@@ -505,6 +511,7 @@ mod tests {
         assert!(v.detail.contains("grows 11.11 MiB/h"), "{}", v.detail);
         // One more open file that stays: a growth.
         let fds = [
+            row(10.0, 50_000, 9),
             row(20.0, 50_000, 9),
             row(30.0, 50_000, 9),
             row(40.0, 50_000, 10),
@@ -513,6 +520,7 @@ mod tests {
         assert_eq!(resource_verdict(&fds, 10.0).pass, Some(false));
         // One that comes and goes: not a trend.
         let blip = [
+            row(10.0, 50_000, 9),
             row(20.0, 50_000, 9),
             row(30.0, 50_000, 10),
             row(40.0, 50_000, 9),

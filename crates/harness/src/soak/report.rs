@@ -17,6 +17,10 @@ pub struct ServiceRow {
     pub jitter_max_us: f64,
     /// Resident memory at the end of the row (`/proc/<pid>/statm`), KiB.
     pub rss_kib: u64,
+    /// The lowest resident memory in the row (sampled every 100 ms), KiB: what
+    /// the resource verdict's trend is fitted to, so that memory held a moment
+    /// (a flight-recorder capture being written) is not taken for growth.
+    pub rss_floor_kib: u64,
     /// Open file descriptors at the end of the row (`/proc/<pid>/fd`).
     pub open_files: u64,
     /// Minor page faults in the row.

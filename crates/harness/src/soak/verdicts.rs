@@ -375,7 +375,7 @@ fn service_resources(name: &str, of_pid: &[&ServiceRow], t: &[f64]) -> (String, 
     let mib: Vec<(f64, f64)> = t
         .iter()
         .zip(of_pid)
-        .map(|(t, s)| (t / 3600.0, s.rss_kib as f64 / 1024.0))
+        .map(|(t, s)| (t / 3600.0, s.rss_floor_kib as f64 / 1024.0))
         .collect();
     let fds: Vec<(f64, f64)> = t
         .iter()
@@ -389,9 +389,9 @@ fn service_resources(name: &str, of_pid: &[&ServiceRow], t: &[f64]) -> (String, 
     let major: u64 = of_pid.iter().skip(1).map(|s| s.major_faults).sum();
     let (first, last) = (of_pid[0], of_pid[of_pid.len() - 1]);
     let figures = format!(
-        "{name} RSS {:.1} → {:.1} MiB, trend {rss_slope:+.2} MiB/h (budget {budget:.1}); open files {} → {}, trend {:+.2}/h over {:.0} s; major faults {major}",
-        first.rss_kib as f64 / 1024.0,
-        last.rss_kib as f64 / 1024.0,
+        "{name} RSS floor {:.1} → {:.1} MiB, trend {rss_slope:+.2} MiB/h (budget {budget:.1}); open files {} → {}, trend {:+.2}/h over {:.0} s; major faults {major}",
+        first.rss_floor_kib as f64 / 1024.0,
+        last.rss_floor_kib as f64 / 1024.0,
         first.open_files,
         last.open_files,
         fd_slope,
@@ -427,7 +427,7 @@ fn service_resources(name: &str, of_pid: &[&ServiceRow], t: &[f64]) -> (String, 
 /// [`rss_budget_mib_per_h`], of open files below one descriptor over the span
 /// (0 per hour), and no major page faults.
 pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
-    let after: Vec<&Row> = rows.iter().filter(|r| r.t_s > warm_up_s).collect();
+    let after = rows_after(rows, warm_up_s);
     let mut problems = Vec::new();
     let mut figures = Vec::new();
     let mut checked = 0;
@@ -451,7 +451,7 @@ pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
         problems.extend(p);
     }
     let method = format!(
-        "per process, over the rows after the {warm_up_s:.0} s warm-up: the least-squares trend of resident memory (/proc/<pid>/statm) at most 4 MiB/h or 1 %/h of it, whichever is larger (a trend amounting to less than 0.5 MiB over the span is within the sampling's resolution); of open files (/proc/<pid>/fd) 0 per hour (less than one descriptor over the span); no major page faults (process-wide, from getrusage)"
+        "per process, over the rows after the {warm_up_s:.0} s warm-up: the least-squares trend of each row's floor of resident memory (/proc/<pid>/statm every 100 ms) at most 4 MiB/h or 1 %/h of it, whichever is larger (a trend amounting to less than 0.5 MiB over the span is within the sampling's resolution); of open files (/proc/<pid>/fd) 0 per hour (less than one descriptor over the span); no major page faults (process-wide, from getrusage)"
     );
     let run_ticks = rows.last().map_or(0, |r| r.plant_ticks);
     if checked == 0 || after.len() < 2 {
@@ -476,14 +476,24 @@ pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
     )
 }
 
+/// The rows that began after the warm-up (the row before ended at or after it):
+/// a row's figures, its floor of resident memory among them, cover the whole
+/// row, and a row begun in the warm-up would carry the services' start.
+fn rows_after(rows: &[Row], warm_up_s: f64) -> Vec<&Row> {
+    rows.iter()
+        .enumerate()
+        .filter(|(i, _)| *i > 0 && rows[i - 1].t_s >= warm_up_s)
+        .map(|(_, r)| r)
+        .collect()
+}
+
 /// The ticks the rows after the warm-up span: the warm-up is the gap.
 fn rows_coverage(rows: &[Row], warm_up_s: f64) -> Coverage {
     let run_ticks = rows.last().map_or(0, |r| r.plant_ticks);
     let wall_s = rows.last().map_or(0.0, |r| r.t_s);
     // The first row after the warm-up is the baseline: its end starts the span.
-    let start = rows
-        .iter()
-        .find(|r| r.t_s > warm_up_s)
+    let start = rows_after(rows, warm_up_s)
+        .first()
         .map_or(run_ticks, |r| r.plant_ticks);
     let gaps = if start > 0 {
         vec![Gap {

@@ -58,6 +58,9 @@ pub(crate) struct Track {
     pub(crate) p99: u64,
     pub(crate) p999: u64,
     pub(crate) max: u64,
+    /// The lowest resident memory sampled in the row (every 100 ms), KiB; 0
+    /// before the first sample.
+    pub(crate) rss_floor_kib: u64,
 }
 
 pub(crate) fn delta(now: u64, then: u64) -> u64 {
@@ -119,6 +122,8 @@ pub(crate) struct Watch {
     pub(crate) relevitated_at_ns: Vec<u64>,
     pub(crate) reference_target: Option<Arc<AtomicU64>>,
     pub(crate) last_bar_ns: u64,
+    /// When resident memory was last sampled for the rows' floors, ns.
+    pub(crate) last_rss_ns: u64,
 }
 
 impl Watch {
@@ -193,6 +198,19 @@ impl Watch {
         }
     }
 
+    /// Lowers each service's row floor of resident memory to what it holds now.
+    fn sample_rss(&mut self, pids: &Pids) {
+        let pids = [Some(pids.plant), Some(pids.controller), pids.logger];
+        for (t, pid) in self.tracks.iter_mut().zip(pids) {
+            if let Some(pid) = pid {
+                let rss = proc_sample(pid).rss_kib;
+                if rss > 0 && (t.rss_floor_kib == 0 || rss < t.rss_floor_kib) {
+                    t.rss_floor_kib = rss;
+                }
+            }
+        }
+    }
+
     pub(crate) fn close_row(&mut self, live: &Live<'_>) {
         let t_s = live.elapsed.as_secs_f64();
         let wall = (t_s - self.last_row_t).max(1e-9);
@@ -214,6 +232,10 @@ impl Watch {
             };
             let then = t.row_start.unwrap_or_default();
             let p = proc_sample(pid);
+            let floor = match t.rss_floor_kib {
+                0 => p.rss_kib,
+                f => f.min(p.rss_kib),
+            };
             let cpu = delta(
                 now.cpu_user_ns + now.cpu_sys_ns,
                 then.cpu_user_ns + then.cpu_sys_ns,
@@ -227,6 +249,7 @@ impl Watch {
                     jitter_p999_us: t.p999 as f64 / 1e3,
                     jitter_max_us: t.max as f64 / 1e3,
                     rss_kib: p.rss_kib,
+                    rss_floor_kib: floor,
                     open_files: p.open_files,
                     minor_faults: delta(now.minor_faults, then.minor_faults),
                     major_faults: delta(now.major_faults, then.major_faults),
@@ -259,6 +282,7 @@ impl Watch {
             t.p99 = 0;
             t.p999 = 0;
             t.max = 0;
+            t.rss_floor_kib = 0;
         }
         if !self.args.quiet {
             say(live.bar, row_line(&row));
@@ -424,6 +448,10 @@ impl Supervisor for Watch {
             self.next_row_s += self.args.row_every_s();
         }
         let now = maglev_runtime::now_ns();
+        if now >= self.last_rss_ns + 100_000_000 {
+            self.last_rss_ns = now;
+            self.sample_rss(&live.pids);
+        }
         if now >= self.last_bar_ns + 250_000_000 {
             self.last_bar_ns = now;
             live.bar.set_position((t * 1000.0) as u64);
