@@ -380,7 +380,12 @@ fn a_run_without_logger_reports_losses_as_unknown_and_still_writes_report_md() {
 fn a_controller_program_gets_the_rt_controller_placement_of_the_mode() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cmd = format!("{} controller", bin_dir().join("maglev").display());
-    let reg = own_core_registry("placement-registry");
+    // Neither the registry nor its parent exists, as after a reboot empties
+    // /dev/shm: the launcher makes both.
+    let reg = scratch_dir("placement-registry")
+        .unwrap()
+        .join("after-reboot")
+        .join("cores");
     let env = [("MAGLEV_CORE_REGISTRY", reg.to_str().unwrap())];
     for mode in ["realtime", "lockstep"] {
         let (r, code) = maglev_e2e::maglev_run_with_env(

@@ -46,6 +46,10 @@ fn registry() -> PathBuf {
 /// launcher starting now, that has not written it yet).
 fn take(core: usize) -> Result<std::result::Result<File, Option<u32>>> {
     let dir = registry();
+    // `/dev/shm/maglev-<uid>` itself is gone after a reboot.
+    if let Some(parent) = dir.parent().filter(|p| !p.exists()) {
+        maglev_runtime::files::private_dir(parent)?;
+    }
     maglev_runtime::files::private_dir(&dir)?;
     let path = dir.join(format!("core-{core}.lock"));
     let mut f = maglev_runtime::files::lock_file(&path)?;
@@ -81,6 +85,10 @@ fn holder_text(core: usize, pid: Option<u32>) -> String {
 /// released: it fails only against a holder's exclusive one).
 fn held_by_another(core: usize) -> Result<Option<String>> {
     let dir = registry();
+    // `/dev/shm/maglev-<uid>` itself is gone after a reboot.
+    if let Some(parent) = dir.parent().filter(|p| !p.exists()) {
+        maglev_runtime::files::private_dir(parent)?;
+    }
     maglev_runtime::files::private_dir(&dir)?;
     let path = dir.join(format!("core-{core}.lock"));
     let mut f = maglev_runtime::files::lock_file(&path)?;
