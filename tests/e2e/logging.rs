@@ -332,3 +332,76 @@ fn a_stalled_disk_loses_nothing_within_the_buffer_and_counts_what_it_drops_beyon
         .unwrap();
     assert!(events >= 2 && events.is_multiple_of(2), "{events}");
 }
+
+/// `[logger] split_mb`: a recording split into parts is one recording to the
+/// report and replay (every message counted once, every command replayed), each
+/// part a complete MCAP file the official reader reads alone, and a damaged
+/// chunk in a later part is named with its part.
+#[test]
+fn a_recording_split_into_parts_reads_as_one_and_names_the_damaged_part() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("split").unwrap();
+    let cfg = dir.join("split.toml");
+    std::fs::write(
+        &cfg,
+        "scenario = \"dynamic-environment\"\n[logger]\nsplit_mb = 16\n",
+    )
+    .unwrap();
+    let r = run_into(
+        &dir,
+        &[
+            "--duration",
+            "15",
+            "--mode",
+            "lockstep",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    let parts: Vec<_> = ["run.mcap", "run.0001.mcap"]
+        .iter()
+        .map(|p| dir.join(p))
+        .collect();
+    assert!(
+        parts[1].exists(),
+        "a second part: {:?}",
+        std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>()
+    );
+    let first = std::fs::metadata(&parts[0]).unwrap().len();
+    assert!(
+        (16_000_000..16_000_000 + (4 << 20)).contains(&first),
+        "the first part ends within a few chunks past 16 MB: {first}"
+    );
+    let mut sensor = 0;
+    for p in &parts {
+        let m = python("check_mcap.py", &[p.to_str().unwrap()]);
+        assert_eq!(
+            m["bad"].as_array().unwrap().len(),
+            0,
+            "{}: {m}",
+            p.display()
+        );
+        sensor += m["counts"]["/maglev/sensor"].as_u64().unwrap();
+    }
+    assert_eq!(
+        r["recorded_by_stream"]["sensor"], sensor,
+        "{}",
+        r["recorded_by_stream"]
+    );
+    assert_eq!(
+        sensor + r["lost_by_stream"]["sensor"].as_u64().unwrap(),
+        150_000
+    );
+    let d = dir.to_str().unwrap();
+    let out = run("maglev", &["replay", d, "--json"], Duration::from_secs(120)).unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    let o: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(o["reproduced"], o["commands"], "{o}");
+    assert!(o["commands"].as_u64().unwrap() >= 149_000, "{o}");
+    // A bit flipped in the second part's first chunk: replay stops there, names it.
+    let flip = python("flip_chunk.py", &[parts[1].to_str().unwrap(), "first"]);
+    assert_eq!(flip["flipped"].as_array().map(Vec::len), Some(1), "{flip}");
+    let out = run("maglev", &["replay", d], Duration::from_secs(120)).unwrap();
+    assert_eq!(out.status.code(), Some(4), "{}{}", out.stdout, out.stderr);
+    assert!(out.stdout.contains("run.0001.mcap"), "{}", out.stdout);
+}

@@ -1,5 +1,7 @@
-//! The one reader of a run's recording (`run.mcap`), for the report and replay:
-//! streaming (a chunk at a time, never the whole file in memory), every chunk's
+//! The one reader of a run's recording (`run.mcap`, and its further parts
+//! `run.0001.mcap`, … when `[logger] split_mb` split it: read in order as one
+//! stream, the roster and the publishers carried across), for the report and
+//! replay: streaming (a chunk at a time, never the whole file in memory), every chunk's
 //! CRC checked before any of its messages is used, each message decoded once into
 //! this build's typed record, and each kept only if its publisher is the run's
 //! own.
@@ -101,7 +103,11 @@ pub struct Outcome {
 /// messages it held.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Damage {
-    /// Its bytes in the file, `[start, end)`.
+    /// The part of the recording it is in (0: `run.mcap`, n: `run.000n.mcap`; see
+    /// `[logger] split_mb`).
+    #[serde(default)]
+    pub part: u32,
+    /// Its bytes in that file, `[start, end)`.
     pub bytes: (u64, u64),
     /// The first and last tick of its messages, from the file's chunk index
     /// (`None`: the record is not an indexed chunk, or the index is unreadable:
@@ -113,7 +119,16 @@ impl Damage {
     /// "bytes A–B (ticks X–Y)".
     pub fn describe(&self) -> String {
         format!(
-            "bytes {}–{} ({})",
+            "{}bytes {}–{} ({})",
+            if self.part == 0 {
+                String::new()
+            } else {
+                format!(
+                    "part {} ({}), ",
+                    self.part,
+                    maglev_logger::part_path(Path::new("run.mcap"), self.part).display()
+                )
+            },
             self.bytes.0,
             self.bytes.1,
             match self.ticks {
@@ -125,6 +140,7 @@ impl Damage {
 }
 
 /// A channel: whose messages on which stream.
+#[derive(Debug, Clone, Copy)]
 struct Channel {
     stream: Option<Stream>,
     cdr: bool,
@@ -139,8 +155,13 @@ const MAX_PENDING: usize = 4096;
 
 /// The reading state: channels, roster, the messages waiting for a binding.
 struct Reader<M: Machine> {
+    /// The channels of the part being read.
     channels: BTreeMap<u16, Channel>,
-    pending: Vec<(u16, u64, Item<M>)>,
+    /// Messages waiting for their publisher's binding, with their channel (a
+    /// binding may come in a later part, whose channel ids are its own).
+    pending: Vec<(Channel, u64, Item<M>)>,
+    /// The part being read (0: the first file).
+    part: u32,
     /// The log time of the last message read, ns.
     last_log_time: Option<u64>,
     /// The simulated time of one tick, ns: from the run's metadata, else learnt
@@ -160,8 +181,10 @@ pub enum OnDamage {
     Stop,
 }
 
-/// Reads `path`, giving each message of the streams in `want` that its publisher
-/// is the run's own to `visit` (log time, ns; the item), in file order.
+/// Reads the recording whose first file is `path`, and its further parts
+/// (`[logger] split_mb`: `run.0001.mcap`, … in order, as one stream), giving each
+/// message of the streams in `want` that its publisher is the run's own to
+/// `visit` (log time, ns; the item), in file order.
 pub fn read<M: Machine>(
     path: &Path,
     want: &[Stream],
@@ -171,11 +194,34 @@ pub fn read<M: Machine>(
     let mut r = Reader::<M> {
         channels: BTreeMap::new(),
         pending: Vec::new(),
+        part: 0,
         last_log_time: None,
         period_ns: None,
         record_end: 0,
         out: Outcome::default(),
     };
+    for (n, file) in maglev_logger::parts(path).iter().enumerate() {
+        r.part = u32::try_from(n).unwrap_or(u32::MAX);
+        r.channels.clear();
+        r.record_end = 0;
+        read_part(&mut r, file, want, on_damage, &mut visit)?;
+        let cut = r.out.truncated.is_some() || r.out.damaged.is_some();
+        if (cut && on_damage == OnDamage::Stop) || r.out.damaged_records > MAX_DAMAGED {
+            break;
+        }
+    }
+    r.finish();
+    Ok(r.out)
+}
+
+/// Reads one file of the recording into `r`.
+fn read_part<M: Machine>(
+    r: &mut Reader<M>,
+    path: &Path,
+    want: &[Stream],
+    on_damage: OnDamage,
+    visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+) -> Result<()> {
     let mut file =
         std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
     check_magic(&mut file, path)?;
@@ -193,15 +239,7 @@ pub fn read<M: Machine>(
     let mut reader = linear_reader(true, limit);
     let mut last_stop = None;
     loop {
-        let stop = read_until_stopped(
-            &mut reader,
-            &mut file,
-            &mut offset,
-            &mut r,
-            path,
-            want,
-            &mut visit,
-        )?;
+        let stop = read_until_stopped(&mut reader, &mut file, &mut offset, r, path, want, visit)?;
         let Some((e, at)) = stop else { break };
         // No progress since the last stop: nothing more can be read.
         let stuck = last_stop == Some(at);
@@ -217,18 +255,18 @@ pub fn read<M: Machine>(
             .with_context(|| format!("reading {}", path.display()))?;
         reader = linear_reader(false, limit);
     }
-    if !r.out.damage.is_empty()
+    let part = r.part;
+    if r.out.damage.iter().any(|d| d.part == part)
         && let (Some(period), Some(chunks)) = (r.period_ns, chunk_index(&mut file, len, limit))
     {
-        for d in &mut r.out.damage {
+        for d in r.out.damage.iter_mut().filter(|d| d.part == part) {
             d.ticks = chunks
                 .iter()
                 .find(|c| c.chunk_start_offset == d.bytes.0)
                 .map(|c| (c.message_start_time / period, c.message_end_time / period));
         }
     }
-    r.finish();
-    Ok(r.out)
+    Ok(())
 }
 
 /// The chunk index of the file's summary section, if it can be read (`None`: no
@@ -351,7 +389,7 @@ impl<M: Machine> Reader<M> {
                 false
             }
             mcap::McapError::UnexpectedEof => {
-                self.out.truncated = Some(format!(
+                self.out.truncated.get_or_insert(format!(
                     "{}: it ends in the middle of a record at byte {offset}, {after}",
                     path.display()
                 ));
@@ -367,6 +405,7 @@ impl<M: Machine> Reader<M> {
                     ));
                 }
                 self.out.damage.push(Damage {
+                    part: self.part,
                     bytes: (self.record_end, offset),
                     ticks: None,
                 });
@@ -385,7 +424,9 @@ impl<M: Machine> Reader<M> {
         visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
     ) -> Result<()> {
         match rec {
-            mcap::records::Record::Metadata(m) if m.name == "maglev-run" => {
+            // Every part repeats the run's metadata; the roster is the first's (the
+            // bindings made since are kept).
+            mcap::records::Record::Metadata(m) if m.name == "maglev-run" && self.part == 0 => {
                 self.out.roster = Roster::from_metadata(&m.metadata);
                 let period = m.metadata.get(maglev_logger::PERIOD_KEY);
                 if let Some(p) = period.and_then(|p| p.parse().ok()).filter(|&p: &u64| p > 0) {
@@ -423,14 +464,26 @@ impl<M: Machine> Reader<M> {
             None => u128::MAX,
         };
         let pid = c.metadata.get("publisher_pid").and_then(|p| p.parse().ok());
-        self.out.publishers.push(PublisherReport {
+        let report = PublisherReport {
             stream: stream.map_or_else(|| c.topic.clone(), |s| s.suffix().to_string()),
             publisher: id.unwrap_or("").to_string(),
             pid,
             messages: 0,
             foreign: 0,
             verdict: Verdict::Unchecked,
-        });
+        };
+        // A publisher of an earlier part is the same one again.
+        let index = self
+            .out
+            .publishers
+            .iter()
+            .position(|p| {
+                (&p.stream, &p.publisher, p.pid) == (&report.stream, &report.publisher, pid)
+            })
+            .unwrap_or_else(|| {
+                self.out.publishers.push(report);
+                self.out.publishers.len() - 1
+            });
         self.channels.insert(
             c.id,
             Channel {
@@ -438,7 +491,7 @@ impl<M: Machine> Reader<M> {
                 cdr: c.message_encoding == "cdr",
                 publisher,
                 pid,
-                index: self.out.publishers.len() - 1,
+                index,
             },
         );
         Ok(())
@@ -452,7 +505,7 @@ impl<M: Machine> Reader<M> {
         want: &[Stream],
         visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
     ) -> Result<()> {
-        let Some(ch) = self.channels.get(&channel) else {
+        let Some(&ch) = self.channels.get(&channel) else {
             return Ok(());
         };
         self.last_log_time = Some(log_time);
@@ -474,10 +527,10 @@ impl<M: Machine> Reader<M> {
             Some(r) => r.verdict(stream, pid, publisher, claimed(&item)),
         };
         match verdict {
-            Some(true) => self.take(channel, log_time, item, want, visit)?,
+            Some(true) => self.take(ch, log_time, item, want, visit)?,
             Some(false) => self.foreign(index, stream),
             None if self.pending.len() < MAX_PENDING => {
-                self.pending.push((channel, log_time, item));
+                self.pending.push((ch, log_time, item));
             }
             None => self.foreign(index, stream),
         }
@@ -488,15 +541,12 @@ impl<M: Machine> Reader<M> {
     /// into the roster and releases what waited for it.
     fn take(
         &mut self,
-        channel: u16,
+        ch: Channel,
         log_time: u64,
         item: Item<M>,
         want: &[Stream],
         visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
     ) -> Result<()> {
-        let Some(ch) = self.channels.get(&channel) else {
-            return Ok(());
-        };
         let stream = ch.stream.unwrap_or(Stream::Events);
         let p = &mut self.out.publishers[ch.index];
         if p.verdict != Verdict::Foreign {
@@ -542,10 +592,7 @@ impl<M: Machine> Reader<M> {
         visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
     ) -> Result<()> {
         let waiting = std::mem::take(&mut self.pending);
-        for (channel, log_time, item) in waiting {
-            let Some(ch) = self.channels.get(&channel) else {
-                continue;
-            };
+        for (ch, log_time, item) in waiting {
             let (stream, pid, publisher) =
                 (ch.stream.unwrap_or(Stream::Events), ch.pid, ch.publisher);
             let verdict = self
@@ -554,8 +601,8 @@ impl<M: Machine> Reader<M> {
                 .as_ref()
                 .and_then(|r| r.verdict(stream, pid, publisher, claimed(&item)));
             match verdict {
-                Some(true) => self.take(channel, log_time, item, want, visit)?,
-                _ => self.pending.push((channel, log_time, item)),
+                Some(true) => self.take(ch, log_time, item, want, visit)?,
+                _ => self.pending.push((ch, log_time, item)),
             }
         }
         Ok(())
@@ -593,11 +640,8 @@ impl<M: Machine> Reader<M> {
                 ));
             }
         }
-        for (channel, _, _) in std::mem::take(&mut self.pending) {
-            if let Some(ch) = self.channels.get(&channel) {
-                let (index, stream) = (ch.index, ch.stream.unwrap_or(Stream::Events));
-                self.foreign(index, stream);
-            }
+        for (ch, _, _) in std::mem::take(&mut self.pending) {
+            self.foreign(ch.index, ch.stream.unwrap_or(Stream::Events));
         }
     }
 }

@@ -94,6 +94,38 @@ pub struct LoggerConfig {
     /// it the samples that do not fit are dropped, counted per stream and evented
     /// (`recording_overflow`).
     pub buffer_s: maglev_runtime::config::Seconds,
+    /// Split the recording into files of about this size, MB (10⁶ bytes): `run.mcap`,
+    /// then `run.0001.mcap`, `run.0002.mcap`, … (see [`part_path`]), each a complete
+    /// MCAP file with the run's metadata, checked when measured (every 10 ms), so a
+    /// file ends at most a chunk past it. The report, replay and soak read across
+    /// the parts. 0 = one file. 0 or 16 to 10⁹. Default 0.
+    pub split_mb: u64,
+}
+
+/// The file of part `n` of the recording whose first part is `first`
+/// (`DIR/run.mcap`): `n` = 0 is `first` itself, then `run.0001.mcap`, … .
+pub fn part_path(first: &Path, n: u32) -> PathBuf {
+    if n == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+    first.with_file_name(format!("{stem}.{n:04}.mcap"))
+}
+
+/// The parts of the recording whose first part is `first`: `first`, then each
+/// next part that exists.
+pub fn parts(first: &Path) -> Vec<PathBuf> {
+    let mut v = vec![first.to_path_buf()];
+    for n in 1.. {
+        let p = part_path(first, n);
+        if !p.exists() {
+            break;
+        }
+        v.push(p);
+    }
+    v
 }
 
 impl Default for LoggerConfig {
@@ -111,6 +143,7 @@ impl Default for LoggerConfig {
             flight_recorder_ms: 0,
             flight_recorder_max: 100,
             buffer_s: maglev_runtime::config::Seconds(30.0),
+            split_mb: 0,
         }
     }
 }
@@ -180,6 +213,12 @@ impl Validate for LoggerConfig {
             " ticks",
         );
         c.int("max_total_mb", self.max_total_mb, 0, 1_000_000_000, " MB");
+        c.require(
+            self.split_mb == 0 || (16..=1_000_000_000).contains(&self.split_mb),
+            "split_mb",
+            self.split_mb.to_string(),
+            "must be 0 (one file) or 16 to 1000000000 MB",
+        );
         c.int(
             "flight_recorder_ms",
             self.flight_recorder_ms,
@@ -288,7 +327,12 @@ pub mod topics {
 }
 
 pub(crate) struct Recorder {
+    /// The file being written.
     pub(crate) path: PathBuf,
+    /// The recording's first file (the parts are named after it).
+    first: PathBuf,
+    /// How to make the next part (`None`: one file).
+    split: Option<Split>,
     pub(crate) w: mcap::Writer<BufWriter<File>>,
     machine: &'static MachineDesc,
     /// The schema of each stream (sensor, command, truth, stats, events).
@@ -298,6 +342,20 @@ pub(crate) struct Recorder {
     channels: Vec<RecChannel>,
     pub(crate) buf: Vec<u8>,
     pub(crate) written: u64,
+}
+
+/// What a recording split into parts needs to start its next one.
+struct Split {
+    /// A part is closed once it holds this many bytes.
+    bytes: u64,
+    /// The part being written (0: the first).
+    part: u32,
+    /// Bytes of the parts closed so far.
+    closed_bytes: u64,
+    cfg: LoggerConfig,
+    run: RunSection,
+    roster: Option<maglev_runtime::origin::Roster>,
+    period_ns: u64,
 }
 
 /// One MCAP channel: the samples of one publisher on one stream.
@@ -399,6 +457,8 @@ impl Recorder {
         }
         Ok(Recorder {
             path: path.to_path_buf(),
+            first: path.to_path_buf(),
+            split: None,
             w,
             machine,
             schemas,
@@ -406,6 +466,60 @@ impl Recorder {
             buf: Vec::with_capacity(4096),
             written: 0,
         })
+    }
+
+    /// Splits the recording into parts of `mb` MB (0: one file).
+    pub(crate) fn split_at(
+        mut self,
+        mb: u64,
+        cfg: &LoggerConfig,
+        run: &RunSection,
+        roster: Option<&maglev_runtime::origin::Roster>,
+        period_ns: u64,
+    ) -> Self {
+        self.split = (mb > 0).then(|| Split {
+            bytes: mb.saturating_mul(1_000_000),
+            part: 0,
+            closed_bytes: 0,
+            cfg: cfg.clone(),
+            run: run.clone(),
+            roster: roster.cloned(),
+            period_ns,
+        });
+        self
+    }
+
+    /// The recording's size on disk, bytes, all parts (the current one
+    /// measured); at its part's size, the current part is finished and the next
+    /// begun.
+    pub(crate) fn measure(&mut self) -> Result<u64> {
+        let len = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        let Some(sp) = self.split.as_mut() else {
+            return Ok(len);
+        };
+        let total = sp.closed_bytes + len;
+        if len < sp.bytes {
+            return Ok(total);
+        }
+        sp.part += 1;
+        sp.closed_bytes = total;
+        let next = part_path(&self.first, sp.part);
+        let mut new = Recorder::create(
+            &next,
+            &sp.cfg,
+            &sp.run,
+            self.machine,
+            sp.roster.as_ref(),
+            sp.period_ns,
+        )?;
+        new.first = self.first.clone();
+        new.split = self.split.take();
+        new.written = self.written;
+        let mut old = std::mem::replace(self, new);
+        old.w
+            .finish()
+            .with_context(|| format!("finishing {}", old.path.display()))?;
+        Ok(total)
     }
 
     /// The channel of `publisher` on stream `stream`, made at its first sample:
@@ -573,18 +687,20 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             ..Default::default()
         };
         let mcap_path = self.opts.out.join("run.mcap");
+        let period_ns = (1e9 / self.file.plant.control_rate_hz).round() as u64;
+        let cfg = &self.file.logger;
         let rec = Recorder::create(
             &mcap_path,
-            &self.file.logger,
+            cfg,
             &self.file.run,
             &M::DESC,
             Some(&roster),
-            (1e9 / self.file.plant.control_rate_hz).round() as u64,
-        )?;
+            period_ns,
+        )?
+        .split_at(cfg.split_mb, cfg, &self.file.run, Some(&roster), period_ns);
         // The recording thread and its queues (tens of MB, preallocated) before
         // the subscriptions: the plant starts its clock once the sensor stream has
         // its subscribers, and the loop must be ready to drain by then.
-        let cfg = &self.file.logger;
         let sink = writer::Sink::start(
             rec,
             cfg.buffer_s.0,
@@ -631,6 +747,37 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parts_are_named_after_the_first_and_listed_while_they_exist() {
+        let first = Path::new("/x/run.mcap");
+        assert_eq!(part_path(first, 0), first);
+        assert_eq!(part_path(first, 3), Path::new("/x/run.0003.mcap"));
+        let dir = std::env::temp_dir().join(format!("maglev-parts-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let first = dir.join("run.mcap");
+        for n in [0, 1, 2, 4] {
+            std::fs::write(part_path(&first, n), b"").unwrap();
+        }
+        // Part 3 is missing: part 4 is not one of this recording's.
+        assert_eq!(parts(&first).len(), 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+        let mut c = LoggerConfig {
+            split_mb: 8,
+            ..LoggerConfig::default()
+        };
+        let mut k = Checker::default();
+        c.validate(&mut k);
+        let found = k.finish();
+        assert!(
+            found.iter().any(|v| format!("{v:?}").contains("split_mb")),
+            "8 MB is refused: {found:?}"
+        );
+        c.split_mb = 16;
+        let mut k = Checker::default();
+        c.validate(&mut k);
+        assert!(k.finish().is_empty());
+    }
 
     #[test]
     fn gaps_and_reordering_are_counted() {

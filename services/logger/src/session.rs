@@ -119,7 +119,7 @@ pub(crate) struct Session<M: Machine> {
     every: u64,
     /// Last tick of [sensor, command] recorded at full rate.
     last_full_rate: [u64; 2],
-    /// The recording's path.
+    /// The recording's path (its first part).
     path: std::path::PathBuf,
     flight: Option<flight::Flight<M>>,
     subs: Subs<M>,
@@ -499,10 +499,11 @@ impl<M: Machine> Session<M> {
         let dropped = self.sink.dropped;
         let mut rec = self.sink.close()?;
         let written = rec.written;
-        let path = self.path.clone();
+        let part = rec.path.clone();
         rec.w
             .finish()
-            .with_context(|| format!("finishing {}", path.display()))?;
+            .with_context(|| format!("finishing {}", part.display()))?;
+        let path = self.path.clone();
         for (log, d) in self.logs.iter_mut().zip(dropped) {
             log.overflowed = d;
         }

@@ -416,7 +416,7 @@ fn write_loop<M: Machine>(
         }
         if now >= next_measure {
             next_measure = now + crate::BUDGET_CHECK_NS;
-            let bytes = std::fs::metadata(&rec.path).map_or(0, |m| m.len());
+            let bytes = rec.measure()?;
             sh.bytes.store(bytes, Ordering::Relaxed);
         }
         if n == 0 {
