@@ -320,10 +320,10 @@ fn replay_process_as<M: Machine>(
     dir: &Path,
     program: Option<&str>,
 ) -> Result<crate::replay::ReplayOutcome> {
-    let rec = crate::replay::read_recording::<M>(dir)?;
+    let mut rec = crate::replay::RunFile::new(dir);
     let h = Harness::<M>::new(dir, program)?;
     let who = h.describe();
-    crate::replay::replay(&rec, &who, &mut || {
+    crate::replay::replay(&mut rec, &who, &mut || {
         Ok(Box::new(ProcessTarget::start(h.clone())?) as Box<dyn ReplayTarget<M>>)
     })
 }

@@ -8,10 +8,11 @@ that 2048 sub-buckets per power of two). About once a second the loop starts a n
 interval (a new dict, O(1)). The rest is done by generators that the runner
 advances in slices of ~10 µs while it waits for the next frame: the tail
 percentiles of the ended interval for the loop statistics, and the merge of the
-interval into the run's total and into the interval log. The log keeps at most 64
-entries (reached after about a minute, so that a soak's warm-up covers the log's
-growth): a full log is halved by merging neighbours, so a longer run gets longer
-intervals and memory stays bounded. An entry once complete is packed into two
+interval into the run's total and into the interval log. The log keeps at most 16
+entries (reached after 16 s, so that its growth, about 0.2 MB, is over within a
+soak's warm-up or a 60 s soak's first rows): a full log is halved by merging
+neighbours, so a longer run gets longer intervals (an hour: 16 of 225 s) and memory
+stays bounded. An entry once complete is packed into two
 arrays (bucket index, count: 8 bytes a bucket instead of a dict's ~65), so that the
 log grows five to eight times slower. Only at the end are the entries turned into
 HdrHistogram objects (the `hdrhistogram` package), encoded and written: the
@@ -38,7 +39,7 @@ HIGHEST_NS = 10_000_000_000
 SIGNIFICANT_DIGITS = 3
 #: Most entries of an interval log (an even number); a full log is halved by merging
 #: neighbours, and later entries span twice as many intervals.
-MAX_LOG_INTERVALS = 64
+MAX_LOG_INTERVALS = 16
 #: Buckets merged between two yields when an interval is kept (~10 µs of work).
 MERGE_SLICE = 128
 #: Bucket indices the tail walk looks at between two yields (~10 µs of work).
@@ -73,9 +74,9 @@ class Packed:
     def __init__(self) -> None:
         """Empty."""
         self.keys = array("I")
-        # Counts fit 32 bits: a log entry spans at most 1/16 of a run (the log
-        # halves at 64 entries, merging two), and a run lasts at most 10 days at
-        # 10 kHz: 5.4e8 < 2^32.
+        # Counts fit 32 bits: a log entry spans at most 1/8 of a run (the log
+        # halves at 16 entries, merging two), and a run lasts at most 10 days at
+        # 10 kHz: 1.1e9 < 2^32.
         self.vals = array("I")
 
     def items(self) -> Iterable[tuple[int, int]]:
