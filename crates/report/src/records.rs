@@ -16,7 +16,7 @@
 //! messages are counted per stream and per publisher ([`Outcome`]) and never
 //! reach the caller.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -150,7 +150,9 @@ struct Channel {
     index: usize,
 }
 
-/// At most this many messages wait for their publisher's binding.
+/// At most this many messages wait for their publisher's binding; beyond, the
+/// oldest is counted as foreign (a stranger's flood cannot push out the few
+/// messages a controller sent just before its binding was recorded).
 const MAX_PENDING: usize = 4096;
 
 /// The reading state: channels, roster, the messages waiting for a binding.
@@ -159,7 +161,7 @@ struct Reader<M: Machine> {
     channels: BTreeMap<u16, Channel>,
     /// Messages waiting for their publisher's binding, with their channel (a
     /// binding may come in a later part, whose channel ids are its own).
-    pending: Vec<(Channel, u64, Item<M>)>,
+    pending: VecDeque<(Channel, u64, Item<M>)>,
     /// The part being read (0: the first file).
     part: u32,
     /// The log time of the last message read, ns.
@@ -193,7 +195,7 @@ pub fn read<M: Machine>(
 ) -> Result<Outcome> {
     let mut r = Reader::<M> {
         channels: BTreeMap::new(),
-        pending: Vec::new(),
+        pending: VecDeque::new(),
         part: 0,
         last_log_time: None,
         period_ns: None,
@@ -529,10 +531,14 @@ impl<M: Machine> Reader<M> {
         match verdict {
             Some(true) => self.take(ch, log_time, item, want, visit)?,
             Some(false) => self.foreign(index, stream),
-            None if self.pending.len() < MAX_PENDING => {
-                self.pending.push((ch, log_time, item));
+            None => {
+                if self.pending.len() >= MAX_PENDING
+                    && let Some((old, _, _)) = self.pending.pop_front()
+                {
+                    self.foreign(old.index, old.stream.unwrap_or(Stream::Events));
+                }
+                self.pending.push_back((ch, log_time, item));
             }
-            None => self.foreign(index, stream),
         }
         Ok(())
     }
@@ -602,7 +608,7 @@ impl<M: Machine> Reader<M> {
                 .and_then(|r| r.verdict(stream, pid, publisher, claimed(&item)));
             match verdict {
                 Some(true) => self.take(ch, log_time, item, want, visit)?,
-                _ => self.pending.push((ch, log_time, item)),
+                _ => self.pending.push_back((ch, log_time, item)),
             }
         }
         Ok(())

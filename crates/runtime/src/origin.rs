@@ -345,8 +345,10 @@ impl Roster {
         match stream {
             Stream::Sensor | Stream::Truth => is(self.plant),
             // The plant publishes `controller_bound` before the frame a command
-            // answers, so a binding is always recorded before its commands.
-            Stream::Command => Some(self.bound_publishers.contains(&publisher)),
+            // answers, but the logger's streams are drained and written in turns,
+            // so a controller's first commands may be recorded before its binding:
+            // they wait for it (foreign if it never comes).
+            Stream::Command => self.bound_publishers.contains(&publisher).then_some(true),
             Stream::Handshake => Some(false),
             Stream::Stats | Stream::Events => match claimed {
                 service_id::PLANT => is(self.plant),
@@ -441,12 +443,16 @@ mod tests {
         assert_eq!(ev(&r, 13, 999), Some(false));
         assert_eq!(r.verdict(Stream::Truth, None, 7, 0), Some(false));
         assert_eq!(r.verdict(Stream::Sensor, Some(10), 7, 0), Some(true));
-        assert_eq!(r.verdict(Stream::Command, Some(13), 7, 0), Some(false));
+        assert_eq!(
+            r.verdict(Stream::Command, Some(13), 7, 0),
+            None,
+            "a command waits for its publisher's binding"
+        );
         r.bind(13, 7);
         assert_eq!(ev(&r, 13, service_id::CONTROLLER), Some(true));
         assert_eq!(ev(&r, 13, service_id::BRIDGE), Some(true));
         assert_eq!(r.verdict(Stream::Command, Some(13), 7, 0), Some(true));
-        assert_eq!(r.verdict(Stream::Command, Some(13), 8, 0), Some(false));
+        assert_eq!(r.verdict(Stream::Command, Some(13), 8, 0), None);
     }
 
     #[test]

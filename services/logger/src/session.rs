@@ -125,6 +125,8 @@ pub(crate) struct Session<M: Machine> {
     subs: Subs<M>,
     /// The pids of the publishers seen (the channels' metadata).
     known: origin::KnownPublishers,
+    /// The command publisher of the plant's last `controller_bound` event.
+    bound_command: Option<u128>,
     /// Sensor, command and truth.
     logs: [StreamLog; 3],
     period_ns: u64,
@@ -169,6 +171,7 @@ impl<M: Machine> Session<M> {
             flight,
             subs,
             known,
+            bound_command: None,
             logs: Default::default(),
             period_ns,
             jitter,
@@ -355,6 +358,13 @@ impl<M: Machine> Session<M> {
                 n += 1;
             }
         }
+        n += self.drain_events(st)?;
+        Ok(n + self.drain_sensor(st)? + self.drain_command(st)? + self.drain_truth(st)?)
+    }
+
+    /// Records the events waiting; notes the plant's bindings.
+    fn drain_events(&mut self, st: &Streams<M>) -> Result<u64> {
+        let mut n = 0;
         while let Some((e, from)) = ipc::receive_with_origin(&self.subs.events)? {
             let pid = self.known.pid(&st.events, from);
             self.sink
@@ -362,9 +372,12 @@ impl<M: Machine> Session<M> {
             if let Some(f) = self.flight.as_mut() {
                 f.event(&e)?;
             }
+            if e.service == service_id::PLANT && e.kind == event_kind::CONTROLLER_BOUND {
+                self.bound_command = Some(maglev_types::join_u128([e.a[2], e.a[3]]));
+            }
             n += 1;
         }
-        Ok(n + self.drain_sensor(st)? + self.drain_command(st)? + self.drain_truth(st)?)
+        Ok(n)
     }
 
     fn drain_sensor(&mut self, st: &Streams<M>) -> Result<u64> {
@@ -395,6 +408,16 @@ impl<M: Machine> Session<M> {
         let mut n = 0;
         let every = self.every;
         while let Some((c, from)) = ipc::receive_with_origin(&self.subs.command)? {
+            // The plant publishes a binding before the frame its controller's first
+            // command answers, so the binding is on the events stream by now, but
+            // perhaps published after this pass drained it: queued first, so that
+            // the file mostly holds a binding before its commands (a 20 s chaos
+            // soak had 18 commands of a restarted controller ahead of it; the
+            // writer's turns can still reorder, and the reader holds a command
+            // until its publisher's binding, `Roster::verdict`).
+            if self.bound_command != Some(from) {
+                n += self.drain_events(st)?;
+            }
             let tick = c.tick();
             self.logs[1].see(tick);
             if let Some(fr) = self.flight.as_mut() {
