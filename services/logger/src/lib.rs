@@ -504,6 +504,13 @@ impl Recorder {
         sp.part += 1;
         sp.closed_bytes = total;
         let next = part_path(&self.first, sp.part);
+        // The part is finished (its zstd context and worker threads freed) before
+        // the next is made: made first, both were alive at once and the logger's
+        // resident memory stepped up 16 MB for good at the first part's end (a
+        // 27 min lockstep soak, 2 GB parts: 366.3 → 382.5 MiB, flat after).
+        self.w
+            .finish()
+            .with_context(|| format!("finishing {}", self.path.display()))?;
         let mut new = Recorder::create(
             &next,
             &sp.cfg,
@@ -515,10 +522,7 @@ impl Recorder {
         new.first = self.first.clone();
         new.split = self.split.take();
         new.written = self.written;
-        let mut old = std::mem::replace(self, new);
-        old.w
-            .finish()
-            .with_context(|| format!("finishing {}", old.path.display()))?;
+        *self = new;
         Ok(total)
     }
 
