@@ -4,8 +4,9 @@
 //! the launcher's main thread that every 10 ms reads the services' loop statistics
 //! (the stats stream) and their processes (`/proc/<pid>`: resident memory, open
 //! files), draws the progress bar, closes one row of figures per `--row-every`
-//! (default a minute), injects faults with `--chaos`, and ends the run at the
-//! deadline. Then the verdicts:
+//! (default a tenth of the soak, 5-60 s), injects faults with `--chaos`, and ends
+//! the run at the deadline. Then the verdicts, each with the ticks it covered and
+//! the stretches it did not, by cause ([`Coverage`]):
 //!
 //! - **determinism**: lockstep with the built-in controller: the plant's digest
 //!   equals an in-process reference computed on the fly (a thread following the
@@ -13,11 +14,18 @@
 //!   lockstep pass of the same number of ticks gives the same digest; realtime: the
 //!   recording replays bit-exact through the built-in controller (segments per
 //!   controller process; a stretch the recording lacks is excluded and counted);
-//! - **resources**: resident memory and open files of each process flat after the
-//!   warm-up, no major page faults after it;
-//! - **timing**: deadline misses per million ticks, next to `cyclictest` on the
-//!   plant's core with its period and priority (run after the soak for a tenth of
-//!   its length, at least 60 s, where installed).
+//!   PASS needs 99.9 % of the run's ticks checked, less is PARTIAL;
+//! - **resources**: the trend of each process's floor of resident memory and of
+//!   its open files over the rows after the warm-up, against a budget (4 MiB/h or
+//!   1 %/h of resident memory, 0 open files an hour); no major page faults after
+//!   the warm-up;
+//! - **timing**: the deadline misses the controller caused per million ticks,
+//!   against `--controller-miss-budget`; beside it the host's and the transport's
+//!   misses, the host's noise during the soak (the plant's own wake-up jitter on
+//!   its core: measured every tick at no cost to the plant, where a cyclictest
+//!   slice would take the plant's core and cause the misses it measures) and
+//!   `cyclictest` on the plant's core after the soak (a tenth of its length, at
+//!   least 60 s, where installed) as the kernel's yardstick.
 //!
 //! Results: `soak.json`, `soak.md`, `soak-timeline.png` beside the run's own files.
 
@@ -509,6 +517,20 @@ mod tests {
         let v = resource_verdict(&leak, 10.0);
         assert_eq!(v.pass, Some(false));
         assert!(v.detail.contains("grows 11.11 MiB/h"), "{}", v.detail);
+        // Floors that dip for two rows while memory is returned and taken back
+        // (the logger between two parts of a split recording, measured: 60 s
+        // lockstep, a part every 7 s): no trend, although a least-squares fit
+        // through the dip said +102 MiB/h.
+        let dip: Vec<Row> = [
+            365_484, 365_532, 365_532, 362_940, 362_952, 365_576, 365_604, 365_796, 365_796,
+            365_816,
+        ]
+        .iter()
+        .enumerate()
+        .map(|(i, &kib)| row(6.0 * (i + 1) as f64, kib, 55))
+        .collect();
+        let v = resource_verdict(&dip, 6.0);
+        assert_eq!(v.pass, Some(true), "{}", v.detail);
         // One more open file that stays: a growth.
         let fds = [
             row(10.0, 50_000, 9),

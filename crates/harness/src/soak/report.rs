@@ -246,7 +246,8 @@ pub struct Timing {
     pub plant_misses_by_cause: BTreeMap<String, u64>,
     /// Controller deadline misses (answered later than one period).
     pub controller_misses: u64,
-    /// The plant's wake-up jitter over the run, ns.
+    /// The plant's wake-up jitter over the run, ns: the host's noise on the
+    /// plant's core as it was during the soak.
     pub plant_jitter_ns: Option<maglev_runtime::Percentiles>,
     /// cyclictest on the plant's core, or why not.
     pub cyclictest: Option<CyclictestFigures>,
@@ -287,9 +288,10 @@ pub struct SoakReport {
     pub replay: Option<ReplayOutcome>,
     /// Resource verdict.
     pub resources: Verdict,
-    /// Timing verdict (misses per million next to cyclictest; passes when the plant
-    /// missed no more than one deadline per million ticks beyond cyclictest's
-    /// period-late wake-ups).
+    /// Timing verdict: the misses the controller caused (`controller_late`) per
+    /// million ticks against `--controller-miss-budget`; the host's and the
+    /// transport's beside it, with the plant's wake-up jitter during the soak and
+    /// cyclictest after it.
     pub timing: Verdict,
     /// The timing figures.
     pub timing_figures: Timing,

@@ -343,20 +343,29 @@ pub(crate) fn replay_gaps(o: &ReplayOutcome, run_ticks: u64) -> Vec<Gap> {
     gaps
 }
 
-/// The least-squares slope of `y` over `x` (per unit of `x`); 0 with fewer than
-/// two distinct `x`.
+/// The Theil–Sen slope of `y` over `x` (per unit of `x`): the median of the
+/// slopes between every two points. Unlike a least-squares fit, a point that dips
+/// for a moment (memory returned and taken back within a row) does not tilt it,
+/// while a growth that goes on moves most pairs; 0 with fewer than two distinct
+/// `x`. O(n²) pairs, once at the end (a 24 h soak has 1 440 rows: 10⁶ pairs).
 pub(crate) fn slope(points: &[(f64, f64)]) -> f64 {
-    let n = points.len() as f64;
-    if points.len() < 2 {
+    let mut slopes: Vec<f64> = points
+        .iter()
+        .enumerate()
+        .flat_map(|(i, a)| points[i + 1..].iter().map(move |b| (a, b)))
+        .filter(|(a, b)| b.0 != a.0)
+        .map(|(a, b)| (b.1 - a.1) / (b.0 - a.0))
+        .collect();
+    if slopes.is_empty() {
         return 0.0;
     }
-    let (mx, my) = points
-        .iter()
-        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
-    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
-        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
-    });
-    if sxx > 0.0 { sxy / sxx } else { 0.0 }
+    slopes.sort_by(f64::total_cmp);
+    let n = slopes.len();
+    if n % 2 == 1 {
+        slopes[n / 2]
+    } else {
+        (slopes[n / 2 - 1] + slopes[n / 2]) / 2.0
+    }
 }
 
 /// The smallest resident-memory growth over a soak's judged span the verdict
@@ -423,7 +432,7 @@ fn service_resources(name: &str, of_pid: &[&ServiceRow], t: &[f64]) -> (String, 
 }
 
 /// Resources after the warm-up, judged as a trend: per service (its last
-/// process), the least-squares slope of resident memory over the rows within
+/// process), the Theil–Sen slope of resident memory over the rows within
 /// [`rss_budget_mib_per_h`], of open files below one descriptor over the span
 /// (0 per hour), and no major page faults.
 pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
@@ -451,7 +460,7 @@ pub(crate) fn resource_verdict(rows: &[Row], warm_up_s: f64) -> Verdict {
         problems.extend(p);
     }
     let method = format!(
-        "per process, over the rows after the {warm_up_s:.0} s warm-up: the least-squares trend of each row's floor of resident memory (/proc/<pid>/statm every 100 ms) at most 4 MiB/h or 1 %/h of it, whichever is larger (a trend amounting to less than 0.5 MiB over the span is within the sampling's resolution); of open files (/proc/<pid>/fd) 0 per hour (less than one descriptor over the span); no major page faults (process-wide, from getrusage)"
+        "per process, over the rows after the {warm_up_s:.0} s warm-up: the trend (Theil–Sen: the median slope between every two rows) of each row's floor of resident memory (/proc/<pid>/statm every 100 ms) at most 4 MiB/h or 1 %/h of it, whichever is larger (a trend amounting to less than 0.5 MiB over the span is within the sampling's resolution); of open files (/proc/<pid>/fd) 0 per hour (less than one descriptor over the span); no major page faults (process-wide, from getrusage)"
     );
     let run_ticks = rows.last().map_or(0, |r| r.plant_ticks);
     if checked == 0 || after.len() < 2 {
@@ -618,7 +627,7 @@ fn timing_judgement(a: &SoakArgs, t: &Timing, whole: Coverage) -> Verdict {
     let (n, pm) = controller_caused(t);
     let budget = a.controller_miss_budget;
     let method = format!(
-        "the plant's deadline misses the controller caused (the frame reached it in time, its answer left late: miss cause controller_late) per million ticks, against a budget of {budget} per million; the misses of the host and the transport (the plant woke late, the frame or the answer travelled late) and the frames never answered are reported beside, with cyclictest's period-late wake-ups on the plant's core after the soak as the host's yardstick"
+        "the plant's deadline misses the controller caused (the frame reached it in time, its answer left late: miss cause controller_late) per million ticks, against a budget of {budget} per million; the misses of the host and the transport (the plant woke late, the frame or the answer travelled late) and the frames never answered are reported beside, with the host as it was during the soak (the plant's own wake-up jitter on its core, measured every tick, the measurement cyclictest makes) and cyclictest's period-late wake-ups on the plant's core after the soak as the host's yardstick"
     );
     let beside = format!(
         "all misses {:.1} per million ({} of {}; {})",
@@ -631,7 +640,15 @@ fn timing_judgement(a: &SoakArgs, t: &Timing, whole: Coverage) -> Verdict {
             "none".into()
         }
     );
-    let host = t.cyclictest.as_ref().map_or_else(
+    let during = t.plant_jitter_ns.as_ref().map_or_else(String::new, |j| {
+        format!(
+            "; the host during the soak: plant wake-up jitter p99 {:.1} µs, p99.9 {:.1} µs, max {:.0} µs",
+            j.p99 as f64 / 1e3,
+            j.p999 as f64 / 1e3,
+            j.max as f64 / 1e3
+        )
+    });
+    let cyclic = t.cyclictest.as_ref().map_or_else(
         || {
             format!(
                 "; cyclictest: {}",
@@ -647,6 +664,7 @@ fn timing_judgement(a: &SoakArgs, t: &Timing, whole: Coverage) -> Verdict {
             )
         },
     );
+    let host = format!("{during}{cyclic}");
     if a.chaos {
         let detail = format!(
             "the chaos faults cause misses by design; controller-caused {pm:.1} per million; {beside}{host}"
