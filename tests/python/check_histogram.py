@@ -1,8 +1,8 @@
 """The Python SDK's interval log (`maglev_sdk.histogram.Recorder`) over 1100
-one-second intervals: every count is kept through the log's halvings, each entry
-holds each bucket once, complete entries are packed (the one being filled is a
-dict), and a packed entry takes at
-most a third of the memory of the dict it replaced. Prints "ok" or fails."""
+one-second intervals: every count is kept through the log's halvings, the total
+and every entry are the preallocated dense arrays, and the recorder's memory does
+not grow with the run (60 intervals of 10 000 values after the first ten add less
+than 64 KiB). Prints "ok" or fails."""
 
 import random
 import sys
@@ -34,24 +34,21 @@ def main() -> None:
         r.width,
         len(r.log),
     )
-    complete = r.log if r.filled == r.width else r.log[:-1]
     for e in r.log:
-        keys = [k for k, _ in e.counts.items()]
-        assert len(keys) == len(set(keys)), "a bucket twice in one entry"
-    for e in complete:
-        assert isinstance(e.counts, h.Packed), type(e.counts)
-    # Memory per one-second interval of 10 000 values, against a plain dict.
+        assert isinstance(e.counts, h.Dense), type(e.counts)
+    assert isinstance(r.total, h.Dense)
+    # No growth with the run: the memory a recorder takes is taken when it is made.
     r = h.Recorder(0)
     run_intervals(r, rng, 0, 10, 10_000)
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
     run_intervals(r, rng, 10, 70, 10_000)
-    packed = (tracemalloc.get_traced_memory()[0] - before) / 60
-    buckets = len(r.log[-1].counts)
-    as_dict = {i: 1 for i in range(100_000, 100_000 + buckets)}
-    dict_bytes = sys.getsizeof(as_dict) + 28 * buckets
-    assert packed < dict_bytes / 3, (packed, dict_bytes, buckets)
-    print("ok", int(packed), int(dict_bytes), buckets)
+    grown = tracemalloc.get_traced_memory()[0] - before
+    assert grown < 64 * 1024, grown
+    # The percentiles of the dense total are those of the values' buckets.
+    p = h.percentiles(r.total)
+    assert p["count"] == 700_000 and p["min"] <= p["p50"] <= p["p99"] <= p["max"], p
+    print("ok", grown, len(r.total))
 
 
 if __name__ == "__main__":

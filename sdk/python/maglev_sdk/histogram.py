@@ -9,12 +9,14 @@ interval (a new dict, O(1)). The rest is done by generators that the runner
 advances in slices of ~10 µs while it waits for the next frame: the tail
 percentiles of the ended interval for the loop statistics, and the merge of the
 interval into the run's total and into the interval log. The log keeps at most 16
-entries (reached after 16 s, so that its growth, about 0.2 MB, is over within a
-soak's warm-up or a 60 s soak's first rows): a full log is halved by merging
-neighbours, so a longer run gets longer intervals (an hour: 16 of 225 s) and memory
-stays bounded. An entry once complete is packed into two
-arrays (bucket index, count: 8 bytes a bucket instead of a dict's ~65), so that the
-log grows five to eight times slower. Only at the end are the entries turned into
+entries: a full log is halved by merging neighbours, so a longer run gets longer
+intervals (an hour: 16 of 225 s). The total and the log's entries are
+preallocated arrays of every bucket's count (`Dense`, 24 745 buckets, 198 KB
+each; 18 of them, 3.6 MB per recorder, taken when the recorder is made), so the
+runner's memory does not grow with the run: dicts or packed entries grew with
+the distinct buckets an entry had seen, and in lockstep, where a second holds ten
+times the values, the runner still grew 0.6 MB in the 20 s after a soak's
+warm-up. Only at the end are the entries turned into
 HdrHistogram objects (the `hdrhistogram` package), encoded and written: the
 interval log (`.hlog`, V2 compressed, what `maglev report` reads) and the
 percentile distribution (`.hgrm`, µs).
@@ -65,46 +67,83 @@ def highest_value(i: int) -> int:
     return ((((i & 1023) | 1024) + 1) << shift) - 1
 
 
-class Packed:
-    """Counts of a complete log entry: bucket indices and their counts, each bucket
-    once, in two arrays."""
+def _index(v: int) -> int:
+    """The bucket index of value `v`, ns (1 ≤ v ≤ HIGHEST_NS)."""
+    if v < 2048:
+        return v if v > 0 else 1
+    s = v.bit_length() - _SUB_BITS
+    return (s << _HALF_BITS) + (v >> s)
 
-    __slots__ = ("keys", "vals")
+
+#: Buckets of the histogram: the index of HIGHEST_NS, plus one.
+N_BUCKETS = _index(HIGHEST_NS) + 1
+
+
+class Dense:
+    """The count of every bucket in one array made once (8 bytes a bucket), with
+    the range of buckets used so far."""
+
+    __slots__ = ("c", "lo", "hi")
 
     def __init__(self) -> None:
-        """Empty."""
-        self.keys = array("I")
-        # Counts fit 32 bits: a log entry spans at most 1/8 of a run (the log
-        # halves at 16 entries, merging two), and a run lasts at most 10 days at
-        # 10 kHz: 1.1e9 < 2^32.
-        self.vals = array("I")
+        """Empty, all its memory taken now."""
+        self.c = array("Q", bytes(8 * N_BUCKETS))
+        self.lo = N_BUCKETS
+        self.hi = -1
+
+    def add(self, i: int, c: int) -> None:
+        """Adds `c` to bucket `i`."""
+        self.c[i] += c
+        if i < self.lo:
+            self.lo = i
+        if i > self.hi:
+            self.hi = i
 
     def items(self) -> Iterable[tuple[int, int]]:
-        """(bucket index, count) pairs."""
-        return zip(self.keys, self.vals)
+        """(bucket index, count) of the buckets counted, in order."""
+        c = self.c
+        return ((i, c[i]) for i in range(self.lo, self.hi + 1) if c[i])
+
+    def __getitem__(self, i: int) -> int:
+        return self.c[i]
+
+    def get(self, i: int, default: int = 0) -> int:
+        """The count of bucket `i`."""
+        return self.c[i] if 0 <= i < N_BUCKETS else default
+
+    def values(self) -> Iterable[int]:
+        """The counts of the buckets counted."""
+        return (c for _, c in self.items())
+
+    def __bool__(self) -> bool:
+        return self.hi >= self.lo
 
     def __len__(self) -> int:
-        return len(self.keys)
+        """Buckets with a count (a walk over the range used)."""
+        return sum(1 for _ in self.items())
+
+    def absorb(self, other: "Dense") -> Generator[None, None, None]:
+        """Generator: adds `other`'s counts and empties it, yielding every
+        `MERGE_SLICE` buckets."""
+        c, o = self.c, other.c
+        n = 0
+        for i in range(other.lo, other.hi + 1):
+            k = o[i]
+            if k:
+                c[i] += k
+                o[i] = 0
+            n += 1
+            if n == MERGE_SLICE:
+                n = 0
+                yield
+        if other:
+            self.lo = min(self.lo, other.lo)
+            self.hi = max(self.hi, other.hi)
+        other.lo, other.hi = N_BUCKETS, -1
 
 
-#: What an interval's counts are: a dict while it is filled, packed once complete.
-Counts = Union[dict[int, int], Packed]
-
-
-def _pack(d: Counts) -> Generator[None, None, Packed]:
-    """Generator: `d` packed, yielding every `MERGE_SLICE` buckets."""
-    if isinstance(d, Packed):
-        return d
-    p = Packed()
-    n = 0
-    for i, c in d.items():
-        p.keys.append(i)
-        p.vals.append(c)
-        n += 1
-        if n == MERGE_SLICE:
-            n = 0
-            yield
-    return p
+#: What an interval's counts are: a dict while it is filled, dense in the log.
+Counts = Union[dict[int, int], Dense]
 
 
 class Interval:
@@ -131,7 +170,7 @@ class Interval:
             return [0] * len(qs)
         total = sum(counts.values())
         yield
-        i = max(counts)
+        i = counts.hi if isinstance(counts, Dense) else max(counts)
         yield
         # Rank r (1-based, ascending) is reached going down once more than total - r
         # values lie at or above the bucket.
@@ -156,11 +195,12 @@ class Interval:
         return found
 
 
-def _merge(dst: dict[int, int], src: Counts) -> Generator[None, None, None]:
-    """Generator: adds the counts of `src` to `dst`, yielding every `MERGE_SLICE` buckets."""
+def _merge(dst: Dense, src: dict[int, int]) -> Generator[None, None, None]:
+    """Generator: adds the counts of an ended interval to `dst`, yielding every
+    `MERGE_SLICE` buckets."""
     n = 0
     for i, c in src.items():
-        dst[i] = dst.get(i, 0) + c
+        dst.add(i, c)
         n += 1
         if n == MERGE_SLICE:
             n = 0
@@ -177,17 +217,20 @@ class Recorder:
     memory and the work at the end stay bounded however long the run.
     """
 
-    __slots__ = ("counts", "max_ns", "start_ns", "log", "width", "filled", "total")
+    __slots__ = ("counts", "max_ns", "start_ns", "log", "width", "filled", "total", "spare")
 
     def __init__(self, start_ns: int) -> None:
-        """An empty recorder whose first interval starts at `start_ns`."""
+        """An empty recorder whose first interval starts at `start_ns`; the total
+        and every log entry it will use are made now."""
         self.counts: dict[int, int] = {}
         self.max_ns = 0
         self.start_ns = start_ns
         self.log: list[Interval] = []
         self.width = 1  # intervals per log entry
         self.filled = 0  # intervals in the last log entry
-        self.total: dict[int, int] = {}
+        self.total = Dense()
+        # The entries not in the log (a halving gives half of them back).
+        self.spare = [Dense() for _ in range(MAX_LOG_INTERVALS + 1)]
 
     def record(self, v: int) -> None:
         """Counts one value, ns (a dict update: no I/O, about 0.5 µs)."""
@@ -215,28 +258,25 @@ class Recorder:
     def keep(self, iv: Interval) -> Generator[None, None, None]:
         """Generator: adds the ended interval `iv` to the total and to the log,
         yielding every `MERGE_SLICE` buckets (call it once per interval, in order)."""
+        assert isinstance(iv.counts, dict)  # an ended interval, from rotate
         yield from _merge(self.total, iv.counts)
         if self.log and self.filled < self.width:
             last = self.log[-1]
-            assert isinstance(last.counts, dict)  # the entry being filled
-            yield from _merge(last.counts, iv.counts)
             last.end_ns = iv.end_ns
             last.max_ns = max(last.max_ns, iv.max_ns)
             self.filled += 1
         else:
-            self.log.append(iv)
+            last = Interval(iv.start_ns, iv.end_ns, self.spare.pop(), iv.max_ns)
+            self.log.append(last)
             self.filled = 1
-        if self.filled == self.width:
-            # The last entry is complete.
-            last = self.log[-1]
-            last.counts = yield from _pack(last.counts)
+        assert isinstance(last.counts, Dense)
+        yield from _merge(last.counts, iv.counts)
         if len(self.log) == MAX_LOG_INTERVALS and self.filled == self.width:
             halved = []
             for a, b in zip(self.log[0::2], self.log[1::2]):
-                merged: dict[int, int] = {}
-                yield from _merge(merged, a.counts)
-                yield from _merge(merged, b.counts)
-                a.counts = yield from _pack(merged)
+                assert isinstance(a.counts, Dense) and isinstance(b.counts, Dense)
+                yield from a.counts.absorb(b.counts)
+                self.spare.append(b.counts)
                 a.end_ns = b.end_ns
                 a.max_ns = max(a.max_ns, b.max_ns)
                 halved.append(a)
@@ -245,14 +285,14 @@ class Recorder:
             self.filled = self.width
 
 
-def percentiles(counts: dict[int, int]) -> dict[str, int]:
+def percentiles(counts: Counts) -> dict[str, int]:
     """`{count, p50, p90, p99, p999, p9999, max, min}` of merged counts (ns), the
     percentile object of the Rust services' stats JSON (all 0 when empty)."""
     keys = ("p50", "p90", "p99", "p999", "p9999")
     out = {"count": 0, **{k: 0 for k in keys}, "max": 0, "min": 0}
     if not counts:
         return out
-    order = sorted(counts)
+    order = [i for i, _ in counts.items()] if isinstance(counts, Dense) else sorted(counts)
     total = sum(counts.values())
     out["count"] = total
     ranks = [max(1, math.ceil(q * total)) for q in (0.5, 0.9, 0.99, 0.999, 0.9999)]
@@ -273,7 +313,7 @@ def percentiles(counts: dict[int, int]) -> dict[str, int]:
 def _hdr(counts: Counts) -> HdrHistogram:
     """An `hdrh` histogram holding `counts` (its buckets are the same)."""
     h = HdrHistogram(1, HIGHEST_NS, SIGNIFICANT_DIGITS)
-    if len(counts):
+    if counts:
         lo, hi, total = None, 0, 0
         for i, c in counts.items():
             h.counts[i] = c
@@ -295,7 +335,7 @@ def write_hlog(path: str, intervals: list[Interval], base_ns: int, comment: str)
         '"StartTimestamp","Interval_Length","Interval_Max","Interval_Compressed_Histogram"\n',
     ]
     for iv in intervals:
-        if not len(iv.counts):
+        if not iv.counts:
             continue
         h = _hdr(iv.counts)
         start = max(0, iv.start_ns - base_ns) * 1e-9
@@ -306,7 +346,7 @@ def write_hlog(path: str, intervals: list[Interval], base_ns: int, comment: str)
         f.writelines(lines)
 
 
-def write_hgrm(path: str, counts: dict[int, int]) -> None:
+def write_hgrm(path: str, counts: Counts) -> None:
     """Writes the percentile distribution of `counts` in HdrHistogram's `.hgrm` text
     format (5 ticks per half distance), values in µs, as the Rust services do."""
     h = _hdr(counts)
