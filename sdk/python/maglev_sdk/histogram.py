@@ -102,7 +102,10 @@ class Dense:
     def items(self) -> Iterable[tuple[int, int]]:
         """(bucket index, count) of the buckets counted, in order."""
         c = self.c
-        return ((i, c[i]) for i in range(self.lo, self.hi + 1) if c[i])
+        for i in range(self.lo, self.hi + 1):
+            n = c[i]
+            if n:
+                yield i, n
 
     def __getitem__(self, i: int) -> int:
         return self.c[i]

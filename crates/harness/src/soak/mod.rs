@@ -49,11 +49,13 @@ use crate::launcher::{Live, Pids, RunRequest, Supervisor};
 use crate::replay::ReplayOutcome;
 use maglev_sim::run::ResolvedRun;
 
+mod disk;
 mod outputs;
 mod report;
 mod verdicts;
 mod watch;
 
+pub use disk::*;
 use outputs::*;
 pub use report::*;
 use verdicts::*;
@@ -96,8 +98,11 @@ pub struct SoakArgs {
     /// frames and commands at full rate up to 70 % of it, then every 1000th tick
     /// (`[logger] decimate_every`), nothing of the 10 kHz streams beyond 85 %
     /// (statistics and events go on); 15 % for the flight recorder's files.
-    #[arg(long, value_name = "SIZE", default_value = "5GB", value_parser = parse_size)]
-    pub max_disk: u64,
+    /// Default: scaled to the duration, 3 MB per second of soak in realtime and
+    /// 20 MB in lockstep (full rate for the whole soak), at least 5 GB, at most
+    /// 80 % of the output folder's free space (said when it cuts).
+    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
+    pub max_disk: Option<u64>,
     /// Flight recorder: the last this much of every stream at full rate, written to
     /// DIR/flight/ around each anomaly (five misses in a row, the safe state, a
     /// touchdown, a non-finite state, a rejected command, the controller lost);
@@ -244,7 +249,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         via_zenoh: a.via_zenoh,
         ..RunRequest::default()
     };
-    let cfg = soak_config(a, &req)?;
+    let mut cfg = soak_config(a, &req)?;
     let mode = cfg.run.mode;
     let external = a.controller_cmd.is_some();
     // Lockstep with a controller of the user's: two passes, half the time each.
@@ -259,6 +264,11 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         None => crate::launcher::default_out_dir(&format!("soak-{}", mode.as_str())),
     };
     req.out = Some(dir.clone());
+    let disk_budget = DiskBudget::choose(a.max_disk, mode, a.duration, free_bytes(&dir));
+    apply_disk_budget(&mut cfg, disk_budget.bytes, a.flight_recorder);
+    if !(a.quiet || a.json) {
+        writeln!(out, "{}", disk_budget.text())?;
+    }
     let warm_up_s = a.warm_up.unwrap_or(default_warm_up_s(first_s));
     let reference = if mode == Mode::Lockstep && !external {
         Some(Reference::start(&cfg)?)
@@ -332,6 +342,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         timing_figures,
         run_exit_status,
         disk_bytes: dir_bytes(&dir),
+        disk_budget,
         lost_samples,
         flight_recorder,
         recording_reduced,
@@ -376,6 +387,13 @@ mod tests {
             ..SoakReport::default()
         };
         assert_eq!(r.exit_code(), 0);
+        r.interrupted = true;
+        assert_eq!(
+            r.exit_code(),
+            3,
+            "an interrupted soak did not check its whole duration"
+        );
+        r.interrupted = false;
         r.timing = verdict(Some(false), false);
         assert_eq!(r.exit_code(), 0, "a failed verdict that does not apply");
         r.timing = verdict(None, true);

@@ -59,9 +59,10 @@ pub(crate) fn summary(r: &SoakReport) -> String {
         );
     }
     s += &format!(
-        "lost samples {} (the run report's count); disk used {:.1} MB; run exit status {}\nfiles in {} (soak.md, soak.json, soak-timeline.png)\n",
+        "lost samples {} (the run report's count); disk used {:.1} MB of a {}; run exit status {}\nfiles in {} (soak.md, soak.json, soak-timeline.png)\n",
         lost_text(r.lost_samples),
         r.disk_bytes as f64 / 1e6,
+        r.disk_budget.text(),
         r.run_exit_status,
         r.dir
     );
@@ -143,9 +144,10 @@ pub(crate) fn markdown(r: &SoakReport) -> String {
         m += &format!(" cyclictest: {why}.");
     }
     m += &format!(
-        "\n\nLost samples: {} (the run report's count; the rows' gaps are the logger's live sign of them). Disk used: {:.1} MB. The run's own report: report.md (exit status {}).\n\n![timeline](soak-timeline.png)\n\n## Rows\n\n",
+        "\n\nLost samples: {} (the run report's count; the rows' gaps are the logger's live sign of them). Disk used: {:.1} MB of a {}. The run's own report: report.md (exit status {}).\n\n![timeline](soak-timeline.png)\n\n## Rows\n\n",
         lost_text(r.lost_samples),
         r.disk_bytes as f64 / 1e6,
+        r.disk_budget.text(),
         r.run_exit_status
     );
     m += "| t s | ticks | safe | gaps | faults | service | misses | jitter p99 / p99.9 / max µs | RSS MiB | files | minor / major faults | CPU % |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";

@@ -300,6 +300,8 @@ pub struct SoakReport {
     pub run_exit_status: u8,
     /// Bytes in the run folder at the end.
     pub disk_bytes: u64,
+    /// The disk budget the soak ran with and what chose it.
+    pub disk_budget: DiskBudget,
     /// Samples lost over the run: the run report's one count (`report.json`
     /// `lost_samples`: published, less recorded, less what the logger left out on
     /// purpose); null when unknown (no logger, or no producer counts).
@@ -312,7 +314,8 @@ pub struct SoakReport {
 
 impl SoakReport {
     /// Exit status of `maglev soak`: 0 every verdict passed; 1 a verdict failed; 3
-    /// none failed but one could not be checked; 2 the run failed.
+    /// none failed but one could not be checked, or the soak was interrupted
+    /// before its duration (the rest of it was not checked); 2 the run failed.
     pub fn exit_code(&self) -> u8 {
         let all = [&self.determinism, &self.resources, &self.timing];
         let v: Vec<&&Verdict> = all.iter().filter(|v| v.applies).collect();
@@ -320,7 +323,7 @@ impl SoakReport {
             exit_status::SERVICE_FAILED
         } else if v.iter().any(|v| v.pass == Some(false)) {
             exit_status::NOT_STABLE
-        } else if v.iter().any(|v| v.pass.is_none() || v.partial()) {
+        } else if self.interrupted || v.iter().any(|v| v.pass.is_none() || v.partial()) {
             exit_status::RECOVERED
         } else {
             exit_status::CLEAN

@@ -80,8 +80,9 @@ pub(crate) fn dir_bytes(dir: &Path) -> u64 {
 }
 
 /// The resolved configuration of a soak: the run's, with the wall clock ending it
-/// (the tick budget the 10-day maximum), the disk budget split 70 / 15 / 15 and,
-/// under `--chaos`, controller restarts on.
+/// (the tick budget the 10-day maximum) and, under `--chaos`, controller restarts
+/// on; the disk budget is applied after, once the output folder is known
+/// ([`apply_disk_budget`]).
 pub(crate) fn soak_config(a: &SoakArgs, req: &RunRequest) -> Result<ResolvedRun> {
     let mut cfg = crate::launcher::resolve(req)?;
     let mode = cfg.run.mode;
@@ -90,15 +91,6 @@ pub(crate) fn soak_config(a: &SoakArgs, req: &RunRequest) -> Result<ResolvedRun>
     }
     // The wall clock ends the run: the tick budget only has to be large enough.
     cfg.run.ticks = (maglev_runtime::config::MAX_DURATION_S * cfg.control_rate_hz()) as u64;
-    // The disk budget: 70 % for the full-rate recording, 15 % for the decimated
-    // rest, 15 % for the flight recorder (at most four windows per file, about 480
-    // bytes per tick).
-    cfg.logger.max_full_rate_mb = (a.max_disk as f64 * 0.70 / 1e6).max(1.0) as u64;
-    cfg.logger.max_total_mb = (a.max_disk as f64 * 0.85 / 1e6).max(1.0) as u64;
-    cfg.logger.flight_recorder_ms = (a.flight_recorder * 1e3).round() as u64;
-    let flight_file_bytes = 4.0 * a.flight_recorder * cfg.control_rate_hz() * 480.0;
-    cfg.logger.flight_recorder_max =
-        ((a.max_disk as f64 * 0.15 / flight_file_bytes.max(1.0)) as u64).clamp(1, 100_000);
     if a.chaos {
         cfg.run.controller_restart = RestartPolicy::OnFailure;
         cfg.run.controller_restart_max = maglev_runtime::config::MAX_CONTROLLER_RESTARTS;
