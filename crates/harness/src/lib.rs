@@ -8,8 +8,11 @@
 //! - [`via_zenoh`]: the controller in its own iceoryx2 domain, bridged over Zenoh;
 //! - [`replay`] and [`replay_process`]: a recording's controller inputs replayed
 //!   into a controller, in process or as a process, and compared bit for bit;
-//! - [`soak`]: long supervised runs and their verdicts.
+//! - [`soak`]: long supervised runs and their verdicts;
+//! - [`evaluate`]: any controller through a suite of scenarios, side by side, in
+//!   a scorecard.
 
+pub mod evaluate;
 pub mod launcher;
 pub mod procs;
 pub mod replay;

@@ -233,3 +233,43 @@ pub(crate) fn stop(procs: &mut [Proc], grace: Duration) -> Result<()> {
     }
     Ok(())
 }
+
+/// CPU time used so far by process `pid` and its descendants, s (user + system
+/// from `/proc/<pid>/stat`, with its reaped children's, then its live children's
+/// recursively); 0 for what cannot be read.
+pub fn tree_cpu_s(pid: u32) -> f64 {
+    // SAFETY: sysconf(3) has no preconditions.
+    #[allow(unsafe_code)]
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    let hz = if hz > 0 { hz as f64 } else { 100.0 };
+    tree_ticks(pid, 0) as f64 / hz
+}
+
+fn tree_ticks(pid: u32, depth: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The command name may hold spaces: the fields start after its ')'.
+    let fields: Vec<&str> = stat
+        .rsplit_once(')')
+        .map(|(_, rest)| rest.split_whitespace().collect())
+        .unwrap_or_default();
+    // utime, stime, cutime, cstime: fields 14-17, i.e. 11-14 after the name.
+    let own: u64 = (11..15)
+        .filter_map(|i| fields.get(i).and_then(|v| v.parse::<u64>().ok()))
+        .sum();
+    if depth >= 8 {
+        return own;
+    }
+    let children = std::fs::read_dir(format!("/proc/{pid}/task"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+        .flat_map(|c| {
+            c.split_whitespace()
+                .filter_map(|v| v.parse::<u32>().ok())
+                .collect::<Vec<_>>()
+        })
+        .map(|c| tree_ticks(c, depth + 1))
+        .sum::<u64>();
+    own + children
+}

@@ -37,6 +37,7 @@ pub struct Harness<M: Machine = Cone> {
     config: PathBuf,
     namespace: String,
     connect_timeout: Duration,
+    answer_timeout_ns: Option<u64>,
     hello_sub: ipc::Sub<Handshake>,
     sensor_pub: ipc::Pub<M::Sensor>,
     command_svc: Factory<M::Command>,
@@ -53,13 +54,26 @@ pub struct Harness<M: Machine = Cone> {
 
 impl<M: Machine> Harness<M> {
     /// Sets up the namespace for replaying the run in `run_dir` through `program`
-    /// (`None`: the built-in `maglev controller` process).
+    /// (`None`: the built-in `maglev controller` process); its files go to
+    /// `run_dir/replay/`, and it waits for each answer as long as the process lives.
     pub fn new(run_dir: &Path, program: Option<&str>) -> Result<Rc<Harness<M>>> {
-        let mut cfg = maglev_sim::run::read_config(run_dir)?;
+        let cfg = maglev_sim::run::read_config(run_dir)?;
+        Self::with_config(cfg, run_dir.join("replay"), program, None)
+    }
+
+    /// Sets up a namespace of its own for driving `program` with the run
+    /// configuration `cfg` (made lockstep), its files in `out`; `answer_timeout`:
+    /// how long one answer may take before the process counts as hung (`None`:
+    /// as long as it lives).
+    pub fn with_config(
+        mut cfg: maglev_sim::run::ResolvedRun,
+        out: PathBuf,
+        program: Option<&str>,
+        answer_timeout: Option<Duration>,
+    ) -> Result<Rc<Harness<M>>> {
         let namespace = format!("replay-{}-{}", std::process::id(), now_ns());
         cfg.run.mode = Mode::Lockstep;
         cfg.run.namespace = namespace.clone();
-        let out = run_dir.join("replay");
         maglev_runtime::files::dir(&out)?;
         let config = out.join("config.toml");
         maglev_runtime::files::write(&config, toml::to_string_pretty(&cfg)?)?;
@@ -82,6 +96,8 @@ impl<M: Machine> Harness<M> {
             config,
             namespace,
             connect_timeout: Duration::from_millis(cfg.run.connect_timeout_ms.max(5_000)),
+            answer_timeout_ns: answer_timeout
+                .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)),
             hello_sub,
             sensor_pub,
             command_svc,
@@ -278,6 +294,17 @@ impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
             if now >= next_check {
                 next_check = now + CHECK_NS;
                 self.check_alive(tick)?;
+                if let Some(limit) = self.h.answer_timeout_ns
+                    && now - since > limit
+                {
+                    bail!(
+                        "the controller (pid {}) did not answer tick {tick} within {:.1} s: hung; last lines of {}:\n{}",
+                        self.proc.child.id(),
+                        limit as f64 * 1e-9,
+                        self.log.display(),
+                        maglev_report::files::log_tail(&self.log, 12)
+                    );
+                }
             }
             if now >= next_say {
                 next_say += SAY_NS;
@@ -288,6 +315,60 @@ impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
                 );
             }
         }
+    }
+}
+
+/// A controller process as a [`maglev_controller::Controller`] of an in-process
+/// plant: each frame is published to it and its answer awaited (lockstep), so the
+/// in-process closed loop drives a controller of any language. The first failure
+/// (the process exited, or hung past the harness's answer timeout) is kept in
+/// [`ProcessController::failed`]; every later step answers at once with the
+/// default (zero) command, and the caller marks the run failed.
+pub struct ProcessController<M: Machine = Cone> {
+    target: Option<ProcessTarget<M>>,
+    pid: u32,
+    /// The tick it failed at and why.
+    pub failed: Option<(u64, String)>,
+}
+
+impl<M: Machine> ProcessController<M> {
+    /// Starts and binds the harness's next controller process.
+    pub fn start(h: Rc<Harness<M>>) -> Result<Self> {
+        let target = ProcessTarget::start(h)?;
+        Ok(ProcessController {
+            pid: target.proc.child.id(),
+            target: Some(target),
+            failed: None,
+        })
+    }
+
+    /// CPU time the process (and its children) used so far, s.
+    pub fn cpu_s(&self) -> f64 {
+        crate::procs::tree_cpu_s(self.pid)
+    }
+
+    /// Stops the process (SIGINT, SIGKILL after 2 s).
+    pub fn stop(&mut self) {
+        self.target = None;
+    }
+}
+
+impl<M: Machine> maglev_controller::Controller<M> for ProcessController<M> {
+    fn step(&mut self, frame: &M::Sensor) -> M::Command {
+        if let Some(t) = self.target.as_mut() {
+            match t.answer(frame) {
+                Ok(c) => return c,
+                Err(e) => {
+                    self.failed = Some((frame.tick(), format!("{e:#}")));
+                    self.target = None;
+                }
+            }
+        }
+        M::Command::default()
+    }
+
+    fn name(&self) -> &str {
+        "controller process"
     }
 }
 

@@ -4,15 +4,22 @@
 /// Now, ns on CLOCK_MONOTONIC.
 #[inline]
 pub fn now_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+/// The clock `id`, ns; `id` must be a clock that always exists on Linux.
+#[inline]
+fn clock_ns(id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on
-    // Linux, so the call cannot fail.
+    // SAFETY: `ts` is a valid, writable timespec; the callers pass only clocks that
+    // always exist on Linux (CLOCK_MONOTONIC, CLOCK_THREAD_CPUTIME_ID), so the call
+    // cannot fail.
     #[allow(unsafe_code)]
     unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+        libc::clock_gettime(id, &mut ts);
     }
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
@@ -41,6 +48,12 @@ pub fn sleep_until_ns(deadline_ns: u64) {
             return;
         }
     }
+}
+
+/// CPU time of the calling thread, ns (CLOCK_THREAD_CPUTIME_ID): what one case of
+/// an evaluation cost on the thread that ran it.
+pub fn thread_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 #[cfg(test)]

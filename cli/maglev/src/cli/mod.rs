@@ -69,9 +69,17 @@ pub enum Command {
     /// A long run watched live and judged at the end: determinism, resources and
     /// timing verdicts, one row of figures per minute, optional chaos faults.
     #[command(
-        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, resources when fewer than two rows follow the warm-up); 2 the run failed."
+        after_help = "The duration is wall time. Results land in the run folder beside the run's own files: soak.md, soak.json, soak-timeline.png.\n\nVerdicts that do not apply (timing in lockstep, which has no deadlines, or under --chaos, whose faults cause misses by design) are shown as N/A and do not count.\n\nExit status: 0 every verdict that applies passed; 1 a verdict failed; 3 none failed but one could not be checked (say, resources when fewer than two rows follow the warm-up), or the soak was interrupted before its duration; 2 the run failed."
     )]
     Soak(maglev_harness::soak::SoakArgs),
+    /// Evaluate any controller through a suite of scenarios in lockstep, side by
+    /// side with others (`--against builtin`): step responses, displacements under
+    /// disturbance and noise, cross-axis tilt, loss; a scorecard with the better
+    /// figure marked.
+    #[command(
+        after_help = "Every case runs the plant of `maglev simulate` in lockstep with the controller: the built-in in process, the built-in as a process (--process, or `--against builtin-process`), or any program that speaks the contract (--controller-cmd), started afresh per case. Equal controllers give equal digests. Each case prints the command that runs it again alone.\n\nResults land in --out (default runs/<unix-time>-evaluate): scorecard.md, scorecard.json, and cases/ with each controller process's config and log.\n\nExit status: 0 every case of the controller under test ran to its end within the plant's limits; 1 one did not (beyond a limit, or the controller exited or hung: the other cases still run); 2 the suite could not be read or run."
+    )]
+    Evaluate(maglev_harness::evaluate::EvaluateArgs),
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(ipc::IpcCommand),
@@ -114,6 +122,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Report(args) => report::run(&args, out),
         Command::Replay(args) => replay::run(&args, out),
         Command::Soak(a) => maglev_harness::soak::soak(&a, out),
+        Command::Evaluate(a) => maglev_harness::evaluate::evaluate(&a, out),
         Command::Ipc(c) => ipc::run(c, out),
         Command::Contract(c) => contract::run(c, out),
         Command::Plant(opts) => services::plant(&opts),
