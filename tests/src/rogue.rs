@@ -7,7 +7,9 @@
 //! - `amps`: 1e6 A on every lateral current and on ΔI_P;
 //! - `clock`: the wall clock read into the first current (the nanoseconds of the
 //!   current millisecond × 1e-15 A, at most 1 nA): harmless to the rotor, but no
-//!   replay can reproduce it.
+//!   replay can reproduce it;
+//! - `exit`: the process exits (status 3) at the window's first tick;
+//! - `hang`: the process stops answering at the window's first tick, alive.
 //!
 //! The end-to-end tests check that the plant rejects or scales these commands,
 //! counts them and reports them, that the in-process kernel treats them the same
@@ -26,6 +28,10 @@ pub enum Kind {
     Amps,
     /// The wall clock read into the first current.
     Clock,
+    /// The process exits.
+    Exit,
+    /// The process sleeps for ever.
+    Hang,
 }
 
 /// The PID with a misbehaving window.
@@ -37,7 +43,7 @@ pub struct Rogue {
 }
 
 impl Rogue {
-    /// `pid` misbehaving as `spec` (`<nan|amps|clock>:<first tick>:<ticks>`) says.
+    /// `pid` misbehaving as `spec` (`<nan|amps|clock|exit|hang>:<first tick>:<ticks>`) says.
     pub fn new(pid: PidController, spec: &str) -> Result<Self> {
         let (kind, from, to) = parse(spec)?;
         Ok(Rogue {
@@ -56,6 +62,10 @@ impl Controller for Rogue {
             let v = match self.kind {
                 Kind::Nan => f64::NAN,
                 Kind::Amps => 1e6,
+                Kind::Exit => std::process::exit(3),
+                Kind::Hang => loop {
+                    std::thread::sleep(std::time::Duration::from_secs(1));
+                },
                 Kind::Clock => {
                     let ns = std::time::SystemTime::now()
                         .duration_since(std::time::UNIX_EPOCH)
@@ -78,13 +88,15 @@ impl Controller for Rogue {
 fn parse(spec: &str) -> Result<(Kind, u64, u64)> {
     let parts: Vec<&str> = spec.split(':').collect();
     let [kind, from, n] = parts[..] else {
-        bail!("ROGUE must be <nan|amps|clock>:<first tick>:<ticks>, got `{spec}`");
+        bail!("ROGUE must be <nan|amps|clock|exit|hang>:<first tick>:<ticks>, got `{spec}`");
     };
     let kind = match kind {
         "nan" => Kind::Nan,
         "amps" => Kind::Amps,
         "clock" => Kind::Clock,
-        other => bail!("ROGUE kind must be nan, amps or clock, got `{other}`"),
+        "exit" => Kind::Exit,
+        "hang" => Kind::Hang,
+        other => bail!("ROGUE kind must be nan, amps, clock, exit or hang, got `{other}`"),
     };
     let from: u64 = from.parse().context("ROGUE first tick")?;
     let n: u64 = n.parse().context("ROGUE ticks")?;

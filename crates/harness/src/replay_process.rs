@@ -187,7 +187,7 @@ impl<M: Machine> ProcessTarget<M> {
                 match checked {
                     Err(r) if r.reason == refusal::CONTRACT_MISMATCH => {
                         bail!(
-                            "the replayed controller's contract does not match: {}",
+                            "the controller process's contract does not match: {}",
                             r.detail
                         );
                     }
@@ -204,7 +204,7 @@ impl<M: Machine> ProcessTarget<M> {
             }
             if proc.poll()? {
                 bail!(
-                    "the replayed controller exited before connecting ({}); last lines of {}:\n{}",
+                    "the controller process exited before connecting ({}); last lines of {}:\n{}",
                     proc.status.map_or("unknown".into(), |s| s.to_string()),
                     log.display(),
                     maglev_report::files::log_tail(&log, 12)
@@ -212,7 +212,7 @@ impl<M: Machine> ProcessTarget<M> {
             }
             if std::time::Instant::now() > deadline {
                 bail!(
-                    "the replayed controller did not announce itself within {:?}; last lines of {}:\n{}",
+                    "the controller process did not announce itself within {:?}; last lines of {}:\n{}",
                     h.connect_timeout,
                     log.display(),
                     maglev_report::files::log_tail(&log, 12)
@@ -256,7 +256,7 @@ impl<M: Machine> ProcessTarget<M> {
     fn check_alive(&mut self, tick: u64) -> Result<()> {
         if self.proc.poll()? {
             bail!(
-                "the replayed controller exited ({}) before answering tick {}; last lines of {}:\n{}",
+                "the controller process exited ({}) before answering tick {}; last lines of {}:\n{}",
                 self.proc.status.map_or("unknown".into(), |s| s.to_string()),
                 tick,
                 self.log.display(),

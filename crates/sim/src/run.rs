@@ -119,6 +119,18 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
             ..RunFile::default()
         },
     };
+    resolve_file(file, path.as_deref(), req)
+}
+
+/// [`resolve`] of run-file text made by the program (an evaluation's case), with
+/// the same checks; `origin` names it in messages. `req.file` is ignored.
+pub fn resolve_text(text: &str, origin: &Path, req: &ConfigRequest) -> Result<ResolvedRun> {
+    let file: RunFile =
+        toml::from_str(text).with_context(|| format!("parsing run config {}", origin.display()))?;
+    resolve_file(file, Some(origin), req)
+}
+
+fn resolve_file(file: RunFile, path: Option<&Path>, req: &ConfigRequest) -> Result<ResolvedRun> {
     let (machine, mut plant, mut controller) = match &file.scenario {
         Some(name) => {
             let (machine, plant, controller) =
@@ -207,7 +219,7 @@ pub fn resolve(req: &ConfigRequest) -> Result<ResolvedRun> {
         rt,
         custom: file.custom.clone(),
     };
-    validate(&resolved, path.as_deref())?;
+    validate(&resolved, path)?;
     Ok(resolved)
 }
 

@@ -98,10 +98,12 @@ pub struct LoggerConfig {
     /// then `run.0001.mcap`, `run.0002.mcap`, … (see [`part_path`]), each a complete
     /// MCAP file with the run's metadata, checked when measured (every 10 ms), so a
     /// file ends at most a chunk past it. The report, replay and soak read across
-    /// the parts. 0 = one file. 0 or 16 to 10⁹. Default 1000: the MCAP writer keeps
+    /// the parts. 0 = one file. 0 or 16 to 10⁹. Default 256: the MCAP writer keeps
     /// the open file's summary (an index entry per chunk, about 0.8 KiB per MB
     /// written) in memory until the file ends, so one file would let the logger's
-    /// memory grow with the run (0.5 MiB a minute in lockstep on this machine).
+    /// memory grow with the run (0.5 MiB a minute in lockstep on this machine);
+    /// 256 MB parts hold it to about 0.2 MiB, below what a soak's resource
+    /// verdict resolves (0.5 MiB).
     pub split_mb: u64,
 }
 
@@ -146,7 +148,7 @@ impl Default for LoggerConfig {
             flight_recorder_ms: 0,
             flight_recorder_max: 100,
             buffer_s: maglev_runtime::config::Seconds(30.0),
-            split_mb: 1000,
+            split_mb: 256,
         }
     }
 }

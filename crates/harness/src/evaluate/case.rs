@@ -6,14 +6,16 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
-use maglev_controller::PidController;
+use anyhow::{Context, Result, bail};
+use maglev_controller::mb::MbVelocityFeedback;
+use maglev_controller::{Controller, PidController};
 use maglev_sim::closed_loop::{RunOutcome, run_closed_loop_with};
-use maglev_types::Cone;
+use maglev_sim::scenario::mb::{MbAnalysis, MbOutcome};
+use maglev_types::{Cone, Machine, MbMotorMachine};
 use serde::{Deserialize, Serialize};
 
-use super::figures::figures;
-use super::suite::Case;
+use super::figures::{figures, mb_figures};
+use super::suite::{Case, CaseKind};
 use crate::replay_process::{Harness, ProcessController};
 
 /// Who is evaluated.
@@ -103,9 +105,97 @@ pub struct CaseRecord {
     pub error: Option<String>,
     /// The command line that runs this case again, alone.
     pub replay: String,
+    /// The sweep the case belongs to, if any.
+    #[serde(default)]
+    pub sweep: Option<String>,
+    /// The swept values of the case (`seed`, `plant.…`).
+    #[serde(default)]
+    pub params: BTreeMap<String, f64>,
+    /// The pose over the run, at most [`TRACE_POINTS`] points, for the plots
+    /// (cases outside sweeps; not written to scorecard.json).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<Trace>,
+}
+
+/// The most points of a case's [`Trace`].
+pub const TRACE_POINTS: usize = 1000;
+
+/// A case's response, decimated for the plots: series against one x axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trace {
+    /// The x axis, with its unit (`time [s]`, `speed [rpm]`).
+    pub x_label: String,
+    /// Its values.
+    pub x: Vec<f64>,
+    /// Each series: its label with unit, and a value per x.
+    pub series: Vec<(String, Vec<f64>)>,
+}
+
+/// The labels of the cone's pose series `[x, y, z, θx, θy]` in a [`Trace`].
+pub const POSE_LABELS: [&str; 5] = ["x [m]", "y [m]", "z [m]", "θx [rad]", "θy [rad]"];
+
+impl Trace {
+    fn of(r: &RunOutcome) -> Self {
+        let every = r.pose.len().div_ceil(TRACE_POINTS).max(1);
+        let kept: Vec<(usize, &[f64; 5])> = r.pose.iter().enumerate().step_by(every).collect();
+        Trace {
+            x_label: "time [s]".into(),
+            x: kept
+                .iter()
+                .map(|(k, _)| (k + 1) as f64 * r.period_s)
+                .collect(),
+            series: POSE_LABELS
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (l.to_string(), kept.iter().map(|(_, p)| p[i]).collect()))
+                .collect(),
+        }
+    }
+
+    fn of_mb(o: &MbOutcome, analysis: MbAnalysis) -> Self {
+        let every = o.trace.len().div_ceil(TRACE_POINTS).max(1);
+        let (x, y) = o.trace.iter().step_by(every).copied().unzip();
+        let (x_label, y_label) = match analysis {
+            MbAnalysis::Impulse { .. } => ("time [s]", "rotor axis x at the upper bearing [m]"),
+            MbAnalysis::Runup => ("speed [rpm]", "run-out [m]"),
+        };
+        Trace {
+            x_label: x_label.into(),
+            x,
+            series: vec![(y_label.into(), y)],
+        }
+    }
 }
 
 impl CaseRecord {
+    /// The record of `case` by `who` before it ran (no figures, no digest), with
+    /// the command line that runs it alone from the suite `suite_arg`.
+    pub fn new(case: &Case, who: &ControllerSpec, suite_arg: &str) -> Self {
+        CaseRecord {
+            case: case.id.clone(),
+            controller: who.label(),
+            scenario: case.scenario_name.clone(),
+            variant: case.variant.clone(),
+            seed: case.seed,
+            ticks: case.ticks(),
+            digest: None,
+            within_limits: None,
+            figures: BTreeMap::new(),
+            wall_s: 0.0,
+            cpu_s: 0.0,
+            error: None,
+            replay: format!(
+                "maglev evaluate --suite {} --case {}{}",
+                shell_quote(suite_arg),
+                shell_quote(&case.id),
+                who.option()
+            ),
+            sweep: case.sweep.clone(),
+            params: case.params.clone(),
+            trace: None,
+        }
+    }
+
     /// Passed: ran to its end within the limits.
     pub fn passed(&self) -> bool {
         self.error.is_none() && self.within_limits == Some(true)
@@ -135,37 +225,29 @@ pub struct CaseSetup<'a> {
 pub fn run_case(case: &Case, who: &ControllerSpec, setup: &CaseSetup<'_>) -> CaseRecord {
     let start = Instant::now();
     let cpu0 = maglev_runtime::clock::thread_cpu_ns();
-    let mut record = CaseRecord {
-        case: case.id.clone(),
-        controller: who.label(),
-        scenario: case.scenario.name.clone(),
-        variant: case.variant.clone(),
-        seed: case.seed,
-        ticks: case.ticks(),
-        digest: None,
-        within_limits: None,
-        figures: BTreeMap::new(),
-        wall_s: 0.0,
-        cpu_s: 0.0,
-        error: None,
-        replay: format!(
-            "maglev evaluate --suite {} --case {}{}",
-            shell_quote(setup.suite_arg),
-            shell_quote(&case.id),
-            who.option()
-        ),
-    };
-    let ran = match who {
-        ControllerSpec::Builtin => run_builtin(case).map(|r| (r, 0.0)),
-        ControllerSpec::BuiltinProcess => run_process(case, None, setup),
-        ControllerSpec::Command(c) => run_process(case, Some(c), setup),
-    };
-    match ran {
-        Ok((outcome, child_cpu_s)) => {
-            record.figures = figures(case, &outcome);
-            record.digest = Some(outcome.digest);
-            record.within_limits = Some(outcome.within_limits);
+    let mut record = CaseRecord::new(case, who, setup.suite_arg);
+    match run_any(case, who, setup) {
+        Ok((ran, child_cpu_s)) => {
             record.cpu_s = child_cpu_s;
+            let (digest, within, trace) = match ran {
+                Ran::Cone(o) => {
+                    record.figures = figures(case, &o);
+                    (o.digest.clone(), o.within_limits, Trace::of(&o))
+                }
+                Ran::Mb(o, analysis) => {
+                    record.figures = mb_figures(&o.metrics);
+                    (
+                        o.metrics.digest.clone(),
+                        o.metrics.within_limits,
+                        Trace::of_mb(&o, analysis),
+                    )
+                }
+            };
+            record.digest = Some(digest);
+            record.within_limits = Some(within);
+            if case.sweep.is_none() {
+                record.trace = Some(trace);
+            }
         }
         Err(e) => record.error = Some(format!("{e:#}")),
     }
@@ -175,67 +257,80 @@ pub fn run_case(case: &Case, who: &ControllerSpec, setup: &CaseSetup<'_>) -> Cas
     record
 }
 
-fn run_builtin(case: &Case) -> Result<RunOutcome> {
-    let mut c = PidController::new(&case.run.controller).context("the built-in controller")?;
-    Ok(run_closed_loop_with(
-        &case.id,
-        &case.run.plant,
-        &mut c,
-        case.seed,
-        case.ticks(),
-        0,
-    )?)
+/// What a case's run gave, by machine.
+enum Ran {
+    Cone(RunOutcome),
+    Mb(MbOutcome, MbAnalysis),
 }
 
-/// The run configuration a controller process of `case` reads (`MAGLEV_CONFIG`):
-/// the scenario's run, in lockstep, with the case's seed and duration.
-fn case_config(case: &Case, dir: &Path) -> Result<maglev_sim::run::ResolvedRun> {
-    let mut t = toml::Table::new();
-    t.insert("scenario".into(), case.scenario_ref.clone().into());
-    if let Some(v) = &case.variant {
-        t.insert("variant".into(), v.clone().into());
+/// Runs the case's loop with `who`; also the CPU time of its controller process.
+fn run_any(case: &Case, who: &ControllerSpec, setup: &CaseSetup<'_>) -> Result<(Ran, f64)> {
+    let ticks = case.ticks();
+    match &case.kind {
+        CaseKind::Cone { run, .. } => {
+            let builtin = || -> Result<Box<dyn Controller<Cone>>> {
+                Ok(Box::new(
+                    PidController::new(&run.controller).context("the built-in controller")?,
+                ))
+            };
+            let go = |c: &mut dyn Controller<Cone>| -> Result<RunOutcome> {
+                Ok(run_closed_loop_with(
+                    &case.id, &run.plant, c, case.seed, ticks, 0,
+                )?)
+            };
+            let (o, cpu) = with_controller(case, who, setup, builtin, go)?;
+            Ok((Ran::Cone(o), cpu))
+        }
+        CaseKind::Mb { scenario } => {
+            let builtin = || -> Result<Box<dyn Controller<MbMotorMachine>>> {
+                Ok(Box::new(
+                    MbVelocityFeedback::new(&scenario.controller)
+                        .context("the built-in controller")?,
+                ))
+            };
+            let go = |c: &mut dyn Controller<MbMotorMachine>| {
+                maglev_sim::scenario::mb::run_with(scenario, case.seed, Some(case.duration_s), c)
+            };
+            let (o, cpu) = with_controller(case, who, setup, builtin, go)?;
+            Ok((Ran::Mb(o, scenario.analysis), cpu))
+        }
     }
-    t.insert("duration_s".into(), case.duration_s.into());
-    let mut run = toml::Table::new();
-    run.insert("mode".into(), "lockstep".into());
-    run.insert(
-        "seed".into(),
-        i64::try_from(case.seed)
-            .context("a seed above 2⁶³ cannot be written to TOML")?
-            .into(),
-    );
-    t.insert("run".into(), run.into());
-    maglev_runtime::files::dir(dir)?;
-    let file = dir.join("case.toml");
-    maglev_runtime::files::write(&file, toml::to_string_pretty(&t)?)?;
-    maglev_sim::run::resolve(&maglev_sim::run::ConfigRequest {
-        file: Some(file),
-        ..Default::default()
-    })
 }
 
-fn run_process(
+/// Runs `go` with the case's controller: the built-in from `builtin` in this
+/// process, or a process started with the case's configuration and driven
+/// through [`ProcessController`]; also the process's CPU time.
+fn with_controller<M: Machine, T>(
     case: &Case,
-    program: Option<&str>,
+    who: &ControllerSpec,
     setup: &CaseSetup<'_>,
-) -> Result<(RunOutcome, f64)> {
-    let cfg = case_config(case, &setup.dir)?;
-    let h =
-        Harness::<Cone>::with_config(cfg, setup.dir.clone(), program, Some(setup.answer_timeout))?;
+    builtin: impl FnOnce() -> Result<Box<dyn Controller<M>>>,
+    go: impl FnOnce(&mut dyn Controller<M>) -> Result<T>,
+) -> Result<(T, f64)> {
+    let program = match who {
+        ControllerSpec::Builtin => {
+            let mut c = builtin()?;
+            return Ok((go(c.as_mut())?, 0.0));
+        }
+        ControllerSpec::BuiltinProcess => None,
+        ControllerSpec::Command(c) => Some(c.as_str()),
+    };
+    // The case as a run file, for whoever looks into the folder.
+    maglev_runtime::files::dir(&setup.dir)?;
+    maglev_runtime::files::write(&setup.dir.join("case.toml"), &case.text)?;
+    let h = Harness::<M>::with_config(
+        case.resolved.clone(),
+        setup.dir.clone(),
+        program,
+        Some(setup.answer_timeout),
+    )?;
     let mut c = ProcessController::start(h).context("starting the controller")?;
-    let r = run_closed_loop_with(
-        &case.id,
-        &case.run.plant,
-        &mut c,
-        case.seed,
-        case.ticks(),
-        0,
-    );
+    let r = go(&mut c);
     let cpu = c.cpu_s();
     c.stop();
     let r = r?;
     if let Some((tick, why)) = c.failed.take() {
-        anyhow::bail!("at tick {tick} of {}: {why}", case.ticks());
+        bail!("at tick {tick} of {}: {why}", case.ticks());
     }
     Ok((r, cpu))
 }

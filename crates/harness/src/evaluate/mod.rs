@@ -9,11 +9,15 @@
 //! contract played by the harness). So every controller runs through the same
 //! loop, and equal controllers give equal digests. The figures
 //! ([`figures::FIGURES`]) come from the every-tick trajectory; the cases run in
-//! parallel on `--jobs` workers; the results land in `scorecard.md` and
-//! `scorecard.json`, and each case prints the command that runs it again alone.
+//! parallel on `--jobs` workers; the results land in `scorecard.md`,
+//! `scorecard.json` and `plots/`, and each case prints the command that runs it
+//! again alone. A suite's sweeps ([`suite`]) report the pass rate and the worst
+//! case of each figure per controller.
 
 pub mod case;
 pub mod figures;
+pub mod plots;
+pub mod ray;
 pub mod scorecard;
 pub mod suite;
 
@@ -67,6 +71,30 @@ pub struct EvaluateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Run the cases as tasks on the Ray cluster whose head is at ADDRESS
+    /// (HOST:PORT, as `ray start --head` prints), through the SDK's driver
+    /// (`python -m maglev_sdk.ray_evaluate`, with MAGLEV_PYTHON or python3, which
+    /// needs `ray`). Every worker needs the maglev binary, the suite and the
+    /// controller at the same paths as here (a shared file system, or Ray's runtime
+    /// environment). A task whose worker dies is retried once, then its case fails.
+    #[arg(long, value_name = "ADDRESS")]
+    pub ray: Option<String>,
+    /// With --ray: pass this environment variable of this shell to every task
+    /// (the controller's PYTHONPATH, say); repeatable.
+    #[arg(long, value_name = "NAME", requires = "ray")]
+    pub ray_env: Vec<String>,
+    /// With --ray: the CPUs Ray reserves for each case (the plant and a
+    /// controller process keep two busy).
+    #[arg(long, value_name = "N", default_value_t = 2.0, requires = "ray")]
+    pub ray_cpus_per_case: f64,
+    /// With --ray: the longest a case may take on a worker, seconds or a number
+    /// with a unit.
+    #[arg(long, value_name = "DURATION", default_value = "10min", requires = "ray", value_parser = maglev_runtime::config::parse_duration_s)]
+    pub ray_case_timeout: f64,
+    /// Print the case records as one JSON array (with their traces) and write no
+    /// scorecard: what a Ray task runs on its worker.
+    #[arg(long, hide = true)]
+    pub records_only: bool,
 }
 
 impl EvaluateArgs {
@@ -120,16 +148,53 @@ pub fn evaluate(a: &EvaluateArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         .collect();
     let jobs = jobs.min(work.len()).max(1);
     let start = Instant::now();
-    let records = run_all(&suite, &controllers, &work, jobs, a, &dir);
+    let (records, runner, jobs) = match &a.ray {
+        Some(address) => {
+            let bar = progress(a, work.len());
+            let mut failed = 0;
+            let (r, cluster) =
+                ray::run_on_ray(address, &suite, &controllers, &work, a, &mut |r| {
+                    failed += usize::from(!r.passed());
+                    bar.set_message(format!("{failed} failed"));
+                    bar.inc(1);
+                })?;
+            bar.finish_and_clear();
+            let slots = ((cluster.cpus / a.ray_cpus_per_case.max(1e-9)).floor() as usize).max(1);
+            let runner = format!(
+                "the Ray cluster at {address}: {} nodes, {} CPUs, {} CPUs per case",
+                cluster.nodes, cluster.cpus, a.ray_cpus_per_case
+            );
+            (r, runner, slots.min(work.len()))
+        }
+        None => (
+            run_all(&suite, &controllers, &work, jobs, a, &dir),
+            "this machine".to_string(),
+            jobs,
+        ),
+    };
+    if a.records_only {
+        writeln!(out, "{}", serde_json::to_string(&records)?)?;
+        return Ok(0);
+    }
     let card = Scorecard::new(
         (&suite.name, &suite.path.display().to_string()),
         controllers.iter().map(ControllerSpec::label).collect(),
         suite.cases.iter().map(|c| c.id.clone()).collect(),
         records,
-        jobs,
+        (jobs, runner),
         start.elapsed().as_secs_f64(),
+        &suite.sweeps,
     );
-    maglev_runtime::files::write(&dir.join("scorecard.md"), card.markdown())?;
+    let plots = plots::write_plots(&dir, &card, &suite.cases)?;
+    let mut md = card.markdown();
+    if !plots.is_empty() {
+        md += "\n## Plots\n\n";
+        for p in &plots {
+            let name = p.strip_prefix(&dir).unwrap_or(p).display().to_string();
+            md += &format!("![{name}]({name})\n\n");
+        }
+    }
+    maglev_runtime::files::write(&dir.join("scorecard.md"), md)?;
     maglev_runtime::files::write(
         &dir.join("scorecard.json"),
         serde_json::to_string_pretty(&card)?,
@@ -142,6 +207,23 @@ pub fn evaluate(a: &EvaluateArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     Ok(if card.passed() { 0 } else { 1 })
 }
 
+/// The progress bar (runs done, failures so far, ETA); hidden when quiet.
+fn progress(a: &EvaluateArgs, n: usize) -> indicatif::ProgressBar {
+    let bar = if a.quiet || a.json || a.records_only {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(n as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} runs, {msg}, {elapsed} elapsed, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message("0 failed");
+    bar
+}
+
 /// Runs every (case, controller) of `work` on `jobs` threads, with a progress
 /// bar (cases done, failures so far, ETA) unless quiet.
 fn run_all(
@@ -152,18 +234,7 @@ fn run_all(
     a: &EvaluateArgs,
     dir: &std::path::Path,
 ) -> Vec<CaseRecord> {
-    let bar = if a.quiet || a.json {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(work.len() as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} runs, {msg}, {elapsed} elapsed, ETA {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_message("0 failed");
+    let bar = progress(a, work.len());
     let timeout = Duration::from_secs_f64(a.answer_timeout);
     let next = AtomicUsize::new(0);
     let (tx, rx) = std::sync::mpsc::channel::<CaseRecord>();

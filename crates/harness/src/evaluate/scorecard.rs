@@ -6,8 +6,47 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use super::case::CaseRecord;
-use super::figures::FIGURES;
+use super::case::{CaseRecord, Trace};
+use super::figures::{Better, FIGURES, FigureKind};
+
+/// The worst case of one figure in a sweep, for one controller.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Worst {
+    /// The figure's key.
+    pub figure: String,
+    /// Its worst (largest) value, SI; `null`: not reached in some case.
+    pub value: Option<f64>,
+    /// The case it came from.
+    pub case: String,
+    /// The command that runs that case again.
+    pub replay: String,
+}
+
+/// One controller's results over a sweep.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SweepResult {
+    /// The controller.
+    pub controller: String,
+    /// Its cases in the sweep.
+    pub cases: usize,
+    /// Those that passed.
+    pub passed: usize,
+    /// passed / cases, %.
+    pub pass_rate_pct: f64,
+    /// The worst case of each figure.
+    pub worst: Vec<Worst>,
+}
+
+/// A sweep's summary (`scorecard.json` `sweeps[]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SweepSummary {
+    /// The sweep's name.
+    pub name: String,
+    /// The swept keys.
+    pub keys: Vec<String>,
+    /// Per controller.
+    pub results: Vec<SweepResult>,
+}
 
 /// `scorecard.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -27,12 +66,20 @@ pub struct Scorecard {
     /// Per controller: the figures where it was best or tied (with at least two
     /// controllers).
     pub best: Vec<usize>,
-    /// Cases run at once.
+    /// Cases run at once (on Ray: the cluster's CPUs over the CPUs per case).
     pub jobs: usize,
+    /// Where the cases ran: `this machine`, or the Ray cluster and its size.
+    pub runner: String,
     /// Wall time of the whole suite, s.
     pub wall_s: f64,
     /// CPU time of every case together, s.
     pub cpu_s: f64,
+    /// Per sweep: the pass rate and the worst case of each figure, per controller.
+    pub sweeps: Vec<SweepSummary>,
+    /// The traces of the cases outside sweeps, for the plots: (case, controller,
+    /// trace).
+    #[serde(skip)]
+    pub traces: Vec<(String, String, Trace)>,
 }
 
 impl Scorecard {
@@ -42,9 +89,14 @@ impl Scorecard {
         controllers: Vec<String>,
         cases: Vec<String>,
         mut records: Vec<CaseRecord>,
-        jobs: usize,
+        (jobs, runner): (usize, String),
         wall_s: f64,
+        sweeps: &[(String, Vec<String>)],
     ) -> Self {
+        let traces = records
+            .iter_mut()
+            .filter_map(|r| Some((r.case.clone(), r.controller.clone(), r.trace.take()?)))
+            .collect();
         let pos = |r: &CaseRecord| {
             let c = cases
                 .iter()
@@ -72,7 +124,7 @@ impl Scorecard {
                 let row: Vec<&CaseRecord> = records.iter().filter(|r| &r.case == case).collect();
                 for f in FIGURES {
                     for (k, r) in row.iter().enumerate() {
-                        if is_best(&row, f.key, r) {
+                        if is_best(&row, &f, r) {
                             best[k] += 1;
                         }
                     }
@@ -80,6 +132,10 @@ impl Scorecard {
             }
         }
         let cpu_s = records.iter().map(|r| r.cpu_s).sum();
+        let sweeps = sweeps
+            .iter()
+            .map(|(name, keys)| sweep_summary(name, keys, &controllers, &records))
+            .collect();
         Scorecard {
             suite: suite.0.to_string(),
             suite_path: suite.1.to_string(),
@@ -89,8 +145,11 @@ impl Scorecard {
             passed,
             best,
             jobs,
+            runner,
             wall_s,
             cpu_s,
+            sweeps,
+            traces,
         }
     }
 
@@ -104,12 +163,13 @@ impl Scorecard {
         let mut m = format!("# Scorecard: suite {}\n\n", self.suite);
         let _ = writeln!(
             m,
-            "{} cases × {} controllers in {:.1} s wall on {} worker{} ({:.1} s CPU); {}.\n",
+            "{} cases × {} controllers in {:.1} s wall on {} worker{} of {} ({:.1} s CPU); {}.\n",
             self.cases.len(),
             self.controllers.len(),
             self.wall_s,
             self.jobs,
             if self.jobs == 1 { "" } else { "s" },
+            self.runner,
             self.cpu_s,
             self.suite_path
         );
@@ -127,10 +187,15 @@ impl Scorecard {
                 }
             );
         }
-        m += "\nLower is better for every figure; ✓ marks the best of a row. A case passes when it ran to its end with the rotor within the plant's limits.\n";
+        m += "\nLower is better for every figure but the damping ratio (higher is better) and the natural frequency and critical speed (properties, not marked); ✓ marks the best of a row. A case passes when it ran to its end with the rotor within the plant's limits.\n";
         for case in &self.cases {
             let row: Vec<&CaseRecord> = self.records.iter().filter(|r| &r.case == case).collect();
-            m += &case_table(case, &row);
+            if row.iter().any(|r| r.sweep.is_none()) {
+                m += &case_table(case, &row);
+            }
+        }
+        for sw in &self.sweeps {
+            m += &sweep_table(sw);
         }
         m
     }
@@ -138,7 +203,11 @@ impl Scorecard {
     /// The console summary: one line per case and controller.
     pub fn summary(&self, dir: &str) -> String {
         let mut s = String::new();
-        for r in &self.records {
+        for r in self
+            .records
+            .iter()
+            .filter(|r| r.sweep.is_none() || !r.passed())
+        {
             let verdict = match (&r.error, r.within_limits) {
                 (Some(_), _) => "ERROR",
                 (None, Some(true)) => "pass",
@@ -153,6 +222,20 @@ impl Scorecard {
                     .as_deref()
                     .map_or_else(|| short_figures(r), first_line)
             );
+        }
+        for sw in &self.sweeps {
+            for r in &sw.results {
+                let _ = writeln!(
+                    s,
+                    "sweep {} ({}): {} {} of {} passed ({:.1} %)",
+                    sw.name,
+                    sw.keys.join(", "),
+                    truncate(&r.controller, 24),
+                    r.passed,
+                    r.cases,
+                    r.pass_rate_pct
+                );
+            }
         }
         for (k, c) in self.controllers.iter().enumerate() {
             let _ = writeln!(
@@ -170,25 +253,119 @@ impl Scorecard {
         }
         let _ = writeln!(
             s,
-            "{} runs in {:.1} s wall on {} worker{} ({:.1} s CPU); scorecard.md, scorecard.json in {dir}",
+            "{} runs in {:.1} s wall on {} worker{} of {} ({:.1} s CPU); scorecard.md, scorecard.json in {dir}",
             self.records.len(),
             self.wall_s,
             self.jobs,
             if self.jobs == 1 { "" } else { "s" },
+            self.runner,
             self.cpu_s
         );
         s
     }
 }
 
-/// `r` has the lowest value of figure `key` in `row` (ties included); a figure not
-/// reached is worse than any value, and none is best when nobody has it.
-fn is_best(row: &[&CaseRecord], key: &str, r: &CaseRecord) -> bool {
-    let v = |r: &CaseRecord| r.figures.get(key).copied().flatten();
+fn sweep_summary(
+    name: &str,
+    keys: &[String],
+    controllers: &[String],
+    records: &[CaseRecord],
+) -> SweepSummary {
+    let results = controllers
+        .iter()
+        .map(|c| {
+            let mine: Vec<&CaseRecord> = records
+                .iter()
+                .filter(|r| &r.controller == c && r.sweep.as_deref() == Some(name))
+                .collect();
+            let passed = mine.iter().filter(|r| r.passed()).count();
+            let worst = FIGURES.iter().filter_map(|f| worst_of(&mine, f)).collect();
+            SweepResult {
+                controller: c.clone(),
+                cases: mine.len(),
+                passed,
+                pass_rate_pct: 100.0 * passed as f64 / mine.len().max(1) as f64,
+                worst,
+            }
+        })
+        .collect();
+    SweepSummary {
+        name: name.to_string(),
+        keys: keys.to_vec(),
+        results,
+    }
+}
+
+/// The case with the worst value of `f`: the largest, or the smallest where
+/// higher is better (a value not reached is the worst); none for a figure that
+/// is neither.
+fn worst_of(records: &[&CaseRecord], f: &FigureKind) -> Option<Worst> {
+    let sign = match f.better {
+        Better::Lower => 1.0,
+        Better::Higher => -1.0,
+        Better::Neither => return None,
+    };
+    let rank = |v: Option<f64>| v.map_or(f64::INFINITY, |v| sign * v);
+    let (r, v) = records
+        .iter()
+        .filter_map(|r| Some((*r, *r.figures.get(f.key)?)))
+        .max_by(|a, b| rank(a.1).total_cmp(&rank(b.1)))?;
+    Some(Worst {
+        figure: f.key.to_string(),
+        value: v,
+        case: r.case.clone(),
+        replay: r.replay.clone(),
+    })
+}
+
+fn sweep_table(sw: &SweepSummary) -> String {
+    let mut m = format!(
+        "\n## sweep {} (over {})\n\n| controller | passed | figure | worst | in case |\n| --- | --- | --- | --- | --- |\n",
+        sw.name,
+        sw.keys.join(", ")
+    );
+    for r in &sw.results {
+        let rate = format!("{} of {} ({:.1} %)", r.passed, r.cases, r.pass_rate_pct);
+        if r.worst.is_empty() {
+            let _ = writeln!(
+                m,
+                "| `{}` | {rate} | - | - | - |",
+                truncate(&r.controller, 40)
+            );
+        }
+        for (i, w) in r.worst.iter().enumerate() {
+            let kind = FIGURES.iter().find(|f| f.key == w.figure);
+            let (label, unit, scale) =
+                kind.map_or((w.figure.as_str(), "", 1.0), |f| (f.label, f.unit, f.scale));
+            let value = w.value.map_or("not reached".to_string(), |v| {
+                format!("{:.4} {unit}", v * scale)
+            });
+            let (who, pass) = if i == 0 {
+                (format!("`{}`", truncate(&r.controller, 40)), rate.clone())
+            } else {
+                (String::new(), String::new())
+            };
+            let _ = writeln!(m, "| {who} | {pass} | {label} | {value} | `{}` |", w.case);
+        }
+    }
+    m += "\nRun a worst case again alone with its `--case` (scorecard.json `sweeps[].results[].worst[].replay`).\n";
+    m
+}
+
+/// `r` has the best value of figure `f` in `row` (ties included: the lowest, or
+/// the highest for a figure where higher is better); a figure not reached is
+/// worse than any value, and a figure that is neither better high nor low is
+/// never marked.
+fn is_best(row: &[&CaseRecord], f: &FigureKind, r: &CaseRecord) -> bool {
+    let v = |r: &CaseRecord| r.figures.get(f.key).copied().flatten();
     let Some(mine) = v(r) else {
         return false;
     };
-    row.iter().filter_map(|o| v(o)).all(|o| mine <= o)
+    match f.better {
+        Better::Lower => row.iter().filter_map(|o| v(o)).all(|o| mine <= o),
+        Better::Higher => row.iter().filter_map(|o| v(o)).all(|o| mine >= o),
+        Better::Neither => false,
+    }
 }
 
 fn case_table(case: &str, row: &[&CaseRecord]) -> String {
@@ -210,7 +387,7 @@ fn case_table(case: &str, row: &[&CaseRecord]) -> String {
                 Some(None) => "not reached".to_string(),
                 Some(Some(v)) => format!("{:.4}", v * f.scale),
             };
-            let mark = if row.len() > 1 && is_best(row, f.key, r) {
+            let mark = if row.len() > 1 && is_best(row, &f, r) {
                 " ✓"
             } else {
                 ""
@@ -295,7 +472,10 @@ mod tests {
             wall_s: 1.0,
             cpu_s: 0.5,
             error: None,
-            replay: String::new(),
+            replay: format!("maglev evaluate --case {case}"),
+            sweep: None,
+            params: BTreeMap::new(),
+            trace: None,
         }
     }
 
@@ -312,8 +492,9 @@ mod tests {
             vec!["mine".into(), "builtin".into()],
             vec!["a".into(), "b".into()],
             rows,
-            1,
+            (1, "this machine".into()),
             2.0,
+            &[],
         );
         assert_eq!(s.best, vec![1, 1]);
         assert_eq!(s.passed, vec![1, 2]);
@@ -328,5 +509,46 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("FAIL: beyond a limit"), "{md}");
+    }
+
+    #[test]
+    fn a_sweep_reports_its_pass_rate_and_the_worst_case_of_each_figure() {
+        let mut rows = Vec::new();
+        for (i, v) in [Some(3.0), Some(9.0), None, Some(1.0)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut r = record(&format!("s/000{i}"), "mine", v, i != 1);
+            r.sweep = Some("s".into());
+            if i == 3 {
+                r.error = Some("the controller process exited".into());
+                r.figures.clear();
+            }
+            rows.push(r);
+        }
+        let cases = (0..4).map(|i| format!("s/000{i}")).collect();
+        let s = Scorecard::new(
+            ("s", "s.toml"),
+            vec!["mine".into()],
+            cases,
+            rows,
+            (1, "this machine".into()),
+            1.0,
+            &[("s".into(), vec!["seed".into()])],
+        );
+        let r = &s.sweeps[0].results[0];
+        assert_eq!((r.cases, r.passed), (4, 2), "one beyond a limit, one error");
+        assert!((r.pass_rate_pct - 50.0).abs() < 1e-9);
+        let w = &r.worst[0];
+        assert_eq!(
+            (w.figure.as_str(), w.value, w.case.as_str()),
+            ("overshoot_pct", None, "s/0002")
+        );
+        assert!(
+            s.markdown()
+                .contains("| overshoot (first reference step) | not reached | `s/0002` |"),
+            "{}",
+            s.markdown()
+        );
     }
 }

@@ -259,14 +259,25 @@ pub enum MbAnalysisMetrics {
 /// Runs the scenario in one process with `seed` for `duration_s` (default: the
 /// scenario's).
 pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutcome> {
-    let duration = duration_s.unwrap_or(s.duration_s);
-    let mut plant = MbPlant::new(&s.plant, seed).context("building the MB motor")?;
     let mut controller: Box<dyn Controller<MbMotorMachine>> = match s.analysis {
         MbAnalysis::Impulse { controller: true } => {
             Box::new(MbVelocityFeedback::new(&s.controller).context("building the controller")?)
         }
         _ => Box::new(Passive),
     };
+    run_with(s, seed, duration_s, controller.as_mut())
+}
+
+/// [`run`] with any controller of the MB motor (`maglev evaluate`: the built-in,
+/// or a controller process); the analysis is the scenario's.
+pub fn run_with(
+    s: &MbScenario,
+    seed: u64,
+    duration_s: Option<f64>,
+    controller: &mut dyn Controller<MbMotorMachine>,
+) -> Result<MbOutcome> {
+    let duration = duration_s.unwrap_or(s.duration_s);
+    let mut plant = MbPlant::new(&s.plant, seed).context("building the MB motor")?;
     let dt = plant.period_s();
     let ticks = (duration / dt).round() as u64;
     let mut hasher = <sha2::Sha256 as sha2::Digest>::new();
@@ -283,8 +294,7 @@ pub fn run(s: &MbScenario, seed: u64, duration_s: Option<f64>) -> Result<MbOutco
     let (mut crit, mut peak, mut at_speed) = (f64::NAN, 0.0f64, 0.0f64);
     let mut kernel = crate::closed_loop::default_kernel::<MbPlant>();
     for _ in 0..ticks {
-        let (_, _, truth) =
-            crate::closed_loop::step_once(&mut plant, &mut kernel, controller.as_mut());
+        let (_, _, truth) = crate::closed_loop::step_once(&mut plant, &mut kernel, controller);
         crate::closed_loop::digest_truth(&mut hasher, &truth);
         maxima.include(maglev_model::Maxima::of_truth::<MbPlant>(&truth));
         non_finite |= !maglev_types::Described::all_finite(&truth);
