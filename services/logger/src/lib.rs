@@ -99,11 +99,8 @@ pub struct LoggerConfig {
     /// MCAP file with the run's metadata, checked when measured (every 10 ms), so a
     /// file ends at most a chunk past it. The report, replay and soak read across
     /// the parts. 0 = one file. 0 or 16 to 10⁹. Default 256: the MCAP writer keeps
-    /// the open file's summary (an index entry per chunk, about 0.8 KiB per MB
-    /// written) in memory until the file ends, so one file would let the logger's
-    /// memory grow with the run (0.5 MiB a minute in lockstep on this machine);
-    /// 256 MB parts hold it to about 0.2 MiB, below what a soak's resource
-    /// verdict resolves (0.5 MiB).
+    /// the open file's index (about 0.8 KiB per MB) until the file ends; a part of
+    /// 256 MB holds 0.2 MiB of it, under a soak's resolution (ARCHITECTURE.md).
     pub split_mb: u64,
 }
 
