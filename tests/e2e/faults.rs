@@ -236,17 +236,21 @@ fn a_killed_controller_is_named_as_the_cause_of_the_safe_state() {
 fn a_forged_final_plant_statistics_does_not_hide_a_killed_plant() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = unique("e2e-forge-kill");
-    let probe = maglev_e2e::foreign_probe(&["forge", &ns], None).unwrap();
+    let mut probe = maglev_e2e::foreign_probe(&["forge", &ns], None).unwrap();
     let live = Live::spawn(
         "forge-kill",
         &ns,
         &["--mode", "lockstep", "--duration", "120"],
     );
-    // The probe has sent its forgeries by the time it ends (at tick 2000).
-    let sent = maglev_e2e::probe_sent(probe).unwrap();
+    // The probe has sent its forgeries by the time it speaks (the plant 1000
+    // ticks further); the run is long enough that it cannot come too late. It
+    // stays until the frames stop.
+    let sent = maglev_e2e::probe_said(&mut probe).unwrap();
     assert_eq!(sent["stats"], 3, "{sent}");
+    assert_eq!(sent["run_went_on"], true, "{sent}");
     Live::signal(live.pid("plant"), "KILL");
     let (code, stdout, dir, ns) = live.finish();
+    let _ = probe.wait();
     assert_eq!(code, 2, "{stdout}");
     assert!(stdout.contains("rotor: NO VERDICT"), "{stdout}");
     let r = report(&dir);
@@ -258,8 +262,7 @@ fn a_forged_final_plant_statistics_does_not_hide_a_killed_plant() {
         "the forged plant CPU time was believed: {cpu} s"
     );
     assert_eq!(r["foreign_samples"]["events"], 4, "{r:#}");
-    let stats = r["foreign_samples"]["stats"].as_u64().unwrap_or(0);
-    assert!((1..=3).contains(&stats), "{r:#}");
+    assert_eq!(r["foreign_samples"]["stats"], 3, "{r:#}");
     let rebuilt = report_rebuilds(&dir);
     assert!(rebuilt["stable"].is_null(), "{rebuilt:#}");
     nothing_left(&dir, &ns);

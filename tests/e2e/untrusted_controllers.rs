@@ -271,21 +271,16 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg_dir = scratch_dir("forge-cfg").unwrap();
     let cfg = config(&cfg_dir, "");
-    let lockstep = ["--config", &cfg, "--mode", "lockstep", "--duration", "0.5"];
-    let base = maglev_run(&unique("forge-base"), &lockstep);
-    assert_eq!(base.code, 0, "{}", base.stdout);
-    assert!(
-        base.report["foreign_samples"]
-            .as_object()
-            .unwrap()
-            .is_empty()
-    );
     for mode in ["lockstep", "realtime"] {
-        let ns = unique("forge");
-        let probe = foreign(&["forge", &ns]);
-        let args = ["--config", &cfg, "--mode", mode, "--duration", "0.5"];
-        let r = maglev_run(&ns, &args);
-        let sent = maglev_e2e::probe_sent(probe).unwrap_or_else(|e| panic!("{mode}: {e}"));
+        let ((r, duration), sent) = maglev_e2e::while_forging(|duration| {
+            let ns = unique("forge");
+            let probe = foreign(&["forge", &ns]);
+            let args = ["--config", &cfg, "--mode", mode, "--duration", duration];
+            let r = maglev_run(&ns, &args);
+            let sent = maglev_e2e::probe_sent(probe).unwrap_or_else(|e| panic!("{mode}: {e}"));
+            ((r, duration.to_owned()), sent)
+        })
+        .unwrap();
         assert_eq!(sent["events"], 4, "{mode}: {sent}");
         let rep = &r.report;
         assert_eq!(r.code, 0, "{mode}: {}", r.stdout);
@@ -300,8 +295,7 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
         assert!(cpu < 1000.0, "{mode}: plant CPU {cpu} s");
         let foreign = &rep["foreign_samples"];
         assert_eq!(foreign["events"], 4, "{mode}: {rep:#}");
-        let stats = foreign["stats"].as_u64().unwrap_or(0);
-        assert!((1..=3).contains(&stats), "{mode}: {rep:#}");
+        assert_eq!(foreign["stats"], 3, "{mode}: {rep:#}");
         let pid = sent["pid"].as_u64().unwrap();
         assert!(
             r.stdout.contains("foreign samples: ") && r.stdout.contains(&format!("pid {pid}")),
@@ -309,14 +303,27 @@ fn forged_events_and_statistics_change_no_verdict_and_are_counted() {
             r.stdout
         );
         if mode == "lockstep" {
+            let lockstep = ["--config", &cfg, "--mode", mode, "--duration", &duration];
+            let base = maglev_run(&unique("forge-base"), &lockstep);
+            assert_eq!(base.code, 0, "{}", base.stdout);
+            let none = base.report["foreign_samples"].as_object().unwrap();
+            assert!(none.is_empty(), "{none:?}");
             assert_eq!(rep["digest"], base.report["digest"], "the digest");
             let d = r.dir.to_str().unwrap();
             let rp = run("maglev", &["replay", d, "--json"], T).unwrap();
-            assert_eq!(rp.status.code(), Some(0), "{}{}", rp.stdout, rp.stderr);
             let o: Value = serde_json::from_str(&rp.stdout).unwrap();
-            assert_eq!(o["commands"], 5000, "{o:#}");
-            assert_eq!(o["reproduced"], 5000, "{o:#}");
-            assert_eq!(o["segments"].as_array().unwrap().len(), 1, "{o:#}");
+            let ticks = rep["ticks_requested"].as_u64().unwrap();
+            assert!(o["first_divergence"].is_null(), "{o:#}");
+            if rep["lost_samples"] == 0 {
+                assert_eq!(rp.status.code(), Some(0), "{}{}", rp.stdout, rp.stderr);
+                assert_eq!(o["commands"], ticks, "{o:#}");
+                assert_eq!(o["reproduced"], ticks, "{o:#}");
+                assert_eq!(o["segments"].as_array().unwrap().len(), 1, "{o:#}");
+            } else {
+                // A logger starved of CPU on a loaded host lost samples (the report
+                // counts them): what the recording lacks is not checked.
+                assert_eq!(rp.status.code(), Some(3), "{}{}", rp.stdout, rp.stderr);
+            }
             assert!(o["full_rate_until"].is_null(), "{o:#}");
         }
     }

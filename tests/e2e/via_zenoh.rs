@@ -423,32 +423,14 @@ fn a_run_over_the_bridge_without_a_logger_is_bridged() {
 #[test]
 fn forgeries_on_the_controller_side_do_not_cross_the_bridge() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let args = ["--mode", "lockstep", "--duration", "0.5"];
+    let ((dir, duration), sent) = maglev_e2e::while_forging(|duration| {
+        let (dir, sent) = forged_zenoh_run(&["--mode", "lockstep", "--duration", duration]);
+        ((dir, duration.to_owned()), sent)
+    })
+    .unwrap();
+    let args = ["--mode", "lockstep", "--duration", &duration];
     let (local, code) = maglev_run("vz-forge-local", &args).unwrap();
     assert_eq!(code, 0, "{}", run_logs(&local));
-    let dir = maglev_e2e::scratch_dir("vz-forge").unwrap();
-    let ns = maglev_e2e::unique("e2e-vz-forge");
-    let mut run = std::process::Command::new(maglev_e2e::binary("maglev").unwrap())
-        .args(["run", "--json", "--via-zenoh", "--namespace", &ns, "--out"])
-        .arg(&dir)
-        .args(args)
-        .current_dir(maglev_e2e::repo_root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // The controller's side is the iceoryx2 domain `z<launcher pid>`.
-    let probe =
-        maglev_e2e::foreign_probe(&["forge", &ns], Some(&format!("z{}", run.id()))).unwrap();
-    let t0 = Instant::now();
-    while run.try_wait().unwrap().is_none() {
-        if t0.elapsed() > Duration::from_secs(120) {
-            let _ = run.kill();
-            panic!("the run did not end");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let sent = maglev_e2e::probe_sent(probe).unwrap();
     assert_eq!(sent["events"], 4, "the probe sent its forgeries: {sent}");
     let r: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
@@ -470,5 +452,32 @@ fn forgeries_on_the_controller_side_do_not_cross_the_bridge() {
             .map_or(0, |x| x["counts"]["foreign"].as_u64().unwrap())
     };
     assert_eq!(foreign("events"), 4, "{remote:#}");
-    assert!((1..=3).contains(&foreign("stats")), "{remote:#}");
+    assert_eq!(foreign("stats"), 3, "{remote:#}");
+}
+
+/// One `--via-zenoh` run with a `foreign.py forge` probe on its controller side
+/// (the iceoryx2 domain `z<launcher pid>`): its folder and what the probe sent.
+fn forged_zenoh_run(args: &[&str]) -> (std::path::PathBuf, Value) {
+    let dir = maglev_e2e::scratch_dir("vz-forge").unwrap();
+    let ns = maglev_e2e::unique("e2e-vz-forge");
+    let mut run = std::process::Command::new(maglev_e2e::binary("maglev").unwrap())
+        .args(["run", "--json", "--via-zenoh", "--namespace", &ns, "--out"])
+        .arg(&dir)
+        .args(args)
+        .current_dir(maglev_e2e::repo_root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let probe =
+        maglev_e2e::foreign_probe(&["forge", &ns], Some(&format!("z{}", run.id()))).unwrap();
+    let t0 = Instant::now();
+    while run.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(120) {
+            let _ = run.kill();
+            panic!("the run did not end");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (dir, maglev_e2e::probe_sent(probe).unwrap())
 }

@@ -19,14 +19,21 @@ usage:
                                        id), wrong-pid (its own publisher, the plant's
                                        pid); wait for the plant's verdict on it, print
                                        one JSON line, release everything and exit
-  python3 foreign.py forge NS          once the frames pass tick 1000, publish one
-                                       forgery of each kind the report or replay
-                                       reads (plant: non_finite_state,
-                                       controller_lost, a final LoopStats with 999 000
-                                       s of CPU, three times; launcher:
-                                       controller_restarted;
-                                       logger: recording_reduced), print how many,
-                                       stay until the frames pass tick 2000
+  python3 foreign.py forge NS          once the plant's newest frame is past tick
+                                       1000, publish one forgery of each kind the
+                                       report or replay reads (plant:
+                                       non_finite_state, controller_lost, a final
+                                       LoopStats with 999 000 s of CPU, three times;
+                                       launcher: controller_restarted; logger:
+                                       recording_reduced); see whether the plant goes
+                                       1000 ticks further (its frames not stopping
+                                       for 2 s), print how many were sent, the
+                                       tick they were sent at and whether the run
+                                       went on after them ("run_went_on": false when the
+                                       probe came too late: a loaded host, not a
+                                       verdict on the run); then stay until the
+                                       frames stop (a starved logger connects to
+                                       a new publisher late)
   python3 foreign.py hog NS            take every free subscriber slot of
                                        maglev/NS/sensor, print how many (JSON),
                                        hold them until killed
@@ -242,18 +249,34 @@ def first(ns, run_dir, kind):
     return 0
 
 
-def wait_for_tick(sub, tick, secs=60.0):
-    frame = c.SensorFrame()
-    end = time.monotonic() + secs
-    while frame.tick < tick:
+def newest_tick(sub, frame):
+    """Reads every frame waiting and keeps the newest in `frame`: a probe slower
+    than the plant must not act on a tick the plant left long ago. Returns whether
+    there was one."""
+    got = False
+    while True:
         sample = sub.receive()
         if sample is None:
-            if time.monotonic() > end:
-                raise SystemExit("no frames")
-            time.sleep(0.0002)
-            continue
+            return got
         ctypes.memmove(ctypes.byref(frame), sample.payload_ptr, ctypes.sizeof(frame))
         sample.delete()
+        got = True
+
+
+def wait_for_tick(sub, tick, secs=60.0, quiet_s=None):
+    """The newest frame once it is at `tick` or later; `None` if there were no
+    frames for `secs` s (or, once frames came, for `quiet_s` s: the run ended)."""
+    frame = c.SensorFrame()
+    last = time.monotonic()
+    seen = False
+    while frame.tick < tick:
+        if newest_tick(sub, frame):
+            last, seen = time.monotonic(), True
+            continue
+        idle = time.monotonic() - last
+        if idle > secs or (seen and quiet_s is not None and idle > quiet_s):
+            return None
+        time.sleep(0.0002)
     return frame
 
 
@@ -265,7 +288,10 @@ def forge(ns, flood_s=0.0):
     sub = sensor.subscriber_builder().create()
     ev_pub = events.publisher_builder().create()
     st_pub = stats.publisher_builder().create()
-    frame = wait_for_tick(sub, 1000)
+    frame = wait_for_tick(sub, 1000, quiet_s=2.0)
+    if frame is None:
+        print(json.dumps({"events": 0, "stats": 0, "pid": os.getpid(), "run_went_on": False}), flush=True)
+        return 0
     # Connected to every subscriber there now (the logger's), before sending.
     ev_pub.update_connections()
     st_pub.update_connections()
@@ -312,9 +338,14 @@ def forge(ns, flood_s=0.0):
             st_pub.send_copy(s)
             sent += 1
             time.sleep(0.005)
-    print(json.dumps({"events": len(forged), "stats": sent, "pid": os.getpid()}), flush=True)
-    if flood_s == 0.0:
-        wait_for_tick(sub, 2000)
+    went_on = wait_for_tick(sub, frame.tick + 1000, quiet_s=2.0) is not None
+    out = {"events": len(forged), "stats": sent, "pid": os.getpid()}
+    out.update({"sent_at_tick": frame.tick, "run_went_on": went_on})
+    print(json.dumps(out), flush=True)
+    # Hold the publishers until the run's frames stop: a logger starved of CPU
+    # on a loaded host connects to a new publisher only when it next drains,
+    # and what a publisher sent is gone if it leaves before that.
+    wait_for_tick(sub, 1 << 62, secs=2.0, quiet_s=2.0)
     return 0
 
 

@@ -142,6 +142,46 @@ pub fn probe_sent(probe: std::process::Child) -> Result<serde_json::Value, E2eEr
     })
 }
 
+/// What a `foreign.py` probe said it sent (its JSON line), without waiting for it
+/// to end (a `forge` probe stays until the run's frames stop).
+pub fn probe_said(probe: &mut std::process::Child) -> Result<serde_json::Value, E2eError> {
+    use std::io::BufRead;
+    let out = probe
+        .stdout
+        .take()
+        .ok_or_else(|| E2eError::Io(std::io::Error::other("the probe's stdout is not piped")))?;
+    let mut line = String::new();
+    std::io::BufReader::new(out).read_line(&mut line)?;
+    serde_json::from_str(&line).map_err(|e| {
+        E2eError::Io(std::io::Error::other(format!(
+            "the probe printed no JSON ({e}): {line}"
+        )))
+    })
+}
+
+/// Runs `attempt` (a run of the given `--duration`, in seconds, with a
+/// `foreign.py forge` probe beside it, returning the run and what the probe sent)
+/// until the probe acted while the run went on: at most three times, with runs of
+/// 0.5 s, 2 s and 8 s. A probe that comes too late (the run ended first: a loaded
+/// host, the probe being a Python process that starts beside the run) says so with
+/// `"run_went_on": false`; that is no verdict on the run, so a longer one is tried.
+/// An error if in none of the three the forgeries were sent during the run.
+pub fn while_forging<R>(
+    mut attempt: impl FnMut(&str) -> (R, serde_json::Value),
+) -> Result<(R, serde_json::Value), E2eError> {
+    let mut late = Vec::new();
+    for duration in ["0.5", "2", "8"] {
+        let (r, sent) = attempt(duration);
+        if sent["run_went_on"] == serde_json::Value::Bool(true) {
+            return Ok((r, sent));
+        }
+        late.push(sent);
+    }
+    Err(E2eError::Io(std::io::Error::other(format!(
+        "the forgeries came after the run's end three times (the host is too loaded for this test): {late:?}"
+    ))))
+}
+
 /// The repository root (where `deploy/` is).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

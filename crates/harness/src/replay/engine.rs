@@ -31,8 +31,13 @@ struct Open<M: Machine> {
     /// `None` once the segment stopped (a divergence, a frame lacking): its
     /// remaining commands are counted, not replayed.
     target: Option<Box<dyn ReplayTarget<M>>>,
-    /// The tick of the previous command of the segment.
-    prev: Option<u64>,
+    /// The first tick whose frame the segment's next command needs the recording
+    /// to hold (every frame from it to the command's): after the previous command
+    /// of the segment; for the run's first segment, the plant's first frame (tick
+    /// 0), so that a recording that lacks the run's start is never replayed as if
+    /// the controller had started later; for a restarted controller, its first
+    /// command (which frames it saw before is not recorded).
+    from: Option<u64>,
 }
 
 /// The replay's state as the recording streams by.
@@ -179,7 +184,7 @@ impl<'a, M: Machine> Engine<'a, M> {
                     end: SegmentEnd::Complete,
                 },
                 target: Some((self.fresh)()?),
-                prev: None,
+                from: (self.next_restart == 0).then_some(0),
             });
         }
         self.in_segment(recorded)
@@ -191,14 +196,14 @@ impl<'a, M: Machine> Engine<'a, M> {
         let lacking = self.seg.as_ref().and_then(|o| {
             o.target
                 .as_ref()
-                .and_then(|_| self.lacking_frames(o.prev, tick))
+                .and_then(|_| self.lacking_frames(o.from.unwrap_or(tick), tick))
         });
         let Some(open) = self.seg.as_mut() else {
             return Ok(());
         };
         open.s.commands += 1;
         open.s.last_tick = tick;
-        open.prev = Some(tick);
+        open.from = Some(tick + 1);
         let Some(target) = open.target.as_mut() else {
             if matches!(open.s.end, SegmentEnd::MissingFrame { .. }) {
                 self.out.excluded += 1;
@@ -233,13 +238,10 @@ impl<'a, M: Machine> Engine<'a, M> {
         Ok(())
     }
 
-    /// The first run of frames the window lacks between the previous answered
-    /// frame `prev` (exclusive) and `tick` (inclusive), as `(first, last)`: a frame
-    /// every tick is published, so a tick between with no frame is a frame lost (the
-    /// controller may have seen it). Within a segment only: its first command has
-    /// no `prev`.
-    fn lacking_frames(&self, prev: Option<u64>, tick: u64) -> Option<(u64, u64)> {
-        let from = prev.map_or(tick, |p| p + 1);
+    /// The first run of frames the window lacks from `from` to `tick` (both
+    /// inclusive), as `(first, last)`: a frame every tick is published, so a tick
+    /// between with no frame is a frame lost (the controller may have seen it).
+    fn lacking_frames(&self, from: u64, tick: u64) -> Option<(u64, u64)> {
         let mut expect = from;
         for (&t, _) in self.frames.range(from..=tick) {
             if t != expect {

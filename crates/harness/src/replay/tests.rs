@@ -112,6 +112,38 @@ fn frames_lost_with_their_commands_end_the_segment_instead_of_a_divergence() {
 }
 
 #[test]
+fn a_recording_that_lacks_the_start_of_the_run_is_not_checked_never_divergent() {
+    // The logger's buffer overflowed before it first drained (a starved logger):
+    // frames and commands 0-2 are gone. The controller saw them, so its state at
+    // tick 3 is unknown: the segment is not checked, rather than a controller
+    // that started fresh at tick 3 diverging.
+    let mut rec = recording(&[0, 1, 2, 3, 4, 5], None);
+    for t in [0, 1, 2] {
+        rec.frames.remove(&t);
+    }
+    rec.commands.retain(|c| c.tick >= 3);
+    let o = run(&rec);
+    assert_eq!(o.first_divergence, None, "{o:?}");
+    assert_eq!(
+        o.segments[0].end,
+        SegmentEnd::MissingFrame { tick: 0, to: 2 },
+        "{o:?}"
+    );
+    assert_eq!(
+        (o.reproduced, o.excluded, o.ticks_covered),
+        (0, 3, 0),
+        "{o:?}"
+    );
+    assert_eq!(o.exit_code(), 3);
+    // A restarted controller's first frames are its own start: not lacking.
+    let rec = recording(&[0, 1, 2, 5, 6], Some(3));
+    let mut o = run(&rec);
+    assert!(o.all_reproduced(), "{o:?}");
+    o.segments.truncate(1);
+    assert_eq!(o.segments[0].end, SegmentEnd::Complete);
+}
+
+#[test]
 fn commands_past_the_full_rate_span_are_not_replayed() {
     let mut rec = recording(&[0, 1, 2, 3], None);
     // Decimated after tick 3: frame and command 10 are there, 4..9 are not.
