@@ -57,10 +57,15 @@ class Damper:
             cmd.status = maglev_sdk.STATUS_BAD_INPUT | maglev_sdk.STATUS_SAFE_STATE
             return cmd
         cmd.status = 0
-        if self.last is not None:
-            for i in range(2):
-                raw = (x[i] - self.last[i]) / self.dt
-                self.v[i] += self.alpha * (raw - self.v[i])
+        if self.last is None:
+            # The first frame only sets the position: +0.0 N, as the built-in
+            # answers (-GAIN * 0.0 would be -0.0, another bit pattern on the wire).
+            self.last = x
+            cmd.damper_force_n[0] = cmd.damper_force_n[1] = 0.0
+            return cmd
+        for i in range(2):
+            raw = (x[i] - self.last[i]) / self.dt
+            self.v[i] += self.alpha * (raw - self.v[i])
         self.last = x
         fx, fy = -GAIN * self.v[0], -GAIN * self.v[1]
         mag = math.hypot(fx, fy)

@@ -102,6 +102,44 @@ fn controllers_side_by_side_give_simulates_figures_and_equal_digests() {
     assert_eq!(card["jobs"], 2);
 }
 
+/// The MB motor's Python damper (`examples/python/mb_damper.py`) and the built-in
+/// give one trajectory, and ζ and the natural frequency are `maglev simulate`'s.
+#[test]
+fn the_mb_motors_python_damper_gives_the_builtins_trajectory_and_simulates_zeta() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let py = maglev_e2e::python_cmd("examples/python/mb_damper.py").unwrap();
+    let case = "mb-impulse-controller";
+    let args = [
+        "--suite",
+        "mb-motor",
+        "--case",
+        case,
+        "--controller-cmd",
+        &py,
+    ];
+    let (card, code, err) = evaluate(
+        "eval-mb",
+        &[&args[..], &["--against", "builtin"]].concat(),
+        &[],
+    );
+    assert_eq!(code, 0, "{err}\n{card}");
+    let python = record(&card, case, &py);
+    let builtin = record(&card, case, "builtin");
+    assert!(builtin["digest"].is_string(), "{builtin}");
+    assert_eq!(python["digest"], builtin["digest"], "bit for bit");
+    let sim = run("maglev", &["simulate", "-s", case, "--json"], T).unwrap();
+    assert_eq!(sim.status.code(), Some(0), "{}", sim.stderr);
+    let m: Value = serde_json::from_str(&sim.stdout).unwrap();
+    let z = builtin["figures"]["damping_ratio"].as_f64().unwrap();
+    assert_eq!(z, m["damping_ratio"].as_f64().unwrap(), "{m:#}");
+    assert!((z - 0.1466).abs() < 5e-5, "{z}");
+    assert_eq!(
+        builtin["figures"]["natural_frequency_hz"], m["natural_frequency_hz"],
+        "{m:#}"
+    );
+    assert_eq!(builtin["digest"], m["digest"], "simulate's trajectory");
+}
+
 #[test]
 fn a_controller_that_exits_or_hangs_fails_its_case_and_the_rest_complete() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

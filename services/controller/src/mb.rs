@@ -23,7 +23,9 @@ use crate::{Controller, ControllerError, ControllerSettings};
 pub const VELOCITY_CUTOFF_HZ: f64 = 200.0;
 
 /// Velocity-feedback gain that reaches the magnetic damper's ζ = 0.1401 actively,
-/// N·s/m: the analysis measures ζ = 0.1445 at the documented impulse with it (3.77
+/// N·s/m: the analysis measures ζ = 0.1445 at the documented impulse with it
+/// (`impulse_test`: probe plane, its seed; 0.1452 ± 0.0008 over seeds, see the
+/// MB motor's module doc; 3.77
 /// is the least gain for ζ ≥ 0.14), with at most 12 mN at the actuator (3 mN of it
 /// from the probe noise before the impulse).
 pub const VELOCITY_FEEDBACK_GAIN_N_S_M: f64 = 4.0;
@@ -127,7 +129,8 @@ pub struct MbControllerConfig {
     pub rate_hz: f64,
     /// Velocity-feedback gain c of F = −c·v at the actuator plane, N·s/m. Default 4.0:
     /// ζ = 0.1445 at the documented impulse (3.77 is the least that reaches 0.14;
-    /// measured with `mb_motor::analysis::impulse_test`). 0 makes the controller
+    /// measured with `mb_motor::analysis::impulse_test`, probe plane and its seed;
+    /// `maglev simulate` gives 0.1466 at seed 1, see the MB motor's module doc). 0 makes the controller
     /// passive (it answers with zero force). Range: 0 to 1000.
     pub gain_n_s_m: f64,
     /// Cutoff of the first-order low-pass on the finite-difference velocity, Hz.

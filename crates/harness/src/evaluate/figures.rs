@@ -99,14 +99,14 @@ pub const FIGURES: [FigureKind; 13] = [
     },
     FigureKind {
         key: "damping_ratio",
-        label: "damping ratio ζ (log decrement)",
+        label: "damping ratio ζ (log decrement of x at the upper bearing plane, 4 cycles after the pulse)",
         unit: "1",
         scale: 1.0,
         better: Better::Higher,
     },
     FigureKind {
         key: "natural_frequency_hz",
-        label: "natural frequency (log decrement)",
+        label: "natural frequency (the same decay)",
         unit: "Hz",
         scale: 1.0,
         better: Better::Neither,

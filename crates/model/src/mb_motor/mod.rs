@@ -143,9 +143,22 @@
 //! | natural frequency, impulse at rest | 22.27 Hz (damper 22.25, feedback 22.42) | ~22 Hz |
 //! | damping ratio, passive | 0.0655 | 0.0655 |
 //! | damping ratio, magnetic damper | 0.1401 | 0.1401 |
-//! | damping ratio, velocity feedback 4 N·s/m | 0.1445 | (none) |
+//! | damping ratio, velocity feedback 4 N·s/m | 0.1445 (see below) | (none) |
 //! | first critical speed (run-up) | 1660 rpm (damper: 1614) | 1305 rpm |
 //! | run-out at 3840 rpm | 18.4 µm | < 75 µm (design target) |
+//!
+//! The figures above are [`impulse_test`]'s: the rotor axis's x at the upper
+//! *probe* plane, seed [`analysis::EXPERIMENT_SEED`] (0x4d42), the first four
+//! cycles after the pulse ([`log_decrement`]). `maglev simulate --scenario
+//! mb-impulse-controller` and `maglev evaluate --suite mb-motor` run the same
+//! loop (sense, answer, apply, advance) and the same [`log_decrement`] on the
+//! axis's x at the upper *bearing* plane (the wire truth carries that plane),
+//! with the run's seed (1 by default): ζ 0.1466 there. The difference is the
+//! probe noise, which the velocity feedback feeds back as force: over seeds
+//! 1-30 the scenario's ζ is 0.1452 ± 0.0008 (0.1438 to 0.1468), and seed 0x4d42
+//! gives 0.1442 at the bearing plane and 0.1445 at the probe plane, the analysis'
+//! figure. The passive and damper figures have no feedback of noise and do not
+//! depend on the seed.
 //!
 //! Started centred at 3840 rpm (the default), the unbalance's start-up transient
 //! peaks at 51 µm and settles to 18.4 µm within a second.
