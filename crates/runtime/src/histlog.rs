@@ -366,6 +366,7 @@ fn writer_thread(
     }
     let mut serializers: Vec<V2DeflateSerializer> =
         paths.iter().map(|_| V2DeflateSerializer::new()).collect();
+    grow_to_the_largest_interval(&mut serializers)?;
     let now = SystemTime::now();
     let mut writers = Vec::with_capacity(paths.len());
     for (f, s) in files.iter_mut().zip(serializers.iter_mut()) {
@@ -393,6 +394,31 @@ fn writer_thread(
     drop(writers);
     for (f, p) in files.iter_mut().zip(&paths) {
         f.flush().map_err(io(p))?;
+    }
+    Ok(())
+}
+
+/// Serialises, with each of `serializers`, an interval larger than any the loop
+/// can hand over (a count in every bucket up to [`MAX_TRACKABLE_NS`], each count
+/// an incompressible 40-bit number), so that their buffers reach their largest
+/// size now. A serializer sizes its buffers by the interval's largest value, and
+/// keeps them: without this its memory steps up the first time an interval holds
+/// a larger value than before (a stall of seconds), a step of up to 0.5 MiB per
+/// log that a soak's resource verdict would see as growth.
+fn grow_to_the_largest_interval(
+    serializers: &mut [V2DeflateSerializer],
+) -> Result<(), HistLogError> {
+    use hdrhistogram::serialization::Serializer as _;
+    let mut h = Histogram::<u64>::new_with_bounds(1, MAX_TRACKABLE_NS, 3)?;
+    let (mut v, mut x) = (1u64, 0x9E37_79B9_7F4A_7C15u64);
+    while v <= MAX_TRACKABLE_NS {
+        x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        h.saturating_record_n(v, (x >> 24) | (1 << 39));
+        v = h.next_non_equivalent(v);
+    }
+    for s in serializers {
+        s.serialize(&h, &mut std::io::sink())
+            .map_err(|e| HistLogError::Writer(e.to_string()))?;
     }
     Ok(())
 }

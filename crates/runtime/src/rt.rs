@@ -319,6 +319,25 @@ fn prefault_stack(kib: usize) {
     }
 }
 
+/// Makes blocks of 256 KiB and more come from their own mappings, returned to
+/// the system when freed. glibc's default raises that threshold to the largest
+/// block freed, so that a large buffer freed once (a compressor's state, a
+/// file's write buffer) is served from the heap afterwards and stays resident:
+/// a step in the service's memory at the first such buffer, which a soak's
+/// resource verdict cannot tell from a leak. Called by [`crate::service::serve`]
+/// before the service starts any thread; says so when refused.
+pub fn fixed_mmap_threshold(who: &str) {
+    // SAFETY: mallopt takes two integers and changes only the allocator's
+    // parameters; no allocation is in flight on another thread of ours yet.
+    #[allow(unsafe_code)]
+    let ok = unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 256 * 1024) };
+    if ok != 1 {
+        tracing::warn!(
+            "{who}: mallopt(M_MMAP_THRESHOLD) refused; memory may step up at the first large buffer"
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

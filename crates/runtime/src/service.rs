@@ -2,7 +2,8 @@
 //! (its ports, its loop, its final figures) and [`serve`] runs it in the one
 //! order they all follow:
 //!
-//! 1. the termination handler (SIGINT, SIGTERM) and a quiet iceoryx2;
+//! 1. the allocator's fixed mmap threshold ([`rt::fixed_mmap_threshold`]), the
+//!    termination handler (SIGINT, SIGTERM) and a quiet iceoryx2;
 //! 2. its iceoryx2 node, `maglev-<name>`;
 //! 3. [`Service::open`]: its streams and ports (the plant creates the streams of
 //!    its namespace, everybody else waits for them);
@@ -96,6 +97,7 @@ pub trait Service<const H: usize> {
 pub fn serve<S: Service<H>, const H: usize>(
     service: &mut S,
 ) -> Result<ServiceStats<S::Figures>, S::Error> {
+    rt::fixed_mmap_threshold(S::NAME);
     let term = Termination::install()?;
     ipc::quiet_iceoryx();
     let node = ipc::node(&format!("maglev-{}", S::NAME))?;

@@ -616,26 +616,8 @@ const PLANT_GONE_GRACE_NS: u64 = 300_000_000;
 /// Runs the logger until SIGINT/SIGTERM (or shortly after the plant's death), then
 /// drains, finishes the MCAP and reports.
 pub fn run(opts: &LoggerOptions) -> Result<LoggerStats> {
-    fixed_mmap_threshold();
     let kind = maglev_runtime::validate::machine_of(opts.config.as_deref())?;
     maglev_types::with_machine!(kind, M => run_machine::<M>(opts))
-}
-
-/// Blocks of 256 KiB and more come from their own mappings, returned to the
-/// system when freed: glibc's default raises that threshold to the largest block
-/// freed, so the buffers of the first flight-recorder capture (its file's write
-/// and chunk buffers, its compressor: ~5 MB) would stay in the capture thread's
-/// heap, a step in the logger's memory at the first anomaly of every soak.
-fn fixed_mmap_threshold() {
-    // SAFETY: mallopt takes two integers and changes only the allocator's
-    // parameters; it is called before the logger starts any thread.
-    #[allow(unsafe_code)]
-    let ok = unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 256 * 1024) };
-    if ok != 1 {
-        tracing::warn!(
-            "logger: mallopt(M_MMAP_THRESHOLD) refused; memory may step up at the first flight capture"
-        );
-    }
 }
 
 /// [`run`] for the streams of the machine `M`: the logger knows a machine only
