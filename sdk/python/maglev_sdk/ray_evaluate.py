@@ -18,9 +18,13 @@ retries the tasks; this module only submits them and collects the records.
 A task whose worker dies is retried once by Ray (``max_retries=1``); if it dies
 again the case is marked failed with the reason. Progress goes to standard
 error (``done N/M``), the records to standard output (one JSON line each, with
-its ``index``, after the marker ``maglev-record ``: Ray's own messages go to
-standard output too), after a first such line with the cluster's size
-(``{"cluster": {"nodes": N, "cpus": C}}``).
+its ``index``, after the marker ``maglev-record ``), after a first such line with
+the cluster's size (``{"cluster": {"nodes": N, "cpus": C}}``). Nothing else
+reaches standard output: before Ray is imported the driver keeps a private copy
+of it for the records and points its file descriptor 1 at standard error, where
+Ray's own messages then go (its raylet's "a worker died" lines, printed from
+another thread, once landed in the middle of a record's line, and the record
+was lost).
 
 Why a Python driver and not a Rust client: Ray's task API is Python's (and
 Java's/C++'s); the driver is the only piece that needs Ray, so ``maglev`` keeps no
@@ -120,10 +124,24 @@ def _connect(address: str) -> None:
 
 PREFIX = "maglev-record "
 
+# The records' own copy of standard output (see the module doc): set by main.
+_RECORDS = None
+
+
+def _keep_stdout_for_records() -> None:
+    """Keeps standard output for the records only; everything else written to
+    file descriptor 1 from now on (Ray's messages) goes to standard error."""
+    global _RECORDS
+    sys.stdout.flush()
+    _RECORDS = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+
 
 def _say(obj: dict[str, Any]) -> None:
-    """One line for maglev on standard output, marked: Ray prints there too."""
-    print(PREFIX + json.dumps(obj), flush=True)
+    """One marked line for maglev on the records' standard output."""
+    out = _RECORDS if _RECORDS is not None else sys.stdout
+    out.write(PREFIX + json.dumps(obj) + "\n")
+    out.flush()
 
 
 def main() -> int:
@@ -131,6 +149,7 @@ def main() -> int:
     if not lines:
         raise SystemExit("ray_evaluate: no header on standard input")
     head, cases = lines[0], lines[1:]
+    _keep_stdout_for_records()
     _reachable(head["address"])
     _connect(head["address"])
     import ray

@@ -157,9 +157,12 @@ pub fn run_on_ray(
     let mut records: Vec<Option<CaseRecord>> = vec![None; work.len()];
     if let Some(out) = child.stdout.take() {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
-            // Ray prints its own messages here too: only the driver's marked lines
-            // are records.
-            let Some(json) = line.strip_prefix(RECORD_PREFIX) else {
+            // Only the driver's marked lines are records (it sends Ray's own
+            // messages to standard error; a marker after other text still counts).
+            let Some(json) = line
+                .find(RECORD_PREFIX)
+                .map(|at| &line[at + RECORD_PREFIX.len()..])
+            else {
                 tracing::debug!("ray: {line}");
                 continue;
             };
