@@ -35,9 +35,27 @@ impl Live {
 
     /// The run started, in namespace `ns`, not waited for.
     fn spawn(prefix: &str, ns: &str, args: &[&str]) -> Live {
+        Live::spawn_from(Command::new(binary("maglev").unwrap()), prefix, ns, args)
+    }
+
+    /// [`Live::spawn`] with SIGINT and SIGTERM blocked in the launcher from its
+    /// start (as a Ray worker starts its tasks: the mask survives `exec`).
+    fn spawn_with_sigint_blocked(prefix: &str, ns: &str, args: &[&str]) -> Live {
+        let mut c = Command::new(maglev_e2e::python().unwrap());
+        c.args([
+            "-c",
+            "import os, signal, sys; \
+             signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM]); \
+             os.execv(sys.argv[1], sys.argv[1:])",
+        ])
+        .arg(binary("maglev").unwrap());
+        Live::spawn_from(c, prefix, ns, args)
+    }
+
+    fn spawn_from(mut c: Command, prefix: &str, ns: &str, args: &[&str]) -> Live {
         let dir = scratch_dir(prefix).unwrap();
         let ns = ns.to_string();
-        let child = Command::new(binary("maglev").unwrap())
+        let child = c
             .args(["run", "--namespace", &ns, "--out"])
             .arg(&dir)
             .args(args)
@@ -508,4 +526,25 @@ fn a_full_disk_is_named_and_leaves_nothing_behind() {
         "processes left: {}",
         String::from_utf8_lossy(&procs.stdout)
     );
+}
+
+/// A `maglev run` started with SIGINT and SIGTERM blocked (as a Ray worker
+/// starts its tasks: the mask survives `exec`) is still interrupted by SIGINT,
+/// and stops its services with it: each exits by itself, none is SIGKILLed after
+/// the grace period.
+#[test]
+fn a_run_started_with_sigint_blocked_still_stops_on_sigint() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = unique("e2e-blocked-sigint");
+    let live = Live::spawn_with_sigint_blocked("blocked-sigint", &ns, &["--duration", "60"]);
+    live.wait_for_log("plant", "bound the controller");
+    Live::signal(live.child.id() as i32, "INT");
+    let (_, stdout, dir, ns) = live.finish();
+    let r = report(&dir);
+    assert_eq!(r["interrupted"], true, "{stdout}");
+    for service in ["plant", "controller", "logger"] {
+        let e = &r["exit"][service];
+        assert_eq!(e["killed"], false, "{service}: {e}");
+    }
+    nothing_left(&dir, &ns);
 }

@@ -11,6 +11,11 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    // Before any thread or child: a mask inherited from the parent (a Ray
+    // worker blocks SIGINT) would keep every service from being stopped.
+    if let Err(e) = maglev_runtime::signal::unblock_termination_signals() {
+        eprintln!("maglev: warning: could not unblock SIGINT and SIGTERM: {e}");
+    }
     let cli = cli::Cli::parse();
     let level = if cli.command.is_service() {
         "info"
