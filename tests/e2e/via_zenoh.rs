@@ -114,8 +114,11 @@ fn a_killed_remote_controller_is_lost_through_the_bridge_and_its_successor_bound
             "run",
             "--json",
             "--via-zenoh",
+            // Long enough for the loss to cross the bridge and the successor to
+            // be started, bridged and bound on a loaded host: in a 4 s run CI
+            // once saw the loss at 3.03 s and the run end before the successor.
             "--duration",
-            "4",
+            "10",
             "--namespace",
             &ns,
         ])
