@@ -13,7 +13,9 @@
 //! counted). A plant publishes a frame every tick, so a tick missing between two
 //! answered frames is a frame the recording lost too (perhaps with the command
 //! answering it): the segment ends at the first such tick as well, rather than
-//! report the divergence of a controller fed a history with a hole in it.
+//! report the divergence of a controller fed a history with a hole in it. The
+//! run's first segment needs every frame from tick 0 (a logger that lost the
+//! run's start leaves that segment not checked, never divergent).
 
 use std::path::Path;
 
