@@ -83,8 +83,14 @@ impl Live {
     /// (it is started without arguments), the others matched by their config path.
     fn pid(&self, service: &str) -> i32 {
         if service == "controller" {
+            // The last binding of the controller named `main` (a run may bind a
+            // fallback or shadows too).
             let log = std::fs::read_to_string(self.dir.join("plant.log")).unwrap();
-            let tail = log.rsplit("bound the controller pid ").next().unwrap();
+            let line = log
+                .lines()
+                .rfind(|l| l.contains("bound the controller pid ") && l.contains(" as `main` "))
+                .unwrap();
+            let tail = line.rsplit("bound the controller pid ").next().unwrap();
             return tail
                 .split(|c: char| !c.is_ascii_digit())
                 .next()
@@ -393,6 +399,47 @@ fn a_killed_launcher_takes_its_services_with_it_and_the_report_can_be_rebuilt() 
     let ticks = r["services"]["plant"]["ticks"].as_u64().unwrap();
     assert!(ticks < 300_000, "the plant stopped early: {ticks}");
     assert!(r["stable"].is_boolean(), "{r:#}");
+}
+
+/// The same SIGKILL with the built-in as the fallback: the plant applies the
+/// fallback's answer from the first tick the killed controller did not answer,
+/// so the rotor never goes unpowered and stays levitated (the run without a
+/// fallback above lands it).
+#[test]
+fn a_killed_controller_with_a_fallback_leaves_the_rotor_levitated() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start(
+        "kill-ctl-fallback",
+        &["--duration", "3", "--fallback", "builtin"],
+    );
+    live.wait_for_log("plant", "as `fallback` (fallback)");
+    std::thread::sleep(Duration::from_millis(500));
+    Live::signal(live.pid("controller"), "KILL");
+    let (code, stdout, dir, ns) = live.finish();
+    // 2: a service failed (the controller, killed), whatever the rotor did.
+    assert_eq!(code, 2, "{stdout}");
+    let r = report(&dir);
+    let lost = r["controller"]["lost_at_tick"].as_u64().unwrap();
+    let ticks = r["ticks_requested"].as_u64().unwrap();
+    let fb = &r["peers"][0];
+    assert_eq!(fb["role"], "fallback", "{r:#}");
+    // The ticks after the loss were the fallback's (and some before it: the
+    // killed controller's last unanswered frames, before the loss was seen), but
+    // for the few the fallback itself missed on a loaded host.
+    assert!(
+        fb["applied_ticks"].as_u64().unwrap() >= (ticks - lost) * 9 / 10,
+        "{r:#}"
+    );
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    assert_eq!(r["touchdown"]["contacts"], 0, "{r:#}");
+    assert!(
+        stdout.contains("the plant applied the fallback `fallback`'s answers"),
+        "{stdout}"
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("## Controllers side by side"), "{md}");
+    assert!(md.contains("fallback_engaged"), "{md}");
+    nothing_left(&dir, &ns);
 }
 
 fn restart_config(dir: &Path) -> String {

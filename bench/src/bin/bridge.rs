@@ -199,6 +199,7 @@ fn case(a: &Args, dir: &Path, path: Path3) -> Result<Figures> {
             hist_dir: &ctl_dir,
             nonce: 0,
             domain: via.as_ref().map(|v| v.record.domain.as_str()),
+            name: maglev_types::MAIN_CONTROLLER,
         },
     )?;
     kids.spawn("controller", ctl, &dir)?;

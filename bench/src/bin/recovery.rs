@@ -155,6 +155,7 @@ fn main() -> Result<()> {
         let m = maglev_report::recording::read_mcap(
             &dir.join("run.mcap"),
             maglev_types::MachineKind::Cone,
+            0,
         )?;
         let r: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
         if let Some(v) = after_ms(m.first_plant_events.get("controller_lost"), t_kill) {

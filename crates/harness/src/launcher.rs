@@ -21,6 +21,7 @@ use maglev_sim::run::{ConfigRequest, ResolvedRun};
 
 mod cores;
 mod folder;
+mod peers;
 mod watch;
 
 use folder::{claim_namespace, prepare_folder, refuse_a_live_namespace};
@@ -48,9 +49,14 @@ pub struct RunRequest {
     pub live: Option<maglev_bridge::live::LiveConfig>,
 }
 
-/// Resolves the request's configuration ([`maglev_sim::run::resolve`]).
+/// Resolves the request's configuration ([`maglev_sim::run::resolve`]), with
+/// `controller_cmd` as the active controller's program.
 pub fn resolve(req: &RunRequest) -> Result<ResolvedRun> {
-    maglev_sim::run::resolve(&req.config)
+    let mut config = req.config.clone();
+    if config.controller_cmd.is_none() {
+        config.controller_cmd.clone_from(&req.controller_cmd);
+    }
+    maglev_sim::run::resolve(&config)
 }
 
 /// Runs `f` on a helper thread and waits at most `limit` for it (`None`: timed out;
@@ -167,15 +173,26 @@ pub fn run_resolved(
     } else {
         None
     };
+    let nonce = random_nonce();
+    let active = &resolved.controllers.0[resolved.controllers.active()];
     let slot = ControllerSlot {
         req,
         resolved,
         config_path: &config_path,
         ctl_dir: via.as_ref().map_or(dir.clone(), |v| v.remote_dir.clone()),
-        nonce: random_nonce(),
+        nonce,
         domain: via.as_ref().map(|v| v.record.domain.as_str()),
+        name: &active.name,
+        program: active.command().map(str::to_string),
     };
+    let peer_slots = peers::slots(&slot, &dir)?;
+    if via.is_some() && !peer_slots.is_empty() {
+        anyhow::bail!(
+            "--via-zenoh bridges one controller: shadows and a fallback (`[[controllers]]`, --shadow-cmd, --fallback) run only on the plant's host"
+        );
+    }
     let mut children = Children::start(req, resolved, &dir, &slot, via.as_ref())?;
+    children.peers = peers::start(&peer_slots, &dir)?;
     let controller_placement = slot.check_placement(&children.controller);
     let mut s = Supervision::new(&ns);
     s.supervise(&dir, &slot, &term, &mut children, supervisor)?;
@@ -219,6 +236,10 @@ struct ControllerSlot<'a> {
     nonce: u64,
     /// Its iceoryx2 domain, when not the launcher's (`--via-zenoh`).
     domain: Option<&'a str>,
+    /// Its name in `[[controllers]]`.
+    name: &'a str,
+    /// Its program; `None` for the built-in.
+    program: Option<String>,
 }
 
 impl ControllerSlot<'_> {
@@ -232,7 +253,7 @@ impl ControllerSlot<'_> {
     /// The controller's command, and the placement a program of the user's gets.
     fn command(&self) -> Result<(Command, Option<maglev_runtime::rt::ChildPlacement>)> {
         let cmd = controller_command(
-            self.req.controller_cmd.as_deref(),
+            self.program.as_deref(),
             &ControllerEnv {
                 config: self.config_path,
                 namespace: &self.resolved.run.namespace,
@@ -241,11 +262,11 @@ impl ControllerSlot<'_> {
                 hist_dir: &self.ctl_dir,
                 nonce: self.nonce,
                 domain: self.domain,
+                name: self.name,
             },
         )?;
         let placement = self
-            .req
-            .controller_cmd
+            .program
             .as_ref()
             .map(|_| maglev_runtime::rt::child_placer(&self.spec()));
         Ok((cmd, placement))
@@ -254,7 +275,7 @@ impl ControllerSlot<'_> {
     /// Where a controller program of the user's landed (with a warning if not
     /// where it asked); `None` for the built-in, which places itself.
     fn check_placement(&self, controller: &Proc) -> Option<maglev_runtime::rt::Placement> {
-        self.req.controller_cmd.as_ref()?;
+        self.program.as_ref()?;
         let spec = self.spec();
         let p = maglev_runtime::rt::placement_of(controller.child.id());
         let wanted = match (spec.core, spec.priority) {
@@ -298,6 +319,8 @@ struct Children {
     /// view's of `--live` alone.
     bridges: Vec<Proc>,
     controller: Proc,
+    /// The shadows and the fallback, in the order of `[[controllers]]`.
+    peers: Vec<Proc>,
 }
 
 impl Children {
@@ -360,6 +383,7 @@ impl Children {
             logger,
             bridges,
             controller,
+            peers: Vec::new(),
         })
     }
 
@@ -370,6 +394,7 @@ impl Children {
     fn stop_in_order(&mut self, grace: Duration) -> Result<()> {
         stop(std::slice::from_mut(&mut self.plant), grace)?;
         stop(std::slice::from_mut(&mut self.controller), grace)?;
+        stop(&mut self.peers, grace)?;
         for b in self.bridges.iter_mut().rev() {
             stop(std::slice::from_mut(b), grace)?;
         }
@@ -385,6 +410,7 @@ impl Children {
             .chain(&self.logger)
             .chain(&self.bridges)
             .chain(std::iter::once(&self.controller))
+            .chain(&self.peers)
             .map(|p| (p.name.to_string(), exit_record(p)))
             .collect()
     }
@@ -405,7 +431,7 @@ struct Supervision {
     ended_by_supervisor: bool,
     logger_gone: bool,
     /// Names of the bridges that exited early.
-    bridges_gone: Vec<&'static str>,
+    bridges_gone: Vec<String>,
     /// When the plant wrote its statistics (its loop is done).
     plant_done_at: Option<Instant>,
     early_failure: Option<String>,
@@ -460,6 +486,11 @@ impl Supervision {
                 say(&bar, format!("maglev run: {n}"));
             }
             if self.controller(resolved, dir, slot, children, &bar)? {
+                break;
+            }
+            if let Some(msg) = peers::poll(&mut children.peers, &self.watch, dir)? {
+                say(&bar, format!("maglev run: {msg}"));
+                self.early_failure = Some(msg);
                 break;
             }
             if self.plant_stuck(req, dir, &bar) {
@@ -595,8 +626,8 @@ impl Supervision {
             say(bar, "maglev run: the logger exited early");
         }
         for b in &mut children.bridges {
-            if !self.bridges_gone.contains(&b.name) && b.poll()? {
-                self.bridges_gone.push(b.name);
+            if !self.bridges_gone.iter().any(|g| *g == b.name) && b.poll()? {
+                self.bridges_gone.push(b.name.to_string());
                 let log = dir.join(format!("{}.log", b.name));
                 say(
                     bar,

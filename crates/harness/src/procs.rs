@@ -3,6 +3,7 @@
 //! their output appended to a log file, and stopped (SIGINT, then SIGKILL after a
 //! grace period).
 
+use std::borrow::Cow;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -52,6 +53,9 @@ pub struct ControllerEnv<'a> {
     /// `MAGLEV_IOX_DOMAIN`, when it runs in another iceoryx2 domain than the
     /// launcher's (`--via-zenoh`).
     pub domain: Option<&'a str>,
+    /// `MAGLEV_CONTROLLER_NAME`: its name in `[[controllers]]`, which names its
+    /// command stream.
+    pub name: &'a str,
 }
 
 /// The command of a controller process: the built-in (`maglev controller`) or a
@@ -72,7 +76,8 @@ pub fn controller_command(program: Option<&str>, env: &ControllerEnv<'_>) -> Res
         .env("MAGLEV_MODE", env.mode.as_str())
         .env("MAGLEV_HIST_DIR", env.hist_dir)
         .env("MAGLEV_MACHINE", env.hist_dir.join("machine.json"))
-        .env("MAGLEV_NONCE", env.nonce.to_string());
+        .env("MAGLEV_NONCE", env.nonce.to_string())
+        .env(maglev_runtime::controllers::CONTROLLER_NAME_ENV, env.name);
     if let Some(d) = env.domain {
         cmd.env(maglev_runtime::ipc::DOMAIN_ENV, d);
     }
@@ -97,7 +102,7 @@ pub fn random_nonce() -> u64 {
 
 /// A service process of the launcher (or of a replay).
 pub(crate) struct Proc {
-    pub(crate) name: &'static str,
+    pub(crate) name: Cow<'static, str>,
     pub(crate) child: Child,
     pub(crate) status: Option<ExitStatus>,
     pub(crate) killed: bool,
@@ -137,12 +142,13 @@ pub(crate) fn exit_record(p: &Proc) -> ExitRecord {
 
 /// [`spawn`] of restart number `n`: the log is appended to, after a separator line.
 pub(crate) fn spawn_appending(
-    name: &'static str,
+    name: impl Into<Cow<'static, str>>,
     cmd: Command,
     dir: &Path,
     placement: Option<maglev_runtime::rt::ChildPlacement>,
     n: usize,
 ) -> Result<Proc> {
+    let name = name.into();
     use std::io::Write as _;
     let path = dir.join(format!("{name}.log"));
     let mut log = maglev_runtime::files::append(&path)?;
@@ -151,17 +157,18 @@ pub(crate) fn spawn_appending(
 }
 
 pub(crate) fn spawn(
-    name: &'static str,
+    name: impl Into<Cow<'static, str>>,
     cmd: Command,
     dir: &Path,
     placement: Option<maglev_runtime::rt::ChildPlacement>,
 ) -> Result<Proc> {
+    let name = name.into();
     let log = maglev_runtime::files::create(&dir.join(format!("{name}.log")))?;
     spawn_logging(name, cmd, log, placement)
 }
 
 pub(crate) fn spawn_logging(
-    name: &'static str,
+    name: impl Into<Cow<'static, str>>,
     mut cmd: Command,
     log: File,
     placement: Option<maglev_runtime::rt::ChildPlacement>,
@@ -171,6 +178,7 @@ pub(crate) fn spawn_logging(
     // PR_SET_PDEATHSIG fires when the *thread* that forked the child ends, so every
     // service (and every restarted controller) is spawned from the launcher's main
     // thread, which lives as long as the launcher.
+    let name = name.into();
     let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
     // SAFETY: the closure runs in the forked child before exec and only calls
     // prctl(2), getppid(2), sched_setaffinity(2) and sched_setscheduler(2), which

@@ -164,6 +164,7 @@ impl<M: Machine> ProcessTarget<M> {
                 hist_dir: &h.out,
                 nonce,
                 domain: None,
+                name: maglev_types::MAIN_CONTROLLER,
             },
         )?;
         let log = h.out.join(format!("controller-{n}.log"));

@@ -24,7 +24,7 @@ fn load(dir: &Path) -> Result<RunFolder> {
     let mcap_path = dir.join("run.mcap");
     let mut mcap_problem_damage = Vec::new();
     let (mcap, mcap_problem) = if mcap_path.exists() {
-        match read_mcap(&mcap_path, cfg.machine) {
+        match read_mcap(&mcap_path, cfg.machine, cfg.controllers.active()) {
             Ok(m) if !m.counts.is_empty() => (Some(m), None),
             Ok(m) => {
                 mcap_problem_damage = m.damage;
@@ -115,6 +115,7 @@ fn build_md(i: &RunFolder, r: &RunReport, figures: &[PathBuf]) -> String {
     md_grants(&mut m, r);
     md_stability(&mut m, r);
     md_controller(&mut m, r);
+    crate::peers::md_peers(&mut m, r);
     md_latency(&mut m, r);
     let _ = writeln!(m, "\n## Lost samples\n");
     if r.lost_samples.is_none() {
@@ -289,7 +290,8 @@ fn md_controller(m: &mut String, r: &RunReport) {
     if let Some(t) = c.lost_at_tick {
         let _ = writeln!(
             m,
-            "\n**controller lost** at tick {t}: its command publisher disappeared (it exited or crashed); the plant ran on in its safe state."
+            "\n**controller lost** at tick {t}: its command publisher disappeared (it exited or crashed); {}.",
+            r.after_loss()
         );
     }
     // The launcher's own record of where it placed the program (launcher.json).

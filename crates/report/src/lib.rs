@@ -15,6 +15,7 @@
 
 pub mod files;
 pub mod output;
+pub mod peers;
 pub mod plot;
 pub mod recording;
 pub mod records;

@@ -24,6 +24,12 @@ pub const PLOT_POINTS: usize = 20_000;
 pub struct McapSummary {
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
+    /// The active controller's index in `[[controllers]]` (read from the
+    /// recording's config by the caller).
+    pub active_slot: usize,
+    /// The pids the plant bound as a shadow or the fallback (`controller_bound`
+    /// of another index): their statistics and events are not the controller's.
+    pub peer_pids: Vec<u32>,
     /// Last loop statistics per service name (the final one if present), decoded.
     pub stats: BTreeMap<String, LoopStats>,
     /// The start event per service name.
@@ -72,16 +78,36 @@ pub struct McapSummary {
 pub const MAX_REFUSALS_KEPT: usize = 32;
 
 impl McapSummary {
-    /// A service's loop statistics: the newest, unless its final one is in.
-    fn note_stats(&mut self, v: LoopStats) {
+    /// A service's loop statistics: the newest, unless its final one is in. A
+    /// controller's are kept only from the one the plant bound first in the
+    /// active controller's place (its shadows and fallback have their own
+    /// files, `controllers/<name>/controller.json`).
+    fn note_stats(&mut self, v: LoopStats, pid: Option<u32>) {
+        if v.service == maglev_types::service_id::CONTROLLER
+            && pid.is_some_and(|p| self.peer_pids.contains(&p))
+        {
+            return;
+        }
         let svc = maglev_types::service_id::name(v.service).to_string();
         if self.stats.get(&svc).is_none_or(|o| o.is_final != 1) {
             self.stats.insert(svc, v);
         }
     }
 
-    /// An event: counted by service and kind, and kept where the report looks.
-    fn note_event(&mut self, e: Event) {
+    /// An event: counted by service and kind, and kept where the report looks
+    /// (a shadow's or the fallback's own events are not the controller's).
+    fn note_event(&mut self, e: Event, pid: Option<u32>) {
+        let peer_bound = e.service == maglev_types::service_id::PLANT
+            && e.kind == event_kind::CONTROLLER_BOUND
+            && (e.a[1] >> 32) as usize != self.active_slot;
+        if peer_bound {
+            self.peer_pids.push(e.value as u32);
+        }
+        if e.service == maglev_types::service_id::CONTROLLER
+            && pid.is_some_and(|p| self.peer_pids.contains(&p))
+        {
+            return;
+        }
         let svc = maglev_types::service_id::name(e.service).to_string();
         let kind = event_kind::name(e.kind).to_string();
         *self
@@ -107,20 +133,33 @@ impl McapSummary {
             {
                 self.refused_announcements.push(e);
             }
-            self.first_plant_events.entry(kind.clone()).or_insert(e);
-            self.last_plant_events.insert(kind, e);
+            if !peer_bound {
+                self.first_plant_events.entry(kind.clone()).or_insert(e);
+                self.last_plant_events.insert(kind, e);
+            }
         }
     }
 }
 
 /// Reads `run.mcap` (complete or truncated) of a run of the machine `kind`.
-pub fn read_mcap(path: &Path, kind: maglev_types::MachineKind) -> Result<McapSummary> {
-    maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_model::registry::MachineModel>::Model>(path))
+/// `active_slot`: the active controller's index in `[[controllers]]`.
+pub fn read_mcap(
+    path: &Path,
+    kind: maglev_types::MachineKind,
+    active_slot: usize,
+) -> Result<McapSummary> {
+    maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_model::registry::MachineModel>::Model>(path, active_slot))
 }
 
-fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary> {
+fn read_mcap_as<M: maglev_model::PlantModel>(
+    path: &Path,
+    active_slot: usize,
+) -> Result<McapSummary> {
     use maglev_types::Stream;
-    let mut s = McapSummary::default();
+    let mut s = McapSummary {
+        active_slot,
+        ..McapSummary::default()
+    };
     let mut pose = PoseTrace::default();
     let all = [
         Stream::Sensor,
@@ -129,15 +168,16 @@ fn read_mcap_as<M: maglev_model::PlantModel>(path: &Path) -> Result<McapSummary>
         Stream::Stats,
         Stream::Events,
     ];
-    let out = crate::records::read::<M::Machine>(path, &all, OnDamage::Skip, |log_time, item| {
-        match item {
-            Item::Truth(t) => s.note_truth::<M>(&t, log_time, &mut pose),
-            Item::Stats(v) => s.note_stats(v),
-            Item::Event(e) => s.note_event(e),
-            Item::Sensor(_) | Item::Command(_) => {}
-        }
-        Ok(())
-    })?;
+    let out =
+        crate::records::read::<M::Machine>(path, &all, OnDamage::Skip, |log_time, pid, item| {
+            match item {
+                Item::Truth(t) => s.note_truth::<M>(&t, log_time, &mut pose),
+                Item::Stats(v) => s.note_stats(v, pid),
+                Item::Event(e) => s.note_event(e, pid),
+                Item::Sensor(_) | Item::Command(_) => {}
+            }
+            Ok(())
+        })?;
     s.pose = pose.points;
     s.counts = out.used.clone();
     s.undecodable = out.undecodable;

@@ -186,12 +186,13 @@ pub enum OnDamage {
 /// Reads the recording whose first file is `path`, and its further parts
 /// (`[logger] split_mb`: `run.0001.mcap`, … in order, as one stream), giving each
 /// message of the streams in `want` that its publisher is the run's own to
-/// `visit` (log time, ns; the item), in file order.
+/// `visit` (log time, ns; the pid of its publisher's process, when the logger
+/// saw it; the item), in file order.
 pub fn read<M: Machine>(
     path: &Path,
     want: &[Stream],
     on_damage: OnDamage,
-    mut visit: impl FnMut(u64, Item<M>) -> Result<()>,
+    mut visit: impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
 ) -> Result<Outcome> {
     let mut r = Reader::<M> {
         channels: BTreeMap::new(),
@@ -222,7 +223,7 @@ fn read_part<M: Machine>(
     path: &Path,
     want: &[Stream],
     on_damage: OnDamage,
-    visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
 ) -> Result<()> {
     let mut file =
         std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
@@ -342,7 +343,7 @@ fn read_until_stopped<M: Machine>(
     r: &mut Reader<M>,
     path: &Path,
     want: &[Stream],
-    visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+    visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
 ) -> Result<Option<(mcap::McapError, u64)>> {
     while let Some(event) = reader.next_event() {
         let (opcode, data) = match event {
@@ -423,7 +424,7 @@ impl<M: Machine> Reader<M> {
         rec: mcap::records::Record<'_>,
         path: &Path,
         want: &[Stream],
-        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+        visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
     ) -> Result<()> {
         match rec {
             // Every part repeats the run's metadata; the roster is the first's (the
@@ -505,7 +506,7 @@ impl<M: Machine> Reader<M> {
         log_time: u64,
         data: &[u8],
         want: &[Stream],
-        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+        visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
     ) -> Result<()> {
         let Some(&ch) = self.channels.get(&channel) else {
             return Ok(());
@@ -551,7 +552,7 @@ impl<M: Machine> Reader<M> {
         log_time: u64,
         item: Item<M>,
         want: &[Stream],
-        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+        visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
     ) -> Result<()> {
         let stream = ch.stream.unwrap_or(Stream::Events);
         let p = &mut self.out.publishers[ch.index];
@@ -582,7 +583,7 @@ impl<M: Machine> Reader<M> {
             self.period_ns = Some(log_time / tick).filter(|&p| p > 0);
         }
         if want.contains(&stream) {
-            visit(log_time, item)?;
+            visit(log_time, ch.pid, item)?;
         }
         if let (Some((pid, publisher)), Some(r)) = (binding, self.out.roster.as_mut()) {
             r.bind(pid, publisher);
@@ -595,7 +596,7 @@ impl<M: Machine> Reader<M> {
     fn release(
         &mut self,
         want: &[Stream],
-        visit: &mut impl FnMut(u64, Item<M>) -> Result<()>,
+        visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
     ) -> Result<()> {
         let waiting = std::mem::take(&mut self.pending);
         for (ch, log_time, item) in waiting {

@@ -232,6 +232,7 @@ impl RunReport {
         self.print_miss_causes(out)?;
         self.print_why(out)?;
         self.print_controller(out)?;
+        self.print_peers(out)?;
         if self.stable.is_some() {
             let k = &self.commands;
             writeln!(
@@ -460,7 +461,7 @@ impl RunReport {
             c.runner.as_deref().unwrap_or("?"),
             opt(c.contract_version),
             match (c.lost_at_tick, c.restarts) {
-                (Some(t), 0) => format!("LOST at tick {t} (the plant ran on in its safe state)"),
+                (Some(t), 0) => format!("LOST at tick {t} ({})", self.after_loss()),
                 (Some(t), _) => format!("first lost at tick {t}; the last one bound is this one"),
                 (None, _) => "connected to the end".to_string(),
             }

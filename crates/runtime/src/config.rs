@@ -96,6 +96,11 @@ pub struct RunSection {
     /// Delay before each restart, ms (or a string: "50ms"); 0 to 60 000. Default 20.
     #[serde(deserialize_with = "de_ms")]
     pub controller_restart_backoff_ms: u64,
+    /// Once the fallback controller's answer was applied (`[[controllers]]` with
+    /// `role = "fallback"`): `return` (the active one's answers are applied again
+    /// as soon as it answers in time) or `switch` (the fallback stays applied).
+    /// Default `return`.
+    pub fallback_policy: crate::controllers::FallbackPolicy,
 }
 
 /// The most `[run] lockstep_wall_limit_ms` allows: 10 days, ms.
@@ -136,6 +141,7 @@ impl Default for RunSection {
             controller_restart: RestartPolicy::Never,
             controller_restart_max: 3,
             controller_restart_backoff_ms: 20,
+            fallback_policy: crate::controllers::FallbackPolicy::Return,
         }
     }
 }

@@ -487,8 +487,43 @@ pub fn open_existing<T>(
 where
     T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
+    open_existing_at(
+        node,
+        service_name(namespace, stream),
+        stream,
+        deadline_ns,
+        stop,
+    )
+}
+
+/// [`open_existing`] of the command stream of the controller `name`
+/// ([`maglev_types::command_service_name`]).
+pub fn open_command_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    name: &str,
+    deadline_ns: u64,
+    stop: &dyn Fn() -> bool,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
+    let service = maglev_types::command_service_name(namespace, name);
+    open_existing_at(node, service, Stream::Command, deadline_ns, stop)
+}
+
+/// [`open_existing`] of the service `service`, a stream of the kind `stream`.
+fn open_existing_at<T>(
+    node: &Node<ipc::Service>,
+    service: String,
+    stream: Stream,
+    deadline_ns: u64,
+    stop: &dyn Fn() -> bool,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
-    let service = service_name(namespace, stream);
     let err = |message: String| IpcError::Service {
         service: service.clone(),
         message,
@@ -557,8 +592,33 @@ pub fn create_stream<T>(
 where
     T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
+    create_stream_at(node, service_name(namespace, stream), stream)
+}
+
+/// [`create_stream`] of the command stream of the controller `name`
+/// ([`maglev_types::command_service_name`]).
+pub fn create_command_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    name: &str,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
+    let service = maglev_types::command_service_name(namespace, name);
+    create_stream_at(node, service, Stream::Command)
+}
+
+/// [`create_stream`] of the service `service`, a stream of the kind `stream`.
+fn create_stream_at<T>(
+    node: &Node<ipc::Service>,
+    service: String,
+    stream: Stream,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as E;
-    let service = service_name(namespace, stream);
     let err = |message: String| IpcError::Service {
         service: service.clone(),
         message,
@@ -600,13 +660,13 @@ where
 pub fn publisher<T>(
     factory: &PortFactory<ipc::Service, T, ()>,
     namespace: &str,
-    stream: Stream,
+    _stream: Stream,
     role: &'static str,
 ) -> Result<Publisher<ipc::Service, T, ()>, IpcError>
 where
     T: ZeroCopySend + core::fmt::Debug + 'static,
 {
-    let service = service_name(namespace, stream);
+    let service = factory_name(factory);
     factory.publisher_builder().create().map_err(|e| match e {
         PublisherCreateError::ExceedsMaxSupportedPublishers => IpcError::AlreadyPublished {
             service: service.clone(),
@@ -620,11 +680,20 @@ where
     })
 }
 
+/// The iceoryx2 service name of a stream's factory.
+fn factory_name<T>(factory: &PortFactory<ipc::Service, T, ()>) -> String
+where
+    T: ZeroCopySend + core::fmt::Debug + 'static,
+{
+    use iceoryx2::service::port_factory::PortFactory as _;
+    factory.name().as_str().to_string()
+}
+
 /// A subscriber with the full buffer depth.
 pub fn subscriber<T>(
     factory: &PortFactory<ipc::Service, T, ()>,
-    namespace: &str,
-    stream: Stream,
+    _namespace: &str,
+    _stream: Stream,
 ) -> Result<Subscriber<ipc::Service, T, ()>, IpcError>
 where
     T: ZeroCopySend + core::fmt::Debug + 'static,
@@ -635,7 +704,7 @@ where
         .buffer_size(SUBSCRIBER_BUFFER)
         .create()
         .map_err(|e| IpcError::Port {
-            service: service_name(namespace, stream),
+            service: factory_name(factory),
             message: match e {
                 E::ExceedsMaxSupportedSubscribers => format!(
                     "every subscriber slot is taken ({}); a process holding many is not one of the run's (each holds one per stream)",

@@ -19,6 +19,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod controllers;
 pub mod cyclictest;
 pub mod doorbell;
 pub mod files;

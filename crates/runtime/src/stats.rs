@@ -118,6 +118,66 @@ pub struct BoundController {
     pub losses: u64,
     /// Bindings over the run (1 + re-bindings after losses).
     pub bindings: u64,
+    /// Its name in the run (`[[controllers]]`; `main` by default).
+    #[serde(default = "main_name")]
+    pub run_name: String,
+}
+
+fn main_name() -> String {
+    maglev_types::MAIN_CONTROLLER.to_string()
+}
+
+/// The distribution over a run of how far one channel of a controller's
+/// commands was from the applied command of the same tick (absolute values, in
+/// the channel's unit), or of the vector norm over every channel.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ChannelDifference {
+    /// The channel (`A_U`, …, `dI_P`; `Fx`, `Fy`) or `norm`.
+    pub channel: String,
+    /// Its unit (`A`, `N`).
+    pub unit: String,
+    /// Median (to about 0.1 %).
+    pub p50: f64,
+    /// 99th percentile (to about 0.1 %).
+    pub p99: f64,
+    /// Largest, exact.
+    pub max: f64,
+}
+
+/// A controller the plant bound beside the active one (a shadow or the
+/// fallback), as the plant saw it.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PeerFigures {
+    /// Its name in `[[controllers]]`.
+    pub name: String,
+    /// `shadow` or `fallback`.
+    pub role: String,
+    /// Its process id.
+    pub pid: u32,
+    /// Its runner kind's name.
+    pub runner: String,
+    /// Ticks it answered validly in time (realtime: by the next deadline;
+    /// lockstep: every tick it was bound).
+    pub answered: u64,
+    /// Ticks it did not answer in time (realtime) while bound.
+    pub missed: u64,
+    /// Answers that came after their tick's deadline (realtime).
+    pub late: u64,
+    /// Answers with a non-finite value.
+    pub invalid: u64,
+    /// Answers beyond the actuators' limit: the plant would have scaled them
+    /// down (compared as scaled).
+    pub over_limit: u64,
+    /// Ticks its answer was applied (the fallback, while the active had none).
+    pub applied_ticks: u64,
+    /// Ticks it was compared with a fresh applied command of another controller.
+    pub compared_ticks: u64,
+    /// Of those, ticks whose every channel was bit-identical.
+    pub identical_ticks: u64,
+    /// The difference from the applied command, per channel and the norm.
+    pub difference: Vec<ChannelDifference>,
+    /// Tick at which it was lost, if it was.
+    pub lost_at_tick: Option<u64>,
 }
 
 /// The plant's own figures.
@@ -125,6 +185,9 @@ pub struct BoundController {
 pub struct PlantFigures {
     /// The machine's name (`cone`, `mb-motor`).
     pub machine: String,
+    /// The shadows and the fallback, in the order of `[[controllers]]`.
+    #[serde(default)]
+    pub peers: Vec<PeerFigures>,
     /// `realtime` or `lockstep`.
     pub mode: String,
     /// The iceoryx2 namespace.

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use maglev_model::PlantModel;
 use maglev_runtime::config::{Mode, RtSection, RunSection, check_duration_s};
+use maglev_runtime::controllers::{ControllerEntry, Controllers, Role};
 use maglev_types::MachineKind;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value as TomlValue};
@@ -32,6 +33,9 @@ struct RunFile {
     rt: Table,
     /// Settings of the user's own controller, passed to it unchanged.
     custom: Table,
+    /// `[[controllers]]`: the run's controllers and their roles (default: the
+    /// built-in as `main`, active).
+    controllers: Option<Vec<ControllerEntry>>,
 }
 
 /// The fully resolved configuration every child reads (`DIR/config.toml`).
@@ -56,6 +60,11 @@ pub struct ResolvedRun {
     /// `[custom.lqr]`), passed through unchanged; the services ignore it.
     #[serde(default, skip_serializing_if = "Table::is_empty")]
     pub custom: Table,
+    /// `[[controllers]]`: every controller of the run, with its role (the
+    /// command line's `--controller-cmd`, `--shadow-cmd` and `--fallback` folded
+    /// in).
+    #[serde(default)]
+    pub controllers: Controllers,
 }
 
 /// What a run's configuration is resolved from: the run file and the command
@@ -76,6 +85,13 @@ pub struct ConfigRequest {
     pub namespace: Option<String>,
     /// Any refused RT request is fatal.
     pub require_rt: bool,
+    /// The active controller's program (`--controller-cmd`; `builtin` or a
+    /// command), replacing the run file's.
+    pub controller_cmd: Option<String>,
+    /// Programs added as shadows (`--shadow-cmd`), named `shadow`, `shadow-2`, …
+    pub shadow_cmds: Vec<String>,
+    /// A program added as the fallback (`--fallback`), named `fallback`.
+    pub fallback: Option<String>,
 }
 
 fn merge(base: &mut Table, over: &Table) {
@@ -218,9 +234,35 @@ fn resolve_file(file: RunFile, path: Option<&Path>, req: &ConfigRequest) -> Resu
         logger,
         rt,
         custom: file.custom.clone(),
+        controllers: controllers(file.controllers.clone(), req),
     };
     validate(&resolved, path)?;
     Ok(resolved)
+}
+
+/// The run's controllers: the run file's `[[controllers]]` (default: the
+/// built-in as `main`, active), the active one's program replaced by
+/// `--controller-cmd`, then `--shadow-cmd`s and `--fallback` added.
+fn controllers(file: Option<Vec<ControllerEntry>>, req: &ConfigRequest) -> Controllers {
+    let mut list = file.map_or_else(Controllers::default, Controllers);
+    if let Some(cmd) = &req.controller_cmd {
+        let i = list.active();
+        if let Some(e) = list.0.get_mut(i) {
+            e.program = cmd.clone();
+        }
+    }
+    for (i, cmd) in req.shadow_cmds.iter().enumerate() {
+        let name = match i {
+            0 => "shadow".to_string(),
+            n => format!("shadow-{}", n + 1),
+        };
+        list.0.push(ControllerEntry::new(&name, cmd, Role::Shadow));
+    }
+    if let Some(cmd) = &req.fallback {
+        list.0
+            .push(ControllerEntry::new("fallback", cmd, Role::Fallback));
+    }
+    list
 }
 
 /// Checks the whole resolved configuration before any process starts, with the
@@ -245,6 +287,7 @@ fn validate_as<R: crate::machines::MachineRun>(r: &ResolvedRun, file: Option<&Pa
     violations.extend(check(&controller, "controller"));
     violations.extend(check(&r.logger, "logger"));
     violations.extend(check(&r.rt, "rt"));
+    violations.extend(check(&r.controllers, ""));
     // `[custom]` is passed through unread, but a NaN there is refused like
     // anywhere else (a user's controller would read it as a number).
     violations.extend(maglev_runtime::validate::non_finite(&r.custom, "custom"));

@@ -47,11 +47,14 @@ pub use desc::{Described, FieldDesc, PayloadDesc, Scalar};
 pub use handshake::{HANDSHAKE_MAGIC, Handshake, Refusal, TYPE_NAME_LEN};
 pub use kinds::MachineKind;
 pub use machine::{
-    CanonicalBuf, CommandWire, Cone, Excursion, MAX_EXCURSIONS, Machine, MachineDesc, SensorWire,
-    Stamped, TruthWire,
+    Actuated, CanonicalBuf, CommandWire, Cone, Excursion, MAX_ACTUATORS, MAX_EXCURSIONS, Machine,
+    MachineDesc, SensorWire, Stamped, TruthWire,
 };
 pub use mb::MbMotorMachine;
-pub use stream::{Stream, service_name};
+pub use stream::{
+    MAIN_CONTROLLER, MAX_CONTROLLER_NAME, MAX_CONTROLLERS, Stream, command_service_name,
+    controller_name_problem, service_name,
+};
 
 /// Version of the whole contract; bumped together with any `…Vn` type-name suffix.
 /// A controller announces the version it speaks in its [`Handshake`].
@@ -60,8 +63,11 @@ pub use stream::{Stream, service_name};
 /// faults, command rejections by kind, per-stream counts) and the handshake; 3,
 /// `LoopStatsV3` (the machine's excursions as `max_excursion`, named by the
 /// machine's table, instead of the cone machine's three maxima); 4, `LoopStatsV4`
-/// (the plant's deadline misses by cause, `misses_by_cause`).
-pub const CONTRACT_VERSION: u32 = 4;
+/// (the plant's deadline misses by cause, `misses_by_cause`); 5, several
+/// controllers in one run: each publishes on the command stream of its name
+/// (`MAGLEV_CONTROLLER_NAME`, [`command_service_name`]), and the stats, events
+/// and handshake streams admit twelve publishers.
+pub const CONTRACT_VERSION: u32 = 5;
 
 /// Number of lateral control currents: phases A, B, C of the upper unit, then of the
 /// lower unit.
@@ -414,7 +420,8 @@ codes! {
         /// A real-time request was refused; `a[0]` = the request (see `rt_request`).
         RT_REFUSED = 8 => "rt_refused";
         /// The plant bound the controller that announced itself; `value` = its process
-        /// id, `a = [runner kind, contract version, publisher id low 64 bits, high 64]`.
+        /// id, `a = [runner kind, contract version + (its index in [[controllers]] <<
+        /// 32), publisher id low 64 bits, high 64]`.
         CONTROLLER_BOUND = 9 => "controller_bound";
         /// A command from a publisher other than the bound controller was rejected;
         /// `a[0]` = rejections so far, `a[1..3]` = the publisher id (low, high 64 bits).
@@ -479,6 +486,20 @@ codes! {
         /// start), 1 at its start / 0 at its end, samples of that queue dropped in
         /// the run so far]`.
         RECORDING_OVERFLOW = 24 => "recording_overflow";
+        /// The active controller had no valid answer to frame `tick` (missed,
+        /// invalid, or gone) and the plant applied the fallback's answer to the same
+        /// frame instead, in the same tick: `a = [the fallback's index in
+        /// [[controllers]], why (0 missed, 1 invalid, 2 the active is gone), ticks
+        /// on the fallback so far, 0]`. Published when the fallback takes over.
+        FALLBACK_ENGAGED = 25 => "fallback_engaged";
+        /// The active controller's answers are applied again (`[run]
+        /// fallback_policy = "return"`): `a = [ticks the fallback's answers were
+        /// applied in this stretch, 0, 0, 0]`.
+        FALLBACK_RELEASED = 26 => "fallback_released";
+        /// A shadow or fallback controller is gone (its command publisher or its
+        /// process): it is unbound and the run goes on; `a = [its index in
+        /// [[controllers]], 0, 0, 0]`, `value` = its process id.
+        PEER_LOST = 27 => "peer_lost";
     }
 }
 

@@ -50,7 +50,7 @@ pub trait Stamped:
 pub trait SensorWire: Stamped {}
 
 /// A machine's command.
-pub trait CommandWire: Stamped {
+pub trait CommandWire: Stamped + Actuated {
     /// Copy of the answered frame's publish stamp, ns.
     fn frame_publish_time_ns(&self) -> u64;
     /// Sets the copy of the answered frame's publish stamp.
@@ -65,6 +65,36 @@ pub trait CommandWire: Stamped {
     fn set_status(&mut self, status: u32);
     /// Sets the controller id.
     fn set_controller_id(&mut self, id: u64);
+}
+
+/// Most actuator channels of any machine's command ([`Actuated`]).
+pub const MAX_ACTUATORS: usize = 8;
+
+/// What a command asks of the actuators, channel by channel: for comparing two
+/// controllers' answers to one frame.
+pub trait Actuated {
+    /// The channels' names and units, in order.
+    const ACTUATORS: &'static [(&'static str, &'static str)];
+    /// The channels' values (the first `ACTUATORS.len()`; the rest 0).
+    fn actuators(&self) -> [f64; MAX_ACTUATORS];
+}
+
+impl Actuated for crate::ActuatorCommand {
+    const ACTUATORS: &'static [(&'static str, &'static str)] = &[
+        ("A_U", "A"),
+        ("B_U", "A"),
+        ("C_U", "A"),
+        ("A_L", "A"),
+        ("B_L", "A"),
+        ("C_L", "A"),
+        ("dI_P", "A"),
+    ];
+    fn actuators(&self) -> [f64; MAX_ACTUATORS] {
+        let mut v = [0.0; MAX_ACTUATORS];
+        v[..6].copy_from_slice(&self.control_currents_a);
+        v[6] = self.axial_imbalance_a;
+        v
+    }
 }
 
 /// A machine's ground truth.

@@ -164,6 +164,15 @@ const _: () = assert!(MbPlantTruth::DESC.size <= crate::machine::CANONICAL_MAX);
 
 crate::stamps!(sensor MbSensorFrame);
 crate::stamps!(command MbDamperCommand);
+
+impl crate::machine::Actuated for MbDamperCommand {
+    const ACTUATORS: &'static [(&'static str, &'static str)] = &[("Fx", "N"), ("Fy", "N")];
+    fn actuators(&self) -> [f64; crate::machine::MAX_ACTUATORS] {
+        let mut v = [0.0; crate::machine::MAX_ACTUATORS];
+        v[..2].copy_from_slice(&self.damper_force_n);
+        v
+    }
+}
 crate::stamps!(truth MbPlantTruth);
 
 /// The MB motor's excursions.

@@ -69,13 +69,14 @@ impl Stream {
     }
 
     /// Publishers the stream admits: one for the 10 kHz streams (in particular one
-    /// controller: a restarted one cleans up its dead predecessor's node first);
-    /// for stats, events and announcements six: the three services, a dead
-    /// controller not cleaned up yet and its successor, and a tool.
+    /// controller on each command stream: a restarted one cleans up its dead
+    /// predecessor's node first); for stats, events and announcements twelve: the
+    /// plant, the logger, the launcher, up to [`MAX_CONTROLLERS`] controllers, a
+    /// dead controller not cleaned up yet and its successor, a bridge and a tool.
     pub const fn max_publishers(self) -> usize {
         match self {
             Stream::Sensor | Stream::Command | Stream::Truth => 1,
-            Stream::Stats | Stream::Events | Stream::Handshake => 6,
+            Stream::Stats | Stream::Events | Stream::Handshake => 12,
         }
     }
 }
@@ -85,4 +86,43 @@ impl Stream {
 /// Namespaces keep concurrent instances (tests, several benches) apart.
 pub fn service_name(namespace: &str, stream: Stream) -> String {
     format!("maglev/{namespace}/{}", stream.suffix())
+}
+
+/// The name of the controller a run has when it names none, and the one whose
+/// command stream is `maglev/<namespace>/command` itself.
+pub const MAIN_CONTROLLER: &str = "main";
+
+/// The most controllers one run binds (`[[controllers]]`: one active, the rest
+/// shadows or the fallback).
+pub const MAX_CONTROLLERS: usize = 4;
+
+/// The longest controller name, bytes.
+pub const MAX_CONTROLLER_NAME: usize = 24;
+
+/// The command stream of the controller `name` in `namespace`:
+/// `maglev/<namespace>/command` for [`MAIN_CONTROLLER`], else
+/// `maglev/<namespace>/command/<name>`. Every controller publishes on its own.
+pub fn command_service_name(namespace: &str, name: &str) -> String {
+    if name == MAIN_CONTROLLER {
+        service_name(namespace, Stream::Command)
+    } else {
+        format!("{}/{name}", service_name(namespace, Stream::Command))
+    }
+}
+
+/// Why `name` cannot name a controller (1 to [`MAX_CONTROLLER_NAME`] bytes of
+/// `a-z`, `0-9`, `-`, `_`, starting with a letter), if it cannot.
+pub fn controller_name_problem(name: &str) -> Option<String> {
+    let ok_char = |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_';
+    if name.is_empty() || name.len() > MAX_CONTROLLER_NAME {
+        Some(format!(
+            "controller name `{name}` must have 1 to {MAX_CONTROLLER_NAME} characters"
+        ))
+    } else if !name.starts_with(|c: char| c.is_ascii_lowercase()) || !name.chars().all(ok_char) {
+        Some(format!(
+            "controller name `{name}` may hold only a-z, 0-9, `-` and `_`, and starts with a letter"
+        ))
+    } else {
+        None
+    }
 }

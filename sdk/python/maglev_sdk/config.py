@@ -12,6 +12,7 @@ Every option is a command-line flag with an environment fallback; `maglev run
 | `--hist-dir DIR` | `MAGLEV_HIST_DIR` | folder of the `.hlog` / `.hgrm` files |
 | `--nonce N` | `MAGLEV_NONCE` | the launcher's nonce for the handshake (decimal u64) |
 | `--machine FILE` | `MAGLEV_MACHINE` | machine JSON (`maglev model allocation --json`) |
+| `--name NAME` | `MAGLEV_CONTROLLER_NAME` | its name in the run's `[[controllers]]` (default `main`): it publishes on that name's command stream |
 | `--require-rt` | | any refused real-time request is fatal |
 
 Missing tables and keys take the defaults of the Rust side (`RunSection`,
@@ -31,6 +32,19 @@ from dataclasses import dataclass
 from .rt import RtSpec
 
 MODES = ("realtime", "lockstep")
+MAIN_CONTROLLER = "main"
+MAX_CONTROLLER_NAME = 24
+
+
+def _controller_name(text: str) -> str:
+    """A controller name: 1 to 24 of a-z, 0-9, `-`, `_`, starting with a letter."""
+    ok = (0 < len(text) <= MAX_CONTROLLER_NAME and text[0].isascii() and text[0].islower()
+          and all(ch.isascii() and (ch.islower() or ch.isdigit() or ch in "-_") for ch in text))
+    if not ok:
+        raise argparse.ArgumentTypeError(
+            f"controller name {text!r} must have 1 to {MAX_CONTROLLER_NAME} characters of a-z, "
+            "0-9, `-` and `_`, and start with a letter")
+    return text
 
 
 @dataclass
@@ -45,6 +59,12 @@ class Options:
     nonce: int | None = None
     machine: str | None = None
     require_rt: bool = False
+    name: str = "main"
+
+    def command_stream(self) -> str:
+        """The command stream of this controller's name: `command` for `main`,
+        `command/<name>` for any other (as `maglev_types::command_service_name`)."""
+        return "command" if self.name == MAIN_CONTROLLER else f"command/{self.name}"
 
 
 def _u64(text: str) -> int:
@@ -86,10 +106,15 @@ def parse_options(argv: list[str] | None, prog: str | None = None) -> Options:
                    help="machine JSON of `maglev model allocation --json` [env: MAGLEV_MACHINE]")
     p.add_argument("--require-rt", action="store_true",
                    help="make any refused real-time request fatal")
+    p.add_argument("--name", metavar="NAME", type=_controller_name,
+                   default=env("MAGLEV_CONTROLLER_NAME") or MAIN_CONTROLLER,
+                   help="its name in the run's [[controllers]]: it publishes on that name's command "
+                        "stream [env: MAGLEV_CONTROLLER_NAME] (default: main)")
     a = p.parse_args(argv)
     if a.mode is not None and a.mode not in MODES:
         p.error(f"MAGLEV_MODE must be one of {', '.join(MODES)}, got {a.mode!r}")
-    return Options(a.config, a.namespace, a.mode, a.stats, a.hist_dir, a.nonce, a.machine, a.require_rt)
+    return Options(a.config, a.namespace, a.mode, a.stats, a.hist_dir, a.nonce, a.machine,
+                   a.require_rt, a.name)
 
 
 @dataclass

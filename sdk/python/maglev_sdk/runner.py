@@ -223,7 +223,7 @@ class _Runner:
         deadline = time.monotonic_ns() + self.s.connect_timeout_ms * 1_000_000
         try:
             sensor_svc = self._open("sensor", self.sensor_type, deadline)
-            command_svc = self._open("command", self.command_type, deadline)
+            command_svc = self._open(self.opts.command_stream(), self.command_type, deadline)
         except ipc.ContractMismatch:
             self._announce_mismatch(deadline)
             raise
@@ -234,7 +234,8 @@ class _Runner:
         self.ports["stats"] = ipc.publisher(stats_svc, ns, "stats", "controller")
         self.ports["events"] = ipc.publisher(events_svc, ns, "events", "controller")
         # A second controller fails here, with the stream's "already has a publisher".
-        self.ports["command"] = ipc.publisher(command_svc, ns, "command", "controller")
+        self.ports["command"] = ipc.publisher(command_svc, ns, self.opts.command_stream(),
+                                              "controller")
         self.ports["handshake"] = ipc.publisher(hello_svc, ns, "handshake", "controller")
         # The streams live as long as the runner: released in `close`, after the ports.
         self.factories = (sensor_svc, command_svc, hello_svc, stats_svc, events_svc)

@@ -115,6 +115,11 @@ pub struct ControllerOptions {
     /// run by hand, accepted by a plant started without a nonce).
     #[arg(long, value_name = "N", env = "MAGLEV_NONCE")]
     pub nonce: Option<u64>,
+    /// This controller's name in the run's `[[controllers]]`: it publishes on the
+    /// command stream of that name (`main`: maglev/<NS>/command; any other:
+    /// maglev/<NS>/command/<NAME>). Default `main`.
+    #[arg(long = "name", value_name = "NAME", env = "MAGLEV_CONTROLLER_NAME")]
+    pub run_name: Option<String>,
 }
 
 /// What a controller's build closure gets.
@@ -253,6 +258,8 @@ struct Announce<'a> {
     runner_kind: u32,
     name: &'a str,
     nonce: u64,
+    /// Its name in the run, which names its command stream.
+    run_name: &'a str,
 }
 
 /// The controller's ports on the plant's streams.
@@ -280,7 +287,7 @@ fn open_ports<M: Machine>(
     let hello_pub = ipc::publisher(&hello_svc, ns, Stream::Handshake, "controller")?;
     let opened = ipc::open_existing::<M::Sensor>(node, ns, Stream::Sensor, deadline, stop)
         .and_then(|s| {
-            ipc::open_existing::<M::Command>(node, ns, Stream::Command, deadline, stop)
+            ipc::open_command_stream::<M::Command>(node, ns, a.run_name, deadline, stop)
                 .map(|c| (s, c))
         });
     let (sensor_svc, command_svc) = match opened {
@@ -484,10 +491,19 @@ where
         let run = &self.file.run;
         let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
         let stop = || cx.term.requested();
+        let run_name = self
+            .opts
+            .run_name
+            .clone()
+            .unwrap_or_else(|| maglev_types::MAIN_CONTROLLER.to_string());
+        if let Some(p) = maglev_types::controller_name_problem(&run_name) {
+            anyhow::bail!("--name / MAGLEV_CONTROLLER_NAME: {p}");
+        }
         let announce = Announce {
             runner_kind: self.runner_kind,
             name: self.controller.name(),
             nonce: self.opts.nonce.unwrap_or(0),
+            run_name: &run_name,
         };
         open_ports::<M>(&cx.node, run.namespace.as_str(), deadline, &stop, &announce)
     }

@@ -44,6 +44,19 @@ pub struct RunArgs {
     /// maglev/<NS>/command.
     #[arg(long, value_name = "CMD")]
     pub controller_cmd: Option<String>,
+    /// Run this program (`builtin` or a shell command) as a shadow of the active
+    /// controller: it gets every frame and answers, its commands are compared
+    /// with the applied ones (report: "Controllers side by side"), never applied.
+    /// Repeatable; named shadow, shadow-2, … (docs/controllers.md, "Roles").
+    #[arg(long, value_name = "CMD")]
+    pub shadow_cmd: Vec<String>,
+    /// Run this program (`builtin` or a shell command) as the fallback: a shadow
+    /// whose answer the plant applies in the same tick when the active controller
+    /// has none (missed, invalid, or gone); `[run] fallback_policy` says whether
+    /// the active one's answers are applied again once it answers (`return`, the
+    /// default) or not (`switch`).
+    #[arg(long, value_name = "CMD")]
+    pub fallback: Option<String>,
     /// Make any refused real-time request (affinity, SCHED_FIFO, mlockall) fatal.
     #[arg(long)]
     pub require_rt: bool,
@@ -97,6 +110,9 @@ pub fn run(a: &RunArgs, out: &mut dyn Write) -> Result<u8> {
             seed: a.seed,
             namespace: a.namespace.clone(),
             require_rt: a.require_rt,
+            controller_cmd: a.controller_cmd.clone(),
+            shadow_cmds: a.shadow_cmd.clone(),
+            fallback: a.fallback.clone(),
         },
         out: a.out.clone(),
         controller_cmd: a.controller_cmd.clone(),

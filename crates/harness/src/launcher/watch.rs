@@ -18,6 +18,8 @@ pub(super) struct BindWatch {
     /// Only a `controller_bound` of the run's own plant counts.
     publishers: maglev_runtime::origin::RunPublishers,
     pub(super) bound: bool,
+    /// The pids of every controller the plant bound (`controller_bound`).
+    pub(super) bound_pids: Vec<u32>,
     /// Lines for the console from the plant's events (a lockstep plant still
     /// waiting for its controller, a wall-clock limit), taken by the supervision.
     pub(super) notices: Vec<String>,
@@ -32,6 +34,7 @@ impl BindWatch {
             publisher: None,
             publishers: maglev_runtime::origin::RunPublishers::of_this_process(),
             bound: false,
+            bound_pids: Vec::new(),
             notices: Vec::new(),
         }
     }
@@ -68,7 +71,10 @@ impl BindWatch {
                     continue;
                 }
                 match e.kind {
-                    event_kind::CONTROLLER_BOUND => self.bound = true,
+                    event_kind::CONTROLLER_BOUND => {
+                        self.bound = true;
+                        self.bound_pids.push(e.value as u32);
+                    }
                     event_kind::CONTROLLER_WAITING => self.notices.push(format!(
                         "tick {}: waiting for the controller, pid {}, alive, {:.0} s",
                         e.tick, e.a[0], e.value

@@ -80,7 +80,7 @@ impl<M: Machine> Source<M> for RunFile {
             &self.path,
             &[Stream::Events],
             records::OnDamage::Stop,
-            |_, item| {
+            |_, _, item| {
                 if let Item::Event(e) = item {
                     if e.kind == event_kind::CONTROLLER_RESTARTED {
                         p.restarts_ns.push(e.publish_time_ns);
@@ -103,7 +103,7 @@ impl<M: Machine> Source<M> for RunFile {
                 &self.path,
                 &want,
                 records::OnDamage::Stop,
-                |_, item| match item {
+                |_, _, item| match item {
                     Item::Sensor(f) => visit(Msg::Frame(f)),
                     Item::Command(c) => visit(Msg::Command(c)),
                     Item::Truth(_) | Item::Stats(_) | Item::Event(_) => Ok(()),

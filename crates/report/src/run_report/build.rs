@@ -191,7 +191,8 @@ pub(crate) fn lockstep_section(r: &mut RunReport, f: &RunFolder, m: &McapSummary
             "to the end"
         };
         why.push(format!(
-            "the controller was lost at tick {t}: the plant ran on in its safe state {after}"
+            "the controller was lost at tick {t}: {} {after}",
+            r.after_loss()
         ));
     }
     let unsent = f
@@ -362,6 +363,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
     let pf = f.stats.plant.as_ref().map(|p| &p.extra);
     // --- controller ----------------------------------------------------------
     let ctl = pf.map(|p| &p.controller);
+    r.peers = pf.map(|p| p.peers.clone()).unwrap_or_default();
     let bound_ev = m.last_plant_events.get("controller_bound");
     r.controller = ControllerReport {
         bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,
@@ -375,7 +377,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
         }),
         contract_version: ctl
             .map(|c| u64::from(c.contract_version))
-            .or_else(|| bound_ev.map(|b| b.a[1])),
+            .or_else(|| bound_ev.map(|b| b.a[1] & u64::from(u32::MAX))),
         lost_at_tick: ctl
             .and_then(|c| c.lost_at_tick)
             .or_else(|| m.first_plant_events.get("controller_lost").map(|l| l.tick)),

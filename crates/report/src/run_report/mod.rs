@@ -384,6 +384,10 @@ pub struct RunReport {
     pub safe_state_after_ticks: u64,
     /// The bound controller.
     pub controller: ControllerReport,
+    /// The shadows and the fallback, as the plant saw them (empty: the run had
+    /// only its active controller).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub peers: Vec<maglev_runtime::stats::PeerFigures>,
     /// Commands not applied as sent.
     pub commands: CommandCounts,
     /// The run failed before it started.

@@ -49,6 +49,8 @@ pub(super) fn stats<M: PlantModel>(
         contact.contacts,
     );
     let lp_bound_hello = lp.bound_hello;
+    let peers = lp.peers.iter().map(|p| p.figures()).collect();
+    let run_name = lp.streams.controllers.0[lp.active_slot].name.clone();
     if let Some(b) = lp.waiter.bell() {
         // The plant owns the namespace: its doorbell goes with it.
         b.remove();
@@ -99,10 +101,12 @@ pub(super) fn stats<M: PlantModel>(
         lost_at_tick: first_lost_at.or(controller_lost_at),
         losses,
         bindings,
+        run_name,
     };
     let excursions = machine.excursions.iter().enumerate();
     let extra = PlantFigures {
         machine: machine.name.into(),
+        peers,
         mode: run.mode.as_str().into(),
         namespace: run.namespace.clone(),
         seed: run.seed,

@@ -76,6 +76,17 @@ impl<M: PlantModel> Loop<'_, M> {
             } else {
                 self.await_answer(k, frame_pub_ns, &mut newest, wall_end)?
             };
+            // Every bound shadow and the fallback answer frame k too, before the
+            // plant decides: they are bit-exact, and the fallback's answer is there.
+            if !self.peers.is_empty()
+                && matches!(waited, Waited::Answer(_) | Waited::Lost)
+                && !self.await_peers(k, wall_end)?
+            {
+                if !self.term.requested() {
+                    self.end_by_wall_limit(k, started);
+                }
+                break;
+            }
             let t1 = now_ns();
             match waited {
                 // Stopped while waiting: tick k is not done (neither a miss nor a
@@ -85,8 +96,12 @@ impl<M: PlantModel> Loop<'_, M> {
                     self.end_by_wall_limit(k, started);
                     break;
                 }
-                Waited::Lost => self.without_controller(k),
-                Waited::Answer(a) => self.decide(k, a, newest),
+                Waited::Lost => self.without_controller(k, &mut newest),
+                Waited::Answer(a) => {
+                    if let Some(applied) = self.decide(k, a, newest) {
+                        newest = Some(applied);
+                    }
+                }
             }
             self.plant.advance();
             if k + 1 < self.run.ticks && !self.term.requested() {
@@ -110,12 +125,19 @@ impl<M: PlantModel> Loop<'_, M> {
         (frame_pub_ns, now_ns() - t0)
     }
 
-    /// A tick without a controller: the safe state at once (nothing to hold).
-    fn without_controller(&mut self, k: u64) {
+    /// A tick without the active controller: the fallback's answer, if it has
+    /// one (kept in `newest`), else the safe state at once (nothing to hold).
+    fn without_controller(&mut self, k: u64, newest: &mut Option<Command<M>>) {
         self.misses += 1;
         self.miss_causes.unanswered();
+        if let Some(cmd) = self.fallback_for(Answer::None) {
+            self.apply_fallback(k, Answer::None, &cmd);
+            *newest = Some(cmd);
+            return;
+        }
         self.hold.stale_in_a_row = self.hold.safe_after.saturating_add(1);
         self.set_safe_state(true, k);
+        self.close_peers(None, None);
     }
 
     /// Waits for the answer to frame `k`: spins, then sleeps until rung, for as

@@ -30,9 +30,11 @@
 //! final statistics).
 
 mod connect;
+mod fallback;
 mod finish;
 mod lockstep;
 mod misses;
+mod peers;
 mod tick;
 
 use std::path::PathBuf;
@@ -61,6 +63,8 @@ pub struct PlantFile<C> {
     pub plant: C,
     /// `[rt]`.
     pub rt: RtSection,
+    /// `[[controllers]]`: the controllers the plant binds, by name and role.
+    pub controllers: maglev_runtime::controllers::Controllers,
 }
 
 /// Options of one plant service run: the command line of `maglev plant`.
@@ -123,6 +127,7 @@ impl<C: maglev_runtime::validate::Validate> maglev_runtime::validate::Validate f
         c.table("run", |t| self.run.validate(t));
         c.table("plant", |t| self.plant.validate(t));
         c.table("rt", |t| self.rt.validate(t));
+        self.controllers.validate(c);
     }
 }
 
@@ -201,7 +206,7 @@ impl<M: PlantModel> Service<5> for PlantService<'_, M> {
 
     fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
         let ns = self.file.run.namespace.as_str();
-        let (streams, ports) = connect::create_streams::<M>(&cx.node, ns)?;
+        let (streams, ports) = connect::create_streams::<M>(&cx.node, ns, &self.file.controllers)?;
         let tel = Telemetry::with(&streams.stats, &streams.events, ns, service_id::PLANT)?;
         Ok((streams, ports, tel))
     }
@@ -220,10 +225,10 @@ impl<M: PlantModel> Service<5> for PlantService<'_, M> {
             .context("the plant service runs its loop once")?;
         tel.started(grant);
         let bound =
-            connect::wait_for_controller(&streams, &ports, &mut tel, &cx.term, self.opts, run)?;
+            connect::wait_for_controllers(&streams, &ports, &mut tel, &cx.term, self.opts, run)?;
         let mut lp = tick::Loop::start(
             run, plant, ports, &streams, &cx.term, tel, hists, bound, self.opts,
-        );
+        )?;
         let started = now_ns();
         match run.mode {
             Mode::Realtime => lp.realtime(lp.period_ns, self.file.rt.plant.wait)?,

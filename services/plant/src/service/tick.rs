@@ -13,7 +13,8 @@ use maglev_types::{
 };
 use sha2::{Digest, Sha256};
 
-use super::connect::{Bound, Ports, Streams, refuse};
+use super::connect::{BoundAll, Ports, Streams, refuse};
+use super::peers::Peer;
 use super::{
     CONTROLLER_CHECK_NS, HOUSEKEEPING_NS, MAX_RELEVITATIONS, PlantOptions, REJECTION_EVENT_GAP_NS,
     RELEVITATED_FOR_S, RELEVITATED_WITHIN_M,
@@ -49,7 +50,20 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) period_ns: u64,
     pub(super) sensor_pub: Pub<Sensor<M>>,
     pub(super) truth_pub: Pub<Truth<M>>,
+    /// The active controller's command stream.
     pub(super) command_sub: Sub<Command<M>>,
+    /// Its index in `[[controllers]]` (and in `streams.commands`).
+    pub(super) active_slot: usize,
+    /// The shadows and the fallback, in the order of `[[controllers]]`.
+    pub(super) peers: Vec<Peer<M>>,
+    /// The fallback's index in `peers`, if the run has one.
+    pub(super) fallback: Option<usize>,
+    /// `[run] fallback_policy`.
+    pub(super) fallback_policy: maglev_runtime::controllers::FallbackPolicy,
+    /// The fallback's answers are being applied: ticks in this stretch.
+    pub(super) on_fallback: Option<u64>,
+    /// `fallback_policy = "switch"` and the fallback took over: for good.
+    pub(super) switched: bool,
     pub(super) hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     pub(super) send_failures: u64,
@@ -148,18 +162,34 @@ impl<'a, M: PlantModel> Loop<'a, M> {
         term: &'a Termination,
         tel: Telemetry,
         hists: [HistLog; 5],
-        bound: Bound,
+        bound: BoundAll,
         opts: &PlantOptions,
-    ) -> Self {
+    ) -> Result<Self> {
         let Ports {
             hello_sub,
             sensor_pub,
             truth_pub,
-            command_sub,
+            command_subs,
         } = ports;
+        let active_slot = streams.controllers.active();
+        let mut active = None;
+        let mut peers = Vec::with_capacity(command_subs.len());
+        for (slot, (sub, b)) in command_subs.into_iter().zip(&bound).enumerate() {
+            if slot == active_slot {
+                active = Some((sub, b.clone()));
+            } else {
+                peers.push(Peer::new(slot, &streams.controllers.0[slot], sub, b)?);
+            }
+        }
+        let Some((command_sub, bound)) = active else {
+            anyhow::bail!("the run has no active controller bound");
+        };
+        let fallback = peers
+            .iter()
+            .position(|p| p.role == maglev_runtime::controllers::Role::Fallback);
         let [jitter, exec, latency, response, hop] = hists;
         let period_ns = (plant.period_s() * 1e9).round() as u64;
-        Loop {
+        Ok(Loop {
             run,
             maxima: Maxima::of(&plant),
             relevitate_ticks: (RELEVITATED_FOR_S / plant.period_s()).ceil() as u64,
@@ -168,6 +198,12 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             sensor_pub,
             truth_pub,
             command_sub,
+            active_slot,
+            peers,
+            fallback,
+            fallback_policy: run.fallback_policy,
+            on_fallback: None,
+            switched: false,
             hello_sub,
             send_failures: 0,
             streams,
@@ -223,7 +259,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             wall_limit_reached: false,
             miss_causes: super::misses::MissCauses::default(),
             last_frame: (0, 0),
-        }
+        })
     }
 }
 
@@ -265,9 +301,12 @@ impl<M: PlantModel> Loop<'_, M> {
     /// announcements refused, the controller's presence checked.
     #[inline]
     pub(super) fn housekeeping(&mut self, now: u64) {
-        // Without commands (the safe state): is the controller gone, and has a
-        // successor announced itself? Every 10 ms, only then.
-        if self.in_safe_state && now >= self.next_controller_check_ns {
+        // Without the active controller's commands (the safe state, or the
+        // fallback's answers applied): is it gone, and has a successor announced
+        // itself? Every 10 ms, only then.
+        if (self.in_safe_state || self.on_fallback.is_some() || self.controller_lost_at.is_some())
+            && now >= self.next_controller_check_ns
+        {
             self.next_controller_check_ns = now + CONTROLLER_CHECK_NS;
             self.check_controller();
             if self.controller_lost_at.is_some() {
@@ -301,6 +340,7 @@ impl<M: PlantModel> Loop<'_, M> {
             );
         }
         self.check_controller();
+        self.check_peers();
     }
 
     /// Publishes `controller_lost` once when the bound command publisher is gone, or
@@ -310,7 +350,7 @@ impl<M: PlantModel> Loop<'_, M> {
     #[inline]
     pub(super) fn check_controller(&mut self) {
         if self.controller_lost_at.is_none()
-            && (!ipc::has_publisher(&self.streams.command, self.bound_id)
+            && (!ipc::has_publisher(&self.streams.commands[self.active_slot], self.bound_id)
                 || !rt::process_alive(self.bound_pid))
         {
             let tick = self.plant.tick();
@@ -336,25 +376,21 @@ impl<M: PlantModel> Loop<'_, M> {
     /// the hot path: only in the safe state, every 10 ms.
     fn rebind(&mut self) {
         while let Ok(Some((h, sender))) = ipc::receive_with_origin(&self.hello_sub) {
-            let refused = h.refusal(&M::Machine::DESC, self.nonce).or_else(|| {
-                super::connect::origin(self.streams, sender, &h, self.launcher_pid).refusal(&h)
-            });
+            let slot = super::connect::slot_of(self.streams, &h);
+            let refused = h
+                .refusal(&M::Machine::DESC, self.nonce)
+                .or_else(|| {
+                    super::connect::origin(self.streams, slot, sender, &h, self.launcher_pid)
+                        .refusal(&h)
+                })
+                .or((slot != self.active_slot).then_some(refusal::ALREADY_BOUND));
             if let Some(reason) = refused {
                 refuse(&mut self.tel, &h, reason);
                 continue;
             }
-            let tick = self.plant.tick();
-            let sim = self.sim_ns();
-            let id = h.publisher_id();
-            let [lo, hi] = maglev_types::split_u128(id);
-            self.tel.event(
-                event_kind::CONTROLLER_BOUND,
-                tick,
-                sim,
-                f64::from(h.pid),
-                [u64::from(h.runner), u64::from(h.contract_version), lo, hi],
-            );
-            self.bound_id = id;
+            let (tick, sim) = (self.plant.tick(), self.sim_ns());
+            super::connect::announce_bound(&mut self.tel, &h, slot, tick, sim);
+            self.bound_id = h.publisher_id();
             self.bound_pid = h.pid;
             self.bound_hello = h;
             self.bindings += 1;
@@ -418,7 +454,7 @@ impl<M: PlantModel> Loop<'_, M> {
     /// Applies `cmd` (checked already); a non-finite current after the plant's own
     /// current noise puts the plant in its safe state, counted as such.
     #[inline]
-    fn apply(&mut self, cmd: &Command<M>, tick: u64) {
+    pub(super) fn apply(&mut self, cmd: &Command<M>, tick: u64) {
         self.set_safe_state(false, tick);
         if !self.plant.apply(cmd) {
             self.in_safe_state = true;
@@ -584,34 +620,59 @@ impl<M: PlantModel> Loop<'_, M> {
                 *newest = Some(cmd);
             }
         }
+        self.drain_peers(tick)?;
         Ok(answer)
     }
 
     /// Applies what answered the previous frame: the newest valid command (held if
-    /// this tick's answer was missing or invalid), or the safe state after
+    /// this tick's answer was missing or invalid, unless the fallback answered:
+    /// then its answer, returned), or the safe state after
     /// `safe_state_after_ticks` ticks without a valid answer in a row.
     #[inline]
-    pub(super) fn decide(&mut self, k: u64, answer: Answer, newest: Option<Command<M>>) {
-        let decision = self.hold.decide(answer, newest.is_some());
+    pub(super) fn decide(
+        &mut self,
+        k: u64,
+        answer: Answer,
+        newest: Option<Command<M>>,
+    ) -> Option<Command<M>> {
+        let fallback = self.fallback_for(answer);
+        let decision = match fallback {
+            Some(_) => Decision::Apply { fresh: true },
+            None => self.hold.decide(answer, newest.is_some()),
+        };
         if answer == Answer::None {
             self.misses += 1;
             let (frame_pub_ns, woke_late_ns) = self.last_frame;
             self.miss_causes
                 .missed(k.saturating_sub(1), frame_pub_ns, woke_late_ns);
-            let sim = self.sim_ns();
-            let a = [self.hold.stale_in_a_row, 0, 0, 0];
-            self.tel
-                .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
+            // A lost controller's ticks are counted, not evented one by one
+            // (its `controller_lost` says it).
+            if self.controller_lost_at.is_none() {
+                let sim = self.sim_ns();
+                let a = [self.hold.stale_in_a_row, 0, 0, 0];
+                self.tel
+                    .event(event_kind::DEADLINE_MISS, k.saturating_sub(1), sim, 0.0, a);
+            }
         }
+        if let Some(cmd) = fallback {
+            self.apply_fallback(k, answer, &cmd);
+            return Some(cmd);
+        }
+        self.release_fallback(k);
         match (decision, newest) {
             (Decision::Apply { fresh }, Some(cmd)) => {
                 self.apply(&cmd, k);
                 if !fresh {
                     self.plant.count_stale();
                 }
+                self.close_peers(fresh.then_some(&cmd), None);
             }
-            _ => self.set_safe_state(true, k),
+            _ => {
+                self.set_safe_state(true, k);
+                self.close_peers(None, None);
+            }
         }
+        None
     }
 
     pub(super) fn realtime(
@@ -641,7 +702,9 @@ impl<M: PlantModel> Loop<'_, M> {
                 answer_prev = self
                     .drain(k - 1, frame_pub_ns, &mut newest)?
                     .max_with(answer_prev);
-                self.decide(k, answer_prev, newest);
+                if let Some(applied) = self.decide(k, answer_prev, newest) {
+                    newest = Some(applied);
+                }
             } else {
                 // Tick 0: no command can exist before the first frame.
                 self.set_safe_state(true, k);

@@ -1,0 +1,123 @@
+//! The controllers a run bound beside the active one (shadows and the
+//! fallback), as the plant saw them (`plant.json`, `extra.peers`): how each
+//! answered, how far its commands were from the applied ones, and how many
+//! ticks the fallback's answers were applied. One rendering for the console
+//! summary, one for `report.md`.
+
+use std::fmt::Write as _;
+
+use maglev_runtime::stats::PeerFigures;
+
+use crate::run_report::RunReport;
+
+impl RunReport {
+    /// Ticks the fallback's answers were applied (0 without a fallback).
+    pub fn fallback_ticks(&self) -> u64 {
+        self.peers
+            .iter()
+            .filter(|p| p.role == "fallback")
+            .map(|p| p.applied_ticks)
+            .sum()
+    }
+
+    /// What the plant did once the active controller was lost: applied the
+    /// fallback's answers, or ran on in its safe state.
+    pub fn after_loss(&self) -> String {
+        match self.peers.iter().find(|p| p.role == "fallback") {
+            Some(f) if f.applied_ticks > 0 => format!(
+                "the plant applied the fallback `{}`'s answers ({} ticks in all)",
+                f.name, f.applied_ticks
+            ),
+            _ => "the plant ran on in its safe state".to_string(),
+        }
+    }
+
+    /// One console line per peer.
+    pub(crate) fn print_peers(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        for p in &self.peers {
+            writeln!(out, "{}", peer_line(p))?;
+        }
+        Ok(())
+    }
+}
+
+/// `shadow `lqr` (pid 12, python-sdk): answered 4990, missed 10; identical 0 of
+/// 4990 compared, |Δ| p50 0.1 p99 0.4 max 0.9 A; lost at tick 3`.
+fn peer_line(p: &PeerFigures) -> String {
+    let mut s = format!(
+        "{} `{}` (pid {}, {}): answered {}, missed {}, late {}",
+        p.role, p.name, p.pid, p.runner, p.answered, p.missed, p.late
+    );
+    if p.invalid > 0 || p.over_limit > 0 {
+        let _ = write!(
+            s,
+            ", non-finite {}, beyond the limit {}",
+            p.invalid, p.over_limit
+        );
+    }
+    if p.applied_ticks > 0 {
+        let _ = write!(s, "; applied {} ticks", p.applied_ticks);
+    }
+    match p.difference.last() {
+        Some(n) => {
+            let _ = write!(
+                s,
+                "; identical {} of {} compared, |Δ| p50 {:.3e} p99 {:.3e} max {:.3e} {}",
+                p.identical_ticks, p.compared_ticks, n.p50, n.p99, n.max, n.unit
+            );
+        }
+        None => s.push_str("; never compared with an applied command"),
+    }
+    if let Some(t) = p.lost_at_tick {
+        let _ = write!(s, "; lost at tick {t}");
+    }
+    s
+}
+
+/// The `report.md` section.
+pub(crate) fn md_peers(m: &mut String, r: &RunReport) {
+    if r.peers.is_empty() {
+        return;
+    }
+    let _ = writeln!(m, "\n## Controllers side by side\n");
+    let _ = writeln!(
+        m,
+        "Beside the active controller, each compared each tick with the command the plant applied (when that was a fresh answer of another controller; differences are absolute, p50 and p99 to about 0.1 %, max exact). A shadow's commands are never applied; the fallback's are applied in the tick the active one has no valid answer.\n"
+    );
+    let _ = writeln!(
+        m,
+        "| name | role | pid | runner | answered | missed | late | non-finite | beyond limit | applied | compared | identical | lost at |"
+    );
+    let _ = writeln!(m, "|{}", " --- |".repeat(13));
+    for p in &r.peers {
+        let _ = writeln!(
+            m,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            p.name,
+            p.role,
+            p.pid,
+            p.runner,
+            p.answered,
+            p.missed,
+            p.late,
+            p.invalid,
+            p.over_limit,
+            p.applied_ticks,
+            p.compared_ticks,
+            p.identical_ticks,
+            p.lost_at_tick.map_or("-".to_string(), |t| t.to_string())
+        );
+    }
+    for p in r.peers.iter().filter(|p| !p.difference.is_empty()) {
+        let _ = writeln!(m, "\n`{}`: difference from the applied command\n", p.name);
+        let _ = writeln!(m, "| channel | unit | p50 | p99 | max |");
+        let _ = writeln!(m, "| --- | --- | --- | --- | --- |");
+        for d in &p.difference {
+            let _ = writeln!(
+                m,
+                "| {} | {} | {:.4e} | {:.4e} | {:.4e} |",
+                d.channel, d.unit, d.p50, d.p99, d.max
+            );
+        }
+    }
+}

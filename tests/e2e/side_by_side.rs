@@ -1,0 +1,217 @@
+//! Controllers side by side in one run (`[[controllers]]`, `--shadow-cmd`,
+//! `--fallback`): shadows of every kind of runner (the built-in, a Rust SDK
+//! program, a Python SDK program) are bit-exact in lockstep and change nothing;
+//! the fallback's answer is applied in the same tick when the active controller
+//! sends a non-finite command or stops answering, giving the trajectory of a
+//! run with a correct controller throughout; bad controller lists are refused
+//! before anything starts. The realtime SIGKILL of the active controller with a
+//! fallback is in `faults.rs`, with the other kills.
+
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::sync::OnceLock;
+
+use maglev_e2e::{bin_dir, maglev_run, python_cmd, scratch_dir};
+use serde_json::Value;
+
+const LEN: &str = "0.3";
+const TICKS: u64 = 3000;
+
+/// The rogue fixture (the built-in PID through the Rust SDK, wrong in the
+/// window `spec`) as a program.
+fn rogue(spec: &str) -> String {
+    format!(
+        "env ROGUE={spec} {}",
+        bin_dir().join("rogue-controller").display()
+    )
+}
+
+/// The digest of the plain lockstep run (the built-in alone), once.
+fn plain_digest() -> &'static str {
+    static D: OnceLock<String> = OnceLock::new();
+    D.get_or_init(|| {
+        let (r, code) =
+            maglev_run("sbs-plain", &["--mode", "lockstep", "--duration", LEN]).unwrap();
+        assert_eq!(code, 0, "{r:#}");
+        r["digest"].as_str().unwrap().to_string()
+    })
+}
+
+fn peer<'a>(r: &'a Value, name: &str) -> &'a Value {
+    r["peers"]
+        .as_array()
+        .and_then(|p| p.iter().find(|p| p["name"] == name))
+        .unwrap_or_else(|| panic!("no peer `{name}`: {r:#}"))
+}
+
+#[test]
+fn shadows_of_every_runner_are_bit_exact_in_lockstep_and_change_nothing() {
+    let pid_py = python_cmd("examples/python/pid.py").unwrap();
+    // A window past the run's end: the Rust SDK program is the PID throughout.
+    let rust = rogue("nan:999999:1");
+    let (r, code) = maglev_run(
+        "sbs-shadows",
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            LEN,
+            "--shadow-cmd",
+            "builtin",
+            "--shadow-cmd",
+            &pid_py,
+            "--shadow-cmd",
+            &rust,
+        ],
+    )
+    .unwrap();
+    assert_eq!(code, 0, "{r:#}");
+    assert_eq!(
+        r["digest"],
+        plain_digest(),
+        "shadows changed the trajectory"
+    );
+    for (name, runner) in [
+        ("shadow", "builtin"),
+        ("shadow-2", "python-sdk"),
+        ("shadow-3", "rust-sdk"),
+    ] {
+        let p = peer(&r, name);
+        assert_eq!(p["role"], "shadow");
+        assert_eq!(p["runner"], runner, "{p:#}");
+        assert_eq!(p["answered"], TICKS, "{p:#}");
+        assert_eq!(p["compared_ticks"], TICKS, "{p:#}");
+        assert_eq!(p["identical_ticks"], TICKS, "{p:#}");
+        assert_eq!(p["applied_ticks"], 0, "a shadow is never applied: {p:#}");
+        let norm = p["difference"].as_array().unwrap().last().unwrap();
+        assert_eq!(norm["channel"], "norm");
+        assert_eq!(norm["max"], 0.0, "{p:#}");
+    }
+    // The active controller's row is its own; each shadow has its own files.
+    let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
+    assert_eq!(r["controller"]["runner"], "builtin", "{r:#}");
+    for n in ["shadow", "shadow-2", "shadow-3"] {
+        let f = dir.join("controllers").join(n).join("controller.json");
+        let s: Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+        assert!(s["ticks"].as_u64() >= Some(TICKS), "{}: {s:#}", f.display());
+    }
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("## Controllers side by side"), "{md}");
+}
+
+#[test]
+fn a_python_fallback_answers_the_frames_the_active_controller_got_wrong_in_the_same_tick() {
+    let pid_py = python_cmd("examples/python/pid.py").unwrap();
+    let (r, code) = maglev_run(
+        "sbs-fallback-nan",
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            LEN,
+            "--controller-cmd",
+            &rogue("nan:2000:50"),
+            "--fallback",
+            &pid_py,
+        ],
+    )
+    .unwrap();
+    assert_eq!(code, 0, "{r:#}");
+    // The 50 non-finite commands were rejected, and the fallback's answers to
+    // the same frames applied: the trajectory of the correct PID throughout.
+    assert_eq!(r["commands"]["invalid"], 50, "{r:#}");
+    assert_eq!(r["safe_state_ticks"], 0, "{r:#}");
+    assert_eq!(r["stale_ticks"], 0, "{r:#}");
+    let f = peer(&r, "fallback");
+    assert_eq!(f["role"], "fallback");
+    assert_eq!(f["runner"], "python-sdk");
+    assert_eq!(f["applied_ticks"], 50, "{f:#}");
+    assert_eq!(f["identical_ticks"], TICKS - 50, "{f:#}");
+    assert_eq!(r["digest"], plain_digest());
+}
+
+#[test]
+fn a_controller_that_exits_in_lockstep_is_replaced_by_the_fallback_at_that_tick() {
+    let (r, code) = maglev_run(
+        "sbs-fallback-exit",
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            LEN,
+            "--controller-cmd",
+            &rogue("exit:1000:1"),
+            "--fallback",
+            "builtin",
+        ],
+    )
+    .unwrap();
+    // 2: a service failed (the controller exited with status 3); the rotor was
+    // never unpowered.
+    assert_eq!(code, 2, "{r:#}");
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    assert_eq!(r["controller"]["lost_at_tick"], 1000, "{r:#}");
+    assert_eq!(r["safe_state_ticks"], 0, "{r:#}");
+    let f = peer(&r, "fallback");
+    assert_eq!(f["applied_ticks"], TICKS - 1000, "{f:#}");
+    assert_eq!(r["digest"], plain_digest());
+}
+
+#[test]
+fn bad_controller_lists_and_a_fallback_that_never_connects_are_refused() {
+    let dir = scratch_dir("sbs-bad").unwrap();
+    let two_actives = dir.join("two-actives.toml");
+    std::fs::write(
+        &two_actives,
+        "[[controllers]]\nname = \"main\"\n\n[[controllers]]\nname = \"lqr\"\nprogram = \"builtin\"\nrole = \"active\"\n",
+    )
+    .unwrap();
+    let bad_name = dir.join("bad-name.toml");
+    std::fs::write(
+        &bad_name,
+        "[[controllers]]\nname = \"main\"\n\n[[controllers]]\nname = \"My LQR\"\nrole = \"shadow\"\n",
+    )
+    .unwrap();
+    for (cfg, says) in [
+        (
+            &two_actives,
+            "exactly one controller is `active`; these are: main, lqr",
+        ),
+        (&bad_name, "controller name `My LQR` may hold only a-z"),
+    ] {
+        let out = maglev_e2e::run(
+            "maglev",
+            &[
+                "run",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--duration",
+                "0.1",
+            ],
+            std::time::Duration::from_secs(60),
+        )
+        .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
+        assert!(out.stderr.contains(says), "{}", out.stderr);
+    }
+    // A fallback that exits before it is bound ends the run at once, named.
+    let (r, code) = maglev_run(
+        "sbs-dead-fallback",
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.1",
+            "--fallback",
+            "sh -c 'exit 7'",
+        ],
+    )
+    .unwrap();
+    assert_eq!(code, 2, "{r:#}");
+    let why = r["early_failure"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("controller-fallback exited before connecting") && why.contains("exit code 7"),
+        "{r:#}"
+    );
+}
