@@ -4,7 +4,8 @@
 //! the fallback's answer is applied in the same tick when the active controller
 //! sends a non-finite command or stops answering, giving the trajectory of a
 //! run with a correct controller throughout; bad controller lists are refused
-//! before anything starts. The realtime SIGKILL of the active controller with a
+//! before anything starts; a shadow becomes the active controller at its
+//! `switch_at_tick`, in either mode. The realtime SIGKILL of the active controller with a
 //! fallback is in `faults.rs`, with the other kills.
 
 // Test code: a failed unwrap is a failed test.
@@ -214,4 +215,77 @@ fn bad_controller_lists_and_a_fallback_that_never_connects_are_refused() {
         why.contains("controller-fallback exited before connecting") && why.contains("exit code 7"),
         "{r:#}"
     );
+}
+
+/// A config with `main` (the built-in) and `to`, running `program`, a shadow
+/// that becomes the active controller at `tick`; the scenario of
+/// deploy/default.toml, which the plain run has.
+fn switch_config(prefix: &str, program: &str, tick: u64) -> String {
+    let cfg = scratch_dir(prefix).unwrap().join("switch.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "scenario = \"dynamic-environment\"\n\n[[controllers]]\nname = \"main\"\n\n[[controllers]]\nname = \"to\"\nprogram = {}\nrole = \"shadow\"\nswitch_at_tick = {tick}\n",
+            toml::Value::String(program.to_string())
+        ),
+    )
+    .unwrap();
+    cfg.display().to_string()
+}
+
+#[test]
+fn a_python_shadow_becomes_the_active_controller_at_its_tick_in_lockstep() {
+    let pid_py = python_cmd("examples/python/pid.py").unwrap();
+    let cfg = switch_config("sbs-switch-cfg", &pid_py, 1500);
+    let (r, code) = maglev_run(
+        "sbs-switch",
+        &["--mode", "lockstep", "--duration", LEN, "--config", &cfg],
+    )
+    .unwrap();
+    assert_eq!(code, 0, "{r:#}");
+    // The same law on both sides of the switch: the plain run's trajectory.
+    assert_eq!(r["digest"], plain_digest());
+    let s = &r["switches"][0];
+    assert_eq!(s["tick"], 1500, "{r:#}");
+    assert_eq!(
+        (s["from"].as_str(), s["to"].as_str()),
+        (Some("main"), Some("to"))
+    );
+    assert!(
+        s["command_jump"].as_f64().is_some_and(f64::is_finite),
+        "{s:#}"
+    );
+    assert!(
+        s["max_after"]["max_radial_displacement_m"].as_f64() > Some(0.0),
+        "{s:#}"
+    );
+    // Each was compared while it was not the active one, bit-identical.
+    let was_shadow = peer(&r, "to");
+    assert_eq!(was_shadow["role"], "active");
+    assert_eq!(was_shadow["compared_ticks"], 1500, "{r:#}");
+    assert_eq!(was_shadow["identical_ticks"], 1500, "{r:#}");
+    let now_shadow = peer(&r, "main");
+    assert_eq!(now_shadow["role"], "shadow");
+    assert_eq!(now_shadow["compared_ticks"], TICKS - 1500, "{r:#}");
+    assert_eq!(now_shadow["identical_ticks"], TICKS - 1500, "{r:#}");
+    assert_eq!(
+        r["controller"]["runner"], "python-sdk",
+        "the active one at the end: {r:#}"
+    );
+}
+
+#[test]
+fn a_rust_shadow_becomes_the_active_controller_at_its_tick_in_realtime() {
+    let cfg = switch_config("sbs-switch-rt-cfg", &rogue("nan:99999999:1"), 10_000);
+    let (r, code) = maglev_run("sbs-switch-rt", &["--duration", "2", "--config", &cfg]).unwrap();
+    assert_eq!(code, 0, "{r:#}");
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    let s = &r["switches"][0];
+    assert_eq!(s["tick"], 10_000, "{r:#}");
+    assert_eq!(s["to"], "to", "{r:#}");
+    assert_eq!(r["controller"]["runner"], "rust-sdk", "{r:#}");
+    // The built-in, a shadow from then on, answered on its own.
+    let main = peer(&r, "main");
+    assert_eq!(main["role"], "shadow", "{r:#}");
+    assert!(main["answered"].as_u64() > Some(0), "{r:#}");
 }

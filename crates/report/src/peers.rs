@@ -6,7 +6,7 @@
 
 use std::fmt::Write as _;
 
-use maglev_runtime::stats::PeerFigures;
+use maglev_runtime::stats::{PeerFigures, SwitchFigures};
 
 use crate::run_report::RunReport;
 
@@ -32,10 +32,13 @@ impl RunReport {
         }
     }
 
-    /// One console line per peer.
+    /// One console line per peer and per switch.
     pub(crate) fn print_peers(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
         for p in &self.peers {
             writeln!(out, "{}", peer_line(p))?;
+        }
+        for s in &self.switches {
+            writeln!(out, "{}", switch_line(s))?;
         }
         Ok(())
     }
@@ -74,9 +77,30 @@ fn peer_line(p: &PeerFigures) -> String {
     s
 }
 
+/// `switch at tick 20000: main → lqr; command jump 8.43 A; in the 100 ms
+/// after: max_radial_displacement_m 6.6e-5, …`.
+fn switch_line(s: &SwitchFigures) -> String {
+    let jump = s.command_jump.map_or_else(
+        || "no command applied at the switch".to_string(),
+        |j| format!("command jump {j:.3e} {}", s.unit),
+    );
+    let after: Vec<String> = s
+        .max_after
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.3e}"))
+        .collect();
+    format!(
+        "switch at tick {}: {} → {}; {jump}; in the 100 ms after: {}",
+        s.tick,
+        s.from,
+        s.to,
+        after.join(", ")
+    )
+}
+
 /// The `report.md` section.
 pub(crate) fn md_peers(m: &mut String, r: &RunReport) {
-    if r.peers.is_empty() {
+    if r.peers.is_empty() && r.switches.is_empty() {
         return;
     }
     let _ = writeln!(m, "\n## Controllers side by side\n");
@@ -107,6 +131,9 @@ pub(crate) fn md_peers(m: &mut String, r: &RunReport) {
             p.identical_ticks,
             p.lost_at_tick.map_or("-".to_string(), |t| t.to_string())
         );
+    }
+    for s in &r.switches {
+        let _ = writeln!(m, "\n- {}", switch_line(s));
     }
     for p in r.peers.iter().filter(|p| !p.difference.is_empty()) {
         let _ = writeln!(m, "\n`{}`: difference from the applied command\n", p.name);

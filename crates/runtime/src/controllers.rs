@@ -72,6 +72,11 @@ pub struct ControllerEntry {
     /// `active`, `shadow` or `fallback`. Default `active`.
     #[serde(default)]
     pub role: Role,
+    /// The tick at which this shadow or fallback becomes the active controller,
+    /// at the tick boundary (the active one takes its role), ticks from 1.
+    /// Default: never.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub switch_at_tick: Option<u64>,
 }
 
 fn builtin() -> String {
@@ -85,6 +90,7 @@ impl ControllerEntry {
             name: name.to_string(),
             program: program.to_string(),
             role,
+            switch_at_tick: None,
         }
     }
 
@@ -148,6 +154,20 @@ impl Controllers {
             if self.0[..i].iter().any(|o| o.name == c.name) {
                 out.push(format!("two controllers are named `{}`", c.name));
             }
+            match (c.role, c.switch_at_tick) {
+                (Role::Active, Some(_)) => out.push(format!(
+                    "controller `{}` is the active one: `switch_at_tick` is for a shadow or the fallback",
+                    c.name
+                )),
+                (_, Some(0)) => out.push(format!(
+                    "controller `{}`: `switch_at_tick` counts from 1 (tick 0 has no answer to take over)",
+                    c.name
+                )),
+                (_, Some(t)) if self.0[..i].iter().any(|o| o.switch_at_tick == Some(t)) => {
+                    out.push(format!("two controllers switch at tick {t}"));
+                }
+                _ => {}
+            }
             if c.program.trim().is_empty() {
                 out.push(format!(
                     "controller `{}` has an empty program (`builtin` or a command)",
@@ -179,6 +199,20 @@ impl Controllers {
             ));
         }
         out
+    }
+}
+
+impl Controllers {
+    /// The switches the run plans: (tick, index in the list), in tick order.
+    pub fn switches(&self) -> Vec<(u64, usize)> {
+        let mut v: Vec<(u64, usize)> = self
+            .0
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.switch_at_tick.map(|t| (t, i)))
+            .collect();
+        v.sort_unstable();
+        v
     }
 }
 

@@ -144,6 +144,26 @@ pub struct ChannelDifference {
     pub max: f64,
 }
 
+/// A switch of the active controller at a tick boundary, and what followed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SwitchFigures {
+    /// The tick whose command was the first of the new active controller.
+    pub tick: u64,
+    /// The controller active before.
+    pub from: String,
+    /// The controller active from `tick` on.
+    pub to: String,
+    /// The norm of the applied command's change at the switch (the first command
+    /// of `to` less the last one applied), in the actuators' unit; `None` if no
+    /// command was applied at the switch (the safe state).
+    pub command_jump: Option<f64>,
+    /// That unit (`A`, `N`).
+    pub unit: String,
+    /// The largest excursions in the 100 ms after the switch, by the machine's
+    /// excursion names (`max_radial_displacement_m`, …).
+    pub max_after: BTreeMap<String, f64>,
+}
+
 /// A controller the plant bound beside the active one (a shadow or the
 /// fallback), as the plant saw it.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -185,9 +205,13 @@ pub struct PeerFigures {
 pub struct PlantFigures {
     /// The machine's name (`cone`, `mb-motor`).
     pub machine: String,
-    /// The shadows and the fallback, in the order of `[[controllers]]`.
+    /// The shadows and the fallback, in the order of `[[controllers]]` (after a
+    /// switch: every controller that was not the active one for a while).
     #[serde(default)]
     pub peers: Vec<PeerFigures>,
+    /// The switches of the active controller.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switches: Vec<SwitchFigures>,
     /// `realtime` or `lockstep`.
     pub mode: String,
     /// The iceoryx2 namespace.

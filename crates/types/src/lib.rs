@@ -500,6 +500,13 @@ codes! {
         /// process): it is unbound and the run goes on; `a = [its index in
         /// [[controllers]], 0, 0, 0]`, `value` = its process id.
         PEER_LOST = 27 => "peer_lost";
+        /// The active controller changed at the tick boundary `tick` (`[[controllers]]`
+        /// `switch_at_tick`): `a = [the index in [[controllers]] of the one active
+        /// before, of the one active from `tick` on, 0, 0]`.
+        CONTROLLER_SWITCHED = 28 => "controller_switched";
+        /// A switch to a controller that is gone was not made; `a = [its index in
+        /// [[controllers]], 0, 0, 0]`, `value` = its process id.
+        SWITCH_REFUSED = 29 => "switch_refused";
     }
 }
 

@@ -364,6 +364,7 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
     // --- controller ----------------------------------------------------------
     let ctl = pf.map(|p| &p.controller);
     r.peers = pf.map(|p| p.peers.clone()).unwrap_or_default();
+    r.switches = pf.map(|p| p.switches.clone()).unwrap_or_default();
     let bound_ev = m.last_plant_events.get("controller_bound");
     r.controller = ControllerReport {
         bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,

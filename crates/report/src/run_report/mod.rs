@@ -388,6 +388,9 @@ pub struct RunReport {
     /// only its active controller).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub peers: Vec<maglev_runtime::stats::PeerFigures>,
+    /// The switches of the active controller, with their transients.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switches: Vec<maglev_runtime::stats::SwitchFigures>,
     /// Commands not applied as sent.
     pub commands: CommandCounts,
     /// The run failed before it started.

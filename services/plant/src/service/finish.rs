@@ -4,7 +4,7 @@
 use maglev_runtime::Percentiles;
 use maglev_runtime::histlog::HistLog;
 use maglev_runtime::rt::RtGrant;
-use maglev_runtime::stats::{BoundController, PlantFigures, PlantStats};
+use maglev_runtime::stats::{BoundController, PlantFigures, PlantStats, SwitchFigures};
 use maglev_types::{LoopStats, Machine, event_kind, fixed_to_string, runner};
 use sha2::Digest;
 
@@ -49,8 +49,9 @@ pub(super) fn stats<M: PlantModel>(
         contact.contacts,
     );
     let lp_bound_hello = lp.bound_hello;
-    let peers = lp.peers.iter().map(|p| p.figures()).collect();
-    let run_name = lp.streams.controllers.0[lp.active_slot].name.clone();
+    let peers = peer_figures(&lp);
+    let run_name = lp.active_name.clone();
+    let switches = switch_figures(&lp);
     if let Some(b) = lp.waiter.bell() {
         // The plant owns the namespace: its doorbell goes with it.
         b.remove();
@@ -107,6 +108,7 @@ pub(super) fn stats<M: PlantModel>(
     let extra = PlantFigures {
         machine: machine.name.into(),
         peers,
+        switches,
         mode: run.mode.as_str().into(),
         namespace: run.namespace.clone(),
         seed: run.seed,
@@ -170,6 +172,43 @@ pub(super) fn stats<M: PlantModel>(
         extra,
     };
     (stats, [jitter, exec, latency, response, hop])
+}
+
+/// The figures of every controller while it was not the active one: the
+/// peers', and the active one's if it was a peer before a switch.
+fn peer_figures<M: PlantModel>(lp: &Loop<'_, M>) -> Vec<maglev_runtime::stats::PeerFigures> {
+    let mut peers: Vec<_> = lp.peers.iter().map(|p| p.figures()).collect();
+    if !lp.active_stats.is_empty() {
+        let h = &lp.bound_hello;
+        peers.push(lp.active_stats.figures(&lp.active_name, "active", h, None));
+    }
+    peers
+}
+
+/// The switches of the loop `lp`, named.
+fn switch_figures<M: PlantModel>(lp: &Loop<'_, M>) -> Vec<SwitchFigures> {
+    let names = &lp.streams.controllers.0;
+    let name = |i: usize| names.get(i).map_or("?".to_string(), |c| c.name.clone());
+    let machine = &M::Machine::DESC;
+    let unit = <crate::model::Command<M> as maglev_types::Actuated>::ACTUATORS
+        .first()
+        .map_or("", |a| a.1);
+    lp.switches
+        .iter()
+        .map(|s| SwitchFigures {
+            tick: s.tick,
+            from: name(s.from),
+            to: name(s.to),
+            command_jump: Some(s.jump).filter(|j| j.is_finite()),
+            unit: unit.to_string(),
+            max_after: machine
+                .excursions
+                .iter()
+                .zip(s.max_after)
+                .map(|(e, v)| (e.name.to_string(), v))
+                .collect(),
+        })
+        .collect()
 }
 
 /// Warns of samples not sent and of commands not applied as sent, `[rejected,

@@ -87,6 +87,15 @@ impl<M: PlantModel> Loop<'_, M> {
                 }
                 break;
             }
+            let waited = match (waited, self.switch_due(k)) {
+                (Waited::Answer(a), Some(i)) => {
+                    Waited::Answer(self.switch_to(i, (k, k), a, &mut newest))
+                }
+                (Waited::Lost, Some(i)) => {
+                    Waited::Answer(self.switch_to(i, (k, k), Answer::None, &mut newest))
+                }
+                (w, _) => w,
+            };
             let t1 = now_ns();
             match waited {
                 // Stopped while waiting: tick k is not done (neither a miss nor a

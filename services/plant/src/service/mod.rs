@@ -35,6 +35,7 @@ mod finish;
 mod lockstep;
 mod misses;
 mod peers;
+mod switch;
 mod tick;
 
 use std::path::PathBuf;

@@ -13,7 +13,7 @@ use maglev_runtime::controllers::{ControllerEntry, Role};
 use maglev_runtime::ipc::{self, Factory, Sub};
 use maglev_runtime::rt;
 use maglev_runtime::stats::{ChannelDifference, PeerFigures};
-use maglev_types::{Actuated, MAX_ACTUATORS, Stamped as _, runner};
+use maglev_types::{Actuated, Handshake, MAX_ACTUATORS, Stamped as _, runner};
 
 use super::connect::Bound;
 use crate::model::Command;
@@ -30,18 +30,43 @@ pub(super) struct Peer<M: PlantModel> {
     pub(super) slot: usize,
     pub(super) name: String,
     pub(super) role: Role,
-    sub: Sub<Command<M>>,
-    id: u128,
+    pub(super) sub: Sub<Command<M>>,
+    pub(super) id: u128,
     pub(super) pid: u32,
-    runner: u32,
+    pub(super) hello: Handshake,
     /// Tick at which it was lost; it is then unbound.
     pub(super) lost_at: Option<u64>,
     /// Its valid (possibly scaled) answer to the tick being answered.
     pub(super) answer: Option<Command<M>>,
     /// Its answer to the tick being answered was non-finite.
-    invalid_now: bool,
+    pub(super) invalid_now: bool,
+    /// What it did while it was not the active controller.
+    pub(super) stats: PeerStats,
+}
+
+/// What a controller did while it was a shadow or the fallback: its counts and
+/// the distributions of its difference from the applied command.
+pub(super) struct PeerStats {
     counts: Counts,
     diff: Diff,
+    /// The machine's actuator channels: names and units.
+    names: &'static [(&'static str, &'static str)],
+}
+
+impl PeerStats {
+    /// Empty, for a machine whose command has the actuator channels `names`.
+    pub(super) fn new(names: &'static [(&'static str, &'static str)]) -> Result<Self> {
+        Ok(PeerStats {
+            counts: Counts::default(),
+            diff: Diff::new(names.len()).context("the difference histograms")?,
+            names,
+        })
+    }
+
+    /// Whether it holds anything (the controller was ever a peer).
+    pub(super) fn is_empty(&self) -> bool {
+        self.counts.answered + self.counts.missed + self.counts.invalid == 0
+    }
 }
 
 /// What a peer did over the run.
@@ -65,7 +90,6 @@ impl<M: PlantModel> Peer<M> {
         sub: Sub<Command<M>>,
         b: &Bound,
     ) -> Result<Self> {
-        let channels = <Command<M> as Actuated>::ACTUATORS.len();
         Ok(Peer {
             slot,
             name: entry.name.clone(),
@@ -73,12 +97,11 @@ impl<M: PlantModel> Peer<M> {
             sub,
             id: b.id,
             pid: b.hello.pid,
-            runner: b.hello.runner,
+            hello: b.hello,
             lost_at: None,
             answer: None,
             invalid_now: false,
-            counts: Counts::default(),
-            diff: Diff::new(channels).context("the difference histograms")?,
+            stats: PeerStats::new(<Command<M> as Actuated>::ACTUATORS)?,
         })
     }
 
@@ -90,7 +113,7 @@ impl<M: PlantModel> Peer<M> {
 
     /// Ticks its answer was applied so far.
     pub(super) fn applied_ticks(&self) -> u64 {
-        self.counts.applied
+        self.stats.counts.applied
     }
 
     /// Whether it has answered the tick being answered (validly or not).
@@ -109,17 +132,17 @@ impl<M: PlantModel> Peer<M> {
                 continue;
             }
             if t < tick {
-                self.counts.late += 1;
+                self.stats.counts.late += 1;
                 continue;
             }
             match plant.check(&cmd) {
                 CommandCheck::Valid => self.answer = Some(cmd),
                 CommandCheck::NonFinite => {
-                    self.counts.invalid += 1;
+                    self.stats.counts.invalid += 1;
                     self.invalid_now = true;
                 }
                 CommandCheck::Clamped(c, _) => {
-                    self.counts.over_limit += 1;
+                    self.stats.counts.over_limit += 1;
                     self.answer = Some(c);
                 }
             }
@@ -137,17 +160,17 @@ impl<M: PlantModel> Peer<M> {
         }
         match &self.answer {
             Some(mine) => {
-                self.counts.answered += 1;
+                self.stats.counts.answered += 1;
                 if own_applied {
-                    self.counts.applied += 1;
+                    self.stats.counts.applied += 1;
                 } else if let Some(a) = applied {
-                    self.counts.compared += 1;
-                    if self.diff.record(&mine.actuators(), &a.actuators()) {
-                        self.counts.identical += 1;
+                    self.stats.counts.compared += 1;
+                    if self.stats.diff.record(&mine.actuators(), &a.actuators()) {
+                        self.stats.counts.identical += 1;
                     }
                 }
             }
-            None if !self.invalid_now => self.counts.missed += 1,
+            None if !self.invalid_now => self.stats.counts.missed += 1,
             None => {}
         }
         self.answer = None;
@@ -162,12 +185,26 @@ impl<M: PlantModel> Peer<M> {
 
     /// Its figures for `plant.json`.
     pub(super) fn figures(&self) -> PeerFigures {
+        self.stats
+            .figures(&self.name, self.role.as_str(), &self.hello, self.lost_at)
+    }
+}
+
+impl PeerStats {
+    /// The figures of the controller `name` (announced as `hello`) as `role`.
+    pub(super) fn figures(
+        &self,
+        name: &str,
+        role: &str,
+        hello: &Handshake,
+        lost_at: Option<u64>,
+    ) -> PeerFigures {
         let c = &self.counts;
         PeerFigures {
-            name: self.name.clone(),
-            role: self.role.as_str().into(),
-            pid: self.pid,
-            runner: runner::name(self.runner).into(),
+            name: name.to_string(),
+            role: role.to_string(),
+            pid: hello.pid,
+            runner: runner::name(hello.runner).into(),
             answered: c.answered,
             missed: c.missed,
             late: c.late,
@@ -176,10 +213,8 @@ impl<M: PlantModel> Peer<M> {
             applied_ticks: c.applied,
             compared_ticks: c.compared,
             identical_ticks: c.identical,
-            difference: self
-                .diff
-                .figures(<Command<M> as Actuated>::ACTUATORS, c.compared),
-            lost_at_tick: self.lost_at,
+            difference: self.diff.figures(self.names, c.compared),
+            lost_at_tick: lost_at,
         }
     }
 }

@@ -64,6 +64,22 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) on_fallback: Option<u64>,
     /// `fallback_policy = "switch"` and the fallback took over: for good.
     pub(super) switched: bool,
+    /// The active controller's name in `[[controllers]]`.
+    pub(super) active_name: String,
+    /// What the active controller did while it was a peer (before a switch).
+    pub(super) active_stats: super::peers::PeerStats,
+    /// The planned switches: (tick, index in `[[controllers]]`), in tick order.
+    pub(super) planned: Vec<(u64, usize)>,
+    /// The next of them.
+    pub(super) next_switch: usize,
+    /// The switches made (capacity: those planned).
+    pub(super) switches: Vec<super::switch::SwitchRecord>,
+    /// The last tick of the last switch's transient window.
+    pub(super) transient_until: u64,
+    /// Ticks in a transient window (100 ms).
+    pub(super) transient_ticks: u64,
+    /// The actuator channels of the last command applied.
+    pub(super) last_applied: Option<[f64; maglev_types::MAX_ACTUATORS]>,
     pub(super) hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     pub(super) send_failures: u64,
@@ -187,6 +203,8 @@ impl<'a, M: PlantModel> Loop<'a, M> {
         let fallback = peers
             .iter()
             .position(|p| p.role == maglev_runtime::controllers::Role::Fallback);
+        let planned = streams.controllers.switches();
+        let actuators = <Command<M> as maglev_types::Actuated>::ACTUATORS;
         let [jitter, exec, latency, response, hop] = hists;
         let period_ns = (plant.period_s() * 1e9).round() as u64;
         Ok(Loop {
@@ -204,6 +222,14 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             fallback_policy: run.fallback_policy,
             on_fallback: None,
             switched: false,
+            active_name: streams.controllers.0[active_slot].name.clone(),
+            active_stats: super::peers::PeerStats::new(actuators)?,
+            switches: Vec::with_capacity(planned.len()),
+            planned,
+            next_switch: 0,
+            transient_until: 0,
+            transient_ticks: (super::switch::TRANSIENT_S * 1e9 / period_ns as f64).ceil() as u64,
+            last_applied: None,
             hello_sub,
             send_failures: 0,
             streams,
@@ -456,6 +482,7 @@ impl<M: PlantModel> Loop<'_, M> {
     #[inline]
     pub(super) fn apply(&mut self, cmd: &Command<M>, tick: u64) {
         self.set_safe_state(false, tick);
+        self.note_applied(cmd);
         if !self.plant.apply(cmd) {
             self.in_safe_state = true;
             self.safe_state_ticks += 1;
@@ -472,7 +499,9 @@ impl<M: PlantModel> Loop<'_, M> {
             self.maxima.values[0] = f64::NAN;
         }
         self.hasher.update(self.canonical.of(&truth));
-        self.maxima.include(Maxima::of_truth::<M>(&truth));
+        let now = Maxima::of_truth::<M>(&truth);
+        self.maxima.include(now);
+        self.note_transient(tick, &now);
         if !truth.all_finite() {
             self.note_non_finite(tick);
         }
@@ -702,6 +731,9 @@ impl<M: PlantModel> Loop<'_, M> {
                 answer_prev = self
                     .drain(k - 1, frame_pub_ns, &mut newest)?
                     .max_with(answer_prev);
+                if let Some(i) = self.switch_due(k) {
+                    answer_prev = self.switch_to(i, (k, k - 1), answer_prev, &mut newest);
+                }
                 if let Some(applied) = self.decide(k, answer_prev, newest) {
                     newest = Some(applied);
                 }
