@@ -1,6 +1,7 @@
 //! Controllers side by side in one run (`[[controllers]]`, `--shadow-cmd`,
 //! `--fallback`): shadows of every kind of runner (the built-in, a Rust SDK
 //! program, a Python SDK program) are bit-exact in lockstep and change nothing;
+//! each one's commands are recorded and replay re-checks any of them;
 //! the fallback's answer is applied in the same tick when the active controller
 //! sends a non-finite command or stops answering, giving the trajectory of a
 //! run with a correct controller throughout; bad controller lists are refused
@@ -99,6 +100,37 @@ fn shadows_of_every_runner_are_bit_exact_in_lockstep_and_change_nothing() {
     }
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("## Controllers side by side"), "{md}");
+    // Every controller's commands are recorded, and replay re-checks each
+    // through its own program.
+    for n in ["main", "shadow", "shadow-2", "shadow-3"] {
+        let out = maglev_e2e::run(
+            "maglev",
+            &["replay", dir.to_str().unwrap(), "--controller", n, "--json"],
+            std::time::Duration::from_secs(120),
+        )
+        .unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{n}: {}{}",
+            out.stdout,
+            out.stderr
+        );
+        let o: Value = serde_json::from_str(&out.stdout).unwrap();
+        assert_eq!(o["reproduced"], TICKS, "{n}: {o:#}");
+    }
+    let out = maglev_e2e::run(
+        "maglev",
+        &["replay", dir.to_str().unwrap(), "--controller", "lqr"],
+        std::time::Duration::from_secs(60),
+    )
+    .unwrap();
+    assert!(
+        out.stderr
+            .contains("no controller `lqr`; its controllers: main, shadow, shadow-2, shadow-3"),
+        "{}",
+        out.stderr
+    );
 }
 
 #[test]

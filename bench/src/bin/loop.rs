@@ -14,6 +14,11 @@
 //! in turn, N rounds (so host noise that drifts over time falls on both), and
 //! prints their percentiles side by side: the cost of a change on the hot path,
 //! measured in one invocation.
+//!
+//! With `--shadows 0,1,2` it runs the built-in with that many built-in shadows
+//! (`--shadow-cmd builtin`, each on the controller's core and priority), in
+//! turn for `--rounds` rounds: the cost of a shadow to the plant and to the
+//! active controller's round trip.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -42,13 +47,32 @@ struct Args {
     /// Rounds of the comparison (each runs both builds once).
     #[arg(long, default_value_t = 3)]
     rounds: u32,
+    /// Shadow counts to compare (each a run with that many built-in shadows).
+    #[arg(
+        long,
+        value_name = "N,N,...",
+        value_delimiter = ',',
+        conflicts_with = "against"
+    )]
+    shadows: Vec<u32>,
 }
 
 /// Runs `maglev run` of `maglev` for `seconds` into `out`; its report.
 fn run_once(maglev: &std::path::Path, seconds: f64, out: &std::path::Path) -> Result<Value> {
+    run_with(maglev, seconds, out, &[])
+}
+
+/// [`run_once`] with extra arguments of `maglev run`.
+fn run_with(
+    maglev: &std::path::Path,
+    seconds: f64,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> Result<Value> {
     let status = Command::new(maglev)
         .args(["run", "--json", "--duration", &seconds.to_string(), "--out"])
         .arg(out)
+        .args(extra)
         .stdout(std::process::Stdio::null())
         .status()
         .with_context(|| format!("running {}", maglev.display()))?;
@@ -58,6 +82,84 @@ fn run_once(maglev: &std::path::Path, seconds: f64, out: &std::path::Path) -> Re
     Ok(serde_json::from_str(&std::fs::read_to_string(
         out.join("report.json"),
     )?)?)
+}
+
+/// `--shadows`: the built-in with each count of built-in shadows, in turn; the
+/// medians of their rounds side by side.
+fn shadows(a: &Args, maglev: &std::path::Path, dir: &std::path::Path) -> Result<()> {
+    let mut runs: Vec<Vec<Value>> = vec![Vec::new(); a.shadows.len()];
+    for round in 0..a.rounds {
+        for (i, &n) in a.shadows.iter().enumerate() {
+            let out = dir.join(format!("bench-shadows-{}-{round}-{n}", std::process::id()));
+            let extra: Vec<&str> = (0..n).flat_map(|_| ["--shadow-cmd", "builtin"]).collect();
+            let r = run_with(maglev, a.seconds, &out, &extra)?;
+            let mut f = figures(&r);
+            f["shadow_late"] = r["peers"]
+                .as_array()
+                .map_or(0, |p| {
+                    p.iter().filter_map(|p| p["late"].as_u64()).sum::<u64>()
+                })
+                .into();
+            f["shadow_missed"] = r["peers"]
+                .as_array()
+                .map_or(0, |p| {
+                    p.iter().filter_map(|p| p["missed"].as_u64()).sum::<u64>()
+                })
+                .into();
+            runs[i].push(f);
+        }
+    }
+    let median = |v: &[Value], k: &str, p: Option<&str>| {
+        let mut x: Vec<u64> = v
+            .iter()
+            .filter_map(|r| p.map_or(&r[k], |p| &r[k][p]).as_u64())
+            .collect();
+        x.sort_unstable();
+        x.get(x.len() / 2).copied()
+    };
+    println!(
+        "`maglev run`, {} s realtime, the built-in with N built-in shadows, {} rounds, in turn; medians over rounds (µs, counts)",
+        a.seconds, a.rounds
+    );
+    print!("{:<30}", "quantity");
+    for n in &a.shadows {
+        print!("{:>12}", format!("{n} shadows"));
+    }
+    println!();
+    let mut rows = Vec::new();
+    let quantities = COMPARED
+        .iter()
+        .map(|&(name, k, p)| (name, k, Some(p)))
+        .chain([
+            ("sensor → command p99.9", "round_trip", Some("p999")),
+            ("plant deadline misses", "misses", None),
+            ("shadow answers late", "shadow_late", None),
+            ("shadow ticks missed", "shadow_missed", None),
+        ]);
+    for (name, k, p) in quantities {
+        print!("{name:<30}");
+        let mut row = Vec::new();
+        for r in &runs {
+            let m = median(r, k, p);
+            let text = match (m, p) {
+                (None, _) => "-".into(),
+                (Some(v), Some(_)) => format!("{:.2}", v as f64 / 1e3),
+                (Some(v), None) => v.to_string(),
+            };
+            print!("{text:>12}");
+            row.push(m);
+        }
+        println!();
+        rows.push(json!({"quantity": name, "medians": row}));
+    }
+    if let Some(path) = &a.json {
+        write_json(
+            path,
+            &json!({"benchmark": "loop --shadows", "machine": machine(), "seconds": a.seconds,
+                    "rounds": a.rounds, "shadows": a.shadows, "medians": rows, "runs": runs}),
+        )?;
+    }
+    Ok(())
 }
 
 /// The figures compared, per run: (name, report path, percentile key).
@@ -130,6 +232,9 @@ fn main() -> Result<()> {
     let maglev = dir.join("maglev");
     if let Some(other) = &a.against {
         return compare(&a, &maglev, other, dir);
+    }
+    if !a.shadows.is_empty() {
+        return shadows(&a, &maglev, dir);
     }
     let out = a
         .out

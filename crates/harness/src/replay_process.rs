@@ -394,15 +394,27 @@ impl<M: Machine> Drop for ProcessTarget<M> {
 
 /// Replays the recording in `dir` through a controller process.
 pub fn replay_process(dir: &Path, program: Option<&str>) -> Result<crate::replay::ReplayOutcome> {
+    replay_process_of(dir, program, maglev_types::MAIN_CONTROLLER)
+}
+
+/// [`replay_process`] of the commands of the controller `name` of the run's
+/// `[[controllers]]` (the program replayed is told it is `main`: the replay
+/// has a namespace of its own).
+pub fn replay_process_of(
+    dir: &Path,
+    program: Option<&str>,
+    name: &str,
+) -> Result<crate::replay::ReplayOutcome> {
     let cfg = maglev_sim::run::read_config(dir)?;
-    maglev_types::with_machine!(cfg.machine, M => replay_process_as::<M>(dir, program))
+    maglev_types::with_machine!(cfg.machine, M => replay_process_as::<M>(dir, program, name))
 }
 
 fn replay_process_as<M: Machine>(
     dir: &Path,
     program: Option<&str>,
+    name: &str,
 ) -> Result<crate::replay::ReplayOutcome> {
-    let mut rec = crate::replay::RunFile::new(dir);
+    let mut rec = crate::replay::RunFile::of(dir, name);
     let h = Harness::<M>::new(dir, program)?;
     let who = h.describe();
     crate::replay::replay(&mut rec, &who, &mut || {

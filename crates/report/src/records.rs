@@ -171,6 +171,9 @@ struct Reader<M: Machine> {
     period_ns: Option<u64>,
     /// The byte offset where the last record read whole ended.
     record_end: u64,
+    /// The topic read as the command stream: the controller `main`'s, or the
+    /// one [`read_controller`] names (the other controllers' are not read).
+    command_topic: String,
     out: Outcome,
 }
 
@@ -192,9 +195,23 @@ pub fn read<M: Machine>(
     path: &Path,
     want: &[Stream],
     on_damage: OnDamage,
+    visit: impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
+) -> Result<Outcome> {
+    read_controller(path, want, on_damage, maglev_types::MAIN_CONTROLLER, visit)
+}
+
+/// [`read`] with the commands of the controller `name` as the command stream
+/// (`[[controllers]]`: each one's are recorded on its own topic,
+/// `maglev_logger::topics::command_of`).
+pub fn read_controller<M: Machine>(
+    path: &Path,
+    want: &[Stream],
+    on_damage: OnDamage,
+    name: &str,
     mut visit: impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
 ) -> Result<Outcome> {
     let mut r = Reader::<M> {
+        command_topic: maglev_logger::topics::command_of(name),
         channels: BTreeMap::new(),
         pending: VecDeque::new(),
         part: 0,
@@ -448,7 +465,15 @@ impl<M: Machine> Reader<M> {
     /// A channel: its stream, its publisher; a type of another build is an error
     /// naming both.
     fn channel(&mut self, c: &mcap::records::Channel, path: &Path) -> Result<()> {
-        let stream = maglev_logger::topics::stream(&c.topic).ok();
+        use maglev_logger::topics;
+        let stream = if c.topic == self.command_topic {
+            Some(Stream::Command)
+        } else if c.topic.starts_with(topics::COMMAND) {
+            // Another controller's commands.
+            None
+        } else {
+            topics::stream(&c.topic).ok()
+        };
         if let (Some(s), Some(recorded)) = (stream, c.metadata.get("maglev_type")) {
             let ours = s.payload_for(&M::DESC).type_name;
             if recorded != ours {

@@ -109,7 +109,7 @@ impl<M: Machine> Flight<M> {
             events: Ring::new(1024),
             active: None,
             closing: Vec::new(),
-            spare: Some(Shared::new(capture_caps(window_ticks))),
+            spare: Some(Shared::new(capture_caps(window_ticks), 0)),
             report: FlightReport {
                 window_s: cfg.flight_recorder_ms as f64 / 1e3,
                 ..FlightReport::default()
@@ -186,7 +186,7 @@ impl<M: Machine> Flight<M> {
         let queues = self
             .spare
             .take()
-            .unwrap_or_else(|| Shared::new(capture_caps(self.window_ticks)));
+            .unwrap_or_else(|| Shared::new(capture_caps(self.window_ticks), 0));
         let mut q = Sink::<M>::spawn_on(queues, make, self.cfg.flush_ms, None, true)?;
         let p = self.period_ns;
         for f in self.sensor.iter() {

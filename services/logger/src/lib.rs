@@ -162,6 +162,8 @@ pub struct LoggerFile {
     pub rt: RtSection,
     /// `[plant]`: only its control rate is read (command log times).
     pub plant: PlantRate,
+    /// `[[controllers]]`: the commands of each are recorded, on its own topic.
+    pub controllers: maglev_runtime::controllers::Controllers,
 }
 
 /// The plant's control rate, to turn command ticks into simulated time.
@@ -287,46 +289,7 @@ pub struct LoggerOptions {
     pub stall_writer: Option<writer::Stall>,
 }
 
-/// Topics of the MCAP channels.
-pub mod topics {
-    /// Sensor frames.
-    pub const SENSOR: &str = "/maglev/sensor";
-    /// Actuator commands.
-    pub const COMMAND: &str = "/maglev/command";
-    /// Plant truth.
-    pub const TRUTH: &str = "/maglev/truth";
-    /// Loop statistics.
-    pub const STATS: &str = "/maglev/stats";
-    /// Events.
-    pub const EVENTS: &str = "/maglev/events";
-
-    /// The topic of a stream's channels.
-    pub fn of(s: maglev_types::Stream) -> &'static str {
-        use maglev_types::Stream;
-        match s {
-            Stream::Sensor => SENSOR,
-            Stream::Command => COMMAND,
-            Stream::Truth => TRUTH,
-            Stream::Stats => STATS,
-            Stream::Events => EVENTS,
-            Stream::Handshake => "/maglev/handshake",
-        }
-    }
-
-    /// The stream a topic records (`Err(topic)` for a topic the logger does not
-    /// write).
-    pub fn stream(topic: &str) -> Result<maglev_types::Stream, &str> {
-        use maglev_types::Stream;
-        match topic {
-            SENSOR => Ok(Stream::Sensor),
-            COMMAND => Ok(Stream::Command),
-            TRUTH => Ok(Stream::Truth),
-            STATS => Ok(Stream::Stats),
-            EVENTS => Ok(Stream::Events),
-            other => Err(other),
-        }
-    }
-}
+pub mod topics;
 
 pub(crate) struct Recorder {
     /// The file being written.
@@ -342,6 +305,9 @@ pub(crate) struct Recorder {
     /// The channels made so far: one per stream and publisher, searched
     /// linearly (a run has about a dozen publishers).
     channels: Vec<RecChannel>,
+    /// The topics of the controllers other than `main`, their stream indexes
+    /// from [`PEER_STREAMS`] on.
+    peer_topics: Vec<String>,
     pub(crate) buf: Vec<u8>,
     pub(crate) written: u64,
 }
@@ -384,6 +350,10 @@ const STREAMS: [maglev_types::Stream; 5] = [
     maglev_types::Stream::Stats,
     maglev_types::Stream::Events,
 ];
+
+/// The recorder's stream index of the first controller other than `main`
+/// (its commands; the next one's is one more, …).
+pub(crate) const PEER_STREAMS: usize = STREAMS.len();
 
 /// The `maglev-run` metadata key of a tick's simulated time, ns.
 pub const PERIOD_KEY: &str = "period_ns";
@@ -465,9 +435,17 @@ impl Recorder {
             machine,
             schemas,
             channels: Vec::with_capacity(32),
+            peer_topics: Vec::new(),
             buf: Vec::with_capacity(4096),
             written: 0,
         })
+    }
+
+    /// Records the commands of the controllers other than `main`, named
+    /// `names` in order, each on its own topic ([`topics::command_of`]).
+    pub(crate) fn with_peers(mut self, names: &[&str]) -> Self {
+        self.peer_topics = names.iter().map(|n| topics::command_of(n)).collect();
+        self
     }
 
     /// Splits the recording into parts of `mb` MB (0: one file).
@@ -523,6 +501,7 @@ impl Recorder {
         )?;
         new.first = self.first.clone();
         new.split = self.split.take();
+        new.peer_topics = std::mem::take(&mut self.peer_topics);
         new.written = self.written;
         *self = new;
         Ok(total)
@@ -544,7 +523,16 @@ impl Recorder {
         {
             return Ok(i);
         }
-        let s = STREAMS.get(stream).context("no such stream")?;
+        let (s, topic) = match STREAMS.get(stream) {
+            Some(s) => (*s, topics::of(*s)),
+            None => {
+                let t = self.peer_topics.get(stream - PEER_STREAMS);
+                (
+                    maglev_types::Stream::Command,
+                    t.context("no such stream")?.as_str(),
+                )
+            }
+        };
         let desc = s.payload_for(self.machine);
         let mut meta = BTreeMap::new();
         meta.insert("maglev_type".to_string(), desc.type_name.to_string());
@@ -560,10 +548,8 @@ impl Recorder {
             "publisher_pid".to_string(),
             pid().map_or_else(String::new, |p| p.to_string()),
         );
-        let topic = topics::of(*s);
-        let id = self
-            .w
-            .add_channel(self.schemas[stream], topic, "cdr", &meta)?;
+        let schema = self.schemas[if stream < PEER_STREAMS { stream } else { 1 }];
+        let id = self.w.add_channel(schema, topic, "cdr", &meta)?;
         self.channels.push(RecChannel {
             stream,
             publisher,
@@ -636,6 +622,15 @@ pub fn run_machine<M: Machine>(opts: &LoggerOptions) -> Result<LoggerStats> {
     })
 }
 
+impl<M> LoggerService<'_, M> {
+    /// The names of the run's controllers other than `main`, in order.
+    fn peer_names(&self) -> Vec<&str> {
+        let all = self.file.controllers.iter().map(|c| c.name.as_str());
+        all.filter(|n| *n != maglev_types::MAIN_CONTROLLER)
+            .collect()
+    }
+}
+
 /// The logger service of the machine `M`, for the runtime's skeleton.
 struct LoggerService<'a, M> {
     opts: &'a LoggerOptions,
@@ -667,7 +662,8 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
 
     /// The plant's streams (waited for), the logger's subscribers, its recording.
     fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
-        let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &cx.term)?;
+        let peers = self.peer_names();
+        let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &peers, &cx.term)?;
         let roster = maglev_runtime::origin::Roster {
             plant: streams.plant_pid(&self.file.run, &cx.term),
             logger: Some(std::process::id()),
@@ -685,15 +681,16 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             Some(&roster),
             period_ns,
         )?
-        .split_at(cfg.split_mb, cfg, &self.file.run, Some(&roster), period_ns);
+        .split_at(cfg.split_mb, cfg, &self.file.run, Some(&roster), period_ns)
+        .with_peers(&peers);
         // The recording thread and its queues (tens of MB, preallocated) before
         // the subscriptions: the plant starts its clock once the sensor stream has
         // its subscribers, and the loop must be ready to drain by then.
         let sink = writer::Sink::start(
             rec,
-            cfg.buffer_s.0,
-            self.file.plant.control_rate_hz,
+            [cfg.buffer_s.0, self.file.plant.control_rate_hz],
             cfg.truth_every,
+            peers.len(),
             cfg.flush_ms,
             self.opts.stall_writer,
         )?;

@@ -23,6 +23,8 @@ use crate::{
 pub(crate) struct Streams<M: Machine> {
     sensor: Factory<M::Sensor>,
     command: Factory<M::Command>,
+    /// The command streams of the controllers other than `main`, in order.
+    peers: Vec<Factory<M::Command>>,
     truth: Factory<M::Truth>,
     stats: Factory<LoopStats>,
     events: Factory<Event>,
@@ -36,20 +38,30 @@ pub(crate) struct Subs<M: Machine> {
     events: Sub<Event>,
     truth: Sub<M::Truth>,
     command: Sub<M::Command>,
+    /// On `Streams::peers`, in order.
+    peers: Vec<Sub<M::Command>>,
     sensor: Sub<M::Sensor>,
     /// The publishers known when the logger subscribed.
     known: origin::KnownPublishers,
 }
 
 impl<M: Machine> Streams<M> {
-    /// Waits for every stream of the run's namespace (the plant creates them).
-    pub(crate) fn open(node: &IpcNode, run: &RunSection, term: &Termination) -> Result<Self> {
+    /// Waits for every stream of the run's namespace (the plant creates them),
+    /// the command streams of the controllers `peers` (other than `main`) too.
+    pub(crate) fn open(
+        node: &IpcNode,
+        run: &RunSection,
+        peers: &[&str],
+        term: &Termination,
+    ) -> Result<Self> {
         let ns = run.namespace.as_str();
         let deadline = now_ns() + run.connect_timeout_ms.saturating_mul(1_000_000);
         let stop = || term.requested();
+        let open_peer = |n: &&str| ipc::open_command_stream(node, ns, n, deadline, &stop);
         Ok(Streams {
             sensor: ipc::open_existing(node, ns, Stream::Sensor, deadline, &stop)?,
             command: ipc::open_existing(node, ns, Stream::Command, deadline, &stop)?,
+            peers: peers.iter().map(open_peer).collect::<Result<_, _>>()?,
             truth: ipc::open_existing(node, ns, Stream::Truth, deadline, &stop)?,
             stats: ipc::open_existing(node, ns, Stream::Stats, deadline, &stop)?,
             events: ipc::open_existing(node, ns, Stream::Events, deadline, &stop)?,
@@ -60,6 +72,9 @@ impl<M: Machine> Streams<M> {
     fn learn(&self, known: &mut origin::KnownPublishers) {
         known.learn(&self.sensor);
         known.learn(&self.command);
+        for p in &self.peers {
+            known.learn(p);
+        }
         known.learn(&self.truth);
         known.learn(&self.stats);
         known.learn(&self.events);
@@ -92,6 +107,11 @@ impl<M: Machine> Streams<M> {
         let stats_pub = ipc::publisher(&self.stats, ns, Stream::Stats, "logger")?;
         let events = ipc::subscriber(&self.events, ns, Stream::Events)?;
         let command = ipc::subscriber(&self.command, ns, Stream::Command)?;
+        let peers = self
+            .peers
+            .iter()
+            .map(|p| ipc::subscriber(p, ns, Stream::Command))
+            .collect::<Result<_, _>>()?;
         let sensor = ipc::subscriber(&self.sensor, ns, Stream::Sensor)?;
         // The truth's last: the plant starts its clock once the sensor stream has
         // its subscribers and the truth stream the logger's (a stranger may be a
@@ -104,6 +124,7 @@ impl<M: Machine> Streams<M> {
             events,
             truth,
             command,
+            peers,
             sensor,
         })
     }
@@ -359,7 +380,10 @@ impl<M: Machine> Session<M> {
             }
         }
         n += self.drain_events(st)?;
-        Ok(n + self.drain_sensor(st)? + self.drain_command(st)? + self.drain_truth(st)?)
+        Ok(n + self.drain_sensor(st)?
+            + self.drain_command(st)?
+            + self.drain_peers(st)?
+            + self.drain_truth(st)?)
     }
 
     /// Records the events waiting; notes the plant's bindings.
@@ -400,6 +424,25 @@ impl<M: Machine> Session<M> {
                 self.logs[0].not_recorded += 1;
             }
             n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Records the commands of the controllers other than `main` (each on its
+    /// own topic), decimated as the 10 kHz streams are.
+    fn drain_peers(&mut self, st: &Streams<M>) -> Result<u64> {
+        let mut n = 0;
+        let every = self.every;
+        for (i, (sub, f)) in self.subs.peers.iter().zip(&st.peers).enumerate() {
+            while let Some((c, from)) = ipc::receive_with_origin(sub)? {
+                let tick = c.tick();
+                if every == 1 || (every > 1 && tick.is_multiple_of(every)) {
+                    let pid = self.known.pid(f, from);
+                    let t = [tick * self.period_ns, c.publish_time_ns()];
+                    self.sink.peer_command(i, c, from, pid, t);
+                }
+                n += 1;
+            }
         }
         Ok(n)
     }
@@ -520,6 +563,12 @@ impl<M: Machine> Session<M> {
         };
         self.own_event(stop_ev);
         let dropped = self.sink.dropped;
+        if self.sink.peer_dropped > 0 {
+            tracing::warn!(
+                "logger: the recording thread fell behind: {} commands of the shadows and the fallback dropped",
+                self.sink.peer_dropped
+            );
+        }
         let mut rec = self.sink.close()?;
         let written = rec.written;
         let part = rec.path.clone();

@@ -27,6 +27,9 @@ use crate::Recorder;
 #[derive(Debug, Clone, Copy)]
 struct Item<T> {
     v: T,
+    /// The stream's index in the recorder's tables (`crate::STREAMS`, then
+    /// [`crate::PEER_STREAMS`] + n for the n-th other controller's commands).
+    stream: usize,
     from: u128,
     pid: Option<u32>,
     log_time: u64,
@@ -38,6 +41,8 @@ struct Item<T> {
 pub(crate) struct Shared<M: Machine> {
     sensor: ArrayQueue<Item<M::Sensor>>,
     command: ArrayQueue<Item<M::Command>>,
+    /// The commands of the controllers other than `main`.
+    peer_command: ArrayQueue<Item<M::Command>>,
     truth: ArrayQueue<Item<M::Truth>>,
     stats: ArrayQueue<Item<LoopStats>>,
     events: ArrayQueue<Item<Event>>,
@@ -56,11 +61,12 @@ pub(crate) type Queues<M> = Arc<Shared<M>>;
 
 impl<M: Machine> Shared<M> {
     /// Queues of `caps` samples (sensor, command, truth, statistics and events
-    /// each).
-    pub(crate) fn new([s, c, t, o]: [usize; 4]) -> Queues<M> {
+    /// each), and of `peers` commands of the controllers other than `main`.
+    pub(crate) fn new([s, c, t, o]: [usize; 4], peers: usize) -> Queues<M> {
         Arc::new(Shared::<M> {
             sensor: ArrayQueue::new(s),
             command: ArrayQueue::new(c),
+            peer_command: ArrayQueue::new(peers.max(1)),
             truth: ArrayQueue::new(t),
             stats: ArrayQueue::new(o),
             events: ArrayQueue::new(o),
@@ -112,40 +118,33 @@ pub(crate) struct Sink<M: Machine> {
     /// stats and events), and whether each is in a loss episode.
     pub(crate) dropped: [u64; 4],
     episode: [Option<u64>; 4],
+    /// Commands of the controllers other than `main` dropped on a full queue.
+    pub(crate) peer_dropped: u64,
 }
 
 impl<M: Machine> Sink<M> {
     /// Starts the recording thread on `rec`, with queues for `buffer_s` seconds
-    /// at `rate_hz`, the truth every `truth_every` ticks.
+    /// at `rate_hz`, the truth every `truth_every` ticks, the commands of `peers`
+    /// controllers other than `main`.
     pub(crate) fn start(
         rec: Recorder,
-        buffer_s: f64,
-        rate_hz: f64,
+        [buffer_s, rate_hz]: [f64; 2],
         truth_every: u64,
+        peers: usize,
         flush_ms: u64,
         stall: Option<Stall>,
     ) -> Result<Self> {
         let caps = capacities(buffer_s, rate_hz, truth_every);
-        Self::spawn(move || Ok(rec), caps, flush_ms, stall, false)
+        let shared = Shared::new(caps, caps[1].saturating_mul(peers));
+        Self::spawn_on(shared, move || Ok(rec), flush_ms, stall, false)
     }
 
     /// Starts a recording thread that first makes its recorder with `make` (so
-    /// that even creating the file happens off the caller's thread), with queues
-    /// of `caps` samples (sensor, command, truth, statistics and events each);
-    /// `finish`: the thread finishes the file itself once stopped (a flight
-    /// recording), so that nobody need wait for it before the logger's end.
-    pub(crate) fn spawn(
-        make: impl FnOnce() -> Result<Recorder> + Send + 'static,
-        caps: [usize; 4],
-        flush_ms: u64,
-        stall: Option<Stall>,
-        finish: bool,
-    ) -> Result<Self> {
-        Self::spawn_on(Shared::new(caps), make, flush_ms, stall, finish)
-    }
-
-    /// [`Sink::spawn`] on queues made before (empty: a finished thread's, given
-    /// back by [`Sink::join_keeping`]).
+    /// that even creating the file happens off the caller's thread), on queues
+    /// made before (empty: a finished thread's, given back by
+    /// [`Sink::join_keeping`]); `finish`: the thread finishes the file itself
+    /// once stopped (a flight recording), so that nobody need wait for it before
+    /// the logger's end.
     pub(crate) fn spawn_on(
         shared: Queues<M>,
         make: impl FnOnce() -> Result<Recorder> + Send + 'static,
@@ -173,6 +172,7 @@ impl<M: Machine> Sink<M> {
             thread: Some(thread),
             dropped: [0; 4],
             episode: [None; 4],
+            peer_dropped: 0,
         })
     }
 
@@ -200,7 +200,7 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        self.push(|s| &s.sensor, 0, item(v, from, pid, t))
+        self.push(|s| &s.sensor, 0, item(v, 0, from, pid, t))
     }
 
     /// Queues a command.
@@ -212,13 +212,32 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        self.push(|s| &s.command, 1, item(v, from, pid, t))
+        self.push(|s| &s.command, 1, item(v, 1, from, pid, t))
+    }
+
+    /// Queues a command of the `n`-th controller other than `main`; false if its
+    /// queue was full (dropped, counted in `peer_dropped`).
+    #[inline]
+    pub(crate) fn peer_command(
+        &mut self,
+        n: usize,
+        v: M::Command,
+        from: u128,
+        pid: Option<u32>,
+        t: [u64; 2],
+    ) -> bool {
+        let it = item(v, crate::PEER_STREAMS + n, from, pid, t);
+        let ok = self.shared.peer_command.push(it).is_ok();
+        if !ok {
+            self.peer_dropped += 1;
+        }
+        ok
     }
 
     /// Queues a truth sample.
     #[inline]
     pub(crate) fn truth(&mut self, v: M::Truth, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
-        self.push(|s| &s.truth, 2, item(v, from, pid, t))
+        self.push(|s| &s.truth, 2, item(v, 2, from, pid, t))
     }
 
     /// Queues loop statistics.
@@ -230,13 +249,13 @@ impl<M: Machine> Sink<M> {
         pid: Option<u32>,
         t: [u64; 2],
     ) -> bool {
-        self.push(|s| &s.stats, 3, item(v, from, pid, t))
+        self.push(|s| &s.stats, 3, item(v, 3, from, pid, t))
     }
 
     /// Queues an event (counted with the statistics, queue 3).
     #[inline]
     pub(crate) fn event(&mut self, v: Event, from: u128, pid: Option<u32>, t: [u64; 2]) -> bool {
-        self.push(|s| &s.events, 3, item(v, from, pid, t))
+        self.push(|s| &s.events, 3, item(v, 4, from, pid, t))
     }
 
     /// Queues `it` on the queue `queue` picks, counted as queue `q`.
@@ -281,6 +300,7 @@ impl<M: Machine> Sink<M> {
         };
         let _ = self.shared.events.push(item(
             e,
+            4,
             crate::OWN_PUBLISHER,
             Some(std::process::id()),
             [0, now],
@@ -338,9 +358,16 @@ impl<M: Machine> Sink<M> {
     }
 }
 
-fn item<T>(v: T, from: u128, pid: Option<u32>, [log_time, publish_time]: [u64; 2]) -> Item<T> {
+fn item<T>(
+    v: T,
+    stream: usize,
+    from: u128,
+    pid: Option<u32>,
+    [log_time, publish_time]: [u64; 2],
+) -> Item<T> {
     Item {
         v,
+        stream,
         from,
         pid,
         log_time,
@@ -348,19 +375,15 @@ fn item<T>(v: T, from: u128, pid: Option<u32>, [log_time, publish_time]: [u64; 2
     }
 }
 
-/// Writes at most [`BATCH`] queued items of `q` on stream `stream`; returns how
-/// many.
-fn write_some<T: Described + Copy>(
-    rec: &mut Recorder,
-    q: &ArrayQueue<Item<T>>,
-    stream: usize,
-) -> Result<u64> {
+/// Writes at most [`BATCH`] queued items of `q`, each on its stream; returns
+/// how many.
+fn write_some<T: Described + Copy>(rec: &mut Recorder, q: &ArrayQueue<Item<T>>) -> Result<u64> {
     let mut n = 0;
     while n < BATCH
         && let Some(it) = q.pop()
     {
         rec.write(
-            stream,
+            it.stream,
             it.from,
             || it.pid,
             it.log_time,
@@ -394,11 +417,12 @@ fn write_loop<M: Machine>(
     let mut next_measure = start;
     loop {
         let stopping = sh.stop.load(Ordering::Acquire);
-        let n = write_some(&mut rec, &sh.stats, 3)?
-            + write_some(&mut rec, &sh.events, 4)?
-            + write_some(&mut rec, &sh.sensor, 0)?
-            + write_some(&mut rec, &sh.command, 1)?
-            + write_some(&mut rec, &sh.truth, 2)?;
+        let n = write_some(&mut rec, &sh.stats)?
+            + write_some(&mut rec, &sh.events)?
+            + write_some(&mut rec, &sh.sensor)?
+            + write_some(&mut rec, &sh.command)?
+            + write_some(&mut rec, &sh.peer_command)?
+            + write_some(&mut rec, &sh.truth)?;
         sh.written.store(rec.written, Ordering::Relaxed);
         let now = now_ns();
         if let Some((at, ms)) = stall_at

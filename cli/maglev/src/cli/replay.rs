@@ -22,6 +22,13 @@ pub struct ReplayArgs {
     /// over iceoryx2 in lockstep) instead of in this process.
     #[arg(long)]
     pub process: bool,
+    /// Replay the commands of this controller of the run's `[[controllers]]`
+    /// (a shadow, the fallback; each is recorded on its own topic): another than
+    /// `main` through its own program (the built-in in this process, or
+    /// `--process`), unless `--controller-cmd` names another; `main` as without
+    /// this option.
+    #[arg(long, value_name = "NAME", default_value = "main")]
+    pub controller: String,
     /// Print the outcome as JSON.
     #[arg(long)]
     pub json: bool,
@@ -29,10 +36,26 @@ pub struct ReplayArgs {
 
 /// Runs `maglev replay`; its exit status is the outcome's.
 pub fn run(a: &ReplayArgs, out: &mut dyn Write) -> Result<u8> {
-    let o = if a.controller_cmd.is_some() || a.process {
-        maglev_harness::replay_process::replay_process(&a.dir, a.controller_cmd.as_deref())?
+    let cfg = maglev_sim::run::read_config(&a.dir)?;
+    let Some(entry) = cfg.controllers.get(&a.controller) else {
+        let names: Vec<&str> = cfg.controllers.iter().map(|c| c.name.as_str()).collect();
+        anyhow::bail!(
+            "the run in {} has no controller `{}`; its controllers: {}",
+            a.dir.display(),
+            a.controller,
+            names.join(", ")
+        );
+    };
+    // `main` replays through the built-in unless told otherwise (as before
+    // `[[controllers]]`); another controller through its own program.
+    let own = (a.controller != maglev_types::MAIN_CONTROLLER)
+        .then(|| entry.command())
+        .flatten();
+    let program = a.controller_cmd.as_deref().or(own);
+    let o = if program.is_some() || a.process {
+        maglev_harness::replay_process::replay_process_of(&a.dir, program, &a.controller)?
     } else {
-        maglev_harness::replay::replay_builtin(&a.dir)?
+        maglev_harness::replay::replay_builtin_of(&a.dir, &a.controller)?
     };
     if a.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&o)?)?;

@@ -310,16 +310,23 @@ fn replay_in_window<M: Machine>(
 /// Replays the recording in `dir` through the built-in controller of its
 /// `config.toml`, in this process.
 pub fn replay_builtin(dir: &Path) -> Result<ReplayOutcome> {
+    replay_builtin_of(dir, maglev_types::MAIN_CONTROLLER)
+}
+
+/// [`replay_builtin`] of the commands of the controller `name` of the run's
+/// `[[controllers]]`.
+pub fn replay_builtin_of(dir: &Path, name: &str) -> Result<ReplayOutcome> {
     let cfg = maglev_sim::run::read_config(dir)?;
-    maglev_sim::with_run!(cfg.machine, R => replay_builtin_as::<R>(dir, &cfg))
+    maglev_sim::with_run!(cfg.machine, R => replay_builtin_as::<R>(dir, &cfg, name))
 }
 
 fn replay_builtin_as<R: maglev_sim::machines::MachineRun>(
     dir: &Path,
     cfg: &maglev_sim::run::ResolvedRun,
+    controller: &str,
 ) -> Result<ReplayOutcome> {
     let ccfg: R::Settings = cfg.controller_config()?;
-    let mut rec = RunFile::new(dir);
+    let mut rec = RunFile::of(dir, controller);
     let name = format!(
         "built-in controller of the {} machine, in process",
         cfg.machine.name()

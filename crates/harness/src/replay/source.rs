@@ -62,13 +62,23 @@ pub trait Source<M: Machine = Cone> {
 #[derive(Debug, Clone)]
 pub struct RunFile {
     path: PathBuf,
+    /// Whose commands are replayed (`[[controllers]]`; `main` by default).
+    controller: String,
 }
 
 impl RunFile {
-    /// The recording of the run folder `dir`.
+    /// The recording of the run folder `dir`, with the controller `main`'s
+    /// commands.
     pub fn new(dir: &Path) -> Self {
+        Self::of(dir, maglev_types::MAIN_CONTROLLER)
+    }
+
+    /// The recording of the run folder `dir`, with the commands of the
+    /// controller `name` (each is recorded on its own topic).
+    pub fn of(dir: &Path, name: &str) -> Self {
         RunFile {
             path: dir.join("run.mcap"),
+            controller: name.to_string(),
         }
     }
 }
@@ -76,13 +86,16 @@ impl RunFile {
 impl<M: Machine> Source<M> for RunFile {
     fn preamble(&mut self) -> Result<Preamble> {
         let mut p = Preamble::default();
+        // Only the active controller is restarted (`main`, unless the run
+        // names another active one: then its restarts cut no segment here).
+        let main = self.controller == maglev_types::MAIN_CONTROLLER;
         records::read::<M>(
             &self.path,
             &[Stream::Events],
             records::OnDamage::Stop,
             |_, _, item| {
                 if let Item::Event(e) = item {
-                    if e.kind == event_kind::CONTROLLER_RESTARTED {
+                    if main && e.kind == event_kind::CONTROLLER_RESTARTED {
                         p.restarts_ns.push(e.publish_time_ns);
                     }
                     if e.kind == event_kind::RECORDING_REDUCED && p.full_rate_until.is_none() {
@@ -98,17 +111,17 @@ impl<M: Machine> Source<M> for RunFile {
 
     fn stream(&mut self, visit: &mut dyn FnMut(Msg<M>) -> Result<()>) -> Result<Integrity> {
         let want = [Stream::Sensor, Stream::Command];
-        let out =
-            records::read::<M>(
-                &self.path,
-                &want,
-                records::OnDamage::Stop,
-                |_, _, item| match item {
-                    Item::Sensor(f) => visit(Msg::Frame(f)),
-                    Item::Command(c) => visit(Msg::Command(c)),
-                    Item::Truth(_) | Item::Stats(_) | Item::Event(_) => Ok(()),
-                },
-            )?;
+        let out = records::read_controller::<M>(
+            &self.path,
+            &want,
+            records::OnDamage::Stop,
+            &self.controller,
+            |_, _, item| match item {
+                Item::Sensor(f) => visit(Msg::Frame(f)),
+                Item::Command(c) => visit(Msg::Command(c)),
+                Item::Truth(_) | Item::Stats(_) | Item::Event(_) => Ok(()),
+            },
+        )?;
         Ok(Integrity {
             truncated: out.truncated,
             damaged: out.damaged,
