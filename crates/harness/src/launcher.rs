@@ -184,6 +184,7 @@ pub fn run_resolved(
         domain: via.as_ref().map(|v| v.record.domain.as_str()),
         name: &active.name,
         program: active.command().map(str::to_string),
+        below_active: false,
     };
     let peer_slots = peers::slots(&slot, &dir)?;
     if via.is_some() && !peer_slots.is_empty() {
@@ -240,19 +241,26 @@ struct ControllerSlot<'a> {
     name: &'a str,
     /// Its program; `None` for the built-in.
     program: Option<String>,
+    /// A shadow or the fallback: realtime, one SCHED_FIFO priority below the
+    /// active controller's (`MAGLEV_RT_PRIORITY`), which then preempts it.
+    below_active: bool,
 }
 
 impl ControllerSlot<'_> {
     fn spec(&self) -> maglev_runtime::rt::RtSpec {
-        maglev_runtime::config::effective_spec(
+        let mut spec = maglev_runtime::config::effective_spec(
             &self.resolved.rt.controller.spec,
             self.resolved.run.mode,
-        )
+        );
+        if self.below_active && spec.priority > 1 {
+            spec.priority -= 1;
+        }
+        spec
     }
 
     /// The controller's command, and the placement a program of the user's gets.
     fn command(&self) -> Result<(Command, Option<maglev_runtime::rt::ChildPlacement>)> {
-        let cmd = controller_command(
+        let mut cmd = controller_command(
             self.program.as_deref(),
             &ControllerEnv {
                 config: self.config_path,
@@ -265,10 +273,14 @@ impl ControllerSlot<'_> {
                 name: self.name,
             },
         )?;
+        let spec = self.spec();
+        if self.below_active && spec.priority > 0 {
+            cmd.env("MAGLEV_RT_PRIORITY", spec.priority.to_string());
+        }
         let placement = self
             .program
             .as_ref()
-            .map(|_| maglev_runtime::rt::child_placer(&self.spec()));
+            .map(|_| maglev_runtime::rt::child_placer(&spec));
         Ok((cmd, placement))
     }
 

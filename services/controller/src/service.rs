@@ -120,6 +120,12 @@ pub struct ControllerOptions {
     /// maglev/<NS>/command/<NAME>). Default `main`.
     #[arg(long = "name", value_name = "NAME", env = "MAGLEV_CONTROLLER_NAME")]
     pub run_name: Option<String>,
+    /// Realtime: the SCHED_FIFO priority to take instead of `[rt.controller]
+    /// priority` (when that asks for SCHED_FIFO). `maglev run` gives the shadows
+    /// and the fallback one less than the active controller's, so that it
+    /// preempts them on the core they share.
+    #[arg(long, value_name = "PRIO", env = "MAGLEV_RT_PRIORITY", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
 }
 
 /// What a controller's build closure gets.
@@ -479,7 +485,11 @@ where
 
     fn rt(&self) -> (maglev_runtime::RtSpec, bool) {
         let run = &self.file.run;
-        let spec = maglev_runtime::config::effective_spec(&self.file.rt.controller.spec, run.mode);
+        let mut spec =
+            maglev_runtime::config::effective_spec(&self.file.rt.controller.spec, run.mode);
+        if let Some(p) = self.opts.rt_priority.filter(|_| spec.priority > 0) {
+            spec.priority = p;
+        }
         (spec, run.require_rt)
     }
 
