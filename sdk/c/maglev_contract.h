@@ -62,6 +62,8 @@
 #define MAGLEV_EVENT_FALLBACK_ENGAGED 25ULL /* `fallback_engaged`: The active controller had no valid answer to frame `tick` (missed, invalid, or gone) and the plant applied the fallback's answer to the same frame instead, in the same tick: `a = [the fallback's index in [[controllers]], why (0 missed, 1 invalid, 2 the active is gone), ticks on the fallback so far, 0]`. Published when the fallback takes over. */
 #define MAGLEV_EVENT_FALLBACK_RELEASED 26ULL /* `fallback_released`: The active controller's answers are applied again (`[run] fallback_policy = "return"`): `a = [ticks the fallback's answers were applied in this stretch, 0, 0, 0]`. */
 #define MAGLEV_EVENT_PEER_LOST 27ULL /* `peer_lost`: A shadow or fallback controller is gone (its command publisher or its process): it is unbound and the run goes on; `a = [its index in [[controllers]], 0, 0, 0]`, `value` = its process id. */
+#define MAGLEV_EVENT_CONTROLLER_SWITCHED 28ULL /* `controller_switched`: The active controller changed at the tick boundary `tick` (`[[controllers]]` `switch_at_tick`): `a = [the index in [[controllers]] of the one active before, of the one active from `tick` on, 0, 0]`. */
+#define MAGLEV_EVENT_SWITCH_REFUSED 29ULL /* `switch_refused`: A switch to a controller that is gone was not made; `a = [its index in [[controllers]], 0, 0, 0]`, `value` = its process id. */
 
 /* real-time requests (Event.a[0] of rt_refused) */
 #define MAGLEV_RT_REQUEST_CORE_AFFINITY 1ULL /* `core affinity`: Pinning to the configured core. */
@@ -97,6 +99,20 @@
 #define MAGLEV_MISS_CONTROLLER_LATE 2ULL /* `controller_late`: The controller took long to compute its answer (the controller). */
 #define MAGLEV_MISS_ANSWER_LATE 3ULL /* `answer_late`: The answer reached the plant late (the transport). */
 #define MAGLEV_MISS_NEVER_ANSWERED 4ULL /* `never_answered`: No answer to the frame ever came (the controller skipped the frame, stopped or was lost). */
+
+/* control request kinds (ControlRequest.kind) */
+#define MAGLEV_CONTROL_SWITCH 1ULL /* `switch`: Make the named shadow or fallback the active controller at the next tick boundary (the active one takes its role). */
+
+/* control refusals (ControlResponse.reason) */
+#define MAGLEV_CONTROL_REFUSED_NONE 0ULL /* `none`: Accepted. */
+#define MAGLEV_CONTROL_REFUSED_NOT_MAGLEV 1ULL /* `not_maglev`: Not a maglev control request (its magic). */
+#define MAGLEV_CONTROL_REFUSED_WRONG_KEY 2ULL /* `wrong_key`: The control key is not the run's. */
+#define MAGLEV_CONTROL_REFUSED_WRONG_PID 3ULL /* `wrong_pid`: The pid it claims is not that of the process that sent it. */
+#define MAGLEV_CONTROL_REFUSED_UNKNOWN_CONTROLLER 4ULL /* `unknown_controller`: No controller of the run has that name. */
+#define MAGLEV_CONTROL_REFUSED_ALREADY_ACTIVE 5ULL /* `already_active`: That controller is the active one already. */
+#define MAGLEV_CONTROL_REFUSED_CONTROLLER_LOST 6ULL /* `controller_lost`: That controller is gone (lost, unbound). */
+#define MAGLEV_CONTROL_REFUSED_UNKNOWN_KIND 7ULL /* `unknown_kind`: An unknown request kind. */
+#define MAGLEV_CONTROL_REFUSED_BUSY 8ULL /* `busy`: A switch is planned for the next tick already. */
 
 /* One sample of the five position sensors and the speed sensor (thesis Eqs.
  * 21-22), published by the plant once per control period (default 100 µs).
@@ -496,6 +512,40 @@ typedef struct maglev_MbPlantTruth {
 #define MAGLEV_MBPLANTTRUTH_TYPE_NAME "maglev::MbPlantTruthV1"
 #define MAGLEV_MBPLANTTRUTH_SIZE 352
 
+/* A request to the running plant (`maglev ctl`).
+ * iceoryx2 type name: "maglev::ControlRequestV1", 56 bytes, aligned to 8. */
+typedef struct maglev_ControlRequest {
+    /* `CONTROL_MAGIC` (`MAGLEVCT` as a little-endian u64). [-] */
+    uint64_t magic;
+    /* What to do (`control_kind`). [-] */
+    uint32_t kind;
+    /* Process id of the requester. [-] */
+    uint32_t pid;
+    /* The run's control key (`DIR/control.key`, decimal u64). [-] */
+    uint64_t key;
+    /* The controller the request is about (`[[controllers]]` name), UTF-8,
+     * NUL-padded. [-] */
+    uint8_t name[32];
+} maglev_ControlRequest;
+
+#define MAGLEV_CONTROLREQUEST_TYPE_NAME "maglev::ControlRequestV1"
+#define MAGLEV_CONTROLREQUEST_SIZE 56
+
+/* The plant's answer to a [`ControlRequest`].
+ * iceoryx2 type name: "maglev::ControlResponseV1", 16 bytes, aligned to 8. */
+typedef struct maglev_ControlResponse {
+    /* 1: done (or planned for `tick`), 0: refused. [-] */
+    uint32_t accepted;
+    /* Why it was refused (`control_refusal`; 0 when accepted). [-] */
+    uint32_t reason;
+    /* Accepted: the tick at which it takes effect; refused: the plant's tick.
+     * [1] */
+    uint64_t tick;
+} maglev_ControlResponse;
+
+#define MAGLEV_CONTROLRESPONSE_TYPE_NAME "maglev::ControlResponseV1"
+#define MAGLEV_CONTROLRESPONSE_SIZE 16
+
 #if defined(__cplusplus)
 #define MAGLEV_STATIC_ASSERT static_assert
 #else
@@ -510,5 +560,7 @@ MAGLEV_STATIC_ASSERT(sizeof(maglev_Handshake) == 224, "maglev_Handshake layout")
 MAGLEV_STATIC_ASSERT(sizeof(maglev_MbSensorFrame) == 64, "maglev_MbSensorFrame layout");
 MAGLEV_STATIC_ASSERT(sizeof(maglev_MbDamperCommand) == 64, "maglev_MbDamperCommand layout");
 MAGLEV_STATIC_ASSERT(sizeof(maglev_MbPlantTruth) == 352, "maglev_MbPlantTruth layout");
+MAGLEV_STATIC_ASSERT(sizeof(maglev_ControlRequest) == 56, "maglev_ControlRequest layout");
+MAGLEV_STATIC_ASSERT(sizeof(maglev_ControlResponse) == 16, "maglev_ControlResponse layout");
 
 #endif /* MAGLEV_CONTRACT_H */

@@ -401,16 +401,22 @@ fn a_killed_launcher_takes_its_services_with_it_and_the_report_can_be_rebuilt() 
     assert!(r["stable"].is_boolean(), "{r:#}");
 }
 
-/// The same SIGKILL with the built-in as the fallback: the plant applies the
-/// fallback's answer from the first tick the killed controller did not answer,
-/// so the rotor never goes unpowered and stays levitated (the run without a
-/// fallback above lands it).
+/// The same SIGKILL with a Rust SDK program as the fallback (the PID through
+/// the SDK) and a Python shadow: the plant applies the fallback's answer from
+/// the first tick the killed controller did not answer, so the rotor never
+/// goes unpowered and stays levitated (the run without a fallback above lands
+/// it); the shadow answers throughout.
 #[test]
 fn a_killed_controller_with_a_fallback_leaves_the_rotor_levitated() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let rust = format!(
+        "env ROGUE=nan:999999999:1 {}",
+        maglev_e2e::bin_dir().join("rogue-controller").display()
+    );
+    let py = maglev_e2e::python_cmd("examples/python/pid.py").unwrap();
     let live = Live::start(
         "kill-ctl-fallback",
-        &["--duration", "3", "--fallback", "builtin"],
+        &["--duration", "3", "--fallback", &rust, "--shadow-cmd", &py],
     );
     live.wait_for_log("plant", "as `fallback` (fallback)");
     std::thread::sleep(Duration::from_millis(500));
@@ -421,8 +427,12 @@ fn a_killed_controller_with_a_fallback_leaves_the_rotor_levitated() {
     let r = report(&dir);
     let lost = r["controller"]["lost_at_tick"].as_u64().unwrap();
     let ticks = r["ticks_requested"].as_u64().unwrap();
-    let fb = &r["peers"][0];
-    assert_eq!(fb["role"], "fallback", "{r:#}");
+    let peers = r["peers"].as_array().unwrap();
+    let fb = peers.iter().find(|p| p["role"] == "fallback").unwrap();
+    assert_eq!(fb["runner"], "rust-sdk", "{r:#}");
+    let shadow = peers.iter().find(|p| p["role"] == "shadow").unwrap();
+    assert_eq!(shadow["runner"], "python-sdk", "{r:#}");
+    assert!(shadow["answered"].as_u64() > Some(ticks / 2), "{r:#}");
     // The ticks after the loss were the fallback's (and some before it: the
     // killed controller's last unanswered frames, before the loss was seen), but
     // for the few the fallback itself missed on a loaded host.
@@ -440,6 +450,66 @@ fn a_killed_controller_with_a_fallback_leaves_the_rotor_levitated() {
     assert!(md.contains("## Controllers side by side"), "{md}");
     assert!(md.contains("fallback_engaged"), "{md}");
     nothing_left(&dir, &ns);
+}
+
+/// `maglev ctl switch` on a live realtime run: the plant takes a switch to its
+/// shadow at the next tick and says which; it refuses an unknown name, the
+/// active one, and a request without the run's key (an unverified process).
+#[test]
+fn a_running_plant_switches_to_a_shadow_when_asked_and_refuses_what_it_must() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let live = Live::start(
+        "ctl-switch",
+        &["--duration", "4", "--shadow-cmd", "builtin"],
+    );
+    live.wait_for_log("plant", "as `shadow` (shadow)");
+    let dir = live.dir.to_str().unwrap().to_string();
+    let ctl = |name: &str, run: &str| {
+        let out = run_ctl(&["ctl", "switch", name, "--run", run]);
+        (out.status.code(), out.stdout)
+    };
+    // Not one of the run's controllers, and the active one: refused by the plant.
+    let (code, said) = ctl("lqr", &dir);
+    assert_eq!(code, Some(1), "{said}");
+    assert!(said.contains("unknown_controller"), "{said}");
+    let (code, said) = ctl("main", &dir);
+    assert_eq!(code, Some(1), "{said}");
+    assert!(said.contains("already_active"), "{said}");
+    // Without the run's key (a copy of the folder with another one).
+    let other = scratch_dir("ctl-wrong-key").unwrap();
+    std::fs::copy(live.dir.join("config.toml"), other.join("config.toml")).unwrap();
+    std::fs::write(other.join("control.key"), "12345\n").unwrap();
+    let (code, said) = ctl("shadow", other.to_str().unwrap());
+    assert_eq!(code, Some(1), "{said}");
+    assert!(said.contains("wrong_key"), "{said}");
+    // The switch itself.
+    let (code, said) = ctl("shadow", &dir);
+    assert_eq!(code, Some(0), "{said}");
+    let tick: u64 = said
+        .rsplit("at tick ")
+        .next()
+        .and_then(|t| t.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    let (_, stdout, dir, ns) = live.finish();
+    let r = report(&dir);
+    let s = &r["switches"][0];
+    assert_eq!(s["tick"], tick, "{r:#}");
+    assert_eq!(
+        (s["from"].as_str(), s["to"].as_str()),
+        (Some("main"), Some("shadow"))
+    );
+    assert!(
+        stdout.contains(&format!("switch at tick {tick}: main → shadow")),
+        "{stdout}"
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("switch_refused × 3"), "{md}");
+    nothing_left(&dir, &ns);
+}
+
+/// `maglev ARGS`, with a hard timeout.
+fn run_ctl(args: &[&str]) -> maglev_e2e::Finished {
+    run("maglev", args, Duration::from_secs(30)).unwrap()
 }
 
 fn restart_config(dir: &Path) -> String {

@@ -321,3 +321,56 @@ fn a_rust_shadow_becomes_the_active_controller_at_its_tick_in_realtime() {
     assert_eq!(main["role"], "shadow", "{r:#}");
     assert!(main["answered"].as_u64() > Some(0), "{r:#}");
 }
+
+#[test]
+fn a_switch_to_a_shadow_that_is_gone_is_refused_and_the_run_goes_on() {
+    // The shadow exits at tick 1000 (it is unbound), its switch is due at 2000.
+    let cfg = switch_config("sbs-switch-lost-cfg", &rogue("exit:1000:1"), 2000);
+    let (r, code) = maglev_run(
+        "sbs-switch-lost",
+        &["--mode", "lockstep", "--duration", LEN, "--config", &cfg],
+    )
+    .unwrap();
+    // 2: a service (the shadow) exited with an error; the run itself went on.
+    assert_eq!(code, 2, "{r:#}");
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    assert!(r["switches"].as_array().is_none_or(Vec::is_empty), "{r:#}");
+    let to = peer(&r, "to");
+    assert_eq!(
+        to["lost_at_tick"].as_u64().map(|t| t >= 1000),
+        Some(true),
+        "{r:#}"
+    );
+    assert_eq!(r["controller"]["runner"], "builtin", "{r:#}");
+    assert_eq!(r["digest"], plain_digest(), "the active one never changed");
+    let dir = std::path::PathBuf::from(r["run_dir"].as_str().unwrap());
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        md.contains("peer_lost × 1") && md.contains("switch_refused × 1"),
+        "{md}"
+    );
+}
+
+#[test]
+fn a_hung_shadow_never_delays_the_active_controller_in_realtime() {
+    // The shadow stops answering at tick 5000, alive.
+    let (r, code) = maglev_run(
+        "sbs-hung-shadow",
+        &["--duration", "2", "--shadow-cmd", &rogue("hang:5000:1")],
+    )
+    .unwrap();
+    assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+    let s = peer(&r, "shadow");
+    // It answered (about) the first 5000 ticks and none after; the plant went on.
+    assert!(s["answered"].as_u64() <= Some(5000), "{s:#}");
+    assert!(s["missed"].as_u64() >= Some(14_000), "{s:#}");
+    assert_eq!(
+        s["lost_at_tick"],
+        Value::Null,
+        "alive, so still bound: {s:#}"
+    );
+    assert_eq!(r["services"]["plant"]["ticks"], 20_000, "{r:#}");
+    // The hung process is stopped with the run (SIGKILL after the grace period
+    // if it ignores SIGINT): 0, or 2 if it had to be killed.
+    assert!(code == 0 || code == 2, "{code}: {r:#}");
+}

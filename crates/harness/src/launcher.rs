@@ -192,7 +192,10 @@ pub fn run_resolved(
             "--via-zenoh bridges one controller: shadows and a fallback (`[[controllers]]`, --shadow-cmd, --fallback) run only on the plant's host"
         );
     }
-    let mut children = Children::start(req, resolved, &dir, &slot, via.as_ref())?;
+    // `maglev ctl --run DIR` reads it; the plant gets it in its environment.
+    let control_key = random_nonce();
+    maglev_runtime::files::write_private(&dir.join("control.key"), format!("{control_key}\n"))?;
+    let mut children = Children::start(req, &dir, &slot, control_key, via.as_ref())?;
     children.peers = peers::start(&peer_slots, &dir)?;
     let controller_placement = slot.check_placement(&children.controller);
     let mut s = Supervision::new(&ns);
@@ -343,11 +346,12 @@ impl Children {
     /// across) and the controller.
     fn start(
         req: &RunRequest,
-        resolved: &ResolvedRun,
         dir: &Path,
         slot: &ControllerSlot<'_>,
+        control_key: u64,
         via: Option<&crate::via_zenoh::ViaZenoh>,
     ) -> Result<Self> {
+        let resolved = slot.resolved;
         let cfg = slot.config_path.to_string_lossy().to_string();
         let mut plant = service_command("plant")?;
         plant
@@ -361,7 +365,8 @@ impl Children {
             .arg(std::process::id().to_string())
             // The nonce in the environment, never on a command line (which every
             // user of the host can read).
-            .env("MAGLEV_NONCE", slot.nonce.to_string());
+            .env("MAGLEV_NONCE", slot.nonce.to_string())
+            .env("MAGLEV_CONTROL_KEY", control_key.to_string());
         let plant = spawn("plant", plant, dir, None)?;
         let logger = if req.no_logger {
             None

@@ -22,8 +22,9 @@ pub enum Failure {
     Unsaved(String),
     /// The plant never ran.
     PlantDidNotRun,
-    /// A service did not exit cleanly: its name and how it ended.
-    Exited(&'static str, String),
+    /// A service did not exit cleanly: its name (`controller-<name>` for a
+    /// shadow or the fallback) and how it ended.
+    Exited(String, String),
     /// `--via-zenoh`, but the plant bound a controller directly.
     BypassedBridge {
         /// The controller's process id.
@@ -81,8 +82,14 @@ impl RunReport {
             }
             match self.exit.get(n) {
                 Some(e) if e.success => {}
-                Some(e) => failures.push(Failure::Exited(n, e.describe())),
-                None => failures.push(Failure::Exited(n, "not started".into())),
+                Some(e) => failures.push(Failure::Exited(n.into(), e.describe())),
+                None => failures.push(Failure::Exited(n.into(), "not started".into())),
+            }
+        }
+        // The shadows and the fallback are services of the run too.
+        for (n, e) in &self.exit {
+            if n.starts_with("controller-") && !e.success {
+                failures.push(Failure::Exited(n.clone(), e.describe()));
             }
         }
         if failures.len() > before || self.write_error.is_some() {

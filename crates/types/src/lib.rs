@@ -35,6 +35,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub mod cdr;
 pub mod codes;
+pub mod control;
 pub mod desc;
 pub mod generate;
 pub mod handshake;
@@ -43,6 +44,10 @@ pub mod machine;
 pub mod mb;
 pub mod stream;
 
+pub use control::{
+    CONTROL_MAGIC, ControlRequest, ControlResponse, control_kind, control_refusal,
+    control_service_name,
+};
 pub use desc::{Described, FieldDesc, PayloadDesc, Scalar};
 pub use handshake::{HANDSHAKE_MAGIC, Handshake, Refusal, TYPE_NAME_LEN};
 pub use kinds::MachineKind;
@@ -643,7 +648,7 @@ codes! {
 }
 
 /// Every code table, in the order of the mirrors and the contract document.
-pub const CODE_TABLES: [&codes::CodeTable; 9] = [
+pub const CODE_TABLES: [&codes::CodeTable; 11] = [
     &status::TABLE,
     &service_id::TABLE,
     &runner::TABLE,
@@ -653,6 +658,8 @@ pub const CODE_TABLES: [&codes::CodeTable; 9] = [
     &exit_status::TABLE,
     &plant_flag::TABLE,
     &miss_cause::TABLE,
+    &control_kind::TABLE,
+    &control_refusal::TABLE,
 ];
 
 /// `[low 64 bits, high 64 bits]` of `v`.
@@ -712,7 +719,7 @@ const _: () = assert!(core::mem::align_of::<PlantTruth>() == 8);
 
 /// Every payload of the contract, in the order the documents list them: the cone
 /// machine's three, the ones every machine shares, the MB motor's three.
-pub const PAYLOADS: [&PayloadDesc; 9] = [
+pub const PAYLOADS: [&PayloadDesc; 11] = [
     &SensorFrame::DESC,
     &ActuatorCommand::DESC,
     &PlantTruth::DESC,
@@ -722,6 +729,8 @@ pub const PAYLOADS: [&PayloadDesc; 9] = [
     &mb::MbSensorFrame::DESC,
     &mb::MbDamperCommand::DESC,
     &mb::MbPlantTruth::DESC,
+    &ControlRequest::DESC,
+    &ControlResponse::DESC,
 ];
 
 #[cfg(test)]

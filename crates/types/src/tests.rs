@@ -127,7 +127,11 @@ fn a_handshake_is_refused_for_the_first_rule_it_breaks() {
     let r = old.validate(cone, Some(7)).unwrap_err();
     assert_eq!(r.reason, refusal::CONTRACT_MISMATCH);
     assert!(
-        r.detail.contains("contract version: controller 3, plant 4"),
+        r.detail.contains(&format!(
+            "contract version: controller {}, plant {}",
+            CONTRACT_VERSION - 1,
+            CONTRACT_VERSION
+        )),
         "{r}"
     );
     let mut junk = old;

@@ -61,6 +61,8 @@ EVENT_RECORDING_OVERFLOW = 24  # `recording_overflow`: The logger's queue to its
 EVENT_FALLBACK_ENGAGED = 25  # `fallback_engaged`: The active controller had no valid answer to frame `tick` (missed, invalid, or gone) and the plant applied the fallback's answer to the same frame instead, in the same tick: `a = [the fallback's index in [[controllers]], why (0 missed, 1 invalid, 2 the active is gone), ticks on the fallback so far, 0]`. Published when the fallback takes over.
 EVENT_FALLBACK_RELEASED = 26  # `fallback_released`: The active controller's answers are applied again (`[run] fallback_policy = "return"`): `a = [ticks the fallback's answers were applied in this stretch, 0, 0, 0]`.
 EVENT_PEER_LOST = 27  # `peer_lost`: A shadow or fallback controller is gone (its command publisher or its process): it is unbound and the run goes on; `a = [its index in [[controllers]], 0, 0, 0]`, `value` = its process id.
+EVENT_CONTROLLER_SWITCHED = 28  # `controller_switched`: The active controller changed at the tick boundary `tick` (`[[controllers]]` `switch_at_tick`): `a = [the index in [[controllers]] of the one active before, of the one active from `tick` on, 0, 0]`.
+EVENT_SWITCH_REFUSED = 29  # `switch_refused`: A switch to a controller that is gone was not made; `a = [its index in [[controllers]], 0, 0, 0]`, `value` = its process id.
 
 # real-time requests (Event.a[0] of rt_refused)
 RT_REQUEST_CORE_AFFINITY = 1  # `core affinity`: Pinning to the configured core.
@@ -96,6 +98,20 @@ MISS_FRAME_LATE = 1  # `frame_late`: The frame reached the controller late (the 
 MISS_CONTROLLER_LATE = 2  # `controller_late`: The controller took long to compute its answer (the controller).
 MISS_ANSWER_LATE = 3  # `answer_late`: The answer reached the plant late (the transport).
 MISS_NEVER_ANSWERED = 4  # `never_answered`: No answer to the frame ever came (the controller skipped the frame, stopped or was lost).
+
+# control request kinds (ControlRequest.kind)
+CONTROL_SWITCH = 1  # `switch`: Make the named shadow or fallback the active controller at the next tick boundary (the active one takes its role).
+
+# control refusals (ControlResponse.reason)
+CONTROL_REFUSED_NONE = 0  # `none`: Accepted.
+CONTROL_REFUSED_NOT_MAGLEV = 1  # `not_maglev`: Not a maglev control request (its magic).
+CONTROL_REFUSED_WRONG_KEY = 2  # `wrong_key`: The control key is not the run's.
+CONTROL_REFUSED_WRONG_PID = 3  # `wrong_pid`: The pid it claims is not that of the process that sent it.
+CONTROL_REFUSED_UNKNOWN_CONTROLLER = 4  # `unknown_controller`: No controller of the run has that name.
+CONTROL_REFUSED_ALREADY_ACTIVE = 5  # `already_active`: That controller is the active one already.
+CONTROL_REFUSED_CONTROLLER_LOST = 6  # `controller_lost`: That controller is gone (lost, unbound).
+CONTROL_REFUSED_UNKNOWN_KIND = 7  # `unknown_kind`: An unknown request kind.
+CONTROL_REFUSED_BUSY = 8  # `busy`: A switch is planned for the next tick already.
 
 STREAMS = {
     "sensor": ("SensorFrame", 0, 1),  # (payload, history, max publishers)
@@ -523,6 +539,54 @@ class MbPlantTruth(ctypes.Structure):
         return "maglev::MbPlantTruthV1"
 
 
+class ControlRequest(ctypes.Structure):
+    """A request to the running plant (`maglev ctl`).
+    """
+
+    _fields_ = [
+        ("magic", ctypes.c_uint64),
+        ("kind", ctypes.c_uint32),
+        ("pid", ctypes.c_uint32),
+        ("key", ctypes.c_uint64),
+        ("name", ctypes.c_uint8 * 32),
+    ]
+    UNITS = {
+        "magic": "-",
+        "kind": "-",
+        "pid": "-",
+        "key": "-",
+        "name": "-",
+    }
+    """Unit of each field (`1`: a count, `-`: bits, ids or padding)."""
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name, as the Rust side declares it."""
+        return "maglev::ControlRequestV1"
+
+
+class ControlResponse(ctypes.Structure):
+    """The plant's answer to a [`ControlRequest`].
+    """
+
+    _fields_ = [
+        ("accepted", ctypes.c_uint32),
+        ("reason", ctypes.c_uint32),
+        ("tick", ctypes.c_uint64),
+    ]
+    UNITS = {
+        "accepted": "-",
+        "reason": "-",
+        "tick": "1",
+    }
+    """Unit of each field (`1`: a count, `-`: bits, ids or padding)."""
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name, as the Rust side declares it."""
+        return "maglev::ControlResponseV1"
+
+
 assert ctypes.sizeof(SensorFrame) == 72 and ctypes.alignment(SensorFrame) == 8, "SensorFrame layout"
 assert ctypes.sizeof(ActuatorCommand) == 104 and ctypes.alignment(ActuatorCommand) == 8, "ActuatorCommand layout"
 assert ctypes.sizeof(PlantTruth) == 392 and ctypes.alignment(PlantTruth) == 8, "PlantTruth layout"
@@ -532,3 +596,5 @@ assert ctypes.sizeof(Handshake) == 224 and ctypes.alignment(Handshake) == 8, "Ha
 assert ctypes.sizeof(MbSensorFrame) == 64 and ctypes.alignment(MbSensorFrame) == 8, "MbSensorFrame layout"
 assert ctypes.sizeof(MbDamperCommand) == 64 and ctypes.alignment(MbDamperCommand) == 8, "MbDamperCommand layout"
 assert ctypes.sizeof(MbPlantTruth) == 352 and ctypes.alignment(MbPlantTruth) == 8, "MbPlantTruth layout"
+assert ctypes.sizeof(ControlRequest) == 56 and ctypes.alignment(ControlRequest) == 8, "ControlRequest layout"
+assert ctypes.sizeof(ControlResponse) == 16 and ctypes.alignment(ControlResponse) == 8, "ControlResponse layout"

@@ -1,11 +1,12 @@
 //! The `maglev` command line: the subcommands (clap) and [`run`], which `main`
 //! calls. One file per subcommand: [`model`], [`simulate`] (and `scenarios`),
-//! [`run`], [`report`], [`replay`], [`ipc`], [`contract`], and [`services`] for
+//! [`run`], [`report`], [`replay`], [`ctl`], [`ipc`], [`contract`], and [`services`] for
 //! the four services `maglev run` starts; `soak`'s arguments live with the soak
 //! (`maglev_harness::soak`). Each parses nothing itself and calls the library
 //! crates.
 
 mod contract;
+mod ctl;
 mod ipc;
 mod model;
 mod replay;
@@ -80,6 +81,9 @@ pub enum Command {
         after_help = "Every case runs the plant of `maglev simulate` in lockstep with the controller: the built-in in process, the built-in as a process (--process, or `--against builtin-process`), or any program that speaks the contract (--controller-cmd), started afresh per case. Equal controllers give equal digests. Each case prints the command that runs it again alone.\n\nResults land in --out (default runs/<unix-time>-evaluate): scorecard.md, scorecard.json, and cases/ with each controller process's config and log.\n\nExit status: 0 every case of the controller under test ran to its end within the plant's limits; 1 one did not (beyond a limit, or the controller exited or hung: the other cases still run); 2 the suite could not be read or run."
     )]
     Evaluate(maglev_harness::evaluate::EvaluateArgs),
+    /// Requests to a running run's plant: `maglev ctl switch NAME --run DIR`.
+    #[command(subcommand)]
+    Ctl(ctl::CtlCommand),
     /// Inspect iceoryx2 resources.
     #[command(subcommand)]
     Ipc(ipc::IpcCommand),
@@ -123,6 +127,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Replay(args) => replay::run(&args, out),
         Command::Soak(a) => maglev_harness::soak::soak(&a, out),
         Command::Evaluate(a) => maglev_harness::evaluate::evaluate(&a, out),
+        Command::Ctl(c) => ctl::run(c, out),
         Command::Ipc(c) => ipc::run(c, out),
         Command::Contract(c) => contract::run(c, out),
         Command::Plant(opts) => services::plant(&opts),

@@ -42,6 +42,8 @@ pub(super) struct Streams<M: PlantModel> {
     pub(super) commands: Vec<Factory<Command<M>>>,
     /// `[[controllers]]`.
     pub(super) controllers: Controllers,
+    /// The control service (`maglev ctl`), whose clients say who asks.
+    pub(super) control: maglev_runtime::control::ControlFactory,
     pub(super) truth: Factory<Truth<M>>,
     pub(super) stats: Factory<LoopStats>,
     pub(super) events: Factory<Event>,
@@ -54,6 +56,8 @@ pub(super) struct Ports<M: PlantModel> {
     pub(super) truth_pub: Pub<Truth<M>>,
     /// On each command stream, in the order of `Streams::commands`.
     pub(super) command_subs: Vec<Sub<Command<M>>>,
+    /// The plant's end of the control service.
+    pub(super) control: maglev_runtime::control::ControlServer,
 }
 
 /// Creates every stream of `ns` (refusing to start if one exists already). The
@@ -77,6 +81,7 @@ pub(super) fn create_streams<M: PlantModel>(
     let truth = ipc::create_stream::<Truth<M>>(node, ns, Stream::Truth)?;
     let stats = ipc::create_stream::<LoopStats>(node, ns, Stream::Stats)?;
     let events = ipc::create_stream::<Event>(node, ns, Stream::Events)?;
+    let (control, control_server) = maglev_runtime::control::create(node, ns)?;
     let sensor_pub = ipc::publisher(&sensor, ns, Stream::Sensor, "plant")?;
     let truth_pub = ipc::publisher(&truth, ns, Stream::Truth, "plant")?;
     let ports = Ports {
@@ -84,12 +89,14 @@ pub(super) fn create_streams<M: PlantModel>(
         sensor_pub,
         truth_pub,
         command_subs,
+        control: control_server,
     };
     let streams = Streams {
         hello,
         sensor,
         commands,
         controllers: controllers.clone(),
+        control,
         truth,
         stats,
         events,

@@ -30,6 +30,7 @@
 //! final statistics).
 
 mod connect;
+mod control;
 mod fallback;
 mod finish;
 mod lockstep;
@@ -117,6 +118,17 @@ pub struct PlantOptions {
     /// checked for its own pid and command publisher.
     #[arg(long, value_name = "PID")]
     pub launcher_pid: Option<u32>,
+    /// Take a control request (`maglev ctl`) only with this key. The launcher
+    /// writes it to `DIR/control.key` (mode 0600) and gives it to the plant in
+    /// the environment (MAGLEV_CONTROL_KEY), never on a command line. Unset: any
+    /// key, the requester still checked for its own pid.
+    #[arg(
+        long,
+        value_name = "N",
+        env = "MAGLEV_CONTROL_KEY",
+        hide_env_values = true
+    )]
+    pub control_key: Option<u64>,
     /// Fault injection for the tests of the verdict path: publish a NaN position in
     /// the truth of tick N (the state itself stays finite). Hidden.
     #[arg(long, value_name = "N", hide = true, env = "MAGLEV_INJECT_NAN_AT_TICK")]

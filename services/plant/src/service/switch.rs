@@ -15,6 +15,10 @@ use super::tick::Loop;
 use crate::model::Command;
 use crate::{Answer, Maxima, PlantModel};
 
+/// The switches recorded at most (those planned and asked for; the counts of
+/// `controller_switched` events go on).
+pub(super) const MAX_SWITCHES: usize = 64;
+
 /// How long after a switch its transient is measured, s.
 pub(crate) const TRANSIENT_S: f64 = 0.1;
 
@@ -34,6 +38,9 @@ impl<M: PlantModel> Loop<'_, M> {
     /// planned then.
     #[inline]
     pub(super) fn switch_due(&mut self, k: u64) -> Option<usize> {
+        if let Some(i) = self.requested.take() {
+            return Some(i);
+        }
         let &(t, slot) = self.planned.get(self.next_switch)?;
         if t != k {
             return None;
@@ -94,7 +101,7 @@ impl<M: PlantModel> Loop<'_, M> {
             p.name,
             p.role.as_str()
         );
-        if self.switches.len() < self.switches.capacity() {
+        if self.switches.len() < MAX_SWITCHES {
             self.switches.push(SwitchRecord {
                 tick: k,
                 from,

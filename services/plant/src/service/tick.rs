@@ -80,6 +80,14 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) transient_ticks: u64,
     /// The actuator channels of the last command applied.
     pub(super) last_applied: Option<[f64; maglev_types::MAX_ACTUATORS]>,
+    /// The control service's server (`maglev ctl`).
+    pub(super) control: maglev_runtime::control::ControlServer,
+    /// The key a control request must carry (`--control-key`), if any.
+    pub(super) control_key: Option<u64>,
+    /// A switch asked for from outside: the peer, at the next tick.
+    pub(super) requested: Option<usize>,
+    /// Next look for a control request, ns.
+    pub(super) next_control_ns: u64,
     pub(super) hello_sub: Sub<Handshake>,
     /// Sensor frames and truth samples iceoryx2 refused to send.
     pub(super) send_failures: u64,
@@ -186,6 +194,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             sensor_pub,
             truth_pub,
             command_subs,
+            control,
         } = ports;
         let active_slot = streams.controllers.active();
         let mut active = None;
@@ -224,12 +233,16 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             switched: false,
             active_name: streams.controllers.0[active_slot].name.clone(),
             active_stats: super::peers::PeerStats::new(actuators)?,
-            switches: Vec::with_capacity(planned.len()),
+            switches: Vec::with_capacity(super::switch::MAX_SWITCHES),
             planned,
             next_switch: 0,
             transient_until: 0,
             transient_ticks: (super::switch::TRANSIENT_S * 1e9 / period_ns as f64).ceil() as u64,
             last_applied: None,
+            control,
+            control_key: opts.control_key,
+            requested: None,
+            next_control_ns: 0,
             hello_sub,
             send_failures: 0,
             streams,
@@ -327,6 +340,10 @@ impl<M: PlantModel> Loop<'_, M> {
     /// announcements refused, the controller's presence checked.
     #[inline]
     pub(super) fn housekeeping(&mut self, now: u64) {
+        if now >= self.next_control_ns {
+            self.next_control_ns = now + super::control::CONTROL_POLL_NS;
+            self.poll_control();
+        }
         // Without the active controller's commands (the safe state, or the
         // fallback's answers applied): is it gone, and has a successor announced
         // itself? Every 10 ms, only then.
