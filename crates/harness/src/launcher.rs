@@ -184,7 +184,7 @@ pub fn run_resolved(
         domain: via.as_ref().map(|v| v.record.domain.as_str()),
         name: &active.name,
         program: active.command().map(str::to_string),
-        below_active: false,
+        role: maglev_runtime::controllers::Role::Active,
     };
     let peer_slots = peers::slots(&slot, &dir)?;
     if via.is_some() && !peer_slots.is_empty() {
@@ -244,9 +244,11 @@ struct ControllerSlot<'a> {
     name: &'a str,
     /// Its program; `None` for the built-in.
     program: Option<String>,
-    /// A shadow or the fallback: realtime, one SCHED_FIFO priority below the
-    /// active controller's (`MAGLEV_RT_PRIORITY`), which then preempts it.
-    below_active: bool,
+    /// Its role. Realtime, on the `[rt.controller]` core: the active one at its
+    /// SCHED_FIFO priority, the fallback one below (the active one preempts it),
+    /// a shadow at SCHED_OTHER (it never takes the core from either, and adds
+    /// nothing to the core's real-time budget); told in `MAGLEV_RT_PRIORITY`.
+    role: maglev_runtime::controllers::Role,
 }
 
 impl ControllerSlot<'_> {
@@ -255,8 +257,13 @@ impl ControllerSlot<'_> {
             &self.resolved.rt.controller.spec,
             self.resolved.run.mode,
         );
-        if self.below_active && spec.priority > 1 {
-            spec.priority -= 1;
+        use maglev_runtime::controllers::Role;
+        if spec.priority > 0 {
+            spec.priority = match self.role {
+                Role::Active => spec.priority,
+                Role::Fallback => spec.priority.saturating_sub(1).max(1),
+                Role::Shadow => 0,
+            };
         }
         spec
     }
@@ -277,7 +284,8 @@ impl ControllerSlot<'_> {
             },
         )?;
         let spec = self.spec();
-        if self.below_active && spec.priority > 0 {
+        let realtime = self.resolved.run.mode == maglev_runtime::config::Mode::Realtime;
+        if self.role != maglev_runtime::controllers::Role::Active && realtime {
             cmd.env("MAGLEV_RT_PRIORITY", spec.priority.to_string());
         }
         let placement = self

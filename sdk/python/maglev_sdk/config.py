@@ -12,7 +12,7 @@ Every option is a command-line flag with an environment fallback; `maglev run
 | `--hist-dir DIR` | `MAGLEV_HIST_DIR` | folder of the `.hlog` / `.hgrm` files |
 | `--nonce N` | `MAGLEV_NONCE` | the launcher's nonce for the handshake (decimal u64) |
 | `--machine FILE` | `MAGLEV_MACHINE` | machine JSON (`maglev model allocation --json`) |
-| | `MAGLEV_RT_PRIORITY` | realtime: the SCHED_FIFO priority instead of `[rt.controller] priority` (`maglev run` gives the shadows and the fallback one less than the active controller's) |
+| | `MAGLEV_RT_PRIORITY` | realtime: the SCHED_FIFO priority instead of `[rt.controller] priority`, 0 SCHED_OTHER (`maglev run` gives the fallback one less than the active controller's, a shadow 0) |
 | `--name NAME` | `MAGLEV_CONTROLLER_NAME` | its name in the run's `[[controllers]]` (default `main`): it publishes on that name's command stream |
 | `--require-rt` | | any refused real-time request is fatal |
 
@@ -182,8 +182,9 @@ def resolve(opts: Options) -> Settings:
     spec, spin_us = _rt_spec(rt_table)
     below = os.environ.get("MAGLEV_RT_PRIORITY")
     if below and spec.priority > 0:
-        # `maglev run` gives the shadows and the fallback one priority less than the
-        # active controller's (as `--rt-priority` of the Rust runner).
+        # `maglev run` gives the fallback one priority less than the active
+        # controller's and a shadow 0, SCHED_OTHER (as `--rt-priority` of the Rust
+        # runner).
         spec.priority = int(below)
     if mode == "lockstep":
         # Lockstep is not timed: SCHED_FIFO would starve the normal-priority logger

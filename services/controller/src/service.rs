@@ -121,10 +121,10 @@ pub struct ControllerOptions {
     #[arg(long = "name", value_name = "NAME", env = "MAGLEV_CONTROLLER_NAME")]
     pub run_name: Option<String>,
     /// Realtime: the SCHED_FIFO priority to take instead of `[rt.controller]
-    /// priority` (when that asks for SCHED_FIFO). `maglev run` gives the shadows
-    /// and the fallback one less than the active controller's, so that it
-    /// preempts them on the core they share.
-    #[arg(long, value_name = "PRIO", env = "MAGLEV_RT_PRIORITY", value_parser = clap::value_parser!(u8).range(1..=99))]
+    /// priority` (when that asks for SCHED_FIFO); 0: SCHED_OTHER. `maglev run`
+    /// gives the fallback one less than the active controller's and a shadow 0,
+    /// so that neither takes the core they share from the active one.
+    #[arg(long, value_name = "PRIO", env = "MAGLEV_RT_PRIORITY", value_parser = clap::value_parser!(u8).range(0..=99))]
     pub rt_priority: Option<u8>,
 }
 

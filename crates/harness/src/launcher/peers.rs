@@ -39,7 +39,7 @@ pub(super) fn slots<'a>(
             domain: active.domain,
             name: &e.name,
             program: e.command().map(str::to_string),
-            below_active: true,
+            role: e.role,
         });
     }
     Ok(out)
