@@ -70,6 +70,14 @@ class Pid:
         return out, saturated
 
 
+    def align(self, output: float) -> None:
+        """Sets the integral so that the last sample's output would have been
+        `output` (bumpless transfer), clamped like the output."""
+        i = output - (self.kp * self.prev_error + self.kd * self.derivative)
+        limit = self.limit
+        self.integral = -limit if i < -limit else (limit if i > limit else i)
+
+
 class ThesisPid:
     """The thesis controller: five PIDs, feed-forward, gyroscopic compensation."""
 
@@ -92,8 +100,10 @@ class ThesisPid:
         self.rate_y = Pid(diff, dt, f, math.inf)
         self.gravity_feedforward = bool(cfg.get("gravity_feedforward", True))
         self.gyro_compensation = bool(cfg.get("gyro_compensation", True))
+        self.align_on_switch = bool(cfg.get("align_on_switch", True))
         self.weight = m.mass_kg * m.gravity_m_s2
         self.iz = m.inertia_kg_m2[2]
+        self.momentum = 0.0
         reference = cfg.get("reference", {})
         self.pose_ref = [float(v) for v in reference.get("pose", [0.0] * 5)]
         self.steps = [(float(s["at_s"]), AXES.index(s["axis"]), float(s["value"]))
@@ -132,9 +142,9 @@ class ThesisPid:
         self.rate_y.update(meas[4])
         if self.gravity_feedforward:
             out[2] += self.weight
+        h = self.momentum = frame.rotor_speed_rad_s * self.iz
         if self.gyro_compensation:
             # Eq. 14: τx = Ix θ̈x + ωz Iz θ̇y, τy = Iy θ̈y − ωz Iz θ̇x.
-            h = frame.rotor_speed_rad_s * self.iz
             out[3] += h * self.rate_y.derivative
             out[4] -= h * self.rate_x.derivative
         lateral, axial, limited = self.machine.currents(out)
@@ -145,7 +155,31 @@ class ThesisPid:
         cmd.status = flags
         return cmd
 
+    def align(self, applied: maglev_sdk.ActuatorCommand) -> bool:
+        """Bumpless transfer: the wrench `applied` makes, less the feed-forward and
+        the compensation of the last frame, is what the five PIDs would have put
+        out; each integral is set to give it. A command equal to this controller's
+        own last one leaves it as it is (it is aligned already)."""
+        if not self.align_on_switch:
+            return False
+        own = self.command
+        if (list(applied.control_currents_a) == list(own.control_currents_a)
+                and applied.axial_imbalance_a == own.axial_imbalance_a):
+            return True
+        w = self.machine.wrench(applied)
+        if not all(math.isfinite(v) for v in w):
+            return False
+        if self.gravity_feedforward:
+            w[2] -= self.weight
+        if self.gyro_compensation:
+            w[3] -= self.momentum * self.rate_y.derivative
+            w[4] += self.momentum * self.rate_x.derivative
+        for pid, target in zip(self.pids, w):
+            pid.align(target)
+        return True
+
 
 if __name__ == "__main__":
     controller = ThesisPid()
-    maglev_sdk.run(controller.step, setup=controller.setup, name="python pid")
+    maglev_sdk.run(controller.step, setup=controller.setup, name="python pid",
+                   align=controller.align)

@@ -374,3 +374,79 @@ fn a_hung_shadow_never_delays_the_active_controller_in_realtime() {
     // if it ignores SIGINT): 0, or 2 if it had to be killed.
     assert!(code == 0 || code == 2, "{code}: {r:#}");
 }
+
+/// A lockstep run of 6 000 ticks: the LQR example active, `program` a shadow
+/// promoted at tick 3 000 with `[controller] align_on_switch = align`; the
+/// report, with the promoted one's commands replayed (aligned as in the run).
+fn lqr_then(prefix: &str, program: &str, align: bool) -> Value {
+    let lqr = bin_dir().join("maglev-lqr");
+    assert!(lqr.is_file(), "build the workspace's binaries first");
+    let cfg = scratch_dir(&format!("{prefix}-cfg"))
+        .unwrap()
+        .join("s.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "scenario = \"dynamic-environment\"\n\n[controller]\nalign_on_switch = {align}\n\n[[controllers]]\nname = \"main\"\nprogram = {}\n\n[[controllers]]\nname = \"pid\"\nprogram = {}\nrole = \"shadow\"\nswitch_at_tick = 3000\n",
+            toml::Value::String(format!("'{}'", lqr.display())),
+            toml::Value::String(program.to_string())
+        ),
+    )
+    .unwrap();
+    let cfg = cfg.display().to_string();
+    let (r, code) = maglev_run(
+        prefix,
+        &["--mode", "lockstep", "--duration", "0.6", "--config", &cfg],
+    )
+    .unwrap();
+    assert_eq!(code, 0, "{r:#}");
+    let dir = r["run_dir"].as_str().unwrap().to_string();
+    let out = maglev_e2e::run(
+        "maglev",
+        &["replay", &dir, "--controller", "pid", "--json"],
+        std::time::Duration::from_secs(120),
+    )
+    .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}{}", out.stdout, out.stderr);
+    let o: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(o["reproduced"], 6000, "{o:#}");
+    r
+}
+
+/// Bumpless transfer in both SDKs: the PID promoted over the LQR aligns its
+/// integrators with the command applied last (the plant's align sample), so
+/// the applied currents hardly move at the switch; with `align_on_switch =
+/// false` they jump by the two laws' difference. The built-in runs through the
+/// Rust SDK's runner, `examples/python/pid.py` through the Python SDK's.
+#[test]
+fn an_aligned_pid_takes_over_from_the_lqr_without_a_jump_in_both_sdks() {
+    let py = python_cmd("examples/python/pid.py").unwrap();
+    for (name, program) in [("rust", "builtin"), ("python", py.as_str())] {
+        let aligned = lqr_then(&format!("sbs-align-{name}"), program, true);
+        let raw = lqr_then(&format!("sbs-noalign-{name}"), program, false);
+        let (a, b) = (&aligned["switches"][0], &raw["switches"][0]);
+        assert_eq!(
+            (a["tick"].as_u64(), b["tick"].as_u64()),
+            (Some(3000), Some(3000))
+        );
+        assert_eq!(
+            (a["aligned"].as_bool(), b["aligned"].as_bool()),
+            (Some(true), Some(false)),
+            "{a:#} {b:#}"
+        );
+        let (ja, jb) = (
+            a["command_jump"].as_f64().unwrap(),
+            b["command_jump"].as_f64().unwrap(),
+        );
+        // The two laws differ by amperes; aligned, what is left is the change of
+        // the command over one tick.
+        assert!(jb > 1.0, "{name}: unaligned jump {jb} A");
+        assert!(
+            ja < jb / 100.0,
+            "{name}: aligned jump {ja} A, unaligned {jb} A"
+        );
+        for r in [&aligned, &raw] {
+            assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
+        }
+    }
+}

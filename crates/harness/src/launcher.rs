@@ -185,6 +185,7 @@ pub fn run_resolved(
         name: &active.name,
         program: active.command().map(str::to_string),
         role: maglev_runtime::controllers::Role::Active,
+        switches_in: false,
     };
     let peer_slots = peers::slots(&slot, &dir)?;
     if via.is_some() && !peer_slots.is_empty() {
@@ -247,8 +248,12 @@ struct ControllerSlot<'a> {
     /// Its role. Realtime, on the `[rt.controller]` core: the active one at its
     /// SCHED_FIFO priority, the fallback one below (the active one preempts it),
     /// a shadow at SCHED_OTHER (it never takes the core from either, and adds
-    /// nothing to the core's real-time budget); told in `MAGLEV_RT_PRIORITY`.
+    /// nothing to the core's real-time budget) unless it is to become the
+    /// active one (`switch_at_tick`: then as the fallback); told in
+    /// `MAGLEV_RT_PRIORITY`.
     role: maglev_runtime::controllers::Role,
+    /// It has a `switch_at_tick`.
+    switches_in: bool,
 }
 
 impl ControllerSlot<'_> {
@@ -262,6 +267,7 @@ impl ControllerSlot<'_> {
             spec.priority = match self.role {
                 Role::Active => spec.priority,
                 Role::Fallback => spec.priority.saturating_sub(1).max(1),
+                Role::Shadow if self.switches_in => spec.priority.saturating_sub(1).max(1),
                 Role::Shadow => 0,
             };
         }

@@ -42,6 +42,8 @@ pub struct Harness<M: Machine = Cone> {
     sensor_pub: ipc::Pub<M::Sensor>,
     command_svc: Factory<M::Command>,
     command_sub: ipc::Sub<M::Command>,
+    /// The replayed controller's align stream (`main`'s).
+    align_pub: ipc::Pub<M::Command>,
     sensor_svc: Factory<M::Sensor>,
     // Kept open for the controller (it opens them), never used here.
     _truth: Factory<M::Truth>,
@@ -83,6 +85,10 @@ impl<M: Machine> Harness<M> {
         let ns = namespace.as_str();
         let hello_svc = ipc::create_stream::<Handshake>(&node, ns, Stream::Handshake)?;
         let hello_sub = ipc::subscriber(&hello_svc, ns, Stream::Handshake)?;
+        // Before the sensor stream, as the plant makes it.
+        let main = maglev_types::MAIN_CONTROLLER;
+        let align_svc = ipc::create_align_stream::<M::Command>(&node, ns, main)?;
+        let align_pub = ipc::publisher(&align_svc, ns, Stream::Command, "replay")?;
         let sensor_svc = ipc::create_stream::<M::Sensor>(&node, ns, Stream::Sensor)?;
         let command_svc = ipc::create_stream::<M::Command>(&node, ns, Stream::Command)?;
         let truth = ipc::create_stream::<M::Truth>(&node, ns, Stream::Truth)?;
@@ -102,6 +108,7 @@ impl<M: Machine> Harness<M> {
             sensor_pub,
             command_svc,
             command_sub,
+            align_pub,
             sensor_svc,
             _truth: truth,
             _stats: stats,
@@ -269,6 +276,14 @@ impl<M: Machine> ProcessTarget<M> {
 }
 
 impl<M: Machine> ReplayTarget<M> for ProcessTarget<M> {
+    /// Sends `applied` on the process's align stream, as the plant did: it takes
+    /// it before it answers the next frame (whether it aligned, its own event
+    /// says; the answers show it).
+    fn align(&mut self, applied: &M::Command) -> Result<bool> {
+        ipc::send(&self.h.align_pub, *applied)?;
+        Ok(true)
+    }
+
     fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
         let mut f = *frame;
         let tick = f.tick();

@@ -77,20 +77,33 @@ fn peer_line(p: &PeerFigures) -> String {
     s
 }
 
-/// `switch at tick 20000: main → lqr; command jump 8.43 A; in the 100 ms
-/// after: max_radial_displacement_m 6.6e-5, …`.
+/// `switch at tick 20000: main → lqr (sent the applied command, did not align
+/// (no hook, or off)); command jump 8.43 A; in the 100 ms after: max_radial_displacement_m
+/// 6.6e-5, …`.
 fn switch_line(s: &SwitchFigures) -> String {
     let jump = s.command_jump.map_or_else(
-        || "no command applied at the switch".to_string(),
-        |j| format!("command jump {j:.3e} {}", s.unit),
+        || "none of its answers applied".to_string(),
+        |j| match s.first_answer_tick.filter(|&t| t != s.tick) {
+            Some(t) => format!(
+                "command jump {j:.3e} {} (its first answer applied at tick {t})",
+                s.unit
+            ),
+            None => format!("command jump {j:.3e} {}", s.unit),
+        },
     );
     let after: Vec<String> = s
         .max_after
         .iter()
         .map(|(k, v)| format!("{k} {v:.3e}"))
         .collect();
+    let align = match (s.align_sent, s.aligned) {
+        (_, Some(true)) => "aligned with the applied command: bumpless",
+        (_, Some(false)) => "sent the applied command, did not align (no hook, or off)",
+        (true, None) => "sent the applied command to align with",
+        (false, None) => "no command to align with",
+    };
     format!(
-        "switch at tick {}: {} → {}; {jump}; in the 100 ms after: {}",
+        "switch at tick {}: {} → {} ({align}); {jump}; in the 100 ms after: {}",
         s.tick,
         s.from,
         s.to,

@@ -30,6 +30,9 @@ pub struct McapSummary {
     /// The pids the plant bound as a shadow or the fallback (`controller_bound`
     /// of another index): their statistics and events are not the controller's.
     pub peer_pids: Vec<u32>,
+    /// Every controller's `controller_aligned` event (the active one's and the
+    /// peers'), in the recording's order.
+    pub aligned: Vec<Event>,
     /// Last loop statistics per service name (the final one if present), decoded.
     pub stats: BTreeMap<String, LoopStats>,
     /// The start event per service name.
@@ -102,6 +105,11 @@ impl McapSummary {
             && (e.a[1] >> 32) as usize != self.active_slot;
         if peer_bound {
             self.peer_pids.push(e.value as u32);
+        }
+        if e.kind == event_kind::CONTROLLER_ALIGNED
+            && e.service == maglev_types::service_id::CONTROLLER
+        {
+            self.aligned.push(e);
         }
         if e.service == maglev_types::service_id::CONTROLLER
             && pid.is_some_and(|p| self.peer_pids.contains(&p))

@@ -148,6 +148,8 @@ struct Channel {
     pid: Option<u32>,
     /// Index into [`Outcome::publishers`].
     index: usize,
+    /// The align stream read ([`read_aligns`]): the plant's.
+    align: bool,
 }
 
 /// At most this many messages wait for their publisher's binding; beyond, the
@@ -174,6 +176,8 @@ struct Reader<M: Machine> {
     /// The topic read as the command stream: the controller `main`'s, or the
     /// one [`read_controller`] names (the other controllers' are not read).
     command_topic: String,
+    /// The align topic read ([`read_aligns`]), if one is.
+    align_topic: Option<String>,
     out: Outcome,
 }
 
@@ -208,10 +212,40 @@ pub fn read_controller<M: Machine>(
     want: &[Stream],
     on_damage: OnDamage,
     name: &str,
+    visit: impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
+) -> Result<Outcome> {
+    let command_topic = maglev_logger::topics::command_of(name);
+    read_topics(path, want, on_damage, (command_topic, None), visit)
+}
+
+/// The samples the plant sent on the align stream of the controller `name`
+/// (`maglev_logger::topics::align_of`), in order: the commands it applied last
+/// before it made that controller the active one, each stamped with the frame
+/// the controller aligned before. Only the plant's; read to the first damage.
+pub fn read_aligns<M: Machine>(path: &Path, name: &str) -> Result<(Vec<M::Command>, Outcome)> {
+    let mut aligns = Vec::new();
+    let topics = (String::new(), Some(maglev_logger::topics::align_of(name)));
+    let out = read_topics::<M>(path, &[], OnDamage::Stop, topics, |_, _, item| {
+        if let Item::Command(c) = item {
+            aligns.push(c);
+        }
+        Ok(())
+    })?;
+    Ok((aligns, out))
+}
+
+/// [`read`] with `command_topic` read as the command stream and `align_topic`,
+/// if given, as an align stream (given to `visit` as commands).
+fn read_topics<M: Machine>(
+    path: &Path,
+    want: &[Stream],
+    on_damage: OnDamage,
+    (command_topic, align_topic): (String, Option<String>),
     mut visit: impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
 ) -> Result<Outcome> {
     let mut r = Reader::<M> {
-        command_topic: maglev_logger::topics::command_of(name),
+        command_topic,
+        align_topic,
         channels: BTreeMap::new(),
         pending: VecDeque::new(),
         part: 0,
@@ -466,7 +500,8 @@ impl<M: Machine> Reader<M> {
     /// naming both.
     fn channel(&mut self, c: &mcap::records::Channel, path: &Path) -> Result<()> {
         use maglev_logger::topics;
-        let stream = if c.topic == self.command_topic {
+        let align = self.align_topic.as_ref() == Some(&c.topic);
+        let stream = if c.topic == self.command_topic || align {
             Some(Stream::Command)
         } else if c.topic.starts_with(topics::COMMAND) {
             // Another controller's commands.
@@ -520,6 +555,7 @@ impl<M: Machine> Reader<M> {
                 publisher,
                 pid,
                 index,
+                align,
             },
         );
         Ok(())
@@ -537,6 +573,9 @@ impl<M: Machine> Reader<M> {
             return Ok(());
         };
         self.last_log_time = Some(log_time);
+        if ch.align {
+            return self.align_message(ch, log_time, data, visit);
+        }
         // Events are always read: the plant's bindings make the roster.
         let Some(stream) = ch
             .stream
@@ -567,6 +606,33 @@ impl<M: Machine> Reader<M> {
             }
         }
         Ok(())
+    }
+
+    /// A message of the align stream read: the plant's are given to `visit`
+    /// (as commands), any other process's are foreign.
+    fn align_message(
+        &mut self,
+        ch: Channel,
+        log_time: u64,
+        data: &[u8],
+        visit: &mut impl FnMut(u64, Option<u32>, Item<M>) -> Result<()>,
+    ) -> Result<()> {
+        let Some(cmd) = ch.cdr.then(|| M::Command::read_cdr(data)).flatten() else {
+            self.out.undecodable += 1;
+            return Ok(());
+        };
+        self.out.publishers[ch.index].messages += 1;
+        let plants = match &self.out.roster {
+            None => true,
+            Some(r) => r.verdict(Stream::Sensor, ch.pid, ch.publisher, 0) == Some(true),
+        };
+        if !plants {
+            self.foreign(ch.index, Stream::Command);
+            return Ok(());
+        }
+        let topic = self.align_topic.clone().unwrap_or_default();
+        *self.out.used.entry(topic).or_insert(0) += 1;
+        visit(log_time, ch.pid, Item::Command(cmd))
     }
 
     /// A message of the run's own: to the caller; a binding of the plant's goes

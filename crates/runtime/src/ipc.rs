@@ -512,6 +512,27 @@ where
     open_existing_at(node, service, Stream::Command, deadline_ns, stop)
 }
 
+/// The align stream of the controller `name`
+/// ([`maglev_types::align_service_name`]), if the plant created it: looked for
+/// once, not waited for (the plant creates it before the sensor stream, so a
+/// controller that found the sensor stream finds it too; a bridge does not
+/// forward it, and a controller behind one has none).
+pub fn open_align_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    name: &str,
+) -> Result<Option<PortFactory<ipc::Service, T, ()>>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
+    let service = maglev_types::align_service_name(namespace, name);
+    match open_existing_at(node, service, Stream::Command, 0, &|| true) {
+        Ok(f) => Ok(Some(f)),
+        Err(IpcError::NotCreated { .. }) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
 /// [`open_existing`] of the service `service`, a stream of the kind `stream`.
 fn open_existing_at<T>(
     node: &Node<ipc::Service>,
@@ -606,6 +627,20 @@ where
     T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
 {
     let service = maglev_types::command_service_name(namespace, name);
+    create_stream_at(node, service, Stream::Command)
+}
+
+/// [`create_stream`] of the align stream of the controller `name`
+/// ([`maglev_types::align_service_name`]), with a command stream's attributes.
+pub fn create_align_stream<T>(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    name: &str,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError>
+where
+    T: ZeroCopySend + maglev_types::Described + core::fmt::Debug + 'static,
+{
+    let service = maglev_types::align_service_name(namespace, name);
     create_stream_at(node, service, Stream::Command)
 }
 

@@ -147,16 +147,30 @@ pub struct ChannelDifference {
 /// A switch of the active controller at a tick boundary, and what followed.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SwitchFigures {
-    /// The tick whose command was the first of the new active controller.
+    /// The tick from which the new active controller's answers are applied.
     pub tick: u64,
     /// The controller active before.
     pub from: String,
     /// The controller active from `tick` on.
     pub to: String,
-    /// The norm of the applied command's change at the switch (the first command
-    /// of `to` less the last one applied), in the actuators' unit; `None` if no
-    /// command was applied at the switch (the safe state).
+    /// Whether the plant sent `to`, a tick before, the command it applied then
+    /// on its align stream (false: it had applied none, or iceoryx2 refused);
+    /// whether `to` aligned with it is its own `controller_aligned` event.
+    #[serde(default)]
+    pub align_sent: bool,
+    /// Whether `to` aligned its state with it (its `controller_aligned` event
+    /// before the switch); `None` where not known (the plant cannot tell: the
+    /// report fills it from the recording).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aligned: Option<bool>,
+    /// The norm of the applied command's change at the switch (the first fresh
+    /// answer of `to` applied, from `tick` on, less the command applied before
+    /// it), in the actuators' unit; `None` if none of its answers was applied.
     pub command_jump: Option<f64>,
+    /// The tick that answer was applied at (`tick`, unless `to` had missed its
+    /// first frames).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_answer_tick: Option<u64>,
     /// That unit (`A`, `N`).
     pub unit: String,
     /// The largest excursions in the 100 ms after the switch, by the machine's

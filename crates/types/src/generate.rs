@@ -288,6 +288,14 @@ pub fn markdown() -> String {
             s.max_publishers()
         );
     }
+    o.push_str(
+        "\nPer controller of `[[controllers]]` besides: `command/<name>` (its commands, for \
+         any name but `main`, whose are on `command`) and `align/<name>` (for every name: \
+         plant → that controller, the command type, one publisher, no history: the \
+         command the plant applied last, sent before the first frame whose answer it \
+         will apply from that controller, its `tick` that frame's), each with the \
+         attributes of `command`.\n",
+    );
     o.push('\n');
     for p in PAYLOADS {
         let _ = writeln!(o, "## {}\n", p.name);

@@ -57,8 +57,8 @@ pub use machine::{
 };
 pub use mb::MbMotorMachine;
 pub use stream::{
-    MAIN_CONTROLLER, MAX_CONTROLLER_NAME, MAX_CONTROLLERS, Stream, command_service_name,
-    controller_name_problem, service_name,
+    MAIN_CONTROLLER, MAX_CONTROLLER_NAME, MAX_CONTROLLERS, Stream, align_service_name,
+    command_service_name, controller_name_problem, service_name,
 };
 
 /// Version of the whole contract; bumped together with any `…Vn` type-name suffix.
@@ -71,8 +71,10 @@ pub use stream::{
 /// (the plant's deadline misses by cause, `misses_by_cause`); 5, several
 /// controllers in one run: each publishes on the command stream of its name
 /// (`MAGLEV_CONTROLLER_NAME`, [`command_service_name`]), and the stats, events
-/// and handshake streams admit twelve publishers.
-pub const CONTRACT_VERSION: u32 = 5;
+/// and handshake streams admit twelve publishers; 6, the align stream of each
+/// controller ([`align_service_name`]: the plant's last applied command before
+/// it makes that controller the active one) and the `controller_aligned` event.
+pub const CONTRACT_VERSION: u32 = 6;
 
 /// Number of lateral control currents: phases A, B, C of the upper unit, then of the
 /// lower unit.
@@ -506,12 +508,20 @@ codes! {
         /// [[controllers]], 0, 0, 0]`, `value` = its process id.
         PEER_LOST = 27 => "peer_lost";
         /// The active controller changed at the tick boundary `tick` (`[[controllers]]`
-        /// `switch_at_tick`): `a = [the index in [[controllers]] of the one active
-        /// before, of the one active from `tick` on, 0, 0]`.
+        /// `switch_at_tick`, or `maglev ctl switch`): `a = [the index in
+        /// [[controllers]] of the one active before, of the one active from `tick`
+        /// on, 1 if the plant sent it the command to align with a tick before (0:
+        /// it had none to send), 0]`.
         CONTROLLER_SWITCHED = 28 => "controller_switched";
         /// A switch to a controller that is gone was not made; `a = [its index in
         /// [[controllers]], 0, 0, 0]`, `value` = its process id.
         SWITCH_REFUSED = 29 => "switch_refused";
+        /// A controller took the sample on its align stream (the command the
+        /// plant applied last) before answering frame `tick`, the first frame
+        /// whose answer the plant applies from it (bumpless transfer). `a = [1
+        /// if it has an align hook and aligned its state (0: it has none), 0,
+        /// 0, 0]`. Published by the controller.
+        CONTROLLER_ALIGNED = 30 => "controller_aligned";
     }
 }
 

@@ -110,6 +110,19 @@ pub fn command_service_name(namespace: &str, name: &str) -> String {
     }
 }
 
+/// The align stream of the controller `name` in `namespace`:
+/// `maglev/<namespace>/align/<name>` (for every name, [`MAIN_CONTROLLER`] too).
+/// Plant → that controller, the machine's command type, the attributes of a
+/// command stream (one publisher: the plant; no history). The plant sends one
+/// sample on it when it is about to make that controller the active one: the
+/// command it applied last, before it publishes the first frame whose answer
+/// it will apply from that controller, its `tick` set to that frame's: the
+/// controller aligns its state with it (bumpless transfer) before it answers
+/// that frame. The logger records it; replay aligns before the same frame.
+pub fn align_service_name(namespace: &str, name: &str) -> String {
+    format!("maglev/{namespace}/align/{name}")
+}
+
 /// Why `name` cannot name a controller (1 to [`MAX_CONTROLLER_NAME`] bytes of
 /// `a-z`, `0-9`, `-`, `_`, starting with a letter), if it cannot.
 pub fn controller_name_problem(name: &str) -> Option<String> {

@@ -67,6 +67,11 @@ class Options:
         `command/<name>` for any other (as `maglev_types::command_service_name`)."""
         return "command" if self.name == MAIN_CONTROLLER else f"command/{self.name}"
 
+    def align_stream(self) -> str:
+        """The align stream of this controller's name: `align/<name>`, for `main` too
+        (as `maglev_types::align_service_name`)."""
+        return f"align/{self.name}"
+
 
 def _u64(text: str) -> int:
     """A decimal u64 (for `--nonce`)."""

@@ -97,15 +97,20 @@ def node(name: str):
         raise IpcError(f"creating the iceoryx2 node `{name}`: {e}") from e
 
 
+def _builder(node, service: str):
+    """The service builder of `service`."""
+    try:
+        return node.service_builder(iox2.ServiceName.new(service))
+    except Exception as e:  # iceoryx2 raises its own exception types
+        raise IpcError(f"`{service}` is not a valid iceoryx2 service name: {e}") from e
+
+
 def open_stream(node, namespace: str, stream: str, payload: type, deadline_ns: int,
                 stop: Callable[[], bool]):
     """Opens `stream`, which the plant creates, waiting for it until `deadline_ns`
     (CLOCK_MONOTONIC) or until `stop()` is true; returns its port factory."""
     service = service_name(namespace, stream)
-    try:
-        builder = node.service_builder(iox2.ServiceName.new(service))
-    except Exception as e:  # iceoryx2 raises its own exception types
-        raise IpcError(f"`{service}` is not a valid iceoryx2 service name: {e}") from e
+    builder = _builder(node, service)
     while True:
         try:
             return builder.publish_subscribe(payload).open()
@@ -120,6 +125,21 @@ def open_stream(node, namespace: str, stream: str, payload: type, deadline_ns: i
                     f"`{service}` was not created in time: is the plant running in this namespace?"
                 ) from e
             time.sleep(RETRY_S)
+
+
+def try_open_stream(node, namespace: str, stream: str, payload: type):
+    """Opens `stream` if it exists (looked for once, not waited for); None if not."""
+    service = service_name(namespace, stream)
+    builder = _builder(node, service)
+    try:
+        return builder.publish_subscribe(payload).open()
+    except iox2.PublishSubscribeOpenError as e:
+        why = str(e.args[0]) if e.args else str(e)
+        if why == "IncompatibleTypes":
+            raise ContractMismatch(service, payload) from e
+        if why in _NOT_THERE:
+            return None
+        raise IpcError(f"opening `{service}`: {why}") from e
 
 
 def publisher(factory, namespace: str, stream: str, role: str):

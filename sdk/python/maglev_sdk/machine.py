@@ -37,6 +37,9 @@ class Machine:
         allocation_method: `"pseudo-inverse"` or `"basic"`.
         allocation: the 6×4 matrix from the demand `[Fx, Fy, τx, τy]` to the lateral
             currents `A_U, B_U, C_U, A_L, B_L, C_L`, as six row tuples.
+        wrench_per_ampere: the 4×6 matrix from the lateral currents to `[Fx, Fy, τx,
+            τy]` (thesis Eq. 50), as four row tuples; None in a description without
+            it (then `wrench` fails, saying so).
         axial_n_per_a: axial force per ampere of the imbalance ΔI_P, N/A (Eq. 48).
         current_limit_a: thermal limit of each control current, A.
         radial_spacing_m: distance between the upper and lower radial sensors, m.
@@ -50,6 +53,7 @@ class Machine:
     __slots__ = (
         "allocation_method",
         "allocation",
+        "wrench_per_ampere",
         "axial_n_per_a",
         "current_limit_a",
         "radial_spacing_m",
@@ -70,6 +74,9 @@ class Machine:
             rotor = data["rotor"]
             self.allocation_method = str(alloc["method"])
             self.allocation = tuple(tuple(float(v) for v in row) for row in rows)
+            forward = data.get("lateral_wrench_per_ampere")
+            self.wrench_per_ampere = None if forward is None else tuple(
+                tuple(float(v) for v in row) for row in forward["matrix"])
             self.axial_n_per_a = float(data["axial_n_per_a"])
             self.current_limit_a = float(data["current_limit_a"])
             self.radial_spacing_m = float(sensors["radial_spacing_m"])
@@ -82,6 +89,9 @@ class Machine:
             raise ValueError(f"{source}: not a maglev machine description ({e!r})") from e
         if len(self.allocation) != 6 or any(len(r) != 4 for r in self.allocation):
             raise ValueError(f"{source}: the allocation matrix must be 6x4")
+        if self.wrench_per_ampere is not None and (
+                len(self.wrench_per_ampere) != 4 or any(len(r) != 6 for r in self.wrench_per_ampere)):
+            raise ValueError(f"{source}: the lateral wrench per ampere matrix must be 4x6")
         if len(self.inertia_kg_m2) != 3:
             raise ValueError(f"{source}: inertia_kg_m2 must have 3 entries")
         if not (self.current_limit_a > 0.0 and self.axial_n_per_a != 0.0):
@@ -150,6 +160,24 @@ class Machine:
             axial = limit if axial > 0.0 else -limit
             limited = True
         return lateral, axial, limited
+
+    def wrench(self, cmd) -> list[float]:
+        """The wrench `[Fx, Fy, Fz, τx, τy]` (N, N·m) the nominal machine makes of an
+        `ActuatorCommand`'s currents: Eq. 50 forward for the lateral ones, the axial
+        gain for ΔI_P (what `currents` inverts; the formula of the Rust
+        `MachineView::wrench`)."""
+        m = self.wrench_per_ampere
+        if m is None:
+            raise ValueError(
+                f"{self.source}: no lateral_wrench_per_ampere matrix (written by an older "
+                "maglev): write the description again with `maglev model allocation --json`"
+            )
+        i = cmd.control_currents_a
+        fx, fy, tx, ty = (
+            r[0] * i[0] + r[1] * i[1] + r[2] * i[2] + r[3] * i[3] + r[4] * i[4] + r[5] * i[5]
+            for r in m
+        )
+        return [fx, fy, cmd.axial_imbalance_a * self.axial_n_per_a, tx, ty]
 
     def __repr__(self) -> str:
         """A one-line summary."""

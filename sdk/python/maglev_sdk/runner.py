@@ -69,6 +69,7 @@ REFUSAL_WAIT_NS = 3_000_000_000
 _U64_MAX = 2**64 - 1
 
 Step = Callable[[c.SensorFrame], c.ActuatorCommand]
+Align = Callable[[c.ActuatorCommand], bool]
 
 
 class Context:
@@ -159,12 +160,13 @@ class _Runner:
     """One run of a controller service: ports, loop state, statistics."""
 
     def __init__(self, settings: Settings, opts, name: str, step: Step,
-                 sensor_type: type, command_type: type) -> None:
+                 sensor_type: type, command_type: type, align: Align | None = None) -> None:
         """A runner with its settings; nothing is opened yet."""
         self.s = settings
         self.opts = opts
         self.name = name
         self.step = step
+        self.align = align
         self.sensor_type = sensor_type
         self.command_type = command_type
         self.stop = _Stop()
@@ -229,6 +231,14 @@ class _Runner:
             raise
         hello_svc = self._open("handshake", c.Handshake, deadline)
         self.ports["sensor"] = ipc.subscriber(sensor_svc, ns, "sensor")
+        # Created by the plant before the sensor stream; a bridge does not forward it.
+        align_svc = ipc.try_open_stream(self.node, ns, self.opts.align_stream(),
+                                        self.command_type)
+        if align_svc is None:
+            self.log(f"no align stream `{ipc.service_name(ns, self.opts.align_stream())}` "
+                     "(a bridged plant): no bumpless transfer")
+        else:
+            self.ports["align"] = ipc.subscriber(align_svc, ns, self.opts.align_stream())
         stats_svc = self._open("stats", c.LoopStats, deadline)
         events_svc = self._open("events", c.Event, deadline)
         self.ports["stats"] = ipc.publisher(stats_svc, ns, "stats", "controller")
@@ -238,7 +248,7 @@ class _Runner:
                                               "controller")
         self.ports["handshake"] = ipc.publisher(hello_svc, ns, "handshake", "controller")
         # The streams live as long as the runner: released in `close`, after the ports.
-        self.factories = (sensor_svc, command_svc, hello_svc, stats_svc, events_svc)
+        self.factories = (sensor_svc, command_svc, hello_svc, stats_svc, events_svc, align_svc)
         for key in ("command", "handshake", "stats", "events"):
             try:
                 self.ports[key].update_connections()
@@ -331,6 +341,12 @@ class _Runner:
         tj = yield from jit.tail((0.99, 0.999))
         te = yield from exe.tail((0.99,))
         self._publish_stats(snap, (jit.max_ns, tj[0], tj[1]), (exe.max_ns, te[0]), final=False)
+        yield
+        # Subscribers that came since: met now, not at the next event's send.
+        try:
+            self.ports["events"].update_connections()
+        except Exception:  # iceoryx2's own types; tried again a second later
+            pass
         yield from self.jitter.keep(jit)
         yield from self.exec.keep(exe)
 
@@ -352,6 +368,7 @@ class _Runner:
         sleep = time.sleep
         sched_yield = os.sched_yield
         step = self.step
+        align = self._take_align if "align" in self.ports else None
         ctype = self.command_type
         frame = self.frame
         frame_addr = ctypes.addressof(frame)
@@ -387,6 +404,7 @@ class _Runner:
                     sample = receive()
                 if got:
                     t_recv = now()
+                    aligned = align() if align is not None else None
                     cmd = step(frame)
                     if not isinstance(cmd, ctype):
                         raise TypeError(f"step() returned {type(cmd).__name__}, not {ctype.__name__}")
@@ -406,6 +424,10 @@ class _Runner:
                     if bell is not None:
                         bell.ring(doorbell.PLANT)
                         waiting_since = t_pub
+                    if aligned is not None:
+                        # After the answer: the event is not what the plant waits for.
+                        self._event(c.EVENT_CONTROLLER_ALIGNED, frame.tick, frame.sim_time_ns,
+                                    0.0, (int(aligned), 0, 0, 0))
                     rec_jitter(t_recv - fp)
                     rec_exec(t_pub - t_recv)
                     # Realtime only: in lockstep nothing waits on the clock.
@@ -463,6 +485,20 @@ class _Runner:
             self.last_tick, self.last_sim_ns = last_tick, last_sim
             if hk is not None:
                 _finish(hk)
+
+    def _take_align(self) -> bool | None:
+        """Before answering a frame: the plant's command to align with, if it sent one
+        (it is about to apply this controller's answers), given to the `align` hook;
+        whether it aligned (None: nothing was sent)."""
+        aligned = None
+        sample = self.ports["align"].receive()
+        while sample is not None:
+            applied = self.command_type()
+            ctypes.memmove(ctypes.addressof(applied), sample.payload_ptr, ctypes.sizeof(applied))
+            sample.delete()
+            aligned = bool(self.align(applied)) if self.align is not None else False
+            sample = self.ports["align"].receive()
+        return aligned
 
     # --- the end ----------------------------------------------------------------
 
@@ -538,7 +574,7 @@ def _collections() -> int:
 
 def run(step: Step, setup: Callable[[Context], None] | None = None, name: str | None = None, *,
         argv: list[str] | None = None, sensor_type: type = c.SensorFrame,
-        command_type: type = c.ActuatorCommand) -> NoReturn:
+        command_type: type = c.ActuatorCommand, align: Align | None = None) -> NoReturn:
     """Runs the controller service for `step` until SIGINT/SIGTERM, then exits the
     process: status 0 after a clean stop, 2 after a failure.
 
@@ -557,9 +593,15 @@ def run(step: Step, setup: Callable[[Context], None] | None = None, name: str | 
             `maglev_sdk.config` for the flags and their environment variables).
         sensor_type, command_type: the payload types to speak; leave the defaults
             (other types exist to test the contract check).
+        align: the bumpless-transfer hook (as the Rust `Controller::align`): called
+            with the `ActuatorCommand` the plant applied last, once, just before the
+            frame whose answer is the first the plant applies from this controller
+            (a switch to it); sets the controller's state (its integrators) so that
+            its output continues from that command, and returns whether it did.
+            Default none: the switch then jumps by the difference of the commands.
     """
     name = name or os.path.basename(sys.argv[0] or "controller") or "controller"
-    code = _serve(step, setup, name, argv, sensor_type, command_type)
+    code = _serve(step, setup, name, argv, sensor_type, command_type, align)
     # The service has stopped: a stop request now (the launcher sends one when the
     # plant ends the run) would only turn the exit status into "killed by a signal".
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -584,7 +626,8 @@ def _machine(path: str | None) -> tuple[Machine | None, dict]:
     return Machine(data, str(path)), data
 
 
-def _serve(step: Step, setup, name: str, argv, sensor_type: type, command_type: type) -> int:
+def _serve(step: Step, setup, name: str, argv, sensor_type: type, command_type: type,
+           align: Align | None) -> int:
     """The whole service; returns the exit status."""
     opts = parse_options(argv, prog=name)
     ipc.quiet()
@@ -594,7 +637,7 @@ def _serve(step: Step, setup, name: str, argv, sensor_type: type, command_type: 
     except (ValueError, OSError) as e:
         print(f"{name}: error: {e}", file=sys.stderr)
         return 2
-    r = _Runner(settings, opts, name, step, sensor_type, command_type)
+    r = _Runner(settings, opts, name, step, sensor_type, command_type, align)
     if setup is not None:
         try:
             setup(Context(settings, machine, name, machine_json))

@@ -74,6 +74,15 @@ pub trait Controller<M: Machine = Cone> {
     fn step(&mut self, frame: &M::Sensor) -> M::Command;
     /// Returns to the initial state (integrators, filters, history). Default: nothing.
     fn reset(&mut self) {}
+    /// Aligns the controller's state with `applied`, the command the plant
+    /// applied last, called once just before the frame whose answer is the first
+    /// the plant applies from this controller (a switch to it: bumpless
+    /// transfer). The PID sets its integrators so that its output would have been
+    /// `applied`. Returns whether it aligned. Default: nothing, `false` (the
+    /// switch then jumps by the difference of the two controllers' commands).
+    fn align(&mut self, _applied: &M::Command) -> bool {
+        false
+    }
     /// A short name for the handshake and the report (at most 32 bytes are sent).
     fn name(&self) -> &str {
         "rust controller"
@@ -201,6 +210,10 @@ pub struct ControllerConfig {
     pub gyro_compensation: bool,
     /// How the lateral currents are computed. Default `pseudo-inverse`.
     pub allocation: AllocationMethod,
+    /// Bumpless transfer: when the plant is about to apply this controller's
+    /// answers (a switch to it), set the integrators so that its output continues
+    /// from the command applied last ([`Controller::align`]). Default true.
+    pub align_on_switch: bool,
     /// Thermal limit on each control current, A; 0 = derive from the nominal geometry
     /// (4 A/mm² × 328 mm² / N = 131 A for the defaults). Default 0.
     pub current_limit_a: f64,
@@ -234,6 +247,7 @@ impl Default for ControllerConfig {
             gravity_feedforward: true,
             gyro_compensation: true,
             allocation: AllocationMethod::PseudoInverse,
+            align_on_switch: true,
             current_limit_a: 0.0,
             reference: Reference::default(),
             nominal: NominalModel::default(),
@@ -340,6 +354,8 @@ pub struct PidController {
     machine: MachineView,
     mass: f64,
     iz: f64,
+    /// ωz·Iz of the last frame, N·m·s (the compensator's gain).
+    momentum: f64,
     last: ActuatorCommand,
     internals: ControllerInternals,
 }
@@ -377,6 +393,7 @@ impl PidController {
             machine,
             mass: cfg.nominal.rotor.mass_kg,
             iz: cfg.nominal.rotor.inertia_kg_m2[2],
+            momentum: 0.0,
             last: ActuatorCommand::default(),
             internals: ControllerInternals::default(),
             cfg: cfg.clone(),
@@ -432,9 +449,10 @@ impl Controller for PidController {
         if self.cfg.gravity_feedforward {
             out[2] += self.mass * GRAVITY_M_S2;
         }
+        self.momentum = frame.rotor_speed_rad_s * self.iz;
         if self.cfg.gyro_compensation {
             // Eq. 14: τx = Ix θ̈x + ωz Iz θ̇y, τy = Iy θ̈y − ωz Iz θ̇x.
-            let h = frame.rotor_speed_rad_s * self.iz;
+            let h = self.momentum;
             out[3] += h * self.rate_y.error_rate();
             out[4] -= h * self.rate_x.error_rate();
         }
@@ -457,6 +475,38 @@ impl Controller for PidController {
         "builtin pid"
     }
 
+    /// The wrench `applied` makes (nominal model), less the feed-forward and
+    /// the compensation of the last frame, is what the five PIDs would have
+    /// put out: each integral is set to give it. A command equal to this
+    /// controller's own last one leaves it as it is (it is aligned already: a
+    /// lockstep switch between two equal laws stays bit-exact).
+    fn align(&mut self, applied: &ActuatorCommand) -> bool {
+        if !self.cfg.align_on_switch {
+            return false;
+        }
+        if applied.control_currents_a == self.last.control_currents_a
+            && applied.axial_imbalance_a == self.last.axial_imbalance_a
+        {
+            return true;
+        }
+        let finite = applied.control_currents_a.iter().all(|v| v.is_finite());
+        if !(finite && applied.axial_imbalance_a.is_finite()) {
+            return false;
+        }
+        let mut w = self.machine.wrench(applied);
+        if self.cfg.gravity_feedforward {
+            w[2] -= self.mass * GRAVITY_M_S2;
+        }
+        if self.cfg.gyro_compensation {
+            w[3] -= self.momentum * self.rate_y.error_rate();
+            w[4] += self.momentum * self.rate_x.error_rate();
+        }
+        for (pid, target) in self.pids.iter_mut().zip(w) {
+            pid.align(target);
+        }
+        true
+    }
+
     fn internals(&self) -> Option<&ControllerInternals> {
         Some(&self.internals)
     }
@@ -467,6 +517,7 @@ impl Controller for PidController {
         }
         self.rate_x.reset();
         self.rate_y.reset();
+        self.momentum = 0.0;
         self.last = ActuatorCommand::default();
         self.internals = ControllerInternals::default();
     }
@@ -531,6 +582,57 @@ mod tests {
         let (f, t) = stator.wrench(&cmd.control_currents_a.into(), 0.0, 0.0);
         assert!((f.x + 16.0).abs() < 1e-6, "Fx {}", f.x);
         assert!(f.y.abs() < 1e-9 && t.x.abs() < 1e-9 && t.y.abs() < 1e-9);
+    }
+
+    /// The current jump when a PID takes over from another controller: the two
+    /// saw the same motion, but the one taking over started later (a shadow
+    /// bound after the run began), so its integrals hold less. Aligned with the
+    /// applied command, its next command continues from it.
+    #[test]
+    fn an_aligned_pid_takes_over_without_a_jump() {
+        let f = |k: u64| SensorFrame {
+            tick: k,
+            sim_time_ns: k * 100_000,
+            upper_x_m: 1e-5 + 2e-6 * (k as f64 * 0.01).sin(),
+            lower_x_m: 1e-5,
+            upper_y_m: -1e-5,
+            axial_z_m: -0.35 + 1e-5,
+            rotor_speed_rad_s: 100.0,
+            ..SensorFrame::default()
+        };
+        let cfg = ControllerConfig::default();
+        let (mut active, mut raw, mut aligned) = (ctl(&cfg), ctl(&cfg), ctl(&cfg));
+        let mut applied = ActuatorCommand::default();
+        for k in 0..2000 {
+            applied = active.step(&f(k));
+            if k >= 1500 {
+                raw.step(&f(k));
+                aligned.step(&f(k));
+            }
+        }
+        let jump = |c: &ActuatorCommand| {
+            c.control_currents_a
+                .iter()
+                .chain([&c.axial_imbalance_a])
+                .zip(
+                    applied
+                        .control_currents_a
+                        .iter()
+                        .chain([&applied.axial_imbalance_a]),
+                )
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt()
+        };
+        // The active one's own change from one tick to the next, for scale.
+        let own = jump(&active.step(&f(2000)));
+        assert!(aligned.align(&applied));
+        let (raw_jump, aligned_jump) = (jump(&raw.step(&f(2000))), jump(&aligned.step(&f(2000))));
+        assert!(raw_jump > 1.0, "the raw jump is {raw_jump} A");
+        assert!(
+            aligned_jump <= 2.0 * own + 1e-6,
+            "{aligned_jump} A (own {own} A, raw {raw_jump} A)"
+        );
     }
 
     #[test]

@@ -159,6 +159,22 @@ impl MachineView {
         }
     }
 
+    /// The wrench `[Fx, Fy, Fz, τx, τy]` (N, N·m) the nominal machine makes of
+    /// `cmd`'s currents: Eq. 50 forward for the lateral ones, the axial gain for
+    /// ΔI_P (what [`MachineView::currents`] inverts; a current in the null space
+    /// of the lateral matrix makes no wrench). Allocation-free.
+    #[inline]
+    pub fn wrench(&self, cmd: &maglev_types::ActuatorCommand) -> [f64; 5] {
+        let lateral = self.lateral_per_a * Vector6::from(cmd.control_currents_a);
+        [
+            lateral[0],
+            lateral[1],
+            cmd.axial_imbalance_a * self.axial_n_per_a,
+            lateral[2],
+            lateral[3],
+        ]
+    }
+
     /// Everything a controller in another language needs, as JSON (what `maglev
     /// model allocation --json` prints).
     pub fn to_json(&self) -> Value {
@@ -219,6 +235,18 @@ mod tests {
         match MachineView::new(&NominalModel::default(), method, 0.0) {
             Ok(v) => v,
             Err(e) => unreachable!("{e}"),
+        }
+    }
+
+    #[test]
+    fn wrench_inverts_currents() {
+        for method in [AllocationMethod::PseudoInverse, AllocationMethod::Basic] {
+            let v = view(method);
+            let w = [12.0, -7.0, v.weight_n(), 3.0, -2.0];
+            let back = v.wrench(&v.currents(&w).command(1, 0));
+            for (a, b) in w.iter().zip(back) {
+                assert!((a - b).abs() < 1e-9, "{w:?} -> {back:?}");
+            }
         }
     }
 

@@ -72,6 +72,16 @@ impl Pid {
         self.derivative
     }
 
+    /// Sets the integral so that the output of the last sample would have been
+    /// `output` (bumpless transfer: the PID takes over from another controller
+    /// whose output that was), the integral clamped like the output. Before any
+    /// sample the integral is `output` itself.
+    pub fn align(&mut self, output: f64) {
+        let g = &self.gains;
+        let rest = g.kp * self.prev_error + g.kd * self.derivative;
+        self.integral = (output - rest).clamp(-self.limit, self.limit);
+    }
+
     /// One sample: returns the saturated output and whether it saturated.
     #[inline]
     pub fn update(&mut self, error: f64) -> (f64, bool) {
@@ -128,6 +138,27 @@ mod tests {
         assert!((raw.error_rate() - 1.0).abs() < 1e-12);
         assert!(filt.error_rate() > 0.0 && filt.error_rate() < 0.5);
         assert!(b < a);
+    }
+
+    #[test]
+    fn aligned_output_continues_from_the_given_one() {
+        let mut pid = Pid::new(G, 0.001, 0.0, 1e9);
+        for _ in 0..10 {
+            pid.update(0.5);
+        }
+        pid.align(7.0);
+        // The same error again (no derivative): the output is 7, integrated after.
+        let (u, _) = pid.update(0.5);
+        assert!((u - 7.0).abs() < 1e-9, "{u}");
+        let (u, _) = pid.update(0.5);
+        assert!((u - (7.0 + 10.0 * 0.5 * 0.001)).abs() < 1e-9, "{u}");
+        let mut fresh = Pid::new(G, 0.001, 0.0, 3.0);
+        fresh.align(7.0);
+        let (u, _) = fresh.update(0.0);
+        assert!(
+            (u - 3.0).abs() < 1e-12,
+            "the integral is clamped to the limit: {u}"
+        );
     }
 
     #[test]

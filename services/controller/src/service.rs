@@ -274,6 +274,8 @@ struct Ports<M: Machine> {
     sensor_svc: Factory<M::Sensor>,
     sensor_sub: Sub<M::Sensor>,
     command_pub: Pub<M::Command>,
+    /// The align stream (none behind a bridge, which does not forward it).
+    align_sub: Option<Sub<M::Command>>,
     tel: Telemetry,
     hello: Handshake,
 }
@@ -310,6 +312,16 @@ fn open_ports<M: Machine>(
         }
     };
     let sensor_sub = ipc::subscriber(&sensor_svc, ns, Stream::Sensor)?;
+    let align_sub = match ipc::open_align_stream::<M::Command>(node, ns, a.run_name)? {
+        Some(f) => Some(ipc::subscriber(&f, ns, Stream::Command)?),
+        None => {
+            tracing::info!(
+                "controller: no align stream `{}` (a bridged plant): no bumpless transfer",
+                maglev_types::align_service_name(ns, a.run_name)
+            );
+            None
+        }
+    };
     let tel = Telemetry::open(node, ns, service_id::CONTROLLER, deadline, stop)?;
     // A second controller fails here, with the stream's "already has a publisher".
     let command_pub = ipc::publisher(&command_svc, ns, Stream::Command, "controller")?;
@@ -330,6 +342,7 @@ fn open_ports<M: Machine>(
         sensor_svc,
         sensor_sub,
         command_pub,
+        align_sub,
         tel,
         hello,
     })
@@ -530,6 +543,7 @@ where
             sensor_svc,
             sensor_sub,
             command_pub,
+            align_sub,
             mut tel,
             hello,
         } = ports;
@@ -563,6 +577,9 @@ where
             if now >= next_housekeeping {
                 next_housekeeping = now + 1_000_000_000;
                 tel.stats(c.loop_stats(&jitter, &exec));
+                // Subscribers that came since (a watcher, a restarted logger): met
+                // now, not at the next event's send, between a frame and its answer.
+                let _ = tel.update_connections();
                 jitter.rotate(now);
                 exec.rotate(now);
                 if plant_watch.is_none() {
@@ -593,6 +610,10 @@ where
                     std::thread::sleep(std::time::Duration::from_millis(5));
                 }
             }
+            let aligned = match &align_sub {
+                Some(sub) => take_align(&mut *controller, sub)?,
+                None => None,
+            };
             let mut cmd = crate::answer(controller, &f);
             cmd.set_receive_time_ns(t_recv);
             let cmd_pub = now_ns();
@@ -601,6 +622,13 @@ where
                 c.send_failures += 1;
             }
             waiter.ring(Side::Plant);
+            if let Some(a) = aligned {
+                // After the answer: the event is not what the plant waits for.
+                let tick = f.tick();
+                let a = [u64::from(a), 0, 0, 0];
+                let sim = tick.saturating_mul(period_ns);
+                tel.event(event_kind::CONTROLLER_ALIGNED, tick, sim, 0.0, a);
+            }
             wait_since = now_ns();
             exec.record(cmd_pub.saturating_sub(t_recv));
             // Realtime only: in lockstep the plant waits for the answer, nothing waits
@@ -694,6 +722,21 @@ where
 }
 
 /// The control period of `[controller] rate_hz`, ns.
+/// Before answering a frame: the plant's command to align with, if it sent one
+/// (it is about to apply this controller's answers), given to the controller's
+/// [`Controller::align`]; whether it aligned (`None`: nothing was sent).
+#[inline]
+fn take_align<M: Machine, C: Controller<M> + ?Sized>(
+    controller: &mut C,
+    sub: &Sub<M::Command>,
+) -> Result<Option<bool>> {
+    let mut aligned = None;
+    while let Some(applied) = ipc::receive(sub)? {
+        aligned = Some(controller.align(&applied));
+    }
+    Ok(aligned)
+}
+
 fn period_ns(rate: f64) -> Result<u64> {
     if !(rate.is_finite() && rate > 0.0) {
         anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");

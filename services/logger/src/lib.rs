@@ -442,9 +442,12 @@ impl Recorder {
     }
 
     /// Records the commands of the controllers other than `main`, named
-    /// `names` in order, each on its own topic ([`topics::command_of`]).
-    pub(crate) fn with_peers(mut self, names: &[&str]) -> Self {
-        self.peer_topics = names.iter().map(|n| topics::command_of(n)).collect();
+    /// `names` in order, each on its own topic ([`topics::command_of`]), then the
+    /// align samples of `all` the controllers ([`topics::align_of`]).
+    pub(crate) fn with_peers(mut self, names: &[&str], all: &[&str]) -> Self {
+        let commands = names.iter().map(|n| topics::command_of(n));
+        let aligns = all.iter().map(|n| topics::align_of(n));
+        self.peer_topics = commands.chain(aligns).collect();
         self
     }
 
@@ -663,7 +666,14 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
     /// The plant's streams (waited for), the logger's subscribers, its recording.
     fn open(&mut self, cx: &Cx) -> Result<Self::Ports> {
         let peers = self.peer_names();
-        let streams = session::Streams::<M>::open(&cx.node, &self.file.run, &peers, &cx.term)?;
+        let all: Vec<&str> = self
+            .file
+            .controllers
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect();
+        let streams =
+            session::Streams::<M>::open(&cx.node, &self.file.run, (&peers, &all), &cx.term)?;
         let roster = maglev_runtime::origin::Roster {
             plant: streams.plant_pid(&self.file.run, &cx.term),
             logger: Some(std::process::id()),
@@ -682,7 +692,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             period_ns,
         )?
         .split_at(cfg.split_mb, cfg, &self.file.run, Some(&roster), period_ns)
-        .with_peers(&peers);
+        .with_peers(&peers, &all);
         // The recording thread and its queues (tens of MB, preallocated) before
         // the subscriptions: the plant starts its clock once the sensor stream has
         // its subscribers, and the loop must be ready to drain by then.
@@ -690,7 +700,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             rec,
             [cfg.buffer_s.0, self.file.plant.control_rate_hz],
             cfg.truth_every,
-            peers.len(),
+            peers.len() + all.len(),
             cfg.flush_ms,
             self.opts.stall_writer,
         )?;

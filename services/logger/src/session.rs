@@ -25,6 +25,8 @@ pub(crate) struct Streams<M: Machine> {
     command: Factory<M::Command>,
     /// The command streams of the controllers other than `main`, in order.
     peers: Vec<Factory<M::Command>>,
+    /// The align stream of every controller, in the order of `[[controllers]]`.
+    aligns: Vec<Factory<M::Command>>,
     truth: Factory<M::Truth>,
     stats: Factory<LoopStats>,
     events: Factory<Event>,
@@ -40,6 +42,8 @@ pub(crate) struct Subs<M: Machine> {
     command: Sub<M::Command>,
     /// On `Streams::peers`, in order.
     peers: Vec<Sub<M::Command>>,
+    /// On `Streams::aligns`, in order.
+    aligns: Vec<Sub<M::Command>>,
     sensor: Sub<M::Sensor>,
     /// The publishers known when the logger subscribed.
     known: origin::KnownPublishers,
@@ -47,11 +51,13 @@ pub(crate) struct Subs<M: Machine> {
 
 impl<M: Machine> Streams<M> {
     /// Waits for every stream of the run's namespace (the plant creates them),
-    /// the command streams of the controllers `peers` (other than `main`) too.
+    /// the command streams of the controllers `peers` (other than `main`) too,
+    /// and the align streams of `all` the controllers (made before the sensor
+    /// stream: there once it is).
     pub(crate) fn open(
         node: &IpcNode,
         run: &RunSection,
-        peers: &[&str],
+        (peers, all): (&[&str], &[&str]),
         term: &Termination,
     ) -> Result<Self> {
         let ns = run.namespace.as_str();
@@ -65,6 +71,17 @@ impl<M: Machine> Streams<M> {
             truth: ipc::open_existing(node, ns, Stream::Truth, deadline, &stop)?,
             stats: ipc::open_existing(node, ns, Stream::Stats, deadline, &stop)?,
             events: ipc::open_existing(node, ns, Stream::Events, deadline, &stop)?,
+            aligns: all
+                .iter()
+                .map(|n| {
+                    ipc::open_align_stream(node, ns, n)?.with_context(|| {
+                        format!(
+                            "the plant made no align stream `{}`",
+                            maglev_types::align_service_name(ns, n)
+                        )
+                    })
+                })
+                .collect::<Result<_>>()?,
         })
     }
 
@@ -72,7 +89,7 @@ impl<M: Machine> Streams<M> {
     fn learn(&self, known: &mut origin::KnownPublishers) {
         known.learn(&self.sensor);
         known.learn(&self.command);
-        for p in &self.peers {
+        for p in self.peers.iter().chain(&self.aligns) {
             known.learn(p);
         }
         known.learn(&self.truth);
@@ -112,6 +129,11 @@ impl<M: Machine> Streams<M> {
             .iter()
             .map(|p| ipc::subscriber(p, ns, Stream::Command))
             .collect::<Result<_, _>>()?;
+        let aligns = self
+            .aligns
+            .iter()
+            .map(|p| ipc::subscriber(p, ns, Stream::Command))
+            .collect::<Result<_, _>>()?;
         let sensor = ipc::subscriber(&self.sensor, ns, Stream::Sensor)?;
         // The truth's last: the plant starts its clock once the sensor stream has
         // its subscribers and the truth stream the logger's (a stranger may be a
@@ -125,6 +147,7 @@ impl<M: Machine> Streams<M> {
             truth,
             command,
             peers,
+            aligns,
             sensor,
         })
     }
@@ -383,6 +406,7 @@ impl<M: Machine> Session<M> {
         Ok(n + self.drain_sensor(st)?
             + self.drain_command(st)?
             + self.drain_peers(st)?
+            + self.drain_aligns(st)?
             + self.drain_truth(st)?)
     }
 
@@ -441,6 +465,22 @@ impl<M: Machine> Session<M> {
                     let t = [tick * self.period_ns, c.publish_time_ns()];
                     self.sink.peer_command(i, c, from, pid, t);
                 }
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+
+    /// Records every sample the plant sent on an align stream (a few per run:
+    /// never decimated), on the topics after the other controllers' commands.
+    fn drain_aligns(&mut self, st: &Streams<M>) -> Result<u64> {
+        let mut n = 0;
+        let first = self.subs.peers.len();
+        for (i, (sub, f)) in self.subs.aligns.iter().zip(&st.aligns).enumerate() {
+            while let Some((c, from)) = ipc::receive_with_origin(sub)? {
+                let pid = self.known.pid(f, from);
+                let t = [c.tick() * self.period_ns, c.publish_time_ns()];
+                self.sink.peer_command(first + i, c, from, pid, t);
                 n += 1;
             }
         }

@@ -47,3 +47,9 @@ pub fn command_of(name: &str) -> String {
         format!("{COMMAND}/{name}")
     }
 }
+
+/// The topic of the samples the plant sent on the align stream of the
+/// controller `name`: `/maglev/align/<name>` (as its iceoryx2 stream).
+pub fn align_of(name: &str) -> String {
+    format!("/maglev/align/{name}")
+}

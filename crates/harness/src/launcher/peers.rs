@@ -40,6 +40,7 @@ pub(super) fn slots<'a>(
             name: &e.name,
             program: e.command().map(str::to_string),
             role: e.role,
+            switches_in: e.switch_at_tick.is_some(),
         });
     }
     Ok(out)

@@ -59,6 +59,8 @@ pub(super) struct Engine<'a, M: Machine> {
     stopped: bool,
     /// Most frames, and most commands, waiting ([`MAX_WINDOW`]).
     window: usize,
+    /// The align samples not given yet, by the frame they precede.
+    aligns: VecDeque<M::Command>,
 }
 
 impl<'a, M: Machine> Engine<'a, M> {
@@ -84,7 +86,16 @@ impl<'a, M: Machine> Engine<'a, M> {
             seg: None,
             stopped: false,
             window,
+            aligns: VecDeque::new(),
         }
+    }
+
+    /// The align samples of the replayed controller, each given to it before
+    /// the first frame it answers from the sample's tick on (as in the run).
+    pub(super) fn with_aligns(mut self, mut aligns: Vec<M::Command>) -> Self {
+        aligns.sort_by_key(|a| a.tick());
+        self.aligns = aligns.into();
+        self
     }
 
     /// The next message of the recording.
@@ -220,6 +231,12 @@ impl<'a, M: Machine> Engine<'a, M> {
             self.out.excluded += 1;
             return Ok(());
         };
+        while let Some(a) = self.aligns.front().filter(|a| a.tick() <= tick) {
+            target
+                .align(a)
+                .with_context(|| format!("aligning before tick {tick}"))?;
+            self.aligns.pop_front();
+        }
         let cmd = target
             .answer(&frame)
             .with_context(|| format!("replaying tick {tick}"))?;

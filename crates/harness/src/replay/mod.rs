@@ -271,6 +271,9 @@ fn differing<C: Described>(a: &C, b: &C) -> Vec<String> {
 pub trait ReplayTarget<M: Machine = Cone> {
     /// The command for `frame` (its `tick` set to the frame's).
     fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command>;
+    /// The sample the plant sent on the controller's align stream, given before
+    /// the frame it names, as in the run; whether the controller aligned.
+    fn align(&mut self, applied: &M::Command) -> Result<bool>;
 }
 
 /// A [`Controller`] in this process as a replay target.
@@ -280,6 +283,10 @@ impl<M: Machine> ReplayTarget<M> for InProcess<M> {
     fn answer(&mut self, frame: &M::Sensor) -> Result<M::Command> {
         // The runner's part of the answer, as in every loop.
         Ok(maglev_sim::closed_loop::answer(self.0.as_mut(), frame))
+    }
+
+    fn align(&mut self, applied: &M::Command) -> Result<bool> {
+        Ok(self.0.align(applied))
     }
 }
 
@@ -302,7 +309,8 @@ fn replay_in_window<M: Machine>(
     window: usize,
 ) -> Result<ReplayOutcome> {
     let pre = src.preamble()?;
-    let mut e = engine::Engine::new(controller, pre, fresh, window);
+    let aligns = src.aligns()?;
+    let mut e = engine::Engine::new(controller, pre, fresh, window).with_aligns(aligns);
     let integrity = src.stream(&mut |m| e.take(m))?;
     e.finish(integrity)
 }

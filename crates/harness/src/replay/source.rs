@@ -52,6 +52,12 @@ pub trait Source<M: Machine = Cone> {
     fn preamble(&mut self) -> Result<Preamble>;
     /// Gives every frame and command to `visit`, in the recording's order.
     fn stream(&mut self, visit: &mut dyn FnMut(Msg<M>) -> Result<()>) -> Result<Integrity>;
+    /// What the plant sent on the replayed controller's align stream, in order
+    /// (each stamped with the frame the controller aligned before). Default:
+    /// nothing.
+    fn aligns(&mut self) -> Result<Vec<M::Command>> {
+        Ok(Vec::new())
+    }
 }
 
 /// `DIR/run.mcap` (and its splits), through the report's one reader
@@ -109,6 +115,10 @@ impl<M: Machine> Source<M> for RunFile {
         Ok(p)
     }
 
+    fn aligns(&mut self) -> Result<Vec<M::Command>> {
+        Ok(records::read_aligns::<M>(&self.path, &self.controller)?.0)
+    }
+
     fn stream(&mut self, visit: &mut dyn FnMut(Msg<M>) -> Result<()>) -> Result<Integrity> {
         let want = [Stream::Sensor, Stream::Command];
         let out = records::read_controller::<M>(
@@ -142,6 +152,8 @@ pub struct Recording<M: Machine = Cone> {
     pub commands: Vec<M::Command>,
     /// Restarts and the full-rate span.
     pub preamble: Preamble,
+    /// The align samples of the replayed controller.
+    pub aligns: Vec<M::Command>,
     /// How its reading ends.
     pub integrity: Integrity,
 }
@@ -152,6 +164,7 @@ impl<M: Machine> Default for Recording<M> {
             frames: BTreeMap::new(),
             commands: Vec::new(),
             preamble: Preamble::default(),
+            aligns: Vec::new(),
             integrity: Integrity::default(),
         }
     }
@@ -160,6 +173,10 @@ impl<M: Machine> Default for Recording<M> {
 impl<M: Machine> Source<M> for Recording<M> {
     fn preamble(&mut self) -> Result<Preamble> {
         Ok(self.preamble.clone())
+    }
+
+    fn aligns(&mut self) -> Result<Vec<M::Command>> {
+        Ok(self.aligns.clone())
     }
 
     fn stream(&mut self, visit: &mut dyn FnMut(Msg<M>) -> Result<()>) -> Result<Integrity> {

@@ -16,6 +16,12 @@ impl ReplayTarget for Echo {
         c.control_currents_a[0] = self.0 as f64;
         Ok(c)
     }
+
+    /// Takes the count from the command it is given.
+    fn align(&mut self, applied: &ActuatorCommand) -> Result<bool> {
+        self.0 = applied.control_currents_a[0] as u64;
+        Ok(true)
+    }
 }
 
 fn recording(ticks: &[u64], restart_after: Option<usize>) -> Recording {
@@ -51,6 +57,27 @@ fn run(rec: &Recording) -> ReplayOutcome {
     });
     let Ok(r) = r else { unreachable!("{r:?}") };
     r
+}
+
+/// A controller aligned in the run (its count set to 100 before frame 3) is
+/// aligned in the replay before the same frame, and reproduces; without the
+/// align sample it diverges there.
+#[test]
+fn an_align_sample_is_given_before_the_frame_it_names() {
+    let mut rec = recording(&[0, 1, 2, 3, 4, 5], None);
+    for (i, c) in rec.commands.iter_mut().enumerate().skip(3) {
+        c.control_currents_a[0] = (100 + i - 2) as f64;
+    }
+    let mut align = ActuatorCommand {
+        tick: 3,
+        ..ActuatorCommand::default()
+    };
+    align.control_currents_a[0] = 100.0;
+    rec.aligns.push(align);
+    let o = run(&rec);
+    assert!(o.all_reproduced(), "{o:?}");
+    rec.aligns.clear();
+    assert_eq!(run(&rec).first_divergence.map(|d| d.0), Some(3));
 }
 
 #[test]

@@ -365,6 +365,15 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
     let ctl = pf.map(|p| &p.controller);
     r.peers = pf.map(|p| p.peers.clone()).unwrap_or_default();
     r.switches = pf.map(|p| p.switches.clone()).unwrap_or_default();
+    for s in &mut r.switches {
+        // The align sample names the frame answered first: the switch's tick
+        // (lockstep) or the one before (realtime).
+        s.aligned = m
+            .aligned
+            .iter()
+            .find(|e| e.tick + 1 >= s.tick && e.tick <= s.tick)
+            .map(|e| e.a[0] == 1);
+    }
     let bound_ev = m.last_plant_events.get("controller_bound");
     r.controller = ControllerReport {
         bound: ctl.is_some() || bound_ev.is_some() || f.launcher.controller_bound,

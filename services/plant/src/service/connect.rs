@@ -56,6 +56,8 @@ pub(super) struct Ports<M: PlantModel> {
     pub(super) truth_pub: Pub<Truth<M>>,
     /// On each command stream, in the order of `Streams::commands`.
     pub(super) command_subs: Vec<Sub<Command<M>>>,
+    /// On each align stream, in the same order.
+    pub(super) align_pubs: Vec<Pub<Command<M>>>,
     /// The plant's end of the control service.
     pub(super) control: maglev_runtime::control::ControlServer,
 }
@@ -70,6 +72,13 @@ pub(super) fn create_streams<M: PlantModel>(
 ) -> Result<(Streams<M>, Ports<M>)> {
     let hello = ipc::create_stream::<Handshake>(node, ns, Stream::Handshake)?;
     let hello_sub = ipc::subscriber(&hello, ns, Stream::Handshake)?;
+    // Before the sensor stream: a controller that found it finds its align stream.
+    let mut align_pubs = Vec::with_capacity(controllers.0.len());
+    for c in controllers.iter() {
+        let f = ipc::create_align_stream::<Command<M>>(node, ns, &c.name)?;
+        // The publisher keeps the stream alive.
+        align_pubs.push(ipc::publisher(&f, ns, Stream::Command, "plant")?);
+    }
     let sensor = ipc::create_stream::<Sensor<M>>(node, ns, Stream::Sensor)?;
     let mut commands = Vec::with_capacity(controllers.0.len());
     let mut command_subs = Vec::with_capacity(controllers.0.len());
@@ -89,6 +98,7 @@ pub(super) fn create_streams<M: PlantModel>(
         sensor_pub,
         truth_pub,
         command_subs,
+        align_pubs,
         control: control_server,
     };
     let streams = Streams {
@@ -196,7 +206,10 @@ pub(super) fn wait_for_controllers<M: PlantModel>(
             "plant: fewer than {want_subs} sensor subscribers after {timeout_ms} ms (the logger?); starting anyway"
         );
     }
+    // Each align stream's subscribers (its controller, the logger) are there by
+    // now: connected before the clock starts, not at a switch in the loop.
     let subs = ports.command_subs.iter().map(ipc::update_connections);
+    let aligns = ports.align_pubs.iter().map(ipc::update_connections);
     for r in [
         ipc::update_connections(&ports.sensor_pub),
         ipc::update_connections(&ports.truth_pub),
@@ -204,6 +217,7 @@ pub(super) fn wait_for_controllers<M: PlantModel>(
     ]
     .into_iter()
     .chain(subs)
+    .chain(aligns)
     {
         if let Err(e) = r {
             tracing::warn!("plant: {e}; the loop will retry on each send");

@@ -1,7 +1,7 @@
 //! Requests from outside the loop (`maglev ctl`, on `maglev/<ns>/control`):
 //! polled every millisecond from the loop's housekeeping, judged without
-//! allocating, answered at once. An accepted switch is made at the next tick
-//! boundary, by the same [`super::switch`] as a planned one.
+//! allocating, answered at once. An accepted switch is prepared at the next tick
+//! and made at the one after, by the same [`super::switch`] as a planned one.
 
 use maglev_runtime::control;
 use maglev_types::{
@@ -28,14 +28,15 @@ impl<M: PlantModel> Loop<'_, M> {
                 accepted: u32::from(accepted),
                 reason,
                 // Polled after the tick's integration: `tick` is the next one,
-                // where the loop makes the switch.
-                tick,
+                // where the loop prepares the switch (sends the align sample);
+                // it makes it at the tick after.
+                tick: tick + 1,
             };
             if req.send_copy(answer).is_err() {
                 self.send_failures += 1;
             }
             if accepted {
-                self.requested = target;
+                self.sw.requested = target;
                 tracing::info!("plant: tick {tick}: a switch was asked for (pid {})", r.pid);
             } else {
                 let slot = target
@@ -78,7 +79,7 @@ impl<M: PlantModel> Loop<'_, M> {
             control_refusal::UNKNOWN_CONTROLLER
         } else if peer.is_some_and(|i| !self.peers[i].bound()) {
             control_refusal::CONTROLLER_LOST
-        } else if self.requested.is_some() {
+        } else if self.sw.busy() {
             control_refusal::BUSY
         } else {
             control_refusal::NONE

@@ -49,7 +49,7 @@ impl<M: PlantModel> Loop<'_, M> {
     #[inline]
     pub(super) fn apply_fallback(&mut self, k: u64, answer: Answer, cmd: &Command<M>) {
         let _ = self.hold.decide(Answer::Valid, true);
-        self.apply(cmd, k);
+        self.apply(cmd, k, false);
         if self.on_fallback.is_none() {
             let why = if self.controller_lost_at.is_some() {
                 WHY_GONE

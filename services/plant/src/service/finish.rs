@@ -193,13 +193,17 @@ fn switch_figures<M: PlantModel>(lp: &Loop<'_, M>) -> Vec<SwitchFigures> {
     let unit = <crate::model::Command<M> as maglev_types::Actuated>::ACTUATORS
         .first()
         .map_or("", |a| a.1);
-    lp.switches
+    lp.sw
+        .records
         .iter()
         .map(|s| SwitchFigures {
             tick: s.tick,
             from: name(s.from),
             to: name(s.to),
+            align_sent: s.align_sent,
+            aligned: None,
             command_jump: Some(s.jump).filter(|j| j.is_finite()),
+            first_answer_tick: s.jump.is_finite().then_some(s.jump_tick),
             unit: unit.to_string(),
             max_after: machine
                 .excursions

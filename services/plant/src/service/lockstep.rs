@@ -87,7 +87,7 @@ impl<M: PlantModel> Loop<'_, M> {
                 }
                 break;
             }
-            let waited = match (waited, self.switch_due(k)) {
+            let waited = match (waited, self.switch_due()) {
                 (Waited::Answer(a), Some(i)) => {
                     Waited::Answer(self.switch_to(i, (k, k), a, &mut newest))
                 }
@@ -112,6 +112,7 @@ impl<M: PlantModel> Loop<'_, M> {
                     }
                 }
             }
+            self.prepare_switch(k, k + 1);
             self.plant.advance();
             if k + 1 < self.run.ticks && !self.term.requested() {
                 early = Some(self.publish_and_ring());

@@ -1,14 +1,21 @@
 //! Switching the active controller at a tick boundary (`[[controllers]]`
-//! `switch_at_tick`): a shadow or the fallback becomes the active one, and the
-//! active one takes its role. What follows is measured: the jump of the applied
-//! command at the switch and the largest excursions in the next 100 ms.
+//! `switch_at_tick`, `maglev ctl switch`): a shadow or the fallback becomes the
+//! active one, and the active one takes its role. What follows is measured: the
+//! jump of the applied command at the switch and the largest excursions in the
+//! next 100 ms.
 //!
-//! The switch exchanges the two controllers' ports and identities between the
-//! loop's active fields and the peer, so that everything downstream (the hold
-//! rule, the misses, the rejections, the latency histograms) follows the new
-//! active controller unchanged. No allocation: the names are swapped, the
-//! records preallocated.
+//! A switch takes two ticks. At the tick before it, once the plant has decided
+//! what it applies, it sends that command on the new controller's align stream
+//! ([`maglev_types::align_service_name`]) before it publishes the next frame,
+//! whose answer is the first the plant applies from it: the controller can
+//! align its state with it (bumpless transfer: the PID sets its integrators)
+//! before it answers that frame. At the switch's tick the loop exchanges the two
+//! controllers' ports and identities between its active fields and the peer,
+//! so that everything downstream (the hold rule, the misses, the rejections,
+//! the latency histograms) follows the new active controller unchanged. No
+//! allocation: the names are swapped, the records preallocated.
 
+use maglev_runtime::ipc::{self, Pub};
 use maglev_types::{Actuated as _, MAX_ACTUATORS, MAX_EXCURSIONS, Stamped as _, event_kind};
 
 use super::tick::Loop;
@@ -28,35 +35,135 @@ pub(super) struct SwitchRecord {
     pub(super) tick: u64,
     pub(super) from: usize,
     pub(super) to: usize,
+    /// Whether the new active controller was sent a command to align with.
+    pub(super) align_sent: bool,
     /// NaN until a command is applied at the switch.
     pub(super) jump: f64,
+    /// The tick the jump was measured at (its first fresh answer applied).
+    pub(super) jump_tick: u64,
     pub(super) max_after: [f64; MAX_EXCURSIONS],
 }
 
-impl<M: PlantModel> Loop<'_, M> {
-    /// The peer to make the active controller at tick `k`, if a switch is
-    /// planned then.
-    #[inline]
-    pub(super) fn switch_due(&mut self, k: u64) -> Option<usize> {
-        if let Some(i) = self.requested.take() {
-            return Some(i);
+/// The loop's switching state.
+pub(super) struct Switching<M: PlantModel> {
+    /// The planned switches: (tick, index in `[[controllers]]`), in tick order.
+    planned: Vec<(u64, usize)>,
+    /// The next of them.
+    next: usize,
+    /// A switch asked for from outside (`maglev ctl`): the peer.
+    pub(super) requested: Option<usize>,
+    /// The switch of the next tick, prepared (its align sample sent): the peer
+    /// and whether a command was sent to align with.
+    pending: Option<(usize, bool)>,
+    /// The switches made (capacity [`MAX_SWITCHES`]).
+    pub(super) records: Vec<SwitchRecord>,
+    /// The last tick of the last switch's transient window.
+    transient_until: u64,
+    /// Ticks in a transient window (100 ms).
+    transient_ticks: u64,
+    /// The last command applied.
+    last_applied: Option<Command<M>>,
+    /// The plant's publisher on each controller's align stream, by its index
+    /// in `[[controllers]]`.
+    align_pubs: Vec<Pub<Command<M>>>,
+    /// Align samples iceoryx2 refused to send.
+    pub(super) align_failures: u64,
+}
+
+impl<M: PlantModel> Switching<M> {
+    /// The switching state of a run with the switches `planned`, a control
+    /// period of `period_ns`, and the align publishers `align_pubs`.
+    pub(super) fn new(
+        planned: Vec<(u64, usize)>,
+        period_ns: u64,
+        align_pubs: Vec<Pub<Command<M>>>,
+    ) -> Self {
+        Switching {
+            planned,
+            next: 0,
+            requested: None,
+            pending: None,
+            records: Vec::with_capacity(MAX_SWITCHES),
+            transient_until: 0,
+            transient_ticks: (TRANSIENT_S * 1e9 / period_ns.max(1) as f64).ceil() as u64,
+            last_applied: None,
+            align_pubs,
+            align_failures: 0,
         }
-        let &(t, slot) = self.planned.get(self.next_switch)?;
-        if t != k {
-            return None;
-        }
-        self.next_switch += 1;
-        self.peers.iter().position(|p| p.slot == slot)
     }
 
-    /// Makes peer `i` the active controller at tick `k`, the active one's
+    /// Whether a switch is asked for or prepared (a second one must wait).
+    pub(super) fn busy(&self) -> bool {
+        self.requested.is_some() || self.pending.is_some()
+    }
+}
+
+impl<M: PlantModel> Loop<'_, M> {
+    /// The peer to make the active controller at this tick, and whether it was
+    /// sent a command to align with: the switch prepared at the tick before.
+    #[inline]
+    pub(super) fn switch_due(&mut self) -> Option<(usize, bool)> {
+        self.sw.pending.take()
+    }
+
+    /// Once tick `k`'s command is decided, before the frame `frame` goes out
+    /// (realtime k, lockstep k + 1: the one whose answer tick k + 1 applies): if
+    /// a switch is due at `k + 1` (asked for, or planned at that tick or missed
+    /// for another one), prepares it: sends the peer the last applied command
+    /// to align with, stamped with `frame`.
+    #[inline]
+    pub(super) fn prepare_switch(&mut self, k: u64, frame: u64) {
+        if self.sw.pending.is_some() {
+            return;
+        }
+        let i = match self.sw.requested.take() {
+            Some(i) => i,
+            None => {
+                let Some(&(t, slot)) = self.sw.planned.get(self.sw.next) else {
+                    return;
+                };
+                if t > k + 1 {
+                    return;
+                }
+                self.sw.next += 1;
+                match self.peers.iter().position(|p| p.slot == slot) {
+                    Some(i) => i,
+                    // The active one already (switched to it by hand meanwhile).
+                    None => return,
+                }
+            }
+        };
+        let sent = self.send_align(i, frame);
+        self.sw.pending = Some((i, sent));
+    }
+
+    /// Sends peer `i` the last command applied on its align stream, stamped
+    /// with the frame `frame`; whether there was one to send and iceoryx2 took
+    /// it.
+    fn send_align(&mut self, i: usize, frame: u64) -> bool {
+        let (Some(p), Some(mut cmd)) = (self.peers.get(i), self.sw.last_applied) else {
+            return false;
+        };
+        let Some(publisher) = self.sw.align_pubs.get(p.slot) else {
+            return false;
+        };
+        cmd.set_tick(frame);
+        let sent = ipc::try_send(publisher, cmd);
+        if !sent {
+            self.sw.align_failures += 1;
+        }
+        sent
+    }
+
+    /// Makes peer `i` (sent a command to align with: `align_sent`) the active
+    /// controller at tick `k`, the active one's
     /// answer to the frame `frame` that tick applies (realtime k−1, lockstep k)
     /// being `answer` (its command in `newest`); returns the new active one's
     /// answer to that frame (its command now in `newest`). A peer that is gone
     /// is not switched to (evented, and warned).
     pub(super) fn switch_to(
         &mut self,
-        i: usize,
+        (i, align_sent): (usize, bool),
         (k, frame): (u64, u64),
         answer: Answer,
         newest: &mut Option<Command<M>>,
@@ -101,23 +208,7 @@ impl<M: PlantModel> Loop<'_, M> {
             p.name,
             p.role.as_str()
         );
-        if self.switches.len() < MAX_SWITCHES {
-            self.switches.push(SwitchRecord {
-                tick: k,
-                from,
-                to,
-                jump: f64::NAN,
-                max_after: [0.0; MAX_EXCURSIONS],
-            });
-            self.transient_until = k.saturating_add(self.transient_ticks);
-        }
-        self.tel.event(
-            event_kind::CONTROLLER_SWITCHED,
-            k,
-            sim,
-            0.0,
-            [from as u64, to as u64, 0, 0],
-        );
+        self.record_switch(k, from, to, align_sent);
         match new_answer {
             Some(c) => {
                 *newest = Some(c);
@@ -128,34 +219,68 @@ impl<M: PlantModel> Loop<'_, M> {
         }
     }
 
-    /// Each command applied: the first one after a switch gives the switch's
-    /// jump.
+    /// Records and events the switch at `k` from the controller of index `from`
+    /// in `[[controllers]]` to the one of index `to`.
+    fn record_switch(&mut self, k: u64, from: usize, to: usize, align_sent: bool) {
+        let sw = &mut self.sw;
+        if sw.records.len() < MAX_SWITCHES {
+            sw.records.push(SwitchRecord {
+                tick: k,
+                from,
+                to,
+                align_sent,
+                jump: f64::NAN,
+                jump_tick: 0,
+                max_after: [0.0; MAX_EXCURSIONS],
+            });
+            sw.transient_until = k.saturating_add(sw.transient_ticks);
+        }
+        let sim = self.sim_ns();
+        self.tel.event(
+            event_kind::CONTROLLER_SWITCHED,
+            k,
+            sim,
+            0.0,
+            [from as u64, to as u64, u64::from(align_sent), 0],
+        );
+    }
+
+    /// Each command applied (`fresh`: the active controller's answer to this
+    /// tick's frame): the first fresh one from a switch on gives the switch's
+    /// jump (the norm of the change of every actuator channel from the command
+    /// applied before it; a command held meanwhile is not the new controller's).
     #[inline]
-    pub(super) fn note_applied(&mut self, cmd: &Command<M>) {
-        let now = cmd.actuators();
-        if let Some(s) = self.switches.last_mut()
+    pub(super) fn note_applied(&mut self, cmd: &Command<M>, fresh: bool) {
+        let tick = self.plant.tick();
+        let sw = &mut self.sw;
+        if let Some(s) = sw.records.last_mut()
             && s.jump.is_nan()
-            && self.plant.tick() == s.tick
+            && fresh
+            && tick >= s.tick
         {
-            let before = self.last_applied.unwrap_or([0.0; MAX_ACTUATORS]);
-            s.jump = now
+            let before = sw
+                .last_applied
+                .map_or([0.0; MAX_ACTUATORS], |c| c.actuators());
+            s.jump_tick = tick;
+            s.jump = cmd
+                .actuators()
                 .iter()
                 .zip(before)
                 .map(|(a, b)| (a - b) * (a - b))
                 .sum::<f64>()
                 .sqrt();
         }
-        self.last_applied = Some(now);
+        sw.last_applied = Some(*cmd);
     }
 
     /// Each tick integrated: the excursions within [`TRANSIENT_S`] of the last
     /// switch.
     #[inline]
     pub(super) fn note_transient(&mut self, tick: u64, now: &Maxima) {
-        if tick > self.transient_until {
+        if tick > self.sw.transient_until {
             return;
         }
-        if let Some(s) = self.switches.last_mut() {
+        if let Some(s) = self.sw.records.last_mut() {
             for (m, v) in s.max_after.iter_mut().zip(now.values) {
                 *m = m.max(v);
             }

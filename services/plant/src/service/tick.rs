@@ -68,24 +68,12 @@ pub(super) struct Loop<'a, M: PlantModel> {
     pub(super) active_name: String,
     /// What the active controller did while it was a peer (before a switch).
     pub(super) active_stats: super::peers::PeerStats,
-    /// The planned switches: (tick, index in `[[controllers]]`), in tick order.
-    pub(super) planned: Vec<(u64, usize)>,
-    /// The next of them.
-    pub(super) next_switch: usize,
-    /// The switches made (capacity: those planned).
-    pub(super) switches: Vec<super::switch::SwitchRecord>,
-    /// The last tick of the last switch's transient window.
-    pub(super) transient_until: u64,
-    /// Ticks in a transient window (100 ms).
-    pub(super) transient_ticks: u64,
-    /// The actuator channels of the last command applied.
-    pub(super) last_applied: Option<[f64; maglev_types::MAX_ACTUATORS]>,
+    /// Switches of the active controller: planned, asked for, made.
+    pub(super) sw: super::switch::Switching<M>,
     /// The control service's server (`maglev ctl`).
     pub(super) control: maglev_runtime::control::ControlServer,
     /// The key a control request must carry (`--control-key`), if any.
     pub(super) control_key: Option<u64>,
-    /// A switch asked for from outside: the peer, at the next tick.
-    pub(super) requested: Option<usize>,
     /// Next look for a control request, ns.
     pub(super) next_control_ns: u64,
     pub(super) hello_sub: Sub<Handshake>,
@@ -194,6 +182,7 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             sensor_pub,
             truth_pub,
             command_subs,
+            align_pubs,
             control,
         } = ports;
         let active_slot = streams.controllers.active();
@@ -212,7 +201,6 @@ impl<'a, M: PlantModel> Loop<'a, M> {
         let fallback = peers
             .iter()
             .position(|p| p.role == maglev_runtime::controllers::Role::Fallback);
-        let planned = streams.controllers.switches();
         let actuators = <Command<M> as maglev_types::Actuated>::ACTUATORS;
         let [jitter, exec, latency, response, hop] = hists;
         let period_ns = (plant.period_s() * 1e9).round() as u64;
@@ -233,15 +221,13 @@ impl<'a, M: PlantModel> Loop<'a, M> {
             switched: false,
             active_name: streams.controllers.0[active_slot].name.clone(),
             active_stats: super::peers::PeerStats::new(actuators)?,
-            switches: Vec::with_capacity(super::switch::MAX_SWITCHES),
-            planned,
-            next_switch: 0,
-            transient_until: 0,
-            transient_ticks: (super::switch::TRANSIENT_S * 1e9 / period_ns as f64).ceil() as u64,
-            last_applied: None,
+            sw: super::switch::Switching::new(
+                streams.controllers.switches(),
+                period_ns,
+                align_pubs,
+            ),
             control,
             control_key: opts.control_key,
-            requested: None,
             next_control_ns: 0,
             hello_sub,
             send_failures: 0,
@@ -494,12 +480,13 @@ impl<M: PlantModel> Loop<'_, M> {
         }
     }
 
-    /// Applies `cmd` (checked already); a non-finite current after the plant's own
-    /// current noise puts the plant in its safe state, counted as such.
+    /// Applies `cmd` (checked already; `fresh`: the active controller's answer
+    /// to this tick's frame); a non-finite current after the plant's own current
+    /// noise puts the plant in its safe state, counted as such.
     #[inline]
-    pub(super) fn apply(&mut self, cmd: &Command<M>, tick: u64) {
+    pub(super) fn apply(&mut self, cmd: &Command<M>, tick: u64, fresh: bool) {
         self.set_safe_state(false, tick);
-        self.note_applied(cmd);
+        self.note_applied(cmd, fresh);
         if !self.plant.apply(cmd) {
             self.in_safe_state = true;
             self.safe_state_ticks += 1;
@@ -707,7 +694,7 @@ impl<M: PlantModel> Loop<'_, M> {
         self.release_fallback(k);
         match (decision, newest) {
             (Decision::Apply { fresh }, Some(cmd)) => {
-                self.apply(&cmd, k);
+                self.apply(&cmd, k, fresh);
                 if !fresh {
                     self.plant.count_stale();
                 }
@@ -748,7 +735,7 @@ impl<M: PlantModel> Loop<'_, M> {
                 answer_prev = self
                     .drain(k - 1, frame_pub_ns, &mut newest)?
                     .max_with(answer_prev);
-                if let Some(i) = self.switch_due(k) {
+                if let Some(i) = self.switch_due() {
                     answer_prev = self.switch_to(i, (k, k - 1), answer_prev, &mut newest);
                 }
                 if let Some(applied) = self.decide(k, answer_prev, newest) {
@@ -758,6 +745,7 @@ impl<M: PlantModel> Loop<'_, M> {
                 // Tick 0: no command can exist before the first frame.
                 self.set_safe_state(true, k);
             }
+            self.prepare_switch(k, k);
             let frame = self.publish_frame();
             frame_pub_ns = frame.publish_time_ns();
             self.last_frame = (frame_pub_ns, wake.jitter_ns());
