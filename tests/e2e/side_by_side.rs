@@ -100,6 +100,14 @@ fn shadows_of_every_runner_are_bit_exact_in_lockstep_and_change_nothing() {
     }
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("## Controllers side by side"), "{md}");
+    // The figure of every controller's commands over time.
+    assert!(md.contains("![commands.png](commands.png)"), "{md}");
+    let png = std::fs::read(dir.join("commands.png")).unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{}",
+        png.len()
+    );
     // Every controller's commands are recorded, and replay re-checks each
     // through its own program.
     for n in ["main", "shadow", "shadow-2", "shadow-3"] {

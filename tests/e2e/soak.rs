@@ -325,3 +325,39 @@ fn a_hole_in_the_recording_gives_a_partial_determinism_verdict_not_a_fail() {
     );
     assert_eq!(code, expected_status(&r), "{r:#}");
 }
+
+/// A lockstep soak of a run with two controllers: the LQR example active (from
+/// `[[controllers]]`, not `--controller-cmd`) and the built-in as a shadow. The
+/// in-process reference (the built-in) is not this run's law: the soak compares
+/// two passes instead (the same digest: PASS), where the reference would have
+/// failed a deterministic controller.
+#[test]
+fn a_soak_with_a_shadow_judges_the_active_controller_of_the_run_config() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let lqr = maglev_e2e::bin_dir().join("maglev-lqr");
+    assert!(lqr.is_file(), "build the workspace's binaries first");
+    let cfg = scratch_dir("soak-shadow-cfg").unwrap().join("c.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[[controllers]]\nname = \"main\"\nprogram = {}\n\n[[controllers]]\nname = \"shadow\"\nprogram = \"builtin\"\nrole = \"shadow\"\n",
+            toml::Value::String(format!("'{}'", lqr.display()))
+        ),
+    )
+    .unwrap();
+    let cfg = cfg.display().to_string();
+    let (r, code, stderr, dir) = soak(
+        "soak-shadow",
+        &["--duration", "6s", "--mode", "lockstep", "--config", &cfg],
+    );
+    assert_eq!(r["two_passes"], Value::Bool(true), "{r:#}");
+    assert_eq!(r["determinism"]["verdict"], "PASS", "{r:#}\n{stderr}");
+    assert_eq!(code, expected_status(&r), "{r:#}");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["peers"][0]["name"], "shadow", "{report:#}");
+    assert!(
+        report["peers"][0]["compared_ticks"].as_u64() > Some(0),
+        "{report:#}"
+    );
+}

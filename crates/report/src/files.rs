@@ -518,6 +518,9 @@ fn figures(dir: &Path, i: &RunFolder, r: &RunReport) -> Result<Vec<PathBuf>> {
         )?;
         out.push(path);
     }
+    if let Some(path) = crate::peers::commands_figure(dir, &i.cfg, r, &title_tail)? {
+        out.push(path);
+    }
     for svc in ["plant", "controller", "logger"] {
         let mut series = Vec::new();
         for (n, label) in [

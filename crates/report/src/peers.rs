@@ -5,10 +5,83 @@
 //! summary, one for `report.md`.
 
 use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
+use anyhow::Result;
 use maglev_runtime::stats::{PeerFigures, SwitchFigures};
+use maglev_sim::run::ResolvedRun;
 
+use crate::plot::{Line, Panel, time_plot};
+use crate::recording::{CommandTrace, PLOT_POINTS, read_commands};
 use crate::run_report::RunReport;
+
+/// `commands.png` of a run with more than one controller: every controller's
+/// commands over time, one line each, in panels of the first two actuator
+/// channels, the last one, and the norm over all of them (from `run.mcap`, one
+/// pass per controller; `None` with one controller or no recording).
+pub(crate) fn commands_figure(
+    dir: &Path,
+    cfg: &ResolvedRun,
+    r: &RunReport,
+    title_tail: &str,
+) -> Result<Option<PathBuf>> {
+    let mcap = dir.join("run.mcap");
+    if cfg.controllers.0.len() < 2 || !mcap.exists() {
+        return Ok(None);
+    }
+    let names: Vec<&str> = cfg.controllers.iter().map(|c| c.name.as_str()).collect();
+    let stride = (r.ticks_requested / PLOT_POINTS as u64).max(1);
+    let (traces, channels) = read_commands(&mcap, cfg.machine, &names, stride)?;
+    let n = channels.len();
+    let picked: Vec<usize> = if n <= 3 {
+        (0..n).collect()
+    } else {
+        vec![0, 1, n - 1]
+    };
+    let lines = |f: &dyn Fn(&[f64]) -> f64| -> Vec<Line> {
+        cfg.controllers
+            .iter()
+            .zip(&traces)
+            .map(|(c, t): (_, &CommandTrace)| Line {
+                label: format!("{} ({})", c.name, c.role.as_str()),
+                points: t.iter().map(|(s, v)| (*s, f(&v[..n]))).collect(),
+            })
+            .collect()
+    };
+    let mut panels: Vec<Panel> = picked
+        .iter()
+        .map(|&k| Panel {
+            y_label: format!("{} [{}]", channels[k].0, channels[k].1),
+            lines: lines(&|v| v[k]),
+            limit: None,
+            show_limit_range: false,
+        })
+        .collect();
+    panels.push(Panel {
+        y_label: format!("norm of all {n} [{}]", channels.first().map_or("", |c| c.1)),
+        lines: lines(&|v| v.iter().map(|x| x * x).sum::<f64>().sqrt()),
+        limit: None,
+        show_limit_range: false,
+    });
+    let period_s = cfg.period_s();
+    let switched: Vec<String> = r
+        .switches
+        .iter()
+        .map(|s| format!("{} → {} at {:.3} s", s.from, s.to, s.tick as f64 * period_s))
+        .collect();
+    let roles = if switched.is_empty() {
+        String::new()
+    } else {
+        format!(" (roles as configured; {})", switched.join(", "))
+    };
+    let path = dir.join("commands.png");
+    time_plot(
+        &path,
+        &format!("every controller's commands{roles} — {title_tail}"),
+        &panels,
+    )?;
+    Ok(Some(path))
+}
 
 impl RunReport {
     /// Ticks the fallback's answers were applied (0 without a fallback).

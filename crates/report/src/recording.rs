@@ -159,6 +159,56 @@ pub fn read_mcap(
     maglev_sim::with_run!(kind, R => read_mcap_as::<<R as maglev_model::registry::MachineModel>::Model>(path, active_slot))
 }
 
+/// A controller's commands over time, for a figure: `(t_s, channel values)`.
+pub type CommandTrace = Vec<(f64, [f64; maglev_types::MAX_ACTUATORS])>;
+
+/// A machine's actuator channels: (name, unit).
+pub type Channels = &'static [(&'static str, &'static str)];
+
+/// The commands of each of the controllers `names` in the recording `path` of
+/// a run of `kind`, every `stride`-th tick's (one pass per controller: each is
+/// recorded on its own topic), with the machine's actuator channels (name,
+/// unit).
+pub fn read_commands(
+    path: &Path,
+    kind: maglev_types::MachineKind,
+    names: &[&str],
+    stride: u64,
+) -> Result<(Vec<CommandTrace>, Channels)> {
+    maglev_sim::with_run!(kind, R => read_commands_as::<<R as maglev_model::registry::MachineModel>::Model>(path, names, stride))
+}
+
+fn read_commands_as<M: maglev_model::PlantModel>(
+    path: &Path,
+    names: &[&str],
+    stride: u64,
+) -> Result<(Vec<CommandTrace>, Channels)> {
+    use maglev_types::{Actuated, Stamped, Stream};
+    let mut out = Vec::with_capacity(names.len());
+    for name in names {
+        let mut trace = CommandTrace::new();
+        crate::records::read_controller::<M::Machine>(
+            path,
+            &[Stream::Command],
+            OnDamage::Skip,
+            name,
+            |log_time, _, item| {
+                if let Item::Command(c) = item
+                    && c.tick().is_multiple_of(stride.max(1))
+                {
+                    trace.push((log_time as f64 * 1e-9, c.actuators()));
+                }
+                Ok(())
+            },
+        )?;
+        out.push(trace);
+    }
+    Ok((
+        out,
+        <maglev_model::model::Command<M> as Actuated>::ACTUATORS,
+    ))
+}
+
 fn read_mcap_as<M: maglev_model::PlantModel>(
     path: &Path,
     active_slot: usize,

@@ -130,6 +130,11 @@ impl RunPublishers {
         self.is_own_as(f, id, None)
     }
 
+    /// The pid of publisher `id` of `f` (as learnt, else as it is now).
+    pub fn pid<T: Payload>(&self, f: &Factory<T>, id: u128) -> Option<u32> {
+        self.known.pid(f, id)
+    }
+
     /// Whether the sample of publisher `id` on `f` is the run's own and, when
     /// `speaker` names a pid, published by that process (a sample claiming to be
     /// the plant's from the plant's pid only); counted in

@@ -202,6 +202,14 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
 /// soak ends, and nothing would be checked.
 pub const MIN_DURATION_S: f64 = 1.0;
 
+/// Whether the run's law is not the built-in controller's throughout: the
+/// active one of `[[controllers]]` is a program, or a switch is planned. The
+/// in-process reference is then not the run's law; two passes are compared.
+fn not_builtin_law(c: &maglev_runtime::controllers::Controllers) -> bool {
+    let active = c.0.get(c.active());
+    active.is_some_and(|e| e.command().is_some()) || c.iter().any(|e| e.switch_at_tick.is_some())
+}
+
 /// Runs a soak and writes its report.
 pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     for (name, v) in [
@@ -251,7 +259,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     };
     let mut cfg = soak_config(a, &req)?;
     let mode = cfg.run.mode;
-    let external = a.controller_cmd.is_some();
+    let external = a.controller_cmd.is_some() || not_builtin_law(&cfg.controllers);
     // Lockstep with a controller of the user's: two passes, half the time each.
     let two_passes = mode == Mode::Lockstep && external;
     let first_s = if two_passes {
@@ -276,6 +284,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         None
     };
     let mut watch = Watch {
+        active_slot: cfg.controllers.active(),
+        peer_pids: Vec::with_capacity(maglev_types::MAX_CONTROLLERS),
         args: SoakArgs {
             duration: first_s,
             quiet: a.quiet || a.json,

@@ -97,6 +97,12 @@ pub(crate) fn signal(pid: u32, sig: i32) {
 
 /// The soak's eyes on the run.
 pub(crate) struct Watch {
+    /// The active controller's index in `[[controllers]]`.
+    pub(crate) active_slot: usize,
+    /// The processes the plant bound as a shadow or the fallback
+    /// (`controller_bound` of another index): their statistics are not the
+    /// controller's row.
+    pub(crate) peer_pids: Vec<u32>,
     pub(crate) args: SoakArgs,
     pub(crate) mode: Mode,
     pub(crate) node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
@@ -153,31 +159,11 @@ impl Watch {
         }
     }
 
-    /// Drains the statistics and events, keeping only those whose publisher is
-    /// the process the claimed service is (`pids`: the run's services now).
+    /// Drains the events, then the statistics, keeping only those whose
+    /// publisher is the process the claimed service is (`pids`: the run's
+    /// services now); a shadow's or the fallback's statistics are not the
+    /// controller's (the plant's bindings name them, before their first).
     pub(crate) fn receive(&mut self, pids: &Pids) {
-        if let Some((f, sub)) = &self.stats {
-            self.publishers.learn(f);
-            while let Ok(Some((s, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
-                let Some(speaker) = speaker(s.service, pids) else {
-                    self.publishers.foreign += 1;
-                    continue;
-                };
-                if !self.publishers.is_own_as(f, from, speaker) {
-                    continue;
-                }
-                if let Some(i) = SERVICES.iter().position(|x| x.1 == s.service) {
-                    let t = &mut self.tracks[i];
-                    t.p99 = t.p99.max(s.interval_p99_jitter_ns);
-                    t.p999 = t.p999.max(s.interval_p999_jitter_ns);
-                    t.max = t.max.max(s.interval_max_jitter_ns);
-                    if t.row_start.is_none() {
-                        t.row_start = Some(LoopStats::default());
-                    }
-                    t.latest = Some(s);
-                }
-            }
-        }
         if let Some((f, sub)) = &self.events {
             self.publishers.learn(f);
             while let Ok(Some((e, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
@@ -189,7 +175,43 @@ impl Watch {
                 match e.kind {
                     event_kind::SAFE_STATE_ENTER => self.safe_state_at_ns.push(e.publish_time_ns),
                     event_kind::RELEVITATED => self.relevitated_at_ns.push(e.publish_time_ns),
+                    event_kind::CONTROLLER_BOUND
+                        if (e.a[1] >> 32) as usize != self.active_slot
+                            && self.peer_pids.len() < self.peer_pids.capacity() =>
+                    {
+                        self.peer_pids.push(e.value as u32);
+                    }
                     _ => {}
+                }
+            }
+        }
+        if let Some((f, sub)) = &self.stats {
+            self.publishers.learn(f);
+            while let Ok(Some((s, from))) = maglev_runtime::ipc::receive_with_origin(sub) {
+                let Some(speaker) = speaker(s.service, pids) else {
+                    self.publishers.foreign += 1;
+                    continue;
+                };
+                if !self.publishers.is_own_as(f, from, speaker) {
+                    continue;
+                }
+                if s.service == service_id::CONTROLLER
+                    && self
+                        .publishers
+                        .pid(f, from)
+                        .is_some_and(|p| self.peer_pids.contains(&p))
+                {
+                    continue;
+                }
+                if let Some(i) = SERVICES.iter().position(|x| x.1 == s.service) {
+                    let t = &mut self.tracks[i];
+                    t.p99 = t.p99.max(s.interval_p99_jitter_ns);
+                    t.p999 = t.p999.max(s.interval_p999_jitter_ns);
+                    t.max = t.max.max(s.interval_max_jitter_ns);
+                    if t.row_start.is_none() {
+                        t.row_start = Some(LoopStats::default());
+                    }
+                    t.latest = Some(s);
                 }
             }
         }
