@@ -340,7 +340,7 @@ fn a_soak_with_a_shadow_judges_the_active_controller_of_the_run_config() {
     std::fs::write(
         &cfg,
         format!(
-            "[[controllers]]\nname = \"main\"\nprogram = {}\n\n[[controllers]]\nname = \"shadow\"\nprogram = \"builtin\"\nrole = \"shadow\"\n",
+            "scenario = \"dynamic-environment\"\n\n[[controllers]]\nname = \"main\"\nprogram = {}\n\n[[controllers]]\nname = \"shadow\"\nprogram = \"builtin\"\nrole = \"shadow\"\n",
             toml::Value::String(format!("'{}'", lqr.display()))
         ),
     )
@@ -355,9 +355,14 @@ fn a_soak_with_a_shadow_judges_the_active_controller_of_the_run_config() {
     assert_eq!(code, expected_status(&r), "{r:#}");
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["peers"][0]["name"], "shadow", "{report:#}");
+    // The two laws differ: the built-in reference would not have been this run's.
+    let shadow = &report["peers"][0];
+    assert_eq!(shadow["name"], "shadow", "{report:#}");
+    let compared = shadow["compared_ticks"].as_u64().unwrap();
+    assert!(compared > 1000, "{report:#}");
+    // Identical at most at the start (the rotor at rest: the weight alone).
     assert!(
-        report["peers"][0]["compared_ticks"].as_u64() > Some(0),
+        shadow["identical_ticks"].as_u64() < Some(compared / 100),
         "{report:#}"
     );
 }

@@ -202,12 +202,25 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
 /// soak ends, and nothing would be checked.
 pub const MIN_DURATION_S: f64 = 1.0;
 
-/// Whether the run's law is not the built-in controller's throughout: the
-/// active one of `[[controllers]]` is a program, or a switch is planned. The
-/// in-process reference is then not the run's law; two passes are compared.
-fn not_builtin_law(c: &maglev_runtime::controllers::Controllers) -> bool {
+/// The program of the run's active controller: `--controller-cmd`, else the
+/// active one of `[[controllers]]` (`None`: the built-in), and its name.
+pub(crate) fn active_program(a: &SoakArgs, cfg: &ResolvedRun) -> (Option<String>, String) {
+    let c = &cfg.controllers;
     let active = c.0.get(c.active());
-    active.is_some_and(|e| e.command().is_some()) || c.iter().any(|e| e.switch_at_tick.is_some())
+    let name = active.map_or(maglev_types::MAIN_CONTROLLER, |e| e.name.as_str());
+    let program = a
+        .controller_cmd
+        .clone()
+        .or_else(|| active.and_then(|e| e.command()).map(str::to_string));
+    (program, name.to_string())
+}
+
+/// Whether a lockstep soak compares two passes: its law is not the built-in
+/// controller's throughout (a program is active, or a switch is planned), so
+/// the in-process reference (the built-in) is not the run's law.
+pub(crate) fn two_passes(a: &SoakArgs, cfg: &ResolvedRun) -> bool {
+    let switches = cfg.controllers.iter().any(|e| e.switch_at_tick.is_some());
+    cfg.run.mode == Mode::Lockstep && (active_program(a, cfg).0.is_some() || switches)
 }
 
 /// Runs a soak and writes its report.
@@ -259,9 +272,8 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
     };
     let mut cfg = soak_config(a, &req)?;
     let mode = cfg.run.mode;
-    let external = a.controller_cmd.is_some() || not_builtin_law(&cfg.controllers);
     // Lockstep with a controller of the user's: two passes, half the time each.
-    let two_passes = mode == Mode::Lockstep && external;
+    let two_passes = two_passes(a, &cfg);
     let first_s = if two_passes {
         a.duration / 2.0
     } else {
@@ -278,7 +290,7 @@ pub fn soak(a: &SoakArgs, out: &mut dyn std::io::Write) -> Result<u8> {
         writeln!(out, "{}", disk_budget.text())?;
     }
     let warm_up_s = a.warm_up.unwrap_or(default_warm_up_s(first_s));
-    let reference = if mode == Mode::Lockstep && !external {
+    let reference = if mode == Mode::Lockstep && !two_passes {
         Some(Reference::start(&cfg)?)
     } else {
         None

@@ -136,7 +136,7 @@ pub(crate) fn determinism_verdict(
     wall_s: f64,
     out: &mut dyn std::io::Write,
 ) -> Result<(Verdict, Option<ReplayOutcome>)> {
-    let two_passes = cfg.run.mode == Mode::Lockstep && a.controller_cmd.is_some();
+    let two_passes = super::two_passes(a, cfg);
     let whole = |ticks: u64, equal: bool| {
         if equal {
             Coverage::of(ticks, wall_s, Vec::new())
@@ -185,9 +185,9 @@ pub(crate) fn determinism_verdict(
         writeln!(out, "maglev soak: replaying the recording")?;
     }
     let run_ticks = plant_digest(dir).map_or(0, |(t, _)| t);
-    let replayed = match &a.controller_cmd {
-        Some(c) => crate::replay_process::replay_process(dir, Some(c)),
-        None => crate::replay::replay_builtin(dir),
+    let replayed = match super::active_program(a, cfg) {
+        (Some(c), name) => crate::replay_process::replay_process_of(dir, Some(&c), &name),
+        (None, name) => crate::replay::replay_builtin_of(dir, &name),
     };
     let o = match replayed {
         Ok(o) => o,
