@@ -72,6 +72,9 @@ struct Remote {
     nonce: u64,
 }
 
+/// How often the events publisher meets new subscribers, ns.
+const REFRESH_NS: u64 = 100_000_000;
+
 /// Plant side: the remote controller, standing in for it on the plant's streams.
 pub struct RemoteController<M: Machine> {
     ns: String,
@@ -79,6 +82,10 @@ pub struct RemoteController<M: Machine> {
     hello_pub: ipc::Pub<Handshake>,
     _events_svc: Factory<Event>,
     events_pub: ipc::Pub<Event>,
+    /// Next refresh of the events publisher's connections, ns: a subscriber
+    /// that came after `controller_bridged` was sent (the logger) gets it from
+    /// the history then.
+    next_refresh_ns: u64,
     command_svc: Factory<M::Command>,
     command_pub: Option<ipc::Pub<M::Command>>,
     hello_sub: ZSub,
@@ -112,6 +119,7 @@ impl<M: Machine> RemoteController<M> {
             hello_pub,
             _events_svc: events_svc,
             events_pub,
+            next_refresh_ns: 0,
             command_svc,
             command_pub: None,
             hello_sub: cx.zsub("handshake", 64)?,
@@ -198,6 +206,10 @@ impl<M: Machine> RemoteController<M> {
 impl<M: Machine> Forward for RemoteController<M> {
     fn poll(&mut self, now: u64) -> Result<u64> {
         let mut n = 0;
+        if now >= self.next_refresh_ns {
+            self.next_refresh_ns = now + REFRESH_NS;
+            let _ = ipc::update_connections(&self.events_pub);
+        }
         while let Some(s) = self.alive_sub.try_recv() {
             match s.kind() {
                 SampleKind::Put => self.token_seen = true,
