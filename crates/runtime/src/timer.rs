@@ -147,9 +147,14 @@ mod tests {
         for kind in [WaitKind::Sleep, WaitKind::Spin, WaitKind::Hybrid] {
             let start = now_ns() + 1_000_000;
             let mut t = PeriodicTimer::new(start, 500_000, WaitStrategy { kind, spin_us: 50 });
+            // Periods skipped so far: a test thread preempted for longer than a
+            // period (a loaded CI host) skips them, and every later deadline is
+            // that much further on.
+            let mut skipped = 0;
             for k in 0..5 {
                 let w = t.wait();
-                assert_eq!(w.scheduled_ns, start + k * 500_000 + w.skipped * 500_000);
+                skipped += w.skipped;
+                assert_eq!(w.scheduled_ns, start + (k + skipped) * 500_000);
                 assert!(w.actual_ns >= w.scheduled_ns);
             }
         }
