@@ -700,7 +700,7 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             rec,
             [cfg.buffer_s.0, self.file.plant.control_rate_hz],
             cfg.truth_every,
-            peers.len() + all.len(),
+            [peers.len(), all.len()],
             cfg.flush_ms,
             self.opts.stall_writer,
         )?;

@@ -55,6 +55,9 @@ pub(crate) struct Shared<M: Machine> {
     failed: AtomicBool,
 }
 
+/// Queue slots of the recording thread per align stream.
+const ALIGN_SLOTS: usize = 64;
+
 /// Queues of a recording thread, allocated (every slot written: resident at
 /// once) before any thread uses them.
 pub(crate) type Queues<M> = Arc<Shared<M>>;
@@ -130,12 +133,15 @@ impl<M: Machine> Sink<M> {
         rec: Recorder,
         [buffer_s, rate_hz]: [f64; 2],
         truth_every: u64,
-        peers: usize,
+        [peers, aligns]: [usize; 2],
         flush_ms: u64,
         stall: Option<Stall>,
     ) -> Result<Self> {
         let caps = capacities(buffer_s, rate_hz, truth_every);
-        let shared = Shared::new(caps, caps[1].saturating_mul(peers));
+        // An align stream carries a sample a switch: a few slots each, not a
+        // 10 kHz stream's (touched before the loop starts, they would delay it).
+        let slots = caps[1].saturating_mul(peers) + ALIGN_SLOTS.saturating_mul(aligns);
+        let shared = Shared::new(caps, slots);
         Self::spawn_on(shared, move || Ok(rec), flush_ms, stall, false)
     }
 
