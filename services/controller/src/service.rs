@@ -721,7 +721,6 @@ where
     }
 }
 
-/// The control period of `[controller] rate_hz`, ns.
 /// Before answering a frame: the plant's command to align with, if it sent one
 /// (it is about to apply this controller's answers), given to the controller's
 /// [`Controller::align`]; whether it aligned (`None`: nothing was sent).
@@ -737,6 +736,7 @@ fn take_align<M: Machine, C: Controller<M> + ?Sized>(
     Ok(aligned)
 }
 
+/// The control period of `[controller] rate_hz`, ns.
 fn period_ns(rate: f64) -> Result<u64> {
     if !(rate.is_finite() && rate > 0.0) {
         anyhow::bail!("[controller] rate_hz must be a positive number, got {rate}");

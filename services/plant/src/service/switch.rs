@@ -66,8 +66,6 @@ pub(super) struct Switching<M: PlantModel> {
     /// The plant's publisher on each controller's align stream, by its index
     /// in `[[controllers]]`.
     align_pubs: Vec<Pub<Command<M>>>,
-    /// Align samples iceoryx2 refused to send.
-    pub(super) align_failures: u64,
 }
 
 impl<M: PlantModel> Switching<M> {
@@ -88,7 +86,6 @@ impl<M: PlantModel> Switching<M> {
             transient_ticks: (TRANSIENT_S * 1e9 / period_ns.max(1) as f64).ceil() as u64,
             last_applied: None,
             align_pubs,
-            align_failures: 0,
         }
     }
 
@@ -150,7 +147,7 @@ impl<M: PlantModel> Loop<'_, M> {
         cmd.set_tick(frame);
         let sent = ipc::try_send(publisher, cmd);
         if !sent {
-            self.sw.align_failures += 1;
+            self.send_failures += 1;
         }
         sent
     }

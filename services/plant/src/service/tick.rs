@@ -77,7 +77,7 @@ pub(super) struct Loop<'a, M: PlantModel> {
     /// Next look for a control request, ns.
     pub(super) next_control_ns: u64,
     pub(super) hello_sub: Sub<Handshake>,
-    /// Sensor frames and truth samples iceoryx2 refused to send.
+    /// Sensor frames, truth and align samples iceoryx2 refused to send.
     pub(super) send_failures: u64,
     /// The namespace's streams (whose publishers say who speaks).
     pub(super) streams: &'a Streams<M>,
