@@ -31,8 +31,8 @@ pub struct McapSummary {
     /// of another index): their statistics and events are not the controller's.
     pub peer_pids: Vec<u32>,
     /// Every controller's `controller_aligned` event (the active one's and the
-    /// peers'), in the recording's order.
-    pub aligned: Vec<Event>,
+    /// peers'), with the pid of its publisher, in the recording's order.
+    pub aligned: Vec<(Event, Option<u32>)>,
     /// Last loop statistics per service name (the final one if present), decoded.
     pub stats: BTreeMap<String, LoopStats>,
     /// The start event per service name.
@@ -109,7 +109,7 @@ impl McapSummary {
         if e.kind == event_kind::CONTROLLER_ALIGNED
             && e.service == maglev_types::service_id::CONTROLLER
         {
-            self.aligned.push(e);
+            self.aligned.push((e, pid));
         }
         if e.service == maglev_types::service_id::CONTROLLER
             && pid.is_some_and(|p| self.peer_pids.contains(&p))

@@ -365,14 +365,24 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
     let ctl = pf.map(|p| &p.controller);
     r.peers = pf.map(|p| p.peers.clone()).unwrap_or_default();
     r.switches = pf.map(|p| p.switches.clone()).unwrap_or_default();
-    for s in &mut r.switches {
-        // The align sample names the frame answered first: the switch's tick
-        // (lockstep) or the one before (realtime).
+    // The process each controller name is: the peers', the active one's at the
+    // end (the last switch's `to`).
+    let pid_of = |name: &str| {
+        r.peers
+            .iter()
+            .find(|p| p.name == name)
+            .map(|p| p.pid)
+            .or(ctl.map(|c| c.pid))
+    };
+    let pids: Vec<Option<u32>> = r.switches.iter().map(|s| pid_of(&s.to)).collect();
+    for (s, to) in r.switches.iter_mut().zip(pids) {
+        // Said by the process switched to, about the frame it answered first:
+        // the switch's tick (lockstep) or the one before (realtime).
         s.aligned = m
             .aligned
             .iter()
-            .find(|e| e.tick + 1 >= s.tick && e.tick <= s.tick)
-            .map(|e| e.a[0] == 1);
+            .find(|(e, pid)| e.tick + 1 >= s.tick && e.tick <= s.tick && to.is_some() && *pid == to)
+            .map(|(e, _)| e.a[0] == 1);
     }
     let bound_ev = m.last_plant_events.get("controller_bound");
     r.controller = ControllerReport {
