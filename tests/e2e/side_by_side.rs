@@ -361,10 +361,17 @@ fn a_switch_to_a_shadow_that_is_gone_is_refused_and_the_run_goes_on() {
 
 #[test]
 fn a_hung_shadow_never_delays_the_active_controller_in_realtime() {
-    // The shadow stops answering at tick 5000, alive.
+    // The shadow stops answering at the first frame it sees from tick 5000 on,
+    // alive. (A window of one tick would not do: a shadow on a loaded host
+    // may never see the frame of tick 5000, and then it never hangs.)
     let (r, code) = maglev_run(
         "sbs-hung-shadow",
-        &["--duration", "2", "--shadow-cmd", &rogue("hang:5000:1")],
+        &[
+            "--duration",
+            "2",
+            "--shadow-cmd",
+            &rogue("hang:5000:100000"),
+        ],
     )
     .unwrap();
     assert_eq!(r["stable"], Value::Bool(true), "{r:#}");
