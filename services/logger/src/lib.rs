@@ -644,7 +644,7 @@ struct LoggerService<'a, M> {
 }
 
 impl<M: Machine> Service<2> for LoggerService<'_, M> {
-    type Ports = (session::Streams<M>, session::Subs<M>, writer::Sink<M>);
+    type Ports = (session::Streams<M>, writer::Sink<M>);
     type Done = LoggerStats;
     type Figures = maglev_runtime::stats::LoggerFigures;
     type Error = anyhow::Error;
@@ -693,9 +693,8 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
         )?
         .split_at(cfg.split_mb, cfg, &self.file.run, Some(&roster), period_ns)
         .with_peers(&peers, &all);
-        // The recording thread and its queues (tens of MB, preallocated) before
-        // the subscriptions: the plant starts its clock once the sensor stream has
-        // its subscribers, and the loop must be ready to drain by then.
+        // The recording thread and its queues (tens of MB, preallocated) here;
+        // the subscriptions in `run` (`Session::new`), after the RT set-up.
         let sink = writer::Sink::start(
             rec,
             [cfg.buffer_s.0, self.file.plant.control_rate_hz],
@@ -704,18 +703,18 @@ impl<M: Machine> Service<2> for LoggerService<'_, M> {
             cfg.flush_ms,
             self.opts.stall_writer,
         )?;
-        let subs = streams.subscribe(&self.file.run.namespace)?;
-        Ok((streams, subs, sink))
+        Ok((streams, sink))
     }
 
     fn run(
         &mut self,
         cx: &Cx,
-        (streams, subs, sink): Self::Ports,
+        (streams, sink): Self::Ports,
         hists: [HistLog; 2],
         grant: &maglev_runtime::RtGrant,
     ) -> Result<(LoggerStats, [HistLog; 2])> {
-        let mut s = session::Session::new(&self.file, self.opts, sink, subs, hists, &streams);
+        // Session::new subscribes, last of all.
+        let mut s = session::Session::new(&self.file, self.opts, sink, hists, &streams)?;
         s.started(grant)?;
         let poll_ns = self.file.logger.poll_us.max(50) * 1000;
         let mut timer = PeriodicTimer::new(now_ns(), poll_ns, self.file.rt.logger.wait);

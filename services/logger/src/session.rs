@@ -195,17 +195,25 @@ impl<M: Machine> Session<M> {
         file: &LoggerFile,
         opts: &LoggerOptions,
         sink: Sink<M>,
-        mut subs: Subs<M>,
         [jitter, exec]: [HistLog; 2],
         streams: &Streams<M>,
-    ) -> Self {
+    ) -> Result<Self> {
         let cfg = file.logger.clone();
         let period_ns = (1e9 / file.plant.control_rate_hz).round() as u64;
         let flight = flight::Flight::<M>::new(opts.out.join("flight"), &cfg, &file.run, period_ns);
+        // The subscriptions last, once everything slow is done (the queues, the
+        // flight recorder's rings, the histograms, the RT set-up: mlockall
+        // touches every page): the plant starts its clock when the sensor
+        // stream has its subscribers, a lockstep plant runs as fast as the host
+        // lets it, and a subscriber buffer (4096 samples) that fills before the
+        // loop drains it loses the run's first ticks (the clean-clone CI of
+        // fe98b52 lost the first 904 of 5000 frames, subscribed before the RT
+        // set-up).
+        let mut subs = streams.subscribe(&file.run.namespace)?;
         let now = now_ns();
         let known = std::mem::take(&mut subs.known);
         let path = opts.out.join("run.mcap");
-        Session {
+        Ok(Session {
             truth_every: cfg.truth_every.max(1),
             cfg,
             sink,
@@ -230,7 +238,7 @@ impl<M: Machine> Session<M> {
             plant_died: None,
             next_stats: now + 1_000_000_000,
             next_budget: now,
-        }
+        })
     }
 
     /// Records the logger's start event with what it was granted.
