@@ -32,7 +32,7 @@
 #define MAGLEV_RUNNER_BUILTIN 1ULL /* `builtin`: The built-in controller (`maglev controller`). */
 #define MAGLEV_RUNNER_RUST_SDK 2ULL /* `rust-sdk`: A Rust controller through `maglev_controller::serve`. */
 #define MAGLEV_RUNNER_PYTHON_SDK 3ULL /* `python-sdk`: A Python controller through `maglev_sdk.run`. */
-#define MAGLEV_RUNNER_C 4ULL /* `c`: A C or C++ controller using `maglev_contract.h`. */
+#define MAGLEV_RUNNER_C 4ULL /* `c`: A C or C++ controller through the C ABI runner (`maglev_serve` of libmaglev_c), or one on `maglev_contract.h` by hand. */
 
 /* event kinds (Event.kind) */
 #define MAGLEV_EVENT_SERVICE_START 1ULL /* `service_start`: A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority, mlocked]`, `value` = process id. */

@@ -112,6 +112,18 @@ const RULES: &[(&str, &[&str])] = &[
         "maglev-bridge",
         &["maglev-plant", "maglev-controller", "maglev"],
     ),
+    (
+        "maglev-c",
+        &[
+            "maglev-plant",
+            "maglev-logger",
+            "maglev-bridge",
+            "maglev-sim",
+            "maglev-harness",
+            "zenoh",
+            "maglev",
+        ],
+    ),
 ];
 
 #[test]

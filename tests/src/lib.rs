@@ -380,3 +380,59 @@ pub fn services_left(ns: &str) -> Result<Option<String>, E2eError> {
         Some(out.stdout)
     })
 }
+
+/// A C (`.c`) or C++ (`.cpp`) controller of the repository, `source`, compiled
+/// against `sdk/c` and the workspace's `libmaglev_c.so` (`tests/run` builds it)
+/// into a scratch folder: the executable's path. Compiled as the examples say,
+/// with every warning an error and no contraction into fused multiply-adds (so
+/// that a port of a Rust law is bit-exact); `defines` are `-D` flags.
+pub fn compile_controller(source: &str, defines: &[&str]) -> Result<PathBuf, E2eError> {
+    let lib = bin_dir().join("libmaglev_c.so");
+    if !lib.is_file() {
+        return Err(E2eError::MissingBinary(lib));
+    }
+    let src = repo_root().join(source);
+    let cpp = source.ends_with(".cpp");
+    let stem = src
+        .file_stem()
+        .map_or_else(|| "controller".into(), |s| s.to_string_lossy().into_owned());
+    let out = scratch_dir(&format!("cc-{stem}"))?.join(&stem);
+    let (compiler, std) = if cpp {
+        ("c++", "-std=c++17")
+    } else {
+        ("cc", "-std=c99")
+    };
+    let mut args: Vec<String> = [
+        std,
+        "-O2",
+        "-ffp-contract=off",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(defines.iter().map(|d| format!("-D{d}")));
+    args.push(format!("-I{}", repo_root().join("sdk/c").display()));
+    args.push(src.display().to_string());
+    args.push(format!("-L{}", bin_dir().display()));
+    args.push("-lmaglev_c".into());
+    args.push(format!("-Wl,-rpath,{}", bin_dir().display()));
+    args.extend([
+        "-lm".to_string(),
+        "-o".to_string(),
+        out.display().to_string(),
+    ]);
+    let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+    let done = run_program(Path::new(compiler), &argv, &[], Duration::from_secs(120))?;
+    if !done.status.success() {
+        return Err(E2eError::Io(std::io::Error::other(format!(
+            "{compiler} {}: {}{}",
+            args.join(" "),
+            done.stdout,
+            done.stderr
+        ))));
+    }
+    Ok(out)
+}

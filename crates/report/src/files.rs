@@ -294,6 +294,9 @@ fn md_controller(m: &mut String, r: &RunReport) {
             r.after_loss()
         );
     }
+    if let Some(why) = &c.failure {
+        let _ = writeln!(m, "\n**controller STOPPED on its own error**: {why}.");
+    }
     // The launcher's own record of where it placed the program (launcher.json).
     if let Some(p) = &c.placement {
         let _ = writeln!(

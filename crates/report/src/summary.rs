@@ -473,6 +473,9 @@ impl RunReport {
                 (None, _) => "connected to the end".to_string(),
             }
         )?;
+        if let Some(why) = &c.failure {
+            writeln!(out, "controller STOPPED on its own error: {why}")?;
+        }
         if let Some(b) = &c.bridged {
             writeln!(out, "controller files (statistics, .hlog): {}", b.files)?;
             if !b.routes.is_empty() {

@@ -326,6 +326,11 @@ pub struct ControllerFigures {
     pub frames_skipped: u64,
     /// Why it stopped before the plant's end, if it did.
     pub stopped_because: Option<String>,
+    /// The controller's own error that stopped it (`Controller::failure` of
+    /// maglev-controller, such as a C step callback's error code): the service
+    /// exits with 2.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
     /// When its watchdog saw the plant's process end, Unix time, s.
     pub plant_death_seen_unix_s: Option<f64>,
     /// Commands that could not be sent.

@@ -607,7 +607,8 @@ codes! {
         RUST_SDK = 2 => "rust-sdk";
         /// A Python controller through `maglev_sdk.run`.
         PYTHON_SDK = 3 => "python-sdk";
-        /// A C or C++ controller using `maglev_contract.h`.
+        /// A C or C++ controller through the C ABI runner (`maglev_serve` of
+        /// libmaglev_c), or one on `maglev_contract.h` by hand.
         C = 4 => "c";
     }
 }

@@ -31,7 +31,7 @@ RUNNER_OTHER = 0  # `other`: Unknown or hand-written.
 RUNNER_BUILTIN = 1  # `builtin`: The built-in controller (`maglev controller`).
 RUNNER_RUST_SDK = 2  # `rust-sdk`: A Rust controller through `maglev_controller::serve`.
 RUNNER_PYTHON_SDK = 3  # `python-sdk`: A Python controller through `maglev_sdk.run`.
-RUNNER_C = 4  # `c`: A C or C++ controller using `maglev_contract.h`.
+RUNNER_C = 4  # `c`: A C or C++ controller through the C ABI runner (`maglev_serve` of libmaglev_c), or one on `maglev_contract.h` by hand.
 
 # event kinds (Event.kind)
 EVENT_SERVICE_START = 1  # `service_start`: A service started; `a = [core or u64::MAX, sched (1 FIFO, 0 other), priority, mlocked]`, `value` = process id.

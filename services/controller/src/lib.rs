@@ -20,6 +20,7 @@
 //! [`mb::MbVelocityFeedback`]; [`serve_machine`] serves a controller of any machine.
 
 pub mod allocation;
+pub mod entry;
 pub mod machine;
 pub mod mb;
 pub mod pid;
@@ -32,9 +33,10 @@ use maglev_types::{ActuatorCommand, CommandWire, Cone, Machine, SensorFrame, Sta
 use serde::{Deserialize, Serialize};
 
 pub use allocation::{AllocationMethod, Allocator};
+pub use entry::{serve, serve_machine, serve_machine_with};
 pub use machine::{Currents, MachineView};
 pub use pid::{Pid, PidGains};
-pub use service::{Setup, serve, serve_machine};
+pub use service::Setup;
 
 /// Errors while building a controller.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -82,6 +84,13 @@ pub trait Controller<M: Machine = Cone> {
     /// switch then jumps by the difference of the two controllers' commands).
     fn align(&mut self, _applied: &M::Command) -> bool {
         false
+    }
+    /// An error that ends the service, asked after each step: when it is
+    /// `Some`, the runner sends nothing for that frame, stops, and exits with
+    /// it (code 2; the plant then sees the controller gone). The C ABI's step
+    /// callback returning an error code is one. Default: never.
+    fn failure(&self) -> Option<&str> {
+        None
     }
     /// A short name for the handshake and the report (at most 32 bytes are sent).
     fn name(&self) -> &str {

@@ -1,6 +1,6 @@
 //! The controller runner: the complete controller service for any [`Controller`].
 //!
-//! [`serve`] is what a Rust controller crate calls from `main`; `maglev controller`
+//! [`serve`](crate::serve) is what a Rust controller crate calls from `main`; `maglev controller`
 //! runs the built-in PID through the same [`run`]. In order:
 //!
 //! 1. read the run config (`--config` or `MAGLEV_CONFIG`) and build the controller
@@ -25,7 +25,6 @@
 //! 6. at the end: final stats and stop event, `.hlog`/`.hgrm` files, the stats JSON.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use maglev_runtime::config::{Mode, RtSection, RunSection};
@@ -38,8 +37,7 @@ use maglev_runtime::telemetry::Telemetry;
 use maglev_runtime::{ipc, now_ns, watchdog};
 use maglev_types::MachineKind;
 use maglev_types::{
-    CommandWire, Cone, Handshake, LoopStats, Machine, Stamped, Stream, event_kind, runner,
-    service_id,
+    CommandWire, Handshake, LoopStats, Machine, Stamped, Stream, event_kind, runner, service_id,
 };
 use serde::Deserialize;
 
@@ -70,7 +68,7 @@ impl<CC: maglev_runtime::validate::Validate> maglev_runtime::validate::Validate
 }
 
 /// Options of one controller service run: the command line of `maglev controller`
-/// and of every [`serve`]d controller. Each has an environment fallback, which is
+/// and of every [`serve`](crate::serve)d controller. Each has an environment fallback, which is
 /// how `maglev run --controller-cmd` passes them.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ControllerOptions {
@@ -160,92 +158,6 @@ pub fn load_file<CC: ControllerSettings>(
             Ok((file, table))
         }
     }
-}
-
-/// The command line of a [`serve`]d controller.
-#[derive(Debug, clap::Parser)]
-#[command(
-    version,
-    about = "A maglev-rt controller (maglev_controller::serve): answers each sensor frame with a command",
-    long_about = None
-)]
-struct ServeCli {
-    #[command(flatten)]
-    opts: ControllerOptions,
-}
-
-/// The whole controller service for the cone-machine controller `build` makes
-/// ([`serve_machine`] for any machine): parses the
-/// command line (or the `MAGLEV_*` environment `maglev run --controller-cmd` sets),
-/// runs until SIGINT/SIGTERM, and returns the exit code (0 clean, 2 failed). Call it
-/// from `main`:
-///
-/// ```no_run
-/// use maglev_controller::{Controller, serve};
-/// use maglev_types::{ActuatorCommand, SensorFrame};
-///
-/// struct Hover;
-/// impl Controller for Hover {
-///     fn step(&mut self, _frame: &SensorFrame) -> ActuatorCommand {
-///         ActuatorCommand::default()
-///     }
-/// }
-///
-/// fn main() -> std::process::ExitCode {
-///     serve(|_setup| Ok(Hover))
-/// }
-/// ```
-pub fn serve<C, F>(build: F) -> ExitCode
-where
-    C: Controller,
-    F: FnOnce(&Setup) -> Result<C>,
-{
-    serve_machine::<Cone, ControllerConfig, C, F>(build)
-}
-
-/// [`serve`] for a controller of the machine `M`, whose `[controller]` table is
-/// `CC` (the machine's built-in controller settings).
-pub fn serve_machine<M, CC, C, F>(build: F) -> ExitCode
-where
-    M: Machine,
-    CC: ControllerSettings,
-    C: Controller<M>,
-    F: FnOnce(&Setup<CC>) -> Result<C>,
-{
-    use clap::Parser as _;
-    let cli = ServeCli::parse();
-    init_tracing();
-    let name = std::env::args()
-        .next()
-        .map(|a| {
-            Path::new(&a)
-                .file_name()
-                .map_or(a.clone(), |f| f.to_string_lossy().into_owned())
-        })
-        .unwrap_or_else(|| "controller".into());
-    match run::<M, CC, C, F>(&cli.opts, runner::RUST_SDK, build) {
-        Ok(s) => {
-            eprintln!(
-                "{name}: {} frames, {} late, exec p99 {} ns",
-                s.ticks, s.deadline_misses, s.exec_ns.p99
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("{name}: error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
-}
-
-fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
 }
 
 /// The built-in controller service of the config's machine (`maglev controller`):
@@ -471,6 +383,8 @@ struct ControllerService<'a, M, CC, C> {
 struct Ended {
     c: Counts,
     plant_died: Option<u32>,
+    /// The controller's own error that stopped the loop.
+    failure: Option<String>,
     plant_death_seen_unix_s: Option<f64>,
     hello: Handshake,
 }
@@ -558,6 +472,7 @@ where
         let spin_ns = file.rt.controller.wait.spin_us.saturating_mul(1000);
         let mut plant_watch = watchdog::watch_publisher(&sensor_svc, "controller");
         let mut plant_died: Option<u32> = None;
+        let mut failure: Option<String> = None;
         let mut waiter = Waiter::for_run(run, Side::Controller, "controller");
         let mut wait_since = now_ns();
         while !term.requested() {
@@ -615,6 +530,10 @@ where
                 None => None,
             };
             let mut cmd = crate::answer(controller, &f);
+            if let Some(why) = controller.failure() {
+                failure = Some(format!("{why} (answering the frame of tick {})", f.tick()));
+                break;
+            }
             cmd.set_receive_time_ns(t_recv);
             let cmd_pub = now_ns();
             cmd.set_publish_time_ns(cmd_pub);
@@ -669,9 +588,13 @@ where
             0.0,
             [c.frames, 0, 0, 0],
         );
+        if let Some(why) = &failure {
+            tracing::error!("controller: {why}; stopping");
+        }
         let ended = Ended {
             c,
             plant_died,
+            failure,
             plant_death_seen_unix_s: plant_watch.as_ref().and_then(|w| w.died_at_unix_s()),
             hello,
         };
@@ -684,6 +607,7 @@ where
         Ended {
             c,
             plant_died,
+            failure,
             plant_death_seen_unix_s,
             hello,
         }: Ended,
@@ -698,6 +622,7 @@ where
             frames_skipped: c.skipped,
             stopped_because: plant_died
                 .map(|pid| format!("the plant (pid {pid}) ended (exited or died)")),
+            failure,
             plant_death_seen_unix_s,
             send_failures: c.send_failures,
             mode: run.mode.as_str().into(),

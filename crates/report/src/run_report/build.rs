@@ -401,6 +401,11 @@ pub(crate) fn controller_section(r: &mut RunReport, f: &RunFolder, m: &McapSumma
         lost_at_tick: ctl
             .and_then(|c| c.lost_at_tick)
             .or_else(|| m.first_plant_events.get("controller_lost").map(|l| l.tick)),
+        failure: f
+            .stats
+            .controller
+            .as_ref()
+            .and_then(|c| c.extra.failure.clone()),
         placement: f.launcher.controller_placement.clone(),
         restarts: f.launcher.restarts.len() as u64,
         bindings: ctl.map(|c| c.bindings).unwrap_or_else(|| {

@@ -112,6 +112,10 @@ pub struct ControllerReport {
     pub contract_version: Option<u64>,
     /// Tick at which the plant lost it (its publisher or process disappeared).
     pub lost_at_tick: Option<u64>,
+    /// The controller's own error that stopped it (its statistics' `failure`,
+    /// such as a C step callback's error code and the tick).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
     /// How the launcher placed a `--controller-cmd` program.
     pub placement: Option<Placement>,
     /// Times the launcher restarted it (`[run] controller_restart`).
