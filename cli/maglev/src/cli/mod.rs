@@ -9,6 +9,7 @@ mod contract;
 mod ctl;
 mod ipc;
 mod model;
+mod new;
 mod replay;
 mod report;
 mod run;
@@ -81,6 +82,9 @@ pub enum Command {
         after_help = "Every case runs the plant of `maglev simulate` in lockstep with the controller: the built-in in process, the built-in as a process (--process, or `--against builtin-process`), or any program that speaks the contract (--controller-cmd), started afresh per case. Equal controllers give equal digests. Each case prints the command that runs it again alone.\n\nResults land in --out (default runs/<unix-time>-evaluate): scorecard.md, scorecard.json, and cases/ with each controller process's config and log.\n\nExit status: 0 every case of the controller under test ran to its end within the plant's limits; 1 one did not (beyond a limit, or the controller exited or hung: the other cases still run); 2 the suite could not be read or run."
     )]
     Evaluate(maglev_harness::evaluate::EvaluateArgs),
+    /// Write a new project: `maglev new controller NAME --lang python|rust|c`.
+    #[command(subcommand)]
+    New(new::NewCommand),
     /// Requests to a running run's plant: `maglev ctl switch NAME --run DIR`.
     #[command(subcommand)]
     Ctl(ctl::CtlCommand),
@@ -127,6 +131,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<u8> {
         Command::Replay(args) => replay::run(&args, out),
         Command::Soak(a) => maglev_harness::soak::soak(&a, out),
         Command::Evaluate(a) => maglev_harness::evaluate::evaluate(&a, out),
+        Command::New(c) => new::run(c, out),
         Command::Ctl(c) => ctl::run(c, out),
         Command::Ipc(c) => ipc::run(c, out),
         Command::Contract(c) => contract::run(c, out),
