@@ -27,9 +27,12 @@ struct Live {
 }
 
 impl Live {
+    /// The run started, its loop running (every controller bound, the
+    /// logger subscribed: a service killed before then fails the start-up, not
+    /// the run).
     fn start(prefix: &str, args: &[&str]) -> Live {
         let live = Live::spawn(prefix, &unique(&format!("e2e-{prefix}")), args);
-        live.wait_for_log("plant", "bound the controller");
+        live.wait_for_log("plant", "the loop starts");
         live
     }
 

@@ -223,6 +223,13 @@ pub(super) fn wait_for_controllers<M: PlantModel>(
             tracing::warn!("plant: {e}; the loop will retry on each send");
         }
     }
+    // What a watcher waits for to know that the clock runs (the tests that kill
+    // a service mid-run).
+    tracing::info!(
+        "plant: {} controller(s) bound, {} sensor subscriber(s): the loop starts",
+        bound.len(),
+        ipc::subscriber_count(&s.sensor)
+    );
     Ok(bound)
 }
 
