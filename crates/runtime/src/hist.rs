@@ -15,7 +15,7 @@ pub struct LatencyHist {
 }
 
 /// Percentiles of a histogram, ns.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Percentiles {
     /// Number of values recorded.
     pub count: u64,

@@ -78,7 +78,7 @@ impl Default for RtSpec {
 }
 
 /// What the OS granted.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RtGrant {
     /// Core the thread is pinned to, if pinning succeeded.
     pub core: Option<usize>,
@@ -97,7 +97,7 @@ pub struct RtGrant {
 }
 
 /// One refused real-time request.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Refusal {
     /// Which request: a code of `maglev_types::rt_request` (the `a[0]` of the
     /// `rt_refused` event).

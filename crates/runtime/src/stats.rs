@@ -12,7 +12,7 @@ use crate::hist::Percentiles;
 use crate::rt::RtGrant;
 
 /// The report of one service process, with its own figures `X`.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ServiceStats<X> {
     /// `plant`, `controller`, `logger` or `bridge`.
     pub service: String,
@@ -61,6 +61,19 @@ impl<X: Serialize> ServiceStats<X> {
         }
         Ok(self)
     }
+}
+
+/// Where the JSON Schema of a controller's statistics file lives, relative to
+/// the repository root (`maglev contract write` writes it).
+pub const CONTROLLER_STATS_SCHEMA: &str = "docs/controller-stats.schema.json";
+
+/// The JSON Schema (draft 2020-12) of the file a controller writes to
+/// `MAGLEV_STATS` (`controller.json`), generated from [`ControllerStats`] and
+/// its doc comments: what a controller in another language writes so that the
+/// report reads it.
+pub fn controller_stats_schema() -> String {
+    let schema = schemars::schema_for!(ControllerStats);
+    serde_json::to_string_pretty(&schema).unwrap_or_default() + "\n"
 }
 
 /// A service's statistics could not be written.
@@ -319,7 +332,7 @@ impl PlantFigures {
 
 /// The controller runner's own figures. Other runners write this record too (the
 /// Python SDK), so every field has a default and the SDK's own are optional.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default)]
 pub struct ControllerFigures {
     /// Frames skipped (a newer one was waiting).
@@ -476,6 +489,22 @@ pub struct LoggerFigures {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_checked_in_controller_stats_schema_is_current_and_names_every_field() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let have = std::fs::read_to_string(root.join(CONTROLLER_STATS_SCHEMA)).unwrap_or_default();
+        assert!(
+            have == controller_stats_schema(),
+            "{CONTROLLER_STATS_SCHEMA} is out of date: run `cargo run --release --bin maglev -- contract write`"
+        );
+        let schema: serde_json::Value = serde_json::from_str(&have).unwrap();
+        let stats = serde_json::to_value(ControllerStats::default()).unwrap();
+        for key in stats.as_object().unwrap().keys() {
+            assert!(schema["properties"].get(key).is_some(), "{key}: {schema:#}");
+        }
+        assert!(schema.to_string().contains("frames_skipped"), "{schema:#}");
+    }
 
     #[test]
     fn a_record_reads_back_as_written_with_a_non_finite_excursion_as_null() {

@@ -296,6 +296,24 @@ pub fn markdown() -> String {
          will apply from that controller, its `tick` that frame's), each with the \
          attributes of `command`.\n",
     );
+    let _ = writeln!(
+        o,
+        "\niceoryx2 type details, for a port opened from another language (the Rust, \
+         Python and C runners set them for you): every payload is of the variant \
+         `FixedSize`, with the type name and size of its table below, and an alignment \
+         in bytes of {}; \
+         the user header is Rust's `()`: type name `{}`, size {}, alignment {}. A port \
+         whose details differ is refused by iceoryx2 when it opens the stream \
+         (`IncompatibleTypes`).",
+        PAYLOADS
+            .iter()
+            .map(|p| format!("{} {}", p.name, p.align))
+            .collect::<Vec<_>>()
+            .join(", "),
+        core::any::type_name::<()>(),
+        core::mem::size_of::<()>(),
+        core::mem::align_of::<()>(),
+    );
     o.push('\n');
     for p in PAYLOADS {
         let _ = writeln!(o, "## {}\n", p.name);

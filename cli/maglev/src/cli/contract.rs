@@ -16,8 +16,9 @@ pub enum ContractCommand {
     Show,
     /// Regenerate the files made from the field tables under ROOT (default: the
     /// repository containing the working directory): the Python mirrors
-    /// (sdk/python/maglev_sdk/contract.py), the C header (sdk/c/maglev_contract.h)
-    /// and docs/contract.md.
+    /// (sdk/python/maglev_sdk/contract.py), the C header (sdk/c/maglev_contract.h),
+    /// docs/contract.md and the JSON Schema of a controller's statistics file
+    /// (docs/controller-stats.schema.json).
     Write {
         /// Repository root.
         #[arg(long, value_name = "DIR")]
@@ -79,7 +80,11 @@ pub fn run(c: ContractCommand, out: &mut dyn Write) -> Result<u8> {
                     .and_then(|p| p.parent().and_then(|d| d.parent()).map(PathBuf::from))
                     .context("no repository found above the working directory (it has deploy/default.toml); pass --root")?,
             };
-            for (rel, text) in generate::files() {
+            let schema = (
+                maglev_runtime::stats::CONTROLLER_STATS_SCHEMA,
+                maglev_runtime::stats::controller_stats_schema(),
+            );
+            for (rel, text) in generate::files().into_iter().chain([schema]) {
                 let path = root.join(rel);
                 if let Some(d) = path.parent() {
                     maglev_runtime::files::dir(d)?;
