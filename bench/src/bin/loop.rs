@@ -19,6 +19,10 @@
 //! (`--shadow-cmd builtin`, each on the controller's core and priority), in
 //! turn for `--rounds` rounds: the cost of a shadow to the plant and to the
 //! active controller's round trip.
+//!
+//! With `--runners` it runs the thesis PID under each runner (built in, the C
+//! ABI's `examples/c/pid.c`, the Python SDK's `examples/python/pid.py`), in
+//! turn for `--rounds` rounds: what each runner costs the round trip.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -55,6 +59,10 @@ struct Args {
         conflicts_with = "against"
     )]
     shadows: Vec<u32>,
+    /// Compare the runners: the thesis PID built in, through the C ABI
+    /// (libmaglev_c.so) and through the Python SDK, in turn for `--rounds`.
+    #[arg(long, conflicts_with_all = ["against", "shadows"])]
+    runners: bool,
 }
 
 /// Runs `maglev run` of `maglev` for `seconds` into `out`; its report.
@@ -109,6 +117,44 @@ fn shadows(a: &Args, maglev: &std::path::Path, dir: &std::path::Path) -> Result<
             runs[i].push(f);
         }
     }
+    let title = format!(
+        "`maglev run`, {} s realtime, the built-in with N built-in shadows, {} rounds, in turn; medians over rounds (µs, counts)",
+        a.seconds, a.rounds
+    );
+    let columns: Vec<String> = a.shadows.iter().map(|n| format!("{n} shadows")).collect();
+    let quantities: Vec<Quantity> = COMPARED
+        .iter()
+        .map(|&(name, k, p)| (name, k, Some(p)))
+        .chain([
+            ("sensor → command p99.9", "round_trip", Some("p999")),
+            ("plant deadline misses", "misses", None),
+            ("shadow answers late", "shadow_late", None),
+            ("shadow ticks missed", "shadow_missed", None),
+        ])
+        .collect();
+    let rows = medians_table(&title, &columns, &runs, &quantities);
+    if let Some(path) = &a.json {
+        write_json(
+            path,
+            &json!({"benchmark": "loop --shadows", "machine": machine(), "seconds": a.seconds,
+                    "rounds": a.rounds, "shadows": a.shadows, "medians": rows, "runs": runs}),
+        )?;
+    }
+    Ok(())
+}
+
+/// One row of a medians table: (name, figure key, percentile key or none for a count).
+type Quantity = (&'static str, &'static str, Option<&'static str>);
+
+/// Prints `title` and one row per quantity, one column per set of runs (the
+/// median over its rounds: µs for a percentile, the count otherwise); the rows
+/// as JSON.
+fn medians_table(
+    title: &str,
+    columns: &[String],
+    runs: &[Vec<Value>],
+    quantities: &[Quantity],
+) -> Vec<Value> {
     let median = |v: &[Value], k: &str, p: Option<&str>| {
         let mut x: Vec<u64> = v
             .iter()
@@ -117,46 +163,98 @@ fn shadows(a: &Args, maglev: &std::path::Path, dir: &std::path::Path) -> Result<
         x.sort_unstable();
         x.get(x.len() / 2).copied()
     };
-    println!(
-        "`maglev run`, {} s realtime, the built-in with N built-in shadows, {} rounds, in turn; medians over rounds (µs, counts)",
-        a.seconds, a.rounds
-    );
-    print!("{:<30}", "quantity");
-    for n in &a.shadows {
-        print!("{:>12}", format!("{n} shadows"));
+    println!("{title}");
+    print!("{:<32}", "quantity");
+    for c in columns {
+        print!("{c:>14}");
     }
     println!();
     let mut rows = Vec::new();
-    let quantities = COMPARED
-        .iter()
-        .map(|&(name, k, p)| (name, k, Some(p)))
-        .chain([
-            ("sensor → command p99.9", "round_trip", Some("p999")),
-            ("plant deadline misses", "misses", None),
-            ("shadow answers late", "shadow_late", None),
-            ("shadow ticks missed", "shadow_missed", None),
-        ]);
-    for (name, k, p) in quantities {
-        print!("{name:<30}");
+    for &(name, k, p) in quantities {
+        print!("{name:<32}");
         let mut row = Vec::new();
-        for r in &runs {
+        for r in runs {
             let m = median(r, k, p);
             let text = match (m, p) {
                 (None, _) => "-".into(),
                 (Some(v), Some(_)) => format!("{:.2}", v as f64 / 1e3),
                 (Some(v), None) => v.to_string(),
             };
-            print!("{text:>12}");
+            print!("{text:>14}");
             row.push(m);
         }
         println!();
         rows.push(json!({"quantity": name, "medians": row}));
     }
+    rows
+}
+
+/// `--runners`: the thesis PID under each runner, the built-in, the C ABI
+/// (examples/c/pid.c, compiled here against libmaglev_c.so) and the Python
+/// SDK (examples/python/pid.py with `$MAGLEV_PYTHON`, else `python3`), in turn
+/// for `--rounds` rounds.
+fn runners(a: &Args, maglev: &std::path::Path, dir: &std::path::Path) -> Result<()> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let c_pid = dir.join(format!("bench-c-pid-{}", std::process::id()));
+    let status = Command::new("cc")
+        .args(["-std=c99", "-O2", "-ffp-contract=off", "-I"])
+        .arg(root.join("sdk/c"))
+        .arg(root.join("examples/c/pid.c"))
+        .arg(format!("-L{}", dir.display()))
+        .args([
+            "-lmaglev_c",
+            &format!("-Wl,-rpath,{}", dir.display()),
+            "-lm",
+            "-o",
+        ])
+        .arg(&c_pid)
+        .status()
+        .context("running cc (the C ABI PID)")?;
+    if !status.success() {
+        bail!(
+            "cc failed on examples/c/pid.c ({status}): is libmaglev_c.so built (cargo build --release -p maglev-c)?"
+        );
+    }
+    let py = std::env::var("MAGLEV_PYTHON").unwrap_or_else(|_| "python3".into());
+    let py_pid = format!("'{py}' '{}'", root.join("examples/python/pid.py").display());
+    let c_cmd = c_pid.display().to_string();
+    let cases: [(&str, Option<&str>); 3] = [
+        ("built-in", None),
+        ("C ABI", Some(&c_cmd)),
+        ("Python SDK", Some(&py_pid)),
+    ];
+    let mut runs: Vec<Vec<Value>> = vec![Vec::new(); cases.len()];
+    for round in 0..a.rounds {
+        for (i, (_, cmd)) in cases.iter().enumerate() {
+            let out = dir.join(format!("bench-runners-{}-{round}-{i}", std::process::id()));
+            let extra: Vec<&str> = cmd.iter().flat_map(|c| ["--controller-cmd", c]).collect();
+            let r = run_with(maglev, a.seconds, &out, &extra)?;
+            let mut f = figures(&r);
+            f["exec"] = r["services"]["controller"]["exec_ns"].clone();
+            f["runner"] = r["controller"]["runner"].clone();
+            runs[i].push(f);
+        }
+    }
+    let title = format!(
+        "`maglev run`, {} s realtime, the thesis PID under each runner, {} rounds, in turn; medians over rounds (µs, counts)",
+        a.seconds, a.rounds
+    );
+    let columns: Vec<String> = cases.iter().map(|(l, _)| (*l).to_string()).collect();
+    let quantities: [Quantity; 7] = [
+        ("sensor → command p50", "round_trip", Some("p50")),
+        ("sensor → command p99", "round_trip", Some("p99")),
+        ("sensor → command p99.9", "round_trip", Some("p999")),
+        ("controller exec p50", "exec", Some("p50")),
+        ("controller exec p99", "exec", Some("p99")),
+        ("plant period jitter p99", "plant_jitter", Some("p99")),
+        ("plant deadline misses", "misses", None),
+    ];
+    let rows = medians_table(&title, &columns, &runs, &quantities);
     if let Some(path) = &a.json {
         write_json(
             path,
-            &json!({"benchmark": "loop --shadows", "machine": machine(), "seconds": a.seconds,
-                    "rounds": a.rounds, "shadows": a.shadows, "medians": rows, "runs": runs}),
+            &json!({"benchmark": "loop --runners", "machine": machine(), "seconds": a.seconds,
+                    "rounds": a.rounds, "runners": columns, "medians": rows, "runs": runs}),
         )?;
     }
     Ok(())
@@ -235,6 +333,9 @@ fn main() -> Result<()> {
     }
     if !a.shadows.is_empty() {
         return shadows(&a, &maglev, dir);
+    }
+    if a.runners {
+        return runners(&a, &maglev, dir);
     }
     let out = a
         .out
